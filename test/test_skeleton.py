@@ -1,0 +1,90 @@
+"""The package installs and is laid out the way ROS 2 and pip users expect."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from lsn_ros import cli, resources, rosenv
+
+ROOT = Path(__file__).resolve().parent.parent
+NODE_EXES = ('classifier', 'slip_detector', 'replay')
+
+
+def test_cli_help_lists_every_subcommand():
+    exe = shutil.which('lsn-ros')
+    assert exe, 'lsn-ros is not on PATH: run the README set-up (scripts/setup_env.sh)'
+    out = subprocess.run([exe, '--help'], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    for name in cli.SUBCOMMANDS:
+        assert name in out.stdout
+
+
+def test_cli_unknown_command_fails():
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['no-such-command'])
+    assert exc.value.code == 2
+
+
+def test_models_dir_found_from_source_tree(monkeypatch):
+    monkeypatch.delenv('LSN_ROS_MODELS', raising=False)
+    found = resources.models_dir()
+    assert found.is_dir()
+    assert found.name == 'models'
+
+
+def test_models_dir_override(tmp_path, monkeypatch):
+    monkeypatch.setenv('LSN_ROS_MODELS', str(tmp_path))
+    assert resources.models_dir() == tmp_path
+
+
+def test_domain_ids_are_unique_across_processes():
+    code = 'from lsn_ros import rosenv; print(rosenv.claim_domain_id())'
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    mine = rosenv.claim_domain_id()
+    other = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                           env=env, timeout=60)
+    assert other.returncode == 0, other.stderr
+    assert int(other.stdout.strip()) != mine
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+
+
+@pytest.mark.slow
+def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
+    """colcon build in a scratch workspace; ament_index finds the package prefix and
+    lib/lsn_ros/<exe> exists and is executable (what ``ros2 run lsn_ros <exe>`` execs)."""
+    colcon = shutil.which('colcon')
+    assert colcon, 'colcon missing: it is a test dependency in requirements-test.txt'
+    ws = tmp_path / 'ws'
+    (ws / 'src').mkdir(parents=True)
+    # A clean copy of the package (no venv, no build outputs), as a user would clone it.
+    shutil.copytree(ROOT, ws / 'src' / 'lsn_ros', ignore=shutil.ignore_patterns(
+        '.venv', '.git', 'build', 'install', 'log', '__pycache__', '*.egg-info',
+        '.pytest_cache', '.hypothesis', 'out'))
+    env = dict(os.environ)
+    proc = subprocess.run([colcon, 'build', '--packages-select', 'lsn_ros'], cwd=ws,
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    prefix = ws / 'install' / 'lsn_ros'
+    probe = ('from ament_index_python.packages import get_package_prefix, '
+             'get_package_share_directory as s; '
+             'print(get_package_prefix("lsn_ros")); print(s("lsn_ros"))')
+    env['AMENT_PREFIX_PATH'] = f'{prefix}:{sys.prefix}'
+    found = subprocess.run([sys.executable, '-c', probe], env=env, capture_output=True,
+                           text=True, timeout=60)
+    assert found.returncode == 0, found.stderr
+    pkg_prefix, share = found.stdout.split()
+    assert Path(pkg_prefix) == prefix
+    assert (Path(share) / 'package.xml').is_file()
+    assert (Path(share) / 'models').is_dir()
+    for exe in NODE_EXES + ('lsn-ros',):
+        path = Path(pkg_prefix) / 'lib' / 'lsn_ros' / exe
+        assert path.is_file(), f'{path} missing: ros2 run lsn_ros {exe} would fail'
+        assert os.access(path, os.X_OK)
+    help_ = subprocess.run([str(Path(pkg_prefix) / 'lib' / 'lsn_ros' / 'lsn-ros'), '--help'],
+                           env=env, capture_output=True, text=True, timeout=120)
+    assert help_.returncode == 0, help_.stderr
