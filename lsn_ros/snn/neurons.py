@@ -1,0 +1,294 @@
+"""Spiking neurons written once, run along any axis (time or location).
+
+A neuron is a pure step function ``step(x, state, p) -> (z, state)`` on ``(N, *)``
+tensors (Norse style); ``state`` may be ``None`` (the step makes its zero state), a
+tensor, or a (named) tuple of tensors. :func:`scan` runs any such step along any dim of
+a tensor, optionally visiting the positions in a given order (an index permutation):
+
+* a **time** neuron (TLIF, TSRM) scans the time axis in natural order;
+* a **location** neuron (LLIF, LSRM) is *the same step* scanned over the location axis in
+  a location order (arch / whorl / loop / random / custom, see :mod:`.graphs`).
+
+There is no class per variant or per order: the axis and the order are arguments.
+
+LIF (STBP, eqs. 7, 10, 13, 14 of Kang et al.):
+
+.. math::
+    u[\\nu] = \\mathrm{decay}\\, u[\\nu-1]\\,(1 - o[\\nu-1]) + I[\\nu], \\qquad
+    o[\\nu] = H(u[\\nu] - u_{th}),
+
+with ``nu = t`` (TLIF, eq. 13) or ``nu = l`` in location order (LLIF, eq. 14), and the
+rectangular STBP surrogate ``dH/du = 1`` where ``|u - u_th| < a``, else 0.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple, Sequence
+
+import torch
+from torch import Tensor
+
+StepFn = Callable[[Tensor, Any, Any], tuple[Any, Any]]
+
+
+# --------------------------------------------------------------------------- helpers
+def _tree_map(fn: Callable[[Tensor], Any], tree: Any) -> Any:
+    if tree is None:
+        return None
+    if isinstance(tree, Tensor):
+        return fn(tree)
+    if isinstance(tree, tuple) and hasattr(tree, '_fields'):  # NamedTuple
+        return type(tree)(*(_tree_map(fn, t) for t in tree))
+    if isinstance(tree, (tuple, list)):
+        return type(tree)(_tree_map(fn, t) for t in tree)
+    raise TypeError(f'unsupported state/output leaf {type(tree).__name__}')
+
+
+def _tree_stack(items: list[Any]) -> Any:
+    first = items[0]
+    if isinstance(first, Tensor):
+        return torch.stack(items)
+    if isinstance(first, tuple) and hasattr(first, '_fields'):
+        return type(first)(*(_tree_stack([it[k] for it in items]) for k in range(len(first))))
+    if isinstance(first, (tuple, list)):
+        return type(first)(_tree_stack([it[k] for it in items]) for k in range(len(first)))
+    raise TypeError(f'unsupported output leaf {type(first).__name__}')
+
+
+def check_order(order: Sequence[int] | Tensor | None, n: int) -> Tensor | None:
+    """Validate a visiting order: a permutation of ``range(n)`` (0-based).
+
+    Raises:
+        ValueError: if ``order`` is not a permutation of ``0..n-1``.
+    """
+    if order is None:
+        return None
+    idx = torch.as_tensor(order, dtype=torch.long).flatten()
+    if idx.numel() != n or not torch.equal(torch.sort(idx).values, torch.arange(n)):
+        raise ValueError(f'order must be a permutation of 0..{n - 1} (0-based), got '
+                         f'{idx.tolist()[:10]}{"..." if idx.numel() > 10 else ""} '
+                         f'of length {idx.numel()}')
+    return idx
+
+
+def scan(step: StepFn, x: Tensor, p: Any = None, state: Any = None, *, dim: int = 0,
+         order: Sequence[int] | Tensor | None = None) -> tuple[Any, Any]:
+    """Run ``step`` along ``dim`` of ``x`` (the scan axis), in ``order`` if given.
+
+    The scan axis is moved to the front, the positions are visited in ``order``
+    (``order[k]`` = the index visited k-th), each ``x[order[k]]`` is fed to
+    ``step(x_k, state, p)``, and the outputs are put back at their original positions
+    and axis. ``x[i]`` is the input current of position ``i``; the step's recurrence
+    runs along the visiting order.
+
+    Args:
+        step: pure step ``(x_k (N, *), state, p) -> (z_k, state)``; ``z_k`` a tensor or a
+            (named) tuple of tensors of the same leading shape.
+        x: input with a scan axis at ``dim``, e.g. ``(T, N, L, C)`` with ``dim=0`` for a
+            time neuron or ``(N, L, F)`` with ``dim=1`` for a location neuron.
+        p: neuron parameters passed to ``step``.
+        state: initial state (``None``: the step's zero state).
+        dim: the scan axis.
+        order: optional permutation of ``range(x.shape[dim])``.
+
+    Returns:
+        ``(z, state)``: ``z`` stacked back along ``dim`` in the original index order
+        (same shape as ``x`` for a LIF neuron); ``state`` after the last visited position.
+    """
+    x_seq = x.movedim(dim, 0)
+    idx = check_order(order, x_seq.shape[0])
+    if idx is not None:
+        x_seq = x_seq.index_select(0, idx)
+    outs = []
+    for k in range(x_seq.shape[0]):
+        z, state = step(x_seq[k], state, p)
+        outs.append(z)
+    z_seq = _tree_stack(outs)
+    if idx is not None:
+        inv = torch.argsort(idx)
+        z_seq = _tree_map(lambda t: t.index_select(0, inv), z_seq)
+    z_seq = _tree_map(lambda t: t.movedim(0, dim), z_seq)
+    return z_seq, state
+
+
+# --------------------------------------------------------------------------- LIF
+class LIFParameters(NamedTuple):
+    """LIF (STBP) parameters; defaults as published for TactileSGNet / Hybrid_LIF_GNN.
+
+    Attributes:
+        u_th: firing threshold ``u_th``.
+        decay: ``alpha`` (TLIF, eq. 7) or ``beta`` (LLIF, eq. 10).
+        a: half-width of the rectangular surrogate (``|u - u_th| < a`` -> slope 1).
+    """
+
+    u_th: float = 0.5
+    decay: float = 0.2
+    a: float = 0.5
+
+
+class LIFState(NamedTuple):
+    """LIF state after a step: membrane potential ``v`` and output spikes ``z``, both
+    ``(N, *)``."""
+
+    v: Tensor
+    z: Tensor
+
+
+class RectSpike(torch.autograd.Function):
+    """Heaviside ``H(u - u_th)`` (``u >= u_th`` fires) with the STBP rectangular
+    surrogate ``dH/du = 1[|u - u_th| < a]``."""
+
+    @staticmethod
+    def forward(ctx, v: Tensor, u_th: float, a: float) -> Tensor:  # noqa: D102
+        ctx.save_for_backward(v)
+        ctx.u_th, ctx.a = u_th, a
+        return (v >= u_th).to(v.dtype)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):  # noqa: D102
+        (v,) = ctx.saved_tensors
+        return grad * ((v - ctx.u_th).abs() < ctx.a).to(grad.dtype), None, None
+
+
+def spike_fn(v: Tensor, p: LIFParameters) -> Tensor:
+    """``o = H(v - u_th)`` with the rectangular surrogate gradient (STBP)."""
+    return RectSpike.apply(v, float(p.u_th), float(p.a))
+
+
+def lif_step(i: Tensor, state: LIFState | None, p: LIFParameters = LIFParameters()
+             ) -> tuple[Tensor, LIFState]:
+    """One LIF step (eqs. 13 / 14).
+
+    .. math::
+        v = \\mathrm{decay}\\, v_{prev} (1 - z_{prev}) + i, \\qquad z = H(v - u_{th})
+
+    Args:
+        i: ``(N, *)`` input current ``I`` at this time step / location.
+        state: previous :class:`LIFState` or ``None`` (zero potential, no spike).
+        p: :class:`LIFParameters`.
+
+    Returns:
+        ``(z, state)``: spikes ``(N, *)`` and the new state.
+    """
+    if state is None:
+        v = i
+    else:
+        v = p.decay * state.v * (1.0 - state.z) + i
+    z = spike_fn(v, p)
+    return z, LIFState(v, z)
+
+
+class _LIFSeq(torch.autograd.Function):
+    """Fused LIF sequence over dim 0: forward loop without autograd bookkeeping and a
+    hand-written BPTT backward that equals autograd through :func:`lif_step` (the
+    gradient also flows through the reset factor ``(1 - z_prev)``, as in STBP code)."""
+
+    @staticmethod
+    def forward(ctx, i_seq: Tensor, v0: Tensor, z0: Tensor, decay: float, u_th: float,
+                a: float):  # noqa: D102
+        n = i_seq.shape[0]
+        v_seq = torch.empty_like(i_seq)
+        z_seq = torch.empty_like(i_seq)
+        v, z = v0, z0
+        for k in range(n):
+            v = torch.addcmul(i_seq[k], v, 1.0 - z, value=decay)
+            z = (v >= u_th).to(i_seq.dtype)
+            v_seq[k] = v
+            z_seq[k] = z
+        ctx.save_for_backward(v_seq, z_seq, v0, z0)
+        ctx.consts = (decay, u_th, a)
+        return z_seq, v_seq
+
+    @staticmethod
+    def backward(ctx, gz_seq: Tensor, gv_out: Tensor):  # noqa: D102
+        v_seq, z_seq, v0, z0 = ctx.saved_tensors
+        decay, u_th, a = ctx.consts
+        n = v_seq.shape[0]
+        surr = ((v_seq - u_th).abs() < a).to(v_seq.dtype)
+        gz_seq = gz_seq if gz_seq is not None else torch.zeros_like(v_seq)
+        gi = torch.empty_like(v_seq)
+        gv_next = torch.zeros_like(v_seq[0])  # dL/dv[k+1]
+        for k in range(n - 1, -1, -1):
+            # v[k+1] = decay * v[k] * (1 - z[k]) + i[k+1]
+            gz = gz_seq[k] - decay * gv_next * v_seq[k]
+            gv = gz * surr[k] + decay * gv_next * (1.0 - z_seq[k])
+            if gv_out is not None:
+                gv = gv + gv_out[k]
+            gi[k] = gv
+            gv_next = gv
+        gv0 = decay * gv_next * (1.0 - z0)
+        gz0 = -decay * gv_next * v0
+        return gi, gv0, gz0, None, None, None
+
+
+def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState | None = None,
+            *, dim: int = 0, order: Sequence[int] | Tensor | None = None, fused: bool = True
+            ) -> tuple[Tensor, LIFState]:
+    """Multi-step LIF along ``dim`` (time: TLIF eq. 13; location in ``order``: LLIF eq. 14).
+
+    Equal to ``scan(lif_step, i_seq, p, state, dim=dim, order=order)`` (tested); the fused
+    path (default) is only faster.
+
+    Args:
+        i_seq: input currents with the scan axis at ``dim``, e.g. ``(T, N, F)``.
+        p: :class:`LIFParameters`.
+        state: initial state (``None``: zero), shaped like one slice of ``i_seq``.
+        dim: the scan axis.
+        order: visiting order (0-based permutation) or ``None`` (natural order).
+        fused: use the fused autograd function.
+
+    Returns:
+        ``(z_seq, state)``: spikes shaped like ``i_seq`` and the state after the last
+        visited position.
+    """
+    if not fused:
+        return scan(lif_step, i_seq, p, state, dim=dim, order=order)
+    x = i_seq.movedim(dim, 0)
+    idx = check_order(order, x.shape[0])
+    if idx is not None:
+        x = x.index_select(0, idx)
+    if state is None:
+        v0 = torch.zeros_like(x[0])
+        z0 = torch.zeros_like(x[0])
+    else:
+        v0, z0 = state.v, state.z
+    z_seq, v_seq = _LIFSeq.apply(x.contiguous(), v0, z0, float(p.decay), float(p.u_th),
+                                 float(p.a))
+    last = LIFState(v_seq[-1], z_seq[-1])
+    if idx is not None:
+        inv = torch.argsort(idx)
+        z_seq = z_seq.index_select(0, inv)
+    return z_seq.movedim(0, dim), last
+
+
+class LIF(torch.nn.Module):
+    """A thin LIF layer (no weights) with SpikingJelly-style step modes.
+
+    ``step_mode='m'``: ``forward(i_seq)`` scans ``dim`` (state starts at zero, not kept).
+    ``step_mode='s'``: ``forward(i)`` makes one step and keeps the state until
+    :meth:`reset` (the streaming mode of the nodes).
+
+    Args:
+        p: :class:`LIFParameters`.
+        dim: scan axis in multi-step mode.
+        order: visiting order for a location neuron (``None``: natural order).
+        step_mode: ``'m'`` or ``'s'``.
+    """
+
+    def __init__(self, p: LIFParameters = LIFParameters(), *, dim: int = 0,
+                 order: Sequence[int] | None = None, step_mode: str = 'm'):
+        super().__init__()
+        if step_mode not in ('s', 'm'):
+            raise ValueError(f"step_mode must be 's' or 'm', got {step_mode!r}")
+        self.p, self.dim, self.order, self.step_mode = p, dim, order, step_mode
+        self.state: LIFState | None = None
+
+    def reset(self) -> None:
+        """Forget the single-step state."""
+        self.state = None
+
+    def forward(self, i: Tensor) -> Tensor:  # noqa: D102
+        if self.step_mode == 'm':
+            z, _ = lif_seq(i, self.p, dim=self.dim, order=self.order)
+            return z
+        z, self.state = lif_step(i, self.state, self.p)
+        return z
