@@ -1,0 +1,87 @@
+"""TAGConv (Du et al., topology adaptive GCN) with a dense normalised adjacency.
+
+Same maths as ``torch_geometric.nn.TAGConv(in, out, K, bias=True, normalize=True)``:
+
+.. math::
+    \\mathrm{out} = \\sum_{k=0}^{K} (\\hat A^k X) W_k + b, \\qquad
+    \\hat A = D^{-1/2} A D^{-1/2}
+
+where ``A[target, source] = 1`` per edge (messages flow source -> target), ``D`` is the
+in-degree of the *target* nodes, no self loops are added, and ``deg^{-1/2}`` of a node
+with no incoming edge is 0 (``gcn_norm(..., add_self_loops=False)``). The powers
+``\\hat A^0..\\hat A^K`` are precomputed once (a buffer), so a layer applied to all time
+steps (or all locations) of a batch at once is one ``einsum`` and one ``Linear``. Tested
+equal to torch_geometric's TAGConv on random directed and undirected graphs.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn, Tensor
+
+from .graphs import dense_adjacency
+
+
+def gcn_norm_dense(edge_index: Tensor, n_nodes: int) -> Tensor:
+    """``(V, V)`` normalised adjacency ``D^{-1/2} A D^{-1/2}`` (torch_geometric ``gcn_norm``
+    with ``add_self_loops=False``: in-degree of target nodes, ``inf -> 0``)."""
+    a = dense_adjacency(edge_index, n_nodes)
+    deg = a.sum(1)  # in-degree of each target node
+    dinv = deg.pow(-0.5)
+    dinv[torch.isinf(dinv)] = 0.0
+    return dinv[:, None] * a * dinv[None, :]
+
+
+def hop_stack(a_norm: Tensor, k: int) -> Tensor:
+    """``(K+1, V, V)``: ``[I, Â, Â², ..., Â^K]``."""
+    v = a_norm.shape[0]
+    mats = [torch.eye(v, dtype=a_norm.dtype)]
+    for _ in range(k):
+        mats.append(a_norm @ mats[-1])
+    return torch.stack(mats)
+
+
+class DenseTAGConv(nn.Module):
+    """TAGConv on a fixed graph, batched over any leading dims.
+
+    The weights of the ``K+1`` hop filters are one ``Linear((K+1)·F_in -> F_out)``; block
+    ``k`` of its input is ``Â^k X`` (so ``lin.weight[:, k·F_in:(k+1)·F_in]`` is PyG's
+    ``lins[k].weight``).
+
+    Args:
+        in_channels: F_in, node feature size.
+        out_channels: F_out.
+        edge_index: ``(2, E)`` edges ``[source; target]``.
+        n_nodes: V.
+        k: number of hops K (default 3).
+        bias: add a bias.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, edge_index: Tensor, n_nodes: int,
+                 k: int = 3, bias: bool = True):
+        super().__init__()
+        self.in_channels, self.out_channels, self.k, self.n_nodes = (
+            in_channels, out_channels, k, n_nodes)
+        self.register_buffer('hops', hop_stack(gcn_norm_dense(edge_index, n_nodes), k),
+                             persistent=False)
+        self.lin = nn.Linear((k + 1) * in_channels, out_channels, bias=bias)
+
+    def propagate(self, x: Tensor) -> Tensor:
+        """``x (..., V, F_in)`` -> ``(..., V, (K+1)·F_in)`` = ``[X, ÂX, ..., Â^K X]``."""
+        h = torch.einsum('kuv,...vf->...ukf', self.hops, x)
+        return h.reshape(*x.shape[:-2], self.n_nodes, (self.k + 1) * self.in_channels)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``x (..., V, F_in)`` -> ``(..., V, F_out)``."""
+        if x.shape[-2:] != (self.n_nodes, self.in_channels):
+            raise ValueError(f'DenseTAGConv: expected x of shape (..., V={self.n_nodes}, '
+                             f'F={self.in_channels}), got {tuple(x.shape)}')
+        return self.lin(self.propagate(x))
+
+    @torch.no_grad()
+    def load_pyg(self, conv: nn.Module) -> 'DenseTAGConv':
+        """Copy the weights of a ``torch_geometric.nn.TAGConv`` (same sizes and K)."""
+        w = torch.cat([lin.weight for lin in conv.lins], dim=1)
+        self.lin.weight.copy_(w)
+        if self.lin.bias is not None:
+            self.lin.bias.copy_(conv.bias)
+        return self
