@@ -33,6 +33,36 @@ class ModelOutput:
     extra: dict[str, Tensor] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class SynLayer:
+    """One synaptic layer, as :func:`lsn_ros.snn.energy.synops_table` counts it.
+
+    SynOps of the layer = ``m * c * F * steps`` with ``F`` the measured mean rate of the
+    layer's *presynaptic* spikes (eqs. F1 / F2 of the paper's energy section: ``F1`` over
+    time for time neurons, ``F2`` over locations for location neurons); ANN ops of the
+    same layer = ``m * c * steps`` (every connection is a MAC at every step).
+
+    Attributes:
+        name: layer name, e.g. ``'spatial.fc1'``.
+        m: M, neurons of the layer at one step (time step or location).
+        c: C, synaptic connections per neuron (may be fractional, e.g. graph hops).
+        input: key in ``ModelOutput.spikes`` of the presynaptic spikes (0/1 tensor), or
+            ``'input'`` for the model input ``x``.
+        axis: ``'time'`` (T steps, rate F1) or ``'location'`` (N locations, rate F2).
+        steps: how many steps the layer runs: T for ``'time'``, N (= L) for
+            ``'location'``.
+        spiking: False for a layer whose input is real-valued (counted as MACs).
+    """
+
+    name: str
+    m: int
+    c: float
+    input: str
+    axis: str
+    steps: int
+    spiking: bool = True
+
+
 class Streamer:
     """Live, bin-by-bin inference with explicit state (the engine owns one per stream).
 
@@ -143,6 +173,14 @@ class TactileModel(nn.Module):
             for k, v in named.items():
                 rows.setdefault(k, []).append(v)
         return {k: torch.stack(v) for k, v in rows.items()}
+
+    def synops_layers(self) -> list[SynLayer]:
+        """The synaptic layers of this model for SynOps / energy (see :class:`SynLayer`).
+
+        Raises:
+            NotImplementedError: for models that do not describe their layers.
+        """
+        raise NotImplementedError(f'{self.name}: synops_layers() not implemented')
 
     def streamer(self, batch_size: int = 1) -> Streamer:
         """A live streamer (see :class:`Streamer`)."""
