@@ -1,0 +1,124 @@
+"""Training losses of the paper as pure functions (the models' ``loss`` methods call them).
+
+* :func:`spike_count_loss` — spike-count loss (eq. 17; also Tactile-SNN's NumSpikes loss),
+* :func:`weighted_spike_count_loss` — λ-weighted spike-count loss of Hybrid_SRM_FC (eq. 18),
+* :func:`mse_one_hot_loss` — MSE to the one-hot label of Hybrid_LIF_GNN (eq. 19).
+
+Desired counts for the true / false class are task hyper-parameters "set as in VT-SNN":
+150 / 5 for T = 325 (Objects-v1, Containers-v1), 80 / 5 for T = 150 (slip), the same counts
+for the time, the location and the hybrid outputs (pkang2017/TactileLocNeurons
+``network_config/*.yml`` ``tgtSpikeCount``). :func:`default_count_targets` scales them with T.
+
+Note on form: these are the paper's equations, ``1/2 sum_k (count_k - desired_k)^2`` per
+sample, averaged over the batch. SLAYER's ``numSpikes`` implements the same error with the
+count error spread over the target window (its value is the eq. value divided by the
+window length); with RMSProp (the published optimiser) the scale is immaterial.
+"""
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+__all__ = ['default_count_targets', 'desired_counts', 'spike_count_loss',
+           'weighted_spike_count_loss', 'mse_one_hot_loss']
+
+
+def default_count_targets(n_steps: int) -> tuple[int, int]:
+    """Desired spike counts ``(true, false)`` for windows of ``n_steps`` bins.
+
+    ``true = round(150 * T / 325)`` (exactly VT-SNN's 150 at T = 325; 115 at T = 250; VT-SNN
+    used 80 at T = 150 where this gives 69) and ``false = min(5, max(1, true // 10))``
+    (VT-SNN's 5 from T = 108 on). Pass explicit targets to a model to use others.
+    """
+    if n_steps < 1:
+        raise ValueError(f'n_steps must be >= 1, got {n_steps}')
+    true = max(2, round(150 * n_steps / 325))
+    return true, min(5, max(1, true // 10))
+
+
+def _check(counts: Tensor, y: Tensor) -> None:
+    if counts.dim() != 2:
+        raise ValueError(f'counts must be (N, K), got {tuple(counts.shape)}')
+    if y.dim() != 1 or y.shape[0] != counts.shape[0]:
+        raise ValueError(f'y must be (N,) class indices for counts {tuple(counts.shape)}, '
+                         f'got {tuple(y.shape)}')
+    if y.numel() and (int(y.min()) < 0 or int(y.max()) >= counts.shape[1]):
+        raise ValueError(f'y has class indices outside 0..{counts.shape[1] - 1}')
+
+
+def desired_counts(y: Tensor, n_classes: int, target_true: float, target_false: float,
+                   *, dtype: torch.dtype = torch.float32) -> Tensor:
+    """``(N, K)`` desired spike counts: ``target_true`` at the label, ``target_false``
+    elsewhere."""
+    out = torch.full((y.shape[0], n_classes), float(target_false), dtype=dtype,
+                     device=y.device)
+    out[torch.arange(y.shape[0], device=y.device), y.long()] = float(target_true)
+    return out
+
+
+def spike_count_loss(counts: Tensor, y: Tensor, target_true: float, target_false: float
+                     ) -> Tensor:
+    """Spike-count loss (eq. 17), batch mean.
+
+    .. math::
+        \\mathcal{L} = \\frac{1}{2} \\sum_k \\Big(\\sum_\\nu o_k(\\nu) - \\hat{c}_k\\Big)^2
+
+    Args:
+        counts: ``(N, K)`` output spike counts (summed over time T for Tactile-SNN, over the
+            locations for the location SNN).
+        y: ``(N,)`` class indices.
+        target_true: desired count of the true class.
+        target_false: desired count of every other class.
+
+    Returns:
+        scalar loss.
+    """
+    _check(counts, y)
+    d = desired_counts(y, counts.shape[1], target_true, target_false, dtype=counts.dtype)
+    return 0.5 * ((counts - d) ** 2).sum(1).mean()
+
+
+def weighted_spike_count_loss(counts_time: Tensor, counts_location: Tensor, y: Tensor,
+                              target_true: float, target_false: float, lam: float = 1.0
+                              ) -> Tensor:
+    """λ-weighted spike-count loss of Hybrid_SRM_FC (eq. 18), batch mean.
+
+    .. math::
+        \\mathcal{L}_1 = \\frac{1}{2} \\sum_k \\Big(\\big(\\sum_t o_k(t)
+            + \\lambda \\sum_l o_k(l)\\big) - \\hat{c}_k\\Big)^2
+
+    Args:
+        counts_time: ``(N, K)`` TSRM output counts over T.
+        counts_location: ``(N, K)`` LSRM output counts over the locations.
+        y: ``(N,)`` class indices.
+        target_true, target_false: desired counts over the T + N concatenated outputs.
+        lam: λ, the weight of the location branch (1 in the paper; 0.5 also reported).
+    """
+    if counts_time.shape != counts_location.shape:
+        raise ValueError(f'branch counts differ in shape: {tuple(counts_time.shape)} vs '
+                         f'{tuple(counts_location.shape)}')
+    return spike_count_loss(counts_time + lam * counts_location, y, target_true,
+                            target_false)
+
+
+def mse_one_hot_loss(out: Tensor, y: Tensor, *, reduction: str = 'mean') -> Tensor:
+    """MSE between the decision vector and the one-hot label (eq. 19).
+
+    .. math::
+        \\mathcal{L}_2 = \\lVert y - O' \\rVert^2
+
+    Args:
+        out: ``(N, K)`` decision vector ``O'`` (firing rates).
+        y: ``(N,)`` class indices.
+        reduction: ``'mean'`` = mean over N and K, as ``torch.nn.MSELoss()`` in the
+            TactileSGNet / Hybrid_LIF_GNN reference code; ``'batchmean'`` = the squared norm
+            of eq. 19 per sample (sum over K), mean over N.
+    """
+    _check(out, y)
+    one_hot = torch.nn.functional.one_hot(y.long(), out.shape[1]).to(out.dtype)
+    sq = (out - one_hot) ** 2
+    if reduction == 'mean':
+        return sq.mean()
+    if reduction == 'batchmean':
+        return sq.sum(1).mean()
+    raise ValueError(f"reduction must be 'mean' or 'batchmean', got {reduction!r}")
