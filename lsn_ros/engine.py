@@ -1,0 +1,606 @@
+"""Streaming inference: binner + model streamer + decision policy (no rclpy).
+
+The live nodes (``lsn_ros/nodes``), ``lsn-ros bench live`` and ``lsn-ros demo`` share these
+plain classes; a node callback is ``adapter -> engine.push -> adapter -> publish``.
+
+* :class:`ClassifierEngine` - one grasp window at a time: events are binned by a
+  :class:`lsn_ros.data.binning.StreamBinner`, every completed bin ``(L, C)`` is fed to the
+  model's bin-by-bin :meth:`~lsn_ros.snn.base.TactileModel.streamer`, whose running output
+  is the time-weighted decision (paper eqs. 20, 21 for the hybrids) so an early answer is
+  available after the first bin; the window ends after ``T`` bins or when the caller stops
+  it (grasp released, reset service) and the last running decision is the final one.
+* :class:`SlipEngine` - a sliding window of ``W`` bins (default 150 bins of 1 ms) over the
+  continuous stream, one model decision every ``stride`` bins, and a
+  :class:`SlipPolicy` (hysteresis + debounce) that turns slip probabilities into an alarm
+  that changes only on evidence.
+* :class:`ActivityGate` - grasp windows started and ended by event activity (auto mode).
+* :class:`DropOldestQueue`, :class:`LatencyStats` - the bounded queue and the latency
+  percentiles the nodes report in ``/diagnostics``.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+import threading
+import time
+from typing import TYPE_CHECKING, Any, Callable, Generic, Iterable, TypeVar
+
+import numpy as np
+import torch
+
+from lsn_ros.data.binning import BinningConfig, StreamBinner
+
+if TYPE_CHECKING:
+    from lsn_ros.snn.base import TactileModel
+
+__all__ = [
+    'ActivityGate', 'ClassDecision', 'ClassifierEngine', 'DropOldestQueue', 'EngineError',
+    'LatencyStats', 'SlipDecision', 'SlipEngine', 'SlipPolicy', 'slip_probability',
+]
+
+Q = TypeVar('Q')
+
+
+class EngineError(ValueError):
+    """Input the engine cannot place in its stream (e.g. a packet older than the current
+    bin). ``.reason`` is the stable code the nodes count in ``/diagnostics``."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+# --------------------------------------------------------------------------- decisions
+@dataclass(frozen=True)
+class ClassDecision:
+    """A running or final object decision.
+
+    Attributes:
+        scores: ``(K,)`` time-weighted decision vector after ``n_bins`` bins.
+        index: ``scores.argmax()``.
+        label: ``classes[index]``.
+        n_bins: bins of the window seen so far (1..T).
+        t_ns: stream time (ns) at the end of the last bin used.
+        final: True for the decision at the end of the window.
+    """
+
+    scores: np.ndarray
+    index: int
+    label: str
+    n_bins: int
+    t_ns: int
+    final: bool
+
+
+@dataclass(frozen=True)
+class SlipDecision:
+    """One sliding-window slip decision.
+
+    Attributes:
+        probability: slip share of the decision vector in [0, 1] (:func:`slip_probability`).
+        alarm: alarm state after the policy (hysteresis + debounce).
+        changed: True when this decision flipped the alarm.
+        t_ns: stream time (ns) at the end of the window's last bin.
+    """
+
+    probability: float
+    alarm: bool
+    changed: bool
+    t_ns: int
+
+
+def slip_probability(scores: np.ndarray, slip_index: int) -> float:
+    """Share of the slip class in a decision vector ``scores: (K,)``.
+
+    Spike rates and spike counts are non-negative: the share is ``s_slip / sum(s)`` (0.5
+    when nothing fired); vectors with negative entries (ANN logits) go through a softmax.
+    Either way ``> 0.5`` for two classes is exactly ``argmax == slip``.
+    """
+    s = np.asarray(scores, dtype=np.float64)
+    if s.min() < 0.0:
+        e = np.exp(s - s.max())
+        return float(e[slip_index] / e.sum())
+    total = s.sum()
+    if total <= 0.0:
+        return 1.0 / len(s)
+    return float(s[slip_index] / total)
+
+
+# --------------------------------------------------------------------------- helpers
+class LatencyStats:
+    """Rolling latency percentiles (seconds in, milliseconds out) over the last
+    ``maxlen`` samples."""
+
+    def __init__(self, maxlen: int = 4096):
+        self._buf: deque[float] = deque(maxlen=maxlen)
+        self.count = 0
+        self._lock = threading.Lock()
+
+    def add(self, seconds: float) -> None:
+        with self._lock:
+            self._buf.append(seconds)
+            self.count += 1
+
+    def percentiles_ms(self, qs: Iterable[float] = (50, 99)) -> list[float]:
+        """Percentiles in ms (NaN when empty)."""
+        with self._lock:
+            data = np.fromiter(self._buf, dtype=np.float64)
+        qs = list(qs)
+        if data.size == 0:
+            return [float('nan')] * len(qs)
+        return [float(v) * 1e3 for v in np.percentile(data, qs)]
+
+    def clear(self) -> None:
+        with self._lock:
+            self._buf.clear()
+
+
+class DropOldestQueue(Generic[Q]):
+    """A thread-safe bounded FIFO that drops the OLDEST item when full and counts it
+    (the ``BufferQueue`` of ros-perception's camera_calibration): a burst far above
+    capacity keeps memory bounded and the consumer recovers on the newest data.
+
+    Args:
+        maxsize: capacity in items (packets).
+        droppable: which items may be dropped (default all); a full queue drops the
+            oldest droppable item, so rare control items (grasp start/stop) survive.
+    """
+
+    def __init__(self, maxsize: int, droppable: Callable[[Q], bool] | None = None):
+        if maxsize < 1:
+            raise ValueError(f'maxsize must be >= 1, got {maxsize}')
+        self.maxsize = maxsize
+        self._droppable = droppable
+        self._q: deque[Q] = deque()
+        self._cv = threading.Condition()
+        self.dropped = 0
+        self.high_water = 0
+        self._closed = False
+
+    def put(self, item: Q) -> bool:
+        """Append ``item``; return False if an old item was dropped to make room."""
+        with self._cv:
+            ok = True
+            if len(self._q) >= self.maxsize:
+                if self._droppable is None or self._droppable(self._q[0]):
+                    self._q.popleft()
+                else:
+                    for j, old in enumerate(self._q):
+                        if self._droppable(old):
+                            del self._q[j]
+                            break
+                self.dropped += 1
+                ok = False
+            self._q.append(item)
+            self.high_water = max(self.high_water, len(self._q))
+            self._cv.notify()
+            return ok
+
+    def get(self, timeout: float | None = None) -> Q | None:
+        """Pop the oldest item, waiting up to ``timeout`` s; None on timeout or close."""
+        with self._cv:
+            if not self._q and not self._closed:
+                self._cv.wait(timeout)
+            if not self._q:
+                return None
+            return self._q.popleft()
+
+    def close(self) -> None:
+        """Wake every waiting consumer (shutdown)."""
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()
+
+    def __len__(self) -> int:
+        with self._cv:
+            return len(self._q)
+
+
+def _to_frame_tensor(frame: np.ndarray) -> torch.Tensor:
+    """``(L, C)`` numpy bin -> ``(1, L, C)`` float32 tensor (no copy when possible)."""
+    return torch.from_numpy(np.ascontiguousarray(frame, dtype=np.float32))[None]
+
+
+def _event_times(events: np.ndarray) -> tuple[int, int] | None:
+    if len(events) == 0:
+        return None
+    return int(events['t'][0]), int(events['t'][-1])
+
+
+# --------------------------------------------------------------------------- classifier
+class ClassifierEngine:
+    """Grasp-window object classification on a live event stream.
+
+    Args:
+        model: a :class:`~lsn_ros.snn.base.TactileModel` (any registry model); its
+            ``n_steps`` is the window length T in bins.
+        classes: the K class names.
+        binning: the checkpoint's :class:`BinningConfig` (bin duration, threshold).
+        publish_every: emit a running decision every this many bins (the final one is
+            always emitted).
+
+    A window starts with :meth:`start` (``t0_ns`` = its first bin's start) and ends after
+    T bins, or at :meth:`stop`. Events outside a window are ignored.
+    """
+
+    def __init__(self, model: 'TactileModel', classes: list[str], binning: BinningConfig,
+                 *, publish_every: int = 1):
+        if len(classes) != model.n_classes:
+            raise ValueError(f'{len(classes)} class names for a model with '
+                             f'{model.n_classes} outputs')
+        self.model = model.eval()
+        self.classes = list(classes)
+        self.binning = binning
+        self.n_steps = int(model.n_steps)
+        self.publish_every = int(publish_every)
+        self.bin_ns = int(round(binning.bin_duration_s * 1e9))
+        self._binner = StreamBinner(binning)
+        self._streamer = model.streamer(1)
+        self.active = False
+        self.n_bins = 0
+        self.t0_ns = 0
+        self._last: ClassDecision | None = None
+
+    # ---- window control
+    def start(self, t0_ns: int) -> None:
+        """Open a new window whose first bin starts at ``t0_ns`` (discarding any open
+        one without a decision: call :meth:`stop` first to get its final decision)."""
+        self._binner.reset(int(t0_ns))
+        self._streamer.reset()
+        self.t0_ns = int(t0_ns)
+        self.n_bins = 0
+        self._last = None
+        self.active = True
+
+    def stop(self) -> ClassDecision | None:
+        """Close the window: bin the partial last bin and return the final decision
+        (None if no bin was seen or no window is open)."""
+        if not self.active:
+            return None
+        out: list[ClassDecision] = []
+        if self.n_bins < self.n_steps:
+            rest = self._binner.flush()
+            out = self._feed(rest, emit_all=False)
+        self.active = False
+        if out and out[-1].final:
+            return out[-1]
+        if self._last is None:
+            return None
+        last = self._last
+        return ClassDecision(last.scores, last.index, last.label, last.n_bins, last.t_ns,
+                             final=True)
+
+    # ---- streaming
+    def push(self, events: np.ndarray) -> list[ClassDecision]:
+        """Bin a packet of events (``EVENT_DTYPE``, sorted by ``t``) into the open window.
+
+        Returns:
+            The decisions this packet produced (running ones every ``publish_every``
+            bins, plus the final one when the window reaches T bins).
+
+        Raises:
+            EngineError: events the binner refuses (its ``reason``: taxel out of range,
+                a time jump); events older than the current bin are only counted
+                (``late_events``).
+        """
+        if not self.active or len(events) == 0:
+            return []
+        try:
+            frames = self._binner.push(events)
+        except ValueError as exc:  # BinningError: taxel out of range, time jump
+            raise EngineError(getattr(exc, 'reason', 'bad_time'), str(exc)) from exc
+        return self._feed(frames)
+
+    @property
+    def late_events(self) -> int:
+        """Events that arrived after their bin was emitted (counted, not binned)."""
+        return int(self._binner.stats['late'] + self._binner.stats['before_start'])
+
+    def advance_to(self, t_ns: int) -> list[ClassDecision]:
+        """Close every bin that ends at or before ``t_ns`` (time passes without events)."""
+        if not self.active:
+            return []
+        return self._feed(self._binner.advance_to(int(t_ns)))
+
+    def _feed(self, frames: np.ndarray, emit_all: bool = True) -> list[ClassDecision]:
+        out: list[ClassDecision] = []
+        k = min(len(frames), self.n_steps - self.n_bins)
+        for i in range(k):
+            res = self._streamer.step(_to_frame_tensor(frames[i]))
+            self.n_bins += 1
+            final = self.n_bins == self.n_steps
+            if final or (emit_all and self.n_bins % self.publish_every == 0) or \
+                    (not emit_all and i == k - 1):
+                scores = res.scores[0].detach().cpu().numpy().astype(np.float32)
+                idx = int(scores.argmax())
+                dec = ClassDecision(scores, idx, self.classes[idx], self.n_bins,
+                                    self.t0_ns + self.n_bins * self.bin_ns, final)
+                self._last = dec
+                out.append(dec)
+        if self.n_bins == self.n_steps:
+            self.active = False
+        return out
+
+
+class ActivityGate:
+    """Auto grasp windows from event activity.
+
+    A window opens at the first packet with at least ``min_events`` events while the gate
+    is armed; it re-arms only after ``idle_s`` without events (so a long grasp does not
+    open a second window right after the first ends). ``idle_s`` without events inside an
+    open window also ends it.
+    """
+
+    def __init__(self, min_events: int = 5, idle_s: float = 0.3):
+        self.min_events = int(min_events)
+        self.idle_ns = int(idle_s * 1e9)
+        self.armed = True
+        self.last_event_ns: int | None = None
+
+    def observe(self, events: np.ndarray) -> tuple[bool, bool]:
+        """Look at one packet; return ``(end_open_window, open_new_window)``."""
+        span = _event_times(events)
+        end = False
+        if span is not None and self.last_event_ns is not None and \
+                span[0] - self.last_event_ns > self.idle_ns:
+            self.armed = True
+            end = True
+        start = False
+        if span is not None:
+            if self.armed and len(events) >= self.min_events:
+                start = True
+                self.armed = False
+            self.last_event_ns = span[1]
+        return end, start
+
+    def idle(self, now_ns: int) -> bool:
+        """True when ``now_ns`` is ``idle_s`` past the last event (re-arms the gate)."""
+        if self.last_event_ns is not None and now_ns - self.last_event_ns > self.idle_ns:
+            self.armed = True
+            return True
+        return False
+
+
+# --------------------------------------------------------------------------- slip
+@dataclass
+class SlipPolicy:
+    """Alarm hysteresis + debounce.
+
+    The alarm turns on after ``debounce`` consecutive decisions with
+    ``p >= on_threshold`` and off after ``debounce`` consecutive decisions with
+    ``p <= off_threshold`` (``off_threshold <= on_threshold``); values in between keep
+    the state and reset both streaks.
+    """
+
+    on_threshold: float = 0.6
+    off_threshold: float = 0.4
+    debounce: int = 2
+    alarm: bool = False
+    _on_streak: int = field(default=0, repr=False)
+    _off_streak: int = field(default=0, repr=False)
+
+    def __post_init__(self) -> None:
+        self.validate(self.on_threshold, self.off_threshold, self.debounce)
+
+    @staticmethod
+    def validate(on_threshold: float, off_threshold: float, debounce: int) -> None:
+        """Raise ValueError for thresholds outside [0, 1], off > on, or debounce < 1."""
+        if not (0.0 <= off_threshold <= on_threshold <= 1.0):
+            raise ValueError('need 0 <= off_threshold <= on_threshold <= 1, got '
+                             f'off={off_threshold}, on={on_threshold}')
+        if debounce < 1:
+            raise ValueError(f'debounce must be >= 1, got {debounce}')
+
+    def update(self, p: float) -> bool:
+        """Feed one probability; return True if the alarm state changed."""
+        if p >= self.on_threshold and not (p <= self.off_threshold and self.alarm):
+            self._on_streak += 1
+            self._off_streak = 0
+        elif p <= self.off_threshold:
+            self._off_streak += 1
+            self._on_streak = 0
+        else:
+            self._on_streak = self._off_streak = 0
+        if not self.alarm and self._on_streak >= self.debounce:
+            self.alarm, self._on_streak = True, 0
+            return True
+        if self.alarm and self._off_streak >= self.debounce:
+            self.alarm, self._off_streak = False, 0
+            return True
+        return False
+
+    def reset(self) -> None:
+        self.alarm = False
+        self._on_streak = self._off_streak = 0
+
+
+class SlipEngine:
+    """Sliding-window slip detection over a continuous event stream.
+
+    Args:
+        model: a two-class (or more) model whose ``n_steps`` is the window ``W`` in bins.
+        classes: class names; the alarm class is ``slip_class``.
+        binning: the checkpoint's binning (1 ms bins for the slip task).
+        stride: one decision every ``stride`` completed bins (once ``W`` bins are seen).
+        policy: the alarm hysteresis/debounce.
+        slip_class: name of the class that means slip.
+        gap_reset_s: a gap in the stream longer than this restarts the window (the
+            empty bins in between carry no information and would cost time).
+
+    Each decision runs the model on the last ``W`` bins ``(1, L, C, W)`` held in a ring
+    buffer (the window the model was trained on), takes its time-weighted scores after
+    ``W`` bins and turns the slip share into an alarm through ``policy``.
+    """
+
+    def __init__(self, model: 'TactileModel', classes: list[str], binning: BinningConfig,
+                 *, stride: int = 10, policy: SlipPolicy | None = None,
+                 slip_class: str = 'slip', gap_reset_s: float = 0.5):
+        if slip_class not in classes:
+            raise ValueError(f'slip model classes {classes} have no {slip_class!r} class')
+        if len(classes) != model.n_classes:
+            raise ValueError(f'{len(classes)} class names for a model with '
+                             f'{model.n_classes} outputs')
+        self.model = model.eval()
+        self.classes = list(classes)
+        self.slip_index = classes.index(slip_class)
+        self.window = int(model.n_steps)
+        self.stride = int(stride)
+        self.policy = policy or SlipPolicy()
+        self.binning = binning
+        self.bin_ns = int(round(binning.bin_duration_s * 1e9))
+        self.gap_reset_ns = int(gap_reset_s * 1e9)
+        self._binner = StreamBinner(binning)
+        kw = model.config['kwargs']
+        self._buf = torch.zeros(1, kw['n_locations'], kw['n_channels'], 2 * self.window)
+        self.started = False
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream and the alarm (the next packet starts a new stream)."""
+        self.started = False
+        self.n_bins = 0          # bins since the stream (re)started
+        self._fill = 0           # valid bins in the buffer (<= 2W, last W used)
+        self._buf.zero_()
+        self.policy.reset()
+        self._t_end = 0
+
+    def _restart_stream(self, t0_ns: int) -> None:
+        self._binner.reset(int(t0_ns))
+        self.started = True
+        self.n_bins = self._fill = 0
+        self._t0 = self._t_end = int(t0_ns)
+
+    def push(self, events: np.ndarray, stamp_ns: int | None = None) -> list[SlipDecision]:
+        """Bin one packet (``EVENT_DTYPE``) and decide every ``stride`` bins.
+
+        Args:
+            events: the packet's events, sorted by ``t``.
+            stamp_ns: the packet's header stamp: the first packet's stamp (or first event
+                time) starts the stream's bin grid.
+
+        Raises:
+            EngineError: events the binner refuses (see :meth:`ClassifierEngine.push`).
+        """
+        span = _event_times(events)
+        if span is None:
+            return [] if stamp_ns is None or not self.started else \
+                self.advance_to(int(stamp_ns))
+        if not self.started or span[0] - self._t_end > self.gap_reset_ns + self.bin_ns:
+            t0 = span[0] if stamp_ns is None else min(int(stamp_ns), span[0])
+            self._restart_stream(t0)
+        try:
+            frames = self._binner.push(events)
+        except ValueError as exc:  # BinningError: taxel out of range, time jump
+            raise EngineError(getattr(exc, 'reason', 'bad_time'), str(exc)) from exc
+        return self._feed(frames)
+
+    @property
+    def late_events(self) -> int:
+        """Events older than the current bin (counted, not binned) in this stream."""
+        return int(self._binner.stats['late'] + self._binner.stats['before_start'])
+
+    def advance_to(self, t_ns: int) -> list[SlipDecision]:
+        """Close the bins ending at or before ``t_ns`` (time passes without events)."""
+        if not self.started:
+            return []
+        return self._feed(self._binner.advance_to(int(t_ns)))
+
+    @torch.no_grad()
+    def _decide(self) -> SlipDecision:
+        w = self._buf[..., self._fill - self.window:self._fill]
+        out = self.model(w.contiguous())
+        res = self.model.running_output(out, self.window)
+        p = slip_probability(res.scores[0].detach().cpu().numpy(), self.slip_index)
+        changed = self.policy.update(p)
+        return SlipDecision(p, self.policy.alarm, changed, self._t_end)
+
+    def _feed(self, frames: np.ndarray) -> list[SlipDecision]:
+        out: list[SlipDecision] = []
+        n = len(frames)
+        if n == 0:
+            return out
+        w, cap = self.window, self._buf.shape[-1]
+        src = torch.from_numpy(np.ascontiguousarray(frames, dtype=np.float32))  # (k, L, C)
+        i = 0
+        while i < n:
+            # decisions fall on bin counts W, W + stride, W + 2 stride, ...
+            if self.n_bins < w:
+                next_dec = w
+            else:
+                next_dec = self.n_bins + self.stride - (self.n_bins - w) % self.stride
+            take = min(next_dec - self.n_bins, n - i)
+            if take > w:  # only the last W bins before a decision matter
+                skip = take - w
+                i += skip
+                self.n_bins += skip
+                take, self._fill = w, 0
+            elif self._fill + take > cap:  # slide: keep the last W bins at the front
+                self._buf[..., :w] = self._buf[..., self._fill - w:self._fill].clone()
+                self._fill = w
+            self._buf[0, :, :, self._fill:self._fill + take] = \
+                src[i:i + take].permute(1, 2, 0)
+            self._fill += take
+            self.n_bins += take
+            i += take
+            self._t_end = self._t0 + self.n_bins * self.bin_ns
+            if self.n_bins >= w and (self.n_bins - w) % self.stride == 0:
+                out.append(self._decide())
+        return out
+
+
+def describe(model: Any) -> str:
+    """A short model name for diagnostics: the registry name and its parameter count."""
+    n = sum(p.numel() for p in model.parameters()) if hasattr(model, 'parameters') else 0
+    return f'{getattr(model, "name", type(model).__name__)} ({n} params)'
+
+
+def now_ns() -> int:
+    """Monotonic nanoseconds (latency clocks)."""
+    return time.monotonic_ns()
+
+
+# --------------------------------------------------------------------------- checkpoints
+DEFAULT_CHECKPOINTS = {'objects': 'objects.pt', 'slip': 'slip.pt'}
+
+
+def resolve_checkpoint(path: str, task: str) -> str:
+    """``path`` if given, else the shipped default for ``task`` (``models/<task>.pt``,
+    found by :func:`lsn_ros.resources.default_model`)."""
+    if path:
+        return path
+    from lsn_ros import resources
+    return str(resources.default_model(DEFAULT_CHECKPOINTS[task]))
+
+
+def load_for_sensor(path: str, *, fingers: int = 0, bin_duration_s: float = 0.0) -> Any:
+    """Load a checkpoint for the configured sensor.
+
+    Args:
+        path: checkpoint file.
+        fingers: configured sensor fingers (1: 39 taxels, 2: 78); 0 = take the
+            checkpoint's layout.
+        bin_duration_s: configured bin duration; 0 = the checkpoint's.
+
+    Returns:
+        The :class:`lsn_ros.checkpoint.Checkpoint` (model in eval mode).
+
+    Raises:
+        lsn_ros.checkpoint.CheckpointMismatch: the checkpoint does not fit the sensor or
+            the binning (the message says what differs).
+        FileNotFoundError: no such file.
+    """
+    from lsn_ros import checkpoint as ckpt_mod
+    layout = binning = None
+    if fingers:
+        from lsn_ros.data.layout import neutouch
+        layout = neutouch(fingers=int(fingers))
+    if not __import__('os').path.isfile(path):
+        raise FileNotFoundError(f'checkpoint {path} not found')
+    ck = ckpt_mod.load_checkpoint(path, layout=layout)
+    if bin_duration_s and abs(ck.binning.bin_duration_s - bin_duration_s) > 1e-12:
+        raise ckpt_mod.CheckpointMismatch(
+            f'checkpoint {path} was trained on {ck.binning.bin_duration_s * 1e3:g} ms bins, '
+            f'the node is configured for {bin_duration_s * 1e3:g} ms: retrain with that '
+            'binning or set bin_duration_s to 0 to use the checkpoint\'s')
+    ck.model.eval()
+    return ck

@@ -1,0 +1,195 @@
+"""``classifier``: grasped-object recognition from tactile event packets.
+
+Topics (relative names, remap the ROS way, e.g. ``--ros-args -r tactile/events:=/hand/events``):
+
+* in ``tactile/events`` (``sensor_msgs/PointCloud2``) or ``tactile/frames``
+  (``std_msgs/Float32MultiArray``, ``input_type:=frames``)
+* in ``grasp_active`` (``std_msgs/Bool``, ``grasp_mode:=topic``): True opens a window at the
+  next packet, False closes it with a final decision
+* out ``~/object_class`` (``std_msgs/String``): the running decision, every
+  ``publish_every`` bins, during the grasp, and the final one
+* out ``~/class_scores`` (``std_msgs/Float32MultiArray``, dimension label = class names)
+* out ``~/final_class`` (``std_msgs/String``): only the decision at window end
+* out ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``)
+* service ``~/reset`` (``std_srvs/Trigger``): close the open window (final decision) and
+  start a new one at the next packet
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import time
+from typing import Any
+
+import numpy as np
+from std_msgs.msg import Bool, Float32MultiArray, MultiArrayDimension, String
+from std_srvs.srv import Trigger
+
+from lsn_ros import engine as eng
+from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, main_for, \
+    output_qos
+
+PARAMS = (
+    Param('checkpoint', '', 'object-classifier checkpoint (.pt); empty = the shipped '
+          'default models/objects.pt', read_only=True),
+    Param('sensor_fingers', 0, 'configured sensor: 1 finger (39 taxels) or 2 (78); '
+          '0 = take the checkpoint\'s layout. A checkpoint that does not fit refuses '
+          'to start', read_only=True, lo=0, hi=2),
+    Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
+          read_only=True, lo=0.0, hi=10.0),
+    Param('grasp_mode', 'auto', 'how grasp windows start and end: "topic" (std_msgs/Bool '
+          'on grasp_active) or "auto" (event activity); ~/reset works in both',
+          read_only=True, choices=('topic', 'auto')),
+    Param('publish_every', 1, 'publish a running decision every this many bins',
+          lo=1, hi=100000),
+    Param('auto_min_events', 5, 'auto mode: events in one packet that open a window',
+          lo=1, hi=10**9),
+    Param('auto_idle_s', 0.3, 'auto mode: this long without events ends the window and '
+          're-arms the trigger (stream time, or wall time when no packet arrives)',
+          lo=0.001, hi=3600.0),
+)
+
+
+@dataclass(frozen=True)
+class ClassifierConfig:
+    """The classifier's parameters, read once (rebuilt only by a validated update)."""
+
+    checkpoint: str
+    sensor_fingers: int
+    bin_duration_s: float
+    grasp_mode: str
+    publish_every: int
+    auto_min_events: int
+    auto_idle_s: float
+
+
+class ClassifierNode(EventNode):
+    task = 'objects'
+
+    def __init__(self, **kwargs: Any):
+        super().__init__('classifier', PARAMS, **kwargs)
+        self.config = config_from(ClassifierConfig, self.values)
+        path = eng.resolve_checkpoint(self.config.checkpoint, 'objects')
+        try:
+            ck = eng.load_for_sensor(path, fingers=self.config.sensor_fingers,
+                                     bin_duration_s=self.config.bin_duration_s)
+        except ValueError as exc:
+            raise StartupError(f'checkpoint {path} does not fit: {exc}') from exc
+        import torch
+        torch.set_num_threads(self.values['num_threads'])
+        self.classes = list(ck.classes)
+        self.engine = eng.ClassifierEngine(ck.model, self.classes, ck.binning,
+                                           publish_every=self.config.publish_every)
+        self.gate = eng.ActivityGate(self.config.auto_min_events, self.config.auto_idle_s)
+        self.model_name = eng.describe(ck.model)
+        self.checkpoint_path = path
+        self.windows = 0
+        self._pending_start = False
+        self._grasp = False
+        self._last_rx = time.monotonic()
+        qos = output_qos(10)
+        self.pub_class = self.create_publisher(String, '~/object_class', qos)
+        self.pub_scores = self.create_publisher(Float32MultiArray, '~/class_scores', qos)
+        self.pub_final = self.create_publisher(String, '~/final_class', qos)
+        if self.config.grasp_mode == 'topic':
+            self.create_subscription(Bool, 'grasp_active', self._on_grasp, qos)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.start_io(ck.layout.n_locations)
+        self.get_logger().info(
+            f'{self.model_name} from {path}: {len(self.classes)} classes, '
+            f'{ck.binning.bin_duration_s * 1e3:g} ms bins x {self.engine.n_steps}, '
+            f'grasp_mode={self.config.grasp_mode}')
+
+    # ---- executor callbacks
+    def _on_grasp(self, msg: Bool) -> None:
+        self.enqueue_control(('grasp', bool(msg.data)))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        del request
+        self.enqueue_control(('reset', None))
+        response.success = True
+        response.message = 'window closed; a new one starts at the next packet'
+        return response
+
+    # ---- worker
+    def control(self, what: Any, t_rx: float) -> None:
+        kind, value = what
+        if kind == 'grasp':
+            if value and not self._grasp:
+                self._pending_start = True
+            elif not value and self._grasp:
+                self._pending_start = False
+                self._finish(t_rx)
+            self._grasp = bool(value)
+        elif kind == 'reset':
+            self._finish(t_rx)
+            self.gate.armed = True
+            self._pending_start = self.config.grasp_mode == 'auto' or self._grasp
+
+    def process(self, events: np.ndarray, stamp_ns: int | None, t_rx: float) -> None:
+        self._last_rx = time.monotonic()
+        if self.config.grasp_mode == 'auto':
+            end, start = self.gate.observe(events)
+            if end and self.engine.active:
+                self._finish(t_rx)
+            if start or (self._pending_start and len(events)):
+                self._open(events, stamp_ns)
+        elif self._pending_start and len(events):
+            self._open(events, stamp_ns)
+        if self.engine.active:
+            self._publish(self.engine.push(events), t_rx)
+
+    def _open(self, events: np.ndarray, stamp_ns: int | None) -> None:
+        t0 = int(events['t'][0]) if stamp_ns is None else min(stamp_ns, int(events['t'][0]))
+        if self.engine.active:
+            self._finish(time.perf_counter())
+        self.engine.start(t0)
+        self._pending_start = False
+        self.windows += 1
+
+    def _finish(self, t_rx: float) -> None:
+        dec = self.engine.stop()
+        if dec is not None:
+            self._publish([dec], t_rx)
+
+    def idle(self) -> None:
+        if self.config.grasp_mode == 'auto' and self.engine.active and \
+                time.monotonic() - self._last_rx > self.config.auto_idle_s:
+            self.gate.armed = True
+            self._finish(time.perf_counter())
+
+    def _publish(self, decisions: list[eng.ClassDecision], t_rx: float) -> None:
+        from msg_adapters.outputs import label_to_string_msg, scores_to_multiarray_msg
+        for dec in decisions:
+            self.pub_scores.publish(scores_to_multiarray_msg(
+                dec.scores, self.classes, Float32MultiArray, MultiArrayDimension))
+            label = label_to_string_msg(dec.label, String)
+            self.pub_class.publish(label)
+            if dec.final:
+                self.pub_final.publish(label)
+                self.get_logger().info(f'grasp {self.windows}: {dec.label} after '
+                                       f'{dec.n_bins} bins')
+            self.record_latency(t_rx)
+
+    # ---- parameters
+    def validate_update(self, new: dict[str, Any]) -> str | None:
+        return None
+
+    def apply_update(self, new: dict[str, Any]) -> None:
+        self.config = config_from(ClassifierConfig, new)
+        self.engine.publish_every = self.config.publish_every
+        self.gate.min_events = self.config.auto_min_events
+        self.gate.idle_ns = int(self.config.auto_idle_s * 1e9)
+
+    def diagnostic_values(self) -> list[tuple[str, str]]:
+        return [('grasp_mode', self.config.grasp_mode), ('windows', str(self.windows)),
+                ('window_open', str(self.engine.active)),
+                ('classes', ','.join(self.classes))]
+
+
+def main(args: list[str] | None = None) -> int:
+    return main_for(ClassifierNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

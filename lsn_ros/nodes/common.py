@@ -1,0 +1,394 @@
+"""What every lsn_ros node shares: declared parameters, the input path (PointCloud2 events
+or send-on-delta frames -> drop-oldest queue -> worker thread), ``/diagnostics`` and a
+``main`` that shuts down cleanly on Ctrl-C (ros2/demos style).
+
+The subscription callback only stamps the receipt time and enqueues the message (a
+bounded, drop-oldest :class:`~lsn_ros.engine.DropOldestQueue`, cf. ros-perception's
+``BufferQueue``); one worker thread decodes, runs the engine and publishes, so a burst
+far above capacity costs a counter, not memory, and the executor keeps serving
+parameters, services and timers.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, fields, replace
+import sys
+import threading
+import time
+from typing import Any, Callable, Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.task import Future
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Float32MultiArray
+
+from lsn_ros.engine import DropOldestQueue, EngineError, LatencyStats
+
+# --------------------------------------------------------------------------- parameters
+
+
+@dataclass(frozen=True)
+class Param:
+    """One declared parameter: its default, description and constraints.
+
+    ``choices`` are checked in the on-set callback (ROS has no enum descriptor);
+    ``lo``/``hi`` become an ``integer_range`` or ``floating_point_range``.
+    """
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] = ()
+
+    def descriptor(self) -> ParameterDescriptor:
+        desc = self.description
+        if self.choices:
+            desc += f' (one of: {", ".join(self.choices)})'
+        d = ParameterDescriptor(name=self.name, description=desc, read_only=self.read_only)
+        if self.lo is not None:
+            if isinstance(self.default, bool):
+                pass
+            elif isinstance(self.default, int):
+                d.integer_range = [IntegerRange(from_value=int(self.lo),
+                                                to_value=int(self.hi), step=1)]
+            elif isinstance(self.default, float):
+                d.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.lo), to_value=float(self.hi), step=0.0)]
+        if self.choices:
+            d.additional_constraints = 'one of: ' + ', '.join(self.choices)
+        return d
+
+    def check(self, value: Any) -> str | None:
+        """Return why ``value`` is invalid, or None."""
+        if isinstance(self.default, bool) != isinstance(value, bool) or \
+                (isinstance(self.default, float) and not isinstance(value, (int, float))) or \
+                (isinstance(self.default, int) and not isinstance(self.default, bool)
+                 and not isinstance(value, int)) or \
+                (isinstance(self.default, str) and not isinstance(value, str)):
+            return f'{self.name}: expected {type(self.default).__name__}, got {value!r}'
+        if self.lo is not None and not isinstance(value, (bool, str)) and \
+                not (self.lo <= value <= self.hi):
+            return f'{self.name}: {value} outside [{self.lo}, {self.hi}]'
+        if self.choices and value not in self.choices:
+            return f'{self.name}: {value!r} is not one of {", ".join(self.choices)}'
+        return None
+
+
+COMMON_PARAMS: tuple[Param, ...] = (
+    Param('input_type', 'events', 'input message: PointCloud2 event packets on '
+          '"tactile/events" or dense Float32MultiArray frames on "tactile/frames" turned '
+          'into events by send-on-delta', read_only=True, choices=('events', 'frames')),
+    Param('frame_delta', 0.05, 'send-on-delta threshold for dense frames: an event '
+          'fires when a taxel moved by more than this since its last event',
+          read_only=True, lo=1e-9, hi=1e9),
+    Param('input_reliable', True, 'subscribe to the input with RELIABLE QoS (False: '
+          'BEST_EFFORT, sensor-data style)', read_only=True),
+    Param('input_depth', 100, 'input subscription history depth (messages)',
+          read_only=True, lo=1, hi=100000),
+    Param('max_queue_packets', 2000, 'bounded input queue: packets waiting for the '
+          'engine; when full the oldest is dropped and counted', read_only=True,
+          lo=1, hi=1000000),
+    Param('diagnostics_period_s', 1.0, 'period of the /diagnostics status', read_only=True,
+          lo=0.05, hi=3600.0),
+    Param('exit_after_s', 0.0, 'shut down cleanly after this many seconds (0 = run '
+          'until Ctrl-C); for smoke tests and scripted runs', read_only=True,
+          lo=0.0, hi=1e9),
+    Param('num_threads', 1, 'torch intra-op threads for the model (1 is fastest for '
+          'one small model on a shared CPU)', read_only=True, lo=1, hi=256),
+)
+
+
+def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
+    """Declare ``params`` with descriptors and return their (start-up) values.
+
+    Raises:
+        ValueError: a start-up value that breaks a range or choice (clear message).
+    """
+    values = {}
+    for p in params:
+        value = node.declare_parameter(p.name, p.default, p.descriptor()).value
+        why = p.check(value)
+        if why:
+            raise ValueError(f'invalid parameter {why}')
+        values[p.name] = value
+    return values
+
+
+def config_from(cls: type, values: dict[str, Any]) -> Any:
+    """Build the frozen config dataclass ``cls`` from parameter values (same names)."""
+    return cls(**{f.name: values[f.name] for f in fields(cls) if f.name in values})
+
+
+# --------------------------------------------------------------------------- QoS
+def input_qos(reliable: bool, depth: int) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT)
+
+
+def output_qos(depth: int = 10) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+def latched_qos(depth: int) -> QoSProfile:
+    """Reliable + transient-local: a late subscriber gets the latest ``depth`` states."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# --------------------------------------------------------------------------- base node
+_CONTROL = 'control'
+_PACKET = 'packet'
+
+
+class EventNode(Node):
+    """Base of the classifier and slip detector: parameters, input, queue, worker,
+    diagnostics. Subclasses implement :meth:`process` (and :meth:`control`, :meth:`idle`).
+
+    Args:
+        name: node name.
+        params: node-specific :class:`Param` s (declared after :data:`COMMON_PARAMS`).
+        n_taxels: taxels of the configured sensor (to validate packets).
+        task: a word for /diagnostics ('objects', 'slip').
+    """
+
+    def __init__(self, name: str, params: Sequence[Param], **kwargs: Any):
+        super().__init__(name, **kwargs)
+        self._param_specs = {p.name: p for p in (*COMMON_PARAMS, *params)}
+        self.values = declare(self, tuple(self._param_specs.values()))
+        self.invalid: Counter[str] = Counter()
+        self.latency = LatencyStats()
+        self.packets = 0
+        self.events_total = 0
+        self.decisions = 0
+        self._events_window = 0
+        self._window_t = time.monotonic()
+        self._rate = 0.0
+        self._stop = threading.Event()
+        self._queue: DropOldestQueue[tuple[str, float, Any]] = DropOldestQueue(
+            self.values['max_queue_packets'], droppable=lambda item: item[0] == _PACKET)
+        self.model_name = '?'
+        self.checkpoint_path = ''
+        self._worker: threading.Thread | None = None
+        self.exit_code = 0
+        self.done = Future()
+        if self.values['exit_after_s'] > 0:
+            self._exit_timer = self.create_timer(self.values['exit_after_s'],
+                                                 lambda: self.done.set_result(True))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    # ---- to be called by subclasses once their engine exists
+    def start_io(self, n_taxels: int) -> None:
+        """Create the input subscription, diagnostics and the worker thread."""
+        self.n_taxels = int(n_taxels)
+        qos = input_qos(self.values['input_reliable'], self.values['input_depth'])
+        if self.values['input_type'] == 'events':
+            from msg_adapters.pointcloud import pointcloud2_to_events
+            self._decode = lambda msg: pointcloud2_to_events(msg, n_taxels=self.n_taxels)
+            self.create_subscription(PointCloud2, 'tactile/events', self._on_packet, qos)
+        else:
+            from msg_adapters.frames import SendOnDeltaEncoder, multiarray_to_frame
+            enc = SendOnDeltaEncoder(self.n_taxels, self.values['frame_delta'])
+            clock = self.get_clock()
+
+            def decode(msg: Float32MultiArray) -> np.ndarray:
+                frame = multiarray_to_frame(msg)
+                return enc.encode(frame, clock.now().nanoseconds)
+            self._decode = decode
+            self.create_subscription(Float32MultiArray, 'tactile/frames', self._on_packet, qos)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(self.values['diagnostics_period_s'], self.publish_diagnostics)
+        self._worker = threading.Thread(target=self._work, name=f'{self.get_name()}_engine',
+                                        daemon=True)
+        self._worker.start()
+
+    # ---- executor-side callbacks (cheap)
+    def _on_packet(self, msg: Any) -> None:
+        self._queue.put((_PACKET, time.perf_counter(), msg))
+
+    def enqueue_control(self, what: Any) -> None:
+        """Queue a control item (grasp start/stop, reset) in order with the packets; a
+        full queue drops packets, never controls."""
+        self._queue.put((_CONTROL, time.perf_counter(), what))
+
+    # ---- worker
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            item = self._queue.get(timeout=0.05)
+            try:
+                if item is None:
+                    self.idle()
+                    continue
+                kind, t_rx, payload = item
+                if kind == _CONTROL:
+                    self.control(payload, t_rx)
+                    continue
+                self.packets += 1
+                try:
+                    events = self._decode(payload)
+                except Exception as exc:  # noqa: BLE001 - the node never dies from input
+                    self.invalid[getattr(exc, 'reason', type(exc).__name__)] += 1
+                    continue
+                self.events_total += len(events)
+                self._events_window += len(events)
+                stamp = _stamp_ns(payload)
+                try:
+                    self.process(events, stamp, t_rx)
+                except EngineError as exc:
+                    self.invalid[exc.reason] += 1
+            except Exception as exc:  # noqa: BLE001 - log, count, keep serving
+                if self._stop.is_set():
+                    break
+                self.invalid['internal_error'] += 1
+                self.get_logger().error(f'engine error (skipped): {exc!r}')
+
+    def record_latency(self, t_rx: float) -> None:
+        """One decision published: latency from packet receipt to now."""
+        self.latency.add(time.perf_counter() - t_rx)
+        self.decisions += 1
+
+    def process(self, events: np.ndarray, stamp_ns: int | None, t_rx: float) -> None:
+        raise NotImplementedError  # pragma: no cover
+
+    def control(self, what: Any, t_rx: float) -> None:
+        del what, t_rx
+
+    def idle(self) -> None:
+        """Called by the worker when no input arrived for 50 ms."""
+
+    # ---- parameters
+    def validate_update(self, new: dict[str, Any]) -> str | None:
+        """Subclasses: cross-field checks on the would-be values; return a reason."""
+        del new
+        return None
+
+    def apply_update(self, new: dict[str, Any]) -> None:
+        """Subclasses: take validated values (rebuild their frozen config)."""
+
+    def _on_set_parameters(self, parameters: list) -> SetParametersResult:
+        new = dict(self.values)
+        for prm in parameters:
+            spec = self._param_specs.get(prm.name)
+            if spec is None:
+                continue
+            why = spec.check(prm.value)
+            if why:
+                return SetParametersResult(successful=False, reason=why)
+            new[prm.name] = prm.value
+        why = self.validate_update(new)
+        if why:
+            return SetParametersResult(successful=False, reason=why)
+        self.values = new
+        self.apply_update(new)
+        return SetParametersResult(successful=True)
+
+    # ---- diagnostics
+    def diagnostic_values(self) -> list[tuple[str, str]]:
+        """Subclasses add their own key/values."""
+        return []
+
+    def publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        dt = max(now - self._window_t, 1e-9)
+        self._rate = self._events_window / dt
+        self._events_window, self._window_t = 0, now
+        p50, p99 = self.latency.percentiles_ms()
+        st = DiagnosticStatus()
+        st.name = f'{self.get_name()}: tactile {self.task}'
+        st.hardware_id = self.get_fully_qualified_name()
+        bad = self._queue.dropped + sum(self.invalid.values())
+        st.level = DiagnosticStatus.OK if bad == 0 else DiagnosticStatus.WARN
+        st.message = ('ok' if bad == 0 else
+                      f'{self._queue.dropped} dropped, {sum(self.invalid.values())} invalid')
+        kv = [('model', self.model_name), ('checkpoint', self.checkpoint_path),
+              ('event_rate_per_s', f'{self._rate:.1f}'),
+              ('events_total', str(self.events_total)),
+              ('packets_received', str(self.packets + len(self._queue) + self._queue.dropped)),
+              ('packets_processed', str(self.packets)),
+              ('packets_dropped_queue_full', str(self._queue.dropped)),
+              ('queue_depth', str(len(self._queue))),
+              ('queue_high_water', str(self._queue.high_water)),
+              ('invalid_packets', str(sum(self.invalid.values())))]
+        kv += [(f'invalid.{k}', str(v)) for k, v in sorted(self.invalid.items())]
+        kv += [('decisions', str(self.decisions)),
+               ('decision_latency_p50_ms', f'{p50:.3f}'),
+               ('decision_latency_p99_ms', f'{p99:.3f}')]
+        kv += self.diagnostic_values()
+        st.values = [KeyValue(key=k, value=v) for k, v in kv]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self._diag_pub.publish(arr)
+
+    task = 'events'
+
+    def shutdown(self) -> None:
+        """Stop the worker (called before destroy_node)."""
+        self._stop.set()
+        self._queue.close()
+        if self._worker is not None:
+            self._worker.join(timeout=2.0)
+
+
+def _stamp_ns(msg: Any) -> int | None:
+    h = getattr(msg, 'header', None)
+    if h is None:
+        return None
+    return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
+
+
+def diagnostics_dict(status: DiagnosticStatus) -> dict[str, str]:
+    """KeyValues of one status as a dict (tests, bench, demo)."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+# --------------------------------------------------------------------------- main
+class StartupError(RuntimeError):
+    """A node cannot start (bad checkpoint, mismatched sensor, bad parameter)."""
+
+
+def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """``rclpy.init`` → build the node → spin → clean shutdown (no traceback on Ctrl-C).
+
+    A start-up failure (checkpoint missing or not fitting the sensor, invalid parameter)
+    prints one clear line to stderr and returns 2.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = factory()
+        except (StartupError, ValueError, FileNotFoundError) as exc:
+            prog = sys.argv[0].rsplit('/', 1)[-1] if sys.argv else 'node'
+            print(f'{prog}: cannot start: {exc}', file=sys.stderr, flush=True)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            if hasattr(node, 'done'):
+                executor.spin_until_future_complete(node.done)
+            else:
+                executor.spin()
+        finally:
+            executor.shutdown(timeout_sec=0.1)
+        return int(getattr(node, 'exit_code', 0))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            if hasattr(node, 'shutdown'):
+                node.shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()

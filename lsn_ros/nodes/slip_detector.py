@@ -1,0 +1,178 @@
+"""``slip_detector``: rotational-slip alarm from tactile event packets.
+
+A sliding window of W bins (the checkpoint's T: 150 bins of 1 ms by default) over the
+continuous stream, one model decision every ``stride`` bins, and hysteresis + debounce
+(:class:`lsn_ros.engine.SlipPolicy`) before the alarm changes.
+
+Topics (relative names, remappable):
+
+* in ``tactile/events`` (``sensor_msgs/PointCloud2``) or ``tactile/frames``
+* out ``~/slip_alarm`` (``std_msgs/Bool``): published on every change and every
+  ``heartbeat_s``; RELIABLE + TRANSIENT_LOCAL with depth ``alarm_depth`` so a
+  manipulation stack never misses an onset and a late subscriber gets the current state
+* out ``~/slip_probability`` (``std_msgs/Float32``): every decision
+* out ``/diagnostics``
+* service ``~/reset`` (``std_srvs/Trigger``): forget the stream, alarm off
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from std_msgs.msg import Bool, Float32
+from std_srvs.srv import Trigger
+
+from lsn_ros import engine as eng
+from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, \
+    latched_qos, main_for, output_qos
+
+PARAMS = (
+    Param('checkpoint', '', 'slip checkpoint (.pt); empty = the shipped default '
+          'models/slip.pt', read_only=True),
+    Param('sensor_fingers', 0, 'configured sensor: 1 finger (39 taxels) or 2 (78); '
+          '0 = take the checkpoint\'s layout. A checkpoint that does not fit refuses '
+          'to start', read_only=True, lo=0, hi=2),
+    Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
+          read_only=True, lo=0.0, hi=10.0),
+    Param('window_bins', 0, 'sliding window length in bins; must equal the checkpoint\'s '
+          'T (0 = take it from the checkpoint, 150 for the default model)',
+          read_only=True, lo=0, hi=100000),
+    Param('stride', 10, 'one decision every this many bins', lo=1, hi=100000),
+    Param('on_threshold', 0.6, 'slip probability at or above which a decision votes '
+          'for alarm ON', lo=0.0, hi=1.0),
+    Param('off_threshold', 0.4, 'slip probability at or below which a decision votes '
+          'for alarm OFF (must be <= on_threshold)', lo=0.0, hi=1.0),
+    Param('debounce', 2, 'consecutive votes needed to change the alarm', lo=1, hi=1000),
+    Param('heartbeat_s', 0.5, 'republish the current alarm state this often',
+          lo=0.01, hi=3600.0),
+    Param('alarm_depth', 50, 'slip_alarm QoS history depth (reliable, transient local)',
+          read_only=True, lo=1, hi=10000),
+    Param('slip_class', 'slip', 'the checkpoint class that means slip', read_only=True),
+)
+
+
+@dataclass(frozen=True)
+class SlipConfig:
+    """The slip detector's parameters, read once (rebuilt only by a validated update)."""
+
+    checkpoint: str
+    sensor_fingers: int
+    bin_duration_s: float
+    window_bins: int
+    stride: int
+    on_threshold: float
+    off_threshold: float
+    debounce: int
+    heartbeat_s: float
+    alarm_depth: int
+    slip_class: str
+
+
+class SlipDetectorNode(EventNode):
+    task = 'slip'
+
+    def __init__(self, **kwargs: Any):
+        super().__init__('slip_detector', PARAMS, **kwargs)
+        self.config = config_from(SlipConfig, self.values)
+        why = self.validate_update(self.values)
+        if why:
+            raise StartupError(why)
+        path = eng.resolve_checkpoint(self.config.checkpoint, 'slip')
+        try:
+            ck = eng.load_for_sensor(path, fingers=self.config.sensor_fingers,
+                                     bin_duration_s=self.config.bin_duration_s)
+        except ValueError as exc:
+            raise StartupError(f'checkpoint {path} does not fit: {exc}') from exc
+        if self.config.window_bins and self.config.window_bins != ck.model.n_steps:
+            raise StartupError(
+                f'checkpoint {path} was trained on windows of {ck.model.n_steps} bins, '
+                f'window_bins is {self.config.window_bins}: retrain or set window_bins:=0')
+        import torch
+        torch.set_num_threads(self.values['num_threads'])
+        self.classes = list(ck.classes)
+        try:
+            self.engine = eng.SlipEngine(
+                ck.model, self.classes, ck.binning, stride=self.config.stride,
+                slip_class=self.config.slip_class,
+                policy=eng.SlipPolicy(self.config.on_threshold, self.config.off_threshold,
+                                      self.config.debounce))
+        except ValueError as exc:
+            raise StartupError(f'checkpoint {path}: {exc}') from exc
+        self.model_name = eng.describe(ck.model)
+        self.checkpoint_path = path
+        self.alarms = 0
+        self.pub_alarm = self.create_publisher(Bool, '~/slip_alarm',
+                                               latched_qos(self.config.alarm_depth))
+        self.pub_prob = self.create_publisher(Float32, '~/slip_probability', output_qos(10))
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._heartbeat = self.create_timer(self.config.heartbeat_s, self._beat)
+        self.start_io(ck.layout.n_locations)
+        self._publish_alarm(False)
+        self.get_logger().info(
+            f'{self.model_name} from {path}: window {self.engine.window} x '
+            f'{ck.binning.bin_duration_s * 1e3:g} ms, stride {self.config.stride}')
+
+    def _publish_alarm(self, flag: bool) -> None:
+        from msg_adapters.outputs import slip_to_bool_msg
+        self.pub_alarm.publish(slip_to_bool_msg(flag, Bool))
+
+    def _beat(self) -> None:
+        self._publish_alarm(self.engine.policy.alarm)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        del request
+        self.enqueue_control('reset')
+        response.success = True
+        response.message = 'stream and alarm reset'
+        return response
+
+    def control(self, what: Any, t_rx: float) -> None:
+        if what == 'reset':
+            was = self.engine.policy.alarm
+            self.engine.reset()
+            if was:
+                self._publish_alarm(False)
+
+    def process(self, events: np.ndarray, stamp_ns: int | None, t_rx: float) -> None:
+        for dec in self.engine.push(events, stamp_ns):
+            if dec.changed:
+                self._publish_alarm(dec.alarm)
+                self.alarms += int(dec.alarm)
+            self.pub_prob.publish(Float32(data=float(dec.probability)))
+            self.record_latency(t_rx)
+
+    # ---- parameters
+    def validate_update(self, new: dict[str, Any]) -> str | None:
+        try:
+            eng.SlipPolicy.validate(new['on_threshold'], new['off_threshold'],
+                                    new['debounce'])
+        except ValueError as exc:
+            return str(exc)
+        return None
+
+    def apply_update(self, new: dict[str, Any]) -> None:
+        old = self.config
+        self.config = config_from(SlipConfig, new)
+        pol = self.engine.policy
+        pol.on_threshold, pol.off_threshold = self.config.on_threshold, \
+            self.config.off_threshold
+        pol.debounce = self.config.debounce
+        self.engine.stride = self.config.stride
+        if self.config.heartbeat_s != old.heartbeat_s:
+            self._heartbeat.cancel()
+            self.destroy_timer(self._heartbeat)
+            self._heartbeat = self.create_timer(self.config.heartbeat_s, self._beat)
+
+    def diagnostic_values(self) -> list[tuple[str, str]]:
+        return [('alarm', str(self.engine.policy.alarm)), ('alarms_raised', str(self.alarms)),
+                ('window_bins', str(self.engine.window)), ('stride', str(self.engine.stride))]
+
+
+def main(args: list[str] | None = None) -> int:
+    return main_for(SlipDetectorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
