@@ -1,0 +1,341 @@
+"""The paper's evaluation protocol, reported honestly.
+
+``k`` rounds; in each, a stratified 80/20 train/test split (an equal class distribution,
+as in the paper's Sec. 4) and a model trained **from scratch** on the 80 %. Reported:
+
+* ``accuracy_*`` — the honest number: test accuracy of the **final** model of each round
+  (``--select final``, default), or of the epoch picked on a validation split carved out
+  of the round's training part (``--select val``); the test split decides nothing.
+* ``best_epoch_accuracy_*`` — *the paper's optimistic protocol*: the best test accuracy
+  over all epochs (test accuracy logged each epoch and maximised after the fact). Shown
+  only to compare with the published tables; it over-states generalisation.
+
+Data: ``--bags BAG...`` (the product path: bags recorded with ``ros2 bag record`` or made
+with ``lsn-ros convert``), or ``--tactilesgnet DIR`` for a TactileSGNet release folder
+(``sample_<i>_label_<k>.npy``, e.g. the unzipped Objects-v0 ``Ev-Objects``; its
+``train/`` and ``test/`` are pooled before splitting, as the paper re-splits).
+
+The JSON (``--json OUT``) is rewritten after every round, so a long run that is stopped
+still leaves the rounds it finished (``completed_splits``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import platform
+import re
+import sys
+import time
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from .train import (TensorSet, as_tensor_set, build_for, dataset_meta, fit, open_bags,
+                    parse_model_args, predict_tensor_set, resolve_recipe, versions)
+
+#: keys every crossval JSON has (the contract of issue 5; make_results reads them)
+REQUIRED_KEYS = ('model', 'accuracy_mean', 'accuracy_std', 'accuracy_per_split',
+                 'best_epoch_accuracy_mean', 'epochs', 'wall_time_s')
+
+
+def stratified_splits(labels: np.ndarray, n_splits: int = 5, test_frac: float = 0.2,
+                      seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Stratified train/test splits; the data room's implementation when present."""
+    try:
+        from .data.dataset import stratified_splits as data_splits
+    except ImportError:
+        data_splits = None
+    if data_splits is not None:
+        return [(np.asarray(a), np.asarray(b))
+                for a, b in data_splits(labels, n_splits=n_splits, test_frac=test_frac,
+                                        seed=seed)]
+    labels = np.asarray(labels)
+    out = []
+    for k in range(n_splits):
+        rng = np.random.default_rng([seed, k])
+        tr, te = [], []
+        for c in np.unique(labels):
+            idx = rng.permutation(np.flatnonzero(labels == c))
+            n_te = max(1, int(round(test_frac * len(idx))))
+            te.extend(idx[:n_te])
+            tr.extend(idx[n_te:])
+        out.append((np.sort(np.array(tr)), np.sort(np.array(te))))
+    return out
+
+
+def carve_validation(labels: np.ndarray, frac: float, seed: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Split *training* indices ``0..len(labels)-1`` into (train, validation), stratified:
+    ``round(frac · n_c)`` samples of each class c (at least 1 when the class has ≥ 2)."""
+    if not 0.0 < frac < 1.0:
+        raise ValueError(f'validation fraction must be in (0, 1), got {frac}')
+    labels = np.asarray(labels)
+    rng = np.random.default_rng([int(seed), 7919])
+    tr, va = [], []
+    for c in np.unique(labels):
+        idx = rng.permutation(np.flatnonzero(labels == c))
+        n_va = int(round(frac * len(idx)))
+        if len(idx) >= 2:
+            n_va = min(max(n_va, 1), len(idx) - 1)
+        else:
+            n_va = 0
+        va.extend(idx[:n_va])
+        tr.extend(idx[n_va:])
+    return np.sort(np.array(tr, dtype=np.int64)), np.sort(np.array(va, dtype=np.int64))
+
+
+_TSG_NAME = re.compile(r'sample_(\d+)_label_(\d+)\.npy$')
+
+
+def load_tactilesgnet(folder: str | os.PathLike) -> TensorSet:
+    """A TactileSGNet release folder (``sample_<i>_label_<k>.npy``, (L, C, T) 0/1 arrays,
+    in ``folder`` and/or its ``train/``, ``test/``) as one pooled :class:`TensorSet`.
+
+    Metadata: classes ``'0'..'K-1'`` (label ids, as the release has no names), NeuTouch
+    layout, binning 20 ms / threshold 0 (one event per active cell, see interfaces.md).
+    """
+    folder = Path(folder)
+    files = sorted(folder.rglob('sample_*_label_*.npy'))
+    if not files:
+        raise FileNotFoundError(f'no sample_<i>_label_<k>.npy files under {folder}')
+    xs, ys, names = [], [], []
+    for f in files:
+        m = _TSG_NAME.search(f.name)
+        if m is None:
+            continue
+        a = np.load(f)
+        if a.ndim != 3:
+            raise ValueError(f'{f}: expected an (L, C, T) array, got shape {a.shape}')
+        xs.append(torch.from_numpy((a > 0).astype(np.uint8)))
+        ys.append(int(m.group(2)))
+        names.append(str(f.relative_to(folder)))
+    shapes = {tuple(x.shape) for x in xs}
+    if len(shapes) != 1:
+        raise ValueError(f'{folder}: samples of different shapes {sorted(shapes)}')
+    L, C, T = shapes.pop()
+    n_cls = max(ys) + 1
+    layout = binning = None
+    try:
+        from .data.layout import neutouch
+        layout = neutouch(fingers=max(1, L // 39))
+    except (ImportError, TypeError, ValueError):
+        pass
+    try:
+        from .data.binning import BinningConfig
+        binning = BinningConfig(bin_duration_s=0.02, threshold=0, n_bins=T, n_taxels=L,
+                                n_polarities=C)
+    except ImportError:
+        binning = {'bin_duration_s': 0.02, 'threshold': 0, 'n_bins': T, 'n_taxels': L,
+                   'n_polarities': C}
+    return TensorSet(torch.stack(xs), torch.tensor(ys), classes=[str(k) for k in
+                                                                 range(n_cls)],
+                     layout=layout, binning=binning,
+                     sources={'tactilesgnet_folder': str(folder), 'n_files': len(files)})
+
+
+def _std(v: Sequence[float]) -> float:
+    return float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
+
+
+def machine() -> dict[str, Any]:
+    try:
+        load = list(os.getloadavg())
+    except OSError:  # pragma: no cover
+        load = None
+    return {'host': platform.node(), 'cpu_count': os.cpu_count(),
+            'torch_threads': torch.get_num_threads(), 'processor': platform.processor(),
+            'loadavg_at_end': load, 'cuda': torch.cuda.is_available()}
+
+
+def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
+             epochs: int | None = None, seed: int = 0, select: str = 'final',
+             val_frac: float = 0.1, model_kwargs: dict[str, Any] | None = None,
+             recipe: dict[str, Any] | None = None, device: str = 'cpu',
+             progress: bool = False, json_out: str | os.PathLike | None = None,
+             dataset_name: str | None = None, save_ckpt: str | os.PathLike | None = None,
+             log: Any = None, rounds: Sequence[int] | None = None) -> dict[str, Any]:
+    """Run the protocol (module docstring) and return the report dict.
+
+    Args:
+        ds: a dataset of ``(x (L, C, T), y)`` with ``.classes`` (and ``.layout``,
+            ``.binning``, ``.sources`` for the report), e.g. ``BagDataset``.
+        model: registry name.
+        splits: number of rounds k.
+        test_frac: test fraction of each stratified split (0.2).
+        epochs: epochs per round (default: the model's recipe).
+        seed: split seed; round r initialises the model with ``seed + r``.
+        select: ``'final'`` (honest: last epoch) or ``'val'`` (best epoch on a validation
+            split of ``val_frac`` carved out of the round's training part).
+        model_kwargs, recipe: model hyper-parameters and recipe overrides.
+        json_out: write the report here after every round.
+        dataset_name: label for the report (default: from the dataset's sources).
+        save_ckpt: write the last round's model as a checkpoint (for eval/energy).
+        rounds: run only these round indices (0-based) of the k splits.
+
+    Returns:
+        The report (``REQUIRED_KEYS`` and more: per-split histories, best epochs, ...).
+    """
+    t_start = time.perf_counter()
+    full = as_tensor_set(ds)
+    meta = dataset_meta(full if full.classes is not None else ds)
+    split_list = stratified_splits(full.labels, n_splits=splits, test_frac=test_frac,
+                                   seed=seed)
+    todo = list(range(splits)) if rounds is None else list(rounds)
+    probe = build_for(model, full, model_kwargs, seed)
+    rec = resolve_recipe(probe, {**(recipe or {}), 'epochs': epochs})
+    del probe
+    report: dict[str, Any] = {
+        'model': model, 'dataset': dataset_name or _name_of(meta['sources']),
+        'n_samples': len(full), 'n_classes': len(meta['classes']),
+        'input_shape': list(full.x.shape[1:]),
+        'protocol': (f'{splits} rounds of a stratified {1 - test_frac:.0%}/{test_frac:.0%} '
+                     'split, each trained from scratch; accuracy_* = test accuracy of the '
+                     + ('final model' if select == 'final' else
+                        f'epoch picked on a {val_frac:.0%} validation split carved out of '
+                        'the training part') +
+                     "; best_epoch_accuracy_* = the paper's optimistic protocol (best test "
+                     'accuracy over epochs)'),
+        'select': select, 'val_frac': val_frac if select == 'val' else 0.0,
+        'splits': splits, 'test_frac': test_frac, 'seed': seed, 'epochs': int(rec['epochs']),
+        'recipe': rec, 'model_kwargs': model_kwargs or {}, 'device': str(device),
+        'accuracy_per_split': [], 'best_epoch_accuracy_per_split': [],
+        'best_epoch_per_split': [], 'final_epoch_test_accuracy_per_split': [],
+        'split_wall_time_s': [], 'rounds': [], 'histories': [],
+        'completed_splits': 0, 'versions': versions(), 'machine': machine(),
+    }
+
+    def emit() -> None:
+        acc = report['accuracy_per_split']
+        best = report['best_epoch_accuracy_per_split']
+        report.update(
+            accuracy_mean=float(np.mean(acc)) if acc else None,
+            accuracy_std=_std(acc) if acc else None,
+            best_epoch_accuracy_mean=float(np.mean(best)) if best else None,
+            best_epoch_accuracy_std=_std(best) if best else None,
+            std_ddof=1, completed_splits=len(acc),
+            wall_time_s=time.perf_counter() - t_start, machine=machine())
+        if json_out is not None:
+            p = Path(json_out)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            tmp = p.with_name(p.name + '.tmp')
+            tmp.write_text(json.dumps(report, indent=1))
+            os.replace(tmp, p)
+
+    for r in todo:
+        tr_idx, te_idx = split_list[r]
+        t0 = time.perf_counter()
+        tr, te = full.subset(tr_idx), full.subset(te_idx)
+        va = None
+        if select == 'val':
+            a, b = carve_validation(tr.labels, val_frac, seed + r)
+            tr, va = tr.subset(a), tr.subset(b)
+        net = build_for(model, full, model_kwargs, seed + r)
+        hist = fit(net, tr, val_ds=va, test_ds=te, recipe=rec, seed=seed + r, device=device,
+                   select=select, progress=progress)
+        c, n = predict_tensor_set(net, te, device=next(net.parameters()).device
+                                  if any(True for _ in net.parameters()) else device)
+        acc = c / n
+        test_curve = [e['test_acc'] for e in hist.epochs]
+        best_i = int(np.argmax(test_curve)) if test_curve else -1
+        report['accuracy_per_split'].append(acc)
+        report['best_epoch_accuracy_per_split'].append(
+            float(test_curve[best_i]) if test_curve else acc)
+        report['best_epoch_per_split'].append(best_i + 1)
+        report['final_epoch_test_accuracy_per_split'].append(
+            float(test_curve[-1]) if test_curve else acc)
+        report['split_wall_time_s'].append(time.perf_counter() - t0)
+        report['rounds'].append({'round': r, 'n_train': len(tr), 'n_test': len(te),
+                                 'n_val': len(va) if va is not None else 0,
+                                 'selected_epoch': hist.best_val_epoch if select == 'val'
+                                 else len(hist.epochs)})
+        report['histories'].append(hist.epochs)
+        emit()
+        if log is not None:
+            print(f'[crossval {model}] round {r + 1}/{splits}: test acc {acc:.4f} '
+                  f'(best epoch {best_i + 1}: {report["best_epoch_accuracy_per_split"][-1]:.4f})'
+                  f' in {report["split_wall_time_s"][-1]:.0f} s', file=log, flush=True)
+        if save_ckpt is not None and r == todo[-1]:
+            from .checkpoint import save_checkpoint
+            from .train import provenance
+            save_checkpoint(save_ckpt, model=net, classes=meta['classes'],
+                            binning=meta['binning'], layout=meta['layout'],
+                            provenance=provenance(
+                                sources=meta['sources'], seed=seed + r, recipe=rec,
+                                history=hist,
+                                extra={'crossval_round': r, 'test_indices':
+                                       [int(i) for i in te_idx]}))
+    emit()
+    return report
+
+
+def _name_of(sources: Any) -> str:
+    if isinstance(sources, dict) and 'tactilesgnet_folder' in sources:
+        return Path(sources['tactilesgnet_folder']).name
+    if isinstance(sources, (list, tuple)) and sources:
+        first = sources[0]
+        p = first.get('path') if isinstance(first, dict) else first
+        return f'{len(sources)} bag(s) from {Path(str(p)).parent}'
+    return 'dataset'
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument('--bags', nargs='+', metavar='BAG', help='labelled rosbag2 bags')
+    src.add_argument('--tactilesgnet', metavar='DIR',
+                     help='a TactileSGNet release folder (sample_<i>_label_<k>.npy)')
+    p.add_argument('--task', choices=['objects', 'slip'], default='objects')
+    p.add_argument('--topic', default=None)
+    p.add_argument('--model', required=True)
+    p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE')
+    p.add_argument('--splits', type=int, default=5)
+    p.add_argument('--test-frac', type=float, default=0.2)
+    p.add_argument('--rounds', type=int, nargs='+', default=None,
+                   help='run only these 0-based rounds of the k splits')
+    p.add_argument('--epochs', type=int, default=None)
+    p.add_argument('--batch-size', type=int, default=None)
+    p.add_argument('--lr', type=float, default=None)
+    p.add_argument('--select', choices=['final', 'val'], default='final',
+                   help='final: last epoch; val: best epoch on a validation split carved '
+                        'out of the training part (never the test split)')
+    p.add_argument('--val-frac', type=float, default=0.1)
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--device', default='cpu')
+    p.add_argument('--threads', type=int, default=None)
+    p.add_argument('--json', required=True, metavar='OUT')
+    p.add_argument('--save-ckpt', default=None, metavar='CKPT',
+                   help="also save the last round's model (for eval / energy)")
+    p.add_argument('--name', default=None, help='dataset label in the report')
+    p.add_argument('--cache-dir', default=None)
+    p.add_argument('--progress', action='store_true')
+    p.add_argument('--plugin', action='append', default=[], metavar='MODULE',
+                   help='import MODULE first (registers your own @register models)')
+
+
+def run(args: argparse.Namespace) -> int:
+    from .train import import_plugins
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    import_plugins(args.plugin)
+    try:
+        if args.tactilesgnet:
+            ds = load_tactilesgnet(args.tactilesgnet)
+        else:
+            ds = open_bags(args.bags, task=args.task, topic=args.topic,
+                           cache_dir=args.cache_dir)
+        rep = crossval(ds, args.model, splits=args.splits, test_frac=args.test_frac,
+                       epochs=args.epochs, seed=args.seed, select=args.select,
+                       val_frac=args.val_frac, model_kwargs=parse_model_args(args.model_arg),
+                       recipe={'batch_size': args.batch_size, 'lr': args.lr},
+                       device=args.device, progress=args.progress, json_out=args.json,
+                       dataset_name=args.name, save_ckpt=args.save_ckpt, log=sys.stderr,
+                       rounds=args.rounds)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f'lsn-ros crossval: error: {exc}', file=sys.stderr)
+        return 2
+    print(f"{rep['model']}: accuracy {rep['accuracy_mean']:.4f} ± {rep['accuracy_std']:.4f} "
+          f"(honest, {rep['select']}); best-epoch-on-test (paper's optimistic protocol) "
+          f"{rep['best_epoch_accuracy_mean']:.4f}; {rep['wall_time_s']:.0f} s -> {args.json}")
+    return 0

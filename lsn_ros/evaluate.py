@@ -1,0 +1,246 @@
+"""Evaluate a checkpoint: accuracy, confusion matrix, timestep-wise accuracy.
+
+Timestep-wise inference (Alg. 1 for Hybrid_SRM_FC, Alg. 2 for Hybrid_LIF_GNN) comes from
+``model.timestep_scores(x)``: for t = 1..T the decision using only the first t bins, for
+every branch (``O1'``/``O2'``, eqs. 15/16, or TSRM/LSRM), the hybrid and — where the model
+defines it — the time-weighted hybrid (eq. 20 with ψ, eq. 21 with ζ).
+
+Python API: :func:`evaluate` ``(model, ds, *, classes=None, timesteps=True) -> dict`` and
+:func:`save_plots`. CLI: ``lsn-ros eval --ckpt CKPT --bags BAG... [--json OUT]
+[--plots DIR]``. Bags are binned with the checkpoint's own binning; eval bags may hold a
+subset of the checkpoint's classes (matched by name) but no class it does not know.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from .snn.base import TactileModel
+from .train import TensorSet, as_tensor_set
+
+
+def remap_labels(ds: TensorSet, ckpt_classes: Sequence[str], path: str = 'checkpoint'
+                 ) -> TensorSet:
+    """Re-index ``ds`` labels from its own class list to the checkpoint's (by name).
+
+    Raises:
+        CheckpointMismatch: if ``ds`` has a class the checkpoint does not know.
+    """
+    from .checkpoint import CheckpointMismatch
+    if ds.classes is None:
+        return ds
+    ckpt_classes = [str(c) for c in ckpt_classes]
+    unknown = [c for c in ds.classes if str(c) not in ckpt_classes]
+    if unknown:
+        raise CheckpointMismatch(path, [('classes', f'{len(ckpt_classes)} classes',
+                                         f'{len(ds.classes)} classes incl. unknown '
+                                         f'{unknown[:8]}')],
+                                 'Evaluate on bags labelled with the checkpoint\'s classes, '
+                                 'or re-train on the new label set (lsn-ros train ...).')
+    lut = torch.tensor([ckpt_classes.index(str(c)) for c in ds.classes], dtype=torch.long)
+    return TensorSet(ds.x, lut[ds.y], classes=ckpt_classes, layout=ds.layout,
+                     binning=ds.binning, sources=ds.sources)
+
+
+@torch.no_grad()
+def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = None,
+             timesteps: bool = True, batch_size: int = 32,
+             device: str | torch.device = 'cpu') -> dict[str, Any]:
+    """Accuracy, confusion matrix and timestep-wise accuracies of ``model`` on ``ds``.
+
+    Args:
+        model: a trained :class:`TactileModel`.
+        ds: ``(x (L, C, T), y)`` samples (labels in ``classes`` order).
+        classes: the model's K class names (default: ``ds.classes``).
+        timesteps: also run timestep-wise inference (T forward passes per batch unless
+            the model has a faster ``timestep_scores``).
+        batch_size: samples per forward pass.
+        device: where to run.
+
+    Returns:
+        JSON-able dict: ``accuracy``, ``n_samples``, ``classes``, ``confusion`` (K×K,
+        rows = true class, columns = predicted), ``per_class_accuracy``,
+        ``branch_accuracy`` (final accuracy of each branch) and, with ``timesteps``,
+        ``timestep_accuracy``: ``{name: [acc at t=1..T]}`` for every branch, ``'hybrid'``
+        and ``'time_weighted'`` where defined, plus ``bin_duration_s`` if known.
+    """
+    data = as_tensor_set(ds)
+    classes = list(classes if classes is not None else (data.classes or []))
+    K = model.n_classes
+    if not classes:
+        classes = [str(k) for k in range(K)]
+    model = model.to(device).eval()
+    conf = np.zeros((K, K), dtype=np.int64)
+    branch_correct: dict[str, int] = {}
+    ts_correct: dict[str, np.ndarray] = {}
+    for s in range(0, len(data), batch_size):
+        x = data.x[s:s + batch_size].to(device=device, dtype=torch.float32)
+        y = data.y[s:s + batch_size].to(device)
+        out = model(x)
+        pred = out.scores.argmax(-1)
+        np.add.at(conf, (y.cpu().numpy(), pred.cpu().numpy()), 1)
+        for name, b in out.branches.items():
+            branch_correct[name] = branch_correct.get(name, 0) + int(
+                (b.argmax(-1) == y).sum())
+        if timesteps:
+            for name, sc in model.timestep_scores(x).items():  # (T, N, K)
+                hit = (sc.argmax(-1) == y.unsqueeze(0)).sum(1).cpu().numpy()
+                ts_correct[name] = ts_correct.get(name, 0) + hit
+    n = len(data)
+    res: dict[str, Any] = {
+        'accuracy': float(np.trace(conf) / max(n, 1)), 'n_samples': n, 'classes': classes,
+        'confusion': conf.tolist(),
+        'per_class_accuracy': {c: (float(conf[i, i] / conf[i].sum()) if conf[i].sum()
+                                   else None) for i, c in enumerate(classes)},
+        'branch_accuracy': {k: v / max(n, 1) for k, v in branch_correct.items()},
+    }
+    if timesteps:
+        res['timestep_accuracy'] = {k: (v / max(n, 1)).tolist() for k, v in
+                                    ts_correct.items()}
+        binning = data.binning
+        bd = getattr(binning, 'bin_duration_s', None)
+        if bd is None and isinstance(binning, dict):
+            bd = binning.get('bin_duration_s')
+        res['bin_duration_s'] = bd
+    return res
+
+
+#: plot style per decision kind (paper Fig. 5/8 naming)
+_LABELS = {'hybrid': 'hybrid', 'time_weighted': 'time-weighted hybrid'}
+
+
+def plot_timesteps(res: dict[str, Any], path: str | os.PathLike, *, title: str = '') -> Path:
+    """PNG of timestep-wise accuracy (%), one line per branch/decision."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    ts = res['timestep_accuracy']
+    bd = res.get('bin_duration_s')
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    for name, acc in ts.items():
+        t = np.arange(1, len(acc) + 1) * (bd if bd else 1)
+        style = {'time_weighted': dict(color='tab:red', lw=2),
+                 'hybrid': dict(color='black', lw=2)}.get(name, dict(lw=1.2))
+        ax.plot(t, 100 * np.asarray(acc), label=_LABELS.get(name, name), **style)
+    ax.set_xlabel('time [s]' if bd else 'time bin')
+    ax.set_ylabel('accuracy [%]')
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(loc='lower right')
+    ax.set_title(title or 'timestep-wise inference (Alg. 1/2)')
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_confusion(res: dict[str, Any], path: str | os.PathLike, *, title: str = '') -> Path:
+    """PNG of the confusion matrix (rows true, columns predicted)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    conf = np.asarray(res['confusion'])
+    K = len(conf)
+    fig, ax = plt.subplots(figsize=(max(4, 0.18 * K + 2),) * 2, dpi=120)
+    ax.imshow(conf, cmap='Blues')
+    ax.set_xlabel('predicted')
+    ax.set_ylabel('true')
+    if K <= 40:
+        ax.set_xticks(range(K), res['classes'], rotation=90, fontsize=6)
+        ax.set_yticks(range(K), res['classes'], fontsize=6)
+    ax.set_title(title or f"confusion (accuracy {100 * res['accuracy']:.2f} %)")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def save_plots(res: dict[str, Any], folder: str | os.PathLike, *, prefix: str = ''
+               ) -> list[Path]:
+    """``timesteps.png`` (if computed) and ``confusion.png`` in ``folder``."""
+    folder = Path(folder)
+    out = [plot_confusion(res, folder / f'{prefix}confusion.png')]
+    if 'timestep_accuracy' in res:
+        out.append(plot_timesteps(res, folder / f'{prefix}timesteps.png'))
+    return out
+
+
+def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | None = None,
+                  cache_dir: str | None = None, device: str = 'cpu') -> tuple[Any, TensorSet]:
+    """Load ``ckpt`` and bin ``bags`` with its binning; check layout and classes.
+
+    Returns:
+        ``(Checkpoint, TensorSet)`` with labels in the checkpoint's class order.
+    """
+    from .checkpoint import check_compatible, load_checkpoint, read_raw
+    from .train import open_bags
+    raw = read_raw(ckpt)
+    from .checkpoint import _binning_from_dict
+    ds = open_bags(bags, binning=_binning_from_dict(raw['binning']), topic=topic,
+                   cache_dir=cache_dir)
+    check_compatible(raw, ckpt, layout=getattr(ds, 'layout', None),
+                     binning=getattr(ds, 'binning', None))
+    ck = load_checkpoint(ckpt, map_location=device)
+    data = remap_labels(as_tensor_set(ds), ck.classes, str(ckpt))
+    x0 = data.x[:1].float()
+    ck.model.check_input(x0)
+    return ck, data
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--ckpt', required=True, help='checkpoint (lsn-ros train --out)')
+    p.add_argument('--bags', nargs='+', required=True, metavar='BAG')
+    p.add_argument('--topic', default=None)
+    p.add_argument('--json', default=None, metavar='OUT', help='write the results here')
+    p.add_argument('--plots', default=None, metavar='DIR',
+                   help='write timesteps.png and confusion.png here')
+    p.add_argument('--no-timesteps', action='store_true',
+                   help='skip timestep-wise inference (T forward passes)')
+    p.add_argument('--batch-size', type=int, default=32)
+    p.add_argument('--device', default='cpu')
+    p.add_argument('--cache-dir', default=None)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .checkpoint import CheckpointError, CheckpointMismatch
+    try:
+        ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
+                                 cache_dir=args.cache_dir, device=args.device)
+    except CheckpointMismatch as exc:
+        print(f'lsn-ros eval: refused: {exc}', file=sys.stderr)
+        return 3
+    except (CheckpointError, ValueError, FileNotFoundError) as exc:
+        print(f'lsn-ros eval: error: {exc}', file=sys.stderr)
+        return 2
+    res = evaluate(ck.model, data, classes=ck.classes, timesteps=not args.no_timesteps,
+                   batch_size=args.batch_size, device=args.device)
+    res['checkpoint'] = str(args.ckpt)
+    res['model'] = ck.meta['model_config']['name']
+    res['bags'] = [str(b) for b in args.bags]
+    print(f"{res['model']}: accuracy {100 * res['accuracy']:.2f} % on {res['n_samples']} "
+          f"samples" + ''.join(f"; {k} {100 * v:.2f} %"
+                               for k, v in res['branch_accuracy'].items()))
+    if 'timestep_accuracy' in res:
+        for k, v in res['timestep_accuracy'].items():
+            q = [v[max(0, int(len(v) * f) - 1)] for f in (0.25, 0.5, 0.75, 1.0)]
+            print(f'  timestep-wise {k:>14}: ' + ' '.join(
+                f'{int(f * 100)}% of T: {100 * a:5.1f}' for f, a in
+                zip((0.25, 0.5, 0.75, 1.0), q)))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(res, indent=1))
+    if args.plots:
+        for p in save_plots(res, args.plots):
+            print(f'wrote {p}')
+    return 0

@@ -1,0 +1,844 @@
+"""Training: one loop for every :class:`~lsn_ros.snn.base.TactileModel`, from bags or any
+torch ``Dataset`` yielding ``(x (L, C, T), y)``.
+
+Python API (see docs/interfaces.md):
+
+* :func:`fit` ``(model, train_ds, *, val_ds=None, test_ds=None, ...) -> History`` trains
+  in place with the model's ``TRAIN_DEFAULTS`` recipe (overridable), seedable,
+  deterministic on CPU, resumable (:class:`History` ``.train_state()`` / ``resume=``),
+  data-parallel under ``torchrun`` (DDP, gloo on CPU, nccl on CUDA).
+* :func:`train_from_bags` ``(bags, *, model, out, task='objects', ...) -> Path`` bins the
+  bags (``lsn_ros.data.dataset.BagDataset``), trains and writes a self-describing
+  checkpoint (:mod:`lsn_ros.checkpoint`).
+
+CLI: ``lsn-ros train --bags BAG... --task objects|slip --model NAME --out CKPT``; the same
+arguments under ``torchrun --nproc_per_node N -m lsn_ros.train ...``.
+
+Recipes (``TRAIN_DEFAULTS`` keys): ``optimizer`` (``adam`` | ``adamw`` | ``rmsprop`` |
+``sgd``), ``lr``, ``weight_decay`` (the L2 term for RMSProp), ``amsgrad``, ``momentum``,
+``batch_size``, ``epochs``, ``lr_step`` / ``lr_gamma`` (StepLR: ×gamma every step epochs;
+``lr_step`` 0 = constant), ``grad_clip`` (max grad norm, 0 = none).
+
+Distributed equivalence: the global batch is ``batch_size`` whatever the number of
+processes; each rank takes a share of every batch and scales its (batch-mean) loss by its
+share, so the averaged DDP gradient equals the single-process gradient of the same batch.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+from dataclasses import dataclass, field
+import hashlib
+import math
+import os
+from pathlib import Path
+import platform
+import sys
+import time
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+import torch.distributed as dist
+
+from .snn.base import TactileModel
+
+#: keys a recipe may hold (anything else is rejected, so typos fail loudly)
+RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
+               'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas')
+
+#: per-task binning defaults (NeuTouch preprocessing published with VT-SNN)
+TASK_DEFAULTS: dict[str, dict[str, Any]] = {
+    'objects': {'bin_duration_s': 0.02, 'threshold': 1},
+    'slip': {'bin_duration_s': 0.001, 'threshold': 1},
+}
+
+#: datasets up to this many bytes (as uint8 0/1) are held in memory as one tensor
+MATERIALIZE_LIMIT_BYTES = 4 << 30
+
+
+# --------------------------------------------------------------------------- data
+class TensorSet(torch.utils.data.Dataset):
+    """A dataset held as tensors: ``x (S, L, C, T)`` (uint8 0/1 or float) and ``y (S,)``.
+
+    Carries the metadata of the dataset it came from (``classes``, ``layout``,
+    ``binning``, ``sources``) so a :func:`fit` / checkpoint can describe itself.
+    """
+
+    def __init__(self, x: Tensor, y: Tensor, *, classes: Sequence[str] | None = None,
+                 layout: Any = None, binning: Any = None, sources: Any = None):
+        if x.dim() != 4 or y.dim() != 1 or len(x) != len(y):
+            raise ValueError(f'TensorSet: expected x (S, L, C, T) and y (S,), got '
+                             f'{tuple(x.shape)} and {tuple(y.shape)}')
+        self.x, self.y = x, y.long()
+        self.classes = list(classes) if classes is not None else None
+        self.layout, self.binning, self.sources = layout, binning, sources
+
+    def __len__(self) -> int:
+        return len(self.y)
+
+    def __getitem__(self, i: int) -> tuple[Tensor, int]:
+        return self.x[i].float(), int(self.y[i])
+
+    @property
+    def labels(self) -> np.ndarray:
+        return self.y.numpy()
+
+    def subset(self, idx: Sequence[int] | np.ndarray | Tensor) -> 'TensorSet':
+        idx = torch.as_tensor(np.asarray(idx), dtype=torch.long)
+        return TensorSet(self.x[idx], self.y[idx], classes=self.classes, layout=self.layout,
+                         binning=self.binning, sources=self.sources)
+
+
+def as_tensor_set(ds: torch.utils.data.Dataset) -> TensorSet:
+    """Materialise any ``(x (L, C, T), y)`` dataset once (bins each sample once).
+
+    0/1 spike tensors are stored as uint8 (4× less memory); anything else as float32.
+    """
+    if isinstance(ds, TensorSet):
+        return ds
+    n = len(ds)
+    if n == 0:
+        raise ValueError('empty dataset: no samples to train or evaluate on')
+    x0, _ = ds[0]
+    x0 = torch.as_tensor(x0)
+    if x0.dim() != 3:
+        raise ValueError(f'dataset samples must be x of shape (L, C, T), got '
+                         f'{tuple(x0.shape)}')
+    if n * x0.numel() > MATERIALIZE_LIMIT_BYTES:
+        raise ValueError(f'dataset of {n} samples × {tuple(x0.shape)} is too large to '
+                         'hold in memory; train on fewer bags or shorter windows')
+    xs, ys = [], []
+    binary = True
+    for i in range(n):
+        x, y = ds[i]
+        x = torch.as_tensor(x, dtype=torch.float32)
+        if binary and not bool(((x == 0) | (x == 1)).all()):
+            binary = False
+        xs.append(x)
+        ys.append(int(y))
+    x = torch.stack(xs)
+    x = x.to(torch.uint8) if binary else x
+    meta = {k: getattr(ds, k, None) for k in ('classes', 'layout', 'binning', 'sources')}
+    if meta['classes'] is None and hasattr(ds, 'dataset'):  # torch Subset
+        meta = {k: getattr(ds.dataset, k, None) for k in meta}
+    return TensorSet(x, torch.tensor(ys), **meta)
+
+
+# --------------------------------------------------------------------------- recipe
+def resolve_recipe(model: TactileModel | type[TactileModel],
+                   overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The model's ``TRAIN_DEFAULTS`` with ``overrides`` (``None`` values ignored)."""
+    recipe = dict(TactileModel.TRAIN_DEFAULTS)
+    recipe.update(getattr(model, 'TRAIN_DEFAULTS', {}) or {})
+    for k, v in (overrides or {}).items():
+        if v is not None:
+            recipe[k] = v
+    unknown = sorted(set(recipe) - set(RECIPE_KEYS))
+    if unknown:
+        raise ValueError(f'unknown training recipe keys {unknown}; known: {RECIPE_KEYS}')
+    return recipe
+
+
+def make_optimizer(params: Iterable[torch.nn.Parameter],
+                   recipe: dict[str, Any]) -> torch.optim.Optimizer:
+    """Optimizer from a recipe (``adam`` with ``amsgrad``, ``rmsprop`` with L2, ...)."""
+    name = str(recipe.get('optimizer', 'adam')).lower()
+    lr, wd = float(recipe['lr']), float(recipe.get('weight_decay', 0.0) or 0.0)
+    extra = {}
+    if recipe.get('eps') is not None:
+        extra['eps'] = float(recipe['eps'])
+    if name in ('adam', 'adamw'):
+        if recipe.get('betas') is not None:
+            extra['betas'] = tuple(recipe['betas'])
+        cls = torch.optim.Adam if name == 'adam' else torch.optim.AdamW
+        return cls(params, lr=lr, weight_decay=wd, amsgrad=bool(recipe.get('amsgrad')),
+                   **extra)
+    if name == 'rmsprop':
+        if recipe.get('alpha') is not None:
+            extra['alpha'] = float(recipe['alpha'])
+        return torch.optim.RMSprop(params, lr=lr, weight_decay=wd,
+                                   momentum=float(recipe.get('momentum') or 0.0), **extra)
+    if name == 'sgd':
+        return torch.optim.SGD(params, lr=lr, weight_decay=wd,
+                               momentum=float(recipe.get('momentum') or 0.0))
+    raise ValueError(f'unknown optimizer {name!r}; use adam, adamw, rmsprop or sgd')
+
+
+def make_scheduler(opt: torch.optim.Optimizer,
+                   recipe: dict[str, Any]) -> torch.optim.lr_scheduler.LRScheduler:
+    """StepLR (×``lr_gamma`` every ``lr_step`` epochs), or constant if ``lr_step`` is 0."""
+    step = int(recipe.get('lr_step') or 0)
+    if step <= 0:
+        return torch.optim.lr_scheduler.LambdaLR(opt, lambda e: 1.0)
+    return torch.optim.lr_scheduler.StepLR(opt, step_size=step,
+                                           gamma=float(recipe.get('lr_gamma', 0.1)))
+
+
+# --------------------------------------------------------------------------- distributed
+@dataclass
+class DistInfo:
+    """This process's place in a (possibly single-process) run."""
+
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @property
+    def enabled(self) -> bool:
+        return self.world > 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def dist_info() -> DistInfo:
+    """Read torchrun's environment (``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``)."""
+    if dist.is_available() and dist.is_initialized():
+        return DistInfo(dist.get_rank(), dist.get_world_size(),
+                        int(os.environ.get('LOCAL_RANK', dist.get_rank())))
+    return DistInfo(int(os.environ.get('RANK', 0)), int(os.environ.get('WORLD_SIZE', 1)),
+                    int(os.environ.get('LOCAL_RANK', 0)))
+
+
+def init_distributed(device: str) -> DistInfo:
+    """Join the torchrun process group (gloo on CPU, nccl on CUDA) if there is one."""
+    info = dist_info()
+    if info.world > 1 and not dist.is_initialized():
+        backend = 'nccl' if str(device).startswith('cuda') else 'gloo'
+        dist.init_process_group(backend=backend)
+        info = dist_info()
+    return info
+
+
+def resolve_device(device: str | None, info: DistInfo | None = None) -> torch.device:
+    """``'auto'``/``None``: CUDA when available (one GPU per local rank), else CPU."""
+    info = info or dist_info()
+    if device in (None, 'auto'):
+        device = 'cuda' if torch.cuda.is_available() else 'cpu'
+    if device == 'cuda' and info.enabled:
+        device = f'cuda:{info.local_rank % max(1, torch.cuda.device_count())}'
+    dev = torch.device(device)
+    if dev.type == 'cuda':
+        if not torch.cuda.is_available():
+            raise ValueError('--device cuda requested but no CUDA device is available')
+        torch.cuda.set_device(dev)
+    return dev
+
+
+# --------------------------------------------------------------------------- loop
+@dataclass
+class History:
+    """What :func:`fit` did, epoch by epoch.
+
+    Attributes:
+        epochs: one dict per epoch: ``epoch`` (1-based), ``loss``, ``train_acc``, ``lr``,
+            ``time_s`` and, when given, ``val_acc`` / ``test_acc``.
+        recipe: the training recipe used.
+        seed: the seed.
+        best_val_epoch: epoch whose weights were kept when ``select='val'``.
+        selected: ``'final'`` or ``'val'``.
+        wall_time_s: total training time (all invocations, for resumed runs).
+        completed: False if the run stopped early (``stop_after``) and can be resumed.
+    """
+
+    epochs: list[dict[str, Any]] = field(default_factory=list)
+    recipe: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    best_val_epoch: int | None = None
+    selected: str = 'final'
+    wall_time_s: float = 0.0
+    completed: bool = False
+    _state: dict[str, Any] | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {'epochs': self.epochs, 'recipe': self.recipe, 'seed': self.seed,
+                'best_val_epoch': self.best_val_epoch, 'selected': self.selected,
+                'wall_time_s': self.wall_time_s, 'completed': self.completed}
+
+    def last(self, key: str) -> Any:
+        return self.epochs[-1].get(key) if self.epochs else None
+
+    def best(self, key: str) -> float | None:
+        vals = [e[key] for e in self.epochs if e.get(key) is not None]
+        return max(vals) if vals else None
+
+    def train_state(self) -> dict[str, Any] | None:
+        """Resume state at the end of the last finished epoch (see :func:`fit` ``resume``)."""
+        return self._state
+
+
+def _unwrap(model: torch.nn.Module) -> TactileModel:
+    return model.module if hasattr(model, 'module') else model
+
+
+def _epoch_permutation(n: int, seed: int, epoch: int) -> Tensor:
+    """Shuffle order of epoch ``epoch``; a pure function of (seed, epoch), so a resumed
+    run draws exactly the orders an uninterrupted run would."""
+    g = torch.Generator().manual_seed((int(seed) * 1_000_003 + int(epoch)) % (2 ** 63))
+    return torch.randperm(n, generator=g)
+
+
+@torch.no_grad()
+def predict_tensor_set(model: TactileModel, ds: TensorSet, *, batch_size: int = 64,
+                       device: torch.device | str = 'cpu',
+                       info: DistInfo | None = None) -> tuple[int, int]:
+    """``(correct, total)`` of ``model`` on ``ds`` (sharded over ranks under DDP)."""
+    info = info or DistInfo()
+    core = _unwrap(model)
+    was_training = core.training
+    core.eval()
+    idx = torch.arange(len(ds))[info.rank::info.world]
+    correct = 0
+    for s in range(0, len(idx), batch_size):
+        b = idx[s:s + batch_size]
+        x = ds.x[b].to(device=device, dtype=torch.float32)
+        pred = core(x).scores.argmax(-1).cpu()
+        correct += int((pred == ds.y[b]).sum())
+    core.train(was_training)
+    counts = torch.tensor([correct, len(idx)], dtype=torch.float64)
+    if info.enabled:
+        dist.all_reduce(counts)
+    return int(counts[0]), int(counts[1])
+
+
+def accuracy(model: TactileModel, ds: torch.utils.data.Dataset, *, batch_size: int = 64,
+             device: torch.device | str = 'cpu') -> float:
+    """Fraction of ``ds`` that ``model`` classifies correctly."""
+    c, n = predict_tensor_set(model, as_tensor_set(ds), batch_size=batch_size,
+                              device=device, info=dist_info())
+    return c / max(n, 1)
+
+
+def _rng_state() -> dict[str, Any]:
+    st = {'torch': torch.get_rng_state()}
+    if torch.cuda.is_available():
+        st['cuda'] = torch.cuda.get_rng_state_all()
+    return st
+
+
+def _set_rng_state(st: dict[str, Any]) -> None:
+    torch.set_rng_state(st['torch'])
+    if 'cuda' in st and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(st['cuda'])
+
+
+def _probe_unused(model: TactileModel, ds: TensorSet, device: torch.device) -> bool:
+    """True if some trainable parameter gets no gradient (DDP then needs
+    ``find_unused_parameters``). Runs on a copy under a forked RNG: no side effects."""
+    probe = copy.deepcopy(model)
+    with torch.random.fork_rng(devices=[]):
+        x = ds.x[:2].to(device=device, dtype=torch.float32)
+        probe.loss(probe(x), ds.y[:2].to(device)).backward()
+    return any(p.requires_grad and p.grad is None for p in probe.parameters())
+
+
+def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
+        val_ds: torch.utils.data.Dataset | None = None,
+        test_ds: torch.utils.data.Dataset | None = None,
+        epochs: int | None = None, batch_size: int | None = None, lr: float | None = None,
+        recipe: dict[str, Any] | None = None, seed: int = 0,
+        device: str | torch.device | None = 'cpu', select: str = 'final',
+        progress: bool = False, resume: dict[str, Any] | None = None,
+        stop_after: int | None = None,
+        on_epoch_end: Callable[[History], None] | None = None,
+        eval_batch_size: int = 64, deterministic: bool = True) -> History:
+    """Train ``model`` in place.
+
+    Args:
+        model: any :class:`TactileModel` (freshly built: seed before building it for a
+            reproducible initialisation, as :func:`train_from_bags` does).
+        train_ds: ``(x (L, C, T), y)`` samples; materialised once (:func:`as_tensor_set`).
+        val_ds: optional validation set (carved out of the training data); its accuracy
+            is logged each epoch and, with ``select='val'``, picks the returned weights.
+        test_ds: optional test set, only *logged* per epoch (``test_acc``) for the paper's
+            optimistic best-epoch number; never used for any decision.
+        epochs, batch_size, lr: shortcuts overriding the recipe.
+        recipe: overrides of the model's ``TRAIN_DEFAULTS`` (see module docstring).
+        seed: seeds the shuffle order (a pure function of seed and epoch) and, on entry,
+            the global torch RNG (dropout, surrogate noise).
+        device: ``'cpu'``, ``'cuda'``, ``'cuda:1'`` or ``'auto'``.
+        select: ``'final'`` keeps the last epoch's weights; ``'val'`` the weights of the
+            epoch with the best ``val_acc`` (latest among ties).
+        progress: show a tqdm bar with loss / accuracy (rank 0 only).
+        resume: a ``History.train_state()`` (e.g. from a checkpoint's ``train_state``):
+            continue that run; the result equals an uninterrupted run.
+        stop_after: stop after this many epochs *in this call* (simulates/plans an
+            interruption; ``History.completed`` is then False).
+        on_epoch_end: called with the history after every epoch (e.g. to save a
+            resumable checkpoint from ``history.train_state()``).
+        eval_batch_size: batch size for the accuracy passes.
+        deterministic: ``torch.use_deterministic_algorithms(True)`` on CPU.
+
+    Returns:
+        :class:`History`.
+
+    Raises:
+        ValueError: bad recipe, empty or mis-shaped data, ``select='val'`` without
+            ``val_ds``, or a ``resume`` state from another model/recipe.
+    """
+    if select not in ('final', 'val'):
+        raise ValueError("select must be 'final' or 'val'")
+    if select == 'val' and val_ds is None:
+        raise ValueError("select='val' needs a val_ds (carve it out of the training data)")
+    info = dist_info()
+    dev = resolve_device(None if device is None else str(device), info)
+    overrides = dict(recipe or {})
+    overrides.update({k: v for k, v in (('epochs', epochs), ('batch_size', batch_size),
+                                        ('lr', lr)) if v is not None})
+    rec = resolve_recipe(model, overrides)
+    n_epochs, bs = int(rec['epochs']), int(rec['batch_size'])
+    if bs < 1 or n_epochs < 0:
+        raise ValueError(f'batch_size must be ≥ 1 and epochs ≥ 0, got {bs}, {n_epochs}')
+    if deterministic and dev.type == 'cpu':
+        torch.use_deterministic_algorithms(True, warn_only=True)
+
+    tr = as_tensor_set(train_ds)
+    va = as_tensor_set(val_ds) if val_ds is not None else None
+    te = as_tensor_set(test_ds) if test_ds is not None else None
+    model.check_input(tr.x[:1].float())
+
+    torch.manual_seed(seed)
+    model.to(dev).train()
+    opt = make_optimizer([p for p in model.parameters() if p.requires_grad], rec)
+    sched = make_scheduler(opt, rec)
+    hist = History(recipe=rec, seed=seed, selected=select)
+    best_state: dict[str, Tensor] | None = None
+    best_val = -1.0
+    start_epoch = 0
+    if resume is not None:
+        if resume.get('model_config') != _unwrap(model).config:
+            raise ValueError('resume state belongs to another model configuration '
+                             f"({resume.get('model_config', {}).get('name')!r}); start a "
+                             'new run or resume with the same --model and options')
+        if resume.get('recipe') != rec or resume.get('seed') != seed:
+            raise ValueError('resume state was made with another recipe/seed '
+                             f"({resume.get('recipe')}, seed {resume.get('seed')}); resume "
+                             'with the same options as the interrupted run')
+        model.load_state_dict(resume['model'])
+        opt.load_state_dict(resume['optimizer'])
+        sched.load_state_dict(resume['scheduler'])
+        _set_rng_state(resume['rng'])
+        start_epoch = int(resume['epoch'])
+        hist.epochs = list(resume['history'])
+        hist.best_val_epoch = resume.get('best_val_epoch')
+        hist.wall_time_s = float(resume.get('wall_time_s', 0.0))
+        best_state = resume.get('best_state')
+        best_val = float(resume.get('best_val', -1.0))
+
+    net: torch.nn.Module = model
+    if info.enabled:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+        if dev.type == 'cpu':
+            torch.set_num_threads(max(1, (os.cpu_count() or 1) // max(1, int(
+                os.environ.get('LOCAL_WORLD_SIZE', info.world)))))
+        net = DDP(model, device_ids=[dev.index] if dev.type == 'cuda' else None,
+                  find_unused_parameters=_probe_unused(model, tr, dev))
+
+    bar = None
+    if progress and info.main:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=(n_epochs - start_epoch) * math.ceil(len(tr) / bs),
+                   desc=f'train {_unwrap(model).name}', unit='batch', dynamic_ncols=True,
+                   mininterval=1.0, file=sys.stderr)
+    run_epochs = 0
+    for epoch in range(start_epoch, n_epochs):
+        if stop_after is not None and run_epochs >= stop_after:
+            break
+        t0 = time.perf_counter()
+        model.train()
+        perm = _epoch_permutation(len(tr), seed, epoch)
+        loss_sum = torch.zeros((), dtype=torch.float64)
+        correct = torch.zeros((), dtype=torch.float64)
+        seen = 0
+        for s in range(0, len(perm), bs):
+            gb = perm[s:s + bs]
+            mine = gb[info.rank::info.world]
+            weight = len(mine) * info.world / len(gb)
+            if len(mine) == 0:  # fewer samples than ranks in this batch: join with 0 weight
+                mine, weight = gb[:1], 0.0
+            x = tr.x[mine].to(device=dev, dtype=torch.float32)
+            y = tr.y[mine].to(dev)
+            out = net(x)
+            loss = _unwrap(model).loss(out, y)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f'epoch {epoch + 1}: loss became {loss.item()}; '
+                                         'lower --lr or check the input binning')
+            opt.zero_grad(set_to_none=True)
+            (loss * weight).backward()
+            if rec.get('grad_clip'):
+                torch.nn.utils.clip_grad_norm_(model.parameters(), float(rec['grad_clip']))
+            opt.step()
+            if weight > 0:
+                loss_sum += loss.detach().double().cpu() * len(mine)
+                correct += (out.scores.detach().argmax(-1) == y).sum().double().cpu()
+                seen += len(mine)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(epoch=epoch + 1, loss=f'{loss.item():.4f}',
+                                acc=f'{float(correct) / max(seen, 1):.3f}', refresh=False)
+        stats = torch.stack([loss_sum, correct, torch.tensor(float(seen), dtype=torch.float64)])
+        if info.enabled:
+            dist.all_reduce(stats)
+        row: dict[str, Any] = {
+            'epoch': epoch + 1, 'loss': float(stats[0] / max(stats[2], 1)),
+            'train_acc': float(stats[1] / max(stats[2], 1)),
+            'lr': float(opt.param_groups[0]['lr'])}
+        sched.step()
+        if va is not None:
+            c, n = predict_tensor_set(model, va, batch_size=eval_batch_size, device=dev,
+                                      info=info)
+            row['val_acc'] = c / max(n, 1)
+            if select == 'val' and row['val_acc'] >= best_val:
+                best_val = row['val_acc']
+                hist.best_val_epoch = epoch + 1
+                best_state = {k: v.detach().cpu().clone()
+                              for k, v in model.state_dict().items()}
+        if te is not None:
+            c, n = predict_tensor_set(model, te, batch_size=eval_batch_size, device=dev,
+                                      info=info)
+            row['test_acc'] = c / max(n, 1)
+        row['time_s'] = time.perf_counter() - t0
+        hist.wall_time_s += row['time_s']
+        hist.epochs.append(row)
+        run_epochs += 1
+        hist._state = {
+            'model_config': _unwrap(model).config, 'recipe': rec, 'seed': seed,
+            'epoch': epoch + 1,
+            'model': {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+            'optimizer': opt.state_dict(), 'scheduler': sched.state_dict(),
+            'rng': _rng_state(), 'history': list(hist.epochs),
+            'best_val_epoch': hist.best_val_epoch, 'best_val': best_val,
+            'best_state': best_state, 'wall_time_s': hist.wall_time_s, 'select': select}
+        if bar is not None:
+            msg = ' '.join(f'{k}={v:.4f}' for k, v in row.items()
+                           if k.endswith('acc') or k == 'loss')
+            bar.write(f'epoch {epoch + 1}/{n_epochs} {msg}', file=sys.stderr)
+        if on_epoch_end is not None:
+            on_epoch_end(hist)
+    if bar is not None:
+        bar.close()
+    hist.completed = len(hist.epochs) >= n_epochs
+    if hist.completed and select == 'val' and best_state is not None:
+        model.load_state_dict(best_state)
+    model.eval()
+    return hist
+
+
+# --------------------------------------------------------------------------- provenance
+def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, 'rb') as fh:
+        for block in iter(lambda: fh.read(chunk), b''):
+            h.update(block)
+    return h.hexdigest()
+
+
+def bag_hash(path: str | os.PathLike) -> str:
+    """sha256 of a bag (a rosbag2 folder: over its files' names and contents)."""
+    p = Path(path)
+    if p.is_file():
+        return file_sha256(p)
+    h = hashlib.sha256()
+    for f in sorted(q for q in p.rglob('*') if q.is_file()):
+        h.update(str(f.relative_to(p)).encode())
+        h.update(file_sha256(f).encode())
+    return h.hexdigest()
+
+
+def versions() -> dict[str, str]:
+    from . import __version__
+    out = {'lsn_ros': str(__version__), 'torch': str(torch.__version__),
+           'numpy': str(np.__version__),
+           'python': platform.python_version()}
+    try:
+        import rosbags
+        out['rosbags'] = str(getattr(rosbags, '__version__', 'unknown'))
+    except ImportError:  # pragma: no cover
+        pass
+    return out
+
+
+def provenance(*, sources: Any, seed: int, recipe: dict[str, Any], history: History | None,
+               extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ``provenance`` block of a checkpoint."""
+    out: dict[str, Any] = {
+        'sources': sources, 'seed': seed, 'recipe': recipe, 'versions': versions(),
+        'created_utc': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
+        'command': ' '.join(sys.argv), 'host': platform.node(),
+        'world_size': dist_info().world,
+    }
+    if history is not None:
+        out['metrics'] = {k: history.last(k) for k in ('loss', 'train_acc', 'val_acc')
+                          if history.last(k) is not None}
+        out['history'] = history.epochs
+        out['epochs_trained'] = len(history.epochs)
+        out['best_val_epoch'] = history.best_val_epoch
+        out['selected'] = history.selected
+        out['wall_time_s'] = history.wall_time_s
+    out.update(extra or {})
+    return out
+
+
+# --------------------------------------------------------------------------- bags
+def binning_for(task: str, *, bin_duration_s: float | None = None,
+                threshold: int | None = None, n_bins: int | None = None,
+                n_taxels: int | None = None) -> Any:
+    """A ``BinningConfig`` with the task's defaults (objects 20 ms, slip 1 ms)."""
+    from .data.binning import BinningConfig
+    if task not in TASK_DEFAULTS:
+        raise ValueError(f'unknown task {task!r}; use {" or ".join(TASK_DEFAULTS)}')
+    d = dict(TASK_DEFAULTS[task])
+    if bin_duration_s is not None:
+        d['bin_duration_s'] = bin_duration_s
+    if threshold is not None:
+        d['threshold'] = threshold
+    if n_bins is not None:
+        d['n_bins'] = n_bins
+    if n_taxels is not None:
+        d['n_taxels'] = n_taxels
+    return BinningConfig(**d)
+
+
+def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
+              binning: Any = None, topic: str | None = None,
+              cache_dir: str | os.PathLike | None = None) -> Any:
+    """``BagDataset`` over ``bags`` with the task's binning (or ``binning``)."""
+    from .data.dataset import BagDataset
+    if not bags:
+        raise ValueError('no bags given (--bags BAG...)')
+    for b in bags:
+        if not Path(b).exists():
+            raise FileNotFoundError(f'bag {b} not found')
+    cfg = binning if binning is not None else binning_for(task)
+    kw: dict[str, Any] = {}
+    if topic:
+        kw['topic'] = topic
+    if cache_dir:
+        kw['cache_dir'] = cache_dir
+    return BagDataset([str(b) for b in bags], cfg, **kw)
+
+
+def dataset_meta(ds: Any) -> dict[str, Any]:
+    """``classes``, ``layout``, ``binning``, ``sources`` of a dataset (with fallbacks)."""
+    out = {k: getattr(ds, k, None) for k in ('classes', 'layout', 'binning', 'sources')}
+    if out['classes'] is None:
+        raise ValueError('the dataset has no .classes; name the classes')
+    return out
+
+
+def build_for(name: str, ds: Any, model_kwargs: dict[str, Any] | None = None,
+              seed: int = 0) -> TactileModel:
+    """Build registry model ``name`` sized for dataset ``ds`` (L, C, T, K), seeded."""
+    from .snn.registry import build_model
+    x0, _ = ds[0]
+    L, C, T = tuple(torch.as_tensor(x0).shape)
+    torch.manual_seed(seed)
+    kwargs = dict(model_kwargs or {})
+    kwargs.update(n_locations=L, n_channels=C, n_steps=T, n_classes=len(ds.classes))
+    return build_model(name, **kwargs)
+
+
+def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str | os.PathLike,
+                    task: str = 'objects', binning: Any = None, topic: str | None = None,
+                    model_kwargs: dict[str, Any] | None = None, seed: int = 0,
+                    epochs: int | None = None, batch_size: int | None = None,
+                    lr: float | None = None, recipe: dict[str, Any] | None = None,
+                    val_frac: float = 0.0, device: str | None = 'cpu',
+                    progress: bool = False, resume: bool = False,
+                    stop_after: int | None = None, cache_dir: str | None = None,
+                    dataset: Any = None) -> Path:
+    """Train registry model ``model`` on ``bags`` and write checkpoint ``out``.
+
+    A resumable state (``<out>.state``: the checkpoint plus optimizer / scheduler / RNG /
+    epoch) is written atomically after every epoch and removed when the run completes;
+    ``resume=True`` continues from it and ends with the same weights an uninterrupted
+    run would have.
+
+    Args:
+        bags: rosbag2 bags (folders or files) with labelled grasp windows.
+        model: registry name (``lsn_ros.snn.registry.model_names()``).
+        out: checkpoint path.
+        task: ``'objects'`` or ``'slip'`` (binning defaults: 20 ms / 1 ms bins).
+        binning: explicit ``BinningConfig`` (else the task defaults).
+        topic: event topic in the bags (else the dataset's default).
+        model_kwargs: model hyper-parameters (e.g. ``{'fusion': 'mean'}``).
+        seed: seeds model initialisation and shuffling.
+        epochs, batch_size, lr, recipe: overrides of the model's ``TRAIN_DEFAULTS``.
+        val_frac: hold out this stratified fraction of the bags' samples as a validation
+            split and keep the weights of the best validation epoch (0 = final weights).
+        device: ``'cpu'``, ``'cuda'`` or ``'auto'``.
+        progress: tqdm progress bar.
+        resume: continue from ``<out>.state``.
+        stop_after: train at most this many epochs in this call (then resume later).
+        cache_dir: binning cache of the dataset.
+        dataset: an already opened dataset to use instead of ``bags`` (tests, converters).
+
+    Returns:
+        ``out`` (written by rank 0; other ranks return it too once training is done).
+    """
+    from .checkpoint import read_raw, save_checkpoint
+    info = init_distributed(device or 'cpu')
+    out = Path(out)
+    state_path = out.with_name(out.name + '.state')
+    ds = dataset if dataset is not None else open_bags(bags, task=task, binning=binning,
+                                                       topic=topic, cache_dir=cache_dir)
+    meta = dataset_meta(ds)
+    full = as_tensor_set(ds)
+    train_set, val_set = full, None
+    if val_frac > 0:
+        from .crossval import carve_validation
+        tr_idx, va_idx = carve_validation(full.labels, val_frac, seed)
+        train_set, val_set = full.subset(tr_idx), full.subset(va_idx)
+    net = build_for(model, full, model_kwargs, seed)
+    resume_state = None
+    if resume:
+        if not state_path.is_file():
+            if out.is_file():
+                raise ValueError(f'{out} is already complete (no {state_path.name} left '
+                                 'to resume); train again without --resume')
+            raise ValueError(f'nothing to resume: {state_path} not found')
+        resume_state = read_raw(state_path).get('train_state')
+        if resume_state is None:
+            raise ValueError(f'{state_path} holds no training state')
+
+    sources = meta['sources'] if meta['sources'] is not None else [
+        {'path': str(b), 'sha256': bag_hash(b)} for b in bags]
+
+    def save(path: Path, hist: History, train_state: dict[str, Any] | None) -> None:
+        if not info.main:
+            return
+        save_checkpoint(path, model=net, classes=meta['classes'], binning=meta['binning'],
+                        layout=meta['layout'],
+                        provenance=provenance(sources=sources, seed=seed, recipe=hist.recipe,
+                                              history=hist, extra={'task': task,
+                                                                   'val_frac': val_frac}),
+                        train_state=train_state)
+
+    hist = fit(net, train_set, val_ds=val_set, epochs=epochs, batch_size=batch_size, lr=lr,
+               recipe=recipe, seed=seed, device=device,
+               select='val' if val_set is not None else 'final', progress=progress,
+               resume=resume_state, stop_after=stop_after,
+               on_epoch_end=lambda h: save(state_path, h, h.train_state()))
+    if hist.completed:
+        save(out, hist, None)
+        if info.main and state_path.exists():
+            state_path.unlink()
+    if info.enabled:
+        dist.barrier()
+    return out
+
+
+# --------------------------------------------------------------------------- CLI
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument('--bags', nargs='+', metavar='BAG',
+                     help='rosbag2 bags (folders or .mcap/.db3 files) with labelled grasps')
+    src.add_argument('--tactilesgnet', metavar='DIR',
+                     help='train on a TactileSGNet release folder (sample_<i>_label_<k>.npy)'
+                          ' instead of bags')
+    p.add_argument('--task', choices=sorted(TASK_DEFAULTS), default='objects',
+                   help='objects (20 ms bins) or slip (1 ms bins); sets binning defaults')
+    p.add_argument('--model', required=True,
+                   help='registry name, e.g. hybrid_lif_gnn, hybrid_srm_fc, logreg')
+    p.add_argument('--out', required=True, metavar='CKPT', help='checkpoint to write')
+    p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
+                   help='model hyper-parameter (value parsed as JSON if possible); repeat')
+    p.add_argument('--topic', default=None, help='event topic in the bags')
+    p.add_argument('--bin-duration', type=float, default=None, metavar='S',
+                   help='bin duration in seconds (default: task default)')
+    p.add_argument('--threshold', type=int, default=None,
+                   help='a channel fires in a bin when its event count exceeds this')
+    p.add_argument('--n-bins', type=int, default=None, metavar='T', help='bins per window')
+    p.add_argument('--epochs', type=int, default=None, help="default: the model's recipe")
+    p.add_argument('--batch-size', type=int, default=None,
+                   help='global batch size (split over torchrun processes)')
+    p.add_argument('--lr', type=float, default=None)
+    p.add_argument('--optimizer', default=None, choices=['adam', 'adamw', 'rmsprop', 'sgd'])
+    p.add_argument('--weight-decay', type=float, default=None, help='L2 coefficient')
+    p.add_argument('--lr-step', type=int, default=None, help='decay lr every N epochs')
+    p.add_argument('--lr-gamma', type=float, default=None, help='lr decay factor')
+    p.add_argument('--val-frac', type=float, default=0.0,
+                   help='hold out a stratified validation split and keep the best-val '
+                        'epoch (default 0: final weights)')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--device', default='cpu', help='cpu, cuda, cuda:N or auto')
+    p.add_argument('--threads', type=int, default=None, help='torch CPU threads')
+    p.add_argument('--resume', action='store_true',
+                   help='continue an interrupted run from CKPT.state')
+    p.add_argument('--stop-after', type=int, default=None, metavar='E',
+                   help='train at most E epochs in this invocation (resume later)')
+    p.add_argument('--cache-dir', default=None, help='binning cache folder')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('--plugin', action='append', default=[], metavar='MODULE',
+                   help='import MODULE first (registers your own @register models)')
+
+
+def parse_model_args(items: Sequence[str]) -> dict[str, Any]:
+    import json
+    out: dict[str, Any] = {}
+    for item in items:
+        if '=' not in item:
+            raise ValueError(f'--model-arg wants KEY=VALUE, got {item!r}')
+        k, v = item.split('=', 1)
+        try:
+            out[k] = json.loads(v)
+        except ValueError:
+            out[k] = v
+    return out
+
+
+def import_plugins(names: Sequence[str]) -> None:
+    """Import user modules whose ``@register`` models the registry should know."""
+    import importlib
+    for name in names:
+        importlib.import_module(name)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    import_plugins(args.plugin)
+    recipe = {'optimizer': args.optimizer, 'weight_decay': args.weight_decay,
+              'lr_step': args.lr_step, 'lr_gamma': args.lr_gamma}
+    binning = None
+    if any(v is not None for v in (args.bin_duration, args.threshold, args.n_bins)):
+        binning = binning_for(args.task, bin_duration_s=args.bin_duration,
+                              threshold=args.threshold, n_bins=args.n_bins)
+    try:
+        dataset = None
+        if args.tactilesgnet:
+            from .crossval import load_tactilesgnet
+            dataset = load_tactilesgnet(args.tactilesgnet)
+        out = train_from_bags(
+            args.bags or [], dataset=dataset, model=args.model, out=args.out, task=args.task, binning=binning,
+            topic=args.topic, model_kwargs=parse_model_args(args.model_arg), seed=args.seed,
+            epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, recipe=recipe,
+            val_frac=args.val_frac, device=args.device,
+            progress=not args.no_progress, resume=args.resume, stop_after=args.stop_after,
+            cache_dir=args.cache_dir)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f'lsn-ros train: error: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if dist.is_available() and dist.is_initialized():
+            dist.destroy_process_group()
+    state = Path(str(out) + '.state')
+    if dist_info().main:
+        if state.exists():
+            print(f'stopped early; resume with --resume ({state})')
+        else:
+            print(f'wrote {out}')
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='lsn_ros.train', description=__doc__.split('\n')[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

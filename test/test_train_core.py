@@ -1,0 +1,248 @@
+"""Training loop, checkpoints, resume, crossval schema and 2-process DDP on a tiny model.
+
+The model is ``test/train_tiny_model.py`` (a real TactileModel, registered as
+``test_tiny``); the data are small TactileSGNet-format folders or in-memory tensors.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from train_tiny_model import make_tensor_set, TinyRate  # noqa: E402
+
+from lsn_ros import checkpoint as ckpt_mod  # noqa: E402
+from lsn_ros.checkpoint import (CheckpointError, CheckpointMismatch,  # noqa: E402
+                                load_checkpoint, read_raw, save_checkpoint)
+from lsn_ros.data.binning import BinningConfig  # noqa: E402
+from lsn_ros.data.layout import neutouch, SensorLayout  # noqa: E402
+from lsn_ros.train import fit, History  # noqa: E402
+
+L, C, T, K = 6, 2, 10, 3
+
+
+def _layout(n=L):
+    return SensorLayout(name=f'toy-{n}', coords=np.stack([np.arange(n), np.zeros(n)], 1)
+                        .astype(float), fingers=1, taxels_per_finger=n)
+
+
+def _binning(t=T, n=L):
+    return BinningConfig(0.02, threshold=0, n_bins=t, n_taxels=n)
+
+
+def _model(seed=0):
+    torch.manual_seed(seed)
+    return TinyRate(n_locations=L, n_channels=C, n_steps=T, n_classes=K)
+
+
+def _write_tsg(folder: Path, ds) -> Path:
+    """Write a TensorSet as a TactileSGNet release folder (sample_<i>_label_<k>.npy)."""
+    folder.mkdir(parents=True)
+    for i in range(len(ds)):
+        np.save(folder / f'sample_{i}_label_{int(ds.y[i])}.npy',
+                ds.x[i].numpy().astype(np.float32))
+    return folder
+
+
+def test_checkpoint_round_trip_self_describing(tmp_path):
+    m = _model()
+    x = make_tensor_set().x[:5].float()
+    path = save_checkpoint(tmp_path / 'm.pt', model=m, classes=['a', 'b', 'c'],
+                           binning=_binning(), layout=_layout(), location_order=[2, 0, 1],
+                           provenance={'seed': 3, 'sources': [{'path': 'b', 'sha256': 'x'}],
+                                       'metrics': {'val_acc': np.float64(0.5)}})
+    assert [p.name for p in tmp_path.iterdir()] == ['m.pt']  # no temp file left behind
+    raw = read_raw(path)
+    assert raw['format_version'] == ckpt_mod.FORMAT_VERSION
+    assert raw['model'] == m.config and raw['classes'] == ['a', 'b', 'c']
+    assert raw['binning']['n_bins'] == T and raw['layout']['name'] == 'toy-6'
+    ck = load_checkpoint(path, layout=_layout(), binning=_binning(), classes=['a', 'b', 'c'])
+    assert isinstance(ck.binning, BinningConfig) and isinstance(ck.layout, SensorLayout)
+    assert ck.location_order == [2, 0, 1] and ck.provenance['metrics']['val_acc'] == 0.5
+    m.eval()
+    assert torch.equal(ck.model(x).scores, m(x).scores)
+
+
+def test_atomic_save_keeps_old_file_when_write_fails(tmp_path, monkeypatch):
+    path = save_checkpoint(tmp_path / 'm.pt', model=_model(0), classes=list('abc'),
+                           binning=_binning(), layout=_layout())
+    before = path.read_bytes()
+
+    def boom(obj, fh, *a, **k):
+        fh.write(b'half a checkpoint')
+        raise OSError('disk full')
+    monkeypatch.setattr(ckpt_mod.torch, 'save', boom)
+    with pytest.raises(OSError, match='disk full'):
+        save_checkpoint(path, model=_model(1), classes=list('abc'), binning=_binning(),
+                        layout=_layout())
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['m.pt']
+
+
+@pytest.mark.parametrize('kw, what', [
+    ({'layout': neutouch(1)}, 'taxels'),
+    ({'binning': BinningConfig(0.02, threshold=0, n_bins=T + 5, n_taxels=L)}, 'T (time'),
+    ({'binning': BinningConfig(0.001, threshold=0, n_bins=T, n_taxels=L)}, 'bin duration'),
+    ({'classes': ['a', 'b', 'z']}, 'classes'),
+    ({'classes': ['b', 'a', 'c']}, 'class order'),
+])
+def test_mismatch_refused_with_advice(tmp_path, kw, what):
+    path = save_checkpoint(tmp_path / 'm.pt', model=_model(), classes=list('abc'),
+                           binning=_binning(), layout=_layout())
+    with pytest.raises(CheckpointMismatch, match='lsn-ros train') as exc:
+        load_checkpoint(path, **kw)
+    assert what in str(exc.value)
+    assert exc.value.differences
+
+
+def test_unreadable_and_future_checkpoints_refused(tmp_path):
+    bad = tmp_path / 'bad.pt'
+    bad.write_bytes(b'not a checkpoint')
+    with pytest.raises(CheckpointError, match='not a readable'):
+        load_checkpoint(bad)
+    fut = tmp_path / 'future.pt'
+    torch.save({'format_version': ckpt_mod.FORMAT_VERSION + 1}, fut)
+    with pytest.raises(CheckpointError, match='upgrade lsn_ros'):
+        load_checkpoint(fut)
+
+
+def test_fit_learns_and_is_deterministic():
+    ds = make_tensor_set()
+    tr, te = ds.subset(range(0, 36, 2)), ds.subset(range(1, 36, 2))
+    h1 = fit(_model(0), tr, test_ds=te, seed=5)
+    h2 = fit(_model(0), tr, test_ds=te, seed=5)
+    assert h1.epochs[-1]['loss'] < h1.epochs[0]['loss']
+    assert h1.epochs[-1]['test_acc'] > 0.8
+    assert [e['loss'] for e in h1.epochs] == [e['loss'] for e in h2.epochs]
+    assert h1.epochs[3]['lr'] == pytest.approx(0.025)  # ×0.5 after lr_step=3 epochs
+
+
+def test_select_val_needs_validation_set_and_keeps_best_epoch():
+    ds = make_tensor_set()
+    with pytest.raises(ValueError, match='val_ds'):
+        fit(_model(), ds, select='val')
+    m = _model()
+    h = fit(m, ds.subset(range(0, 36, 2)), val_ds=ds.subset(range(1, 36, 2)), select='val',
+            seed=1)
+    best = max(e['val_acc'] for e in h.epochs)
+    assert h.epochs[h.best_val_epoch - 1]['val_acc'] == best
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    """Interrupt after 2 of 6 epochs, save the state through a real checkpoint file,
+    resume in a fresh model: identical weights, history and RNG-dependent dropout."""
+    ds = make_tensor_set()
+    full = _model(0)
+    h_full = fit(full, ds, seed=9)
+    part = _model(0)
+    h_part = fit(part, ds, seed=9, stop_after=2)
+    assert not h_part.completed and len(h_part.epochs) == 2
+    save_checkpoint(tmp_path / 'run.pt.state', model=part, classes=list('abc'),
+                    binning=_binning(), layout=_layout(), train_state=h_part.train_state())
+    torch.manual_seed(1234)  # whatever happened in between must not matter
+    state = read_raw(tmp_path / 'run.pt.state')['train_state']
+    resumed = _model(0)
+    h_res = fit(resumed, ds, seed=9, resume=state)
+    assert h_res.completed
+    assert [e['loss'] for e in h_res.epochs] == [e['loss'] for e in h_full.epochs]
+    for (k, a), b in zip(full.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), k
+    with pytest.raises(ValueError, match='seed'):
+        fit(_model(0), ds, seed=10, resume=state)
+
+
+def test_train_cli_resume_from_state_file(tmp_path):
+    from lsn_ros.cli import main
+    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=6))
+    a, b = tmp_path / 'a.pt', tmp_path / 'b.pt'
+    common = ['--tactilesgnet', str(folder), '--model', 'test_tiny', '--no-progress',
+              '--epochs', '4', '--seed', '2']
+    assert main(['train', *common, '--out', str(a)]) == 0
+    assert main(['train', *common, '--out', str(b), '--stop-after', '1']) == 0
+    assert not b.exists() and Path(str(b) + '.state').is_file()
+    assert main(['train', *common, '--out', str(b), '--resume']) == 0
+    assert b.is_file() and not Path(str(b) + '.state').exists()
+    ra, rb = read_raw(a), read_raw(b)
+    for k in ra['state_dict']:
+        assert torch.equal(ra['state_dict'][k], rb['state_dict'][k]), k
+    prov = rb['provenance']
+    assert prov['seed'] == 2 and prov['epochs_trained'] == 4
+    assert {'torch', 'lsn_ros', 'numpy'} <= set(prov['versions'])
+    assert main(['train', *common, '--out', str(b), '--resume']) == 2  # nothing to resume
+
+
+def test_crossval_json_schema(tmp_path, capsys):
+    from lsn_ros.cli import main
+    from lsn_ros.crossval import REQUIRED_KEYS
+    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
+    out = tmp_path / 'cv.json'
+    assert main(['crossval', '--tactilesgnet', str(folder), '--model', 'test_tiny',
+                 '--splits', '3', '--epochs', '3', '--json', str(out)]) == 0
+    rep = json.loads(out.read_text())
+    for k in REQUIRED_KEYS:
+        assert k in rep, k
+    assert rep['model'] == 'test_tiny' and rep['epochs'] == 3
+    assert len(rep['accuracy_per_split']) == 3 and rep['completed_splits'] == 3
+    assert rep['accuracy_mean'] == pytest.approx(np.mean(rep['accuracy_per_split']))
+    assert rep['accuracy_std'] == pytest.approx(np.std(rep['accuracy_per_split'], ddof=1))
+    assert all(b >= a - 1e-12 for a, b in zip(rep['final_epoch_test_accuracy_per_split'],
+                                              rep['best_epoch_accuracy_per_split']))
+    # the final model's accuracy is the last epoch's logged test accuracy
+    assert rep['accuracy_per_split'] == rep['final_epoch_test_accuracy_per_split']
+    assert all(r['n_test'] == 6 for r in rep['rounds'])  # 20 % of 10 per class × 3
+    assert rep['wall_time_s'] > 0 and "optimistic" in rep['protocol']
+    assert 'honest' in capsys.readouterr().out
+
+
+def test_crossval_select_val_carves_from_training_part(tmp_path):
+    from lsn_ros.crossval import carve_validation, crossval
+    ds = make_tensor_set(n_per_class=10)
+    rep = crossval(ds, 'test_tiny', splits=2, epochs=2, select='val', val_frac=0.25)
+    for r in rep['rounds']:
+        assert r['n_val'] > 0 and r['n_train'] + r['n_val'] + r['n_test'] == len(ds)
+    a, b = carve_validation(ds.labels, 0.25, 0)
+    assert not set(a) & set(b)
+    assert np.bincount(ds.labels[b]).tolist() == [2, 2, 2]  # round(0.25 * 10) per class
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def test_torchrun_two_cpu_processes_match_one(tmp_path):
+    """torchrun --nproc_per_node 2 (gloo, loopback) trains the same model as 1 process."""
+    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=8))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(HERE), str(HERE.parent), os.environ.get('PYTHONPATH', '')]),
+        GLOO_SOCKET_IFNAME='lo', OMP_NUM_THREADS='1', MASTER_ADDR='127.0.0.1')
+    args = ['-m', 'lsn_ros.train', '--tactilesgnet', str(folder), '--model', 'test_tiny',
+            '--plugin', 'train_tiny_model', '--no-progress', '--epochs', '4', '--seed', '1',
+            '--model-arg', 'dropout=0.0']
+    one, two = tmp_path / 'one.pt', tmp_path / 'two.pt'
+    subprocess.run([sys.executable, *args, '--out', str(one)], env=env, check=True,
+                   timeout=120)
+    r = subprocess.run([sys.executable, '-m', 'torch.distributed.run', '--nnodes', '1',
+                        '--nproc_per_node', '2', '--master_addr', '127.0.0.1',
+                        '--master_port', str(_free_port()), *args, '--out', str(two)],
+                       env=env, timeout=180, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    a, b = read_raw(one), read_raw(two)
+    assert b['provenance']['world_size'] == 2 and a['provenance']['world_size'] == 1
+    for k in a['state_dict']:
+        torch.testing.assert_close(a['state_dict'][k], b['state_dict'][k], rtol=1e-4,
+                                   atol=1e-5)
+    ha, hb = a['provenance']['history'], b['provenance']['history']
+    assert [e['train_acc'] for e in ha] == [e['train_acc'] for e in hb]
+    assert [e['loss'] for e in ha] == pytest.approx([e['loss'] for e in hb], rel=1e-4)
