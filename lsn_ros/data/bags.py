@@ -1,0 +1,447 @@
+"""Event bags: writing and reading rosbag2 bags (sqlite3 and mcap) with rosbags.
+
+The convention (README "Bags") that ``ros2 bag record`` users can follow:
+
+- **Events**: topic ``/tactile/events`` (``EVENT_TOPIC``; any name may be passed),
+  ``sensor_msgs/msg/PointCloud2`` event packets as in ``msg_adapters.pointcloud``. Event
+  times are the packets' header stamps + per-event offsets. ``header.frame_id`` names the
+  finger: a packet whose frame is one of the layout's ``frame_ids`` (``finger0``,
+  ``finger1``) carries per-finger taxels 0..38 and is moved to location
+  ``finger * 39 + taxel``; any other frame id carries global location indices.
+- **Labels**: topic ``/tactile/label`` (``LABEL_TOPIC``), ``std_msgs/msg/String`` whose
+  ``data`` is the class name; the label message's *bag timestamp* (the record/receive
+  time, in the same clock as the event stamps) marks the start of a grasp window. The
+  window is ``[start + offset, start + offset + T·Δ)`` with T, Δ from the binning config.
+  One bag may hold many grasps (one label message each).
+- **Fallback: a manifest** (YAML), for bags recorded without a label topic::
+
+      samples:
+        - {bag: session1, start_ns: 1700000000000000000, label: mug}
+        - {bag: session1, start_s: 1700000012.5, label: can}
+
+  ``bag`` is relative to the manifest's folder. A manifest entry for a bag overrides
+  that bag's label topic.
+
+Reading never loses data silently: unreadable bags (corrupt, truncated), messages that
+do not deserialise, unknown message types on the event topic and bad packets raise
+:class:`BagError` naming the bag, topic and time — or, with ``on_error='skip'``, are
+listed in a report (a list of ``BagIssue``) the caller prints.
+
+Bags written here are *live-replayable*: each packet's bag timestamp equals its header
+stamp, so :func:`iter_event_packets` / :func:`iter_raw_messages` yield them in time
+order with the timing a replay node reproduces.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import hashlib
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Sequence
+
+import numpy as np
+
+from msg_adapters.errors import AdapterError
+from msg_adapters.events import EVENT_DTYPE, empty_events
+from msg_adapters.pointcloud import events_to_pointcloud2, pointcloud2_to_events
+from msg_adapters.types import rosbags_types
+
+from .layout import SensorLayout
+
+__all__ = ['EVENT_TOPIC', 'LABEL_TOPIC', 'POINTCLOUD2', 'STRING', 'BagError', 'BagIssue',
+           'Packet', 'EventBagWriter', 'write_event_bag', 'iter_event_packets',
+           'iter_raw_messages', 'read_events', 'read_labels', 'read_manifest',
+           'write_manifest', 'bag_hash', 'is_bag', 'find_bags', 'STORAGES', 'Window']
+
+EVENT_TOPIC = '/tactile/events'
+LABEL_TOPIC = '/tactile/label'
+POINTCLOUD2 = 'sensor_msgs/msg/PointCloud2'
+STRING = 'std_msgs/msg/String'
+STORAGES = ('sqlite3', 'mcap')
+
+
+class BagError(ValueError):
+    """A bag (or a message in it) cannot be used; the message names bag, topic and time."""
+
+
+@dataclass(frozen=True)
+class BagIssue:
+    """One skipped item, for skip-with-report."""
+
+    bag: str
+    what: str
+    t_ns: int | None = None
+
+    def __str__(self) -> str:
+        at = '' if self.t_ns is None else f' at t={self.t_ns} ns ({self.t_ns / 1e9:.6f} s)'
+        return f'{self.bag}{at}: {self.what}'
+
+
+@dataclass(frozen=True)
+class Packet:
+    """One event packet read from a bag.
+
+    Attributes:
+        t_ns: bag timestamp (log time) of the message.
+        stamp_ns: ``header.stamp``.
+        frame_id: ``header.frame_id``.
+        events: (E,) ``EVENT_DTYPE``, taxels mapped to global locations.
+        topic: the topic it came from.
+    """
+
+    t_ns: int
+    stamp_ns: int
+    frame_id: str
+    events: np.ndarray
+    topic: str
+
+
+@dataclass(frozen=True)
+class Window:
+    """A labelled grasp window: ``[start_ns, start_ns + duration)`` of ``bag``."""
+
+    bag: str
+    start_ns: int
+    label: str
+    source: str = 'label_topic'   # or 'manifest'
+
+
+_TYPESTORE = None
+
+
+def _typestore():
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import get_typestore, Stores
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def _storage_plugin(storage: str):
+    from rosbags.rosbag2 import StoragePlugin
+    if storage not in STORAGES:
+        raise ValueError(f'storage must be one of {STORAGES}, got {storage!r}')
+    return StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+
+
+def is_bag(path: Path | str) -> bool:
+    """A rosbag2 directory (has ``metadata.yaml``)."""
+    return (Path(path) / 'metadata.yaml').is_file()
+
+
+def find_bags(paths: Path | str | Iterable[Path | str]) -> list[Path]:
+    """Bag directories among ``paths`` (a bag, or a folder searched recursively)."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if is_bag(p):
+            out.append(p)
+        elif p.is_dir():
+            out.extend(sorted(q.parent for q in p.rglob('metadata.yaml')))
+        else:
+            raise BagError(f'{p}: not a rosbag2 bag (no metadata.yaml) nor a folder of bags')
+    return out
+
+
+def bag_hash(path: Path | str) -> str:
+    """sha256 over a bag's files (names and bytes), for cache keys and provenance."""
+    h = hashlib.sha256()
+    root = Path(path)
+    for f in sorted(p for p in root.rglob('*') if p.is_file()):
+        h.update(str(f.relative_to(root)).encode())
+        with open(f, 'rb') as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b''):
+                h.update(chunk)
+    return h.hexdigest()
+
+
+class EventBagWriter:
+    """Incremental writer of an event bag (context manager).
+
+    Args:
+        path: bag directory to create (must not exist).
+        storage: ``'mcap'`` or ``'sqlite3'``.
+        topic: event topic; label_topic: label topic.
+        packet_ns: events are cut into packets of this duration (aligned to multiples
+            of ``packet_ns``); each packet's bag time = its header stamp = its first
+            event time (live-replayable).
+        time_encoding: PointCloud2 ``t`` encoding.
+        layout: with a multi-finger layout, each packet is split per finger and written
+            with the finger's frame id and per-finger taxels; otherwise ``frame_id``.
+        frame_id: frame of single-sensor packets.
+    """
+
+    def __init__(self, path: Path | str, *, storage: str = 'mcap',
+                 topic: str = EVENT_TOPIC, label_topic: str = LABEL_TOPIC,
+                 packet_ns: int = 10_000_000, time_encoding: str = 'uint32_ns',
+                 layout: SensorLayout | None = None, frame_id: str = 'finger0'):
+        from rosbags.rosbag2 import Writer
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f'{self.path}: exists; rosbag2 writers refuse existing paths')
+        if packet_ns <= 0 or packet_ns >= (1 << 32) and time_encoding == 'uint32_ns':
+            raise ValueError(f'packet_ns must be in (0, 2^32) for uint32_ns, got {packet_ns}')
+        self.ts = _typestore()
+        self.types = rosbags_types(self.ts)
+        self.topic, self.label_topic = topic, label_topic
+        self.packet_ns, self.time_encoding = int(packet_ns), time_encoding
+        self.layout, self.frame_id = layout, frame_id
+        self._writer = Writer(self.path, version=9, storage_plugin=_storage_plugin(storage))
+        self._writer.open()
+        self._ev_conn = self._writer.add_connection(topic, POINTCLOUD2, typestore=self.ts)
+        self._lab_conn = None
+        self.n_packets = 0
+        self.n_events = 0
+
+    def __enter__(self) -> 'EventBagWriter':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def write_label(self, start_ns: int, label: str) -> None:
+        """A label message at bag time ``start_ns`` (a grasp window starts there)."""
+        if self._lab_conn is None:
+            self._lab_conn = self._writer.add_connection(self.label_topic, STRING,
+                                                         typestore=self.ts)
+        msg = self.types.String(data=str(label))
+        self._writer.write(self._lab_conn, int(start_ns), self.ts.serialize_cdr(msg, STRING))
+
+    def write_packet(self, events: np.ndarray, frame_id: str, stamp_ns: int | None = None,
+                     t_ns: int | None = None) -> None:
+        """Write one packet as is (events sorted, taxels as they go on the wire)."""
+        msg = events_to_pointcloud2(events, self.types, frame_id=frame_id, stamp_ns=stamp_ns,
+                                    time_encoding=self.time_encoding)
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        self._writer.write(self._ev_conn, stamp if t_ns is None else int(t_ns),
+                           self.ts.serialize_cdr(msg, POINTCLOUD2))
+        self.n_packets += 1
+        self.n_events += int(events.shape[0])
+
+    def write_events(self, events: np.ndarray) -> None:
+        """Cut sorted events (global locations) into packets and write them."""
+        events = np.asarray(events, dtype=EVENT_DTYPE)
+        if events.shape[0] == 0:
+            return
+        t = events['t']
+        if np.any(t[1:] < t[:-1]):
+            events = events[np.argsort(t, kind='stable')]
+            t = events['t']
+        pk = t // self.packet_ns
+        cuts = np.flatnonzero(np.diff(pk)) + 1
+        for chunk in np.split(events, cuts):
+            if self.layout is not None and self.layout.fingers > 1:
+                tpf = self.layout.taxels_per_finger
+                finger = chunk['taxel'] // tpf
+                for f in range(self.layout.fingers):
+                    part = chunk[finger == f]
+                    if part.shape[0]:
+                        part = part.copy()
+                        part['taxel'] -= f * tpf
+                        self.write_packet(part, self.layout.frame_ids[f])
+            else:
+                self.write_packet(chunk, self.frame_id)
+
+
+def write_event_bag(path: Path | str, events: np.ndarray, *, storage: str = 'mcap',
+                    labels: Sequence[tuple[int, str]] = (), **kw: Any) -> Path:
+    """Write events (and optional ``(start_ns, label)`` windows) into a new bag.
+
+    Keyword arguments go to :class:`EventBagWriter`. Returns the bag path.
+    """
+    with EventBagWriter(path, storage=storage, **kw) as w:
+        for start, label in labels:
+            w.write_label(start, label)
+        w.write_events(events)
+    return Path(path)
+
+
+def _open_reader(path: Path):
+    from rosbags.rosbag2 import Reader
+    try:
+        r = Reader(path)
+        r.open()
+    except Exception as exc:  # rosbags raises ReaderError and storage-specific errors
+        raise BagError(f'{path}: cannot open bag ({type(exc).__name__}: {exc}); is it '
+                       'corrupt or truncated?') from exc
+    return r
+
+
+def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
+                      start_ns: int | None = None, stop_ns: int | None = None
+                      ) -> Iterator[tuple[str, str, int, bytes]]:
+    """``(topic, msgtype, t_ns, cdr_bytes)`` in bag time order (for replaying raw CDR,
+    e.g. ``publisher.publish(cdr_bytes)`` in rclpy).
+
+    Raises:
+        BagError: the bag cannot be opened or read (names bag and last good time).
+    """
+    path = Path(path)
+    r = _open_reader(path)
+    last = None
+    try:
+        conns = [c for c in r.connections if topics is None or c.topic in topics]
+        try:
+            for conn, t, raw in r.messages(connections=conns, start=start_ns, stop=stop_ns):
+                last = t
+                yield conn.topic, conn.msgtype, t, raw
+        except BagError:
+            raise
+        except Exception as exc:
+            at = 'before the first message' if last is None else f'after t={last} ns'
+            raise BagError(f'{path}: read failed {at} ({type(exc).__name__}: {exc}); '
+                           'the bag is corrupt or truncated') from exc
+    finally:
+        r.close()
+
+
+def _frame_offsets(layout: SensorLayout | None) -> dict[str, int]:
+    if layout is None or not layout.frame_ids:
+        return {}
+    return {fid: f * layout.taxels_per_finger for f, fid in enumerate(layout.frame_ids)}
+
+
+def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
+                       layout: SensorLayout | None = None, start_ns: int | None = None,
+                       stop_ns: int | None = None, on_error: str = 'raise',
+                       report: list | None = None) -> Iterator[Packet]:
+    """Event packets of one topic in bag-time order (the replay node's iterator).
+
+    Args:
+        path: bag directory.
+        topic: event topic.
+        layout: maps ``frame_id`` → finger offset (see module docstring); None: taxels
+            are taken as they are.
+        start_ns, stop_ns: bag-time range (stop exclusive).
+        on_error: ``'raise'`` or ``'skip'`` (bad packets appended to ``report``).
+        report: list receiving :class:`BagIssue` s when skipping.
+
+    Raises:
+        BagError: topic missing or of another type, bad packet (``on_error='raise'``),
+            unreadable bag.
+    """
+    if on_error not in ('raise', 'skip'):
+        raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
+    path = Path(path)
+    r = _open_reader(path)
+    try:
+        topics = {c.topic: c.msgtype for c in r.connections}
+    finally:
+        r.close()
+    if topic not in topics:
+        raise BagError(f'{path}: no topic {topic!r} (topics: {sorted(topics)})')
+    if topics[topic] != POINTCLOUD2:
+        raise BagError(f'{path}: topic {topic!r} has type {topics[topic]!r}; expected '
+                       f'{POINTCLOUD2} event packets (README "Bags")')
+    offsets = _frame_offsets(layout)
+    ts = _typestore()
+    n_loc = layout.n_locations if layout is not None else None
+    for _, _, t, raw in iter_raw_messages(path, [topic], start_ns, stop_ns):
+        try:
+            msg = ts.deserialize_cdr(memoryview(raw), POINTCLOUD2)
+            ev = pointcloud2_to_events(msg)
+            fid = msg.header.frame_id
+            off = offsets.get(fid, 0)
+            if off:
+                ev['taxel'] += off
+            if n_loc is not None and ev.shape[0]:
+                lim = (layout.taxels_per_finger + off) if fid in offsets else n_loc
+                if int(ev['taxel'].max()) >= lim:
+                    raise AdapterError(f'taxel {int(ev["taxel"].max()) - off} out of range '
+                                       f'for frame {fid!r} of layout {layout.name!r}',
+                                       'taxel_out_of_range')
+            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        except Exception as exc:
+            what = (f'bad packet on {topic} ({getattr(exc, "reason", type(exc).__name__)}: '
+                    f'{exc})')
+            if on_error == 'raise':
+                raise BagError(str(BagIssue(str(path), what, t))) from exc
+            if report is not None:
+                report.append(BagIssue(str(path), what, t))
+            continue
+        yield Packet(t, stamp, fid, ev, topic)
+
+
+def read_events(path: Path | str, *, topic: str = EVENT_TOPIC,
+                layout: SensorLayout | None = None, on_error: str = 'raise',
+                report: list | None = None) -> np.ndarray:
+    """All events of a topic, sorted by time (stable: ties keep bag order)."""
+    parts = [p.events for p in iter_event_packets(path, topic=topic, layout=layout,
+                                                  on_error=on_error, report=report)]
+    if not parts:
+        return empty_events()
+    ev = np.concatenate(parts)
+    t = ev['t']
+    if ev.shape[0] > 1 and np.any(t[1:] < t[:-1]):
+        ev = ev[np.argsort(t, kind='stable')]
+    return ev
+
+
+def read_labels(path: Path | str, *, label_topic: str = LABEL_TOPIC) -> list[Window]:
+    """Windows marked by the label topic (empty list when the bag has no such topic).
+
+    Raises:
+        BagError: the label topic has another type than ``std_msgs/msg/String``, or a
+            label message does not deserialise.
+    """
+    path = Path(path)
+    r = _open_reader(path)
+    try:
+        topics = {c.topic: c.msgtype for c in r.connections}
+    finally:
+        r.close()
+    if label_topic not in topics:
+        return []
+    if topics[label_topic] != STRING:
+        raise BagError(f'{path}: label topic {label_topic!r} has type '
+                       f'{topics[label_topic]!r}; expected {STRING}')
+    ts = _typestore()
+    out = []
+    for _, _, t, raw in iter_raw_messages(path, [label_topic]):
+        try:
+            label = ts.deserialize_cdr(memoryview(raw), STRING).data
+        except Exception as exc:
+            raise BagError(str(BagIssue(str(path), f'label message does not deserialise '
+                                        f'({exc})', t))) from exc
+        out.append(Window(str(path), int(t), str(label), 'label_topic'))
+    return out
+
+
+def read_manifest(manifest: Path | str) -> list[Window]:
+    """Windows from a YAML manifest (see module docstring); bag paths resolved."""
+    import yaml
+    manifest = Path(manifest)
+    try:
+        doc = yaml.safe_load(manifest.read_text())
+    except Exception as exc:
+        raise BagError(f'{manifest}: unreadable manifest ({exc})') from exc
+    if not isinstance(doc, dict) or not isinstance(doc.get('samples'), list):
+        raise BagError(f'{manifest}: a manifest is a mapping with a "samples" list')
+    out = []
+    for i, s in enumerate(doc['samples']):
+        try:
+            bag = (manifest.parent / s['bag']).resolve()
+            start = int(s['start_ns']) if 'start_ns' in s else int(round(float(s['start_s'])
+                                                                         * 1e9))
+            out.append(Window(str(bag), start, str(s['label']), 'manifest'))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BagError(f'{manifest}: sample {i} needs bag, start_ns|start_s, label '
+                           f'({exc!r})') from exc
+    return out
+
+
+def write_manifest(manifest: Path | str, windows: Sequence[Window]) -> Path:
+    """Write windows as a YAML manifest (bag paths relative to its folder)."""
+    import os
+
+    import yaml
+    manifest = Path(manifest)
+    rows = [{'bag': os.path.relpath(w.bag, manifest.parent), 'start_ns': int(w.start_ns),
+             'label': w.label} for w in windows]
+    manifest.write_text(yaml.safe_dump({'samples': rows}, sort_keys=False))
+    return manifest
