@@ -1,0 +1,355 @@
+"""Hybrid_SRM_FC (Fig. 2 of Kang et al.) and its two branches as comparison models.
+
+* ``hybrid_srm_fc``: TSRM FC SNN ``L·C -> hidden -> K`` over time (eq. 11) ‖ LSRM FC SNN
+  ``T -> hidden -> K`` over the locations of the transposed input (eq. 12), outputs
+  concatenated to ``K × (T + L·C)``; scores = spike counts over both, prediction = the class
+  with most spikes; loss = λ-weighted spike count (eq. 18); running output = time-weighted
+  (eq. 20, ψ).
+* ``tactile_snn``: the TSRM branch alone (Tactile-SNN of VT-SNN), spike-count loss.
+* ``location_tactile_snn``: the LSRM branch alone (Location Tactile-SNN), eq. 17 loss.
+
+The reference (pkang2017/TactileLocNeurons ``locsnn/models/snn.py``) flattens the tactile
+input to ``(taxel, polarity)`` rows (VT-SNN's 156 = 78 taxels × 2 polarities) and the
+location SNN visits those rows: here the LSRM "locations" are the ``L·C`` (taxel, polarity)
+pairs, taxel-major, visited in a location order over taxels (``graphs.location_order``,
+applied per finger) with the polarities of a taxel adjacent — exactly the reference's
+``perm`` for its arch / whorl / random variants (one model here, ``location_order`` an
+hparam). Each location's input is its T-bin spike train (``X'_in``, the transpose).
+
+Layers are SLAYER ``dense`` layers: no bias, PyTorch's default init scaled by
+``weight_scale`` = 10 (slayerPytorch ``spikeLayer.dense``). Linear maps run on all steps
+at once; only the spike / refractory recurrence is sequential (:func:`srm.srm_seq`).
+
+Timestep-wise inference (Alg. 1): after ``t`` of ``T`` bins, ``O1(t)`` = TSRM spikes of the
+first ``t`` steps (causal, so one full run gives every t by a cumulative sum), ``O2(t)`` =
+LSRM on the zero-padded window (all ``T`` windows run as one batch).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar, Sequence
+
+import torch
+from torch import nn, Tensor
+
+from . import graphs, losses
+from .base import ModelOutput, Streamer, SynLayer, TactileModel
+from .registry import register
+from .srm import SRMParameters, SRMState, srm_seq, srm_step
+
+__all__ = ['SRMFCBase', 'HybridSRMFC', 'TactileSNN', 'LocationTactileSNN', 'SpikingFC',
+           'time_weight']
+
+#: VT-SNN / TactileLocNeurons recipe: ``torch.optim.RMSprop(net.parameters(), lr=args.lr,
+#: weight_decay=0.5)`` with ``--lr 0.001 --batch_size 8 --epochs 500 --hidden_size 32``
+#: (clear-nus/VT_SNN ``vtsnn/train_snn.py``; pkang2017/TactileLocNeurons
+#: ``locsnn/train_location_snn.py``); no learning-rate schedule (``lr_step`` 0 = none).
+SRM_TRAIN_DEFAULTS: dict[str, Any] = {
+    'optimizer': 'rmsprop', 'lr': 1e-3, 'weight_decay': 0.5, 'batch_size': 8,
+    'epochs': 500, 'lr_step': 0, 'lr_gamma': 1.0,
+}
+
+
+def time_weight(t: int, n_steps: int, psi: float) -> float:
+    """ω of eq. 20: ``1 / (1 + exp(-ψ (t/T - 1)))`` (0.5 at t = T; small early for large ψ).
+
+    ``t`` is the number of bins seen (1..T). The reference (TactileLocNeurons
+    ``snn_timestep.py``, ``TIME_CONSTANT`` 10 for containers, 15 for objects, 2 for slip)
+    passes the 0-based bin index instead, a shift of one bin.
+    """
+    return 1.0 / (1.0 + math.exp(-psi * (t / n_steps - 1.0)))
+
+
+class SpikingFC(nn.Module):
+    """Two spiking FC layers ``n_in -> n_hidden -> n_out`` of SRM neurons scanned along
+    dim 0 (time for TSRM, locations for LSRM), SLAYER ``dense`` weights (no bias).
+
+    Args:
+        n_in, n_hidden, n_out: layer sizes.
+        p: :class:`SRMParameters`.
+        weight_scale: multiplier of PyTorch's default init (SLAYER default 10).
+    """
+
+    def __init__(self, n_in: int, n_hidden: int, n_out: int, p: SRMParameters,
+                 weight_scale: float = 10.0):
+        super().__init__()
+        self.p = p
+        self.fc1 = nn.Linear(n_in, n_hidden, bias=False)
+        self.fc2 = nn.Linear(n_hidden, n_out, bias=False)
+        with torch.no_grad():
+            self.fc1.weight.mul_(weight_scale)
+            self.fc2.weight.mul_(weight_scale)
+
+    def forward(self, x_seq: Tensor, order: Sequence[int] | Tensor | None = None
+                ) -> tuple[Tensor, Tensor]:
+        """Args: ``x_seq (S, N, n_in)`` 0/1 input, S steps (T or locations).
+
+        Returns:
+            ``(z1, z2)``: hidden spikes ``(S, N, n_hidden)`` and output spikes
+            ``(S, N, n_out)``, index order.
+        """
+        z1, _ = srm_seq(self.fc1(x_seq), self.p, order=order)
+        z2, _ = srm_seq(self.fc2(z1), self.p, order=order)
+        return z1, z2
+
+    def from_current(self, i1: Tensor, order: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Same as :meth:`forward` given the first layer's input current ``i1 = fc1(x)``."""
+        z1, _ = srm_seq(i1, self.p, order=order)
+        z2, _ = srm_seq(self.fc2(z1), self.p, order=order)
+        return z1, z2
+
+
+class SRMFCBase(TactileModel):
+    """Shared body of the three SRM FC models (a branch flag pair picks the variant).
+
+    Args:
+        n_locations, n_channels, n_steps, n_classes: L, C, T, K (see TactileModel).
+        hidden: hidden layer size of each branch (32, Fig. 2).
+        lam: λ of eq. 18 (hybrid only).
+        target_true, target_false: desired spike counts of the true / other classes
+            (``None``: :func:`losses.default_count_targets` of T).
+        psi: ψ of eq. 20 (hybrid only; 10 as TactileLocNeurons uses for containers).
+        location_order: ``graphs.location_order`` spec (``'loop'``, ``'arch'``,
+            ``'whorl'``, ``'random'``, ``'random_paper'`` or a 0-based list).
+        order_seed: seed of ``'random'``.
+        taxels_per_finger: pad size for the order (default: 39 if L is a multiple).
+        theta, tau_sr, tau_ref, scale_ref, tau_rho, scale_rho, ts: :class:`SRMParameters`.
+        weight_scale: SLAYER dense init scale.
+    """
+
+    USE_TIME: ClassVar[bool] = True
+    USE_LOCATION: ClassVar[bool] = True
+    TRAIN_DEFAULTS: ClassVar[dict[str, Any]] = SRM_TRAIN_DEFAULTS
+
+    def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
+                 hidden: int = 32, lam: float = 1.0, target_true: float | None = None,
+                 target_false: float | None = None, psi: float = 10.0,
+                 location_order: str | list[int] | None = 'loop', order_seed: int = 0,
+                 taxels_per_finger: int | None = None, theta: float = 10.0,
+                 tau_sr: float = 10.0, tau_ref: float = 1.0, scale_ref: float = 2.0,
+                 tau_rho: float = 1.0, scale_rho: float = 1.0, ts: float = 1.0,
+                 weight_scale: float = 10.0):
+        if isinstance(location_order, tuple):
+            location_order = list(location_order)
+        super().__init__(n_locations=n_locations, n_channels=n_channels, n_steps=n_steps,
+                         n_classes=n_classes, hidden=hidden, lam=lam,
+                         target_true=target_true, target_false=target_false, psi=psi,
+                         location_order=location_order, order_seed=order_seed,
+                         taxels_per_finger=taxels_per_finger, theta=theta, tau_sr=tau_sr,
+                         tau_ref=tau_ref, scale_ref=scale_ref, tau_rho=tau_rho,
+                         scale_rho=scale_rho, ts=ts, weight_scale=weight_scale)
+        for name, v in (('n_locations', n_locations), ('n_channels', n_channels),
+                        ('n_steps', n_steps), ('n_classes', n_classes), ('hidden', hidden)):
+            if int(v) < 1:
+                raise ValueError(f'{self.name}: {name} must be >= 1, got {v}')
+        self.p = SRMParameters(theta, tau_sr, tau_ref, scale_ref, tau_rho, scale_rho,
+                               ts).check()
+        dt, df = losses.default_count_targets(n_steps)
+        self.target_true = float(dt if target_true is None else target_true)
+        self.target_false = float(df if target_false is None else target_false)
+        self.lam, self.psi = float(lam), float(psi)
+        self.n_sites = n_locations * n_channels  # LSRM "locations": (taxel, polarity) pairs
+        if self.USE_TIME:
+            self.tsrm = SpikingFC(self.n_sites, hidden, n_classes, self.p, weight_scale)
+        if self.USE_LOCATION:
+            self.lsrm = SpikingFC(n_steps, hidden, n_classes, self.p, weight_scale)
+            taxels = graphs.location_order(location_order, n_locations, taxels_per_finger,
+                                           seed=order_seed)
+            sites = [l * n_channels + c for l in taxels for c in range(n_channels)]
+            self.register_buffer('site_order', torch.tensor(sites, dtype=torch.long),
+                                 persistent=False)
+
+    # ------------------------------------------------------------------ branches
+    def _time_in(self, x: Tensor) -> Tensor:
+        """``(N, L, C, T) -> (T, N, L·C)``: one input vector per time step."""
+        return x.reshape(x.shape[0], self.n_sites, x.shape[-1]).permute(2, 0, 1)
+
+    def _location_in(self, x: Tensor) -> Tensor:
+        """``(N, L, C, T) -> (L·C, N, T)``: the transposed input ``X'``, one T-vector per
+        (taxel, polarity) location."""
+        return x.reshape(x.shape[0], self.n_sites, x.shape[-1]).permute(1, 0, 2)
+
+    def forward(self, x: Tensor) -> ModelOutput:
+        """Args: ``x (N, L, C, T)`` 0/1 spikes.
+
+        Returns:
+            ModelOutput with ``scores (N, K)`` spike counts (TSRM over T + LSRM over L·C),
+            ``branches`` ``{'tsrm', 'lsrm'}`` counts (hybrid), ``spikes`` per layer
+            (``'input'``, ``'tsrm.fc1'`` ``(T, N, H)``, ``'tsrm.fc2'`` ``(T, N, K)``,
+            ``'lsrm.fc1'`` ``(L·C, N, H)``, ``'lsrm.fc2'`` ``(L·C, N, K)``) and ``extra``
+            ``{'o1': (T, N, K), 'o2': (L·C, N, K)}`` output spike trains.
+        """
+        self.check_input(x)
+        spikes: dict[str, Tensor] = {'input': x}
+        extra: dict[str, Tensor] = {}
+        counts: dict[str, Tensor] = {}
+        if self.USE_TIME:
+            z1, o1 = self.tsrm(self._time_in(x))
+            spikes['tsrm.fc1'], spikes['tsrm.fc2'] = z1, o1
+            extra['o1'] = o1
+            counts['tsrm'] = o1.sum(0)
+        if self.USE_LOCATION:
+            z1, o2 = self.lsrm(self._location_in(x), self.site_order)
+            spikes['lsrm.fc1'], spikes['lsrm.fc2'] = z1, o2
+            extra['o2'] = o2
+            counts['lsrm'] = o2.sum(0)
+        scores = sum(counts.values())
+        branches = counts if len(counts) > 1 else {}
+        return ModelOutput(scores=scores, branches=branches, spikes=spikes, extra=extra)
+
+    # ------------------------------------------------------------------ decisions
+    def _decision(self, c1: Tensor | None, c2: Tensor | None, t: int) -> ModelOutput:
+        """Decision after ``t`` bins from the branch counts (eq. 20 for the hybrid)."""
+        if c1 is not None and c2 is not None:
+            w = time_weight(t, self.n_steps, self.psi)
+            return ModelOutput(scores=(1.0 - w) * c1 + w * c2,
+                               branches={'tsrm': c1, 'lsrm': c2, 'hybrid': c1 + c2})
+        return ModelOutput(scores=c1 if c1 is not None else c2)
+
+    def running_output(self, out: ModelOutput, t: int) -> ModelOutput:
+        """Decision after ``t`` of T bins given the output on the zero-padded window:
+        TSRM spikes of the first ``t`` steps (Alg. 1), LSRM spikes of the padded window,
+        time-weighted for the hybrid (eq. 20)."""
+        c1 = out.extra['o1'][:t].sum(0) if self.USE_TIME else None
+        c2 = out.extra['o2'].sum(0) if self.USE_LOCATION else None
+        return self._decision(c1, c2, t)
+
+    @torch.no_grad()
+    def _lsrm_prefix_counts(self, x: Tensor, chunk: int = 8) -> Tensor:
+        """``(T, N, K)`` LSRM output counts on every zero-padded window ``x[..., :t]``.
+
+        The first layer's input for window t is ``sum_{s<t} W1[:, s] x[:, s]``: a cumulative
+        sum over bins gives all T windows, and the location scan runs them as one batch
+        (``chunk`` samples at a time).
+        """
+        T = self.n_steps
+        xl = self._location_in(x)                                     # (S, N, T)
+        w1t = self.lsrm.fc1.weight.t()                                # (T, H)
+        cols = []
+        for n0 in range(0, x.shape[0], chunk):
+            xc = xl[:, n0:n0 + chunk]
+            n = xc.shape[1]
+            i1 = (xc.unsqueeze(-1) * w1t).cumsum(2)                   # (S, n, T, H)
+            i1 = i1.permute(0, 2, 1, 3).reshape(self.n_sites, T * n, -1)
+            _, o2 = self.lsrm.from_current(i1, self.site_order)
+            cols.append(o2.sum(0).reshape(T, n, -1))
+        return torch.cat(cols, 1)
+
+    @torch.no_grad()
+    def timestep_scores(self, x: Tensor) -> dict[str, Tensor]:
+        """Timestep-wise inference (Alg. 1) for t = 1..T in one pass.
+
+        Returns:
+            ``{'tsrm', 'lsrm', 'hybrid', 'time_weighted'}`` (hybrid) or ``{'hybrid'}``
+            (one branch), each ``(T, N, K)``.
+        """
+        self.check_input(x)
+        c1 = self.tsrm(self._time_in(x))[1].cumsum(0) if self.USE_TIME else None
+        c2 = self._lsrm_prefix_counts(x) if self.USE_LOCATION else None
+        if c1 is not None and c2 is not None:
+            w = torch.tensor([time_weight(t, self.n_steps, self.psi)
+                              for t in range(1, self.n_steps + 1)], dtype=c1.dtype)
+            w = w.reshape(-1, 1, 1)
+            return {'tsrm': c1, 'lsrm': c2, 'hybrid': c1 + c2,
+                    'time_weighted': (1 - w) * c1 + w * c2}
+        return {'hybrid': c1 if c1 is not None else c2}
+
+    def streamer(self, batch_size: int = 1) -> 'SRMFCStreamer':
+        """Incremental streamer: TSRM O(1) per bin, LSRM per-bin cost independent of T."""
+        return SRMFCStreamer(self, batch_size)
+
+    # ------------------------------------------------------------------ training
+    def loss(self, out: ModelOutput, y: Tensor) -> Tensor:
+        """Eq. 18 (hybrid: TSRM count + λ·LSRM count) or eq. 17 (one branch)."""
+        if self.USE_TIME and self.USE_LOCATION:
+            return losses.weighted_spike_count_loss(
+                out.extra['o1'].sum(0), out.extra['o2'].sum(0), y, self.target_true,
+                self.target_false, self.lam)
+        return losses.spike_count_loss(out.scores, y, self.target_true, self.target_false)
+
+    def synops_layers(self) -> list[SynLayer]:
+        """FC layers: TSRM ones run T steps (rate F1), LSRM ones L·C locations (F2)."""
+        h, k, T, s = self.config['kwargs']['hidden'], self.n_classes, self.n_steps, \
+            self.n_sites
+        layers = []
+        if self.USE_TIME:
+            layers += [SynLayer('tsrm.fc1', h, s, 'input', 'time', T),
+                       SynLayer('tsrm.fc2', k, h, 'tsrm.fc1', 'time', T)]
+        if self.USE_LOCATION:
+            layers += [SynLayer('lsrm.fc1', h, T, 'input', 'location', s),
+                       SynLayer('lsrm.fc2', k, h, 'lsrm.fc1', 'location', s)]
+        return layers
+
+
+class SRMFCStreamer(Streamer):
+    """Bin-by-bin inference with explicit state, equal to :meth:`timestep_scores`.
+
+    TSRM: one :func:`srm_step` per layer per bin (O(1)). LSRM: bin ``t`` is input feature
+    ``t`` of every location, so the first layer's input current is updated by one column
+    of ``W1`` (``O(L·C·H)``) and the location scan re-run (``O(L·C)`` steps): the per-bin
+    cost does not depend on T.
+    """
+
+    model: SRMFCBase
+
+    def reset(self) -> None:  # noqa: D102
+        self.t = 0
+        self._s1: SRMState | None = None
+        self._s2: SRMState | None = None
+        self._c1: Tensor | None = None
+        self._i1: Tensor | None = None
+
+    @torch.no_grad()
+    def step(self, frame: Tensor) -> ModelOutput:
+        """Feed one bin ``frame: (N, L, C)``; return the running decision (eq. 20).
+
+        Raises:
+            ValueError: on a wrong frame shape, or past T bins without :meth:`reset`.
+        """
+        m = self.model
+        want = (self.batch_size, m.n_locations, m.n_channels)
+        if tuple(frame.shape) != want:
+            raise ValueError(f'{m.name} streamer: expected frame (N={want[0]}, L={want[1]}, '
+                             f'C={want[2]}), got {tuple(frame.shape)}')
+        if self.t >= m.n_steps:
+            raise ValueError(f'window full ({self.t} bins): call reset() for a new window')
+        w = next(m.parameters())
+        xt = frame.reshape(self.batch_size, m.n_sites).to(w.dtype)
+        c1 = c2 = None
+        if m.USE_TIME:
+            z1, self._s1 = srm_step(m.tsrm.fc1(xt), self._s1, m.p)
+            o, self._s2 = srm_step(m.tsrm.fc2(z1), self._s2, m.p)
+            self._c1 = o if self._c1 is None else self._c1 + o
+            c1 = self._c1
+        if m.USE_LOCATION:
+            col = m.lsrm.fc1.weight[:, self.t]                          # (H,)
+            add = xt.t().unsqueeze(-1) * col                            # (S, N, H)
+            self._i1 = add if self._i1 is None else self._i1 + add
+            _, o2 = m.lsrm.from_current(self._i1, m.site_order)
+            c2 = o2.sum(0)
+        self.t += 1
+        return m._decision(c1, c2, self.t)
+
+
+@register('hybrid_srm_fc')
+class HybridSRMFC(SRMFCBase):
+    """Hybrid_SRM_FC (Fig. 2): TSRM FC SNN over time ‖ LSRM FC SNN over locations."""
+
+    USE_TIME = True
+    USE_LOCATION = True
+
+
+@register('tactile_snn')
+class TactileSNN(SRMFCBase):
+    """Tactile-SNN (VT-SNN): the TSRM branch alone, spike-count loss."""
+
+    USE_TIME = True
+    USE_LOCATION = False
+
+
+@register('location_tactile_snn')
+class LocationTactileSNN(SRMFCBase):
+    """Location Tactile-SNN: the LSRM branch alone, location spike-count loss (eq. 17)."""
+
+    USE_TIME = False
+    USE_LOCATION = True
