@@ -292,3 +292,50 @@ class LIF(torch.nn.Module):
             return z
         z, self.state = lif_step(i, self.state, self.p)
         return z
+
+
+# --------------------------------------------------------------------------- non-spiking
+class RecurrentParameters(NamedTuple):
+    """Parameters of the non-spiking recurrent unit of the recurrent-GNN baselines.
+
+    Attributes:
+        decay: leak of the recurrence.
+        activation: ``'linear' | 'elu' | 'leaky_relu'``, in place of the Heaviside.
+    """
+
+    decay: float = 0.2
+    activation: str = 'linear'
+
+
+ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
+    'linear': lambda v: v,
+    'elu': torch.nn.functional.elu,
+    'leaky_relu': torch.nn.functional.leaky_relu,
+}
+
+
+def recurrent_step(i: Tensor, state: Tensor | None, p: RecurrentParameters
+                   ) -> tuple[Tensor, Tensor]:
+    """The recurrent-GNN unit: eqs. 13 / 14 with an activation instead of spikes.
+
+    .. math::
+        v = \\mathrm{decay}\\, v_{prev} + i, \\qquad o = \\mathrm{act}(v)
+
+    The spike reset factor ``(1 - o_prev)`` is dropped: with real-valued outputs it is not
+    a reset (and with ``linear`` it would make the recurrence a quadratic map).
+
+    Args:
+        i: ``(N, *)`` input current.
+        state: previous membrane potential ``(N, *)`` or ``None``.
+        p: :class:`RecurrentParameters`.
+
+    Returns:
+        ``(o, v)``.
+    """
+    try:
+        act = ACTIVATIONS[p.activation]
+    except KeyError:
+        raise ValueError(f'activation must be one of {", ".join(ACTIVATIONS)}, '
+                         f'got {p.activation!r}') from None
+    v = i if state is None else p.decay * state + i
+    return act(v), v

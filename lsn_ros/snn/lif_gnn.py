@@ -1,0 +1,463 @@
+"""Hybrid_LIF_GNN (Fig. 4 of Kang et al.) and the models of its family, one implementation.
+
+Spatial spiking GNN (TactileSGNet, TLIF over time, eq. 13)::
+
+    x (N, L, C, T) -> per time step t: TAGConv(C -> 64, K=3) on the spatial MST G_s(t)
+    -> TLIF -> FC(L·64 -> 128) -> TLIF -> FC(128 -> 256) -> TLIF -> FC(256 -> K) -> TLIF
+    -> O1 (T, N, K);  O1' = mean_t O1  (eq. 15)
+
+Temporal spiking GNN (LLIF over locations, eq. 14)::
+
+    per location l: graph G_t(l) over T time nodes (node features = the C channels at
+    that time), TAGConv(C -> 64) on the sparse (t -> t+1) or dense (i -> j, i < j)
+    temporal graph -> LLIF over l -> FC(T·64 -> 128) -> LLIF -> FC(128 -> 256) -> LLIF
+    -> FC(256 -> K) -> LLIF -> O2 (L, N, K);  O2' = mean_l O2  (eq. 16)
+
+Fusion ``O' = mean(O1', O2')`` or element-wise ``max``; loss = MSE to the one-hot label
+(eq. 19, mean-reduced as ``nn.MSELoss`` in the reference code); time-weighted output
+``O'_tw(t) = O1'(t)(1 - t/(ζT)) + O2'(t) t/(ζT)`` (eq. 21, ζ = 2 by default).
+
+Speed: every linear map (TAGConv, FC) is applied to all time steps (spatial branch) or
+all locations (temporal branch) at once; only the element-wise membrane recurrence runs
+sequentially, layer by layer (:func:`lsn_ros.snn.neurons.lif_seq`).
+
+Registered names (one class, configured by class attributes):
+
+=====================  ==============================================================
+``hybrid_lif_gnn``     both branches, spikes (Hybrid_LIF_GNN)
+``tactile_sgnet``      spatial branch alone (TactileSGNet)
+``tactile_sgnet_mlp``  spatial branch with a spiking FC0 (L·C -> L·64) instead of TAGConv
+``temporal_sgnn``      temporal branch alone
+``recurrent_gnn``      both branches, ``activation`` linear | elu | leaky_relu instead of
+                       spikes (the recurrent-GNN comparison of Table "Hybrid_LIF_GNN")
+=====================  ==============================================================
+"""
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import torch
+from torch import nn, Tensor
+import torch.nn.functional as F
+
+from .base import ModelOutput, Streamer, SynLayer, TactileModel
+from .graphs import location_order, spatial_graph, temporal_graph
+from .neurons import (ACTIVATIONS, LIFParameters, RecurrentParameters, lif_seq, lif_step,
+                      recurrent_step, scan)
+from .registry import register
+from .tagconv import DenseTAGConv
+
+#: Training recipe as published: TactileSGNet ``main.py`` and TactileLSN
+#: ``train_SGNet_location_batch.py`` (Adam, amsgrad, MSE loss, lr x0.1 every 40 epochs);
+#: lr 1e-3 and 100 epochs of TactileSGNet (TactileLSN uses 1e-4 / 150 epochs for the v1
+#: datasets), batch 8 of TactileLSN.
+LIF_GNN_TRAIN_DEFAULTS: dict[str, Any] = {
+    'optimizer': 'adam', 'amsgrad': True, 'lr': 1e-3, 'weight_decay': 0.0,
+    'batch_size': 8, 'epochs': 100, 'lr_step': 40, 'lr_gamma': 0.1,
+}
+
+_DEFAULTS: dict[str, Any] = {
+    'coords': None,             # (L, 2) taxel x/y (required by the TAGConv spatial branch)
+    'taxels_per_finger': None,  # pad size P (default 39 if L % 39 == 0 else L)
+    'k_hops': 3,                # TAGConv hops K
+    'conv_channels': 64,        # TAGConv filters
+    'hidden': [128, 256],       # FC1, FC2 sizes
+    'temporal_graph': 'sparse',  # 'sparse' | 'dense'
+    'fusion': 'mean',           # 'mean' | 'max'
+    'location_order': 'loop',   # 'arch' | 'whorl' | 'loop' | 'random' | 'random_paper' | list
+    'order_seed': 0,            # seed of location_order='random'
+    'zeta': 2.0,                # eq. 21
+    'u_th': 0.5, 'decay': 0.2, 'surrogate_a': 0.5,  # LIF (STBP)
+    'activation': 'spike',      # 'spike' | 'linear' | 'elu' | 'leaky_relu'
+}
+
+
+class LIFGNN(TactileModel):
+    """The Hybrid_LIF_GNN family (see module docstring).
+
+    Args:
+        n_locations, n_channels, n_steps, n_classes: L, C, T, K.
+        coords: ``(L, 2)`` list of taxel coordinates (JSON-able) for the spatial MST.
+        taxels_per_finger: pad size (the MST and the location order are per pad).
+        k_hops, conv_channels, hidden: layer sizes.
+        temporal_graph: ``'sparse'`` or ``'dense'``.
+        fusion: ``'mean'`` or ``'max'``.
+        location_order: LLIF visiting order (see :func:`lsn_ros.snn.graphs.location_order`).
+        order_seed: seed for ``'random'``.
+        zeta: ζ of the time-weighted output (eq. 21).
+        u_th, decay, surrogate_a: LIF parameters (eqs. 13, 14; STBP surrogate width).
+        activation: ``'spike'`` or, for the recurrent GNN, an activation name.
+    """
+
+    BRANCHES: ClassVar[tuple[str, ...]] = ('spatial', 'temporal')
+    SPATIAL_INPUT: ClassVar[str] = 'tagconv'
+    SPIKING: ClassVar[bool] = True
+    TRAIN_DEFAULTS = LIF_GNN_TRAIN_DEFAULTS
+
+    def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
+                 **hparams: Any):
+        unknown = sorted(set(hparams) - set(_DEFAULTS))
+        if unknown:
+            raise TypeError(f'{self.name}: unknown hyper-parameter(s) {unknown}; known: '
+                            f'{sorted(_DEFAULTS)}')
+        hp = {**_DEFAULTS, **hparams}
+        if not self.SPIKING and hp['activation'] == 'spike':
+            hp['activation'] = 'linear'
+        hp['hidden'] = [int(h) for h in hp['hidden']]
+        if hp['coords'] is not None:
+            hp['coords'] = [[float(a), float(b)] for a, b in torch.as_tensor(
+                hp['coords'], dtype=torch.float64).tolist()]
+        super().__init__(n_locations=n_locations, n_channels=n_channels, n_steps=n_steps,
+                         n_classes=n_classes, **hp)
+        self._validate(hp)
+        self.hp = hp
+        L, C, T, K = n_locations, n_channels, n_steps, n_classes
+        Fc, (H1, H2) = int(hp['conv_channels']), hp['hidden']
+        self.lif = LIFParameters(float(hp['u_th']), float(hp['decay']),
+                                 float(hp['surrogate_a']))
+        self.rec = RecurrentParameters(float(hp['decay']), hp['activation'])
+        self.spiking = hp['activation'] == 'spike'
+        order = location_order(hp['location_order'], L, hp['taxels_per_finger'],
+                               int(hp['order_seed']))
+        self.register_buffer('order', torch.tensor(order, dtype=torch.long), persistent=False)
+        if 'spatial' in self.BRANCHES:
+            if self.SPATIAL_INPUT == 'tagconv':
+                if hp['coords'] is None:
+                    raise ValueError(
+                        f'{self.name}: the spatial TAGConv branch needs coords, the (L, 2) '
+                        'taxel coordinates, e.g. coords=layout.coords.tolist(), '
+                        'taxels_per_finger=layout.taxels_per_finger')
+                ei = spatial_graph(hp['coords'], hp['taxels_per_finger'])
+                self.s_conv = DenseTAGConv(C, Fc, ei, L, k=int(hp['k_hops']))
+            else:
+                self.s_fc0 = nn.Linear(L * C, L * Fc)
+            self.s_fc1 = nn.Linear(L * Fc, H1)
+            self.s_fc2 = nn.Linear(H1, H2)
+            self.s_fc3 = nn.Linear(H2, K)
+        if 'temporal' in self.BRANCHES:
+            ei = temporal_graph(T, hp['temporal_graph'])
+            self.t_conv = DenseTAGConv(C, Fc, ei, T, k=int(hp['k_hops']))
+            self.t_fc1 = nn.Linear(T * Fc, H1)
+            self.t_fc2 = nn.Linear(H1, H2)
+            self.t_fc3 = nn.Linear(H2, K)
+
+    def _validate(self, hp: dict[str, Any]) -> None:
+        L = self.n_locations
+        if hp['fusion'] not in ('mean', 'max'):
+            raise ValueError(f"fusion must be 'mean' or 'max', got {hp['fusion']!r}")
+        if hp['temporal_graph'] not in ('sparse', 'dense'):
+            raise ValueError("temporal_graph must be 'sparse' or 'dense', got "
+                             f"{hp['temporal_graph']!r}")
+        if hp['activation'] != 'spike' and hp['activation'] not in ACTIVATIONS:
+            raise ValueError(f"activation must be 'spike' or one of {list(ACTIVATIONS)}, "
+                             f"got {hp['activation']!r}")
+        if self.SPIKING != (hp['activation'] == 'spike'):
+            raise ValueError(f'{self.name}: activation {hp["activation"]!r} does not fit '
+                             f'this model (use recurrent_gnn for non-spiking units)')
+        if hp['coords'] is not None and len(hp['coords']) != L:
+            raise ValueError(f'coords has {len(hp["coords"])} rows, expected L={L}')
+        if float(hp['zeta']) <= 0:
+            raise ValueError(f"zeta must be > 0, got {hp['zeta']}")
+        if len(hp['hidden']) != 2:
+            raise ValueError(f"hidden must be [FC1, FC2], got {hp['hidden']}")
+
+    # ------------------------------------------------------------------ neurons
+    def act_seq(self, i: Tensor, order: Tensor | None = None) -> Tensor:
+        """Neuron layer over dim 0 (time for TLIF, location in ``order`` for LLIF)."""
+        if self.spiking:
+            return lif_seq(i, self.lif, order=order)[0]
+        return scan(recurrent_step, i, self.rec, order=order)[0]
+
+    def act_step(self, i: Tensor, state: Any) -> tuple[Tensor, Any]:
+        """One neuron step (single-step mode of :meth:`act_seq` with ``dim=0``)."""
+        if self.spiking:
+            return lif_step(i, state, self.lif)
+        return recurrent_step(i, state, self.rec)
+
+    # ------------------------------------------------------------------ branches
+    def spatial_input(self, x_t: Tensor) -> Tensor:
+        """First-layer current of the spatial branch, ``x_t (..., L, C) -> (..., L·64)``."""
+        if self.SPATIAL_INPUT == 'tagconv':
+            return self.s_conv(x_t).flatten(-2)
+        return self.s_fc0(x_t.flatten(-2))
+
+    def spatial_branch(self, x: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
+        """``x (N, L, C, T)`` -> ``O1 (T, N, K)`` and the layer spikes (each ``(T, N, F)``)."""
+        xt = x.permute(3, 0, 1, 2)  # (T, N, L, C): all steps through one linear map
+        z0 = self.act_seq(self.spatial_input(xt))
+        z1 = self.act_seq(self.s_fc1(z0))
+        z2 = self.act_seq(self.s_fc2(z1))
+        z3 = self.act_seq(self.s_fc3(z2))
+        first = 'spatial.conv' if self.SPATIAL_INPUT == 'tagconv' else 'spatial.fc0'
+        return z3, {first: z0, 'spatial.fc1': z1, 'spatial.fc2': z2, 'spatial.fc3': z3}
+
+    def temporal_branch(self, x: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
+        """``x (N, L, C, T)`` -> ``O2 (L, N, K)`` and layer spikes (``(L, N, T, 64)``,
+        then ``(L, N, F)``), LLIF over L in the location order."""
+        xl = x.permute(1, 0, 3, 2)  # (L, N, T, C): L temporal graphs, all at once
+        z0 = self.act_seq(self.t_conv(xl), self.order)
+        z1 = self.act_seq(self.t_fc1(z0.flatten(2)), self.order)
+        z2 = self.act_seq(self.t_fc2(z1), self.order)
+        z3 = self.act_seq(self.t_fc3(z2), self.order)
+        return z3, {'temporal.conv': z0, 'temporal.fc1': z1, 'temporal.fc2': z2,
+                    'temporal.fc3': z3}
+
+    def fuse(self, branches: dict[str, Tensor]) -> Tensor:
+        """``O'`` = mean or element-wise max of the branch label vectors ``(N, K)``."""
+        vals = [branches[b] for b in self.BRANCHES]
+        if len(vals) == 1:
+            return vals[0]
+        if self.hp['fusion'] == 'max':
+            return torch.maximum(vals[0], vals[1])
+        return (vals[0] + vals[1]) / 2
+
+    def forward(self, x: Tensor) -> ModelOutput:
+        """``x (N, L, C, T)`` -> :class:`ModelOutput` with ``scores (N, K)`` = O',
+        ``branches`` O1' / O2' (eqs. 15, 16), ``extra['o1'] (T, N, K)`` /
+        ``extra['o2'] (L, N, K)`` the output spike trains, ``spikes`` per layer."""
+        self.check_input(x)
+        branches: dict[str, Tensor] = {}
+        spikes: dict[str, Tensor] = {}
+        extra: dict[str, Tensor] = {}
+        if 'spatial' in self.BRANCHES:
+            o1, sp = self.spatial_branch(x)
+            branches['spatial'] = o1.mean(0)  # eq. 15
+            spikes.update(sp)
+            extra['o1'] = o1
+        if 'temporal' in self.BRANCHES:
+            o2, sp = self.temporal_branch(x)
+            branches['temporal'] = o2.mean(0)  # eq. 16
+            spikes.update(sp)
+            extra['o2'] = o2
+        return ModelOutput(self.fuse(branches), branches, spikes, extra)
+
+    def loss(self, out: ModelOutput, y: Tensor) -> Tensor:
+        """Eq. 19: MSE between O' and the one-hot label (``nn.MSELoss``, mean)."""
+        target = F.one_hot(y.long(), self.n_classes).to(out.scores.dtype)
+        return F.mse_loss(out.scores, target)
+
+    # ------------------------------------------------------------------ timestep-wise
+    def _decision(self, branches: dict[str, Tensor], t: int) -> ModelOutput:
+        hybrid = self.fuse(branches)
+        named = {**branches, 'hybrid': hybrid}
+        scores = hybrid
+        if len(self.BRANCHES) == 2:  # eq. 21
+            w = t / (float(self.hp['zeta']) * self.n_steps)
+            scores = branches['spatial'] * (1 - w) + branches['temporal'] * w
+            named['time_weighted'] = scores
+        return ModelOutput(scores, named)
+
+    def running_output(self, out: ModelOutput, t: int) -> ModelOutput:
+        """Alg. 2 at time ``t`` given the output on the zero-padded window: O1'(t) is the
+        mean of the first ``t`` spatial outputs, O2'(t) the temporal branch on the padded
+        input; ``scores`` = the time-weighted O'_tw(t) (eq. 21) for the hybrid (equal to
+        the mean fusion at t = T for ζ = 2), the branch itself for one-branch models.
+        ``branches`` holds 'spatial', 'temporal', 'hybrid' (and 'time_weighted')."""
+        br = {}
+        if 'spatial' in self.BRANCHES:
+            br['spatial'] = out.extra['o1'][:t].mean(0)
+        if 'temporal' in self.BRANCHES:
+            br['temporal'] = out.branches['temporal']
+        return self._decision(br, t)
+
+    @torch.no_grad()
+    def timestep_scores(self, x: Tensor, chunk: int = 16) -> dict[str, Tensor]:
+        """Timestep-wise inference (Alg. 2) by recomputation: the spatial branch once
+        (causal: its step i sees bins <= i), the temporal branch on each zero-padded
+        window (``chunk`` windows batched together).
+
+        Returns:
+            name -> ``(T, N, K)`` for 'spatial', 'temporal', 'hybrid' and, for the hybrid,
+            'time_weighted' (eq. 21).
+        """
+        self.check_input(x)
+        T, n = self.n_steps, x.shape[0]
+        cols: dict[str, list[Tensor]] = {}
+        if 'spatial' in self.BRANCHES:
+            o1, _ = self.spatial_branch(x)
+            steps = torch.arange(1, T + 1, dtype=o1.dtype, device=o1.device)
+            cols['spatial'] = list(o1.cumsum(0) / steps[:, None, None])
+        if 'temporal' in self.BRANCHES:
+            rows = []
+            for t0 in range(1, T + 1, chunk):
+                ts = range(t0, min(T, t0 + chunk - 1) + 1)
+                xs = []
+                for t in ts:
+                    xt = torch.zeros_like(x)
+                    xt[..., :t] = x[..., :t]
+                    xs.append(xt)
+                o2, _ = self.temporal_branch(torch.cat(xs))
+                rows += list(o2.mean(0).split(n))
+            cols['temporal'] = rows
+        res: dict[str, list[Tensor]] = {}
+        for t in range(1, T + 1):
+            d = self._decision({b: cols[b][t - 1] for b in self.BRANCHES}, t)
+            for k, v in d.branches.items():
+                res.setdefault(k, []).append(v)
+        return {k: torch.stack(v) for k, v in res.items()}
+
+    def streamer(self, batch_size: int = 1) -> 'LIFGNNStreamer':
+        """Incremental bin-by-bin streamer (see :class:`LIFGNNStreamer`)."""
+        return LIFGNNStreamer(self, batch_size)
+
+    # ------------------------------------------------------------------ SynOps
+    def synops_layers(self) -> list[SynLayer]:
+        """Synaptic layers (see :class:`~lsn_ros.snn.base.SynLayer`). A TAGConv neuron
+        integrates ``C_in · mean_u Σ_k nnz(Â^k[u, :])`` inputs (its K-hop receptive field)."""
+        L, C, T, K = self.n_locations, self.n_channels, self.n_steps, self.n_classes
+        Fc, (H1, H2) = int(self.hp['conv_channels']), self.hp['hidden']
+        sp = self.spiking
+        out: list[SynLayer] = []
+
+        def conv_c(conv: DenseTAGConv) -> float:
+            return C * float((conv.hops != 0).sum()) / conv.n_nodes
+
+        if 'spatial' in self.BRANCHES:
+            if self.SPATIAL_INPUT == 'tagconv':
+                out.append(SynLayer('spatial.conv', L * Fc, conv_c(self.s_conv), 'input',
+                                    'time', T))
+                first = 'spatial.conv'
+            else:
+                out.append(SynLayer('spatial.fc0', L * Fc, L * C, 'input', 'time', T))
+                first = 'spatial.fc0'
+            out += [SynLayer('spatial.fc1', H1, L * Fc, first, 'time', T, sp),
+                    SynLayer('spatial.fc2', H2, H1, 'spatial.fc1', 'time', T, sp),
+                    SynLayer('spatial.fc3', K, H2, 'spatial.fc2', 'time', T, sp)]
+        if 'temporal' in self.BRANCHES:
+            out += [SynLayer('temporal.conv', T * Fc, conv_c(self.t_conv), 'input',
+                             'location', L),
+                    SynLayer('temporal.fc1', H1, T * Fc, 'temporal.conv', 'location', L, sp),
+                    SynLayer('temporal.fc2', H2, H1, 'temporal.fc1', 'location', L, sp),
+                    SynLayer('temporal.fc3', K, H2, 'temporal.fc2', 'location', L, sp)]
+        return out
+
+
+class LIFGNNStreamer(Streamer):
+    """Incremental Alg. 2: per-bin cost does not grow with T (sparse temporal graph).
+
+    * Spatial branch: one TLIF step per layer on the new bin (O(1) per bin).
+    * Temporal branch: a new bin ``t`` changes the hop features ``Â^k X`` only at the
+      nodes ``j`` with ``Â^k[j, t] != 0`` (``t..t+K`` for the sparse graph; every later
+      node for the dense graph), so only those TAGConv outputs and their LLIF spikes are
+      recomputed; the FC1 pre-activation of every location is updated by the change of
+      those spikes (``W1[:, j] · Δz0[j]``); the three LLIF scans over L on FC1..FC3 run
+      again (their cost depends on L, not T).
+
+    Equal to :meth:`LIFGNN.timestep_scores` at every t (tested in float64).
+    """
+
+    def __init__(self, model: LIFGNN, batch_size: int = 1):
+        self.model = model
+        self.batch_size = batch_size
+        self.reset()
+
+    @torch.no_grad()
+    def reset(self) -> None:
+        """Start a new window (no bins seen)."""
+        m = self.model
+        p = next(m.parameters())
+        dev, dt = p.device, p.dtype
+        n, L, C, T = self.batch_size, m.n_locations, m.n_channels, m.n_steps
+        self.t = 0
+        if 'spatial' in m.BRANCHES:
+            self._sstate: list[Any] = [None] * 4
+            self._o1_sum = torch.zeros(n, m.n_classes, device=dev, dtype=dt)
+        if 'temporal' in m.BRANCHES:
+            conv = m.t_conv
+            kk = conv.k + 1
+            self._hops = conv.hops.to(dev, dt)  # (K+1, T, T) [hop, target, source]
+            support = (self._hops != 0).any(0)  # [target j, source t]
+            support[torch.arange(T), torch.arange(T)] = True
+            self._cols = [support[:, t].nonzero().flatten() for t in range(T)]
+            self._h = torch.zeros(L, n, T, kk, C, device=dev, dtype=dt)
+            j0 = conv.lin(self._h.flatten(-2))  # the all-zero window: bias only
+            self._z0 = m.act_seq(j0, m.order)  # (L, N, T, F)
+            fc1 = m.t_fc1
+            # FC1 weight as (H1, T, F); pre-activation kept in float64 (exact updates)
+            self._w1 = fc1.weight.view(fc1.out_features, T, -1)
+            self._p1 = fc1(self._z0.flatten(2)).double()  # (L, N, H1)
+            self._o2 = self._temporal_tail()
+
+    def _temporal_tail(self) -> Tensor:
+        m = self.model
+        z1 = m.act_seq(self._p1.to(self._z0.dtype), m.order)
+        z2 = m.act_seq(m.t_fc2(z1), m.order)
+        z3 = m.act_seq(m.t_fc3(z2), m.order)
+        return z3.mean(0)  # eq. 16
+
+    @torch.no_grad()
+    def step(self, frame: Tensor) -> ModelOutput:
+        """Feed one bin ``frame (N, L, C)``; return the decision after this bin (as
+        :meth:`LIFGNN.running_output`).
+
+        Raises:
+            ValueError: wrong frame shape, or more than T bins without :meth:`reset`.
+        """
+        m = self.model
+        want = (self.batch_size, m.n_locations, m.n_channels)
+        if tuple(frame.shape) != want:
+            raise ValueError(f'{m.name} streamer: expected a bin of shape (N, L, C) = '
+                             f'{want}, got {tuple(frame.shape)}')
+        if self.t >= m.n_steps:
+            raise ValueError(f'window full ({self.t} bins): call reset() for a new window')
+        t = self.t
+        frame = frame.to(self._o1_sum.dtype if 'spatial' in m.BRANCHES else self._h.dtype)
+        br: dict[str, Tensor] = {}
+        if 'spatial' in m.BRANCHES:
+            st = self._sstate
+            z, st[0] = m.act_step(m.spatial_input(frame), st[0])
+            z, st[1] = m.act_step(m.s_fc1(z), st[1])
+            z, st[2] = m.act_step(m.s_fc2(z), st[2])
+            z, st[3] = m.act_step(m.s_fc3(z), st[3])
+            self._o1_sum += z
+            br['spatial'] = self._o1_sum / (t + 1)
+        if 'temporal' in m.BRANCHES:
+            s = self._cols[t]
+            coef = self._hops[:, s, t].t()  # (|S|, K+1)
+            xl = frame.transpose(0, 1)  # (L, N, C)
+            self._h[:, :, s] += coef[None, None, :, :, None] * xl[:, :, None, None, :]
+            j0 = m.t_conv.lin(self._h[:, :, s].flatten(-2))  # (L, N, |S|, F)
+            z0 = m.act_seq(j0, m.order)
+            dz = z0 - self._z0[:, :, s]
+            self._z0[:, :, s] = z0
+            self._p1 += torch.einsum('lnsf,osf->lno', dz.double(),
+                                     self._w1[:, s].double())
+            self._o2 = self._temporal_tail()
+            br['temporal'] = self._o2
+        self.t += 1
+        return m._decision(br, self.t)
+
+
+@register('hybrid_lif_gnn')
+class HybridLIFGNN(LIFGNN):
+    """Hybrid_LIF_GNN: spatial SGNN (TLIF) ‖ temporal SGNN (LLIF), fused (Fig. 4)."""
+
+
+@register('tactile_sgnet')
+class TactileSGNet(LIFGNN):
+    """TactileSGNet (Gu et al. 2020): the spatial spiking GNN branch alone."""
+
+    BRANCHES = ('spatial',)
+
+
+@register('tactile_sgnet_mlp')
+class TactileSGNetMLP(LIFGNN):
+    """TactileSGNet-MLP: spiking FC0 (L·C -> L·64) in place of the spiking TAGConv."""
+
+    BRANCHES = ('spatial',)
+    SPATIAL_INPUT = 'fc'
+
+
+@register('temporal_sgnn')
+class TemporalSGNN(LIFGNN):
+    """The temporal spiking GNN branch (LLIF over locations) alone."""
+
+    BRANCHES = ('temporal',)
+
+
+@register('recurrent_gnn')
+class RecurrentGNN(LIFGNN):
+    """Recurrent GNN: the Hybrid_LIF_GNN architecture with ``activation`` (linear | elu |
+    leaky_relu; default linear) in place of spikes."""
+
+    SPIKING = False
