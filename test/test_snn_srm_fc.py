@@ -1,0 +1,156 @@
+"""Hybrid_SRM_FC and its branches (lsn_ros.snn.srm_fc) on the shared model API."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from lsn_ros.snn import graphs, losses
+from lsn_ros.snn.registry import build_model, model_from_config
+from lsn_ros.snn.srm_fc import time_weight
+from lsn_ros.train import make_optimizer
+
+NAMES = ('hybrid_srm_fc', 'tactile_snn', 'location_tactile_snn')
+L, C, K = 39, 2, 3
+
+
+def _batch(n=6, T=20, density=0.2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = (torch.rand(n, L, C, T, generator=g) < density).float()
+    return x, torch.arange(n) % K
+
+
+def _model(name, T=20, seed=0, **kw):
+    torch.manual_seed(seed)
+    return build_model(name, n_locations=L, n_channels=C, n_steps=T, n_classes=K, **kw)
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_forward_shapes_scores_are_spike_counts_and_config_round_trip(name):
+    x, _ = _batch()
+    m = _model(name, location_order='whorl')
+    out = m(x)
+    assert out.scores.shape == (6, K)
+    assert torch.equal(out.scores, out.scores.round()) and float(out.scores.detach().min()) >= 0
+    if name == 'hybrid_srm_fc':
+        assert set(out.branches) == {'tsrm', 'lsrm'}
+        assert torch.equal(out.scores, out.branches['tsrm'] + out.branches['lsrm'])
+        assert out.extra['o1'].shape == (20, 6, K) and out.extra['o2'].shape == (L * C, 6, K)
+        assert out.spikes['lsrm.fc1'].shape == (L * C, 6, 32)
+    m2 = model_from_config(m.config)
+    m2.load_state_dict(m.state_dict())
+    assert torch.equal(m2(x).scores, out.scores)
+    assert m.predict(x).shape == (6,)
+    with pytest.raises(ValueError, match=r'\(N, L=39, C=2, T=20\)'):
+        m(torch.zeros(2, L, C, 21))
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_one_training_step_lowers_the_loss_on_a_fixed_batch(name):
+    x, y = _batch(n=8, T=24, density=0.3, seed=1)
+    m = _model(name, T=24, seed=1)
+    assert m.TRAIN_DEFAULTS['optimizer'] == 'rmsprop'
+    opt = make_optimizer(m.parameters(), dict(m.TRAIN_DEFAULTS))
+    before = m.loss(m(x), y)
+    opt.zero_grad()
+    before.backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in m.parameters())
+    opt.step()
+    with torch.no_grad():
+        after = m.loss(m(x), y)
+    assert float(after) < float(before.detach())
+
+
+def test_hybrid_loss_is_eq18_with_lambda():
+    x, y = _batch()
+    m = _model('hybrid_srm_fc', lam=0.5, target_true=12, target_false=2)
+    out = m(x)
+    c1, c2 = out.extra['o1'].sum(0), out.extra['o2'].sum(0)
+    want = losses.spike_count_loss(c1 + 0.5 * c2, y, 12, 2)
+    assert float(m.loss(out, y).detach()) == pytest.approx(float(want.detach()))
+    # defaults scale with T
+    assert (m.target_true, m.target_false) == (12.0, 2.0)
+    assert _model('tactile_snn', T=325).target_true == 150
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_timestep_scores_equal_literal_alg1_and_full_at_T(name):
+    x, _ = _batch(n=3, T=20, density=0.4, seed=2)
+    m = _model(name, seed=3, location_order='arch', weight_scale=20).double()
+    x = x.double()
+    ts = m.timestep_scores(x)
+    key = 'time_weighted' if name == 'hybrid_srm_fc' else 'hybrid'
+    for t in range(1, 21):   # Alg. 1 literally: zero-pad, run, count
+        xt = torch.zeros_like(x)
+        xt[..., :t] = x[..., :t]
+        out = m(xt)
+        run = m.running_output(out, t)
+        assert torch.equal(ts[key][t - 1], run.scores)
+        if name == 'hybrid_srm_fc':
+            assert torch.equal(ts['tsrm'][t - 1], out.extra['o1'][:t].sum(0))
+            assert torch.equal(ts['lsrm'][t - 1], out.branches['lsrm'])
+    assert torch.equal(ts['hybrid'][-1], m(x).scores)
+    assert ts['hybrid'][-1].abs().sum() > 0   # not a silent network
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_incremental_streamer_equals_timestep_scores(name):
+    x, _ = _batch(n=2, T=20, density=0.4, seed=3)
+    m = _model(name, seed=3, location_order='random', order_seed=4,
+               weight_scale=20).double()
+    x = x.double()
+    ts = m.timestep_scores(x)
+    key = 'time_weighted' if name == 'hybrid_srm_fc' else 'hybrid'
+    s = m.streamer(batch_size=2)
+    for t in range(20):
+        out = s.step(x[..., t])
+        assert torch.equal(out.scores, ts[key][t])
+        if name == 'hybrid_srm_fc':
+            for b in ('tsrm', 'lsrm', 'hybrid'):
+                assert torch.equal(out.branches[b], ts[b][t])
+    with pytest.raises(ValueError, match='window full'):
+        s.step(x[..., 0])
+    s.reset()
+    assert torch.equal(s.step(x[..., 0]).scores, ts[key][0])
+    with pytest.raises(ValueError, match='expected frame'):
+        s.step(torch.zeros(3, L, C, dtype=torch.float64))
+
+
+def test_time_weight_eq20():
+    assert time_weight(20, 20, 10.0) == pytest.approx(0.5)
+    assert time_weight(1, 20, 10.0) == pytest.approx(1 / (1 + torch.e ** (10 * 0.95)))
+    assert time_weight(5, 20, 2.0) > time_weight(5, 20, 10.0)
+
+
+def test_location_order_equals_permuted_taxels_with_polarities_adjacent():
+    x, _ = _batch(n=4, T=20, density=0.3, seed=5)
+    arch = _model('location_tactile_snn', seed=5, location_order='arch').double()
+    loop = _model('location_tactile_snn', seed=5, location_order='loop').double()
+    loop.load_state_dict(arch.state_dict())
+    order = graphs.location_order('arch', L)
+    x = x.double()
+    out_arch, out_loop = arch(x), loop(x)
+    assert torch.equal(out_arch.scores, loop(x[:, order]).scores)  # same taxel-major visit
+    assert not torch.equal(out_arch.scores, out_loop.scores)       # the order matters
+    sites = arch.site_order.tolist()
+    assert sites[:4] == [2 * order[0], 2 * order[0] + 1, 2 * order[1], 2 * order[1] + 1]
+
+
+def test_two_fingers_order_is_applied_per_finger():
+    m = build_model('hybrid_srm_fc', n_locations=78, n_channels=2, n_steps=10, n_classes=2,
+                    location_order='whorl')
+    sites = m.site_order.tolist()
+    one = graphs.location_order('whorl', 39)
+    assert sites[78:80] == [2 * (39 + one[0]), 2 * (39 + one[0]) + 1]
+    assert sorted(sites) == list(range(156))
+    out = m(torch.zeros(1, 78, 2, 10))
+    assert out.scores.shape == (1, 2) and float(out.scores.sum()) == 0.0
+
+
+def test_synops_layers_describe_both_branches():
+    m = _model('hybrid_srm_fc')
+    layers = {s.name: s for s in m.synops_layers()}
+    assert layers['tsrm.fc1'].c == L * C and layers['tsrm.fc1'].steps == 20
+    assert layers['lsrm.fc1'].c == 20 and layers['lsrm.fc1'].steps == L * C
+    assert layers['lsrm.fc2'].axis == 'location' and layers['lsrm.fc2'].input == 'lsrm.fc1'
+    out = m(_batch()[0])
+    assert all(s.input in out.spikes for s in layers.values())
