@@ -421,30 +421,45 @@ class SlipEngine:
         model: a two-class (or more) model whose ``n_steps`` is the window ``W`` in bins.
         classes: class names; the alarm class is ``slip_class``.
         binning: the checkpoint's binning (1 ms bins for the slip task).
-        stride: one decision every ``stride`` completed bins (once ``W`` bins are seen).
+        stride: one decision every ``stride`` completed bins.
         policy: the alarm hysteresis/debounce.
         slip_class: name of the class that means slip.
-        gap_reset_s: a gap in the stream longer than this restarts the window (the
+        decision: ``'stream'`` or ``'window'`` (below).
+        gap_reset_s: a gap in the stream longer than this restarts the windows (the
             empty bins in between carry no information and would cost time).
 
-    Each decision runs the model on the last ``W`` bins ``(1, L, C, W)`` held in a ring
-    buffer (the window the model was trained on), takes its time-weighted scores after
-    ``W`` bins and turns the slip share into an alarm through ``policy``.
+    Two ways to decide, same alarm policy:
+
+    * ``'window'`` - exact sliding window: every ``stride`` bins (once ``W`` bins are
+      seen) the model runs on the last ``W`` bins ``(1, L, C, W)`` held in a ring buffer,
+      the input it was trained on. Cost per decision: one full forward pass.
+    * ``'stream'`` (default) - timestep-wise inference (Alg. 1/2): two bin-by-bin
+      streamers run windows of ``W`` bins staggered by ``W/2``; every ``stride`` bins the
+      one that has seen more of its window (between ``W/2`` and ``W`` bins) gives its
+      time-weighted running output (eqs. 20, 21), which equals the full-window output
+      whenever a window completes. Cost: two streamer steps per bin, so a decision costs
+      no more than a bin - this is what keeps the decision latency at a bin's cost.
     """
+
+    DECISIONS = ('stream', 'window')
 
     def __init__(self, model: 'TactileModel', classes: list[str], binning: BinningConfig,
                  *, stride: int = 10, policy: SlipPolicy | None = None,
-                 slip_class: str = 'slip', gap_reset_s: float = 0.5):
+                 slip_class: str = 'slip', decision: str = 'stream',
+                 gap_reset_s: float = 0.2):
         if slip_class not in classes:
             raise ValueError(f'slip model classes {classes} have no {slip_class!r} class')
         if len(classes) != model.n_classes:
             raise ValueError(f'{len(classes)} class names for a model with '
                              f'{model.n_classes} outputs')
+        if decision not in self.DECISIONS:
+            raise ValueError(f'decision must be one of {self.DECISIONS}, got {decision!r}')
         self.model = model.eval()
         self.classes = list(classes)
         self.slip_index = classes.index(slip_class)
         self.window = int(model.n_steps)
         self.stride = int(stride)
+        self.decision = decision
         self.policy = policy or SlipPolicy()
         self.binning = binning
         self.bin_ns = int(round(binning.bin_duration_s * 1e9))
@@ -452,6 +467,8 @@ class SlipEngine:
         self._binner = StreamBinner(binning)
         kw = model.config['kwargs']
         self._buf = torch.zeros(1, kw['n_locations'], kw['n_channels'], 2 * self.window)
+        if decision == 'stream':
+            self._streamers = [model.streamer(1), model.streamer(1)]
         self.started = False
         self.reset()
 
@@ -469,6 +486,12 @@ class SlipEngine:
         self.started = True
         self.n_bins = self._fill = 0
         self._t0 = self._t_end = int(t0_ns)
+        if self.decision == 'stream':
+            for st in self._streamers:
+                st.reset()
+            # streamer j starts at bin j * W/2 and restarts every W bins
+            self._age = [0, -(self.window // 2)]
+            self._last_out: list[Any] = [None, None]
 
     def push(self, events: np.ndarray, stamp_ns: int | None = None) -> list[SlipDecision]:
         """Bin one packet (``EVENT_DTYPE``) and decide every ``stride`` bins.
@@ -515,6 +538,8 @@ class SlipEngine:
         return SlipDecision(p, self.policy.alarm, changed, self._t_end)
 
     def _feed(self, frames: np.ndarray) -> list[SlipDecision]:
+        if self.decision == 'stream':
+            return self._feed_stream(frames)
         out: list[SlipDecision] = []
         n = len(frames)
         if n == 0:
@@ -545,6 +570,37 @@ class SlipEngine:
             self._t_end = self._t0 + self.n_bins * self.bin_ns
             if self.n_bins >= w and (self.n_bins - w) % self.stride == 0:
                 out.append(self._decide())
+        return out
+
+
+    @torch.no_grad()
+    def _feed_stream(self, frames: np.ndarray) -> list[SlipDecision]:
+        out: list[SlipDecision] = []
+        n = len(frames)
+        if n == 0:
+            return out
+        w, half = self.window, self.window // 2
+        src = torch.from_numpy(np.ascontiguousarray(frames, dtype=np.float32))  # (k, L, C)
+        for i in range(n):
+            frame = src[i:i + 1]
+            best, best_age = None, -1
+            for j, st in enumerate(self._streamers):
+                if self._age[j] < 0:
+                    self._age[j] += 1
+                    continue
+                res = st.step(frame)
+                self._age[j] += 1
+                if self._age[j] > best_age:
+                    best, best_age = res, self._age[j]
+                if self._age[j] == w:
+                    st.reset()
+                    self._age[j] = 0
+            self.n_bins += 1
+            self._t_end = self._t0 + self.n_bins * self.bin_ns
+            if self.n_bins % self.stride == 0 and best is not None and best_age >= half:
+                p = slip_probability(best.scores[0].detach().cpu().numpy(), self.slip_index)
+                changed = self.policy.update(p)
+                out.append(SlipDecision(p, self.policy.alarm, changed, self._t_end))
         return out
 
 

@@ -73,7 +73,7 @@ class ClassifierNode(EventNode):
             ck = eng.load_for_sensor(path, fingers=self.config.sensor_fingers,
                                      bin_duration_s=self.config.bin_duration_s)
         except ValueError as exc:
-            raise StartupError(f'checkpoint {path} does not fit: {exc}') from exc
+            raise StartupError(str(exc)) from exc
         import torch
         torch.set_num_threads(self.values['num_threads'])
         self.classes = list(ck.classes)
@@ -93,7 +93,7 @@ class ClassifierNode(EventNode):
         if self.config.grasp_mode == 'topic':
             self.create_subscription(Bool, 'grasp_active', self._on_grasp, qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.start_io(ck.layout.n_locations)
+        self.start_io(ck.layout)
         self.get_logger().info(
             f'{self.model_name} from {path}: {len(self.classes)} classes, '
             f'{ck.binning.bin_duration_s * 1e3:g} ms bins x {self.engine.n_steps}, '
@@ -184,6 +184,7 @@ class ClassifierNode(EventNode):
     def diagnostic_values(self) -> list[tuple[str, str]]:
         return [('grasp_mode', self.config.grasp_mode), ('windows', str(self.windows)),
                 ('window_open', str(self.engine.active)),
+                ('late_events', str(self.engine.late_events)),
                 ('classes', ','.join(self.classes))]
 
 

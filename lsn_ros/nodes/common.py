@@ -22,6 +22,7 @@ import numpy as np
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 from rclpy.node import Node
@@ -190,13 +191,19 @@ class EventNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # ---- to be called by subclasses once their engine exists
-    def start_io(self, n_taxels: int) -> None:
-        """Create the input subscription, diagnostics and the worker thread."""
-        self.n_taxels = int(n_taxels)
+    def start_io(self, layout: Any) -> None:
+        """Create the input subscription, diagnostics and the worker thread.
+
+        Args:
+            layout: the sensor's :class:`~lsn_ros.data.layout.SensorLayout`: packets whose
+                ``header.frame_id`` is one of its ``frame_ids`` carry per-finger taxels
+                (moved to ``finger * taxels_per_finger + taxel``, README "Bags"); other
+                frames carry global location indices.
+        """
+        self.n_taxels = int(layout.n_locations)
         qos = input_qos(self.values['input_reliable'], self.values['input_depth'])
         if self.values['input_type'] == 'events':
-            from msg_adapters.pointcloud import pointcloud2_to_events
-            self._decode = lambda msg: pointcloud2_to_events(msg, n_taxels=self.n_taxels)
+            self._decode = make_event_decoder(layout)
             self.create_subscription(PointCloud2, 'tactile/events', self._on_packet, qos)
         else:
             from msg_adapters.frames import SendOnDeltaEncoder, multiarray_to_frame
@@ -204,7 +211,7 @@ class EventNode(Node):
             clock = self.get_clock()
 
             def decode(msg: Float32MultiArray) -> np.ndarray:
-                frame = multiarray_to_frame(msg)
+                frame = multiarray_to_frame(msg, n_taxels=self.n_taxels)
                 return enc.encode(frame, clock.now().nanoseconds)
             self._decode = decode
             self.create_subscription(Float32MultiArray, 'tactile/frames', self._on_packet, qos)
@@ -342,6 +349,29 @@ class EventNode(Node):
             self._worker.join(timeout=2.0)
 
 
+def make_event_decoder(layout: Any) -> Callable[[Any], np.ndarray]:
+    """PointCloud2 -> events in the layout's global locations (same rule as
+    :func:`lsn_ros.data.bags.iter_event_packets`, so live == offline).
+
+    Raises (from the returned function):
+        msg_adapters.errors.AdapterError: a malformed packet (its ``reason`` is counted).
+    """
+    from msg_adapters.pointcloud import pointcloud2_to_events
+    n_loc = int(layout.n_locations)
+    per = int(getattr(layout, 'taxels_per_finger', n_loc) or n_loc)
+    offsets = {fid: f * per for f, fid in enumerate(getattr(layout, 'frame_ids', ()) or ())}
+
+    def decode(msg: Any) -> np.ndarray:
+        off = offsets.get(msg.header.frame_id)
+        if off is None:
+            return pointcloud2_to_events(msg, n_taxels=n_loc)
+        ev = pointcloud2_to_events(msg, n_taxels=per)
+        if off:
+            ev['taxel'] += off
+        return ev
+    return decode
+
+
 def _stamp_ns(msg: Any) -> int | None:
     h = getattr(msg, 'header', None)
     if h is None:
@@ -370,7 +400,7 @@ def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     try:
         try:
             node = factory()
-        except (StartupError, ValueError, FileNotFoundError) as exc:
+        except (StartupError, ValueError, FileNotFoundError, ParameterException) as exc:
             prog = sys.argv[0].rsplit('/', 1)[-1] if sys.argv else 'node'
             print(f'{prog}: cannot start: {exc}', file=sys.stderr, flush=True)
             return 2

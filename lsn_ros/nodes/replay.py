@@ -31,8 +31,10 @@ from lsn_ros.nodes.common import Param, StartupError, config_from, declare, main
 
 PARAMS = (
     Param('bag', '', 'the rosbag2 bag (folder, sqlite3 or mcap) to replay', read_only=True),
-    Param('events_topic', '', 'event topic inside the bag (empty = the only '
-          'sensor_msgs/PointCloud2 topic)', read_only=True),
+    Param('events_topic', '', 'event topic inside the bag (empty = /tactile/events or '
+          'the only sensor_msgs/PointCloud2 topic)', read_only=True),
+    Param('label_topic', '', 'label topic inside the bag (empty = /tactile/label)',
+          read_only=True),
     Param('rate', 1.0, 'playback speed factor; 0 = as fast as possible', read_only=True,
           lo=0.0, hi=1e6),
     Param('loop', False, 'start over at the end', read_only=True),
@@ -52,6 +54,7 @@ PARAMS = (
 class ReplayConfig:
     bag: str
     events_topic: str
+    label_topic: str
     rate: float
     loop: bool
     wait_subscribers: int
@@ -61,47 +64,54 @@ class ReplayConfig:
     depth: int
 
 
-def load_bag(path: str, events_topic: str = '') -> tuple[list[tuple[int, bytes]],
-                                                         list[tuple[int, int, str]]]:
+def load_bag(path: str, events_topic: str = '', label_topic: str = ''
+             ) -> tuple[list[tuple[int, bytes]], list[tuple[int, int, str]]]:
     """Read a bag into ``(events, windows)``.
 
     Returns:
-        events: ``[(t_ns, cdr_bytes)]`` of the event topic in time order.
-        windows: ``[(start_ns, end_ns, label)]`` grasp windows from the label convention
-            of :mod:`lsn_ros.data.bags`.
+        events: ``[(t_ns, cdr_bytes)]`` of the event topic in bag-time order.
+        windows: ``[(start_ns, end_ns, label)]`` grasp windows by the label-topic
+            convention of :mod:`lsn_ros.data.bags` (README "Bags").
 
     Raises:
-        StartupError: no such bag, no / several PointCloud2 topics.
+        StartupError: no such bag, no / several PointCloud2 topics, unreadable bag.
     """
     from pathlib import Path
 
-    from rosbags.highlevel import AnyReader
+    from lsn_ros.data import bags
     p = Path(path)
     if not path or not p.exists():
         raise StartupError(f'bag {path!r} not found (set -p bag:=PATH)')
-    windows = [(int(w.start_ns), int(w.end_ns), str(w.label)) for w in _bag_windows(p)]
-    with AnyReader([p]) as reader:
-        pcs = [c for c in reader.connections if c.msgtype == 'sensor_msgs/msg/PointCloud2']
-        if events_topic:
-            pcs = [c for c in pcs if c.topic == events_topic]
-        topics = sorted({c.topic for c in pcs})
-        if len(topics) != 1:
-            raise StartupError(f'bag {path}: need exactly one PointCloud2 event topic, found '
-                               f'{topics or "none"} (set -p events_topic:=...)')
-        events = [(int(t), bytes(raw)) for _, t, raw in reader.messages(connections=pcs)]
+    try:
+        topics: dict[str, str] = {}
+        for topic, msgtype, _, _ in bags.iter_raw_messages(p):
+            topics.setdefault(topic, msgtype)
+        pcs = sorted(t for t, m in topics.items() if m == bags.POINTCLOUD2)
+        topic = events_topic or (bags.EVENT_TOPIC if bags.EVENT_TOPIC in pcs else
+                                 (pcs[0] if len(pcs) == 1 else ''))
+        if topic not in pcs:
+            raise StartupError(f'bag {path}: no PointCloud2 event topic {topic or ""!r} '
+                               f'(PointCloud2 topics: {pcs or "none"}); set '
+                               '-p events_topic:=...')
+        events = [(int(t), bytes(raw)) for _, _, t, raw in bags.iter_raw_messages(p, [topic])]
+        label_topic = label_topic or bags.LABEL_TOPIC
+        windows = []
+        if label_topic in topics:
+            end_default = events[-1][0] + 1 if events else 0
+            for w in bags.read_windows(p, label_topic=label_topic):
+                windows.append((int(w.start_ns), int(w.end_ns if w.end_ns is not None
+                                                     else end_default), str(w.label)))
+    except bags.BagError as exc:
+        raise StartupError(str(exc)) from exc
     return events, windows
-
-
-def _bag_windows(path: Any) -> list[Any]:
-    from lsn_ros.data import bags
-    return list(bags.read_windows(path))
 
 
 class ReplayNode(Node):
     def __init__(self, **kwargs: Any):
         super().__init__('replay', **kwargs)
         self.config = config_from(ReplayConfig, declare(self, PARAMS))
-        self.events, self.windows = load_bag(self.config.bag, self.config.events_topic)
+        self.events, self.windows = load_bag(self.config.bag, self.config.events_topic,
+                                                self.config.label_topic)
         qos = output_qos(self.config.depth)
         self.pub_events = self.create_publisher(PointCloud2, 'tactile/events', qos)
         self.pub_label = self.create_publisher(String, 'tactile/label', output_qos(100))

@@ -1,8 +1,9 @@
 """``slip_detector``: rotational-slip alarm from tactile event packets.
 
 A sliding window of W bins (the checkpoint's T: 150 bins of 1 ms by default) over the
-continuous stream, one model decision every ``stride`` bins, and hysteresis + debounce
-(:class:`lsn_ros.engine.SlipPolicy`) before the alarm changes.
+continuous stream, one model decision every ``stride`` bins (``decision``: staggered
+bin-by-bin streamers or an exact window re-run, see :class:`lsn_ros.engine.SlipEngine`),
+and hysteresis + debounce (:class:`lsn_ros.engine.SlipPolicy`) before the alarm changes.
 
 Topics (relative names, remappable):
 
@@ -38,6 +39,10 @@ PARAMS = (
     Param('window_bins', 0, 'sliding window length in bins; must equal the checkpoint\'s '
           'T (0 = take it from the checkpoint, 150 for the default model)',
           read_only=True, lo=0, hi=100000),
+    Param('decision', 'stream', '"stream": two staggered bin-by-bin streamers, decision '
+          'cost = one bin (timestep-wise inference, time-weighted output); "window": the '
+          'model re-runs on the last window_bins bins at every decision (exact, slower)',
+          read_only=True, choices=('stream', 'window')),
     Param('stride', 10, 'one decision every this many bins', lo=1, hi=100000),
     Param('on_threshold', 0.6, 'slip probability at or above which a decision votes '
           'for alarm ON', lo=0.0, hi=1.0),
@@ -60,6 +65,7 @@ class SlipConfig:
     sensor_fingers: int
     bin_duration_s: float
     window_bins: int
+    decision: str
     stride: int
     on_threshold: float
     off_threshold: float
@@ -83,7 +89,7 @@ class SlipDetectorNode(EventNode):
             ck = eng.load_for_sensor(path, fingers=self.config.sensor_fingers,
                                      bin_duration_s=self.config.bin_duration_s)
         except ValueError as exc:
-            raise StartupError(f'checkpoint {path} does not fit: {exc}') from exc
+            raise StartupError(str(exc)) from exc
         if self.config.window_bins and self.config.window_bins != ck.model.n_steps:
             raise StartupError(
                 f'checkpoint {path} was trained on windows of {ck.model.n_steps} bins, '
@@ -94,7 +100,7 @@ class SlipDetectorNode(EventNode):
         try:
             self.engine = eng.SlipEngine(
                 ck.model, self.classes, ck.binning, stride=self.config.stride,
-                slip_class=self.config.slip_class,
+                slip_class=self.config.slip_class, decision=self.config.decision,
                 policy=eng.SlipPolicy(self.config.on_threshold, self.config.off_threshold,
                                       self.config.debounce))
         except ValueError as exc:
@@ -107,7 +113,7 @@ class SlipDetectorNode(EventNode):
         self.pub_prob = self.create_publisher(Float32, '~/slip_probability', output_qos(10))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._heartbeat = self.create_timer(self.config.heartbeat_s, self._beat)
-        self.start_io(ck.layout.n_locations)
+        self.start_io(ck.layout)
         self._publish_alarm(False)
         self.get_logger().info(
             f'{self.model_name} from {path}: window {self.engine.window} x '
@@ -167,7 +173,9 @@ class SlipDetectorNode(EventNode):
 
     def diagnostic_values(self) -> list[tuple[str, str]]:
         return [('alarm', str(self.engine.policy.alarm)), ('alarms_raised', str(self.alarms)),
-                ('window_bins', str(self.engine.window)), ('stride', str(self.engine.stride))]
+                ('window_bins', str(self.engine.window)), ('stride', str(self.engine.stride)),
+                ('decision', self.engine.decision),
+                ('late_events', str(self.engine.late_events))]
 
 
 def main(args: list[str] | None = None) -> int:
