@@ -11,8 +11,11 @@ The convention (README "Bags") that ``ros2 bag record`` users can follow:
 - **Labels**: topic ``/tactile/label`` (``LABEL_TOPIC``), ``std_msgs/msg/String`` whose
   ``data`` is the class name; the label message's *bag timestamp* (the record/receive
   time, in the same clock as the event stamps) marks the start of a grasp window. The
-  window is ``[start + offset, start + offset + T·Δ)`` with T, Δ from the binning config.
-  One bag may hold many grasps (one label message each).
+  window's length is T·Δ of the binning config; without T, the window ends at an
+  *end marker* (a label message with empty ``data``, e.g. published at release), else at
+  the next label, else at the bag's last event. One bag may hold many grasps.
+- **Layout** (optional): bags written here store the sensor layout as JSON in the
+  metadata's ``custom_data['lsn_ros.layout']`` (readers fall back to NeuTouch).
 - **Fallback: a manifest** (YAML), for bags recorded without a label topic::
 
       samples:
@@ -49,9 +52,12 @@ from .layout import SensorLayout
 
 __all__ = ['EVENT_TOPIC', 'LABEL_TOPIC', 'POINTCLOUD2', 'STRING', 'BagError', 'BagIssue',
            'Packet', 'EventBagWriter', 'write_event_bag', 'iter_event_packets',
-           'iter_raw_messages', 'read_events', 'read_labels', 'read_manifest',
+           'iter_raw_messages', 'read_events', 'read_labels', 'read_windows', 'read_layout',
+           'read_manifest', 'LAYOUT_KEY', 'GLOBAL_FRAME',
            'write_manifest', 'bag_hash', 'is_bag', 'find_bags', 'STORAGES', 'Window']
 
+LAYOUT_KEY = 'lsn_ros.layout'
+GLOBAL_FRAME = 'tactile'
 EVENT_TOPIC = '/tactile/events'
 LABEL_TOPIC = '/tactile/label'
 POINTCLOUD2 = 'sensor_msgs/msg/PointCloud2'
@@ -97,12 +103,17 @@ class Packet:
 
 @dataclass(frozen=True)
 class Window:
-    """A labelled grasp window: ``[start_ns, start_ns + duration)`` of ``bag``."""
+    """A labelled grasp window ``[start_ns, end_ns)`` of ``bag``.
+
+    ``end_ns`` is where the recording says the grasp ends (end marker, next label or the
+    bag's end; ``None`` when unknown); a dataset uses ``start_ns + T·Δ`` when T is set.
+    """
 
     bag: str
     start_ns: int
     label: str
     source: str = 'label_topic'   # or 'manifest'
+    end_ns: int | None = None
 
 
 _TYPESTORE = None
@@ -168,13 +179,14 @@ class EventBagWriter:
         time_encoding: PointCloud2 ``t`` encoding.
         layout: with a multi-finger layout, each packet is split per finger and written
             with the finger's frame id and per-finger taxels; otherwise ``frame_id``.
-        frame_id: frame of single-sensor packets.
+        frame_id: frame of unsplit packets (default: a 1-finger layout's frame, else
+            ``GLOBAL_FRAME`` = ``'tactile'``, whose taxels are global locations).
     """
 
     def __init__(self, path: Path | str, *, storage: str = 'mcap',
                  topic: str = EVENT_TOPIC, label_topic: str = LABEL_TOPIC,
                  packet_ns: int = 10_000_000, time_encoding: str = 'uint32_ns',
-                 layout: SensorLayout | None = None, frame_id: str = 'finger0'):
+                 layout: SensorLayout | None = None, frame_id: str | None = None):
         from rosbags.rosbag2 import Writer
         self.path = Path(path)
         if self.path.exists():
@@ -185,8 +197,13 @@ class EventBagWriter:
         self.types = rosbags_types(self.ts)
         self.topic, self.label_topic = topic, label_topic
         self.packet_ns, self.time_encoding = int(packet_ns), time_encoding
+        if frame_id is None:  # per-finger frames carry per-finger taxels, others global
+            frame_id = layout.frame_ids[0] if layout is not None and layout.fingers == 1 \
+                and layout.frame_ids else GLOBAL_FRAME
         self.layout, self.frame_id = layout, frame_id
         self._writer = Writer(self.path, version=9, storage_plugin=_storage_plugin(storage))
+        if layout is not None:
+            self._writer.set_custom_data(LAYOUT_KEY, layout.to_json())
         self._writer.open()
         self._ev_conn = self._writer.add_connection(topic, POINTCLOUD2, typestore=self.ts)
         self._lab_conn = None
@@ -205,7 +222,8 @@ class EventBagWriter:
             self._writer = None
 
     def write_label(self, start_ns: int, label: str) -> None:
-        """A label message at bag time ``start_ns`` (a grasp window starts there)."""
+        """A label message at bag time ``start_ns`` (a grasp window starts there; an
+        empty ``label`` is an end marker)."""
         if self._lab_conn is None:
             self._lab_conn = self._writer.add_connection(self.label_topic, STRING,
                                                          typestore=self.ts)
@@ -382,8 +400,64 @@ def read_events(path: Path | str, *, topic: str = EVENT_TOPIC,
     return ev
 
 
-def read_labels(path: Path | str, *, label_topic: str = LABEL_TOPIC) -> list[Window]:
-    """Windows marked by the label topic (empty list when the bag has no such topic).
+def read_layout(path: Path | str) -> SensorLayout | None:
+    """The layout stored in a bag's ``custom_data`` (None when absent)."""
+    import yaml
+    path = Path(path)
+    try:
+        meta = yaml.safe_load((path / 'metadata.yaml').read_text())
+        custom = meta['rosbag2_bagfile_information'].get('custom_data') or {}
+    except Exception as exc:
+        raise BagError(f'{path}: unreadable metadata.yaml ({exc})') from exc
+    text = custom.get(LAYOUT_KEY)
+    return None if not text else SensorLayout.from_json(text)
+
+
+def _bag_end_ns(path: Path) -> int | None:
+    """One past the last event time (or last message time) of the bag."""
+    r = _open_reader(path)
+    try:
+        if not r.message_count:
+            return None
+        last = int(r.end_time)
+        start = int(r.start_time)
+    finally:
+        r.close()
+    end = last
+    ts = _typestore()
+    # packets are stamped with their first event: decode those of the last 4.3 s (the
+    # longest span a uint32_ns packet can have) to find the last event
+    for _, msgtype, _, raw in iter_raw_messages(path, None, max(start, last - 4_300_000_000),
+                                                None):
+        if msgtype == POINTCLOUD2:
+            try:
+                ev = pointcloud2_to_events(ts.deserialize_cdr(memoryview(raw), POINTCLOUD2),
+                                           check_monotonic=False)
+            except Exception:
+                continue
+            if ev.shape[0]:
+                end = max(end, int(ev['t'].max()))
+    return end + 1
+
+
+def read_windows(path: Path | str, *, label_topic: str = LABEL_TOPIC) -> list[Window]:
+    """Labelled windows of a bag by the label-topic convention, with ``end_ns`` (end
+    marker, else the next label, else one past the bag's last message)."""
+    marks = read_labels(path, label_topic=label_topic, with_markers=True)
+    bag_end = _bag_end_ns(Path(path))
+    out = []
+    for i, w in enumerate(marks):
+        if not w.label:
+            continue
+        end = marks[i + 1].start_ns if i + 1 < len(marks) else bag_end
+        out.append(Window(w.bag, w.start_ns, w.label, w.source, end))
+    return out
+
+
+def read_labels(path: Path | str, *, label_topic: str = LABEL_TOPIC,
+                with_markers: bool = False) -> list[Window]:
+    """Windows marked by the label topic (empty list when the bag has no such topic);
+    end markers (empty labels) are left out unless ``with_markers``.
 
     Raises:
         BagError: the label topic has another type than ``std_msgs/msg/String``, or a
@@ -408,7 +482,8 @@ def read_labels(path: Path | str, *, label_topic: str = LABEL_TOPIC) -> list[Win
         except Exception as exc:
             raise BagError(str(BagIssue(str(path), f'label message does not deserialise '
                                         f'({exc})', t))) from exc
-        out.append(Window(str(path), int(t), str(label), 'label_topic'))
+        if label or with_markers:
+            out.append(Window(str(path), int(t), str(label), 'label_topic'))
     return out
 
 
@@ -428,7 +503,9 @@ def read_manifest(manifest: Path | str) -> list[Window]:
             bag = (manifest.parent / s['bag']).resolve()
             start = int(s['start_ns']) if 'start_ns' in s else int(round(float(s['start_s'])
                                                                          * 1e9))
-            out.append(Window(str(bag), start, str(s['label']), 'manifest'))
+            end = (int(s['end_ns']) if 'end_ns' in s else
+                   int(round(float(s['end_s']) * 1e9)) if 'end_s' in s else None)
+            out.append(Window(str(bag), start, str(s['label']), 'manifest', end))
         except (KeyError, TypeError, ValueError) as exc:
             raise BagError(f'{manifest}: sample {i} needs bag, start_ns|start_s, label '
                            f'({exc!r})') from exc
@@ -442,6 +519,7 @@ def write_manifest(manifest: Path | str, windows: Sequence[Window]) -> Path:
     import yaml
     manifest = Path(manifest)
     rows = [{'bag': os.path.relpath(w.bag, manifest.parent), 'start_ns': int(w.start_ns),
-             'label': w.label} for w in windows]
+             'label': w.label, **({} if w.end_ns is None else {'end_ns': int(w.end_ns)})}
+            for w in windows]
     manifest.write_text(yaml.safe_dump({'samples': rows}, sort_keys=False))
     return manifest

@@ -1,0 +1,305 @@
+"""A torch ``Dataset`` over labelled event bags, binned once and cached on disk; splits.
+
+Each labelled window (README "Bags": label topic, or a YAML manifest) becomes one sample
+``x (L, C, T)`` by :func:`~lsn_ros.data.binning.bin_events` over
+``[start, start + T·Δ)``. The binned tensors are cached in ``cache_dir`` under a key
+made of every bag's content hash (sha256 of its files), the binning config, the topics,
+the manifest windows and the layout; change any of them and the cache is rebuilt.
+
+Problems never vanish silently: a bag that cannot be read, a window without events, a
+label outside ``classes`` are either refused (``on_error='raise'``: ``BagError`` naming
+bag and time) or skipped and listed in ``.report`` and a warning
+(``on_error='skip'``, the default).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+from pathlib import Path
+from typing import Any, Sequence
+import warnings
+
+import numpy as np
+import torch
+
+from .bags import (BagError, BagIssue, EVENT_TOPIC, find_bags, bag_hash, LABEL_TOPIC,
+                   read_events, read_layout, read_manifest, read_windows, Window)
+from .binning import bin_events, BinningConfig
+from .layout import neutouch, SensorLayout
+
+__all__ = ['BagDataset', 'stratified_splits', 'CACHE_VERSION']
+
+log = logging.getLogger(__name__)
+CACHE_VERSION = 1
+
+
+class BagDataset(torch.utils.data.Dataset):
+    """Labelled grasp windows of a set of bags as spike tensors.
+
+    Args:
+        bags: bag directories, folders of bags, or one YAML manifest path (then the bags
+            it names, with its windows).
+        cfg: binning config. ``n_bins`` None: T = the longest window's ``floor(dur/Δ)``
+            (shorter windows zero-padded, reported). ``n_taxels`` is set from the layout.
+        topic: event topic; label_topic: label topic.
+        manifest: YAML manifest (fallback convention) whose windows override the label
+            topic of the bags it names.
+        cache_dir: where to cache binned tensors (None: no cache).
+        layout: sensor layout (default: the one stored in the first bag, else NeuTouch
+            with 1 or 2 fingers by the largest location seen).
+        classes: class names in index order (default: sorted labels).
+        window_offset_s: shift every window start (VT-SNN selections: phase + offset).
+        on_error: ``'skip'`` (report) or ``'raise'``.
+
+    Attributes:
+        classes: list[str]; labels: (S,) int64 numpy; layout; binning (the effective
+        config, ``n_bins`` and ``n_taxels`` filled in); sources: ``[{'path', 'sha256'}]``;
+        windows: list[Window]; report: list[BagIssue]; cache_hit: bool; x: (S, L, C, T)
+        uint8 tensor; y: (S,) int64 tensor.
+    """
+
+    def __init__(self, bags: Sequence[str | Path] | str | Path, cfg: BinningConfig, *,
+                 topic: str = EVENT_TOPIC, label_topic: str = LABEL_TOPIC,
+                 manifest: str | Path | None = None, cache_dir: str | Path | None = None,
+                 layout: SensorLayout | None = None, classes: Sequence[str] | None = None,
+                 window_offset_s: float = 0.0, on_error: str = 'skip'):
+        if on_error not in ('raise', 'skip'):
+            raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
+        self.on_error = on_error
+        self.topic, self.label_topic = topic, label_topic
+        if isinstance(bags, (str, Path)):
+            bags = [bags]
+        bags = list(bags)
+        manifest_windows: list[Window] = []
+        if manifest is not None:
+            manifest_windows = read_manifest(manifest)
+        for b in list(bags):
+            if Path(b).is_file() and str(b).endswith(('.yaml', '.yml')):
+                bags.remove(b)
+                manifest_windows += read_manifest(b)
+        bag_paths = find_bags(bags) if bags else []
+        for w in manifest_windows:
+            if Path(w.bag) not in [p.resolve() for p in bag_paths]:
+                bag_paths.append(Path(w.bag))
+        if not bag_paths:
+            raise BagError(f'no bags found in {bags or manifest}')
+        self.report: list[BagIssue] = []
+        self.sources = [{'path': str(p), 'sha256': bag_hash(p)} for p in bag_paths]
+        if layout is None:
+            layout = read_layout(bag_paths[0]) if (bag_paths[0] / 'metadata.yaml').is_file() \
+                else None
+        self._layout_given = layout
+        key_doc = {'version': CACHE_VERSION, 'bags': [s['sha256'] for s in self.sources],
+                   'binning': cfg.to_dict(), 'topic': topic, 'label_topic': label_topic,
+                   'manifest': [dataclasses.astuple(w)[1:] + (Path(w.bag).name,)
+                                for w in manifest_windows],
+                   'layout': None if layout is None else layout.to_dict(),
+                   'classes': None if classes is None else list(classes),
+                   'window_offset_s': window_offset_s}
+        self.cache_key = hashlib.sha256(json.dumps(key_doc, sort_keys=True,
+                                                   default=str).encode()).hexdigest()
+        self.cache_hit = False
+        cache_file = None
+        if cache_dir is not None:
+            cache_dir = Path(cache_dir)
+            cache_dir.mkdir(parents=True, exist_ok=True)
+            cache_file = cache_dir / f'bagdataset-{self.cache_key[:24]}.pt'
+            if cache_file.is_file():
+                try:
+                    self._load_cache(cache_file)
+                    self.cache_hit = True
+                except Exception as exc:  # a broken cache is rebuilt, and said so
+                    log.warning('cache %s unreadable (%s); rebuilding', cache_file, exc)
+        if not self.cache_hit:
+            self._build(bag_paths, manifest_windows, cfg, layout, classes, window_offset_s)
+            if cache_file is not None:
+                self._save_cache(cache_file)
+        if self.report:
+            msg = (f'BagDataset: {len(self.report)} problem(s) skipped:\n  ' +
+                   '\n  '.join(map(str, self.report[:20])) +
+                   ('' if len(self.report) <= 20 else f'\n  ... {len(self.report) - 20} more'))
+            warnings.warn(msg, stacklevel=2)
+
+    # ----------------------------------------------------------------------------
+    def _issue(self, bag: Any, what: str, t_ns: int | None = None) -> None:
+        issue = BagIssue(str(bag), what, t_ns)
+        if self.on_error == 'raise':
+            raise BagError(str(issue))
+        self.report.append(issue)
+
+    def _build(self, bag_paths, manifest_windows, cfg, layout, classes, offset_s) -> None:
+        by_bag: dict[str, list[Window]] = {}
+        for w in manifest_windows:
+            by_bag.setdefault(str(Path(w.bag).resolve()), []).append(w)
+        events_of: dict[str, np.ndarray] = {}
+        windows: list[Window] = []
+        off_ns = int(round(offset_s * 1e9))
+        for p in bag_paths:
+            key = str(Path(p).resolve())
+            try:
+                ws = by_bag.get(key) or read_windows(p, label_topic=self.label_topic)
+                if not ws:
+                    self._issue(p, f'no labelled windows (no {self.label_topic} messages '
+                                'and no manifest entry); see README "Bags"')
+                    continue
+                bag_report: list[BagIssue] = []
+                ev = read_events(p, topic=self.topic, layout=layout or neutouch(2),
+                                 on_error=self.on_error, report=bag_report)
+                for issue in bag_report:
+                    self._issue(issue.bag, issue.what, issue.t_ns)
+            except BagError as exc:
+                if self.on_error == 'raise':
+                    raise
+                self.report.append(BagIssue(str(p), str(exc)))
+                continue
+            events_of[key] = ev
+            windows += [dataclasses.replace(w, start_ns=w.start_ns + off_ns) for w in ws]
+        if not windows:
+            raise BagError('no usable windows in ' + ', '.join(map(str, bag_paths)) +
+                           (': ' + '; '.join(map(str, self.report[:5])) if self.report else ''))
+        # layout: given > stored > inferred from the largest location
+        if layout is None:
+            top = max((int(e['taxel'].max()) for e in events_of.values() if e.shape[0]),
+                      default=0)
+            layout = neutouch(1 if top < 39 else 2)
+        L = layout.n_locations
+        T = cfg.n_bins
+        bin_ns = cfg.bin_ns
+        if T is None:
+            durs = [w.end_ns - w.start_ns for w in windows if w.end_ns is not None]
+            if not durs:
+                raise BagError('binning n_bins is not set and the windows have no end; '
+                               'set n_bins (window length) or add end markers')
+            T = max(d // bin_ns for d in durs)
+            if min(durs) // bin_ns != T:
+                self.report.append(BagIssue('*', f'windows differ in length ({min(durs)} '
+                                            f'to {max(durs)} ns): shorter ones are padded '
+                                            f'with empty bins to T = {T}'))
+        eff = dataclasses.replace(cfg, n_bins=int(T), n_taxels=L)
+        labels_seen = sorted({w.label for w in windows})
+        self.classes = list(classes) if classes is not None else labels_seen
+        cls_index = {c: i for i, c in enumerate(self.classes)}
+        xs, ys, kept = [], [], []
+        for w in windows:
+            key = str(Path(w.bag).resolve())
+            ev = events_of[key]
+            if w.label not in cls_index:
+                self._issue(w.bag, f'label {w.label!r} is not one of the classes', w.start_ns)
+                continue
+            stop = w.start_ns + T * bin_ns
+            if w.end_ns is not None and cfg.n_bins is None:
+                stop = min(stop, w.end_ns)
+            lo, hi = np.searchsorted(ev['t'], [w.start_ns, stop], side='left')
+            if hi <= lo:
+                self._issue(w.bag, f'window {w.label!r} [{w.start_ns}, {stop}) ns has no '
+                            f'events on {self.topic}', w.start_ns)
+                continue
+            try:
+                x = bin_events(ev[lo:hi], eff, w.start_ns)
+            except ValueError as exc:
+                self._issue(w.bag, f'window {w.label!r}: {exc}', w.start_ns)
+                continue
+            xs.append(x.astype(np.uint8))
+            ys.append(cls_index[w.label])
+            kept.append(w)
+        if not xs:
+            raise BagError('every window was skipped: ' + '; '.join(map(str, self.report[:5])))
+        self.x = torch.from_numpy(np.stack(xs))
+        self.y = torch.tensor(ys, dtype=torch.long)
+        self.windows = kept
+        self.layout = layout
+        self.binning = eff
+
+    def _save_cache(self, path: Path) -> None:
+        tmp = path.with_suffix('.tmp')
+        torch.save({'x': self.x, 'y': self.y, 'classes': self.classes,
+                    'windows': [dataclasses.asdict(w) for w in self.windows],
+                    'report': [dataclasses.asdict(r) for r in self.report],
+                    'layout': self.layout.to_dict(), 'binning': self.binning.to_dict(),
+                    'key': self.cache_key}, tmp)
+        tmp.replace(path)
+
+    def _load_cache(self, path: Path) -> None:
+        d = torch.load(path, weights_only=True)
+        if d.get('key') != self.cache_key:
+            raise ValueError('cache key mismatch')
+        self.x, self.y, self.classes = d['x'], d['y'], list(d['classes'])
+        self.windows = [Window(**w) for w in d['windows']]
+        self.report = [BagIssue(**r) for r in d['report']]
+        self.layout = SensorLayout.from_dict(d['layout'])
+        self.binning = BinningConfig.from_dict(d['binning'])
+
+    # ----------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self.y.shape[0])
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, int]:
+        """Sample i: ``(x (L, C, T) float32 0/1, y int)``."""
+        return self.x[i].float(), int(self.y[i])
+
+    @property
+    def labels(self) -> np.ndarray:
+        """(S,) int64 class indices."""
+        return self.y.numpy()
+
+
+def stratified_splits(labels: Sequence[int] | np.ndarray, n_splits: int = 5,
+                      test_frac: float = 0.2, seed: int = 0
+                      ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """k rounds of stratified train/test splits (the paper's 80/20 protocol).
+
+    With ``test_frac == 1 / n_splits`` (5 × 20 %) this is stratified k-fold, as VT-SNN's
+    ``StratifiedKFold(n_splits=5, shuffle=True)``: each class's samples are shuffled
+    (seeded) and dealt into k folds; round r tests on fold r, so every sample is tested
+    exactly once. Otherwise each round draws its own stratified test set of
+    ``round(n_c · test_frac)`` samples per class (at least 1 when a class has ≥ 2).
+
+    Args:
+        labels: (S,) class index per sample.
+        n_splits: k rounds.
+        test_frac: test share per class.
+        seed: the same seed gives the same splits.
+
+    Returns:
+        ``[(train_idx, test_idx)]``, k pairs of sorted int64 index arrays.
+    """
+    labels = np.asarray(labels)
+    if labels.ndim != 1 or labels.shape[0] == 0:
+        raise ValueError(f'labels must be a non-empty 1-D array, got shape {labels.shape}')
+    if not 0 < test_frac < 1:
+        raise ValueError(f'test_frac must be in (0, 1), got {test_frac}')
+    if n_splits < 1:
+        raise ValueError(f'n_splits must be >= 1, got {n_splits}')
+    rng = np.random.default_rng(seed)
+    classes = np.unique(labels)
+    kfold = abs(test_frac * n_splits - 1.0) < 1e-9 and n_splits > 1
+    out = []
+    if kfold:
+        fold_of = np.empty(labels.shape[0], np.int64)
+        start = 0
+        for c in classes:
+            idx = rng.permutation(np.flatnonzero(labels == c))
+            # deal round-robin, starting where the previous class stopped, so fold sizes
+            # stay balanced overall as well as per class
+            fold_of[idx] = (start + np.arange(idx.shape[0])) % n_splits
+            start = (start + idx.shape[0]) % n_splits
+        for r in range(n_splits):
+            out.append((np.flatnonzero(fold_of != r), np.flatnonzero(fold_of == r)))
+        return out
+    for _ in range(n_splits):
+        test = []
+        for c in classes:
+            idx = rng.permutation(np.flatnonzero(labels == c))
+            k = int(round(idx.shape[0] * test_frac))
+            if idx.shape[0] >= 2:
+                k = min(max(k, 1), idx.shape[0] - 1)
+            else:
+                k = 0
+            test.append(idx[:k])
+        te = np.sort(np.concatenate(test)).astype(np.int64)
+        mask = np.ones(labels.shape[0], bool)
+        mask[te] = False
+        out.append((np.flatnonzero(mask), te))
+    return out
