@@ -1,0 +1,211 @@
+"""The streaming engine (no ROS): live decisions equal offline ones, the alarm policy, the
+bounded queue, activity windows."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+import torch
+
+from lsn_ros import engine as eng
+from lsn_ros.data.binning import BinningConfig, bin_events
+from lsn_ros.snn import registry
+from msg_adapters.events import make_events
+
+T0 = 1_000_000_000
+
+
+def _random_stream(n_bins: int, bin_ns: int, n_taxels: int, rate: float, seed: int):
+    rng = np.random.default_rng(seed)
+    n = int(rate * n_bins)
+    t = T0 + np.sort(rng.integers(0, n_bins * bin_ns, n))
+    return make_events(t, rng.integers(0, n_taxels, n), rng.integers(0, 2, n))
+
+
+def _packets(events, n_packets: int, seed: int):
+    """Split a stream at random packet boundaries."""
+    cuts = np.sort(np.random.default_rng(seed).choice(len(events), n_packets - 1,
+                                                      replace=False))
+    return np.split(events, cuts)
+
+
+@pytest.fixture(scope='module')
+def srm_model():
+    torch.manual_seed(0)
+    return registry.build_model('hybrid_srm_fc', n_locations=12, n_channels=2, n_steps=16,
+                                n_classes=3).eval()
+
+
+def test_classifier_running_decisions_equal_offline_timestep_scores(srm_model):
+    """Live (packets -> StreamBinner -> streamer) == offline (batch bin_events ->
+    timestep_scores, time-weighted eq. 20) at every bin, whatever the packet split."""
+    cfg = BinningConfig(0.02, threshold=0, n_bins=16, n_taxels=12)
+    ev = _random_stream(17, cfg.bin_ns, 12, rate=6.0, seed=1)
+    x = torch.from_numpy(bin_events(ev, cfg, T0))[None]
+    offline = srm_model.timestep_scores(x)['time_weighted'][:, 0]           # (T, K)
+    ce = eng.ClassifierEngine(srm_model, ['a', 'b', 'c'], cfg, publish_every=1)
+    ce.start(T0)
+    got = []
+    for pk in _packets(ev, 9, seed=2):
+        got += ce.push(pk)
+    assert [d.n_bins for d in got] == list(range(1, 17))
+    assert got[-1].final and not any(d.final for d in got[:-1])
+    assert not ce.active, 'the window closes after T bins'
+    live = np.stack([d.scores for d in got])
+    np.testing.assert_allclose(live, offline.numpy(), rtol=1e-5, atol=1e-5)
+    assert got[-1].label == ['a', 'b', 'c'][int(offline[-1].argmax())]
+    assert got[-1].t_ns == T0 + 16 * cfg.bin_ns
+
+
+def test_classifier_stop_gives_final_of_partial_window(srm_model):
+    cfg = BinningConfig(0.02, threshold=0, n_bins=16, n_taxels=12)
+    ev = _random_stream(5, cfg.bin_ns, 12, rate=6.0, seed=3)
+    ce = eng.ClassifierEngine(srm_model, ['a', 'b', 'c'], cfg, publish_every=100)
+    ce.start(T0)
+    assert ce.push(ev) == [], 'publish_every=100: no running decision yet'
+    final = ce.stop()
+    assert final is not None and final.final and final.n_bins == 5  # 4 full + the partial
+    assert ce.stop() is None and ce.push(ev) == [], 'closed window ignores events'
+
+
+def test_slip_window_decision_equals_full_forward_on_last_window():
+    torch.manual_seed(0)
+    m = registry.build_model('tactile_snn', n_locations=12, n_channels=2, n_steps=20,
+                             n_classes=2).eval()
+    cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
+    ev = _random_stream(61, cfg.bin_ns, 12, rate=5.0, seed=4)
+    se = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=7, decision='window',
+                        policy=eng.SlipPolicy(0.5, 0.5, 1))
+    decs = []
+    for pk in _packets(ev, 13, seed=5):
+        decs += se.push(pk, T0 if not decs and se.n_bins == 0 else None)
+    # decisions at bins 20, 27, 34, 41, 48, 55 (bin 61 is not complete yet)
+    assert [round((d.t_ns - T0) / cfg.bin_ns) for d in decs] == [20, 27, 34, 41, 48, 55]
+    for d in decs:
+        end = round((d.t_ns - T0) / cfg.bin_ns)
+        x = torch.from_numpy(bin_events(ev, cfg, T0 + (end - 20) * cfg.bin_ns))[None]
+        with torch.no_grad():
+            want = m(x).scores[0].numpy()
+        assert d.probability == pytest.approx(eng.slip_probability(want, 1), abs=1e-6)
+
+
+def test_slip_stream_decisions_equal_full_window_when_a_window_completes():
+    torch.manual_seed(1)
+    m = registry.build_model('tactile_snn', n_locations=12, n_channels=2, n_steps=20,
+                             n_classes=2).eval()
+    cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
+    ev = _random_stream(81, cfg.bin_ns, 12, rate=5.0, seed=6)
+    se = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=10, decision='stream')
+    decs = []
+    for i, pk in enumerate(_packets(ev, 11, seed=7)):
+        decs += se.push(pk, T0 if i == 0 else None)
+    ends = [round((d.t_ns - T0) / cfg.bin_ns) for d in decs]
+    assert ends == [10, 20, 30, 40, 50, 60, 70, 80], 'every stride once W/2 bins are seen'
+    # streamer 0 completes windows [0, 20), [20, 40) ...; streamer 1 [10, 30), [30, 50) ...
+    for d, end in zip(decs, ends):
+        if end < 20:
+            continue
+        x = torch.from_numpy(bin_events(ev, cfg, T0 + (end - 20) * cfg.bin_ns))[None]
+        with torch.no_grad():
+            want = m(x).scores[0].numpy()
+        assert d.probability == pytest.approx(eng.slip_probability(want, 1), abs=1e-6)
+
+
+def test_slip_gap_restarts_stream():
+    torch.manual_seed(0)
+    m = registry.build_model('tactile_snn', n_locations=12, n_channels=2, n_steps=20,
+                             n_classes=2).eval()
+    cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
+    se = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=5, gap_reset_s=0.1)
+    ev = _random_stream(30, cfg.bin_ns, 12, rate=5.0, seed=8)
+    se.push(ev, T0)
+    assert se.n_bins > 20
+    later = ev.copy()
+    later['t'] += 10 * 10**9  # 10 s later: no 10 000 empty bins, a fresh stream
+    se.push(later)
+    assert se.n_bins < 30
+
+
+@pytest.mark.parametrize('decision', ['stream', 'window'])
+def test_slip_engine_refuses_models_without_slip_class(decision):
+    m = registry.build_model('tactile_snn', n_locations=4, n_channels=2, n_steps=4,
+                             n_classes=2)
+    cfg = BinningConfig(0.001, n_bins=4, n_taxels=4)
+    with pytest.raises(ValueError, match="no 'slip' class"):
+        eng.SlipEngine(m, ['a', 'b'], cfg, decision=decision)
+    with pytest.raises(ValueError, match='decision must be'):
+        eng.SlipEngine(m, ['a', 'slip'], cfg, decision='sometimes')
+
+
+def test_slip_policy_hysteresis_and_debounce():
+    pol = eng.SlipPolicy(on_threshold=0.6, off_threshold=0.4, debounce=2)
+    seq = [0.7, 0.3, 0.7, 0.7, 0.5, 0.5, 0.35, 0.5, 0.35, 0.35, 0.9]
+    states, changes = [], []
+    for p in seq:
+        changes.append(pol.update(p))
+        states.append(pol.alarm)
+    # one high vote is not enough (debounce); in-between values keep the state;
+    # one low vote after an in-between value is not enough either
+    assert states == [False, False, False, True, True, True, True, True, True, False,
+                      False]
+    assert changes == [False, False, False, True, False, False, False, False, False, True,
+                       False]
+
+
+@pytest.mark.parametrize('on,off,deb', [(0.4, 0.6, 1), (1.2, 0.5, 1), (0.6, 0.4, 0)])
+def test_slip_policy_rejects_bad_settings(on, off, deb):
+    with pytest.raises(ValueError):
+        eng.SlipPolicy(on, off, deb)
+
+
+def test_slip_probability_rates_counts_and_logits():
+    assert eng.slip_probability(np.array([1.0, 3.0]), 1) == pytest.approx(0.75)
+    assert eng.slip_probability(np.array([0.0, 0.0]), 1) == pytest.approx(0.5)
+    p = eng.slip_probability(np.array([-1.0, 1.0]), 1)
+    assert p == pytest.approx(1 / (1 + np.exp(-2.0)))
+
+
+def test_drop_oldest_queue_is_bounded_counts_and_keeps_controls():
+    q = eng.DropOldestQueue(4, droppable=lambda it: it[0] == 'packet')
+    q.put(('control', 'start'))
+    for i in range(1000):
+        q.put(('packet', i))
+    assert len(q) == 4 and q.dropped == 997
+    items = [q.get(0) for _ in range(4)]
+    assert items[0] == ('control', 'start'), 'controls are never dropped'
+    assert [it[1] for it in items[1:]] == [997, 998, 999], 'the newest packets survive'
+    assert q.get(0.01) is None
+
+
+def test_drop_oldest_queue_close_wakes_consumer():
+    q: eng.DropOldestQueue[int] = eng.DropOldestQueue(2)
+    got = []
+    th = threading.Thread(target=lambda: got.append(q.get(10.0)))
+    th.start()
+    q.close()
+    th.join(2.0)
+    assert not th.is_alive() and got == [None]
+
+
+def test_activity_gate_opens_once_per_burst():
+    gate = eng.ActivityGate(min_events=3, idle_s=0.1)
+    burst = make_events(T0 + np.arange(5) * 1000, np.zeros(5), np.zeros(5))
+    assert gate.observe(burst) == (False, True)
+    later = burst.copy()
+    later['t'] += 50_000_000          # 50 ms later: same grasp, no new window
+    assert gate.observe(later) == (False, False)
+    far = burst.copy()
+    far['t'] += 500_000_000           # after 0.45 s of silence: end + new window
+    assert gate.observe(far) == (True, True)
+    assert gate.observe(make_events([T0 + 600_000_000], [0], [0])) == (False, False), \
+        'one event is below min_events'
+
+
+def test_latency_stats_percentiles():
+    st = eng.LatencyStats(maxlen=100)
+    assert np.isnan(st.percentiles_ms()[0])
+    for i in range(1, 101):
+        st.add(i * 1e-3)
+    p50, p99 = st.percentiles_ms()
+    assert p50 == pytest.approx(50.5) and p99 == pytest.approx(99.01)
