@@ -218,13 +218,16 @@ class ClassifierEngine:
         binning: the checkpoint's :class:`BinningConfig` (bin duration, threshold).
         publish_every: emit a running decision every this many bins (the final one is
             always emitted).
+        lag_ns: how late a packet may arrive after its bin ended and still count (two
+            fingers publish separate packets of the same time span); a bin is decided only
+            once the stream is ``lag_ns`` past its end.
 
     A window starts with :meth:`start` (``t0_ns`` = its first bin's start) and ends after
     T bins, or at :meth:`stop`. Events outside a window are ignored.
     """
 
     def __init__(self, model: 'TactileModel', classes: list[str], binning: BinningConfig,
-                 *, publish_every: int = 1):
+                 *, publish_every: int = 1, lag_ns: int = 0):
         if len(classes) != model.n_classes:
             raise ValueError(f'{len(classes)} class names for a model with '
                              f'{model.n_classes} outputs')
@@ -234,7 +237,7 @@ class ClassifierEngine:
         self.n_steps = int(model.n_steps)
         self.publish_every = int(publish_every)
         self.bin_ns = int(round(binning.bin_duration_s * 1e9))
-        self._binner = StreamBinner(binning)
+        self._binner = StreamBinner(binning, lag_ns=int(lag_ns))
         self._streamer = model.streamer(1)
         self.active = False
         self.n_bins = 0
@@ -427,6 +430,7 @@ class SlipEngine:
         decision: ``'stream'`` or ``'window'`` (below).
         gap_reset_s: a gap in the stream longer than this restarts the windows (the
             empty bins in between carry no information and would cost time).
+        lag_ns: see :class:`ClassifierEngine`.
 
     Two ways to decide, same alarm policy:
 
@@ -446,7 +450,7 @@ class SlipEngine:
     def __init__(self, model: 'TactileModel', classes: list[str], binning: BinningConfig,
                  *, stride: int = 10, policy: SlipPolicy | None = None,
                  slip_class: str = 'slip', decision: str = 'stream',
-                 gap_reset_s: float = 0.2):
+                 gap_reset_s: float = 0.2, lag_ns: int = 0):
         if slip_class not in classes:
             raise ValueError(f'slip model classes {classes} have no {slip_class!r} class')
         if len(classes) != model.n_classes:
@@ -464,7 +468,7 @@ class SlipEngine:
         self.binning = binning
         self.bin_ns = int(round(binning.bin_duration_s * 1e9))
         self.gap_reset_ns = int(gap_reset_s * 1e9)
-        self._binner = StreamBinner(binning)
+        self._binner = StreamBinner(binning, lag_ns=int(lag_ns))
         kw = model.config['kwargs']
         self._buf = torch.zeros(1, kw['n_locations'], kw['n_channels'], 2 * self.window)
         if decision == 'stream':
@@ -626,6 +630,14 @@ def resolve_checkpoint(path: str, task: str) -> str:
         return path
     from lsn_ros import resources
     return str(resources.default_model(DEFAULT_CHECKPOINTS[task]))
+
+
+def default_lag_ns(layout: Any, lag_s: float) -> int:
+    """``lag_s`` (s) in ns; a negative value means automatic: 10 ms (one packet) for a
+    multi-finger layout, whose fingers publish separate packets of the same span, else 0."""
+    if lag_s >= 0:
+        return int(round(lag_s * 1e9))
+    return 10_000_000 if int(getattr(layout, 'fingers', 1) or 1) > 1 else 0
 
 
 def load_for_sensor(path: str, *, fingers: int = 0, bin_duration_s: float = 0.0) -> Any:

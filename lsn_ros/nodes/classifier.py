@@ -36,6 +36,9 @@ PARAMS = (
           'to start', read_only=True, lo=0, hi=2),
     Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
           read_only=True, lo=0.0, hi=10.0),
+    Param('lag_s', -1.0, 'how late (s) a packet may arrive after its bin ended (fingers '
+          'publish separate packets); -1 = automatic: 0.01 for multi-finger sensors, else 0',
+          read_only=True, lo=-1.0, hi=10.0),
     Param('grasp_mode', 'auto', 'how grasp windows start and end: "topic" (std_msgs/Bool '
           'on grasp_active) or "auto" (event activity); ~/reset works in both',
           read_only=True, choices=('topic', 'auto')),
@@ -56,6 +59,7 @@ class ClassifierConfig:
     checkpoint: str
     sensor_fingers: int
     bin_duration_s: float
+    lag_s: float
     grasp_mode: str
     publish_every: int
     auto_min_events: int
@@ -78,7 +82,9 @@ class ClassifierNode(EventNode):
         torch.set_num_threads(self.values['num_threads'])
         self.classes = list(ck.classes)
         self.engine = eng.ClassifierEngine(ck.model, self.classes, ck.binning,
-                                           publish_every=self.config.publish_every)
+                                           publish_every=self.config.publish_every,
+                                           lag_ns=eng.default_lag_ns(ck.layout,
+                                                                     self.config.lag_s))
         self.gate = eng.ActivityGate(self.config.auto_min_events, self.config.auto_idle_s)
         self.model_name = eng.describe(ck.model)
         self.checkpoint_path = path

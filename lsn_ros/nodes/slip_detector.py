@@ -36,6 +36,9 @@ PARAMS = (
           'to start', read_only=True, lo=0, hi=2),
     Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
           read_only=True, lo=0.0, hi=10.0),
+    Param('lag_s', -1.0, 'how late (s) a packet may arrive after its bin ended (fingers '
+          'publish separate packets); -1 = automatic: 0.01 for multi-finger sensors, else 0',
+          read_only=True, lo=-1.0, hi=10.0),
     Param('window_bins', 0, 'sliding window length in bins; must equal the checkpoint\'s '
           'T (0 = take it from the checkpoint, 150 for the default model)',
           read_only=True, lo=0, hi=100000),
@@ -64,6 +67,7 @@ class SlipConfig:
     checkpoint: str
     sensor_fingers: int
     bin_duration_s: float
+    lag_s: float
     window_bins: int
     decision: str
     stride: int
@@ -101,6 +105,7 @@ class SlipDetectorNode(EventNode):
             self.engine = eng.SlipEngine(
                 ck.model, self.classes, ck.binning, stride=self.config.stride,
                 slip_class=self.config.slip_class, decision=self.config.decision,
+                lag_ns=eng.default_lag_ns(ck.layout, self.config.lag_s),
                 policy=eng.SlipPolicy(self.config.on_threshold, self.config.off_threshold,
                                       self.config.debounce))
         except ValueError as exc:
