@@ -154,3 +154,19 @@ def test_synops_layers_describe_both_branches():
     assert layers['lsrm.fc2'].axis == 'location' and layers['lsrm.fc2'].input == 'lsrm.fc1'
     out = m(_batch()[0])
     assert all(s.input in out.spikes for s in layers.values())
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_naive_per_step_reference_equals_the_model_values_and_gradients(name):
+    from lsn_ros.bench.naive_srm import naive_forward
+    x, y = _batch(n=2, T=12, density=0.4, seed=6)
+    m = _model(name, T=12, seed=6, location_order='whorl', weight_scale=20).double()
+    x = x.double()
+    fast, slow = m(x), naive_forward(m, x)
+    assert torch.equal(fast.scores, slow.scores) and float(fast.scores.sum()) > 0
+    for k in fast.spikes:
+        assert torch.equal(fast.spikes[k], slow.spikes[k]), k
+    g_fast = torch.autograd.grad(m.loss(fast, y), list(m.parameters()))
+    g_slow = torch.autograd.grad(m.loss(slow, y), list(m.parameters()))
+    for a, b in zip(g_fast, g_slow):
+        assert torch.allclose(a, b, rtol=1e-9, atol=1e-9)
