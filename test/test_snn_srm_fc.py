@@ -143,7 +143,7 @@ def test_two_fingers_order_is_applied_per_finger():
     assert sites[78:80] == [2 * (39 + one[0]), 2 * (39 + one[0]) + 1]
     assert sorted(sites) == list(range(156))
     out = m(torch.zeros(1, 78, 2, 10))
-    assert out.scores.shape == (1, 2) and float(out.scores.sum()) == 0.0
+    assert out.scores.shape == (1, 2) and float(out.scores.detach().sum()) == 0.0
 
 
 def test_synops_layers_describe_both_branches():
@@ -163,7 +163,7 @@ def test_naive_per_step_reference_equals_the_model_values_and_gradients(name):
     m = _model(name, T=12, seed=6, location_order='whorl', weight_scale=20).double()
     x = x.double()
     fast, slow = m(x), naive_forward(m, x)
-    assert torch.equal(fast.scores, slow.scores) and float(fast.scores.sum()) > 0
+    assert torch.equal(fast.scores, slow.scores) and float(fast.scores.detach().sum()) > 0
     for k in fast.spikes:
         assert torch.equal(fast.spikes[k], slow.spikes[k]), k
     g_fast = torch.autograd.grad(m.loss(fast, y), list(m.parameters()))
