@@ -201,20 +201,27 @@ _TOEPLITZ: dict[tuple, Tensor] = {}
 
 
 def _psp_matrix(n: int, p: SRMParameters, dtype: torch.dtype, device: torch.device
-                ) -> Tensor:
-    """``(n, n)`` lower-triangular ``E[k, j] = eps(k - j)``: ``psp = E @ i``."""
+                ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """Cached ``(E, wh, wg, ak, kak)`` for ``n`` steps: ``E (n, n)`` lower-triangular
+    ``E[k, j] = eps(k - j)`` (``psp = E @ i``); ``wh[j] = a**(n-1-j)``,
+    ``wg[j] = (n-1-j) a**(n-1-j)`` (final ``h``, ``g``); ``ak[k] = a**(k+1)``,
+    ``kak[k] = (k+1) a**(k+1)`` (response to an initial ``g``, ``h``)."""
     key = (n, p.tau_sr, p.ts, dtype, str(device))
-    m = _TOEPLITZ.get(key)
-    if m is None:
+    hit = _TOEPLITZ.get(key)
+    if hit is None:
+        a = math.exp(-p.ts / p.tau_sr)
         eps = psp_kernel(n, p, dtype=torch.float64)
         k = torch.arange(n)
         d = k[:, None] - k[None, :]
         m = torch.where(d >= 0, eps[d.clamp(min=0)], torch.zeros((), dtype=torch.float64))
-        m = m.to(dtype=dtype, device=device)
+        j = torch.arange(n - 1, -1, -1, dtype=torch.float64)
+        k1 = torch.arange(1, n + 1, dtype=torch.float64)
+        hit = tuple(t.to(dtype=dtype, device=device)
+                    for t in (m, a ** j, j * a ** j, a ** k1, k1 * a ** k1))
         if len(_TOEPLITZ) > 64:
             _TOEPLITZ.clear()
-        _TOEPLITZ[key] = m
-    return m
+        _TOEPLITZ[key] = hit
+    return hit
 
 
 class _SRMFire(torch.autograd.Function):
@@ -230,15 +237,14 @@ class _SRMFire(torch.autograd.Function):
                 cr: float, tau_pdf: float, scale_rho: float):  # noqa: D102
         n = psp.shape[0]
         u_seq = torch.empty_like(psp)
-        o_seq = torch.empty_like(psp)
-        hr, gr = hr0, gr0
-        for k in range(n):
-            gr = ar * (gr + hr)
-            u = torch.add(psp[k], gr, alpha=cr)
-            o = (u >= theta).to(psp.dtype)
-            hr = torch.add(o, hr, alpha=ar)
-            u_seq[k] = u
-            o_seq[k] = o
+        fired = torch.empty(psp.shape, dtype=torch.bool, device=psp.device)
+        hr, gr = hr0.clone(), gr0.clone()
+        for k in range(n):                     # in place: no allocation per step
+            gr.add_(hr).mul_(ar)               # gr = a_r (gr + hr)
+            u = torch.add(psp[k], gr, alpha=cr, out=u_seq[k])
+            torch.ge(u, theta, out=fired[k])   # o = H(u - theta)
+            hr.mul_(ar).add_(fired[k])         # hr = a_r hr + o
+        o_seq = fired.to(psp.dtype)
         ctx.save_for_backward(u_seq)
         ctx.consts = (theta, tau_pdf, scale_rho)
         ctx.mark_non_differentiable(hr, gr)
@@ -259,21 +265,16 @@ def _srm_fused(x: Tensor, p: SRMParameters, state: SRMState | None
     a, c, ar, cr = _consts(p)
     rest = x.shape[1:]
     flat = x.reshape(n, -1)
-    psp = (_psp_matrix(n, p, x.dtype, x.device) @ flat).reshape(x.shape)
-    # final (h, g) after the last step: weights a**(n-1-j) and (n-1-j) a**(n-1-j)
-    j = torch.arange(n - 1, -1, -1, dtype=torch.float64)
-    wh = (a ** j).to(x.dtype).to(x.device)
-    wg = (j * a ** j).to(x.dtype).to(x.device)
-    h_last = (wh @ flat).reshape(rest)
+    m, wh, wg, ak, kak = _psp_matrix(n, p, x.dtype, x.device)
+    psp = (m @ flat).reshape(x.shape)
+    h_last = (wh @ flat).reshape(rest)       # final (h, g) after the last step
     g_last = (wg @ flat).reshape(rest)
     if state is None:
         hr0 = gr0 = torch.zeros(rest, dtype=x.dtype, device=x.device)
     else:
         h0, g0, hr0, gr0 = state
-        k1 = torch.arange(1, n + 1, dtype=torch.float64)
-        ak = (a ** k1).to(x.dtype).to(x.device).reshape((n,) + (1,) * len(rest))
-        kak = (k1 * a ** k1).to(x.dtype).to(x.device).reshape(ak.shape)
-        psp = psp + c * (ak * g0 + kak * h0)
+        shape = (n,) + (1,) * len(rest)
+        psp = psp + c * (ak.reshape(shape) * g0 + kak.reshape(shape) * h0)
         h_last = h_last + a ** n * h0
         g_last = g_last + a ** n * g0 + n * a ** n * h0
     o, hr, gr = _SRMFire.apply(psp, hr0.detach(), gr0.detach(),
