@@ -8,7 +8,7 @@ import torch
 
 from lsn_ros.snn import losses
 from lsn_ros.snn.neurons import scan
-from lsn_ros.snn.srm import (SRMParameters, SRMState, SlayerSpike, alpha_kernel,
+from lsn_ros.snn.srm import (SRM, SRMParameters, SRMState, SlayerSpike, alpha_kernel,
                              psp_kernel, refractory_kernel, spike_pdf, srm_potential,
                              srm_seq, srm_step)
 
@@ -171,3 +171,14 @@ def test_losses_equations():
     assert losses.default_count_targets(250) == (115, 5)
     with pytest.raises(ValueError, match='class indices'):
         losses.spike_count_loss(counts, torch.tensor([0, 3]), 5, 1)
+
+
+def test_module_single_step_mode_equals_multi_step_mode():
+    i = _rand_current(25, 2, 3, seed=6)
+    multi = SRM(P)(i)
+    single = SRM(P, step_mode='s')
+    assert torch.equal(torch.stack([single(i[k]) for k in range(25)]), multi)
+    single.reset()
+    assert single.state is None
+    with pytest.raises(ValueError, match='step_mode'):
+        SRM(P, step_mode='x')

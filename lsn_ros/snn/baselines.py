@@ -3,8 +3,8 @@
 * ``gru_mlp`` — Input–GRU–MLP, the MLP read only at the final step (VT-SNN
   ``vtsnn/models/ann.py`` ``TactMlpGru``: one GRU layer over the flattened
   (taxel, polarity) input, hidden 32, one linear layer on the last output).
-* ``cnn3d`` — Input–3D CNN1–3D CNN2–FC (VT-SNN ``vtsnn/models/cnn3d.py`` ``TactCNN3D``): per
-  finger, the 39 taxels are arranged on VT-SNN's 9 × 7 grid (``vtsnn/cnn/
+* ``cnn3d`` — Input–3D CNN1–3D CNN2–FC (VT-SNN ``vtsnn/models/cnn3d.py``
+  ``TactCNN3D``): per finger, the 39 taxels are arranged on VT-SNN's 9 × 7 grid (``vtsnn/cnn/
   tactile_rectangular_shape.py``: a taxel or the mean of its neighbours per cell,
   thresholded at 0.5), polarities as the 2 input channels; conv1 2→4, kernel (7, 3, 3),
   stride (4, 1, 1); conv2 4→8, kernel (5, 3, 3), stride (3, 1, 1); ReLU; the fingers'

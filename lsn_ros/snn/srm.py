@@ -52,7 +52,7 @@ from torch import Tensor
 
 from .neurons import check_order, scan
 
-__all__ = ['SRMParameters', 'SRMState', 'SlayerSpike', 'alpha_kernel', 'psp_kernel',
+__all__ = ['SRM', 'SRMParameters', 'SRMState', 'SlayerSpike', 'alpha_kernel', 'psp_kernel',
            'refractory_kernel', 'srm_step', 'srm_seq', 'srm_potential', 'spike_pdf']
 
 
@@ -317,3 +317,36 @@ def srm_seq(i_seq: Tensor, p: SRMParameters = SRMParameters(), state: SRMState |
     if idx is not None:
         o = o.index_select(0, torch.argsort(idx))
     return o.movedim(0, dim), last
+
+
+class SRM(torch.nn.Module):
+    """A thin SRM layer (no weights) with SpikingJelly-style step modes.
+
+    ``step_mode='m'``: ``forward(i_seq)`` runs :func:`srm_seq` along ``dim`` (from rest,
+    state not kept). ``step_mode='s'``: ``forward(i)`` makes one :func:`srm_step` and keeps
+    the state until :meth:`reset` (the streaming mode).
+
+    Args:
+        p: :class:`SRMParameters`.
+        dim: scan axis in multi-step mode.
+        order: visiting order for a location neuron (``None``: natural order).
+        step_mode: ``'m'`` or ``'s'``.
+    """
+
+    def __init__(self, p: SRMParameters = SRMParameters(), *, dim: int = 0,
+                 order: Sequence[int] | None = None, step_mode: str = 'm'):
+        super().__init__()
+        if step_mode not in ('s', 'm'):
+            raise ValueError(f"step_mode must be 's' or 'm', got {step_mode!r}")
+        self.p, self.dim, self.order, self.step_mode = p.check(), dim, order, step_mode
+        self.state: SRMState | None = None
+
+    def reset(self) -> None:
+        """Forget the single-step state."""
+        self.state = None
+
+    def forward(self, i: Tensor) -> Tensor:  # noqa: D102
+        if self.step_mode == 'm':
+            return srm_seq(i, self.p, dim=self.dim, order=self.order)[0]
+        z, self.state = srm_step(i, self.state, self.p)
+        return z
