@@ -185,6 +185,16 @@ class DropOldestQueue(Generic[Q]):
                 return None
             return self._q.popleft()
 
+    def get_batch(self, max_items: int, timeout: float | None = None) -> list[Q]:
+        """Pop up to ``max_items`` oldest items (waiting up to ``timeout`` s for the
+        first); ``[]`` on timeout or close. A consumer that fell behind catches up in
+        batches instead of paying per-item overhead."""
+        with self._cv:
+            if not self._q and not self._closed:
+                self._cv.wait(timeout)
+            n = min(len(self._q), max_items)
+            return [self._q.popleft() for _ in range(n)]
+
     def close(self) -> None:
         """Wake every waiting consumer (shutdown)."""
         with self._cv:
@@ -243,6 +253,13 @@ class ClassifierEngine:
         self.n_bins = 0
         self.t0_ns = 0
         self._last: ClassDecision | None = None
+        self.warmup()
+
+    def warmup(self) -> None:
+        """Run one bin on zeros (torch's first call is slow) and forget it."""
+        kw = self.model.config['kwargs']
+        self._streamer.step(torch.zeros(1, kw['n_locations'], kw['n_channels']))
+        self._streamer.reset()
 
     # ---- window control
     def start(self, t0_ns: int) -> None:
@@ -475,6 +492,17 @@ class SlipEngine:
             self._streamers = [model.streamer(1), model.streamer(1)]
         self.started = False
         self.reset()
+        self.warmup()
+
+    @torch.no_grad()
+    def warmup(self) -> None:
+        """One decision's worth of work on zeros (torch's first call is slow)."""
+        frame = torch.zeros(1, *self._buf.shape[1:3])
+        if self.decision == 'stream':
+            self._streamers[0].step(frame)
+            self._streamers[0].reset()
+        else:
+            self.model(self._buf[..., :self.window].contiguous())
 
     def reset(self) -> None:
         """Forget the stream and the alarm (the next packet starts a new stream)."""

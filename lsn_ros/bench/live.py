@@ -116,9 +116,11 @@ def run(args: argparse.Namespace) -> int:
               '-p', 'max_queue_packets:=2000']
     logs = {}
     procs = {}
-    for node, extra in (('classifier', ['-p', f'checkpoint:={args.objects_ckpt}',
-                                        '-p', 'grasp_mode:=auto', '-p', 'auto_idle_s:=0.2']),
-                        ('slip_detector', ['-p', f'checkpoint:={args.slip_ckpt}'])):
+    def ck(path: str) -> list[str]:
+        return ['-p', f'checkpoint:={path}'] if path else []
+    for node, extra in (('classifier', ck(args.objects_ckpt) + [
+                            '-p', 'grasp_mode:=auto', '-p', 'auto_idle_s:=0.2']),
+                        ('slip_detector', ck(args.slip_ckpt))):
         log = subprocess.DEVNULL
         if args.log_dir:
             os.makedirs(args.log_dir, exist_ok=True)
@@ -130,8 +132,10 @@ def run(args: argparse.Namespace) -> int:
     results: dict[str, Any] = {'domain_id': domain, 'n_taxels': n_taxels, 'goals': GOALS,
                                'cpu_count': os.cpu_count(), 'load_avg': os.getloadavg()}
     try:
-        ok = probe.wait_for(lambda: pub.get_subscription_count() >= 2 and
-                            all(n in probe.diagnostics for n in NODES), timeout=90.0)
+        ok = probe.wait_for(lambda: (pub.get_subscription_count() >= 2 and
+                                     all(n in probe.diagnostics for n in NODES)) or
+                            any(p.poll() is not None for p in procs.values()), timeout=90.0)
+        ok = ok and all(p.poll() is None for p in procs.values())
         if not ok:
             dead = {n: p.poll() for n, p in procs.items()}
             print(f'bench live: nodes did not come up within 90 s (exit codes {dead})')

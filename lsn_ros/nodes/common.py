@@ -231,35 +231,70 @@ class EventNode(Node):
         self._queue.put((_CONTROL, time.perf_counter(), what))
 
     # ---- worker
+    #: at most this many queued packets are decided together when the worker is behind
+    MAX_BATCH = 32
+    #: ... and never across a silence longer than this (grasp boundaries stay visible)
+    BATCH_GAP_NS = 50_000_000
+
     def _work(self) -> None:
         while not self._stop.is_set():
-            item = self._queue.get(timeout=0.05)
+            items = self._queue.get_batch(self.MAX_BATCH, timeout=0.05)
             try:
-                if item is None:
+                if not items:
                     self.idle()
                     continue
-                kind, t_rx, payload = item
-                if kind == _CONTROL:
-                    self.control(payload, t_rx)
-                    continue
-                self.packets += 1
-                try:
-                    events = self._decode(payload)
-                except Exception as exc:  # noqa: BLE001 - the node never dies from input
-                    self.invalid[getattr(exc, 'reason', type(exc).__name__)] += 1
-                    continue
-                self.events_total += len(events)
-                self._events_window += len(events)
-                stamp = _stamp_ns(payload)
-                try:
-                    self.process(events, stamp, t_rx)
-                except EngineError as exc:
-                    self.invalid[exc.reason] += 1
+                pending: list[tuple[float, Any]] = []
+                for kind, t_rx, payload in items:
+                    if kind == _CONTROL:
+                        self._process_packets(pending)
+                        pending = []
+                        self.control(payload, t_rx)
+                    else:
+                        pending.append((t_rx, payload))
+                self._process_packets(pending)
             except Exception as exc:  # noqa: BLE001 - log, count, keep serving
                 if self._stop.is_set():
                     break
                 self.invalid['internal_error'] += 1
                 self.get_logger().error(f'engine error (skipped): {exc!r}')
+
+    def _process_packets(self, packets: list[tuple[float, Any]]) -> None:
+        """Decode packets (counting bad ones by reason) and hand runs of good ones to
+        :meth:`process`. Packets that queued up while the engine was busy are decided
+        together; their latency is counted from the OLDEST packet's receipt."""
+        from msg_adapters.events import concat_events
+        run: list[np.ndarray] = []
+        run_t: float = 0.0
+        run_stamp: int | None = None
+        last_t: int | None = None
+
+        def flush() -> None:
+            if run:
+                ev = run[0] if len(run) == 1 else concat_events(run)
+                try:
+                    self.process(ev, run_stamp, run_t)
+                except EngineError as exc:
+                    self.invalid[exc.reason] += 1
+                run.clear()
+
+        for t_rx, msg in packets:
+            self.packets += 1
+            try:
+                events = self._decode(msg)
+            except Exception as exc:  # noqa: BLE001 - the node never dies from input
+                self.invalid[getattr(exc, 'reason', type(exc).__name__)] += 1
+                continue
+            self.events_total += len(events)
+            self._events_window += len(events)
+            if len(events) and last_t is not None and \
+                    int(events['t'][0]) - last_t > self.BATCH_GAP_NS:
+                flush()
+            if not run:
+                run_t, run_stamp = t_rx, _stamp_ns(msg)
+            run.append(events)
+            if len(events):
+                last_t = int(events['t'][-1])
+        flush()
 
     def record_latency(self, t_rx: float) -> None:
         """One decision published: latency from packet receipt to now."""
@@ -395,13 +430,17 @@ def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     A start-up failure (checkpoint missing or not fitting the sensor, invalid parameter)
     prints one clear line to stderr and returns 2.
     """
-    rclpy.init(args=args)
+    prog = (sys.argv[0] if sys.argv else 'node').rsplit('/', 1)[-1]
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # noqa: BLE001 - e.g. a malformed --ros-args rule
+        print(f'{prog}: cannot start: {exc}', file=sys.stderr, flush=True)
+        return 2
     node = None
     try:
         try:
             node = factory()
         except (StartupError, ValueError, FileNotFoundError, ParameterException) as exc:
-            prog = sys.argv[0].rsplit('/', 1)[-1] if sys.argv else 'node'
             print(f'{prog}: cannot start: {exc}', file=sys.stderr, flush=True)
             return 2
         executor = SingleThreadedExecutor()
