@@ -53,7 +53,7 @@ from .layout import SensorLayout
 __all__ = ['EVENT_TOPIC', 'LABEL_TOPIC', 'POINTCLOUD2', 'STRING', 'BagError', 'BagIssue',
            'Packet', 'EventBagWriter', 'write_event_bag', 'iter_event_packets',
            'iter_raw_messages', 'read_events', 'read_labels', 'read_windows', 'read_layout',
-           'read_manifest', 'LAYOUT_KEY', 'GLOBAL_FRAME',
+           'read_manifest', 'LAYOUT_KEY', 'GLOBAL_FRAME', 'read_custom_data',
            'write_manifest', 'bag_hash', 'is_bag', 'find_bags', 'STORAGES', 'Window']
 
 LAYOUT_KEY = 'lsn_ros.layout'
@@ -181,12 +181,15 @@ class EventBagWriter:
             with the finger's frame id and per-finger taxels; otherwise ``frame_id``.
         frame_id: frame of unsplit packets (default: a 1-finger layout's frame, else
             ``GLOBAL_FRAME`` = ``'tactile'``, whose taxels are global locations).
+        custom_data: extra ``metadata.yaml`` custom_data strings (e.g. generator
+            parameters); read back with :func:`read_custom_data`.
     """
 
     def __init__(self, path: Path | str, *, storage: str = 'mcap',
                  topic: str = EVENT_TOPIC, label_topic: str = LABEL_TOPIC,
                  packet_ns: int = 10_000_000, time_encoding: str = 'uint32_ns',
-                 layout: SensorLayout | None = None, frame_id: str | None = None):
+                 layout: SensorLayout | None = None, frame_id: str | None = None,
+                 custom_data: dict[str, str] | None = None):
         from rosbags.rosbag2 import Writer
         self.path = Path(path)
         if self.path.exists():
@@ -204,6 +207,8 @@ class EventBagWriter:
         self._writer = Writer(self.path, version=9, storage_plugin=_storage_plugin(storage))
         if layout is not None:
             self._writer.set_custom_data(LAYOUT_KEY, layout.to_json())
+        for k, v in (custom_data or {}).items():
+            self._writer.set_custom_data(str(k), str(v))
         self._writer.open()
         self._ev_conn = self._writer.add_connection(topic, POINTCLOUD2, typestore=self.ts)
         self._lab_conn = None
@@ -400,16 +405,20 @@ def read_events(path: Path | str, *, topic: str = EVENT_TOPIC,
     return ev
 
 
-def read_layout(path: Path | str) -> SensorLayout | None:
-    """The layout stored in a bag's ``custom_data`` (None when absent)."""
+def read_custom_data(path: Path | str) -> dict[str, str]:
+    """A bag's ``metadata.yaml`` custom_data."""
     import yaml
     path = Path(path)
     try:
         meta = yaml.safe_load((path / 'metadata.yaml').read_text())
-        custom = meta['rosbag2_bagfile_information'].get('custom_data') or {}
+        return dict(meta['rosbag2_bagfile_information'].get('custom_data') or {})
     except Exception as exc:
         raise BagError(f'{path}: unreadable metadata.yaml ({exc})') from exc
-    text = custom.get(LAYOUT_KEY)
+
+
+def read_layout(path: Path | str) -> SensorLayout | None:
+    """The layout stored in a bag's ``custom_data`` (None when absent)."""
+    text = read_custom_data(path).get(LAYOUT_KEY)
     return None if not text else SensorLayout.from_json(text)
 
 
