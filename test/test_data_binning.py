@@ -139,3 +139,14 @@ def test_streaming_with_lag_accepts_out_of_order_sources():
         else:
             assert sb.stats['late'] > 0
             assert sb.stats['events'] == 1000
+
+
+def test_bench_binning_runs_and_checks_equality(capsys):
+    import argparse
+    from lsn_ros.bench import binning as bench
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    assert bench.run(p.parse_args(['--events', '20000', '--seconds', '2', '--naive-events',
+                                   '5000', '--repeat', '1'])) == 0
+    out = capsys.readouterr().out
+    assert 'results equal' in out and 'batch bin_events' in out
