@@ -94,11 +94,19 @@ def load_tactilesgnet(folder: str | os.PathLike) -> TensorSet:
     """A TactileSGNet release folder (``sample_<i>_label_<k>.npy``, (L, C, T) 0/1 arrays,
     in ``folder`` and/or its ``train/``, ``test/``) as one pooled :class:`TensorSet`.
 
-    Metadata: classes ``'0'..'K-1'`` (label ids, as the release has no names), NeuTouch
+    Metadata: classes ``'00'..'K-1'`` (zero-padded label ids, as ``lsn-ros convert``
+    names them; the release has no names), NeuTouch
     layout, binning 20 ms / threshold 0 (one event per active cell, see interfaces.md).
     """
     folder = Path(folder)
-    files = sorted(folder.rglob('sample_*_label_*.npy'))
+
+    def index(f: Path) -> int:
+        m = _TSG_NAME.search(f.name)
+        return int(m.group(1)) if m else -1
+    # the order lsn-ros convert writes bags in (train/, then test/, by sample index), so
+    # a crossval over the folder and one over the converted bags draw the same splits
+    subs = [folder / d for d in ('train', 'test') if (folder / d).is_dir()] or [folder]
+    files = [f for d in subs for f in sorted(d.glob('sample_*_label_*.npy'), key=index)]
     if not files:
         raise FileNotFoundError(f'no sample_<i>_label_<k>.npy files under {folder}')
     xs, ys, names = [], [], []
@@ -130,7 +138,9 @@ def load_tactilesgnet(folder: str | os.PathLike) -> TensorSet:
     except ImportError:
         binning = {'bin_duration_s': 0.02, 'threshold': 0, 'n_bins': T, 'n_taxels': L,
                    'n_polarities': C}
-    return TensorSet(torch.stack(xs), torch.tensor(ys), classes=[str(k) for k in
+    # class names as lsn-ros convert writes them into bags ('00', '01', ...), so a model
+    # trained from the folder and one trained from the converted bags agree
+    return TensorSet(torch.stack(xs), torch.tensor(ys), classes=[f'{k:02d}' for k in
                                                                  range(n_cls)],
                      layout=layout, binning=binning,
                      sources={'tactilesgnet_folder': str(folder), 'n_files': len(files)})
@@ -233,8 +243,16 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
             a, b = carve_validation(tr.labels, val_frac, seed + r)
             tr, va = tr.subset(a), tr.subset(b)
         net = build_for(model, full, model_kwargs, seed + r)
+        def epoch_log(h: Any, r: int = r) -> None:
+            if log is not None:
+                e = h.epochs[-1]
+                print(f'[crossval {model}] round {r + 1} epoch {e["epoch"]}: loss '
+                      f'{e["loss"]:.4f} train {e["train_acc"]:.3f}'
+                      + (f' val {e["val_acc"]:.3f}' if 'val_acc' in e else '')
+                      + f' (test logged {e["test_acc"]:.3f}) {e["time_s"]:.0f} s',
+                      file=log, flush=True)
         hist = fit(net, tr, val_ds=va, test_ds=te, recipe=rec, seed=seed + r, device=device,
-                   select=select, progress=progress)
+                   select=select, progress=progress, on_epoch_end=epoch_log)
         c, n = predict_tensor_set(net, te, device=next(net.parameters()).device
                                   if any(True for _ in net.parameters()) else device)
         acc = c / n
@@ -288,6 +306,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help='a TactileSGNet release folder (sample_<i>_label_<k>.npy)')
     p.add_argument('--task', choices=['objects', 'slip'], default='objects')
     p.add_argument('--topic', default=None)
+    p.add_argument('--bin-duration', type=float, default=None, metavar='S')
+    p.add_argument('--threshold', type=int, default=None,
+                   help='events per bin a channel must exceed (0 for converted 0/1 data)')
+    p.add_argument('--n-bins', type=int, default=None, metavar='T')
     p.add_argument('--model', required=True)
     p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE')
     p.add_argument('--splits', type=int, default=5)
@@ -323,8 +345,11 @@ def run(args: argparse.Namespace) -> int:
         if args.tactilesgnet:
             ds = load_tactilesgnet(args.tactilesgnet)
         else:
+            from .train import binning_for
             ds = open_bags(args.bags, task=args.task, topic=args.topic,
-                           cache_dir=args.cache_dir)
+                           cache_dir=args.cache_dir,
+                           binning=binning_for(args.task, bin_duration_s=args.bin_duration,
+                                               threshold=args.threshold, n_bins=args.n_bins))
         rep = crossval(ds, args.model, splits=args.splits, test_frac=args.test_frac,
                        epochs=args.epochs, seed=args.seed, select=args.select,
                        val_frac=args.val_frac, model_kwargs=parse_model_args(args.model_arg),

@@ -98,6 +98,10 @@ def as_tensor_set(ds: torch.utils.data.Dataset) -> TensorSet:
     """
     if isinstance(ds, TensorSet):
         return ds
+    meta = {k: getattr(ds, k, None) for k in ('classes', 'layout', 'binning', 'sources')}
+    x, y = getattr(ds, 'x', None), getattr(ds, 'y', None)
+    if isinstance(x, Tensor) and isinstance(y, Tensor) and x.dim() == 4 and len(x) == len(y):
+        return TensorSet(x, y, **meta)  # e.g. BagDataset: already binned tensors
     n = len(ds)
     if n == 0:
         raise ValueError('empty dataset: no samples to train or evaluate on')
@@ -120,7 +124,6 @@ def as_tensor_set(ds: torch.utils.data.Dataset) -> TensorSet:
         ys.append(int(y))
     x = torch.stack(xs)
     x = x.to(torch.uint8) if binary else x
-    meta = {k: getattr(ds, k, None) for k in ('classes', 'layout', 'binning', 'sources')}
     if meta['classes'] is None and hasattr(ds, 'dataset'):  # torch Subset
         meta = {k: getattr(ds.dataset, k, None) for k in meta}
     return TensorSet(x, torch.tensor(ys), **meta)
@@ -629,16 +632,44 @@ def dataset_meta(ds: Any) -> dict[str, Any]:
     return out
 
 
+def layout_kwargs(layout: Any) -> dict[str, Any]:
+    """Model kwargs a sensor layout provides: ``coords`` (L, 2) and ``taxels_per_finger``
+    (the spatial graph and the per-pad location order need them)."""
+    if layout is None:
+        return {}
+    d = layout.to_dict() if hasattr(layout, 'to_dict') else dict(layout)
+    out: dict[str, Any] = {}
+    if d.get('coords') is not None:
+        out['coords'] = np.asarray(d['coords'], dtype=np.float64).tolist()
+    if d.get('taxels_per_finger'):
+        out['taxels_per_finger'] = int(d['taxels_per_finger'])
+    return out
+
+
 def build_for(name: str, ds: Any, model_kwargs: dict[str, Any] | None = None,
               seed: int = 0) -> TactileModel:
-    """Build registry model ``name`` sized for dataset ``ds`` (L, C, T, K), seeded."""
+    """Build registry model ``name`` sized for dataset ``ds`` (L, C, T, K), seeded.
+
+    The dataset's layout supplies ``coords`` / ``taxels_per_finger`` to models that take
+    them (models that do not are built without them).
+    """
     from .snn.registry import build_model
     x0, _ = ds[0]
     L, C, T = tuple(torch.as_tensor(x0).shape)
+    sizes = dict(n_locations=L, n_channels=C, n_steps=T, n_classes=len(ds.classes))
+    user = dict(model_kwargs or {})
+    geo = {k: v for k, v in layout_kwargs(getattr(ds, 'layout', None)).items()
+           if k not in user}
+    if geo and len(geo.get('coords', [None] * L)) != L:
+        geo = {}
     torch.manual_seed(seed)
-    kwargs = dict(model_kwargs or {})
-    kwargs.update(n_locations=L, n_channels=C, n_steps=T, n_classes=len(ds.classes))
-    return build_model(name, **kwargs)
+    try:
+        return build_model(name, **{**geo, **user, **sizes})
+    except TypeError:
+        if not geo:
+            raise
+    torch.manual_seed(seed)
+    return build_model(name, **{**user, **sizes})
 
 
 def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str | os.PathLike,

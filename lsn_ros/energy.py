@@ -1,0 +1,116 @@
+"""``lsn-ros energy``: the SynOps / compute-energy table (paper Tables 4 and 6).
+
+Measured, not assumed: the checkpoint's model runs on the given bags (binned with the
+checkpoint's own binning), the mean spike rate of every layer's presynaptic spikes is
+measured (F1 over time for time neurons, F2 over locations for location neurons), and
+:func:`lsn_ros.snn.energy.synops_table` turns them into SynOps = M·C·F·steps per layer,
+the ANN counterpart's M·C·steps MACs, and the 45 nm energies (AC 0.9 pJ, MAC 4.6 pJ).
+The formulas live in ``lsn_ros/snn/energy.py``; this module is the command around them.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import sys
+from typing import Any
+
+import torch
+
+
+def energy_table(model: Any, x: torch.Tensor, *, batch_size: int = 32) -> list[dict[str, Any]]:
+    """``synops_table`` of ``model`` on ``x (N, L, C, T)``, batched (rates averaged over
+    all N samples: per-batch tables are combined weighted by batch size)."""
+    from .snn.energy import synops_table
+    rows_acc: list[dict[str, Any]] | None = None
+    n_total = 0
+    model.eval()
+    with torch.no_grad():
+        for s in range(0, len(x), batch_size):
+            xb = x[s:s + batch_size].float()
+            rows = synops_table(model, xb)
+            n = len(xb)
+            if rows_acc is None:
+                rows_acc = [{k: (v * n if _is_num(v) else v) for k, v in r.items()}
+                            for r in rows]
+            else:
+                for acc, r in zip(rows_acc, rows):
+                    for k, v in r.items():
+                        if _is_num(v):
+                            acc[k] += v * n
+            n_total += n
+    out = [{k: (v / n_total if _is_num(v) else v) for k, v in r.items()}
+           for r in (rows_acc or [])]
+    # ratios of averages, not averages of ratios
+    for r in out:
+        for num, den, key in (('ann_energy_pj', 'snn_energy_pj', 'ratio'),
+                              ('ann_ops', 'synops', 'ops_ratio')):
+            if key in r and num in r and den in r and r[den]:
+                r[key] = r[num] / r[den]
+    return out
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    """A fixed-width text table with every column the rows have."""
+    if not rows:
+        return '(no layers)'
+    keys: list[str] = []
+    for r in rows:
+        keys.extend(k for k in r if k not in keys)
+
+    def cell(v: Any) -> str:
+        if isinstance(v, float):
+            return f'{v:.4g}'
+        return str(v)
+    cells = [[cell(r.get(k, '')) for k in keys] for r in rows]
+    width = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(keys)]
+    line = '  '.join(k.ljust(w) for k, w in zip(keys, width))
+    sep = '  '.join('-' * w for w in width)
+    body = ['  '.join(c.ljust(w) for c, w in zip(row, width)) for row in cells]
+    return '\n'.join([line, sep, *body])
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--ckpt', required=True)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument('--bags', nargs='+', metavar='BAG', help='bags to measure rates on')
+    src.add_argument('--tactilesgnet', metavar='DIR', help='a TactileSGNet release folder')
+    p.add_argument('--topic', default=None)
+    p.add_argument('--max-samples', type=int, default=None, help='use at most N samples')
+    p.add_argument('--batch-size', type=int, default=32)
+    p.add_argument('--json', default=None, metavar='OUT')
+    p.add_argument('--cache-dir', default=None)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .checkpoint import CheckpointError, CheckpointMismatch, load_checkpoint
+    from .evaluate import load_for_bags
+    try:
+        if args.tactilesgnet:
+            from .crossval import load_tactilesgnet
+            data = load_tactilesgnet(args.tactilesgnet)
+            ck = load_checkpoint(args.ckpt, layout=data.layout, binning=data.binning)
+        else:
+            ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
+                                     cache_dir=args.cache_dir)
+    except CheckpointMismatch as exc:
+        print(f'lsn-ros energy: refused: {exc}', file=sys.stderr)
+        return 3
+    except (CheckpointError, ValueError, FileNotFoundError) as exc:
+        print(f'lsn-ros energy: error: {exc}', file=sys.stderr)
+        return 2
+    x = data.x if args.max_samples is None else data.x[:args.max_samples]
+    rows = energy_table(ck.model, x, batch_size=args.batch_size)
+    name = ck.meta['model_config']['name']
+    print(f'{name}: SynOps / energy on {len(x)} samples (45 nm: AC 0.9 pJ, MAC 4.6 pJ)')
+    print(format_table(rows))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({'model': name, 'checkpoint': str(args.ckpt),
+                                               'n_samples': len(x), 'rows': rows},
+                                              indent=1))
+    return 0

@@ -1,0 +1,252 @@
+#!/usr/bin/env python3
+"""Generate docs/results.md from the JSON outputs of crossval / eval / energy runs.
+
+Nothing in docs/results.md is typed by hand: every number comes from a JSON file under
+``docs/results/`` (written by ``lsn-ros crossval --json``, ``lsn-ros eval --json``,
+``lsn-ros energy --json``) or from the paper constants below (cited by table).
+
+    python scripts/make_results.py [--results docs/results] [--out docs/results.md]
+
+Files read (any may be missing; the table then says "not run"):
+  ``crossval_<row>.json``  honest k-round protocol, one per comparison row (ROWS below)
+  ``eval_<row>.json``      timestep-wise accuracies of one checkpoint (per-timestep plot)
+  ``energy_<row>.json``    SynOps / energy table of one checkpoint
+  ``runs.json``            optional notes about the runs (commands, machine, contention)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import sys
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: (row id, label, type, paper Objects-v0 % (Kang et al. Table 5 / "tab1"),
+#:  paper Objects-v1 accuracy (Tables 2/3; a different dataset, shown for reference))
+ROWS: list[tuple[str, str, str, float | None, float | None]] = [
+    ('hybrid_lif_gnn', 'Hybrid_LIF_GNN (sparse, mean, loop)', 'SNN', 93.33, 0.96),
+    ('hybrid_srm_fc', 'Hybrid_SRM_FC', 'SNN', None, 0.91),
+    ('tactile_sgnet', 'TactileSGNet (TAGConv) = spatial branch', 'SNN', 89.44, 0.79),
+    ('tactile_sgnet_mlp', 'TactileSGNet-MLP', 'SNN', 85.97, None),
+    ('temporal_sgnn', 'temporal spiking GNN (LLIF branch alone)', 'SNN', None, None),
+    ('recurrent_gnn_linear', 'Recurrent GNN-linear', 'GNN', 92.36, None),
+    ('recurrent_gnn_elu', 'Recurrent GNN-elu', 'GNN', 91.11, None),
+    ('recurrent_gnn_leaky_relu', 'Recurrent GNN-LeakyReLU', 'GNN', 89.31, None),
+    ('tactile_snn', 'Tactile-SNN (TSRM branch alone)', 'SNN', None, 0.75),
+    ('location_tactile_snn', 'Location Tactile-SNN (LSRM branch alone)', 'SNN', None, 0.89),
+    ('gru_mlp', 'GRU-MLP', 'ANN', None, 0.72),
+    ('cnn3d', 'CNN-3D', 'ANN', None, 0.90),
+    ('logreg', 'logistic regression on binned spike counts', 'linear', None, None),
+]
+
+#: goals of issue 5 (honest protocol, Objects-v0)
+GOALS = {'hybrid_lif_gnn': 0.96, 'hybrid_srm_fc': 0.94}
+
+#: paper Table 6 (Objects-v0, Hybrid_LIF_GNN, #op ×1e8, benefit GNN/SNN at 45 nm)
+PAPER_T6 = [('Recurrent GNNs (ANN counterpart)', 1.7188, None),
+            ('spatial spiking GNN', 0.1132, 77.44), ('temporal spiking GNN', 0.0297, 295.15),
+            ('Hybrid_LIF_GNN', 0.1429, 61.34)]
+#: paper Table 4 (Objects-v1, Hybrid_SRM_FC, #op ×1e6)
+PAPER_T4 = [('GRU-MLP (ANN)', 5.89, None), ('CNN-3D (ANN)', 4.17, None),
+            ('SNN with TSRM neurons', 0.31, '68.60~96.90'),
+            ('SNN with LSRM neurons', 0.29, '73.33~103.58'),
+            ('Hybrid_SRM_FC', 0.60, '35.45~50.07')]
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _pct(v: float | None, std: float | None = None) -> str:
+    if v is None:
+        return '—'
+    return f'{100 * v:.2f}' + (f' ± {100 * std:.2f}' if std is not None else '')
+
+
+def accuracy_table(res: Path) -> tuple[list[str], list[str]]:
+    lines = ['| model | type | **honest: final-model test acc. %** (mean ± std) | '
+             "best epoch on test % (paper's optimistic protocol) | splits × epochs | "
+             'wall time | paper Objects-v0 % (best epoch) | paper Objects-v1 (other '
+             'dataset) |', '|---|---|---|---|---|---|---|---|']
+    notes: list[str] = []
+    for row, label, kind, p0, p1 in ROWS:
+        rep = _load(res / f'crossval_{row}.json')
+        if rep is None or not rep.get('accuracy_per_split'):
+            lines.append(f'| {label} | {kind} | not run in time | — | — | — | '
+                         f'{_pct(p0 / 100) if p0 else "—"} | {p1 if p1 else "—"} |')
+            continue
+        done, k = rep.get('completed_splits', len(rep['accuracy_per_split'])), rep['splits']
+        sel = rep.get('select', 'final')
+        acc = _pct(rep['accuracy_mean'], rep['accuracy_std'])
+        if sel == 'val':
+            acc += ' (val-picked epoch)'
+        goal = GOALS.get(row)
+        if goal is not None:
+            acc += (' ✅' if rep['accuracy_mean'] >= goal else ' ❌') + f' (goal ≥ {goal:.0%})'
+        splits = f'{done}/{k} × {rep["epochs"]}'
+        wall = f'{rep["wall_time_s"] / 60:.1f} min'
+        lines.append(f'| {label} | {kind} | {acc} | '
+                     f'{_pct(rep["best_epoch_accuracy_mean"], rep.get("best_epoch_accuracy_std"))}'
+                     f' | {splits} | {wall} | {_pct(p0 / 100) if p0 else "—"} | '
+                     f'{p1 if p1 else "—"} |')
+        if done < k:
+            notes.append(f'- {label}: only {done} of {k} rounds finished in time.')
+    return lines, notes
+
+
+def timestep_plot(res: Path, out_dir: Path) -> list[str]:
+    """Per-timestep accuracy figure from every eval_<row>.json that has one."""
+    evals = [(row, label, _load(res / f'eval_{row}.json')) for row, label, *_ in ROWS]
+    evals = [(r, lab, e) for r, lab, e in evals if e and e.get('timestep_accuracy')]
+    if not evals:
+        return ['No timestep-wise evaluation was run (`lsn-ros eval --json` missing).']
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    import numpy as np
+    lines = []
+    for row, label, e in evals:
+        fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
+        bd = e.get('bin_duration_s') or 1.0
+        for name, acc in e['timestep_accuracy'].items():
+            t = np.arange(1, len(acc) + 1) * bd
+            style = {'time_weighted': dict(color='tab:red', lw=2),
+                     'hybrid': dict(color='black', lw=2)}.get(name, dict(lw=1.2))
+            ax.plot(t, 100 * np.asarray(acc), label=name.replace('_', '-'), **style)
+        ax.set_xlabel('time [s]' if e.get('bin_duration_s') else 'time bin')
+        ax.set_ylabel('accuracy [%]')
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+        ax.legend(loc='lower right')
+        ax.set_title(f'{label}: timestep-wise inference (Objects-v0)')
+        fig.tight_layout()
+        png = out_dir / f'timesteps_{row}.png'
+        fig.savefig(png)
+        plt.close(fig)
+        lines.append(f'![timestep-wise accuracy, {label}]({png.relative_to(out_dir.parent)})')
+        lines.append('')
+        lines.append(f'{label}, checkpoint `{e.get("checkpoint", "?")}` on '
+                     f'{e["n_samples"]} held-out samples; final accuracy per decision: ' +
+                     ', '.join(f'{k} {100 * v[-1]:.2f} %'
+                               for k, v in e['timestep_accuracy'].items()) + '.')
+        lines.append('')
+    return lines
+
+
+def energy_tables(res: Path) -> list[str]:
+    lines: list[str] = []
+    for row, label, *_ in ROWS:
+        e = _load(res / f'energy_{row}.json')
+        if not e or not e.get('rows'):
+            continue
+        keys: list[str] = []
+        for r in e['rows']:
+            keys.extend(k for k in r if k not in keys)
+        lines.append(f'**{label}** (measured on {e["n_samples"]} samples):')
+        lines.append('')
+        lines.append('| ' + ' | '.join(keys) + ' |')
+        lines.append('|' + '---|' * len(keys))
+        for r in e['rows']:
+            lines.append('| ' + ' | '.join(
+                (f'{r[k]:.4g}' if isinstance(r.get(k), float) else str(r.get(k, '')))
+                for k in keys) + ' |')
+        lines.append('')
+    if not lines:
+        lines = ['No energy table was measured (`lsn-ros energy --json` missing).', '']
+    lines.append("Paper Table 6 (Objects-v0, Hybrid_LIF_GNN; #op ×10⁸; benefit = GNN energy "
+                 "/ SNN energy at 45 nm):")
+    lines.append('')
+    lines.append('| network | #op ×10⁸ | compute-energy benefit |')
+    lines.append('|---|---|---|')
+    for n, op, b in PAPER_T6:
+        lines.append(f'| {n} | {op} | {f"{b}×" if b else "—"} |')
+    lines.append('')
+    lines.append('Paper Table 4 (Objects-v1, Hybrid_SRM_FC; #op ×10⁶):')
+    lines.append('')
+    lines.append('| network | #op ×10⁶ | compute-energy benefit |')
+    lines.append('|---|---|---|')
+    for n, op, b in PAPER_T4:
+        lines.append(f'| {n} | {op} | {f"{b}×" if b else "—"} |')
+    lines.append('')
+    return lines
+
+
+def run_notes(res: Path) -> list[str]:
+    notes = _load(res / 'runs.json')
+    lines: list[str] = []
+    reps = [(row, _load(res / f'crossval_{row}.json')) for row, *_ in ROWS]
+    reps = [(r, p) for r, p in reps if p]
+    if reps:
+        m = reps[0][1].get('machine', {})
+        lines.append(f'Machine: {m.get("cpu_count")} CPU cores ({m.get("processor") or "?"}), '
+                     f'torch threads {m.get("torch_threads")}, CUDA {m.get("cuda")}; versions '
+                     + ', '.join(f'{k} {v}' for k, v in reps[0][1].get('versions', {}).items())
+                     + '.')
+        lines.append('')
+        lines.append('| row | recipe | load average at end (1/5/15 min) | seed |')
+        lines.append('|---|---|---|---|')
+        for r, p in reps:
+            rec = p.get('recipe', {})
+            rs = ', '.join(f'{k}={v}' for k, v in rec.items() if v not in (None, 0, 0.0))
+            la = p.get('machine', {}).get('loadavg_at_end')
+            las = '/'.join(f'{v:.1f}' for v in la) if la else '?'
+            lines.append(f'| {r} | {rs} | {las} | {p.get("seed")} |')
+        lines.append('')
+    if notes:
+        for n in notes.get('notes', []):
+            lines.append(f'- {n}')
+        for c in notes.get('commands', []):
+            lines.append(f'    {c}')
+        lines.append('')
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--results', default=str(ROOT / 'docs' / 'results'))
+    ap.add_argument('--out', default=str(ROOT / 'docs' / 'results.md'))
+    a = ap.parse_args(argv)
+    res, out = Path(a.results), Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plots = out.parent / 'plots'
+    plots.mkdir(parents=True, exist_ok=True)
+    table, notes = accuracy_table(res)
+    lines = [
+        '# Results on real NeuTouch data (Objects-v0)', '',
+        '<!-- generated by scripts/make_results.py from docs/results/*.json; do not edit -->',
+        '',
+        'Data: the TactileSGNet release of NeuTouch **Objects-v0** (`../shared/data/'
+        'Ev-Objects.zip`: 720 grasps, 36 objects, 39 taxels × 2 polarities × 250 bins of '
+        '20 ms), pooled and re-split as the paper does.',
+        '',
+        '**Protocol (honest):** k rounds of a stratified 80/20 split (`lsn-ros crossval`), '
+        'each model trained from scratch with its default recipe; the reported accuracy is '
+        'that of the **final** model on the round\'s test split (mean ± sample std over '
+        'rounds). The test split decides nothing. For comparison with the published tables, '
+        "the best test accuracy over epochs (the paper's optimistic protocol, which selects on "
+        'the test set) is shown beside it, clearly labelled.', '',
+        *table, '',
+        'Paper columns: Objects-v0 numbers are Kang et al. Table 5 (TactileSGNet rows quoted '
+        'there from Gu et al.); they report the best epoch on the test split. Objects-v1 '
+        'numbers (Tables 2, 3, 7) are on a *different* dataset and are shown only as '
+        'reference.', '',
+        *notes, '',
+        '## Timestep-wise inference (Alg. 1/2, eqs. 20/21)', '',
+        *timestep_plot(res, plots),
+        '## Energy (SynOps, paper Tables 4 and 6)', '',
+        *energy_tables(res),
+        '## Runs', '',
+        *run_notes(res),
+    ]
+    out.write_text('\n'.join(lines).rstrip() + '\n')
+    print(f'wrote {out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
