@@ -16,6 +16,8 @@ the threshold).
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import torch
 from torch import Tensor, nn
 
@@ -23,7 +25,10 @@ from lsn_ros.snn.base import ModelOutput
 from lsn_ros.snn.srm import SlayerSpike, SRMParameters, psp_kernel, refractory_kernel
 from lsn_ros.snn.srm_fc import SRMFCBase
 
-__all__ = ['naive_forward']
+__all__ = ['NOTE', 'naive_for', 'naive_forward']
+
+#: what ``lsn-ros bench models`` prints about this reference
+NOTE = 'naive_srm: per-step FC + explicit SRM kernel sums'
 
 
 def _naive_two_layers(inputs: list[Tensor], fc1: nn.Linear, fc2: nn.Linear,
@@ -86,3 +91,11 @@ def naive_forward(model: SRMFCBase, x: Tensor) -> ModelOutput:
     scores = sum(counts.values())
     return ModelOutput(scores=scores, branches=counts if len(counts) > 1 else {},
                        spikes=spikes, extra=extra)
+
+
+def naive_for(model: object) -> Callable[[Tensor], ModelOutput] | None:
+    """The naive twin ``x -> naive_forward(model, x)`` of an SRM FC model, else None
+    (the hook ``lsn_ros.bench.models`` looks for)."""
+    if not isinstance(model, SRMFCBase):
+        return None
+    return lambda x: naive_forward(model, x)
