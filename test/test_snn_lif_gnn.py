@@ -164,3 +164,15 @@ def test_config_round_trip_and_errors():
         _build('tactile_sgnet', hidden_size=3)
     # temporal-only and MLP need no coordinates
     build_model('temporal_sgnn', n_locations=L, n_channels=C, n_steps=T, n_classes=K)
+
+
+@pytest.mark.parametrize('name', MODELS)
+def test_naive_per_step_twin_of_the_benchmark_gives_the_same_outputs(name):
+    # the reference loop of `lsn-ros bench models` (per-step torch_geometric TAGConv + FC)
+    from lsn_ros.bench.models import _check_equal
+    m = _build(name, **({'location_order': 'whorl'} if name != 'tactile_sgnet' else {}))
+    with torch.no_grad():
+        for p in m.parameters():
+            p.mul_(3.0)
+    x, _ = _batch(n=2)
+    assert _check_equal(m, x) == 'equal (float64)'

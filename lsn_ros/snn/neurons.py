@@ -57,6 +57,9 @@ def _tree_stack(items: list[Any]) -> Any:
 def check_order(order: Sequence[int] | Tensor | None, n: int) -> Tensor | None:
     """Validate a visiting order: a permutation of ``range(n)`` (0-based).
 
+    Returns:
+        the order as a long tensor, or ``None`` for ``None`` or the natural order.
+
     Raises:
         ValueError: if ``order`` is not a permutation of ``0..n-1``.
     """
@@ -67,6 +70,8 @@ def check_order(order: Sequence[int] | Tensor | None, n: int) -> Tensor | None:
         raise ValueError(f'order must be a permutation of 0..{n - 1} (0-based), got '
                          f'{idx.tolist()[:10]}{"..." if idx.numel() > 10 else ""} '
                          f'of length {idx.numel()}')
+    if torch.equal(idx, torch.arange(n)):
+        return None  # natural order: nothing to permute
     return idx
 
 
@@ -180,7 +185,12 @@ def lif_step(i: Tensor, state: LIFState | None, p: LIFParameters = LIFParameters
 class _LIFSeq(torch.autograd.Function):
     """Fused LIF sequence over dim 0: forward loop without autograd bookkeeping and a
     hand-written BPTT backward that equals autograd through :func:`lif_step` (the
-    gradient also flows through the reset factor ``(1 - z_prev)``, as in STBP code)."""
+    gradient also flows through the reset factor ``(1 - z_prev)``, as in STBP code).
+
+    Backward as a linear recurrence (``s`` = surrogate slope, ``g`` = dL/dv):
+    ``g[k] = dL/dz[k]·s[k] + g[k+1]·decay·((1 - z[k]) - v[k]·s[k])``, one fused
+    multiply-add per step.
+    """
 
     @staticmethod
     def forward(ctx, i_seq: Tensor, v0: Tensor, z0: Tensor, decay: float, u_th: float,
@@ -188,12 +198,15 @@ class _LIFSeq(torch.autograd.Function):
         n = i_seq.shape[0]
         v_seq = torch.empty_like(i_seq)
         z_seq = torch.empty_like(i_seq)
-        v, z = v0, z0
-        for k in range(n):
-            v = torch.addcmul(i_seq[k], v, 1.0 - z, value=decay)
-            z = (v >= u_th).to(i_seq.dtype)
-            v_seq[k] = v
-            z_seq[k] = z
+        r = 1.0 - z0  # reset factor (1 - z_prev)
+        v = v0
+        for k in range(n):  # 3 in-place ops per step, no temporaries
+            torch.addcmul(i_seq[k], v, r, value=decay, out=v_seq[k])
+            v = v_seq[k]
+            torch.ge(v, u_th, out=z_seq[k])
+            if k == 0:
+                r = torch.empty_like(v)
+            torch.lt(v, u_th, out=r)
         ctx.save_for_backward(v_seq, z_seq, v0, z0)
         ctx.consts = (decay, u_th, a)
         return z_seq, v_seq
@@ -203,20 +216,27 @@ class _LIFSeq(torch.autograd.Function):
         v_seq, z_seq, v0, z0 = ctx.saved_tensors
         decay, u_th, a = ctx.consts
         n = v_seq.shape[0]
-        surr = ((v_seq - u_th).abs() < a).to(v_seq.dtype)
-        gz_seq = gz_seq if gz_seq is not None else torch.zeros_like(v_seq)
         gi = torch.empty_like(v_seq)
-        gv_next = torch.zeros_like(v_seq[0])  # dL/dv[k+1]
-        for k in range(n - 1, -1, -1):
-            # v[k+1] = decay * v[k] * (1 - z[k]) + i[k+1]
-            gz = gz_seq[k] - decay * gv_next * v_seq[k]
-            gv = gz * surr[k] + decay * gv_next * (1.0 - z_seq[k])
+        # chunks of time keep the element-wise temporaries cache-sized and under torch's
+        # intra-op grain size (32768), so they run serially: no thread wake-ups per op
+        per = max(1, 32768 // max(1, v_seq[0].numel()))
+        g_next = None
+        for k1 in range(n, 0, -per):
+            k0 = max(0, k1 - per)
+            vc, zc = v_seq[k0:k1], z_seq[k0:k1]
+            surr = ((vc - u_th).abs_() < a).to(vc.dtype)
+            acc = gz_seq[k0:k1] * surr
             if gv_out is not None:
-                gv = gv + gv_out[k]
-            gi[k] = gv
-            gv_next = gv
-        gv0 = decay * gv_next * (1.0 - z0)
-        gz0 = -decay * gv_next * v0
+                acc += gv_out[k0:k1]
+            coef = (1.0 - zc).sub_(vc * surr).mul_(decay)
+            for j in range(k1 - k0 - 1, -1, -1):
+                if g_next is None:
+                    gi[k0 + j] = acc[j]
+                else:
+                    torch.addcmul(acc[j], coef[j], g_next, out=gi[k0 + j])
+                g_next = gi[k0 + j]
+        gv0 = decay * (1.0 - z0) * gi[0]
+        gz0 = -decay * v0 * gi[0]
         return gi, gv0, gz0, None, None, None
 
 

@@ -22,9 +22,9 @@ from .graphs import dense_adjacency
 
 
 def gcn_norm_dense(edge_index: Tensor, n_nodes: int) -> Tensor:
-    """``(V, V)`` normalised adjacency ``D^{-1/2} A D^{-1/2}`` (torch_geometric ``gcn_norm``
-    with ``add_self_loops=False``: in-degree of target nodes, ``inf -> 0``)."""
-    a = dense_adjacency(edge_index, n_nodes)
+    """``(V, V)`` float64 normalised adjacency ``D^{-1/2} A D^{-1/2}`` (torch_geometric
+    ``gcn_norm`` with ``add_self_loops=False``: in-degree of target nodes, ``inf -> 0``)."""
+    a = dense_adjacency(edge_index, n_nodes).double()
     deg = a.sum(1)  # in-degree of each target node
     dinv = deg.pow(-0.5)
     dinv[torch.isinf(dinv)] = 0.0
@@ -61,9 +61,22 @@ class DenseTAGConv(nn.Module):
         super().__init__()
         self.in_channels, self.out_channels, self.k, self.n_nodes = (
             in_channels, out_channels, k, n_nodes)
-        self.register_buffer('hops', hop_stack(gcn_norm_dense(edge_index, n_nodes), k),
+        self.register_buffer('edge_index', edge_index.detach().long().clone(),
                              persistent=False)
         self.lin = nn.Linear((k + 1) * in_channels, out_channels, bias=bias)
+        self.register_buffer('hops', torch.empty(0), persistent=False)
+        self._refresh_hops()
+
+    def _refresh_hops(self) -> None:
+        # computed in float64, then cast: .double() of a model gives float64-exact hops
+        w = self.lin.weight
+        a = gcn_norm_dense(self.edge_index.cpu(), self.n_nodes)
+        self.hops = hop_stack(a, self.k).to(device=w.device, dtype=w.dtype)
+
+    def _apply(self, fn, *args, **kwargs):  # noqa: D102 - keep hops in the weights' dtype
+        out = super()._apply(fn, *args, **kwargs)
+        self._refresh_hops()
+        return out
 
     def propagate(self, x: Tensor) -> Tensor:
         """``x (..., V, F_in)`` -> ``(..., V, (K+1)·F_in)`` = ``[X, ÂX, ..., Â^K X]``."""

@@ -1,0 +1,314 @@
+"""``lsn-ros bench models``: training samples/s and single-sample inference ms per model,
+against a naive per-step implementation of the same model (same weights, same outputs).
+
+The naive reference is written the way the published code runs (TactileSGNet /
+TactileLSN ``tactileSGNet*.py``): a Python loop over the T time steps (spatial branch) and
+over the L locations (temporal branch), calling torch_geometric's ``TAGConv`` (when
+installed; else our TAGConv) and the FC layers once per step, with the membrane update
+``mem = mem * decay * (1 - spike) + op(x)`` per layer. The fast models apply each linear
+map to all steps at once and run only the element-wise recurrence sequentially.
+
+Before timing, every model is run in float64 next to its naive twin on the same input and
+the outputs (scores, branch vectors) are asserted equal. SRM models use
+``lsn_ros.bench.naive_srm`` when it is there; models without a naive twin are timed alone.
+
+Timings are medians of ``--reps`` repetitions (naive: ``--naive-reps``); run it on a quiet
+machine, and say which machine it was.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import importlib
+import platform
+import statistics
+import time
+from typing import Any, Callable
+
+import torch
+from torch import Tensor
+
+DEFAULT_MODELS = ('hybrid_lif_gnn', 'tactile_sgnet', 'tactile_sgnet_mlp', 'temporal_sgnn',
+                  'recurrent_gnn')
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--models', nargs='*', default=None,
+                        help='registry names (default: the LIF-GNN family and, when '
+                             'registered, the SRM and baseline models)')
+    parser.add_argument('--batch', type=int, default=8, help='training batch N')
+    parser.add_argument('--steps', type=int, default=250, help='time bins T')
+    parser.add_argument('--locations', type=int, default=39, choices=(39, 78),
+                        help='L (NeuTouch, 1 or 2 fingers)')
+    parser.add_argument('--classes', type=int, default=36, help='K')
+    parser.add_argument('--rate', type=float, default=0.05, help='input spike probability')
+    parser.add_argument('--reps', type=int, default=3, help='timed reps (fast models)')
+    parser.add_argument('--naive-reps', type=int, default=1, help='timed reps (naive)')
+    parser.add_argument('--no-naive', action='store_true', help='time the fast models only')
+    parser.add_argument('--no-check', action='store_true',
+                        help='skip the float64 naive == fast output check')
+    parser.add_argument('--threads', type=int, default=None,
+                        help='torch intra-op threads (default: torch default)')
+    parser.add_argument('--seed', type=int, default=0)
+
+
+# --------------------------------------------------------------------------- naive LIF-GNN
+def _pyg_tagconv(dense: Any) -> Callable[[Tensor, Tensor], Tensor] | None:
+    """A torch_geometric TAGConv with the weights of our DenseTAGConv, or None."""
+    try:
+        from torch_geometric.nn import TAGConv
+    except ImportError:
+        return None
+    conv = TAGConv(dense.in_channels, dense.out_channels, K=dense.k)
+    w = dense.lin.weight
+    with torch.no_grad():
+        for k, lin in enumerate(conv.lins):
+            lin.weight = torch.nn.Parameter(w[:, k * dense.in_channels:
+                                              (k + 1) * dense.in_channels].clone())
+        conv.bias = torch.nn.Parameter(dense.lin.bias.clone())
+    conv = conv.to(w.dtype)
+    # share the trained parameters: gradients of the naive step reach the same tensors
+    # in spirit; timings only need the same sizes and graph
+    return conv
+
+
+class NaiveLIFGNN:
+    """Per-step reference of a :class:`~lsn_ros.snn.lif_gnn.LIFGNN` (same weights)."""
+
+    def __init__(self, model: Any):
+        from lsn_ros.snn.graphs import spatial_graph, temporal_graph
+        self.m = model
+        hp = model.hp
+        self.graph_lib = 'torch_geometric'
+        self.s_conv = self.t_conv = None
+        if 'spatial' in model.BRANCHES and model.SPATIAL_INPUT == 'tagconv':
+            self.s_ei = spatial_graph(hp['coords'], hp['taxels_per_finger'])
+            self.s_conv = _pyg_tagconv(model.s_conv)
+        if 'temporal' in model.BRANCHES:
+            self.t_ei = temporal_graph(model.n_steps, hp['temporal_graph'])
+            self.t_conv = _pyg_tagconv(model.t_conv)
+        if (self.s_conv is None and hasattr(model, 's_conv')) or (
+                self.t_conv is None and hasattr(model, 't_conv')):
+            self.graph_lib = 'lsn_ros DenseTAGConv (torch_geometric not installed)'
+
+    def parameters(self):
+        ps = list(self.m.parameters())
+        for c in (self.s_conv, self.t_conv):
+            if c is not None:
+                ps += list(c.parameters())
+        return ps
+
+    def _upd(self, op: Tensor, mem: Tensor, spike: Tensor) -> tuple[Tensor, Tensor]:
+        m = self.m
+        if m.spiking:
+            from lsn_ros.snn.neurons import spike_fn
+            mem = mem * m.lif.decay * (1.0 - spike) + op
+            return mem, spike_fn(mem, m.lif)
+        from lsn_ros.snn.neurons import ACTIVATIONS
+        mem = mem * m.rec.decay + op
+        return mem, ACTIVATIONS[m.rec.activation](mem)
+
+    def __call__(self, x: Tensor) -> dict[str, Tensor]:
+        m = self.m
+        n, L, C, T = x.shape
+        z = lambda *s: torch.zeros(n, *s, dtype=x.dtype)  # noqa: E731
+        br: dict[str, Tensor] = {}
+        Fc, (H1, H2), K = int(m.hp['conv_channels']), m.hp['hidden'], m.n_classes
+        if 'spatial' in m.BRANCHES:
+            c_mem = c_spk = z(L * Fc)
+            h = [[z(H1), z(H1)], [z(H2), z(H2)], [z(K), z(K)]]
+            acc = z(K)
+            for t in range(T):  # simulation time steps
+                xt = x[..., t]  # (N, L, C)
+                if m.SPATIAL_INPUT == 'tagconv':
+                    op = (self.s_conv(xt, self.s_ei) if self.s_conv is not None
+                          else m.s_conv(xt)).reshape(n, -1)
+                else:
+                    op = m.s_fc0(xt.reshape(n, -1))
+                c_mem, c_spk = self._upd(op, c_mem, c_spk)
+                h[0] = list(self._upd(m.s_fc1(c_spk), *h[0]))
+                h[1] = list(self._upd(m.s_fc2(h[0][1]), *h[1]))
+                h[2] = list(self._upd(m.s_fc3(h[1][1]), *h[2]))
+                acc = acc + h[2][1]
+            br['spatial'] = acc / T
+        if 'temporal' in m.BRANCHES:
+            t_mem = t_spk = z(T, Fc)
+            h = [[z(H1), z(H1)], [z(H2), z(H2)], [z(K), z(K)]]
+            acc = z(K)
+            for loc in m.order.tolist():  # locations in the location order
+                xl = x[:, loc].transpose(1, 2)  # (N, T, C): the temporal graph's nodes
+                op = (self.t_conv(xl, self.t_ei) if self.t_conv is not None
+                      else m.t_conv(xl))
+                t_mem, t_spk = self._upd(op, t_mem, t_spk)
+                h[0] = list(self._upd(m.t_fc1(t_spk.reshape(n, -1)), *h[0]))
+                h[1] = list(self._upd(m.t_fc2(h[0][1]), *h[1]))
+                h[2] = list(self._upd(m.t_fc3(h[1][1]), *h[2]))
+                acc = acc + h[2][1]
+            br['temporal'] = acc / L
+        br['scores'] = m.fuse(br)
+        return br
+
+
+def naive_for(model: Any) -> tuple[Callable[[Tensor], dict[str, Tensor]], Any, str] | None:
+    """``(forward, params_owner, note)`` of the naive twin of ``model``, or None."""
+    from lsn_ros.snn.lif_gnn import LIFGNN
+    if isinstance(model, LIFGNN):
+        nv = NaiveLIFGNN(model)
+        return nv, nv, nv.graph_lib
+    try:
+        mod = importlib.import_module('lsn_ros.bench.naive_srm')
+    except ModuleNotFoundError:
+        return None
+    make = getattr(mod, 'naive_for', None)
+    if make is None:
+        return None
+    res = make(model)
+    if res is None:
+        return None
+    fwd = res if callable(res) else res[0]
+    return fwd, model, getattr(mod, 'NOTE', 'naive_srm')
+
+
+# --------------------------------------------------------------------------- timing
+def _median_time(fn: Callable[[], Any], reps: int, warmup: int = 1) -> float:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(max(1, reps)):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def _train_step(model: Any, fwd: Callable[[Tensor], Any], loss_of: Callable[[Any], Tensor],
+                params: list[Tensor], x: Tensor) -> Callable[[], None]:
+    opt = torch.optim.Adam(params, lr=1e-4, amsgrad=True)
+
+    def step() -> None:
+        opt.zero_grad(set_to_none=True)
+        loss = loss_of(fwd(x))
+        loss.backward()
+        opt.step()
+    return step
+
+
+def _scores(out: Any) -> Tensor:
+    return out['scores'] if isinstance(out, dict) else out.scores
+
+
+def _check_equal(model: Any, x: Tensor) -> str:
+    m64 = copy.deepcopy(model).double().eval()
+    nv = naive_for(m64)
+    if nv is None:
+        return 'no naive twin'
+    fwd, _, _ = nv
+    x64 = x.double()
+    with torch.no_grad():
+        fast = m64(x64)
+        slow = fwd(x64)
+    if not torch.allclose(_scores(fast), _scores(slow), atol=1e-9, rtol=1e-9):
+        raise AssertionError(f'{model.name}: naive and fast outputs differ: '
+                             f'{_scores(fast)[0, :5]} vs {_scores(slow)[0, :5]}')
+    if isinstance(slow, dict):
+        for k in fast.branches:
+            if k in slow:
+                assert torch.allclose(fast.branches[k], slow[k], atol=1e-9), k
+    return 'equal (float64)'
+
+
+def _build(name: str, args: argparse.Namespace) -> Any:
+    from lsn_ros.snn.registry import build_model, model_class
+    kw: dict[str, Any] = dict(n_locations=args.locations, n_channels=2, n_steps=args.steps,
+                              n_classes=args.classes)
+    cls = model_class(name)
+    try:
+        from lsn_ros.snn.lif_gnn import LIFGNN
+        is_gnn = issubclass(cls, LIFGNN)
+    except ImportError:
+        is_gnn = False
+    if is_gnn:
+        from lsn_ros.data.layout import neutouch
+        lay = neutouch(args.locations // 39)
+        kw.update(coords=lay.coords.tolist(), taxels_per_finger=lay.taxels_per_finger)
+    torch.manual_seed(args.seed)
+    return build_model(name, **kw)
+
+
+def bench_one(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Time one model (and its naive twin); returns a result row."""
+    model = _build(name, args)
+    g = torch.Generator().manual_seed(args.seed)
+    n, L, T = args.batch, args.locations, args.steps
+    x = (torch.rand(n, L, 2, T, generator=g) < args.rate).float()
+    y = torch.randint(0, args.classes, (n,), generator=g)
+    row: dict[str, Any] = {'model': name}
+    nv = None if args.no_naive else naive_for(model)
+    row['check'] = ('skipped' if args.no_check or nv is None else
+                    _check_equal(model, x[:2]))
+    model.train()
+    step = _train_step(model, model, lambda o: model.loss(o, y), list(model.parameters()), x)
+    row['train_s'] = _median_time(step, args.reps)
+    model.eval()
+    x1 = x[:1]
+    with torch.no_grad():
+        row['infer_s'] = _median_time(lambda: model(x1), args.reps)
+    if nv is not None:
+        fwd, owner, note = nv
+        row['naive'] = note
+        target = torch.nn.functional.one_hot(y, args.classes).float()
+
+        def nloss(o: Any) -> Tensor:
+            if isinstance(o, dict):
+                return torch.nn.functional.mse_loss(o['scores'], target)
+            return model.loss(o, y)
+        params = list(owner.parameters())
+        nstep = _train_step(model, fwd, nloss, params, x)
+        row['naive_train_s'] = _median_time(nstep, args.naive_reps, warmup=0)
+        with torch.no_grad():
+            row['naive_infer_s'] = _median_time(lambda: fwd(x1), args.naive_reps, warmup=1)
+    return row
+
+
+def _default_models() -> list[str]:
+    from lsn_ros.snn.registry import model_names
+    names = model_names()
+    extra = [n for n in names if n not in DEFAULT_MODELS]
+    return [n for n in DEFAULT_MODELS if n in names] + extra
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    names = args.models or _default_models()
+    print(f'lsn-ros bench models: batch {args.batch}, T={args.steps}, L={args.locations}, '
+          f'K={args.classes}, input rate {args.rate}; torch {torch.__version__}, '
+          f'{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}')
+    print(f'reps: fast {args.reps}, naive {args.naive_reps} (median)')
+    head = (f'{"model":<22} {"train smp/s":>11} {"naive":>9} {"ratio":>7} '
+            f'{"infer ms":>9} {"naive":>9} {"ratio":>7}  check')
+    print(head)
+    print('-' * len(head))
+    rows = []
+    for name in names:
+        r = bench_one(name, args)
+        rows.append(r)
+        sps = args.batch / r['train_s']
+        line = f'{name:<22} {sps:>11.2f} '
+        if 'naive_train_s' in r:
+            nsps = args.batch / r['naive_train_s']
+            line += f'{nsps:>9.3f} {sps / nsps:>6.1f}x '
+        else:
+            line += f'{"-":>9} {"-":>7} '
+        line += f'{r["infer_s"] * 1e3:>9.2f} '
+        if 'naive_infer_s' in r:
+            line += (f'{r["naive_infer_s"] * 1e3:>9.1f} '
+                     f'{r["naive_infer_s"] / r["infer_s"]:>6.1f}x')
+        else:
+            line += f'{"-":>9} {"-":>7}'
+        line += f'  {r["check"]}'
+        print(line, flush=True)
+    notes = sorted({r['naive'] for r in rows if 'naive' in r})
+    if notes:
+        print('naive graph library: ' + '; '.join(notes))
+    return 0
