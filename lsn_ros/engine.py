@@ -434,6 +434,10 @@ class SlipPolicy:
         self._on_streak = self._off_streak = 0
 
 
+#: class names that mean slip, in order of preference (the synthetic sensor says 'rotate')
+SLIP_CLASS_NAMES = ('slip', 'rotate', 'rotational_slip')
+
+
 class SlipEngine:
     """Sliding-window slip detection over a continuous event stream.
 
@@ -443,10 +447,12 @@ class SlipEngine:
         binning: the checkpoint's binning (1 ms bins for the slip task).
         stride: one decision every ``stride`` completed bins.
         policy: the alarm hysteresis/debounce.
-        slip_class: name of the class that means slip.
+        slip_class: name of the class that means slip ('' = the first of
+            :data:`SLIP_CLASS_NAMES` among ``classes``).
         decision: ``'stream'`` or ``'window'`` (below).
         gap_reset_s: a gap in the stream longer than this restarts the windows (the
-            empty bins in between carry no information and would cost time).
+            empty bins in between carry no information and would cost time) and turns
+            an alarm off: nothing sensed, nothing slipping.
         lag_ns: see :class:`ClassifierEngine`.
 
     Two ways to decide, same alarm policy:
@@ -466,10 +472,13 @@ class SlipEngine:
 
     def __init__(self, model: 'TactileModel', classes: list[str], binning: BinningConfig,
                  *, stride: int = 10, policy: SlipPolicy | None = None,
-                 slip_class: str = 'slip', decision: str = 'stream',
+                 slip_class: str = '', decision: str = 'stream',
                  gap_reset_s: float = 0.2, lag_ns: int = 0):
+        if not slip_class:
+            slip_class = next((c for c in SLIP_CLASS_NAMES if c in classes), '')
         if slip_class not in classes:
-            raise ValueError(f'slip model classes {classes} have no {slip_class!r} class')
+            raise ValueError(f'slip model classes {classes} have no '
+                             f'{slip_class or " or ".join(SLIP_CLASS_NAMES)!r} class')
         if len(classes) != model.n_classes:
             raise ValueError(f'{len(classes)} class names for a model with '
                              f'{model.n_classes} outputs')
@@ -540,14 +549,25 @@ class SlipEngine:
         if span is None:
             return [] if stamp_ns is None or not self.started else \
                 self.advance_to(int(stamp_ns))
+        out: list[SlipDecision] = []
         if not self.started or span[0] - self._t_end > self.gap_reset_ns + self.bin_ns:
             t0 = span[0] if stamp_ns is None else min(int(stamp_ns), span[0])
+            if self.started and self.policy.alarm:
+                out.append(self.quiet())
             self._restart_stream(t0)
         try:
             frames = self._binner.push(events)
         except ValueError as exc:  # BinningError: taxel out of range, time jump
             raise EngineError(getattr(exc, 'reason', 'bad_time'), str(exc)) from exc
-        return self._feed(frames)
+        return out + self._feed(frames)
+
+    def quiet(self) -> SlipDecision:
+        """No events for longer than ``gap_reset_s``: the alarm goes off (a decision with
+        ``changed`` set if it was on) and the next packet starts a fresh stream."""
+        changed = self.policy.alarm
+        self.policy.reset()
+        self.started = False
+        return SlipDecision(0.0, False, changed, self._t_end)
 
     @property
     def late_events(self) -> int:

@@ -121,10 +121,13 @@ def test_slip_gap_restarts_stream():
     ev = _random_stream(30, cfg.bin_ns, 12, rate=5.0, seed=8)
     se.push(ev, T0)
     assert se.n_bins > 20
+    se.policy.alarm = True    # as if slip had been detected
     later = ev.copy()
     later['t'] += 10 * 10**9  # 10 s later: no 10 000 empty bins, a fresh stream
-    se.push(later)
+    decs = se.push(later)
     assert se.n_bins < 30
+    assert decs[0].changed and not decs[0].alarm, 'silence turns the alarm off'
+    assert not se.quiet().changed, 'already off'
 
 
 @pytest.mark.parametrize('decision', ['stream', 'window'])
@@ -132,8 +135,9 @@ def test_slip_engine_refuses_models_without_slip_class(decision):
     m = registry.build_model('tactile_snn', n_locations=4, n_channels=2, n_steps=4,
                              n_classes=2)
     cfg = BinningConfig(0.001, n_bins=4, n_taxels=4)
-    with pytest.raises(ValueError, match="no 'slip' class"):
+    with pytest.raises(ValueError, match='no .slip or rotate'):
         eng.SlipEngine(m, ['a', 'b'], cfg, decision=decision)
+    assert eng.SlipEngine(m, ['stable', 'rotate'], cfg, decision=decision).slip_index == 1
     with pytest.raises(ValueError, match='decision must be'):
         eng.SlipEngine(m, ['a', 'slip'], cfg, decision='sometimes')
 

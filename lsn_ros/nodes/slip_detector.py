@@ -18,6 +18,7 @@ Topics (relative names, remappable):
 from __future__ import annotations
 
 from dataclasses import dataclass
+import time
 from typing import Any
 
 import numpy as np
@@ -56,7 +57,11 @@ PARAMS = (
           lo=0.01, hi=3600.0),
     Param('alarm_depth', 50, 'slip_alarm QoS history depth (reliable, transient local)',
           read_only=True, lo=1, hi=10000),
-    Param('slip_class', 'slip', 'the checkpoint class that means slip', read_only=True),
+    Param('slip_class', '', 'the checkpoint class that means slip (empty = "slip" or '
+          '"rotate", whichever the checkpoint has)', read_only=True),
+    Param('quiet_reset_s', 0.2, 'this long without events (stream or wall time) turns '
+          'the alarm off and restarts the window: nothing sensed, nothing slipping',
+          read_only=True, lo=0.001, hi=3600.0),
 )
 
 
@@ -77,6 +82,7 @@ class SlipConfig:
     heartbeat_s: float
     alarm_depth: int
     slip_class: str
+    quiet_reset_s: float
 
 
 class SlipDetectorNode(EventNode):
@@ -106,6 +112,7 @@ class SlipDetectorNode(EventNode):
                 ck.model, self.classes, ck.binning, stride=self.config.stride,
                 slip_class=self.config.slip_class, decision=self.config.decision,
                 lag_ns=eng.default_lag_ns(ck.layout, self.config.lag_s),
+                gap_reset_s=self.config.quiet_reset_s,
                 policy=eng.SlipPolicy(self.config.on_threshold, self.config.off_threshold,
                                       self.config.debounce))
         except ValueError as exc:
@@ -113,6 +120,7 @@ class SlipDetectorNode(EventNode):
         self.model_name = eng.describe(ck.model)
         self.checkpoint_path = path
         self.alarms = 0
+        self._last_rx = time.monotonic()
         self.pub_alarm = self.create_publisher(Bool, '~/slip_alarm',
                                                latched_qos(self.config.alarm_depth))
         self.pub_prob = self.create_publisher(Float32, '~/slip_probability', output_qos(10))
@@ -146,7 +154,15 @@ class SlipDetectorNode(EventNode):
             if was:
                 self._publish_alarm(False)
 
+    def idle(self) -> None:
+        if self.engine.started and \
+                time.monotonic() - self._last_rx > self.config.quiet_reset_s:
+            dec = self.engine.quiet()
+            if dec.changed:
+                self._publish_alarm(False)
+
     def process(self, events: np.ndarray, stamp_ns: int | None, t_rx: float) -> None:
+        self._last_rx = time.monotonic()
         for dec in self.engine.push(events, stamp_ns):
             if dec.changed:
                 self._publish_alarm(dec.alarm)
@@ -177,7 +193,8 @@ class SlipDetectorNode(EventNode):
             self._heartbeat = self.create_timer(self.config.heartbeat_s, self._beat)
 
     def diagnostic_values(self) -> list[tuple[str, str]]:
-        return [('alarm', str(self.engine.policy.alarm)), ('alarms_raised', str(self.alarms)),
+        return [('alarm', str(self.engine.policy.alarm)),
+                ('slip_class', self.engine.classes[self.engine.slip_index]), ('alarms_raised', str(self.alarms)),
                 ('window_bins', str(self.engine.window)), ('stride', str(self.engine.stride)),
                 ('decision', self.engine.decision),
                 ('late_events', str(self.engine.late_events))]
