@@ -190,6 +190,23 @@ def pointcloud2_to_events(msg: Any, *, n_taxels: int | None = None,
     return out
 
 
+_WIRE = {
+    'uint32_ns': (np.dtype({'names': ['t', 'taxel', 'polarity'], 'formats': ['<u4', '<u2', 'u1'],
+                            'offsets': [0, 4, 6], 'itemsize': 8}),
+                  (('t', 0, UINT32), ('taxel', 4, UINT16), ('polarity', 6, UINT8))),
+    'float64_s': (np.dtype({'names': ['t', 'taxel', 'polarity'], 'formats': ['<f8', '<u2', 'u1'],
+                            'offsets': [0, 8, 10], 'itemsize': 16}),
+                  (('t', 0, FLOAT64), ('taxel', 8, UINT16), ('polarity', 10, UINT8))),
+}
+
+
+def _wire_layout(types: MessageTypes, time_encoding: str) -> tuple[np.dtype, list]:
+    """Wire dtype and (fresh: messages are mutable) PointField list of an encoding."""
+    wire, spec = _WIRE[time_encoding]
+    PF = types.PointField
+    return wire, [PF(name=nm, offset=o, datatype=d, count=1) for nm, o, d in spec]
+
+
 def events_to_pointcloud2(events: np.ndarray, types: MessageTypes, *, frame_id: str,
                           stamp_ns: int | None = None,
                           time_encoding: str = 'uint32_ns') -> Any:
@@ -230,24 +247,10 @@ def events_to_pointcloud2(events: np.ndarray, types: MessageTypes, *, frame_id: 
                             'ns', 'bad_time')
         if n > 1 and np.any(t[1:] < t[:-1]):
             raise TimeError('events must be sorted by t', 'non_monotonic')
-    PF = types.PointField
-    if time_encoding == 'uint32_ns':
-        if n and off.max() >= _UINT32_SPAN:
-            raise TimeError(f'packet spans {int(off.max())} ns > 2^32 ns (4.29 s); split it '
-                            "or use time_encoding='float64_s'", 'bad_time')
-        wire = np.dtype({'names': ['t', 'taxel', 'polarity'],
-                         'formats': ['<u4', '<u2', 'u1'], 'offsets': [0, 4, 6],
-                         'itemsize': 8})
-        fields = [PF(name='t', offset=0, datatype=UINT32, count=1),
-                  PF(name='taxel', offset=4, datatype=UINT16, count=1),
-                  PF(name='polarity', offset=6, datatype=UINT8, count=1)]
-    else:
-        wire = np.dtype({'names': ['t', 'taxel', 'polarity'],
-                         'formats': ['<f8', '<u2', 'u1'], 'offsets': [0, 8, 10],
-                         'itemsize': 16})
-        fields = [PF(name='t', offset=0, datatype=FLOAT64, count=1),
-                  PF(name='taxel', offset=8, datatype=UINT16, count=1),
-                  PF(name='polarity', offset=10, datatype=UINT8, count=1)]
+    if time_encoding == 'uint32_ns' and n and off.max() >= _UINT32_SPAN:
+        raise TimeError(f'packet spans {int(off.max())} ns > 2^32 ns (4.29 s); split it '
+                        "or use time_encoding='float64_s'", 'bad_time')
+    wire, fields = _wire_layout(types, time_encoding)
     buf = np.zeros(n, dtype=wire)
     if n:
         buf['t'] = off if time_encoding == 'uint32_ns' else off / 1e9

@@ -23,7 +23,7 @@ def _ridge_cv(F, y, lam=10.0):
         mu, sd = F[tr].mean(0), F[tr].std(0) + 1e-6
         A = np.c_[(F[tr] - mu) / sd, np.ones(len(tr))]
         Y = np.eye(K)[y[tr]]
-        W = np.linalg.solve(A.T @ A + lam * np.eye(A.shape[1]), A.T @ Y)
+        W = A.T @ np.linalg.solve(A @ A.T + lam * np.eye(A.shape[0]), Y)  # dual form
         pred = (np.c_[(F[te] - mu) / sd, np.ones(len(te))] @ W).argmax(1)
         accs.append(float((pred == y[te]).mean()))
     return float(np.mean(accs))

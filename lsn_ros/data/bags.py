@@ -255,20 +255,29 @@ class EventBagWriter:
         if np.any(t[1:] < t[:-1]):
             events = events[np.argsort(t, kind='stable')]
             t = events['t']
-        pk = t // self.packet_ns
-        cuts = np.flatnonzero(np.diff(pk)) + 1
-        for chunk in np.split(events, cuts):
-            if self.layout is not None and self.layout.fingers > 1:
-                tpf = self.layout.taxels_per_finger
-                finger = chunk['taxel'] // tpf
-                for f in range(self.layout.fingers):
-                    part = chunk[finger == f]
-                    if part.shape[0]:
-                        part = part.copy()
-                        part['taxel'] -= f * tpf
-                        self.write_packet(part, self.layout.frame_ids[f])
-            else:
-                self.write_packet(chunk, self.frame_id)
+        if self.layout is not None and self.layout.fingers > 1:
+            tpf = self.layout.taxels_per_finger
+            finger = events['taxel'] // tpf
+            parts = []
+            for f in range(self.layout.fingers):
+                part = events[finger == f]
+                if part.shape[0]:
+                    part = part.copy()
+                    part['taxel'] -= f * tpf
+                    parts.append((self.layout.frame_ids[f], part))
+        else:
+            parts = [(self.frame_id, events)]
+        # packets of all frames, written in time order of their first event
+        chunks = []
+        for fid, part in parts:
+            pk = part['t'] // self.packet_ns
+            cuts = np.flatnonzero(pk[1:] != pk[:-1]) + 1
+            bounds = np.r_[0, cuts, part.shape[0]]
+            chunks += [(int(part['t'][a]), fid, part[a:b]) for a, b in zip(bounds[:-1],
+                                                                          bounds[1:])]
+        chunks.sort(key=lambda c: c[0])
+        for _, fid, chunk in chunks:
+            self.write_packet(chunk, fid)
 
 
 def write_event_bag(path: Path | str, events: np.ndarray, *, storage: str = 'mcap',

@@ -72,6 +72,10 @@ class ObjectsSpec:
     noise_hz: float = 1.0           # noise events per channel per second
     class_seed: int = 12345
 
+    @property
+    def bin_ns(self) -> int:
+        return int(round(self.bin_duration_s * S))
+
 
 @dataclass(frozen=True)
 class SlipSpec:
@@ -83,6 +87,10 @@ class SlipSpec:
     dt_s: float = 0.0001
     delta: float = 0.025
     noise_hz: float = 5.0
+
+    @property
+    def bin_ns(self) -> int:
+        return int(round(self.bin_duration_s * S))
 
 
 @dataclass
@@ -234,10 +242,6 @@ def _finish(ev, noise, window_ns):
     return allev[np.argsort(allev['t'], kind='stable')]
 
 
-ObjectsSpec.bin_ns = property(lambda self: int(round(self.bin_duration_s * S)))
-SlipSpec.bin_ns = property(lambda self: int(round(self.bin_duration_s * S)))
-
-
 def generate_objects(spec: ObjectsSpec = ObjectsSpec(), seed: int = 0,
                      layout: SensorLayout | None = None) -> list[Grasp]:
     """``spec.per_class`` grasps of each class, in a seeded random order."""
@@ -375,8 +379,10 @@ def make(task: str, out: Path | str, *, seed: int = 0, per_class: int | None = N
         raise ValueError(f"task must be 'objects' or 'slip', got {task!r}")
     meta = {'task': task, 'seed': seed, 'spec': asdict(spec), 'classes': classes,
             'binning': binning_for(task, spec).to_dict()}
+    # packets: one per bin for objects (a 50 Hz sensor), 2 ms for slip (1 ms bins)
+    packet_ns = spec.bin_ns if task == 'objects' else 2 * spec.bin_ns
     return write_bag(out / (name or task), grasps, window_ns=spec.n_bins * spec.bin_ns,
-                     storage=storage, meta=meta)
+                     storage=storage, meta=meta, packet_ns=packet_ns)
 
 
 def run(args: argparse.Namespace) -> int:
