@@ -46,7 +46,7 @@ from . import bags
 from .binning import BinningConfig
 from .layout import neutouch, SensorLayout
 
-__all__ = ['ObjectsSpec', 'SlipSpec', 'Grasp', 'object_classes', 'generate_objects',
+__all__ = ['make', 'ObjectsSpec', 'SlipSpec', 'Grasp', 'object_classes', 'generate_objects',
            'generate_slip', 'write_bag', 'binning_for', 'SYNTH_KEY', 'add_arguments', 'run',
            'OBJECT_NAMES', 'level_crossing_events']
 
