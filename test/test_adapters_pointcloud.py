@@ -218,3 +218,11 @@ def test_encoder_refuses_unrepresentable_times():
     events_to_pointcloud2(ev, RB, frame_id='f', time_encoding='float64_s')  # fine
     with pytest.raises(ValueError, match='time_encoding must be one of'):
         events_to_pointcloud2(ev, RB, frame_id='f', time_encoding='ms')
+
+
+def test_negative_stamp():
+    msg = _msg()
+    msg.header.stamp.sec = -1
+    with pytest.raises(TimeError, match='header.stamp is negative') as exc:
+        pointcloud2_to_events(msg)
+    assert exc.value.reason == 'bad_time'

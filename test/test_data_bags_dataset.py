@@ -2,7 +2,6 @@
 problems named by bag and time (corrupt, truncated, unknown type, empty window), splits."""
 from __future__ import annotations
 
-from pathlib import Path
 import shutil
 
 import numpy as np
@@ -184,3 +183,36 @@ def test_stratified_splits_random_rounds():
         assert np.intersect1d(tr, te).size == 0
     with pytest.raises(ValueError, match='test_frac'):
         stratified_splits(labels, test_frac=1.0)
+
+
+def test_dvs_eventarray_bag_through_dataset(tmp_path):
+    """An event-camera bag (dvs_msgs/EventArray, registered with the typestore) mapped
+    pixel -> 4x4 grid locations; unmapped pixels reported, not silently dropped."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import get_typestore, Stores
+    from lsn_ros.data.layout import grid
+    from msg_adapters.dvs import grid_location_map, register_dvs_types
+    ts = register_dvs_types(get_typestore(Stores.ROS2_JAZZY))
+    E, EA = ts.types['dvs_msgs/msg/Event'], ts.types['dvs_msgs/msg/EventArray']
+    Tm, H = ts.types['builtin_interfaces/msg/Time'], ts.types['std_msgs/msg/Header']
+    rng = np.random.default_rng(0)
+    with Writer(tmp_path / 'cam', version=9) as w:
+        c = w.add_connection('/dvs/events', 'dvs_msgs/msg/EventArray', typestore=ts)
+        lab = w.add_connection(bags.LABEL_TOPIC, bags.STRING, typestore=ts)
+        w.write(lab, T0, ts.serialize_cdr(ts.types[bags.STRING](data='edge'), bags.STRING))
+        for k in range(5):
+            t = T0 + k * 100_000_000
+            evs = [E(x=int(rng.integers(0, 8)), y=int(rng.integers(0, 8)),
+                     ts=Tm(sec=t // S, nanosec=t % S + i * 1000), polarity=bool(i % 2))
+                   for i in range(50)]
+            msg = EA(header=H(stamp=Tm(sec=t // S, nanosec=t % S), frame_id='cam'),
+                     height=8, width=8, events=evs)
+            w.write(c, t, ts.serialize_cdr(msg, 'dvs_msgs/msg/EventArray'))
+    lmap = grid_location_map(8, 8, 4, 4)
+    lmap[0, 0] = -1
+    with pytest.raises(bags.BagError, match='pass location_map'):
+        BagDataset([tmp_path / 'cam'], CFG, topic='/dvs/events', layout=grid(4, 4))
+    with pytest.warns(UserWarning, match='location map does not use'):
+        ds = BagDataset([tmp_path / 'cam'], CFG, topic='/dvs/events', layout=grid(4, 4),
+                        location_map=lmap)
+    assert len(ds) == 1 and ds[0][0].shape == (16, 2, 25) and ds[0][0].sum() > 0

@@ -8,7 +8,7 @@ import pytest
 
 from lsn_ros.data.binning import (bin_counts, bin_events, bin_events_naive, BinningConfig,
                                   BinningError, StreamBinner)
-from msg_adapters.events import EVENT_DTYPE, make_events
+from msg_adapters.events import make_events
 
 MS = 1_000_000
 

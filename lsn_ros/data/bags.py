@@ -62,6 +62,7 @@ EVENT_TOPIC = '/tactile/events'
 LABEL_TOPIC = '/tactile/label'
 POINTCLOUD2 = 'sensor_msgs/msg/PointCloud2'
 STRING = 'std_msgs/msg/String'
+DVS_EVENTARRAY = 'dvs_msgs/msg/EventArray'
 STORAGES = ('sqlite3', 'mcap')
 
 
@@ -341,8 +342,13 @@ def _frame_offsets(layout: SensorLayout | None) -> dict[str, int]:
 def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
                        layout: SensorLayout | None = None, start_ns: int | None = None,
                        stop_ns: int | None = None, on_error: str = 'raise',
-                       report: list | None = None) -> Iterator[Packet]:
+                       report: list | None = None,
+                       location_map: np.ndarray | None = None) -> Iterator[Packet]:
     """Event packets of one topic in bag-time order (the replay node's iterator).
+
+    Offline, a ``dvs_msgs/msg/EventArray`` topic (an event camera used as a tactile
+    sensor) is read too, given ``location_map`` ((H, W) pixel → location, −1 = unused;
+    see ``msg_adapters.dvs``); events of unused pixels are counted in one report entry.
 
     Args:
         path: bag directory.
@@ -351,7 +357,9 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
             are taken as they are.
         start_ns, stop_ns: bag-time range (stop exclusive).
         on_error: ``'raise'`` or ``'skip'`` (bad packets appended to ``report``).
-        report: list receiving :class:`BagIssue` s when skipping.
+        report: list receiving :class:`BagIssue` s when skipping (None: each issue is
+            a warning).
+        location_map: for EventArray topics.
 
     Raises:
         BagError: topic missing or of another type, bad packet (``on_error='raise'``),
@@ -367,9 +375,15 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
         r.close()
     if topic not in topics:
         raise BagError(f'{path}: no topic {topic!r} (topics: {sorted(topics)})')
+    if topics[topic] == DVS_EVENTARRAY:
+        yield from _iter_dvs_packets(path, topic, location_map, start_ns, stop_ns, on_error,
+                                     report)
+        return
     if topics[topic] != POINTCLOUD2:
         raise BagError(f'{path}: topic {topic!r} has type {topics[topic]!r}; expected '
                        f'{POINTCLOUD2} event packets (README "Bags")')
+    if report is None:
+        report = _WarnList()
     offsets = _frame_offsets(layout)
     ts = _typestore()
     n_loc = layout.n_locations if layout is not None else None
@@ -399,12 +413,56 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
         yield Packet(t, stamp, fid, ev, topic)
 
 
+class _WarnList(list):
+    """A report that warns for every issue (so skipping is never silent)."""
+
+    def append(self, issue) -> None:
+        import warnings
+        warnings.warn(str(issue), stacklevel=3)
+        super().append(issue)
+
+
+def _iter_dvs_packets(path, topic, location_map, start_ns, stop_ns, on_error, report):
+    from msg_adapters.dvs import eventarray_to_events, register_dvs_types
+    if location_map is None:
+        raise BagError(f'{path}: topic {topic!r} is {DVS_EVENTARRAY}; pass location_map '
+                       '(pixel -> location, e.g. msg_adapters.dvs.grid_location_map)')
+    if report is None:
+        report = _WarnList()
+    global _DVS_TYPESTORE
+    if _DVS_TYPESTORE is None:
+        from rosbags.typesys import get_typestore, Stores
+        _DVS_TYPESTORE = register_dvs_types(get_typestore(Stores.ROS2_JAZZY))
+    unmapped = 0
+    for _, _, t, raw in iter_raw_messages(path, [topic], start_ns, stop_ns):
+        try:
+            msg = _DVS_TYPESTORE.deserialize_cdr(memoryview(raw), DVS_EVENTARRAY)
+            ev, n_un = eventarray_to_events(msg, location_map)
+            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        except Exception as exc:
+            issue = BagIssue(str(path), f'bad EventArray on {topic} ({exc})', t)
+            if on_error == 'raise':
+                raise BagError(str(issue)) from exc
+            report.append(issue)
+            continue
+        unmapped += n_un
+        yield Packet(t, stamp, msg.header.frame_id, ev, topic)
+    if unmapped:
+        report.append(BagIssue(str(path), f'{unmapped} events on {topic} fell on pixels the '
+                               'location map does not use (-1); not binned'))
+
+
+_DVS_TYPESTORE = None
+
+
 def read_events(path: Path | str, *, topic: str = EVENT_TOPIC,
                 layout: SensorLayout | None = None, on_error: str = 'raise',
-                report: list | None = None) -> np.ndarray:
+                report: list | None = None,
+                location_map: np.ndarray | None = None) -> np.ndarray:
     """All events of a topic, sorted by time (stable: ties keep bag order)."""
     parts = [p.events for p in iter_event_packets(path, topic=topic, layout=layout,
-                                                  on_error=on_error, report=report)]
+                                                  on_error=on_error, report=report,
+                                                  location_map=location_map)]
     if not parts:
         return empty_events()
     ev = np.concatenate(parts)

@@ -383,6 +383,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import shutil
+    tmp = None
     try:
         if args.source == 'tactilesgnet':
             src = Path(args.src)
@@ -406,6 +408,9 @@ def run(args: argparse.Namespace) -> int:
     except (ConvertError, bags.BagError, FileNotFoundError) as exc:
         print(f'lsn-ros convert: {exc}', file=sys.stderr)
         return 1
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
     for p in paths:
         print(p)
     return 0

@@ -52,6 +52,8 @@ class BagDataset(torch.utils.data.Dataset):
         classes: class names in index order (default: sorted labels).
         window_offset_s: shift every window start (VT-SNN selections: phase + offset).
         on_error: ``'skip'`` (report) or ``'raise'``.
+        location_map: (H, W) pixel → location for ``dvs_msgs/EventArray`` topics (pass
+            ``layout`` too, e.g. ``layout.grid(rows, cols)``).
 
     Attributes:
         classes: list[str]; labels: (S,) int64 numpy; layout; binning (the effective
@@ -64,10 +66,12 @@ class BagDataset(torch.utils.data.Dataset):
                  topic: str = EVENT_TOPIC, label_topic: str = LABEL_TOPIC,
                  manifest: str | Path | None = None, cache_dir: str | Path | None = None,
                  layout: SensorLayout | None = None, classes: Sequence[str] | None = None,
-                 window_offset_s: float = 0.0, on_error: str = 'skip'):
+                 window_offset_s: float = 0.0, on_error: str = 'skip',
+                 location_map: np.ndarray | None = None):
         if on_error not in ('raise', 'skip'):
             raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
         self.on_error = on_error
+        self.location_map = None if location_map is None else np.asarray(location_map)
         self.topic, self.label_topic = topic, label_topic
         if isinstance(bags, (str, Path)):
             bags = [bags]
@@ -97,7 +101,9 @@ class BagDataset(torch.utils.data.Dataset):
                                 for w in manifest_windows],
                    'layout': None if layout is None else layout.to_dict(),
                    'classes': None if classes is None else list(classes),
-                   'window_offset_s': window_offset_s}
+                   'window_offset_s': window_offset_s,
+                   'location_map': None if location_map is None else hashlib.sha256(
+                       np.ascontiguousarray(location_map, np.int64).tobytes()).hexdigest()}
         self.cache_key = hashlib.sha256(json.dumps(key_doc, sort_keys=True,
                                                    default=str).encode()).hexdigest()
         self.cache_hit = False
@@ -146,7 +152,8 @@ class BagDataset(torch.utils.data.Dataset):
                     continue
                 bag_report: list[BagIssue] = []
                 ev = read_events(p, topic=self.topic, layout=layout or neutouch(2),
-                                 on_error=self.on_error, report=bag_report)
+                                 on_error=self.on_error, report=bag_report,
+                                 location_map=self.location_map)
                 for issue in bag_report:
                     self._issue(issue.bag, issue.what, issue.t_ns)
             except BagError as exc:
