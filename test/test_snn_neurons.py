@@ -113,3 +113,26 @@ def test_scan_generic_tuple_state_and_tuple_output():
     assert torch.allclose(a[:, 2], 0.5 * x[:, 3] + x[:, 2])
     assert torch.allclose(b, -a)
     assert isinstance(st, _CounterState) and isinstance(LIFState(a, b), LIFState)
+
+
+@pytest.mark.parametrize('act', ['linear', 'elu', 'leaky_relu'])
+def test_recurrent_unit_fused_equals_scan(act):
+    from lsn_ros.snn.neurons import RecurrentParameters, recurrent_seq
+    torch.manual_seed(3)
+    p = RecurrentParameters(decay=0.3, activation=act)
+    x = torch.randn(6, 12, 3)  # scan over dim 1 (12 positions) in a random order
+    order = torch.randperm(12)
+    x1, x2 = x.clone().requires_grad_(True), x.clone().requires_grad_(True)
+    w = torch.randn(6, 12, 3)
+    o1 = recurrent_seq(x1, p, dim=1, order=order)
+    o2 = recurrent_seq(x2, p, dim=1, order=order, fused=False)
+    assert torch.allclose(o1, o2, atol=1e-6)
+    (o1 * w).sum().backward()
+    (o2 * w).sum().backward()
+    assert torch.allclose(x1.grad, x2.grad, atol=1e-5)
+    # by hand, first two visited positions: v0 = x0, v1 = 0.3 x0 + x1 (linear)
+    if act == 'linear':
+        a, b = order[0], order[1]
+        assert torch.allclose(o1[:, b], 0.3 * x[:, a] + x[:, b], atol=1e-6)
+    with pytest.raises(ValueError, match='activation'):
+        recurrent_seq(x, RecurrentParameters(activation='tanh'))

@@ -49,6 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='skip the float64 naive == fast output check')
     parser.add_argument('--threads', type=int, default=None,
                         help='torch intra-op threads (default: torch default)')
+    parser.add_argument('--no-stream', action='store_true',
+                        help='skip the per-bin streamer timing')
     parser.add_argument('--seed', type=int, default=0)
 
 
@@ -210,10 +212,10 @@ def _check_equal(model: Any, x: Tensor) -> str:
     if not torch.allclose(_scores(fast), _scores(slow), atol=1e-9, rtol=1e-9):
         raise AssertionError(f'{model.name}: naive and fast outputs differ: '
                              f'{_scores(fast)[0, :5]} vs {_scores(slow)[0, :5]}')
-    if isinstance(slow, dict):
-        for k in fast.branches:
-            if k in slow:
-                assert torch.allclose(fast.branches[k], slow[k], atol=1e-9), k
+    slow_br = slow if isinstance(slow, dict) else slow.branches
+    for k in fast.branches:
+        if k in slow_br:
+            assert torch.allclose(fast.branches[k], slow_br[k], atol=1e-9), k
     return 'equal (float64)'
 
 
@@ -253,6 +255,21 @@ def bench_one(name: str, args: argparse.Namespace) -> dict[str, Any]:
     x1 = x[:1]
     with torch.no_grad():
         row['infer_s'] = _median_time(lambda: model(x1), args.reps)
+    from lsn_ros.snn.base import TactileModel
+    if type(model).streamer is not TactileModel.streamer and not args.no_stream:
+        # incremental streamer: mean ms per bin over the first / last 25 bins of a window
+        st = model.streamer(1)
+        st.step(x1[..., 0])
+        st.reset()
+        per = []
+        with torch.no_grad():
+            for t in range(T):
+                t0 = time.perf_counter()
+                st.step(x1[..., t])
+                per.append(time.perf_counter() - t0)
+        k = min(25, T)
+        row['bin_first_s'] = statistics.mean(per[:k])
+        row['bin_last_s'] = statistics.mean(per[-k:])
     if nv is not None:
         fwd, owner, note = nv
         row['naive'] = note
@@ -286,7 +303,7 @@ def run(args: argparse.Namespace) -> int:
           f'{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}')
     print(f'reps: fast {args.reps}, naive {args.naive_reps} (median)')
     head = (f'{"model":<22} {"train smp/s":>11} {"naive":>9} {"ratio":>7} '
-            f'{"infer ms":>9} {"naive":>9} {"ratio":>7}  check')
+            f'{"infer ms":>9} {"naive":>9} {"ratio":>7} {"bin ms first/last":>17}  check')
     print(head)
     print('-' * len(head))
     rows = []
@@ -306,9 +323,16 @@ def run(args: argparse.Namespace) -> int:
                      f'{r["naive_infer_s"] / r["infer_s"]:>6.1f}x')
         else:
             line += f'{"-":>9} {"-":>7}'
+        if 'bin_first_s' in r:
+            line += f' {r["bin_first_s"] * 1e3:>8.2f}/{r["bin_last_s"] * 1e3:<8.2f}'
+        else:
+            line += f' {"-":>17}'
         line += f'  {r["check"]}'
         print(line, flush=True)
     notes = sorted({r['naive'] for r in rows if 'naive' in r})
     if notes:
-        print('naive graph library: ' + '; '.join(notes))
+        print('naive references: ' + '; '.join(notes))
+    print('train: Adam step on a batch (forward + loss + backward); infer: one sample, no '
+          'grad; bin ms: incremental streamer, one sample, mean over the first / last 25 '
+          'bins of a window (flat = per-bin cost does not grow with T)')
     return 0

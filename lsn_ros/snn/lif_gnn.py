@@ -43,7 +43,7 @@ import torch.nn.functional as F
 from .base import ModelOutput, Streamer, SynLayer, TactileModel
 from .graphs import location_order, spatial_graph, temporal_graph
 from .neurons import (ACTIVATIONS, LIFParameters, RecurrentParameters, lif_seq, lif_step,
-                      recurrent_step, scan)
+                      recurrent_seq, recurrent_step)
 from .registry import register
 from .tagconv import DenseTAGConv
 
@@ -166,7 +166,7 @@ class LIFGNN(TactileModel):
         """Neuron layer over dim 0 (time for TLIF, location in ``order`` for LLIF)."""
         if self.spiking:
             return lif_seq(i, self.lif, order=order)[0]
-        return scan(recurrent_step, i, self.rec, order=order)[0]
+        return recurrent_seq(i, self.rec, order=order)
 
     def act_step(self, i: Tensor, state: Any) -> tuple[Tensor, Any]:
         """One neuron step (single-step mode of :meth:`act_seq` with ``dim=0``)."""

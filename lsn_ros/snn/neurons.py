@@ -182,6 +182,21 @@ def lif_step(i: Tensor, state: LIFState | None, p: LIFParameters = LIFParameters
     return z, LIFState(v, z)
 
 
+class _serial:
+    """Run the sequential membrane loops on one intra-op thread: they are many small
+    element-wise kernels, where waking worker threads per kernel costs more than it
+    saves (10x slower on a loaded 2-core machine). Restores the thread count after."""
+
+    def __enter__(self) -> None:
+        self.n = torch.get_num_threads()
+        if self.n > 1:
+            torch.set_num_threads(1)
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.n > 1:
+            torch.set_num_threads(self.n)
+
+
 class _LIFSeq(torch.autograd.Function):
     """Fused LIF sequence over dim 0: forward loop without autograd bookkeeping and a
     hand-written BPTT backward that equals autograd through :func:`lif_step` (the
@@ -197,16 +212,16 @@ class _LIFSeq(torch.autograd.Function):
                 a: float):  # noqa: D102
         n = i_seq.shape[0]
         v_seq = torch.empty_like(i_seq)
-        z_seq = torch.empty_like(i_seq)
         r = 1.0 - z0  # reset factor (1 - z_prev)
         v = v0
-        for k in range(n):  # 3 in-place ops per step, no temporaries
-            torch.addcmul(i_seq[k], v, r, value=decay, out=v_seq[k])
-            v = v_seq[k]
-            torch.ge(v, u_th, out=z_seq[k])
-            if k == 0:
-                r = torch.empty_like(v)
-            torch.lt(v, u_th, out=r)
+        with _serial():
+            for k in range(n):  # 2 in-place ops per step, no temporaries
+                torch.addcmul(i_seq[k], v, r, value=decay, out=v_seq[k])
+                v = v_seq[k]
+                if k == 0:
+                    r = torch.empty_like(v)
+                torch.lt(v, u_th, out=r)
+        z_seq = (v_seq >= u_th).to(i_seq.dtype)  # o = H(u - u_th), all steps at once
         ctx.save_for_backward(v_seq, z_seq, v0, z0)
         ctx.consts = (decay, u_th, a)
         return z_seq, v_seq
@@ -215,11 +230,16 @@ class _LIFSeq(torch.autograd.Function):
     def backward(ctx, gz_seq: Tensor, gv_out: Tensor):  # noqa: D102
         v_seq, z_seq, v0, z0 = ctx.saved_tensors
         decay, u_th, a = ctx.consts
+        # chunks of time keep the element-wise temporaries cache-sized
+        per = max(1, (1 << 18) // max(1, v_seq[0].numel()))
+        with _serial():
+            return _LIFSeq._bptt(v_seq, z_seq, v0, z0, gz_seq, gv_out, decay, u_th, a, per)
+
+    @staticmethod
+    def _bptt(v_seq: Tensor, z_seq: Tensor, v0: Tensor, z0: Tensor, gz_seq: Tensor,
+              gv_out: Tensor | None, decay: float, u_th: float, a: float, per: int):
         n = v_seq.shape[0]
         gi = torch.empty_like(v_seq)
-        # chunks of time keep the element-wise temporaries cache-sized and under torch's
-        # intra-op grain size (32768), so they run serially: no thread wake-ups per op
-        per = max(1, 32768 // max(1, v_seq[0].numel()))
         g_next = None
         for k1 in range(n, 0, -per):
             k0 = max(0, k1 - per)
@@ -359,3 +379,60 @@ def recurrent_step(i: Tensor, state: Tensor | None, p: RecurrentParameters
                          f'got {p.activation!r}') from None
     v = i if state is None else p.decay * state + i
     return act(v), v
+
+
+class _LeakySeq(torch.autograd.Function):
+    """``v[k] = decay · v[k-1] + i[k]`` over dim 0 (v[-1] = 0), one op per step both ways
+    (backward: ``g_i[k] = g_v[k] + decay · g_i[k+1]``)."""
+
+    @staticmethod
+    def forward(ctx, i_seq: Tensor, decay: float):  # noqa: D102
+        v_seq = torch.empty_like(i_seq)
+        v_seq[0] = i_seq[0]
+        with _serial():
+            for k in range(1, i_seq.shape[0]):
+                torch.add(i_seq[k], v_seq[k - 1], alpha=decay, out=v_seq[k])
+        ctx.decay = decay
+        return v_seq
+
+    @staticmethod
+    def backward(ctx, gv: Tensor):  # noqa: D102
+        gi = torch.empty_like(gv)
+        n = gv.shape[0]
+        gi[n - 1] = gv[n - 1]
+        with _serial():
+            for k in range(n - 2, -1, -1):
+                torch.add(gv[k], gi[k + 1], alpha=ctx.decay, out=gi[k])
+        return gi, None
+
+
+def recurrent_seq(i_seq: Tensor, p: RecurrentParameters, *, dim: int = 0,
+                  order: Sequence[int] | Tensor | None = None, fused: bool = True) -> Tensor:
+    """Multi-step :func:`recurrent_step` along ``dim`` in ``order`` (zero initial state).
+
+    Equal to ``scan(recurrent_step, i_seq, p, dim=dim, order=order)[0]`` (tested): the leaky
+    recurrence is linear, so it runs as one fused loop and the activation is applied to
+    all steps at once.
+
+    Args:
+        i_seq: input currents with the scan axis at ``dim``.
+        p: :class:`RecurrentParameters`.
+        dim, order: scan axis and visiting order (as :func:`scan`).
+        fused: use the fused loop.
+
+    Returns:
+        outputs ``act(v)`` shaped like ``i_seq``.
+    """
+    if p.activation not in ACTIVATIONS:
+        raise ValueError(f'activation must be one of {", ".join(ACTIVATIONS)}, '
+                         f'got {p.activation!r}')
+    if not fused:
+        return scan(recurrent_step, i_seq, p, dim=dim, order=order)[0]
+    x = i_seq.movedim(dim, 0)
+    idx = check_order(order, x.shape[0])
+    if idx is not None:
+        x = x.index_select(0, idx)
+    o = ACTIVATIONS[p.activation](_LeakySeq.apply(x.contiguous(), float(p.decay)))
+    if idx is not None:
+        o = o.index_select(0, torch.argsort(idx))
+    return o.movedim(0, dim)
