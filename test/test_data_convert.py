@@ -151,3 +151,14 @@ def test_tactpt_round_trip_and_splits(tmp_path):
     (tmp_path / 'test_80_20_2.txt').write_text('2 1\n')   # clashing label
     with pytest.raises(convert.ConvertError, match='sample 2 has two labels'):
         convert.convert_tactpt(tmp_path / 'tact.pt', tmp_path / 'out2')
+
+
+def test_aces_slip_selection_starts_at_second_event(aces_dirs, tmp_path):
+    tdir, jdir, recs = aces_dirs
+    name = sorted(recs)[0]
+    path, = convert.convert_aces(tdir, jdir, tmp_path / 'slip', selection='slip',
+                                 names=[name], label_of=lambda n: 'rotate')
+    from lsn_ros.data import bags
+    w, = bags.read_windows(path)
+    assert w.start_ns == int(round(float(f'{recs[name][0][1][2]:.9f}') * 1e9))
+    assert w.end_ns - w.start_ns == 150_000_000 and w.label == 'rotate'

@@ -53,7 +53,9 @@ SELECTIONS = {
     'full': (1, 0.0, 8.5), 'reaching': (1, 0.0, 2.0), 'grasp': (3, 0.0, 4.0),
     'lift': (4, 0.0, 0.75), 'hold': (4, 2.0, 1.25), 'lift_hold': (4, 0.0, 2.0),
     'grasp_lift': (3, 0.0, 4.75), 'grasp_lift_hold': (3, 0.0, 6.5),
-    'slip': (3, 0.0, 0.15),
+    # slip_detection/preprocess_slip_data.py: the window starts at the recording's second
+    # event (``df.timestamp[1]``), 0.15 s long, 1 ms bins (phase None = that rule)
+    'slip': (None, 0.0, 0.15),
 }
 TRAJECTORY = ('start', 'reaching', 'reached', 'grasping', 'lifting', 'holding')
 ACES_UNUSED_CELLS = (17, 49)   # 1-based cells without a taxel
@@ -176,12 +178,13 @@ def cells_to_taxels(cells: np.ndarray) -> np.ndarray:
     return out
 
 
-def read_aces_events(path: Path | str) -> tuple[np.ndarray, int]:
+def read_aces_events(path: Path | str, *, with_raw_times: bool = False):
     """Read an ACES ``.tact`` text file.
 
     Returns:
         ``(events, n_unused)``: events sorted by time (locations 0–77) and the number of
-        events on cells 17/49 (no taxel; counted, not kept).
+        events on cells 17/49 (no taxel; counted, not kept); with ``with_raw_times`` also
+        the (E,) ns times of all lines in file order.
 
     Raises:
         ConvertError: malformed lines, cells outside 1–80, polarity not 0/1.
@@ -193,7 +196,8 @@ def read_aces_events(path: Path | str) -> tuple[np.ndarray, int]:
         raise ConvertError(f'{path}: not "polarity cell_index timestamp" lines ({exc})') \
             from exc
     if arr.shape[0] == 0:
-        return np.zeros(0, EVENT_DTYPE), 0
+        empty = (np.zeros(0, EVENT_DTYPE), 0)
+        return (*empty, np.zeros(0, np.int64)) if with_raw_times else empty
     if arr.shape[1] == 3:
         t_ns = np.rint(arr[:, 2] * 1e9).astype(np.int64)
     elif arr.shape[1] == 4:   # polarity cell sec nsec (VT-SNN's newer files)
@@ -211,6 +215,8 @@ def read_aces_events(path: Path | str) -> tuple[np.ndarray, int]:
     loc = cells_to_taxels(cell.astype(np.int64))
     keep = loc >= 0
     ev = make_events(t_ns[keep], loc[keep], pol[keep].astype(np.uint8))
+    if with_raw_times:
+        return ev, int((~keep).sum()), t_ns
     return ev, int((~keep).sum())
 
 
@@ -250,9 +256,15 @@ def convert_aces(tactile_dir: Path | str, trajectory_dir: Path | str, out: Path 
     layout = neutouch(2)
     written = []
     for name in names:
-        ev, n_unused = read_aces_events(tactile_dir / f'{name}.tact')
-        traj = read_startend(trajectory_dir / f'{name}.startend')
-        start = int(round((traj[phase] + offset) * 1e9))
+        ev, n_unused, raw_t = read_aces_events(tactile_dir / f'{name}.tact',
+                                               with_raw_times=True)
+        if phase is None:   # slip: from the recording's second event
+            if raw_t.shape[0] < 2:
+                raise ConvertError(f'{name}.tact: fewer than 2 events; no slip window')
+            start = int(raw_t[1]) + int(round(offset * 1e9))
+        else:
+            traj = read_startend(trajectory_dir / f'{name}.startend')
+            start = int(round((traj[phase] + offset) * 1e9))
         end = start + int(round(length * 1e9))
         path = out / name
         with bags.EventBagWriter(path, storage=storage, layout=layout,
