@@ -1,14 +1,297 @@
-"""``lsn-ros demo`` (placeholder until the live nodes land): shows the CLI."""
+"""``lsn-ros demo`` (README command 1): the live graph on synthetic bags.
+
+1. writes small synthetic bags (``lsn_ros.data.synth``: objects and slip, sample seed
+   ``--seed``, which the default models never saw) into a cache folder;
+2. starts ``classifier`` (grasp windows from the replayed ``grasp_active``),
+   ``slip_detector`` and one ``replay`` per bag as separate processes, on a ROS domain id
+   of its own (``lsn_ros.rosenv``) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``;
+3. prints, as it happens, each grasp's true and predicted class and each slip alarm with
+   its latency, then one summary line (accuracy, alarm latency p50/p99).
+
+Slip alarm latency is measured from the start of the 0.15 s slip window (the replayed
+label's arrival, scaled to stream time); the synthetic slip starts 5-80 ms into it, so the
+onset-to-alarm latency is this minus that.
+"""
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path
+import shutil
+import tempfile
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+NS = 'demo'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    del parser
+    parser.add_argument('--grasps-per-class', type=int, default=1,
+                        help='object grasps per class (10 classes; default 1)')
+    parser.add_argument('--slips-per-class', type=int, default=5,
+                        help='slip windows per class (stable / rotate; default 5)')
+    parser.add_argument('--rate', type=float, default=1.5,
+                        help='replay speed of the objects bag (the slip bag plays at 1x)')
+    parser.add_argument('--seed', type=int, default=7, help='sample seed of the bags')
+    parser.add_argument('--cache', default=None,
+                        help='folder for the bags (default: ~/.cache/lsn_ros/demo)')
+    parser.add_argument('--no-cache', action='store_true', help='write the bags to a temp dir')
+    parser.add_argument('--objects-ckpt', default='', help='classifier checkpoint '
+                        '(default: the shipped models/objects.pt)')
+    parser.add_argument('--slip-ckpt', default='', help='slip checkpoint (default: '
+                        'models/slip.pt)')
+    parser.add_argument('--timeout', type=float, default=115.0,
+                        help='give up after this many seconds')
+    parser.add_argument('--log-dir', default=None, help='keep the node logs here')
+
+
+def _cache_dir(args: argparse.Namespace) -> Path:
+    if args.cache:
+        return Path(args.cache)
+    base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
+    return Path(base) / 'lsn_ros' / 'demo'
+
+
+def make_bags(folder: Path, *, seed: int, grasps_per_class: int,
+              slips_per_class: int) -> tuple[Path, Path]:
+    """The demo's synthetic bags (reused when already there: same seed, same bag)."""
+    from lsn_ros.data import synth
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for task, n in (('objects', grasps_per_class), ('slip', slips_per_class)):
+        name = f'{task}_seed{seed}_n{n}'
+        path = folder / name
+        if not (path / 'metadata.yaml').is_file():
+            if path.exists():
+                shutil.rmtree(path)
+            tmp = f'{name}.tmp{os.getpid()}'
+            synth.make(task, folder, seed=seed, per_class=n, name=tmp)
+            os.replace(folder / tmp, path)
+        out.append(path)
+    return out[0], out[1]
+
+
+class _Monitor:
+    """Matches the graph's outputs to the replayed truth and prints as it happens."""
+
+    def __init__(self, rate: float, bin_s: float, slip_window_s: float, n_grasps: int):
+        self.lock = threading.Lock()
+        self.rate = rate
+        self.bin_s = bin_s
+        self.slip_window_s = slip_window_s
+        self.n_grasps = n_grasps
+        self.truth: list[str] = []
+        self.preds: list[str] = []
+        self.running: list[tuple[float, str]] = []   # running decisions of the grasp
+        self.t_label = 0.0
+        self.slip_windows: list[dict[str, Any]] = []
+        self.alarm = False
+        self.latencies_ms: list[float] = []
+
+    # objects
+    def on_label(self, t: float, msg: Any) -> None:
+        with self.lock:
+            self.truth.append(msg.data)
+            self.running = []
+            self.t_label = t
+
+    def on_running(self, t: float, msg: Any) -> None:
+        with self.lock:
+            self.running.append((t, msg.data))
+
+    def on_final(self, t: float, msg: Any) -> None:
+        with self.lock:
+            i = len(self.preds)
+            self.preds.append(msg.data)
+            true = self.truth[i] if i < len(self.truth) else '?'
+            ok = msg.data == true
+            # the running decision from which the answer stayed right (stream time)
+            run = [(tr, lab) for tr, lab in self.running if tr >= self.t_label]
+            k = len(run)
+            while k > 0 and run[k - 1][1] == true:
+                k -= 1
+            early = ''
+            if ok and k < len(run):
+                early = (f'  (right from {(run[k][0] - self.t_label) * self.rate:.2f} s '
+                         'into the grasp)')
+            self.running = []
+            print(f'grasp {i + 1:2d}/{self.n_grasps}: true {true:8s} predicted '
+                  f'{msg.data:8s} {"ok" if ok else "WRONG"}{early}', flush=True)
+
+    # slip
+    def on_slip_label(self, t: float, msg: Any) -> None:
+        with self.lock:
+            self._close_window()
+            self.slip_windows.append({'label': msg.data, 't0': t, 'alarm_at': None,
+                                      'reported': False})
+
+    def _close_window(self) -> None:
+        if not self.slip_windows or self.slip_windows[-1]['reported']:
+            return
+        w = self.slip_windows[-1]
+        w['reported'] = True
+        i = len(self.slip_windows)
+        slip = w['label'] != 'stable'
+        if w['alarm_at'] is None:
+            verdict = 'missed' if slip else 'ok, no alarm'
+        else:
+            verdict = 'ok' if slip else 'FALSE ALARM'
+        print(f'slip window {i:2d}: true {w["label"]:7s} -> {verdict}', flush=True)
+
+    def on_alarm(self, t: float, msg: Any) -> None:
+        with self.lock:
+            rising = bool(msg.data) and not self.alarm
+            self.alarm = bool(msg.data)
+            if not rising or not self.slip_windows:
+                return
+            w = self.slip_windows[-1]
+            if w['alarm_at'] is not None:
+                return
+            w['alarm_at'] = t
+            lat_ms = (t - w['t0']) * 1e3  # slip bag plays at 1x: wall = stream time
+            if w['label'] != 'stable':
+                self.latencies_ms.append(lat_ms)
+            print(f'slip alarm ON in window {len(self.slip_windows)} (true '
+                  f'{w["label"]}): {lat_ms:.0f} ms after the window start', flush=True)
+
+    def finish(self) -> None:
+        with self.lock:
+            self._close_window()
+
+    def summary(self) -> tuple[str, bool]:
+        with self.lock:
+            n = min(len(self.truth), len(self.preds))
+            correct = sum(a == b for a, b in zip(self.truth, self.preds))
+            wins = self.slip_windows
+            slips = [w for w in wins if w['label'] != 'stable']
+            stables = [w for w in wins if w['label'] == 'stable']
+            hit = sum(w['alarm_at'] is not None for w in slips)
+            false = sum(w['alarm_at'] is not None for w in stables)
+            lat = np.array(self.latencies_ms)
+            lat_txt = (f'alarm latency after window start p50 {np.percentile(lat, 50):.0f} ms'
+                       f' p99 {np.percentile(lat, 99):.0f} ms' if lat.size else
+                       'no alarm latency (no slip detected)')
+            acc = correct / max(len(self.truth), 1)
+            text = (f'summary: object accuracy {correct}/{len(self.truth)} = '
+                    f'{acc * 100:.0f} % ({n} decided); slip {hit}/{len(slips)} detected, '
+                    f'{false}/{len(stables)} false alarms; {lat_txt}')
+            complete = n == len(self.truth) == self.n_grasps and len(wins) > 0
+            return text, complete
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsn_ros import cli
-    cli.build_parser().print_help()
-    return 0
+    t_start = time.monotonic()
+    from lsn_ros import rosenv
+    domain = rosenv.isolate_this_process()
+    env = rosenv.loopback_env(domain)
+    from lsn_ros import engine
+    from lsn_ros.checkpoint import read_raw
+    tmp = None
+    if args.no_cache:
+        tmp = tempfile.TemporaryDirectory(prefix='lsn_ros_demo_')
+        folder = Path(tmp.name)
+    else:
+        folder = _cache_dir(args)
+    try:
+        obj_ckpt = engine.resolve_checkpoint(args.objects_ckpt, 'objects')
+        slip_ckpt = engine.resolve_checkpoint(args.slip_ckpt, 'slip')
+    except FileNotFoundError as exc:
+        print(f'lsn-ros demo: {exc}')
+        return 2
+    raw = read_raw(obj_ckpt)
+    bin_s = float(raw['binning']['bin_duration_s'])
+    objects_bag, slip_bag = make_bags(folder, seed=args.seed,
+                                      grasps_per_class=args.grasps_per_class,
+                                      slips_per_class=args.slips_per_class)
+    from lsn_ros.data import bags
+    n_grasps = len(bags.read_windows(objects_bag))
+    n_slip = len(bags.read_windows(slip_bag))
+    print(f'lsn-ros demo: ROS domain {domain} (loopback only); bags in {folder}: '
+          f'{n_grasps} grasps ({objects_bag.name}, replayed x{args.rate:g}), {n_slip} slip '
+          f'windows ({slip_bag.name}, x1)', flush=True)
+    print(f'  classifier: {Path(obj_ckpt).name}, slip_detector: {Path(slip_ckpt).name}; '
+          'starting replay x2 + classifier + slip_detector as separate processes...',
+          flush=True)
+
+    from sensor_msgs.msg import PointCloud2  # noqa: F401 - message package present
+    from std_msgs.msg import Bool, String
+
+    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(
+        prefix='lsn_ros_demo_logs_'))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    o, s = f'{NS}/objects', f'{NS}/slip'
+    specs = {
+        'classifier': ['-p', f'checkpoint:={obj_ckpt}', '-p', 'grasp_mode:=topic',
+                       '-r', f'tactile/events:={o}/tactile/events',
+                       '-r', f'grasp_active:={o}/grasp_active'],
+        'slip_detector': ['-p', f'checkpoint:={slip_ckpt}',
+                          '-r', f'tactile/events:={s}/tactile/events'],
+        'replay_objects': ['-r', '__node:=replay_objects', '-p', f'bag:={objects_bag}',
+                           '-p', f'rate:={args.rate}', '-p', 'wait_subscribers:=1',
+                           '-p', 'wait_timeout_s:=90.0', '-p', 'start_delay_s:=1.0',
+                           '-r', f'tactile/events:={o}/tactile/events',
+                           '-r', f'tactile/label:={o}/tactile/label',
+                           '-r', f'grasp_active:={o}/grasp_active'],
+        'replay_slip': ['-r', '__node:=replay_slip', '-p', f'bag:={slip_bag}',
+                        '-p', 'rate:=1.0', '-p', 'wait_subscribers:=1',
+                        '-p', 'wait_timeout_s:=90.0', '-p', 'start_delay_s:=1.0',
+                        '-r', f'tactile/events:={s}/tactile/events',
+                        '-r', f'tactile/label:={s}/tactile/label',
+                        '-r', f'grasp_active:={s}/grasp_active'],
+    }
+    mon = _Monitor(args.rate, bin_s, 0.15, n_grasps)
+    probe = Probe('lsn_demo', domain_id=domain)
+    probe.subscribe(f'/{o}/tactile/label', String, callback=mon.on_label)
+    probe.subscribe('/classifier/object_class', String, callback=mon.on_running, depth=1000)
+    probe.subscribe('/classifier/final_class', String, callback=mon.on_final)
+    probe.subscribe(f'/{s}/tactile/label', String, callback=mon.on_slip_label)
+    probe.subscribe('/slip_detector/slip_alarm', Bool, latched=True, callback=mon.on_alarm)
+    procs: dict[str, Any] = {}
+    files = []
+    rc = 0
+    try:
+        for name, ros_args in specs.items():
+            node = 'replay' if name.startswith('replay') else name
+            f = open(log_dir / f'{name}.log', 'w')
+            files.append(f)
+            procs[name] = start_node(node, *ros_args, env=env, log=f)
+        deadline = t_start + args.timeout
+        replays = [procs['replay_objects'], procs['replay_slip']]
+        while time.monotonic() < deadline:
+            if all(p.poll() is not None for p in replays):
+                break
+            dead = [n for n in ('classifier', 'slip_detector') if procs[n].poll() is not None]
+            if dead:
+                break
+            time.sleep(0.1)
+        # the last final decision arrives shortly after the last packet
+        probe.wait_for(lambda: len(mon.preds) >= len(mon.truth), timeout=5.0)
+        mon.finish()
+        for name, p in procs.items():
+            if p.poll() is not None and p.returncode != 0:
+                print(f'{name} exited with code {p.returncode}; log: {log_dir / name}.log')
+                rc = 1
+        if time.monotonic() >= deadline:
+            print(f'lsn-ros demo: timed out after {args.timeout:.0f} s')
+            rc = 1
+    finally:
+        probe.close()
+        for name, p in procs.items():
+            code = stop_node(p)
+            if code not in (0, None) and rc == 0:
+                print(f'{name} exited with code {code}; log: {log_dir / name}.log')
+                rc = 1
+        for f in files:
+            f.close()
+        if tmp is not None:
+            tmp.cleanup()
+    text, complete = mon.summary()
+    print(text + f' ({time.monotonic() - t_start:.0f} s)', flush=True)
+    if not complete and rc == 0:
+        print('lsn-ros demo: not every grasp got a decision; node logs in ' + str(log_dir))
+        rc = 1
+    return rc
