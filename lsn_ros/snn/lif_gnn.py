@@ -461,3 +461,6 @@ class RecurrentGNN(LIFGNN):
     leaky_relu; default linear) in place of spikes."""
 
     SPIKING = False
+    #: the paper gives no recipe for the GNNs; Adam at 1e-3 oscillates for the linear
+    #: unit even on a fixed batch, 1e-4 (TactileLSN's rate for the v1 datasets) does not
+    TRAIN_DEFAULTS = {**LIF_GNN_TRAIN_DEFAULTS, 'lr': 1e-4}

@@ -139,8 +139,9 @@ class LIFState(NamedTuple):
 
 
 class RectSpike(torch.autograd.Function):
-    """Heaviside ``H(u - u_th)`` (``u >= u_th`` fires) with the STBP rectangular
-    surrogate ``dH/du = 1[|u - u_th| < a]``."""
+    """Heaviside ``H(u - u_th)`` (``u >= u_th`` fires, eqs. 13 / 14; the reference code's
+    ``input.gt(thresh)`` differs only at exact ties) with the STBP rectangular surrogate
+    ``dH/du = 1[|u - u_th| < a]`` (unscaled, as in TactileSGNet / TactileLSN)."""
 
     @staticmethod
     def forward(ctx, v: Tensor, u_th: float, a: float) -> Tensor:  # noqa: D102
