@@ -15,6 +15,7 @@ read through a zero-copy numpy structured view (:func:`pointcloud2_view`).
 """
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -117,9 +118,14 @@ def pointcloud2_view(msg: Any) -> tuple[np.ndarray, str]:
     if buf.shape[0] != height * row_step:
         raise SizeError(f'data has {buf.shape[0]} B, expected height {height} x row_step '
                         f'{row_step} = {height * row_step}', 'size_mismatch')
-    view_dtype = np.dtype({'names': list(names), 'formats': dts, 'offsets': offs,
-                           'itemsize': point_step})
-    return np.frombuffer(buf, dtype=view_dtype, count=n), encoding
+    return np.frombuffer(buf, dtype=_view_dtype(tuple(dts), tuple(offs), point_step),
+                         count=n), encoding
+
+
+@functools.lru_cache(maxsize=64)
+def _view_dtype(dts: tuple, offs: tuple, point_step: int) -> np.dtype:
+    return np.dtype({'names': ['t', 'taxel', 'polarity'], 'formats': list(dts),
+                     'offsets': list(offs), 'itemsize': point_step})
 
 
 def pointcloud2_to_events(msg: Any, *, n_taxels: int | None = None,
@@ -174,15 +180,16 @@ def pointcloud2_to_events(msg: Any, *, n_taxels: int | None = None,
                              f'(frame {msg.header.frame_id!r})', 'taxel_out_of_range')
     out['taxel'] = taxel
     pol = view['polarity']
-    if np.any(pol > 1) or (pol.dtype.kind == 'i' and np.any(pol < 0)):
+    if pol.max() > 1 or (pol.dtype.kind == 'i' and pol.min() < 0):
         raise RangeError('polarity must be 0 (OFF/down) or 1 (ON/up), got values '
                          f'{sorted(set(np.unique(pol).tolist()) - {0, 1})[:5]}',
                          'bad_polarity')
     out['polarity'] = pol
     if check_monotonic and n > 1:
         t = out['t']
-        bad = np.flatnonzero(t[1:] < t[:-1])
-        if bad.size:
+        dec = t[1:] < t[:-1]
+        if dec.any():
+            bad = np.flatnonzero(dec)
             i = int(bad[0])
             raise TimeError(f'event times decrease within the packet ({bad.size} times; '
                             f'first at index {i + 1}: {int(t[i + 1])} ns < {int(t[i])} ns)',

@@ -226,3 +226,29 @@ def test_negative_stamp():
     with pytest.raises(TimeError, match='header.stamp is negative') as exc:
         pointcloud2_to_events(msg)
     assert exc.value.reason == 'bad_time'
+
+
+@pytest.mark.parametrize('enc', ['uint32_ns', 'float64_s'])
+def test_fast_cdr_path_equals_rosbags(enc):
+    """msg_adapters.cdr parses the same PointCloud2 as rosbags' deserialiser (frame ids of
+    every length for the string alignment, empty packets), and refuses bad bytes."""
+    from msg_adapters.cdr import CdrError, pointcloud2_from_cdr
+    ts = RB.typestore
+    for n, fid in [(0, 'f'), (1, 'ab'), (7, 'abc'), (100, 'finger1'), (33, 'tactile_x')]:
+        ev = _events(n, seed=n)
+        msg = events_to_pointcloud2(ev, RB, frame_id=fid, time_encoding=enc,
+                                    stamp_ns=int(ev['t'][0]) if n else 123)
+        raw = ts.serialize_cdr(msg, 'sensor_msgs/msg/PointCloud2')
+        fast = pointcloud2_from_cdr(raw)
+        ref = ts.deserialize_cdr(raw, 'sensor_msgs/msg/PointCloud2')
+        assert fast.header.frame_id == fid and fast.width == n
+        assert [(f.name, f.offset, f.datatype, f.count) for f in fast.fields] == \
+            [(f.name, f.offset, f.datatype, f.count) for f in ref.fields]
+        assert (fast.point_step, fast.row_step, fast.is_dense) == \
+            (ref.point_step, ref.row_step, ref.is_dense)
+        np.testing.assert_array_equal(pointcloud2_to_events(fast), pointcloud2_to_events(ref))
+        np.testing.assert_array_equal(pointcloud2_to_events(fast), ev)
+        with pytest.raises(CdrError):
+            pointcloud2_from_cdr(raw[: len(raw) // 2])
+    with pytest.raises(CdrError, match='little-endian'):
+        pointcloud2_from_cdr(b'\x00\x00\x00\x00' + bytes(40))

@@ -43,6 +43,7 @@ from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
+from msg_adapters.cdr import CdrError, pointcloud2_from_cdr
 from msg_adapters.errors import AdapterError
 from msg_adapters.events import EVENT_DTYPE, empty_events
 from msg_adapters.pointcloud import events_to_pointcloud2, pointcloud2_to_events
@@ -389,7 +390,10 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
     n_loc = layout.n_locations if layout is not None else None
     for _, _, t, raw in iter_raw_messages(path, [topic], start_ns, stop_ns):
         try:
-            msg = ts.deserialize_cdr(memoryview(raw), POINTCLOUD2)
+            try:
+                msg = pointcloud2_from_cdr(raw)       # fast path (same results)
+            except CdrError:
+                msg = ts.deserialize_cdr(memoryview(raw), POINTCLOUD2)
             ev = pointcloud2_to_events(msg)
             fid = msg.header.frame_id
             off = offsets.get(fid, 0)
