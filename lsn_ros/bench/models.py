@@ -49,6 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='skip the float64 naive == fast output check')
     parser.add_argument('--threads', type=int, default=None,
                         help='torch intra-op threads (default: torch default)')
+    parser.add_argument('--rebuild-graphs', action='store_true',
+                        help='naive LIF-GNN twins also rebuild the graph object from edge '
+                             'lists at every step, as the reference code does')
+    parser.add_argument('--clock', choices=('wall', 'cpu'), default='wall',
+                        help="'cpu': process CPU time (with --threads 1, robust to other "
+                             'jobs on a shared machine)')
     parser.add_argument('--no-stream', action='store_true',
                         help='skip the per-bin streamer timing')
     parser.add_argument('--seed', type=int, default=0)
@@ -77,9 +83,10 @@ def _pyg_tagconv(dense: Any) -> Callable[[Tensor, Tensor], Tensor] | None:
 class NaiveLIFGNN:
     """Per-step reference of a :class:`~lsn_ros.snn.lif_gnn.LIFGNN` (same weights)."""
 
-    def __init__(self, model: Any):
+    def __init__(self, model: Any, rebuild_graphs: bool = False):
         from lsn_ros.snn.graphs import spatial_graph, temporal_graph
         self.m = model
+        self.rebuild = rebuild_graphs
         hp = model.hp
         self.graph_lib = 'torch_geometric'
         self.s_conv = self.t_conv = None
@@ -89,9 +96,26 @@ class NaiveLIFGNN:
         if 'temporal' in model.BRANCHES:
             self.t_ei = temporal_graph(model.n_steps, hp['temporal_graph'])
             self.t_conv = _pyg_tagconv(model.t_conv)
+        if rebuild_graphs:
+            self.graph_lib += ' (graph objects rebuilt per step, as the reference code)'
         if (self.s_conv is None and hasattr(model, 's_conv')) or (
                 self.t_conv is None and hasattr(model, 't_conv')):
             self.graph_lib = 'lsn_ros DenseTAGConv (torch_geometric not installed)'
+
+    def _graph(self, x: Tensor, ei: Tensor) -> tuple[Tensor, Tensor]:
+        """The reference code builds a ``Data`` graph from Python edge lists at every step
+        (``TactileSpatialGraph.__call__`` / ``TactileTemporalGraph.__call__``)."""
+        if not self.rebuild:
+            return x, ei
+        from torch_geometric.data import Data
+        lists = getattr(self, '_lists', {})
+        key = id(ei)
+        if key not in lists:
+            lists[key] = (ei[0].tolist(), ei[1].tolist())
+            self._lists = lists
+        o, e = lists[key]
+        d = Data(x=x, edge_index=torch.tensor([o, e], dtype=torch.long))
+        return d.x, d.edge_index
 
     def parameters(self):
         ps = list(self.m.parameters())
@@ -123,7 +147,7 @@ class NaiveLIFGNN:
             for t in range(T):  # simulation time steps
                 xt = x[..., t]  # (N, L, C)
                 if m.SPATIAL_INPUT == 'tagconv':
-                    op = (self.s_conv(xt, self.s_ei) if self.s_conv is not None
+                    op = (self.s_conv(*self._graph(xt, self.s_ei)) if self.s_conv is not None
                           else m.s_conv(xt)).reshape(n, -1)
                 else:
                     op = m.s_fc0(xt.reshape(n, -1))
@@ -139,7 +163,7 @@ class NaiveLIFGNN:
             acc = z(K)
             for loc in m.order.tolist():  # locations in the location order
                 xl = x[:, loc].transpose(1, 2)  # (N, T, C): the temporal graph's nodes
-                op = (self.t_conv(xl, self.t_ei) if self.t_conv is not None
+                op = (self.t_conv(*self._graph(xl, self.t_ei)) if self.t_conv is not None
                       else m.t_conv(xl))
                 t_mem, t_spk = self._upd(op, t_mem, t_spk)
                 h[0] = list(self._upd(m.t_fc1(t_spk.reshape(n, -1)), *h[0]))
@@ -151,11 +175,12 @@ class NaiveLIFGNN:
         return br
 
 
-def naive_for(model: Any) -> tuple[Callable[[Tensor], dict[str, Tensor]], Any, str] | None:
+def naive_for(model: Any, rebuild_graphs: bool = False
+              ) -> tuple[Callable[[Tensor], dict[str, Tensor]], Any, str] | None:
     """``(forward, params_owner, note)`` of the naive twin of ``model``, or None."""
     from lsn_ros.snn.lif_gnn import LIFGNN
     if isinstance(model, LIFGNN):
-        nv = NaiveLIFGNN(model)
+        nv = NaiveLIFGNN(model, rebuild_graphs)
         return nv, nv, nv.graph_lib
     try:
         mod = importlib.import_module('lsn_ros.bench.naive_srm')
@@ -172,14 +197,17 @@ def naive_for(model: Any) -> tuple[Callable[[Tensor], dict[str, Tensor]], Any, s
 
 
 # --------------------------------------------------------------------------- timing
+CLOCK: Callable[[], float] = time.perf_counter
+
+
 def _median_time(fn: Callable[[], Any], reps: int, warmup: int = 1) -> float:
     for _ in range(warmup):
         fn()
     ts = []
     for _ in range(max(1, reps)):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(CLOCK() - t0)
     return statistics.median(ts)
 
 
@@ -245,7 +273,7 @@ def bench_one(name: str, args: argparse.Namespace) -> dict[str, Any]:
     x = (torch.rand(n, L, 2, T, generator=g) < args.rate).float()
     y = torch.randint(0, args.classes, (n,), generator=g)
     row: dict[str, Any] = {'model': name}
-    nv = None if args.no_naive else naive_for(model)
+    nv = None if args.no_naive else naive_for(model, args.rebuild_graphs)
     row['check'] = ('skipped' if args.no_check or nv is None else
                     _check_equal(model, x[:2]))
     model.train()
@@ -264,9 +292,9 @@ def bench_one(name: str, args: argparse.Namespace) -> dict[str, Any]:
         per = []
         with torch.no_grad():
             for t in range(T):
-                t0 = time.perf_counter()
+                t0 = CLOCK()
                 st.step(x1[..., t])
-                per.append(time.perf_counter() - t0)
+                per.append(CLOCK() - t0)
         k = min(25, T)
         row['bin_first_s'] = statistics.mean(per[:k])
         row['bin_last_s'] = statistics.mean(per[-k:])
@@ -295,13 +323,16 @@ def _default_models() -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    global CLOCK
     if args.threads:
         torch.set_num_threads(args.threads)
+    CLOCK = time.process_time if args.clock == 'cpu' else time.perf_counter
     names = args.models or _default_models()
     print(f'lsn-ros bench models: batch {args.batch}, T={args.steps}, L={args.locations}, '
           f'K={args.classes}, input rate {args.rate}; torch {torch.__version__}, '
           f'{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}')
-    print(f'reps: fast {args.reps}, naive {args.naive_reps} (median)')
+    print(f'reps: fast {args.reps}, naive {args.naive_reps} (median); clock: '
+          f'{"process CPU time" if args.clock == "cpu" else "wall time"}')
     head = (f'{"model":<22} {"train smp/s":>11} {"naive":>9} {"ratio":>7} '
             f'{"infer ms":>9} {"naive":>9} {"ratio":>7} {"bin ms first/last":>17}  check')
     print(head)
