@@ -5,19 +5,21 @@ packet only needs its header, fields and a view of its data. :func:`pointcloud2_
 parses the CDR (XCDR1, little-endian, as rosbag2 stores it) with ``struct`` and returns a
 light object with the PointCloud2 attribute names, whose ``data`` is a zero-copy numpy
 view of the buffer — so :func:`msg_adapters.pointcloud.pointcloud2_to_events` decodes it
-like any other message. Anything unexpected raises :class:`CdrError`; callers then fall
+like any other message; :func:`pointcloud2_to_cdr` writes an event packet's CDR directly
+(byte-identical to rosbags' ``serialize_cdr``, tested). Anything unexpected raises :class:`CdrError`; callers then fall
 back to the full deserialiser (rosbags), so the fast path never changes results (tested
 against rosbags on many packets).
 """
 from __future__ import annotations
 
+import functools
 import struct
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-__all__ = ['CdrError', 'pointcloud2_from_cdr']
+__all__ = ['CdrError', 'pointcloud2_from_cdr', 'pointcloud2_to_cdr']
 
 _U32 = struct.Struct('<I')
 _I32U32 = struct.Struct('<iI')
@@ -97,3 +99,46 @@ def pointcloud2_from_cdr(raw: Any) -> SimpleNamespace:
     return SimpleNamespace(header=header, height=height, width=width, fields=fields,
                            is_bigendian=is_bigendian, point_step=point_step,
                            row_step=row_step, data=data, is_dense=is_dense)
+
+
+def _cdr_string(s: str) -> bytes:
+    b = s.encode() + b'\x00'
+    return _U32.pack(len(b)) + b
+
+
+@functools.lru_cache(maxsize=256)
+def _frame_block(frame_id: str) -> bytes:
+    """frame_id string + padding to 4 (the block starts at offset 12, 4-aligned)."""
+    b = _cdr_string(frame_id)
+    return b + b'\x00' * (-len(b) % 4)
+
+
+@functools.lru_cache(maxsize=4)
+def _fields_block(time_encoding: str) -> bytes:
+    """Field count + the three PointFields (starts 4-aligned, so it is constant)."""
+    from .pointcloud import _WIRE
+    spec = _WIRE[time_encoding][1]
+    out = [_U32.pack(len(spec))]
+    for name, off, dt in spec:
+        b = _cdr_string(name)
+        out += [b, b'\x00' * (-len(b) % 4), _U32.pack(off), bytes([dt, 0, 0, 0]),
+                _U32.pack(1)]
+    out.append(b'\x00\x00\x00\x00')   # is_bigendian = False + padding to 4
+    return b''.join(out)
+
+
+def pointcloud2_to_cdr(events: np.ndarray, *, frame_id: str, stamp_ns: int | None = None,
+                       time_encoding: str = 'uint32_ns') -> bytes:
+    """CDR bytes of the event packet ``events_to_pointcloud2`` would build.
+
+    Args and checks as :func:`msg_adapters.pointcloud.events_to_pointcloud2`.
+    """
+    from .pointcloud import _wire_buffer
+    raw, stamp_ns, wire = _wire_buffer(events, stamp_ns, time_encoding)
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    n = raw.shape[0] // wire.itemsize
+    step = wire.itemsize
+    return b''.join((b'\x00\x01\x00\x00', _I32U32.pack(sec, nsec), _frame_block(frame_id),
+                     _U32U32.pack(1, n), _fields_block(time_encoding),
+                     _U32U32.pack(step, step * n), _U32.pack(raw.shape[0]), raw.tobytes(),
+                     b'\x01'))

@@ -214,6 +214,40 @@ def _wire_layout(types: MessageTypes, time_encoding: str) -> tuple[np.dtype, lis
     return wire, [PF(name=nm, offset=o, datatype=d, count=1) for nm, o, d in spec]
 
 
+def _wire_buffer(events: np.ndarray, stamp_ns: int | None,
+                 time_encoding: str) -> tuple[np.ndarray, int, np.dtype]:
+    """Checked wire bytes (uint8), the stamp and the wire dtype of an event packet."""
+    if time_encoding not in TIME_ENCODINGS:
+        raise ValueError(f'time_encoding must be one of {TIME_ENCODINGS}, '
+                         f'got {time_encoding!r}')
+    events = np.asarray(events)
+    n = events.shape[0]
+    t = events['t'].astype(np.int64, copy=False) if n else np.zeros(0, np.int64)
+    if stamp_ns is None:
+        stamp_ns = int(t[0]) if n else 0
+    stamp_ns = int(stamp_ns)
+    if stamp_ns < 0:
+        raise TimeError(f'stamp_ns is negative ({stamp_ns})', 'bad_time')
+    off = t - stamp_ns
+    if n:
+        if off.min() < 0:
+            raise TimeError(f'event at {int(t[off.argmin()])} ns precedes stamp {stamp_ns} '
+                            'ns', 'bad_time')
+        if n > 1 and np.any(t[1:] < t[:-1]):
+            raise TimeError('events must be sorted by t', 'non_monotonic')
+    if time_encoding == 'uint32_ns' and n and off.max() >= _UINT32_SPAN:
+        raise TimeError(f'packet spans {int(off.max())} ns > 2^32 ns (4.29 s); split it '
+                        "or use time_encoding='float64_s'", 'bad_time')
+    wire = _WIRE[time_encoding][0]
+    buf = np.zeros(n, dtype=wire)
+    if n:
+        buf['t'] = off if time_encoding == 'uint32_ns' else off / 1e9
+        buf['taxel'] = events['taxel']
+        buf['polarity'] = events['polarity']
+    raw = buf.view(np.uint8).reshape(-1)
+    return raw, stamp_ns, wire
+
+
 def events_to_pointcloud2(events: np.ndarray, types: MessageTypes, *, frame_id: str,
                           stamp_ns: int | None = None,
                           time_encoding: str = 'uint32_ns') -> Any:
@@ -236,34 +270,9 @@ def events_to_pointcloud2(events: np.ndarray, types: MessageTypes, *, frame_id: 
         TimeError: an event before ``stamp_ns`` or (uint32) more than 2^32 ns after it;
             decreasing times.
     """
-    if time_encoding not in TIME_ENCODINGS:
-        raise ValueError(f'time_encoding must be one of {TIME_ENCODINGS}, '
-                         f'got {time_encoding!r}')
-    events = np.asarray(events)
-    n = events.shape[0]
-    t = events['t'].astype(np.int64, copy=False) if n else np.zeros(0, np.int64)
-    if stamp_ns is None:
-        stamp_ns = int(t[0]) if n else 0
-    stamp_ns = int(stamp_ns)
-    if stamp_ns < 0:
-        raise TimeError(f'stamp_ns is negative ({stamp_ns})', 'bad_time')
-    off = t - stamp_ns
-    if n:
-        if off.min() < 0:
-            raise TimeError(f'event at {int(t[off.argmin()])} ns precedes stamp {stamp_ns} '
-                            'ns', 'bad_time')
-        if n > 1 and np.any(t[1:] < t[:-1]):
-            raise TimeError('events must be sorted by t', 'non_monotonic')
-    if time_encoding == 'uint32_ns' and n and off.max() >= _UINT32_SPAN:
-        raise TimeError(f'packet spans {int(off.max())} ns > 2^32 ns (4.29 s); split it '
-                        "or use time_encoding='float64_s'", 'bad_time')
-    wire, fields = _wire_layout(types, time_encoding)
-    buf = np.zeros(n, dtype=wire)
-    if n:
-        buf['t'] = off if time_encoding == 'uint32_ns' else off / 1e9
-        buf['taxel'] = events['taxel']
-        buf['polarity'] = events['polarity']
-    raw = buf.view(np.uint8).reshape(-1)
+    raw, stamp_ns, wire = _wire_buffer(events, stamp_ns, time_encoding)
+    n = raw.shape[0] // wire.itemsize
+    _, fields = _wire_layout(types, time_encoding)
     return types.PointCloud2(header=types.header(stamp_ns, frame_id), height=1, width=n,
                              fields=fields, is_bigendian=False, point_step=wire.itemsize,
                              row_step=wire.itemsize * n, data=types.uint8_data(raw),

@@ -252,3 +252,19 @@ def test_fast_cdr_path_equals_rosbags(enc):
             pointcloud2_from_cdr(raw[: len(raw) // 2])
     with pytest.raises(CdrError, match='little-endian'):
         pointcloud2_from_cdr(b'\x00\x00\x00\x00' + bytes(40))
+
+
+@pytest.mark.parametrize('enc', ['uint32_ns', 'float64_s'])
+def test_fast_cdr_writer_is_byte_identical_to_rosbags(enc):
+    from msg_adapters.cdr import pointcloud2_to_cdr
+    ts = RB.typestore
+    for n, fid in [(0, 'f'), (1, 'ab'), (5, 'abc'), (64, 'finger1'), (9, 'tactile_xy')]:
+        ev = _events(n, seed=n)
+        stamp = int(ev['t'][0]) - 17 if n else 99
+        ref = ts.serialize_cdr(events_to_pointcloud2(ev, RB, frame_id=fid, stamp_ns=stamp,
+                                                     time_encoding=enc),
+                               'sensor_msgs/msg/PointCloud2')
+        fast = pointcloud2_to_cdr(ev, frame_id=fid, stamp_ns=stamp, time_encoding=enc)
+        assert bytes(ref) == fast
+    with pytest.raises(TimeError, match='precedes stamp'):
+        pointcloud2_to_cdr(_events(3), frame_id='f', stamp_ns=int(_events(3)['t'][-1]))

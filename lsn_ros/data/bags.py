@@ -43,10 +43,10 @@ from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
-from msg_adapters.cdr import CdrError, pointcloud2_from_cdr
+from msg_adapters.cdr import CdrError, pointcloud2_from_cdr, pointcloud2_to_cdr
 from msg_adapters.errors import AdapterError
 from msg_adapters.events import EVENT_DTYPE, empty_events
-from msg_adapters.pointcloud import events_to_pointcloud2, pointcloud2_to_events
+from msg_adapters.pointcloud import pointcloud2_to_events
 from msg_adapters.types import rosbags_types
 
 from .layout import SensorLayout
@@ -240,11 +240,11 @@ class EventBagWriter:
     def write_packet(self, events: np.ndarray, frame_id: str, stamp_ns: int | None = None,
                      t_ns: int | None = None) -> None:
         """Write one packet as is (events sorted, taxels as they go on the wire)."""
-        msg = events_to_pointcloud2(events, self.types, frame_id=frame_id, stamp_ns=stamp_ns,
-                                    time_encoding=self.time_encoding)
-        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        self._writer.write(self._ev_conn, stamp if t_ns is None else int(t_ns),
-                           self.ts.serialize_cdr(msg, POINTCLOUD2))
+        if stamp_ns is None:
+            stamp_ns = int(events['t'][0]) if events.shape[0] else 0
+        raw = pointcloud2_to_cdr(events, frame_id=frame_id, stamp_ns=stamp_ns,
+                                 time_encoding=self.time_encoding)
+        self._writer.write(self._ev_conn, int(stamp_ns) if t_ns is None else int(t_ns), raw)
         self.n_packets += 1
         self.n_events += int(events.shape[0])
 
