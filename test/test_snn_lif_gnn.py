@@ -176,3 +176,25 @@ def test_naive_per_step_twin_of_the_benchmark_gives_the_same_outputs(name):
             p.mul_(3.0)
     x, _ = _batch(n=2)
     assert _check_equal(m, x) == 'equal (float64)'
+
+
+def test_two_fingers_78_locations_per_finger_graph_and_order():
+    try:
+        from lsn_ros.data.layout import neutouch
+        lay = neutouch(2)
+        coords, per = lay.coords.tolist(), lay.taxels_per_finger
+    except ImportError:
+        coords = (torch.rand(78, 2, generator=torch.Generator().manual_seed(0)) * 10).tolist()
+        per = 39
+    torch.manual_seed(0)
+    m = build_model('hybrid_lif_gnn', n_locations=78, n_channels=C, n_steps=8, n_classes=K,
+                    coords=coords, taxels_per_finger=per, location_order='arch')
+    # spatial graph: one MST per finger (2 x 38 undirected edges), never across fingers
+    ei = m.s_conv.edge_index
+    assert ei.shape == (2, 152) and ((ei[0] < 39) == (ei[1] < 39)).all()
+    # the order visits finger 0 in the arch order, then finger 1 in the same order
+    o = m.order.tolist()
+    assert o[:3] == [10, 24, 34] and o[39:42] == [49, 63, 73]
+    x = (torch.rand(2, 78, C, 8) < 0.3).float()
+    out = m(x)
+    assert out.scores.shape == (2, K) and out.extra['o2'].shape == (78, 2, K)
