@@ -98,7 +98,7 @@ def test_timestepwise_at_T_equals_full_and_streamer_equals_timestepwise(kw):
     with torch.no_grad():
         full = m(x)
     assert full.spikes['temporal.fc3'].sum() > 0 and full.spikes['spatial.fc3'].sum() > 0
-    ts = m.timestep_scores(x)
+    ts = m.timestep_scores(x, method='recompute')
     assert set(ts) == {'spatial', 'temporal', 'hybrid', 'time_weighted'}
     assert ts['hybrid'].shape == (T, 2, K)
     assert torch.allclose(ts['hybrid'][-1], full.scores)
@@ -125,6 +125,10 @@ def test_timestepwise_at_T_equals_full_and_streamer_equals_timestepwise(kw):
         assert torch.allclose(r.scores, ts['time_weighted'][t])
     with pytest.raises(ValueError, match='window full'):
         st.step(x[..., 0])
+    # the default (streamed, batched over N) timestep-wise inference agrees too
+    ts2 = m.timestep_scores(x)
+    for k in ts:
+        assert torch.allclose(ts2[k], ts[k]), k
     st.reset()
     assert torch.allclose(st.step(x[..., 0]).scores, ts['time_weighted'][0])
 
@@ -134,7 +138,7 @@ def test_streamer_matches_timestepwise_other_models(name):
     m = _build(name).double()
     x, _ = _batch(n=1, seed=6)
     x = x.double()
-    ts = m.timestep_scores(x)
+    ts = m.timestep_scores(x, method='recompute')
     st = m.streamer(1)
     for t in range(T):
         r = st.step(x[..., t])

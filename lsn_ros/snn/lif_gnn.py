@@ -261,17 +261,32 @@ class LIFGNN(TactileModel):
         return self._decision(br, t)
 
     @torch.no_grad()
-    def timestep_scores(self, x: Tensor, chunk: int = 16) -> dict[str, Tensor]:
-        """Timestep-wise inference (Alg. 2) by recomputation: the spatial branch once
-        (causal: its step i sees bins <= i), the temporal branch on each zero-padded
-        window (``chunk`` windows batched together).
+    def timestep_scores(self, x: Tensor, method: str = 'stream') -> dict[str, Tensor]:
+        """Timestep-wise inference (Alg. 2).
+
+        Args:
+            x: ``(N, L, C, T)``.
+            method: ``'stream'`` (default): the incremental :class:`LIFGNNStreamer`, batched
+                over N (O(T) in all); ``'recompute'``: Alg. 2 literally, the spatial branch
+                once (causal: its step i sees bins <= i) and the temporal branch on every
+                zero-padded window (O(T²)). Tested equal.
 
         Returns:
             name -> ``(T, N, K)`` for 'spatial', 'temporal', 'hybrid' and, for the hybrid,
             'time_weighted' (eq. 21).
         """
         self.check_input(x)
+        if method == 'stream':
+            st = self.streamer(x.shape[0])
+            res_s: dict[str, list[Tensor]] = {}
+            for t in range(self.n_steps):
+                for k, v in st.step(x[..., t]).branches.items():
+                    res_s.setdefault(k, []).append(v)
+            return {k: torch.stack(v) for k, v in res_s.items()}
+        if method != 'recompute':
+            raise ValueError(f"method must be 'stream' or 'recompute', got {method!r}")
         T, n = self.n_steps, x.shape[0]
+        chunk = max(1, 16 // n)  # zero-padded windows batched together
         cols: dict[str, list[Tensor]] = {}
         if 'spatial' in self.BRANCHES:
             o1, _ = self.spatial_branch(x)
