@@ -169,6 +169,8 @@ def test_losses_equations():
         pytest.approx((0.25 + 0.125) / 2)
     assert losses.default_count_targets(325) == (150, 5)
     assert losses.default_count_targets(250) == (115, 5)
+    assert losses.default_count_targets(156, 156) == (150, 5)
+    assert losses.default_count_targets(78, 156) == (75, 5)
     with pytest.raises(ValueError, match='class indices'):
         losses.spike_count_loss(counts, torch.tensor([0, 3]), 5, 1)
 

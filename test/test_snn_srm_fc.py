@@ -70,6 +70,9 @@ def test_hybrid_loss_is_eq18_with_lambda():
     # defaults scale with T
     assert (m.target_true, m.target_false) == (12.0, 2.0)
     assert _model('tactile_snn', T=325).target_true == 150
+    # the published 150 / 5 scaled to each output's window: 78 locations of 156, 325 + 78
+    assert _model('location_tactile_snn', T=325).target_true == 75
+    assert _model('hybrid_srm_fc', T=325).target_true == round(150 * 403 / 481)
 
 
 @pytest.mark.parametrize('name', NAMES)

@@ -7,7 +7,9 @@
 Desired counts for the true / false class are task hyper-parameters "set as in VT-SNN":
 150 / 5 for T = 325 (Objects-v1, Containers-v1), 80 / 5 for T = 150 (slip), the same counts
 for the time, the location and the hybrid outputs (pkang2017/TactileLocNeurons
-``network_config/*.yml`` ``tgtSpikeCount``). :func:`default_count_targets` scales them with T.
+``network_config/*.yml`` ``tgtSpikeCount``), counted over windows of 325 bins, 156
+locations and 481 = 325 + 156 steps. :func:`default_count_targets` scales them with the
+window.
 
 Note on form: these are the paper's equations, ``1/2 sum_k (count_k - desired_k)^2`` per
 sample, averaged over the batch. SLAYER's ``numSpikes`` implements the same error with the
@@ -23,16 +25,18 @@ __all__ = ['default_count_targets', 'desired_counts', 'spike_count_loss',
            'weighted_spike_count_loss', 'mse_one_hot_loss']
 
 
-def default_count_targets(n_steps: int) -> tuple[int, int]:
-    """Desired spike counts ``(true, false)`` for windows of ``n_steps`` bins.
+def default_count_targets(window: int, reference: int = 325) -> tuple[int, int]:
+    """Desired spike counts ``(true, false)`` for an output counted over ``window`` steps.
 
-    ``true = round(150 * T / 325)`` (exactly VT-SNN's 150 at T = 325; 115 at T = 250; VT-SNN
-    used 80 at T = 150 where this gives 69) and ``false = min(5, max(1, true // 10))``
-    (VT-SNN's 5 from T = 108 on). Pass explicit targets to a model to use others.
+    VT-SNN's 150 / 5 belong to a window of ``reference`` steps: 325 time bins (Tactile-SNN),
+    156 locations (the location SNN of TactileLocNeurons, ``tgtSpikeRegion`` stop 156) or
+    325 + 156 = 481 (the hybrid, stop 481). ``true = round(150 * window / reference)``
+    (e.g. 115 for T = 250 bins; VT-SNN used 80 at T = 150 where this gives 69) and
+    ``false = min(5, max(1, true // 10))``. Pass explicit targets to a model for others.
     """
-    if n_steps < 1:
-        raise ValueError(f'n_steps must be >= 1, got {n_steps}')
-    true = max(2, round(150 * n_steps / 325))
+    if window < 1 or reference < 1:
+        raise ValueError(f'window and reference must be >= 1, got {window}, {reference}')
+    true = max(2, round(150 * window / reference))
     return true, min(5, max(1, true // 10))
 
 

@@ -107,7 +107,8 @@ class SRMFCBase(TactileModel):
         hidden: hidden layer size of each branch (32, Fig. 2).
         lam: λ of eq. 18 (hybrid only).
         target_true, target_false: desired spike counts of the true / other classes
-            (``None``: :func:`losses.default_count_targets` of T).
+            (``None``: VT-SNN's 150 / 5 scaled to the window the output is counted over,
+            :func:`losses.default_count_targets`).
         psi: ψ of eq. 20 (hybrid only; 10 as TactileLocNeurons uses for containers).
         location_order: ``graphs.location_order`` spec (``'loop'``, ``'arch'``,
             ``'whorl'``, ``'random'``, ``'random_paper'`` or a 0-based list).
@@ -144,11 +145,16 @@ class SRMFCBase(TactileModel):
                 raise ValueError(f'{self.name}: {name} must be >= 1, got {v}')
         self.p = SRMParameters(theta, tau_sr, tau_ref, scale_ref, tau_rho, scale_rho,
                                ts).check()
-        dt, df = losses.default_count_targets(n_steps)
+        self.n_sites = n_locations * n_channels  # LSRM "locations": (taxel, polarity) pairs
+        # desired counts scaled from VT-SNN's 150 / 5 over the window each output counts:
+        # T bins of 325, L·C locations of 156, T + L·C of 481 (TactileLocNeurons configs)
+        window, ref = {(True, False): (n_steps, 325), (False, True): (self.n_sites, 156),
+                       (True, True): (n_steps + self.n_sites, 481)}[
+                           (self.USE_TIME, self.USE_LOCATION)]
+        dt, df = losses.default_count_targets(window, ref)
         self.target_true = float(dt if target_true is None else target_true)
         self.target_false = float(df if target_false is None else target_false)
         self.lam, self.psi = float(lam), float(psi)
-        self.n_sites = n_locations * n_channels  # LSRM "locations": (taxel, polarity) pairs
         if self.USE_TIME:
             self.tsrm = SpikingFC(self.n_sites, hidden, n_classes, self.p, weight_scale)
         if self.USE_LOCATION:
