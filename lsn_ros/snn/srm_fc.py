@@ -320,7 +320,7 @@ class SRMFCStreamer(Streamer):
         if self.t >= m.n_steps:
             raise ValueError(f'window full ({self.t} bins): call reset() for a new window')
         w = next(m.parameters())
-        xt = frame.reshape(self.batch_size, m.n_sites).to(w.dtype)
+        xt = frame.reshape(self.batch_size, m.n_sites).to(device=w.device, dtype=w.dtype)
         c1 = c2 = None
         if m.USE_TIME:
             z1, self._s1 = srm_step(m.tsrm.fc1(xt), self._s1, m.p)
