@@ -100,3 +100,16 @@ def test_logreg_features_are_log1p_window_counts():
     assert f[1, 1].tolist() == pytest.approx([0.0, math.log(5), 0.0])
     assert float(f[0, 1].abs().sum() + f[1, 0].abs().sum()) == 0.0
     assert m.synops_layers()[0].c == 2 * 2 * 3
+
+
+def test_vtsnn_grid_agrees_with_the_neutouch_coordinate_table():
+    # VT-SNN's grid and TactileSGNet's coordinates index the same 39 taxels: a taxel's grid
+    # row follows its y coordinate and its column its x coordinate
+    import numpy as np
+    from lsn_ros.data.layout import neutouch
+    xy = np.asarray(neutouch(1).coords)
+    cells = [(r, c, ids[0]) for r, row in enumerate(VTSNN_GRID) for c, ids in enumerate(row)
+             if len(ids) == 1]
+    r, c, t = (np.array(v) for v in zip(*cells))
+    assert np.corrcoef(r, xy[t, 1])[0, 1] > 0.98
+    assert np.corrcoef(c, xy[t, 0])[0, 1] > 0.98
