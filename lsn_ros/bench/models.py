@@ -12,8 +12,10 @@ Before timing, every model is run in float64 next to its naive twin on the same 
 the outputs (scores, branch vectors) are asserted equal. SRM models use
 ``lsn_ros.bench.naive_srm`` when it is there; models without a naive twin are timed alone.
 
-Timings are medians of ``--reps`` repetitions (naive: ``--naive-reps``); run it on a quiet
-machine, and say which machine it was.
+Timings are medians of ``--reps`` repetitions (naive: ``--naive-reps``), on one intra-op
+thread by default (``--threads``); ``--clock cpu`` measures process CPU time instead of
+wall time, which stays meaningful on a machine shared with other jobs. Say which machine
+it ran on.
 """
 from __future__ import annotations
 
@@ -47,8 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-naive', action='store_true', help='time the fast models only')
     parser.add_argument('--no-check', action='store_true',
                         help='skip the float64 naive == fast output check')
-    parser.add_argument('--threads', type=int, default=None,
-                        help='torch intra-op threads (default: torch default)')
+    parser.add_argument('--threads', type=int, default=1,
+                        help='torch intra-op threads (default 1: on a shared 2-core machine '
+                             'two threads make every small per-step op wait for a '
+                             'descheduled worker, which slows the naive loops ~10x and '
+                             'the measurement becomes noise; 0 = torch default)')
     parser.add_argument('--rebuild-graphs', action='store_true',
                         help='naive LIF-GNN twins also rebuild the graph object from edge '
                              'lists at every step, as the reference code does')

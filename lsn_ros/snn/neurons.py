@@ -213,43 +213,46 @@ class _LIFSeq(torch.autograd.Function):
                 a: float):  # noqa: D102
         n = i_seq.shape[0]
         v_seq = torch.empty_like(i_seq)
-        r = 1.0 - z0  # reset factor (1 - z_prev)
+        r_seq = torch.empty_like(i_seq)  # reset factors 1 - o = [u < u_th]
+        r = 1.0 - z0
         v = v0
         with _serial():
             for k in range(n):  # 2 in-place ops per step, no temporaries
                 torch.addcmul(i_seq[k], v, r, value=decay, out=v_seq[k])
                 v = v_seq[k]
-                if k == 0:
-                    r = torch.empty_like(v)
+                r = r_seq[k]
                 torch.lt(v, u_th, out=r)
-        z_seq = (v_seq >= u_th).to(i_seq.dtype)  # o = H(u - u_th), all steps at once
-        ctx.save_for_backward(v_seq, z_seq, v0, z0)
+        z_seq = torch.rsub(r_seq, 1.0)  # o = H(u - u_th) = 1 - [u < u_th]
+        ctx.set_materialize_grads(False)
+        ctx.save_for_backward(v_seq, r_seq, v0, z0)
         ctx.consts = (decay, u_th, a)
         return z_seq, v_seq
 
     @staticmethod
-    def backward(ctx, gz_seq: Tensor, gv_out: Tensor):  # noqa: D102
-        v_seq, z_seq, v0, z0 = ctx.saved_tensors
+    def backward(ctx, gz_seq: Tensor | None, gv_out: Tensor | None):  # noqa: D102
+        v_seq, r_seq, v0, z0 = ctx.saved_tensors
         decay, u_th, a = ctx.consts
+        if gz_seq is None:
+            gz_seq = torch.zeros_like(v_seq)
         # chunks of time keep the element-wise temporaries cache-sized
         per = max(1, (1 << 18) // max(1, v_seq[0].numel()))
         with _serial():
-            return _LIFSeq._bptt(v_seq, z_seq, v0, z0, gz_seq, gv_out, decay, u_th, a, per)
+            return _LIFSeq._bptt(v_seq, r_seq, v0, z0, gz_seq, gv_out, decay, u_th, a, per)
 
     @staticmethod
-    def _bptt(v_seq: Tensor, z_seq: Tensor, v0: Tensor, z0: Tensor, gz_seq: Tensor,
+    def _bptt(v_seq: Tensor, r_seq: Tensor, v0: Tensor, z0: Tensor, gz_seq: Tensor,
               gv_out: Tensor | None, decay: float, u_th: float, a: float, per: int):
         n = v_seq.shape[0]
         gi = torch.empty_like(v_seq)
         g_next = None
         for k1 in range(n, 0, -per):
             k0 = max(0, k1 - per)
-            vc, zc = v_seq[k0:k1], z_seq[k0:k1]
+            vc, rc = v_seq[k0:k1], r_seq[k0:k1]
             surr = ((vc - u_th).abs_() < a).to(vc.dtype)
             acc = gz_seq[k0:k1] * surr
             if gv_out is not None:
                 acc += gv_out[k0:k1]
-            coef = (1.0 - zc).sub_(vc * surr).mul_(decay)
+            coef = (vc * surr).neg_().add_(rc).mul_(decay)  # decay ((1 - z) - v s)
             for j in range(k1 - k0 - 1, -1, -1):
                 if g_next is None:
                     gi[k0 + j] = acc[j]
