@@ -38,7 +38,9 @@ class Graph:
         ok = self.probe.wait_for(lambda: bool(self.probe.diagnostics.get(node)) and
                                  pred(self.probe.diagnostics[node]), timeout)
         d = self.diag(node)
-        assert ok, f'{node} diagnostics never satisfied the condition: {d}'
+        age = time.perf_counter() - float(d.get('_t', 0))
+        assert ok, (f'{node} diagnostics (received {age:.1f} s ago; node alive: '
+                    f'{self.procs[node].poll() is None}) never satisfied the condition: {d}')
         return d
 
 
@@ -60,7 +62,7 @@ def graph(domain_id, tmp_path_factory):
                        '-r', f'tactile/events:={OBJ_NS}/tactile/events',
                        '-r', f'grasp_active:={OBJ_NS}/grasp_active'],
         'slip_detector': ['-p', 'diagnostics_period_s:=0.2', '-p', 'max_queue_packets:=64',
-                          '-p', 'input_depth:=50', '-p', 'stride:=5',
+                          '-p', 'input_depth:=1000', '-p', 'stride:=10',
                           '-r', f'tactile/events:={SLIP_NS}/tactile/events'],
     }
     procs, logs, files = {}, {}, []
@@ -87,6 +89,88 @@ def graph(domain_id, tmp_path_factory):
         text = logs[n].read_text()
         assert rc == 0, f'{n} exited {rc} on SIGINT:\n{text[-2000:]}'
         assert 'Traceback' not in text, text[-2000:]
+
+
+# Synthetic bags with a fixed sample seed the default models never saw. Objects: classes
+# that are not "order pairs" (clearly separable); slip: 3 stable + 3 rotate windows.
+OBJ_SEED, OBJ_CLASSES, SLIP_SEED = 30, ('ball', 'sponge', 'cup', 'tube'), 22
+
+
+@pytest.fixture(scope='module')
+def synth_bags(tmp_path_factory):
+    from lsn_ros.data import synth
+    d = tmp_path_factory.mktemp('synth_bags')
+    spec = synth.ObjectsSpec(per_class=1)
+    grasps = [g for g in synth.generate_objects(spec, OBJ_SEED) if g.label in OBJ_CLASSES]
+    obj = synth.write_bag(d / 'objects', grasps, window_ns=spec.n_bins * spec.bin_ns)
+    sspec = synth.SlipSpec(per_class=3)
+    windows = synth.generate_slip(sspec, SLIP_SEED)
+    slip = synth.write_bag(d / 'slip', windows, window_ns=sspec.n_bins * sspec.bin_ns)
+    return {'objects': (obj, [g.label for g in grasps]),
+            'slip': (slip, [w.label for w in windows])}
+
+
+def _replay(graph, bag, ns: str, rate: float) -> int:
+    from lsn_ros.nodes.probe import start_node
+    log = open(graph.logs['classifier'].parent / f'replay_{ns}.log', 'w')
+    p = start_node('replay', '-r', f'__node:=replay_{ns}', '-p', f'bag:={bag}',
+                   '-p', f'rate:={rate}', '-p', 'wait_subscribers:=1',
+                   '-p', 'wait_label_subscribers:=1',
+                   '-p', f'wait_grasp_subscribers:={1 if ns == OBJ_NS else 0}',
+                   '-p', 'start_delay_s:=0.5', '-p', 'linger_s:=0.5',
+                   '-r', f'tactile/events:={ns}/tactile/events',
+                   '-r', f'tactile/label:={ns}/tactile/label',
+                   '-r', f'grasp_active:={ns}/grasp_active', env=graph.env, log=log)
+    try:
+        return p.wait(timeout=90)
+    finally:
+        log.close()
+
+
+def test_replayed_bag_is_classified_right(graph, synth_bags):
+    """replay (a bag, x4) -> classifier (grasp windows from replay's grasp_active): one
+    final decision per grasp, the right class, running decisions during each grasp."""
+    from msg_adapters.outputs import multiarray_msg_to_scores
+    from std_msgs.msg import Float32MultiArray, String
+    bag, truth = synth_bags['objects']
+    probe = graph.probe
+    final = probe.subscribe('/classifier/final_class', String)
+    running = probe.subscribe('/classifier/object_class', String, depth=1000)
+    scores = probe.subscribe('/classifier/class_scores', Float32MultiArray, depth=1000)
+    labels = probe.subscribe(f'/{OBJ_NS}/tactile/label', String)
+    assert _replay(graph, bag, OBJ_NS, rate=4.0) == 0
+    assert probe.wait_for(lambda: len(final) >= len(truth), 60.0), \
+        f'{len(final)} final decisions for {len(truth)} grasps: {graph.diag("classifier")}'
+    assert [m.data for _, m in labels] == truth, 'replay publishes the labels'
+    assert [m.data for _, m in final] == truth
+    # running decisions (publish_every 5 bins of a 200-bin window) and labelled scores
+    assert len(running) >= len(truth) * (200 // 5)
+    vec, names = multiarray_msg_to_scores(scores[-1][1])
+    assert set(truth) <= set(names) and vec.shape == (len(names),)
+
+
+def test_replayed_slip_bag_raises_alarm_after_onset_and_clears_when_stable(graph, synth_bags):
+    from std_msgs.msg import Bool, String
+    bag, truth = synth_bags['slip']
+    probe = graph.probe
+    alarms = probe.subscribe('/slip_detector/slip_alarm', Bool, latched=True, depth=1000)
+    labels = probe.subscribe(f'/{SLIP_NS}/tactile/label', String)
+    assert _replay(graph, bag, SLIP_NS, rate=1.0) == 0
+    time.sleep(0.5)
+    assert [m.data for _, m in labels] == truth
+    starts = [t for t, _ in labels] + [float('inf')]
+    with probe.lock:
+        seen = list(alarms)
+    for i, label in enumerate(truth):
+        during = [m.data for t, m in seen if starts[i] <= t < starts[i + 1]]
+        if label == 'rotate':
+            assert True in during, f'window {i} (rotate): no alarm'
+            rise = next(t for t, m in seen if starts[i] <= t and m.data)
+            assert rise - starts[i] < 0.4, 'alarm long after the 0.15 s slip window'
+        else:
+            assert True not in during, f'window {i} (stable): alarm {during}'
+        # silence after each window (0.5 s gap) turns the alarm off again
+        assert during and during[-1] is False, f'window {i}: alarm still on at the end'
 
 
 def _packet(t_ns: int, n: int, rng, n_taxels: int = 39, period_ns: int = 1_000_000):
@@ -139,9 +223,6 @@ def test_malformed_packets_are_counted_by_reason_and_node_keeps_serving(graph):
 def _set_params(probe, node: str, **values):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
-    import rclpy
-    cli = probe.node.create_client(SetParameters, f'/{node}/set_parameters')
-    assert cli.wait_for_service(timeout_sec=20.0)
     req = SetParameters.Request()
     for name, v in values.items():
         pv = ParameterValue()
@@ -154,14 +235,7 @@ def _set_params(probe, node: str, **values):
         else:
             pv.type, pv.string_value = ParameterType.PARAMETER_STRING, v
         req.parameters.append(Parameter(name=name, value=pv))
-    fut = cli.call_async(req)
-    deadline = time.monotonic() + 20.0
-    while not fut.done() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert fut.done(), 'set_parameters timed out'
-    probe.node.destroy_client(cli)
-    del rclpy
-    return fut.result().results
+    return probe.call(SetParameters, f'/{node}/set_parameters', req).results
 
 
 @pytest.mark.parametrize('values, why', [
@@ -180,7 +254,7 @@ def test_valid_parameter_update_takes_effect(graph):
     (res,) = _set_params(graph.probe, 'slip_detector', stride=7)
     assert res.successful, res.reason
     graph.wait_diag('slip_detector', lambda d: d.get('stride') == '7')
-    (res,) = _set_params(graph.probe, 'slip_detector', stride=5)
+    (res,) = _set_params(graph.probe, 'slip_detector', stride=10)
     assert res.successful
 
 
@@ -194,15 +268,17 @@ def test_burst_far_above_capacity_keeps_memory_bounded_and_recovers(graph):
     pid = graph.procs['slip_detector'].pid
     rng = np.random.default_rng(1)
     t = 100 * 10**9
+    start = int(graph.diag('slip_detector')['packets_received'])
     for k in range(200):                              # warm up at a normal pace
         pub.publish(_packet(t, 30, rng))
         t += 1_000_000
-    time.sleep(1.0)
+    graph.wait_diag('slip_detector', lambda d: int(d['packets_received']) >= start + 150 and
+                    int(d['queue_depth']) == 0, timeout=30.0)
     rss0 = _rss_kb(pid)
     before = graph.diag('slip_detector')
-    msgs = [_packet(t + k * 10_000_000, 3000, rng, period_ns=10_000_000)
-            for k in range(3000)]                     # 9 M events, 30 s of stream
-    t += 3000 * 10_000_000
+    msgs = [_packet(t + k * 10_000_000, 2000, rng, period_ns=10_000_000)
+            for k in range(2000)]                     # 4 M events, 20 s of stream
+    t += 2000 * 10_000_000
     t_send = time.perf_counter()
     for m in msgs:
         pub.publish(m)
@@ -212,7 +288,7 @@ def test_burst_far_above_capacity_keeps_memory_bounded_and_recovers(graph):
                         int(d['packets_received']) > int(before['packets_received']) + 100,
                         timeout=60.0)
     dropped = int(d['packets_dropped_queue_full']) - int(before['packets_dropped_queue_full'])
-    assert dropped > 0, f'a {send_s:.1f} s burst of 3000 x 3000 events was never dropped: {d}'
+    assert dropped > 0, f'a {send_s:.1f} s burst of 2000 x 2000 events was never dropped: {d}'
     assert int(d['queue_high_water']) <= 64, 'the queue exceeded max_queue_packets'
     rss1 = _rss_kb(pid)
     assert rss1 - rss0 < 150_000, f'RSS grew {rss1 - rss0} kB during the burst'

@@ -42,7 +42,8 @@ class Probe:
         self.lock = threading.Lock()
         self.received: dict[str, list[tuple[float, Any]]] = {}
         self.diagnostics: dict[str, dict[str, str]] = {}
-        self._callbacks: dict[str, Callable[[float, Any], None]] = {}
+        self._publishers: dict[tuple[str, Any], Any] = {}
+        self._clients: dict[tuple[str, Any], Any] = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       output_qos(50))
         self._stop = threading.Event()
@@ -53,8 +54,31 @@ class Probe:
         while not self._stop.is_set() and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - context shut down under us
-                break
+            except Exception:  # noqa: BLE001 - an entity changed under the wait set
+                if self._stop.is_set() or not self.context.ok():
+                    break
+                time.sleep(0.01)
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
+        """Call a service (one client per service, kept for the probe's lifetime:
+        destroying entities while the spin thread waits on them is not safe).
+
+        Raises:
+            TimeoutError: the service is not there or does not answer in ``timeout`` s.
+        """
+        key = (name, srv_type)
+        if key not in self._clients:
+            self._clients[key] = self.node.create_client(srv_type, name)
+        cli = self._clients[key]
+        if not cli.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f'service {name} not available')
+        fut = cli.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        if not fut.done():
+            raise TimeoutError(f'service {name} did not answer within {timeout} s')
+        return fut.result()
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         with self.lock:
@@ -83,7 +107,13 @@ class Probe:
         return rows
 
     def publisher(self, topic: str, msg_type: Any, depth: int = 1000) -> Any:
-        return self.node.create_publisher(msg_type, topic, output_qos(depth))
+        """A RELIABLE publisher; one per topic (reused: an already matched publisher
+        does not have to wait for discovery again)."""
+        key = (topic, msg_type)
+        if key not in self._publishers:
+            self._publishers[key] = self.node.create_publisher(msg_type, topic,
+                                                               output_qos(depth))
+        return self._publishers[key]
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float, poll: float = 0.02
                  ) -> bool:

@@ -40,6 +40,10 @@ PARAMS = (
     Param('loop', False, 'start over at the end', read_only=True),
     Param('wait_subscribers', 0, 'wait until tactile/events has this many subscribers '
           'before starting', read_only=True, lo=0, hi=1000),
+    Param('wait_label_subscribers', 0, 'also wait until tactile/label has this many '
+          'subscribers', read_only=True, lo=0, hi=1000),
+    Param('wait_grasp_subscribers', 0, 'also wait until grasp_active has this many '
+          'subscribers (a classifier in grasp_mode topic)', read_only=True, lo=0, hi=1000),
     Param('wait_timeout_s', 30.0, 'give up waiting for subscribers after this long '
           '(start anyway)', read_only=True, lo=0.0, hi=3600.0),
     Param('start_delay_s', 0.5, 'pause after discovery before the first message',
@@ -58,6 +62,8 @@ class ReplayConfig:
     rate: float
     loop: bool
     wait_subscribers: int
+    wait_label_subscribers: int
+    wait_grasp_subscribers: int
     wait_timeout_s: float
     start_delay_s: float
     linger_s: float
@@ -140,9 +146,11 @@ class ReplayNode(Node):
     def _play(self) -> None:
         cfg = self.config
         deadline = time.monotonic() + cfg.wait_timeout_s
-        while cfg.wait_subscribers and not self._stop.is_set() and \
-                self.pub_events.get_subscription_count() < cfg.wait_subscribers and \
-                time.monotonic() < deadline:
+        waits = ((self.pub_events, cfg.wait_subscribers),
+                 (self.pub_label, cfg.wait_label_subscribers),
+                 (self.pub_grasp, cfg.wait_grasp_subscribers))
+        while not self._stop.is_set() and time.monotonic() < deadline and \
+                any(pub.get_subscription_count() < n for pub, n in waits):
             time.sleep(0.02)
         if self._stop.wait(cfg.start_delay_s):
             return
