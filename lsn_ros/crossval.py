@@ -283,10 +283,54 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
                             provenance=provenance(
                                 sources=meta['sources'], seed=seed + r, recipe=rec,
                                 history=hist,
-                                extra={'crossval_round': r, 'test_indices':
-                                       [int(i) for i in te_idx]}))
+                                extra={'crossval_round': r, 'n_samples': len(full),
+                                       'test_indices': [int(i) for i in te_idx],
+                                       'crossval_split_seed': seed}))
     emit()
     return report
+
+
+def merge_reports(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Combine reports of the same protocol run as separate ``--rounds`` (e.g. two
+    processes in parallel) into one, as if one run had done every round.
+
+    ``wall_time_s`` of the result is the longest part (the parts ran concurrently);
+    ``wall_time_serial_s`` the sum.
+
+    Raises:
+        ValueError: if the parts differ in model, recipe, splits or seed, or overlap.
+    """
+    if not reports:
+        raise ValueError('nothing to merge')
+    same = ('model', 'splits', 'test_frac', 'seed', 'epochs', 'recipe', 'select',
+            'model_kwargs', 'n_samples', 'dataset')
+    base = reports[0]
+    for r in reports[1:]:
+        diff = [k for k in same if r.get(k) != base.get(k)]
+        if diff:
+            raise ValueError(f'cannot merge crossval reports that differ in {diff}')
+    rows = []
+    for rep in reports:
+        for i, rnd in enumerate(rep['rounds']):
+            rows.append((rnd['round'], rep, i))
+    seen = [r for r, _, _ in rows]
+    if len(set(seen)) != len(seen):
+        raise ValueError(f'rounds overlap between the parts: {sorted(seen)}')
+    rows.sort(key=lambda t: t[0])
+    out = {k: v for k, v in base.items()}
+    per = ('accuracy_per_split', 'best_epoch_accuracy_per_split', 'best_epoch_per_split',
+           'final_epoch_test_accuracy_per_split', 'split_wall_time_s', 'rounds', 'histories')
+    for k in per:
+        out[k] = [rep[k][i] for _, rep, i in rows]
+    acc, best = out['accuracy_per_split'], out['best_epoch_accuracy_per_split']
+    out.update(accuracy_mean=float(np.mean(acc)), accuracy_std=_std(acc),
+               best_epoch_accuracy_mean=float(np.mean(best)),
+               best_epoch_accuracy_std=_std(best), completed_splits=len(acc),
+               wall_time_s=max(r['wall_time_s'] for r in reports),
+               wall_time_serial_s=sum(r['wall_time_s'] for r in reports),
+               parallel_parts=len(reports),
+               machine_parts=[r.get('machine') for r in reports])
+    return out
 
 
 def _name_of(sources: Any) -> str:
@@ -304,13 +348,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument('--bags', nargs='+', metavar='BAG', help='labelled rosbag2 bags')
     src.add_argument('--tactilesgnet', metavar='DIR',
                      help='a TactileSGNet release folder (sample_<i>_label_<k>.npy)')
+    src.add_argument('--merge', nargs='+', metavar='JSON',
+                     help='merge reports of runs over disjoint --rounds into --json')
     p.add_argument('--task', choices=['objects', 'slip'], default='objects')
     p.add_argument('--topic', default=None)
     p.add_argument('--bin-duration', type=float, default=None, metavar='S')
     p.add_argument('--threshold', type=int, default=None,
                    help='events per bin a channel must exceed (0 for converted 0/1 data)')
     p.add_argument('--n-bins', type=int, default=None, metavar='T')
-    p.add_argument('--model', required=True)
+    p.add_argument('--model', help='registry name (required unless --merge)')
     p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE')
     p.add_argument('--splits', type=int, default=5)
     p.add_argument('--test-frac', type=float, default=0.2)
@@ -341,6 +387,20 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     import_plugins(args.plugin)
+    if args.merge:
+        try:
+            rep = merge_reports([json.loads(Path(f).read_text()) for f in args.merge])
+        except (ValueError, OSError, KeyError) as exc:
+            print(f'lsn-ros crossval: error: cannot merge: {exc}', file=sys.stderr)
+            return 2
+        Path(args.json).write_text(json.dumps(rep, indent=1))
+        print(f"merged {len(args.merge)} parts: {rep['model']} accuracy "
+              f"{rep['accuracy_mean']:.4f} ± {rep['accuracy_std']:.4f} over "
+              f"{rep['completed_splits']} rounds -> {args.json}")
+        return 0
+    if not args.model:
+        print('lsn-ros crossval: error: --model is required', file=sys.stderr)
+        return 2
     try:
         if args.tactilesgnet:
             ds = load_tactilesgnet(args.tactilesgnet)

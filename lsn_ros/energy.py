@@ -43,11 +43,15 @@ def energy_table(model: Any, x: torch.Tensor, *, batch_size: int = 32) -> list[d
            for r in (rows_acc or [])]
     # ratios of averages, not averages of ratios
     for r in out:
-        for num, den, key in (('ann_energy_pj', 'snn_energy_pj', 'ratio'),
-                              ('ann_ops', 'synops', 'ops_ratio')):
-            if key in r and num in r and den in r and r[den]:
-                r[key] = r[num] / r[den]
+        if r.get('energy_pJ'):
+            r['ratio'] = r['ann_energy_pJ'] / r['energy_pJ']
     return out
+
+
+def _json_safe(v: Any) -> Any:
+    if isinstance(v, float) and (v != v or v in (float('inf'), float('-inf'))):
+        return None
+    return v
 
 
 def _is_num(v: Any) -> bool:
@@ -107,10 +111,15 @@ def run(args: argparse.Namespace) -> int:
     rows = energy_table(ck.model, x, batch_size=args.batch_size)
     name = ck.meta['model_config']['name']
     print(f'{name}: SynOps / energy on {len(x)} samples (45 nm: AC 0.9 pJ, MAC 4.6 pJ)')
-    print(format_table(rows))
+    try:
+        from .snn.energy import format_table as snn_format
+        print(snn_format(rows))
+    except (ImportError, KeyError):
+        print(format_table(rows))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        safe = [{k: _json_safe(v) for k, v in r.items()} for r in rows]
         Path(args.json).write_text(json.dumps({'model': name, 'checkpoint': str(args.ckpt),
-                                               'n_samples': len(x), 'rows': rows},
+                                               'n_samples': len(x), 'rows': safe},
                                               indent=1))
     return 0

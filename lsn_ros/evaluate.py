@@ -50,9 +50,35 @@ def remap_labels(ds: TensorSet, ckpt_classes: Sequence[str], path: str = 'checkp
 
 
 @torch.no_grad()
+def timestep_scores_at(model: TactileModel, x: torch.Tensor, ts: Sequence[int]
+                       ) -> dict[str, torch.Tensor]:
+    """Alg. 1/2 literally, at chosen times only: for each t in ``ts`` the decisions of
+    the model on the first t bins (the rest zero-padded).
+
+    Returns:
+        name -> ``(len(ts), N, K)`` for every branch, ``'hybrid'`` and, where the model
+        defines a running output, ``'time_weighted'`` (same names as
+        ``model.timestep_scores``).
+    """
+    rows: dict[str, list[torch.Tensor]] = {}
+    for t in ts:
+        xt = torch.zeros_like(x)
+        xt[..., :t] = x[..., :t]
+        out = model(xt)
+        run = model.running_output(out, t)
+        named = {**out.branches, 'hybrid': out.scores}
+        if run is not out:
+            named['time_weighted'] = run.scores
+        for k, v in named.items():
+            rows.setdefault(k, []).append(v)
+    return {k: torch.stack(v) for k, v in rows.items()}
+
+
+@torch.no_grad()
 def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = None,
              timesteps: bool = True, batch_size: int = 32,
-             device: str | torch.device = 'cpu') -> dict[str, Any]:
+             device: str | torch.device = 'cpu', timestep_stride: int = 1
+             ) -> dict[str, Any]:
     """Accuracy, confusion matrix and timestep-wise accuracies of ``model`` on ``ds``.
 
     Args:
@@ -63,6 +89,8 @@ def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = No
             the model has a faster ``timestep_scores``).
         batch_size: samples per forward pass.
         device: where to run.
+        timestep_stride: 1 = every t = 1..T (``model.timestep_scores``); k > 1 = only
+            t = k, 2k, ..., T (literal Alg. 1/2 at those times; k× cheaper).
 
     Returns:
         JSON-able dict: ``accuracy``, ``n_samples``, ``classes``, ``confusion`` (K×K,
@@ -78,6 +106,9 @@ def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = No
         classes = [str(k) for k in range(K)]
     model = model.to(device).eval()
     conf = np.zeros((K, K), dtype=np.int64)
+    T = int(data.x.shape[-1])
+    ts_list = list(range(1, T + 1)) if timestep_stride <= 1 else \
+        sorted(set(range(timestep_stride, T + 1, timestep_stride)) | {T})
     branch_correct: dict[str, int] = {}
     ts_correct: dict[str, np.ndarray] = {}
     for s in range(0, len(data), batch_size):
@@ -90,7 +121,11 @@ def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = No
             branch_correct[name] = branch_correct.get(name, 0) + int(
                 (b.argmax(-1) == y).sum())
         if timesteps:
-            for name, sc in model.timestep_scores(x).items():  # (T, N, K)
+            if timestep_stride > 1:
+                sc_all = timestep_scores_at(model, x, ts_list)
+            else:
+                sc_all = model.timestep_scores(x)
+            for name, sc in sc_all.items():  # (T', N, K)
                 hit = (sc.argmax(-1) == y.unsqueeze(0)).sum(1).cpu().numpy()
                 ts_correct[name] = ts_correct.get(name, 0) + hit
     n = len(data)
@@ -104,6 +139,7 @@ def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = No
     if timesteps:
         res['timestep_accuracy'] = {k: (v / max(n, 1)).tolist() for k, v in
                                     ts_correct.items()}
+        res['timesteps'] = ts_list
         binning = data.binning
         bd = getattr(binning, 'bin_duration_s', None)
         if bd is None and isinstance(binning, dict):
@@ -124,8 +160,9 @@ def plot_timesteps(res: dict[str, Any], path: str | os.PathLike, *, title: str =
     ts = res['timestep_accuracy']
     bd = res.get('bin_duration_s')
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    steps = np.asarray(res.get('timesteps') or range(1, len(next(iter(ts.values()))) + 1))
     for name, acc in ts.items():
-        t = np.arange(1, len(acc) + 1) * (bd if bd else 1)
+        t = steps * (bd if bd else 1)
         style = {'time_weighted': dict(color='tab:red', lw=2),
                  'hybrid': dict(color='black', lw=2)}.get(name, dict(lw=1.2))
         ax.plot(t, 100 * np.asarray(acc), label=_LABELS.get(name, name), **style)
@@ -198,6 +235,23 @@ def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | 
     return ck, data
 
 
+def heldout_subset(data: TensorSet, prov: dict[str, Any], path: str = 'checkpoint'
+                   ) -> TensorSet:
+    """The samples a crossval checkpoint never trained on (its round's test split).
+
+    Raises:
+        ValueError: if the checkpoint has no test split or the data set differs in size.
+    """
+    idx = prov.get('test_indices')
+    if not idx:
+        raise ValueError(f'{path} records no held-out test split (only checkpoints of '
+                         'lsn-ros crossval --save-ckpt do)')
+    if prov.get('n_samples') not in (None, len(data)):
+        raise ValueError(f"{path} was cross-validated on {prov['n_samples']} samples, these "
+                         f'bags hold {len(data)}: pass the same bags in the same order')
+    return data.subset(idx)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--ckpt', required=True, help='checkpoint (lsn-ros train --out)')
     p.add_argument('--bags', nargs='+', required=True, metavar='BAG')
@@ -205,8 +259,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--json', default=None, metavar='OUT', help='write the results here')
     p.add_argument('--plots', default=None, metavar='DIR',
                    help='write timesteps.png and confusion.png here')
+    p.add_argument('--heldout', action='store_true',
+                   help="evaluate only on the crossval round's test split stored in the "
+                        'checkpoint (lsn-ros crossval --save-ckpt; same bags, same order)')
     p.add_argument('--no-timesteps', action='store_true',
                    help='skip timestep-wise inference (T forward passes)')
+    p.add_argument('--timestep-stride', type=int, default=1, metavar='K',
+                   help='timestep-wise accuracy only at t = K, 2K, ..., T (K× cheaper)')
     p.add_argument('--batch-size', type=int, default=32)
     p.add_argument('--device', default='cpu')
     p.add_argument('--cache-dir', default=None)
@@ -223,8 +282,15 @@ def run(args: argparse.Namespace) -> int:
     except (CheckpointError, ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros eval: error: {exc}', file=sys.stderr)
         return 2
+    if args.heldout:
+        try:
+            data = heldout_subset(data, ck.provenance, str(args.ckpt))
+        except ValueError as exc:
+            print(f'lsn-ros eval: error: {exc}', file=sys.stderr)
+            return 2
     res = evaluate(ck.model, data, classes=ck.classes, timesteps=not args.no_timesteps,
-                   batch_size=args.batch_size, device=args.device)
+                   batch_size=args.batch_size, device=args.device,
+                   timestep_stride=args.timestep_stride)
     res['checkpoint'] = str(args.ckpt)
     res['model'] = ck.meta['model_config']['name']
     res['bags'] = [str(b) for b in args.bags]
@@ -233,7 +299,7 @@ def run(args: argparse.Namespace) -> int:
                                for k, v in res['branch_accuracy'].items()))
     if 'timestep_accuracy' in res:
         for k, v in res['timestep_accuracy'].items():
-            q = [v[max(0, int(len(v) * f) - 1)] for f in (0.25, 0.5, 0.75, 1.0)]
+            q = [v[max(0, int(np.ceil(len(v) * f)) - 1)] for f in (0.25, 0.5, 0.75, 1.0)]
             print(f'  timestep-wise {k:>14}: ' + ' '.join(
                 f'{int(f * 100)}% of T: {100 * a:5.1f}' for f, a in
                 zip((0.25, 0.5, 0.75, 1.0), q)))

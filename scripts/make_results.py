@@ -113,8 +113,10 @@ def timestep_plot(res: Path, out_dir: Path) -> list[str]:
     for row, label, e in evals:
         fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
         bd = e.get('bin_duration_s') or 1.0
+        steps = np.asarray(e.get('timesteps') or
+                           range(1, len(next(iter(e['timestep_accuracy'].values()))) + 1))
         for name, acc in e['timestep_accuracy'].items():
-            t = np.arange(1, len(acc) + 1) * bd
+            t = steps * bd
             style = {'time_weighted': dict(color='tab:red', lw=2),
                      'hybrid': dict(color='black', lw=2)}.get(name, dict(lw=1.2))
             ax.plot(t, 100 * np.asarray(acc), label=name.replace('_', '-'), **style)

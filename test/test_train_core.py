@@ -246,3 +246,36 @@ def test_torchrun_two_cpu_processes_match_one(tmp_path):
     ha, hb = a['provenance']['history'], b['provenance']['history']
     assert [e['train_acc'] for e in ha] == [e['train_acc'] for e in hb]
     assert [e['loss'] for e in ha] == pytest.approx([e['loss'] for e in hb], rel=1e-4)
+
+
+def test_crossval_parts_merge_to_the_full_run(tmp_path):
+    """Rounds run in separate processes (--rounds) merge into the one-run report."""
+    from lsn_ros.crossval import crossval, merge_reports
+    ds = make_tensor_set(n_per_class=10)
+    full = crossval(ds, 'test_tiny', splits=3, epochs=2)
+    a = crossval(ds, 'test_tiny', splits=3, epochs=2, rounds=[2])
+    b = crossval(ds, 'test_tiny', splits=3, epochs=2, rounds=[0, 1])
+    m = merge_reports([a, b])
+    assert m['accuracy_per_split'] == full['accuracy_per_split']
+    assert m['accuracy_mean'] == pytest.approx(full['accuracy_mean'])
+    assert m['completed_splits'] == 3 and [r['round'] for r in m['rounds']] == [0, 1, 2]
+    with pytest.raises(ValueError, match='overlap'):
+        merge_reports([a, a])
+    with pytest.raises(ValueError, match='differ'):
+        merge_reports([a, crossval(ds, 'test_tiny', splits=3, epochs=1, rounds=[0])])
+
+
+def test_evaluate_confusion_and_strided_timesteps_agree():
+    from lsn_ros.evaluate import evaluate
+    ds = make_tensor_set()
+    m = _model(0)
+    fit(m, ds, seed=0)
+    full = evaluate(m, ds)
+    fast = evaluate(m, ds, timestep_stride=3)
+    assert fast['timesteps'] == [3, 6, 9, 10] and full['timesteps'] == list(range(1, T + 1))
+    for k in ('rate', 'late', 'hybrid', 'time_weighted'):
+        assert [full['timestep_accuracy'][k][t - 1] for t in fast['timesteps']] == \
+            fast['timestep_accuracy'][k]
+    conf = np.array(full['confusion'])
+    assert conf.sum() == len(ds) and np.trace(conf) / len(ds) == full['accuracy']
+    assert full['timestep_accuracy']['hybrid'][-1] == full['accuracy']
