@@ -84,6 +84,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument('--bags', nargs='+', metavar='BAG', help='bags to measure rates on')
     src.add_argument('--tactilesgnet', metavar='DIR', help='a TactileSGNet release folder')
     p.add_argument('--topic', default=None)
+    p.add_argument('--heldout', action='store_true',
+                   help="measure on the crossval round's test split stored in the checkpoint")
     p.add_argument('--max-samples', type=int, default=None, help='use at most N samples')
     p.add_argument('--batch-size', type=int, default=32)
     p.add_argument('--json', default=None, metavar='OUT')
@@ -107,6 +109,13 @@ def run(args: argparse.Namespace) -> int:
     except (CheckpointError, ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros energy: error: {exc}', file=sys.stderr)
         return 2
+    if args.heldout:
+        from .evaluate import heldout_subset
+        try:
+            data = heldout_subset(data, ck.provenance, str(args.ckpt))
+        except ValueError as exc:
+            print(f'lsn-ros energy: error: {exc}', file=sys.stderr)
+            return 2
     x = data.x if args.max_samples is None else data.x[:args.max_samples]
     rows = energy_table(ck.model, x, batch_size=args.batch_size)
     name = ck.meta['model_config']['name']

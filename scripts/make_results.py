@@ -25,21 +25,23 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: (row id, label, type, paper Objects-v0 % (Kang et al. Table 5 / "tab1"),
 #:  paper Objects-v1 accuracy (Tables 2/3; a different dataset, shown for reference))
-ROWS: list[tuple[str, str, str, float | None, float | None]] = [
-    ('hybrid_lif_gnn', 'Hybrid_LIF_GNN (sparse, mean, loop)', 'SNN', 93.33, 0.96),
-    ('hybrid_srm_fc', 'Hybrid_SRM_FC', 'SNN', None, 0.91),
-    ('tactile_sgnet', 'TactileSGNet (TAGConv) = spatial branch', 'SNN', 89.44, 0.79),
+ROWS: list[tuple[str, str, str, float | None, str | None]] = [
+    ('hybrid_lif_gnn', 'Hybrid_LIF_GNN (sparse, mean, loop)', 'SNN', 93.33, '0.96'),
+    ('hybrid_srm_fc', 'Hybrid_SRM_FC', 'SNN', None, '0.91'),
+    ('tactile_sgnet', 'TactileSGNet (TAGConv) = spatial branch', 'SNN', 89.44, '0.79'),
     ('tactile_sgnet_mlp', 'TactileSGNet-MLP', 'SNN', 85.97, None),
     ('temporal_sgnn', 'temporal spiking GNN (LLIF branch alone)', 'SNN', None, None),
     ('recurrent_gnn_linear', 'Recurrent GNN-linear', 'GNN', 92.36, None),
     ('recurrent_gnn_elu', 'Recurrent GNN-elu', 'GNN', 91.11, None),
     ('recurrent_gnn_leaky_relu', 'Recurrent GNN-LeakyReLU', 'GNN', 89.31, None),
-    ('tactile_snn', 'Tactile-SNN (TSRM branch alone)', 'SNN', None, 0.75),
-    ('location_tactile_snn', 'Location Tactile-SNN (LSRM branch alone)', 'SNN', None, 0.89),
-    ('gru_mlp', 'GRU-MLP', 'ANN', None, 0.72),
-    ('cnn3d', 'CNN-3D', 'ANN', None, 0.90),
+    ('tactile_snn', 'Tactile-SNN (TSRM branch alone)', 'SNN', None, '0.75'),
+    ('location_tactile_snn', 'Location Tactile-SNN (LSRM branch alone)', 'SNN', None, '0.89'),
+    ('gru_mlp', 'GRU-MLP', 'ANN', None, '0.72'),
+    ('cnn3d', 'CNN-3D', 'ANN', None, '0.90'),
     ('logreg', 'logistic regression on binned spike counts', 'linear', None, None),
 ]
+#: wall-time goal of the 5-split Hybrid_LIF_GNN protocol (issue 5), seconds
+WALL_GOAL_S = 3600
 
 #: goals of issue 5 (honest protocol, Objects-v0)
 GOALS = {'hybrid_lif_gnn': 0.96, 'hybrid_srm_fc': 0.94}
@@ -78,7 +80,7 @@ def accuracy_table(res: Path) -> tuple[list[str], list[str]]:
         rep = _load(res / f'crossval_{row}.json')
         if rep is None or not rep.get('accuracy_per_split'):
             lines.append(f'| {label} | {kind} | not run in time | — | — | — | '
-                         f'{_pct(p0 / 100) if p0 else "—"} | {p1 if p1 else "—"} |')
+                         f'{p0 if p0 else "—"} | {p1 if p1 else "—"} |')
             continue
         done, k = rep.get('completed_splits', len(rep['accuracy_per_split'])), rep['splits']
         sel = rep.get('select', 'final')
@@ -90,13 +92,40 @@ def accuracy_table(res: Path) -> tuple[list[str], list[str]]:
             acc += (' ✅' if rep['accuracy_mean'] >= goal else ' ❌') + f' (goal ≥ {goal:.0%})'
         splits = f'{done}/{k} × {rep["epochs"]}'
         wall = f'{rep["wall_time_s"] / 60:.1f} min'
+        if rep.get('parallel_parts', 1) > 1:
+            wall += (f' ({rep["parallel_parts"]} processes in parallel; '
+                     f'{rep["wall_time_serial_s"] / 60:.0f} min summed)')
         lines.append(f'| {label} | {kind} | {acc} | '
                      f'{_pct(rep["best_epoch_accuracy_mean"], rep.get("best_epoch_accuracy_std"))}'
-                     f' | {splits} | {wall} | {_pct(p0 / 100) if p0 else "—"} | '
+                     f' | {splits} | {wall} | {p0 if p0 else "—"} | '
                      f'{p1 if p1 else "—"} |')
         if done < k:
             notes.append(f'- {label}: only {done} of {k} rounds finished in time.')
     return lines, notes
+
+
+def goals(res: Path) -> list[str]:
+    """The issue's goals, checked against the JSON."""
+    out = []
+    for row, goal in GOALS.items():
+        rep = _load(res / f'crossval_{row}.json')
+        label = next(lab for r, lab, *_ in ROWS if r == row)
+        if rep is None or not rep.get('accuracy_per_split'):
+            out.append(f'- {label} ≥ {goal:.0%} (honest): **not run**.')
+            continue
+        ok = rep['accuracy_mean'] >= goal
+        out.append(f'- {label} ≥ {goal:.0%} (honest): **{"met" if ok else "not met"}** — '
+                   f'{_pct(rep["accuracy_mean"], rep["accuracy_std"])} % over '
+                   f'{rep["completed_splits"]} rounds of {rep["epochs"]} epochs '
+                   f'(per round: {", ".join(f"{100 * a:.2f}" for a in rep["accuracy_per_split"])}).')
+    rep = _load(res / 'crossval_hybrid_lif_gnn.json')
+    if rep and rep.get('accuracy_per_split'):
+        w = rep['wall_time_s']
+        out.append(f'- 5-split Hybrid_LIF_GNN protocol ≤ {WALL_GOAL_S // 60} min: '
+                   f'**{"met" if w <= WALL_GOAL_S and rep["completed_splits"] == 5 else "not met"}**'
+                   f' — {w / 60:.1f} min wall for {rep["completed_splits"]} rounds × '
+                   f'{rep["epochs"]} epochs (recorded in the JSON as wall_time_s).')
+    return out
 
 
 def timestep_plot(res: Path, out_dir: Path) -> list[str]:
@@ -233,6 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         "the best test accuracy over epochs (the paper's optimistic protocol, which selects on "
         'the test set) is shown beside it, clearly labelled.', '',
         *table, '',
+        '**Goals of issue 5:**', '', *goals(res), '',
         'Paper columns: Objects-v0 numbers are Kang et al. Table 5 (TactileSGNet rows quoted '
         'there from Gu et al.); they report the best epoch on the test split. Objects-v1 '
         'numbers (Tables 2, 3, 7) are on a *different* dataset and are shown only as '

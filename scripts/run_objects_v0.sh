@@ -1,0 +1,47 @@
+#!/bin/bash
+# Reproduce docs/results.md on the real NeuTouch Objects-v0 release (the product path:
+# zip -> bags with `lsn-ros convert` -> `lsn-ros crossval --bags`), then regenerate the doc.
+#
+#   bash scripts/run_objects_v0.sh [WORK_DIR]        (default /tmp/lsn_objects_v0)
+#
+# Epochs per model are set below (EPOCHS_*): on the shared 2-core CPU the published
+# recipes' epoch counts (100 / 500 / 200) do not fit, see docs/results.md "Runs".
+# Hybrid_LIF_GNN runs its 5 rounds in parallel parts (--rounds) merged afterwards, one
+# torch thread each (on a loaded 2-core box one thread per process is fastest).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+source "$ROOT/scripts/setup_env.sh"
+W="${1:-/tmp/lsn_objects_v0}"
+mkdir -p "$W" "$ROOT/docs/results"
+EPOCHS_LIF=${EPOCHS_LIF:-15}
+EPOCHS_SRM=${EPOCHS_SRM:-80}
+[ -d "$W/Ev-Objects" ] || unzip -q "$ROOT/../shared/data/Ev-Objects.zip" -d "$W"
+[ -d "$W/bags/train" ] || lsn-ros convert tactilesgnet "$W/Ev-Objects" "$W/bags"
+BAGS=("$W/bags/train" "$W/bags/test")
+cv() {  # model epochs json [extra args]
+  local m=$1 e=$2 j=$3; shift 3
+  nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 \
+    --cache-dir "$W/cache" --name Objects-v0 --model "$m" --splits 5 --epochs "$e" \
+    --threads 1 --json "$j" "$@"
+}
+# Hybrid_LIF_GNN: 3 parallel parts, merged
+cv hybrid_lif_gnn "$EPOCHS_LIF" "$W/cv_lif_a.json" --rounds 0 1 > "$W/cv_lif_a.log" 2>&1 &
+cv hybrid_lif_gnn "$EPOCHS_LIF" "$W/cv_lif_c.json" --rounds 2 > "$W/cv_lif_c.log" 2>&1 &
+cv hybrid_lif_gnn "$EPOCHS_LIF" "$W/cv_lif_b.json" --rounds 3 4 \
+  --save-ckpt "$W/hybrid_lif_gnn_r4.pt" > "$W/cv_lif_b.log" 2>&1 &
+wait
+lsn-ros crossval --merge "$W"/cv_lif_{a,c,b}.json --json "$ROOT/docs/results/crossval_hybrid_lif_gnn.json"
+cv hybrid_srm_fc "$EPOCHS_SRM" "$ROOT/docs/results/crossval_hybrid_srm_fc.json" \
+  --save-ckpt "$W/hybrid_srm_fc_r4.pt" > "$W/cv_srm.log" 2>&1
+cv logreg 60 "$ROOT/docs/results/crossval_logreg.json" > "$W/cv_logreg.log" 2>&1
+cv location_tactile_snn 40 "$ROOT/docs/results/crossval_location_tactile_snn.json" > /dev/null 2>&1
+cv cnn3d 20 "$ROOT/docs/results/crossval_cnn3d.json" > /dev/null 2>&1
+cv tactile_snn 30 "$ROOT/docs/results/crossval_tactile_snn.json" > /dev/null 2>&1
+# timestep-wise accuracy and energy of the last round's models, on that round's test split
+for m in hybrid_lif_gnn hybrid_srm_fc; do
+  lsn-ros eval --ckpt "$W/${m}_r4.pt" --bags "${BAGS[@]}" --cache-dir "$W/cache" --heldout \
+    --timestep-stride 10 --json "$ROOT/docs/results/eval_$m.json"
+  lsn-ros energy --ckpt "$W/${m}_r4.pt" --bags "${BAGS[@]}" --cache-dir "$W/cache" --heldout \
+    --json "$ROOT/docs/results/energy_$m.json"
+done
+python "$ROOT/scripts/make_results.py"
