@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from lsn_ros import cli, resources, rosenv
@@ -88,3 +89,33 @@ def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
     help_ = subprocess.run([str(Path(pkg_prefix) / 'lib' / 'lsn_ros' / 'lsn-ros'), '--help'],
                            env=env, capture_output=True, text=True, timeout=120)
     assert help_.returncode == 0, help_.stderr
+    _installed_nodes_start(Path(pkg_prefix), Path(share), env, tmp_path)
+
+
+def _installed_nodes_start(prefix: Path, share: Path, env: dict, tmp_path: Path) -> None:
+    """What ``ros2 run lsn_ros <node>`` execs starts: classifier and slip_detector load
+    the default models installed in share/lsn_ros/models and exit cleanly after a timed
+    run; replay plays a small bag and exits 0 (all on this session's loopback domain)."""
+    from lsn_ros.data import bags
+    from msg_adapters.events import make_events
+    bag = tmp_path / 'tiny_bag'
+    t0 = 1_700_000_000 * 10**9
+    bags.write_event_bag(bag, make_events(t0 + np.arange(50) * 1_000_000, np.arange(50) % 39,
+                                          np.arange(50) % 2), labels=[(t0, 'mug')])
+    env = rosenv.loopback_env(int(os.environ['ROS_DOMAIN_ID']), env)
+    env.pop('LSN_ROS_MODELS', None)
+    runs = {
+        'classifier': ['--ros-args', '-p', 'exit_after_s:=1.0'],
+        'slip_detector': ['--ros-args', '-p', 'exit_after_s:=1.0'],
+        'replay': ['--ros-args', '-p', f'bag:={bag}', '-p', 'rate:=0.0',
+                   '-p', 'start_delay_s:=0.0', '-p', 'linger_s:=0.1'],
+    }
+    procs = {exe: subprocess.Popen([str(prefix / 'lib' / 'lsn_ros' / exe), *args], env=env,
+                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for exe, args in runs.items()}
+    for exe, p in procs.items():
+        out, _ = p.communicate(timeout=120)
+        assert p.returncode == 0, f'{exe} did not start and stop cleanly:\n{out[-3000:]}'
+        assert 'Traceback' not in out, out[-3000:]
+        if exe != 'replay':
+            assert str(share / 'models') in out, f'{exe} did not load the installed model'
