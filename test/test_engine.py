@@ -33,8 +33,10 @@ def _packets(events, n_packets: int, seed: int):
 @pytest.fixture(scope='module')
 def srm_model():
     torch.manual_seed(0)
+    # weight_scale: random weights strong enough that the output neurons spike, so the
+    # comparisons below compare real decision vectors, not zeros
     return registry.build_model('hybrid_srm_fc', n_locations=12, n_channels=2, n_steps=16,
-                                n_classes=3).eval()
+                                n_classes=3, weight_scale=60.0).eval()
 
 
 def test_classifier_running_decisions_equal_offline_timestep_scores(srm_model):
@@ -44,6 +46,7 @@ def test_classifier_running_decisions_equal_offline_timestep_scores(srm_model):
     ev = _random_stream(17, cfg.bin_ns, 12, rate=6.0, seed=1)
     x = torch.from_numpy(bin_events(ev, cfg, T0))[None]
     offline = srm_model.timestep_scores(x)['time_weighted'][:, 0]           # (T, K)
+    assert offline[-1].abs().sum() > 0, 'the model must spike for the test to mean much'
     ce = eng.ClassifierEngine(srm_model, ['a', 'b', 'c'], cfg, publish_every=1)
     ce.start(T0)
     got = []
@@ -72,7 +75,7 @@ def test_classifier_stop_gives_final_of_partial_window(srm_model):
 def test_slip_window_decision_equals_full_forward_on_last_window():
     torch.manual_seed(0)
     m = registry.build_model('tactile_snn', n_locations=12, n_channels=2, n_steps=20,
-                             n_classes=2).eval()
+                             n_classes=2, weight_scale=60.0).eval()
     cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
     ev = _random_stream(61, cfg.bin_ns, 12, rate=5.0, seed=4)
     se = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=7, decision='window',
@@ -88,12 +91,13 @@ def test_slip_window_decision_equals_full_forward_on_last_window():
         with torch.no_grad():
             want = m(x).scores[0].numpy()
         assert d.probability == pytest.approx(eng.slip_probability(want, 1), abs=1e-6)
+    assert len({round(d.probability, 6) for d in decs}) > 1, 'decisions must differ'
 
 
 def test_slip_stream_decisions_equal_full_window_when_a_window_completes():
     torch.manual_seed(1)
     m = registry.build_model('tactile_snn', n_locations=12, n_channels=2, n_steps=20,
-                             n_classes=2).eval()
+                             n_classes=2, weight_scale=60.0).eval()
     cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
     ev = _random_stream(81, cfg.bin_ns, 12, rate=5.0, seed=6)
     se = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=10, decision='stream')
@@ -115,7 +119,7 @@ def test_slip_stream_decisions_equal_full_window_when_a_window_completes():
 def test_slip_gap_restarts_stream():
     torch.manual_seed(0)
     m = registry.build_model('tactile_snn', n_locations=12, n_channels=2, n_steps=20,
-                             n_classes=2).eval()
+                             n_classes=2, weight_scale=60.0).eval()
     cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
     se = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=5, gap_reset_s=0.1)
     ev = _random_stream(30, cfg.bin_ns, 12, rate=5.0, seed=8)
@@ -127,7 +131,8 @@ def test_slip_gap_restarts_stream():
     decs = se.push(later)
     assert se.n_bins < 30
     assert decs[0].changed and not decs[0].alarm, 'silence turns the alarm off'
-    assert not se.quiet().changed, 'already off'
+    se.quiet()
+    assert not se.quiet().changed and not se.policy.alarm, 'already off'
 
 
 @pytest.mark.parametrize('decision', ['stream', 'window'])
@@ -213,3 +218,28 @@ def test_latency_stats_percentiles():
         st.add(i * 1e-3)
     p50, p99 = st.percentiles_ms()
     assert p50 == pytest.approx(50.5) and p99 == pytest.approx(99.01)
+
+
+def test_two_finger_packets_need_the_lag_to_match_offline(srm_model):
+    """Fingers publish separate packets of the same span (as bags and the synthetic sensor
+    do): with ``lag_ns`` = one packet span, live decisions equal offline ones; without it
+    the second finger's events arrive after their bins were decided and are lost."""
+    cfg = BinningConfig(0.001, threshold=0, n_bins=16, n_taxels=12)
+    ev = _random_stream(17, cfg.bin_ns, 12, rate=6.0, seed=9)
+    x = torch.from_numpy(bin_events(ev, cfg, T0))[None]
+    want = srm_model.timestep_scores(x)['time_weighted'][:, 0].numpy()
+    assert np.abs(want[-1]).sum() > 0
+    span_ns = 4 * cfg.bin_ns
+    packets = []
+    for k in range(5):  # finger 0 (taxels 0..5), then finger 1 (6..11), per span
+        span = ev[(ev['t'] >= T0 + k * span_ns) & (ev['t'] < T0 + (k + 1) * span_ns)]
+        packets += [span[span['taxel'] < 6], span[span['taxel'] >= 6]]
+    for lag, equal in ((span_ns, True), (0, False)):
+        ce = eng.ClassifierEngine(srm_model, ['a', 'b', 'c'], cfg, lag_ns=lag)
+        ce.start(T0)
+        got = [d for pk in packets for d in ce.push(pk)]
+        got += ce.advance_to(T0 + 16 * cfg.bin_ns + lag)  # time passes: the rest is due
+        scores = np.stack([d.scores for d in got])
+        assert scores.shape == want.shape
+        assert np.allclose(scores, want, atol=1e-5) == equal
+        assert (ce.late_events > 0) != equal
