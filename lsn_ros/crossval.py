@@ -34,7 +34,8 @@ import numpy as np
 import torch
 
 from .train import (TensorSet, as_tensor_set, build_for, dataset_meta, fit, open_bags,
-                    parse_model_args, predict_tensor_set, resolve_recipe, versions)
+                    parse_model_args, predict_tensor_set, resolve_device, resolve_recipe,
+                    versions)
 
 #: keys every crossval JSON has (the contract of issue 5; make_results reads them)
 REQUIRED_KEYS = ('model', 'accuracy_mean', 'accuracy_std', 'accuracy_per_split',
@@ -253,8 +254,7 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
                       file=log, flush=True)
         hist = fit(net, tr, val_ds=va, test_ds=te, recipe=rec, seed=seed + r, device=device,
                    select=select, progress=progress, on_epoch_end=epoch_log)
-        c, n = predict_tensor_set(net, te, device=next(net.parameters()).device
-                                  if any(True for _ in net.parameters()) else device)
+        c, n = predict_tensor_set(net, te, device=resolve_device(device))
         acc = c / n
         test_curve = [e['test_acc'] for e in hist.epochs]
         best_i = int(np.argmax(test_curve)) if test_curve else -1

@@ -714,8 +714,14 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
     info = init_distributed(device or 'cpu')
     out = Path(out)
     state_path = out.with_name(out.name + '.state')
-    ds = dataset if dataset is not None else open_bags(bags, task=task, binning=binning,
-                                                       topic=topic, cache_dir=cache_dir)
+    ds = dataset
+    if ds is None:
+        # rank 0 bins (and fills the cache) first; the others then read the same tensors
+        if info.enabled and not info.main:
+            dist.barrier()
+        ds = open_bags(bags, task=task, binning=binning, topic=topic, cache_dir=cache_dir)
+        if info.enabled and info.main:
+            dist.barrier()
     meta = dataset_meta(ds)
     full = as_tensor_set(ds)
     train_set, val_set = full, None
