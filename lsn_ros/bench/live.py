@@ -5,8 +5,10 @@ Starts ``classifier`` (auto grasp windows) and ``slip_detector`` as their own pr
 with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, and publishes synthetic event packets
 (PointCloud2, ``msg_adapters`` encoding) at controlled rates:
 
-1. **latency**: grasp-like bursts at ``--latency-rate`` events/s in 1 ms packets; each node
-   measures its decision latency from packet receipt (subscription callback) to publish
+One node at a time (so the two do not compete for the CPU):
+
+1. **latency**: grasp-like bursts at ``--latency-rate`` events/s (1 ms packets for the slip
+   detector, 10 ms for the classifier); the node measures its decision latency from packet receipt (subscription callback) to publish
    and reports p50/p99 in ``/diagnostics``.
 2. **throughput**: increasing event rates in ``--packet-ms`` packets; a level is
    *sustained* when every packet sent was received and processed, none was dropped by the
@@ -28,7 +30,6 @@ from typing import Any
 import numpy as np
 
 GOALS = {'slip_p99_ms': 2.0, 'class_p99_ms': 10.0, 'events_per_s': 1e6}
-NODES = ('classifier', 'slip_detector')
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,7 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--latency-rate', type=float, default=2e5,
                    help='events/s during the latency phase')
     p.add_argument('--levels', type=float, nargs='+',
-                   default=[2.5e5, 5e5, 1e6, 2e6, 4e6, 8e6],
+                   default=[2.5e5, 1e6, 4e6, 8e6, 1.6e7, 3.2e7],
                    help='event rates (events/s) of the throughput phase')
     p.add_argument('--level-s', type=float, default=2.0, help='seconds per level')
     p.add_argument('--packet-ms', type=float, default=10.0,
@@ -100,10 +101,112 @@ def _send_paced(pub: Any, msgs_fn: Any, n: int, period_s: float) -> float:
     return time.perf_counter() - t0
 
 
+def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, str],
+                domain: int, n_taxels: int, grasp_s: float) -> dict[str, Any]:
+    """Start one node, measure its latency and sustained rate, stop it."""
+    from sensor_msgs.msg import PointCloud2
+
+    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    extra = ['-p', 'diagnostics_period_s:=0.25', '-p', 'input_depth:=5000',
+             '-p', 'max_queue_packets:=5000']
+    if ckpt:
+        extra += ['-p', f'checkpoint:={ckpt}']
+    if node == 'classifier':
+        extra += ['-p', 'grasp_mode:=auto', '-p', 'auto_idle_s:=0.2']
+    log: Any = subprocess.DEVNULL
+    if args.log_dir:
+        os.makedirs(args.log_dir, exist_ok=True)
+        log = open(os.path.join(args.log_dir, f'{node}.log'), 'w')
+    proc = start_node(node, *extra, env=env, log=log)
+    probe = Probe(f'bench_live_{node}', domain_id=domain)
+    topic = 'tactile/events'
+    pub = probe.publisher(topic, PointCloud2, depth=5000)
+    out: dict[str, Any] = {'node': node}
+    try:
+        ok = probe.wait_for(lambda: (pub.get_subscription_count() >= 1 and
+                                     node in probe.diagnostics) or proc.poll() is not None,
+                            timeout=90.0)
+        if not ok or proc.poll() is not None:
+            raise RuntimeError(f'{node} did not come up (exit code {proc.poll()})')
+        stream = _Stream(n_taxels)
+
+        def processed() -> int:
+            return int(probe.diagnostics[node].get('packets_processed', 0))
+        # ---- latency: grasp-like bursts; slip: 1 ms packets, classifier: 10 ms packets
+        period_ms = 1.0 if node == 'slip_detector' else 10.0
+        per_packet = max(1, int(round(args.latency_rate * period_ms * 1e-3)))
+        burst = max(1, int(round(min(grasp_s + 0.1, args.latency_s) * 1e3 / period_ms)))
+        sent = processed()
+        t_end = time.monotonic() + args.latency_s
+        while time.monotonic() < t_end:
+            _send_paced(pub, lambda: stream.packet(per_packet, int(period_ms * 1e6)), burst,
+                        period_ms * 1e-3)
+            sent += burst
+            stream.gap(0.35)
+            time.sleep(0.35)
+        probe.wait_for(lambda: processed() >= sent, timeout=20.0)
+        time.sleep(0.6)
+        d = probe.diag(node)
+        out['latency'] = {'p50_ms': float(d['decision_latency_p50_ms']),
+                          'p99_ms': float(d['decision_latency_p99_ms']),
+                          'decisions': int(d['decisions']), 'model': d['model'],
+                          'events_per_s': args.latency_rate, 'packet_ms': period_ms}
+        lat = out['latency']
+        print(f'  {node:14s} decision latency p50 {lat["p50_ms"]:.3f} ms, p99 '
+              f'{lat["p99_ms"]:.3f} ms over {lat["decisions"]} decisions ({d["model"]}; '
+              f'{args.latency_rate:.3g} events/s in {period_ms:g} ms packets)', flush=True)
+        # ---- throughput levels
+        period_ns = int(args.packet_ms * 1e6)
+        n_pk = max(1, int(round(args.level_s * 1e3 / args.packet_ms)))
+        levels, best = [], 0.0
+        for rate in args.levels:
+            per = max(1, int(round(rate * args.packet_ms * 1e-3)))
+            stream.gap(0.5)
+            before = probe.diag(node)
+            wall = _send_paced(pub, lambda: stream.packet(per, period_ns), n_pk,
+                               args.packet_ms * 1e-3)
+            sent += n_pk
+            t_sent = time.perf_counter()
+            done = probe.wait_for(lambda: processed() >= sent, timeout=args.drain_s + 0.3)
+            catch_up = (time.perf_counter() - t_sent) if done else None
+            probe.wait_for(lambda: int(probe.diagnostics[node].get('packets_received', 0))
+                           >= sent, timeout=5.0)
+            time.sleep(0.3)
+            d = probe.diag(node)
+            dropped = int(d['packets_dropped_queue_full']) - \
+                int(before['packets_dropped_queue_full'])
+            recv = int(d['packets_received']) - int(before['packets_received'])
+            ok = (dropped == 0 and recv == n_pk and catch_up is not None
+                  and catch_up <= args.drain_s)
+            row = {'events_per_s': per * 1e3 / args.packet_ms, 'events_per_packet': per,
+                   'sent': n_pk, 'received': recv, 'dropped': dropped,
+                   'catch_up_s': catch_up, 'send_wall_s': wall, 'sustained': ok}
+            levels.append(row)
+            if ok:
+                best = max(best, row['events_per_s'])
+            print(f'  {node:14s} {row["events_per_s"]:10.3g} events/s: recv {recv}/{n_pk} '
+                  f'dropped {dropped} caught up ' +
+                  ('-' if catch_up is None else f'{catch_up:.2f} s') +
+                  (' ok' if ok else ' NOT sustained'), flush=True)
+            if not ok:
+                probe.wait_for(lambda: int(probe.diagnostics[node].get('queue_depth', 1))
+                               == 0, timeout=30.0)
+                break
+            if wall > args.level_s * 1.5:
+                print('  (the publisher could not keep pace; stopping the ramp)')
+                break
+        out['throughput'] = levels
+        out['sustained_events_per_s'] = best
+        return out
+    finally:
+        probe.close()
+        stop_node(proc)
+        if log is not subprocess.DEVNULL:
+            log.close()
+
+
 def run(args: argparse.Namespace) -> int:
     from lsn_ros import rosenv
-    from lsn_ros.nodes.probe import Probe, start_node, stop_node
-    from sensor_msgs.msg import PointCloud2
 
     domain = rosenv.isolate_this_process()
     env = rosenv.loopback_env(domain)
@@ -112,126 +215,34 @@ def run(args: argparse.Namespace) -> int:
         print('bench live: the two checkpoints serve different sensors; give matching ones')
         return 2
     grasp_s = _window_s(args.objects_ckpt)
-    common = ['-p', 'diagnostics_period_s:=0.25', '-p', 'input_depth:=2000',
-              '-p', 'max_queue_packets:=2000']
-    logs = {}
-    procs = {}
-    def ck(path: str) -> list[str]:
-        return ['-p', f'checkpoint:={path}'] if path else []
-    for node, extra in (('classifier', ck(args.objects_ckpt) + [
-                            '-p', 'grasp_mode:=auto', '-p', 'auto_idle_s:=0.2']),
-                        ('slip_detector', ck(args.slip_ckpt))):
-        log = subprocess.DEVNULL
-        if args.log_dir:
-            os.makedirs(args.log_dir, exist_ok=True)
-            log = open(os.path.join(args.log_dir, f'{node}.log'), 'w')
-            logs[node] = log
-        procs[node] = start_node(node, *common, *extra, env=env, log=log)
-    probe = Probe('bench_live', domain_id=domain)
-    pub = probe.publisher('tactile/events', PointCloud2, depth=2000)
+    load = os.getloadavg()
+    print(f'bench live: domain {domain}, {n_taxels} taxels, loopback Fast DDS, '
+          f'{os.cpu_count()} CPUs, load average {load[0]:.2f} (other jobs share the CPU); '
+          'one node at a time, publisher in this process', flush=True)
     results: dict[str, Any] = {'domain_id': domain, 'n_taxels': n_taxels, 'goals': GOALS,
-                               'cpu_count': os.cpu_count(), 'load_avg': os.getloadavg()}
+                               'cpu_count': os.cpu_count(), 'load_avg_start': load}
     try:
-        ok = probe.wait_for(lambda: (pub.get_subscription_count() >= 2 and
-                                     all(n in probe.diagnostics for n in NODES)) or
-                            any(p.poll() is not None for p in procs.values()), timeout=90.0)
-        ok = ok and all(p.poll() is None for p in procs.values())
-        if not ok:
-            dead = {n: p.poll() for n, p in procs.items()}
-            print(f'bench live: nodes did not come up within 90 s (exit codes {dead})')
-            return 1
-        stream = _Stream(n_taxels)
-        print(f'bench live: domain {domain}, {n_taxels} taxels, loopback Fast DDS, '
-              f'{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}')
-        # ---- phase 1: latency, grasp-like bursts of 1 ms packets
-        per_packet = max(1, int(round(args.latency_rate * 1e-3)))
-        burst = max(1, int(round(min(grasp_s + 0.1, args.latency_s) * 1e3)))
-        sent = 0
-        t_end = time.monotonic() + args.latency_s
-        while time.monotonic() < t_end:
-            _send_paced(pub, lambda: stream.packet(per_packet, 1_000_000), burst, 1e-3)
-            sent += burst
-            stream.gap(0.35)
-            time.sleep(0.35)
-        probe.wait_for(lambda: all(int(probe.diagnostics[n].get('packets_processed', 0))
-                                   >= sent for n in NODES), timeout=10.0)
-        time.sleep(0.6)
-        lat = {}
-        for n in NODES:
-            d = probe.diag(n)
-            lat[n] = {'p50_ms': float(d['decision_latency_p50_ms']),
-                      'p99_ms': float(d['decision_latency_p99_ms']),
-                      'decisions': int(d['decisions']), 'model': d['model']}
-            print(f'  {n:14s} decision latency p50 {lat[n]["p50_ms"]:.3f} ms, p99 '
-                  f'{lat[n]["p99_ms"]:.3f} ms over {lat[n]["decisions"]} decisions '
-                  f'({d["model"]}) at {args.latency_rate:.3g} events/s')
-        results['latency'] = lat
-        # ---- phase 2: throughput levels
-        period_ns = int(args.packet_ms * 1e6)
-        n_pk = max(1, int(round(args.level_s * 1e3 / args.packet_ms)))
-        levels = []
-        best = {n: 0.0 for n in NODES}
-        for rate in args.levels:
-            per = max(1, int(round(rate * args.packet_ms * 1e-3)))
-            stream.gap(0.5)
-            before = {n: probe.diag(n) for n in NODES}
-            wall = _send_paced(pub, lambda: stream.packet(per, period_ns), n_pk,
-                               args.packet_ms * 1e-3)
-            sent += n_pk
-            t_sent = time.perf_counter()
-            caught = {}
-            for n in NODES:
-                done = probe.wait_for(lambda n=n: int(probe.diagnostics[n].get(
-                    'packets_processed', 0)) >= sent, timeout=args.drain_s + 0.3)
-                caught[n] = (time.perf_counter() - t_sent) if done else None
-            probe.wait_for(lambda: all(int(probe.diagnostics[n].get('packets_received', 0))
-                                       >= sent for n in NODES), timeout=5.0)
-            time.sleep(0.3)
-            row = {'events_per_s': per * 1e3 / args.packet_ms, 'events_per_packet': per,
-                   'send_wall_s': wall, 'nodes': {}}
-            for n in NODES:
-                d = probe.diag(n)
-                dropped = int(d['packets_dropped_queue_full']) - \
-                    int(before[n]['packets_dropped_queue_full'])
-                recv = int(d['packets_received']) - int(before[n]['packets_received'])
-                ok = (dropped == 0 and recv == n_pk and caught[n] is not None
-                      and caught[n] <= args.drain_s)
-                row['nodes'][n] = {'received': recv, 'sent': n_pk, 'dropped': dropped,
-                                   'catch_up_s': caught[n], 'sustained': ok}
-                if ok:
-                    best[n] = max(best[n], row['events_per_s'])
-            levels.append(row)
-            print(f'  {row["events_per_s"]:10.3g} events/s: ' + '; '.join(
-                f'{n} recv {v["received"]}/{v["sent"]} dropped {v["dropped"]} catch-up '
-                + ('-' if v['catch_up_s'] is None else f'{v["catch_up_s"]:.2f} s')
-                + (' ok' if v['sustained'] else ' NOT sustained')
-                for n, v in row['nodes'].items()))
-            if not any(v['sustained'] for v in row['nodes'].values()):
-                # recover: wait for the queues to drain before stopping
-                probe.wait_for(lambda: all(int(probe.diagnostics[n].get('queue_depth', 1))
-                                           == 0 for n in NODES), timeout=20.0)
-                break
-            if wall > args.level_s * 1.5:
-                print('  (publisher could not keep pace; stopping the ramp)')
-                break
-        results['throughput'] = levels
-        results['sustained_events_per_s'] = best
-        print('summary: ' + '; '.join(
-            f'{n}: p50 {lat[n]["p50_ms"]:.2f} ms p99 {lat[n]["p99_ms"]:.2f} ms, '
-            f'sustained {best[n]:.3g} events/s' for n in NODES))
-        print(f'goals: slip p99 <= {GOALS["slip_p99_ms"]} ms '
-              f'({"met" if lat["slip_detector"]["p99_ms"] <= GOALS["slip_p99_ms"] else "MISSED"})'
-              f', class p99 <= {GOALS["class_p99_ms"]} ms '
-              f'({"met" if lat["classifier"]["p99_ms"] <= GOALS["class_p99_ms"] else "MISSED"})'
-              f', >= 1e6 events/s '
-              f'({"met" if min(best.values()) >= GOALS["events_per_s"] else "MISSED"})')
-        if args.json:
-            with open(args.json, 'w') as f:
-                json.dump(results, f, indent=2)
-        return 0
-    finally:
-        probe.close()
-        for p in procs.values():
-            stop_node(p)
-        for f in logs.values():
-            f.close()
+        for node, ck in (('slip_detector', args.slip_ckpt),
+                         ('classifier', args.objects_ckpt)):
+            results[node] = _bench_node(node, ck, args, env, domain, n_taxels, grasp_s)
+    except RuntimeError as exc:
+        print(f'bench live: {exc}')
+        return 1
+    results['load_avg_end'] = os.getloadavg()
+    sl, cl = results['slip_detector'], results['classifier']
+
+    def verdict(ok: bool) -> str:
+        return 'met' if ok else 'MISSED'
+    print('summary: ' + '; '.join(
+        f'{n}: p50 {r["latency"]["p50_ms"]:.2f} ms p99 {r["latency"]["p99_ms"]:.2f} ms, '
+        f'sustained {r["sustained_events_per_s"]:.3g} events/s'
+        for n, r in (('slip_detector', sl), ('classifier', cl))))
+    print(f'goals: slip p99 <= {GOALS["slip_p99_ms"]} ms '
+          f'({verdict(sl["latency"]["p99_ms"] <= GOALS["slip_p99_ms"])}), class p99 <= '
+          f'{GOALS["class_p99_ms"]} ms ({verdict(cl["latency"]["p99_ms"] <= GOALS["class_p99_ms"])}'
+          f'), >= 1e6 events/s ({verdict(min(sl["sustained_events_per_s"], cl["sustained_events_per_s"]) >= GOALS["events_per_s"])}); '
+          f'load average at the end {results["load_avg_end"][0]:.2f}')
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(results, f, indent=2)
+    return 0
