@@ -216,7 +216,6 @@ def run(args: argparse.Namespace) -> int:
           'starting replay x2 + classifier + slip_detector as separate processes...',
           flush=True)
 
-    from sensor_msgs.msg import PointCloud2  # noqa: F401 - message package present
     from std_msgs.msg import Bool, String
 
     from lsn_ros.nodes.probe import Probe, start_node, stop_node

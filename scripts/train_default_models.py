@@ -63,11 +63,11 @@ def _card(task: str, spec: dict, ck, acc: float, n_train: int, n_test: int,
         'heldout_synthetic_accuracy': round(acc, 4),
         'size_bytes': path.stat().st_size,
     }
+    what = 'grasped-object recognition' if task == 'objects' else 'rotational slip detection'
     text = ['---', json.dumps(meta, indent=2), '---', '',
             f'# Default {task} model: `{path.name}`', '',
-            f'- **Task**: {"grasped-object recognition" if task == "objects" else "rotational slip detection"}'
-            f' on the synthetic NeuTouch-like sensor ({ck.layout.fingers} fingers, '
-            f'{ck.layout.n_locations} taxels, 2 polarities).',
+            f'- **Task**: {what} on the synthetic NeuTouch-like sensor '
+            f'({ck.layout.fingers} fingers, {ck.layout.n_locations} taxels, 2 polarities).',
             f'- **Model**: `{ck.model.config["name"]}` — {describe(ck.model)}.',
             f'- **Classes** ({len(ck.classes)}): {", ".join(ck.classes)}.',
             f'- **Binning**: {b.bin_duration_s * 1e3:g} ms bins × T = {ck.model.n_steps} '

@@ -8,7 +8,8 @@ with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, and publishes synthetic event 
 One node at a time (so the two do not compete for the CPU):
 
 1. **latency**: grasp-like bursts at ``--latency-rate`` events/s (1 ms packets for the slip
-   detector, 10 ms for the classifier); the node measures its decision latency from packet receipt (subscription callback) to publish
+   detector, 10 ms for the classifier); the node measures its decision latency from packet
+   receipt (subscription callback) to publish
    and reports p50/p99 in ``/diagnostics``.
 2. **throughput**: increasing event rates in ``--packet-ms`` packets; a level is
    *sustained* when every packet sent was received and processed, none was dropped by the
@@ -237,11 +238,13 @@ def run(args: argparse.Namespace) -> int:
         f'{n}: p50 {r["latency"]["p50_ms"]:.2f} ms p99 {r["latency"]["p99_ms"]:.2f} ms, '
         f'sustained {r["sustained_events_per_s"]:.3g} events/s'
         for n, r in (('slip_detector', sl), ('classifier', cl))))
-    print(f'goals: slip p99 <= {GOALS["slip_p99_ms"]} ms '
-          f'({verdict(sl["latency"]["p99_ms"] <= GOALS["slip_p99_ms"])}), class p99 <= '
-          f'{GOALS["class_p99_ms"]} ms ({verdict(cl["latency"]["p99_ms"] <= GOALS["class_p99_ms"])}'
-          f'), >= 1e6 events/s ({verdict(min(sl["sustained_events_per_s"], cl["sustained_events_per_s"]) >= GOALS["events_per_s"])}); '
-          f'load average at the end {results["load_avg_end"][0]:.2f}')
+    slip_ok = sl['latency']['p99_ms'] <= GOALS['slip_p99_ms']
+    class_ok = cl['latency']['p99_ms'] <= GOALS['class_p99_ms']
+    rate_ok = min(sl['sustained_events_per_s'], cl['sustained_events_per_s']) >= \
+        GOALS['events_per_s']
+    print(f'goals: slip p99 <= {GOALS["slip_p99_ms"]} ms ({verdict(slip_ok)}), class p99 <= '
+          f'{GOALS["class_p99_ms"]} ms ({verdict(class_ok)}), >= 1e6 events/s '
+          f'({verdict(rate_ok)}); load average at the end {results["load_avg_end"][0]:.2f}')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(results, f, indent=2)

@@ -11,7 +11,7 @@ parameters, services and timers.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 import sys
 import threading
 import time

@@ -194,7 +194,8 @@ class SlipDetectorNode(EventNode):
 
     def diagnostic_values(self) -> list[tuple[str, str]]:
         return [('alarm', str(self.engine.policy.alarm)),
-                ('slip_class', self.engine.classes[self.engine.slip_index]), ('alarms_raised', str(self.alarms)),
+                ('slip_class', self.engine.classes[self.engine.slip_index]),
+                ('alarms_raised', str(self.alarms)),
                 ('window_bins', str(self.engine.window)), ('stride', str(self.engine.stride)),
                 ('decision', self.engine.decision),
                 ('late_events', str(self.engine.late_events))]
