@@ -210,11 +210,16 @@ class EventNode(Node):
             enc = SendOnDeltaEncoder(self.n_taxels, self.values['frame_delta'])
             clock = self.get_clock()
 
-            def decode(msg: Float32MultiArray) -> np.ndarray:
+            def decode(item: tuple[Float32MultiArray, int]) -> np.ndarray:
+                msg, t_ns = item  # frames carry no stamp: their receipt time is theirs
                 frame = multiarray_to_frame(msg, n_taxels=self.n_taxels)
-                return enc.encode(frame, clock.now().nanoseconds)
+                return enc.encode(frame, t_ns)
+
+            def on_frame(msg: Float32MultiArray) -> None:
+                self._queue.put((_PACKET, time.perf_counter(),
+                                 (msg, clock.now().nanoseconds)))
             self._decode = decode
-            self.create_subscription(Float32MultiArray, 'tactile/frames', self._on_packet, qos)
+            self.create_subscription(Float32MultiArray, 'tactile/frames', on_frame, qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(self.values['diagnostics_period_s'], self.publish_diagnostics)
         self._worker = threading.Thread(target=self._work, name=f'{self.get_name()}_engine',

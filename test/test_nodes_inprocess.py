@@ -1,0 +1,93 @@
+"""A classifier node inside the test process (its own rclpy context on this session's
+domain, real Fast DDS between two nodes): dense Float32MultiArray frames through
+send-on-delta, auto grasp windows and the ~/reset service."""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def frames_classifier(rclpy_context):
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from lsn_ros.nodes.classifier import ClassifierNode
+    node = ClassifierNode(context=rclpy_context, parameter_overrides=[
+        Parameter('input_type', value='frames'), Parameter('frame_delta', value=0.1),
+        Parameter('grasp_mode', value='auto'), Parameter('auto_min_events', value=3),
+        Parameter('auto_idle_s', value=5.0), Parameter('publish_every', value=1)])
+    driver = __import__('rclpy').create_node('frames_driver', context=rclpy_context)
+    ex = MultiThreadedExecutor(num_threads=2, context=rclpy_context)
+    ex.add_node(node)
+    ex.add_node(driver)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set() and rclpy_context.ok():
+            ex.spin_once(timeout_sec=0.05)
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    try:
+        yield node, driver
+    finally:
+        stop.set()
+        th.join(2.0)
+        node.shutdown()
+        ex.shutdown(timeout_sec=0.1)
+        node.destroy_node()
+        driver.destroy_node()
+
+
+def _wait(pred, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()
+
+
+def test_frames_become_events_windows_open_and_reset_closes_them(frames_classifier):
+    from msg_adapters.frames import frame_to_multiarray
+    from msg_adapters.types import rclpy_types
+    from std_msgs.msg import Float32MultiArray, String
+    from std_srvs.srv import Trigger
+    node, driver = frames_classifier
+    qos = 10
+    finals, running = [], []
+    driver.create_subscription(String, '/classifier/final_class',
+                               lambda m: finals.append(m.data), qos)
+    driver.create_subscription(String, '/classifier/object_class',
+                               lambda m: running.append(m.data), qos)
+    pub = driver.create_publisher(Float32MultiArray, 'tactile/frames', qos)
+    assert _wait(lambda: pub.get_subscription_count() >= 1, 20.0)
+    L = node.n_taxels
+    types = rclpy_types()
+    rng = np.random.default_rng(0)
+    # a pressure ramp on a footprint of taxels, 1 ms frames for 0.3 s
+    foot = rng.random(L) < 0.4
+    for k in range(300):
+        frame = np.where(foot, np.minimum(k / 40.0, 5.0), 0.0) + rng.normal(0, 0.01, L)
+        pub.publish(frame_to_multiarray(frame.astype(np.float32), types))
+        time.sleep(0.001)
+    bad = frame_to_multiarray(np.full(L, np.nan, np.float32), types)
+    pub.publish(bad)
+    short = frame_to_multiarray(np.zeros(L - 1, np.float32), types)
+    pub.publish(short)
+    assert _wait(lambda: node.invalid['non_finite'] == 1 and
+                 node.invalid['size_mismatch'] == 1, 20.0), dict(node.invalid)
+    assert node.events_total > 100, 'send-on-delta produced no events'
+    assert node.windows == 1 and node.engine.active, 'the first burst opens one window'
+    assert _wait(lambda: len(running) > 0, 20.0), 'no running decision during the grasp'
+    cli = driver.create_client(Trigger, '/classifier/reset')
+    assert cli.wait_for_service(timeout_sec=20.0)
+    fut = cli.call_async(Trigger.Request())
+    assert _wait(fut.done, 20.0) and fut.result().success
+    assert _wait(lambda: len(finals) == 1, 20.0), 'reset closes the window with a decision'
+    assert finals[0] in node.classes
