@@ -55,11 +55,18 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
         raise
-    sub_parser = argparse.ArgumentParser(prog=f'lsn-ros {name}', description=help_)
+    pass_through = getattr(module, 'PASS_THROUGH', False)
+    # A pass-through command (bench, run) hands everything after its first positional to
+    # the next parser, so '-h' there must reach that parser, not this one.
+    sub_parser = argparse.ArgumentParser(prog=f'lsn-ros {name}', description=help_,
+                                         add_help=not pass_through)
     module.add_arguments(sub_parser)
-    if getattr(module, 'PASS_THROUGH', False):
-        args, extra = sub_parser.parse_known_args(rest)
-        args.extra = extra
+    if pass_through:
+        if not rest or rest[0] in ('-h', '--help'):
+            sub_parser.print_help()
+            return 0 if rest else 2
+        args, extra = sub_parser.parse_known_args(rest[:1])
+        args.extra = rest[1:]
     else:
         args = sub_parser.parse_args(rest)
     try:
