@@ -16,8 +16,13 @@ ROOT = Path(__file__).resolve().parent.parent
 NODE_EXES = ('classifier', 'slip_detector', 'replay')
 
 
+def _venv_tool(name: str) -> str | None:
+    """A console script of this interpreter's environment (PATH as a fallback)."""
+    return shutil.which(name, path=os.path.dirname(sys.executable)) or shutil.which(name)
+
+
 def test_cli_help_lists_every_subcommand():
-    exe = shutil.which('lsn-ros')
+    exe = _venv_tool('lsn-ros')
     assert exe, 'lsn-ros is not on PATH: run the README set-up (scripts/setup_env.sh)'
     out = subprocess.run([exe, '--help'], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
@@ -58,7 +63,7 @@ def test_domain_ids_are_unique_across_processes():
 def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
     """colcon build in a scratch workspace; ament_index finds the package prefix and
     lib/lsn_ros/<exe> exists and is executable (what ``ros2 run lsn_ros <exe>`` execs)."""
-    colcon = shutil.which('colcon')
+    colcon = _venv_tool('colcon')
     assert colcon, 'colcon missing: it is a test dependency in requirements-test.txt'
     ws = tmp_path / 'ws'
     (ws / 'src').mkdir(parents=True)
