@@ -370,7 +370,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         'out of the training part (never the test split)')
     p.add_argument('--val-frac', type=float, default=0.1)
     p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--device', default='cpu')
+    p.add_argument('--device', default='auto',
+                   help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
     p.add_argument('--threads', type=int, default=None)
     p.add_argument('--json', required=True, metavar='OUT')
     p.add_argument('--save-ckpt', default=None, metavar='CKPT',

@@ -254,7 +254,9 @@ def heldout_subset(data: TensorSet, prov: dict[str, Any], path: str = 'checkpoin
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--ckpt', required=True, help='checkpoint (lsn-ros train --out)')
-    p.add_argument('--bags', nargs='+', required=True, metavar='BAG')
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument('--bags', nargs='+', metavar='BAG')
+    src.add_argument('--tactilesgnet', metavar='DIR', help='a TactileSGNet release folder')
     p.add_argument('--topic', default=None)
     p.add_argument('--json', default=None, metavar='OUT', help='write the results here')
     p.add_argument('--plots', default=None, metavar='DIR',
@@ -267,15 +269,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--timestep-stride', type=int, default=1, metavar='K',
                    help='timestep-wise accuracy only at t = K, 2K, ..., T (K× cheaper)')
     p.add_argument('--batch-size', type=int, default=32)
-    p.add_argument('--device', default='cpu')
+    p.add_argument('--device', default='auto',
+                   help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
     p.add_argument('--cache-dir', default=None)
 
 
 def run(args: argparse.Namespace) -> int:
     from .checkpoint import CheckpointError, CheckpointMismatch
+    from .train import resolve_device
+    args.device = resolve_device(args.device)
     try:
-        ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
-                                 cache_dir=args.cache_dir, device=args.device)
+        if args.tactilesgnet:
+            from .checkpoint import load_checkpoint
+            from .crossval import load_tactilesgnet
+            data = load_tactilesgnet(args.tactilesgnet)
+            ck = load_checkpoint(args.ckpt, layout=data.layout, binning=data.binning,
+                                 map_location=args.device)
+            data = remap_labels(data, ck.classes, str(args.ckpt))
+        else:
+            ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
+                                     cache_dir=args.cache_dir, device=args.device)
     except CheckpointMismatch as exc:
         print(f'lsn-ros eval: refused: {exc}', file=sys.stderr)
         return 3
@@ -293,7 +306,7 @@ def run(args: argparse.Namespace) -> int:
                    timestep_stride=args.timestep_stride)
     res['checkpoint'] = str(args.ckpt)
     res['model'] = ck.meta['model_config']['name']
-    res['bags'] = [str(b) for b in args.bags]
+    res['bags'] = [str(b) for b in args.bags] if args.bags else [args.tactilesgnet]
     print(f"{res['model']}: accuracy {100 * res['accuracy']:.2f} % on {res['n_samples']} "
           f"samples" + ''.join(f"; {k} {100 * v:.2f} %"
                                for k, v in res['branch_accuracy'].items()))

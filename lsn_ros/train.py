@@ -711,7 +711,9 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
         ``out`` (written by rank 0; other ranks return it too once training is done).
     """
     from .checkpoint import read_raw, save_checkpoint
-    info = init_distributed(device or 'cpu')
+    if device in (None, 'auto'):
+        device = 'cuda' if torch.cuda.is_available() else 'cpu'
+    info = init_distributed(device)
     out = Path(out)
     state_path = out.with_name(out.name + '.state')
     ds = dataset
@@ -801,7 +803,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='hold out a stratified validation split and keep the best-val '
                         'epoch (default 0: final weights)')
     p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--device', default='cpu', help='cpu, cuda, cuda:N or auto')
+    p.add_argument('--device', default='auto',
+                   help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
     p.add_argument('--threads', type=int, default=None, help='torch CPU threads')
     p.add_argument('--resume', action='store_true',
                    help='continue an interrupted run from CKPT.state')

@@ -279,3 +279,22 @@ def test_evaluate_confusion_and_strided_timesteps_agree():
     conf = np.array(full['confusion'])
     assert conf.sum() == len(ds) and np.trace(conf) / len(ds) == full['accuracy']
     assert full['timestep_accuracy']['hybrid'][-1] == full['accuracy']
+
+
+def test_crossval_checkpoint_eval_heldout(tmp_path):
+    """crossval --save-ckpt records the round's test split; eval --heldout uses exactly
+    it and reproduces the round's reported accuracy."""
+    from lsn_ros.cli import main
+    ds = make_tensor_set(n_per_class=10)
+    folder = _write_tsg(tmp_path / 'tsg', ds)
+    cv, ck, ev = tmp_path / 'cv.json', tmp_path / 'r.pt', tmp_path / 'ev.json'
+    assert main(['crossval', '--tactilesgnet', str(folder), '--model', 'test_tiny',
+                 '--splits', '2', '--epochs', '2', '--json', str(cv),
+                 '--save-ckpt', str(ck)]) == 0
+    prov = read_raw(ck)['provenance']
+    assert len(prov['test_indices']) == 6 and prov['crossval_round'] == 1
+    assert main(['eval', '--ckpt', str(ck), '--tactilesgnet', str(folder), '--heldout',
+                 '--json', str(ev)]) == 0
+    res = json.loads(ev.read_text())
+    assert res['n_samples'] == 6
+    assert res['accuracy'] == pytest.approx(json.loads(cv.read_text())['accuracy_per_split'][1])
