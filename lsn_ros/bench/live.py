@@ -48,6 +48,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='packet period of the throughput phase (ms)')
     p.add_argument('--drain-s', type=float, default=1.0,
                    help='a level is sustained if the node caught up within this long')
+    p.add_argument('--nodes', nargs='+', default=['slip_detector', 'classifier'],
+                   choices=['slip_detector', 'classifier'], help='which nodes to measure')
     p.add_argument('--json', default='', help='write the results here')
     p.add_argument('--log-dir', default='', help='keep the node logs here')
 
@@ -137,6 +139,14 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
         period_ms = 1.0 if node == 'slip_detector' else 10.0
         per_packet = max(1, int(round(args.latency_rate * period_ms * 1e-3)))
         burst = max(1, int(round(min(grasp_s + 0.1, args.latency_s) * 1e3 / period_ms)))
+        # warm-up burst (first calls, discovery, caches), then restart the node's stats
+        _send_paced(pub, lambda: stream.packet(per_packet, int(period_ms * 1e6)),
+                    int(500 / period_ms), period_ms * 1e-3)
+        stream.gap(0.5)
+        from std_srvs.srv import Trigger
+        time.sleep(0.5)
+        probe.call(Trigger, f'/{node}/reset', Trigger.Request())
+        time.sleep(1.0)  # > two diagnostics periods: the counters below are current
         sent = processed()
         t_end = time.monotonic() + args.latency_s
         while time.monotonic() < t_end:
@@ -225,26 +235,25 @@ def run(args: argparse.Namespace) -> int:
     try:
         for node, ck in (('slip_detector', args.slip_ckpt),
                          ('classifier', args.objects_ckpt)):
-            results[node] = _bench_node(node, ck, args, env, domain, n_taxels, grasp_s)
+            if node in args.nodes:
+                results[node] = _bench_node(node, ck, args, env, domain, n_taxels, grasp_s)
     except RuntimeError as exc:
         print(f'bench live: {exc}')
         return 1
     results['load_avg_end'] = os.getloadavg()
-    sl, cl = results['slip_detector'], results['classifier']
-
-    def verdict(ok: bool) -> str:
-        return 'met' if ok else 'MISSED'
+    measured = [(n, results[n]) for n in ('slip_detector', 'classifier') if n in results]
     print('summary: ' + '; '.join(
         f'{n}: p50 {r["latency"]["p50_ms"]:.2f} ms p99 {r["latency"]["p99_ms"]:.2f} ms, '
-        f'sustained {r["sustained_events_per_s"]:.3g} events/s'
-        for n, r in (('slip_detector', sl), ('classifier', cl))))
-    slip_ok = sl['latency']['p99_ms'] <= GOALS['slip_p99_ms']
-    class_ok = cl['latency']['p99_ms'] <= GOALS['class_p99_ms']
-    rate_ok = min(sl['sustained_events_per_s'], cl['sustained_events_per_s']) >= \
-        GOALS['events_per_s']
-    print(f'goals: slip p99 <= {GOALS["slip_p99_ms"]} ms ({verdict(slip_ok)}), class p99 <= '
-          f'{GOALS["class_p99_ms"]} ms ({verdict(class_ok)}), >= 1e6 events/s '
-          f'({verdict(rate_ok)}); load average at the end {results["load_avg_end"][0]:.2f}')
+        f'sustained {r["sustained_events_per_s"]:.3g} events/s' for n, r in measured))
+    goals = []
+    for n, r in measured:
+        key = 'slip_p99_ms' if n == 'slip_detector' else 'class_p99_ms'
+        ok = r['latency']['p99_ms'] <= GOALS[key]
+        goals.append(f'{n} p99 <= {GOALS[key]} ms ({"met" if ok else "MISSED"})')
+    rate_ok = min(r['sustained_events_per_s'] for _, r in measured) >= GOALS['events_per_s']
+    goals.append(f'>= 1e6 events/s ({"met" if rate_ok else "MISSED"})')
+    print('goals: ' + ', '.join(goals) +
+          f'; load average at the end {results["load_avg_end"][0]:.2f}')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(results, f, indent=2)

@@ -11,8 +11,8 @@ Topics (relative names, remap the ROS way, e.g. ``--ros-args -r tactile/events:=
 * out ``~/class_scores`` (``std_msgs/Float32MultiArray``, dimension label = class names)
 * out ``~/final_class`` (``std_msgs/String``): only the decision at window end
 * out ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``)
-* service ``~/reset`` (``std_srvs/Trigger``): close the open window (final decision) and
-  start a new one at the next packet
+* service ``~/reset`` (``std_srvs/Trigger``): close the open window (final decision),
+  start a new one at the next packet, restart the latency statistics
 """
 from __future__ import annotations
 
@@ -129,6 +129,7 @@ class ClassifierNode(EventNode):
             self._grasp = bool(value)
         elif kind == 'reset':
             self._finish(t_rx)
+            self.latency.clear()
             self.gate.armed = True
             self._pending_start = self.config.grasp_mode == 'auto' or self._grasp
 

@@ -13,7 +13,8 @@ Topics (relative names, remappable):
   manipulation stack never misses an onset and a late subscriber gets the current state
 * out ``~/slip_probability`` (``std_msgs/Float32``): every decision
 * out ``/diagnostics``
-* service ``~/reset`` (``std_srvs/Trigger``): forget the stream, alarm off
+* service ``~/reset`` (``std_srvs/Trigger``): forget the stream, alarm off, restart the
+  latency statistics
 """
 from __future__ import annotations
 
@@ -144,13 +145,14 @@ class SlipDetectorNode(EventNode):
         del request
         self.enqueue_control('reset')
         response.success = True
-        response.message = 'stream and alarm reset'
+        response.message = 'stream, alarm and latency statistics reset'
         return response
 
     def control(self, what: Any, t_rx: float) -> None:
         if what == 'reset':
             was = self.engine.policy.alarm
             self.engine.reset()
+            self.latency.clear()
             if was:
                 self._publish_alarm(False)
 
