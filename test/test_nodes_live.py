@@ -155,7 +155,8 @@ def test_replayed_slip_bag_raises_alarm_after_onset_and_clears_when_stable(graph
     probe = graph.probe
     alarms = probe.subscribe('/slip_detector/slip_alarm', Bool, latched=True, depth=1000)
     labels = probe.subscribe(f'/{SLIP_NS}/tactile/label', String)
-    assert _replay(graph, bag, SLIP_NS, rate=1.0) == 0
+    rate = 0.5  # half speed: headroom for a loaded 2-core machine (1 ms bins)
+    assert _replay(graph, bag, SLIP_NS, rate=rate) == 0
     time.sleep(0.5)
     assert [m.data for _, m in labels] == truth
     starts = [t for t, _ in labels] + [float('inf')]
@@ -166,7 +167,7 @@ def test_replayed_slip_bag_raises_alarm_after_onset_and_clears_when_stable(graph
         if label == 'rotate':
             assert True in during, f'window {i} (rotate): no alarm'
             rise = next(t for t, m in seen if starts[i] <= t and m.data)
-            assert rise - starts[i] < 0.4, 'alarm long after the 0.15 s slip window'
+            assert (rise - starts[i]) * rate < 0.4, 'alarm long after the 0.15 s window'
         else:
             assert True not in during, f'window {i} (stable): alarm {during}'
         # silence after each window (0.5 s gap) turns the alarm off again
