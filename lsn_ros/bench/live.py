@@ -91,11 +91,17 @@ def _window_s(path: str) -> float:
     return kw['n_steps'] * b['bin_duration_s']
 
 
-def _send_paced(pub: Any, msgs_fn: Any, n: int, period_s: float) -> float:
-    """Publish ``n`` packets from ``msgs_fn()`` every ``period_s``; return wall time."""
+def _send_paced(pub: Any, msgs_fn: Any, n: int, period_s: float,
+                prebuild: bool = False) -> float:
+    """Publish ``n`` packets from ``msgs_fn()`` every ``period_s``; return wall time.
+
+    ``prebuild``: build and serialize every packet first, so the paced loop only
+    publishes (the latency phase: the publisher must not compete with the node)."""
+    from lsn_ros.nodes.probe import serialized
+    ready = [serialized(msgs_fn()) for _ in range(n)] if prebuild else None
     t0 = time.perf_counter()
     for i in range(n):
-        msg = msgs_fn()
+        msg = ready[i] if ready is not None else msgs_fn()
         due = t0 + i * period_s
         d = due - time.perf_counter()
         if d > 0:
@@ -151,7 +157,7 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
         t_end = time.monotonic() + args.latency_s
         while time.monotonic() < t_end:
             _send_paced(pub, lambda: stream.packet(per_packet, int(period_ms * 1e6)), burst,
-                        period_ms * 1e-3)
+                        period_ms * 1e-3, prebuild=True)
             sent += burst
             stream.gap(0.35)
             time.sleep(0.35)
@@ -160,11 +166,14 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
         d = probe.diag(node)
         out['latency'] = {'p50_ms': float(d['decision_latency_p50_ms']),
                           'p99_ms': float(d['decision_latency_p99_ms']),
+                          'compute_p50_ms': float(d['compute_latency_p50_ms']),
+                          'compute_p99_ms': float(d['compute_latency_p99_ms']),
                           'decisions': int(d['decisions']), 'model': d['model'],
                           'events_per_s': args.latency_rate, 'packet_ms': period_ms}
         lat = out['latency']
         print(f'  {node:14s} decision latency p50 {lat["p50_ms"]:.3f} ms, p99 '
-              f'{lat["p99_ms"]:.3f} ms over {lat["decisions"]} decisions ({d["model"]}; '
+              f'{lat["p99_ms"]:.3f} ms (engine share p50 {lat["compute_p50_ms"]:.3f} / p99 '
+              f'{lat["compute_p99_ms"]:.3f} ms) over {lat["decisions"]} decisions ({d["model"]}; '
               f'{args.latency_rate:.3g} events/s in {period_ms:g} ms packets)', flush=True)
         # ---- throughput levels
         period_ns = int(args.packet_ms * 1e6)

@@ -130,6 +130,7 @@ class ClassifierNode(EventNode):
         elif kind == 'reset':
             self._finish(t_rx)
             self.latency.clear()
+            self.compute.clear()
             self.gate.armed = True
             self._pending_start = self.config.grasp_mode == 'auto' or self._grasp
 

@@ -171,6 +171,8 @@ class EventNode(Node):
         self.values = declare(self, tuple(self._param_specs.values()))
         self.invalid: Counter[str] = Counter()
         self.latency = LatencyStats()
+        self.compute = LatencyStats()   # dequeue -> publish: the engine's own share
+        self._t_work = 0.0
         self.packets = 0
         self.events_total = 0
         self.decisions = 0
@@ -276,6 +278,7 @@ class EventNode(Node):
         def flush() -> None:
             if run:
                 ev = run[0] if len(run) == 1 else concat_events(run)
+                self._t_work = time.perf_counter()
                 try:
                     self.process(ev, run_stamp, run_t)
                 except EngineError as exc:
@@ -303,7 +306,10 @@ class EventNode(Node):
 
     def record_latency(self, t_rx: float) -> None:
         """One decision published: latency from packet receipt to now."""
-        self.latency.add(time.perf_counter() - t_rx)
+        now = time.perf_counter()
+        self.latency.add(now - t_rx)
+        if self._t_work:
+            self.compute.add(now - self._t_work)
         self.decisions += 1
 
     def process(self, events: np.ndarray, stamp_ns: int | None, t_rx: float) -> None:
@@ -372,6 +378,8 @@ class EventNode(Node):
         kv += [('decisions', str(self.decisions)),
                ('decision_latency_p50_ms', f'{p50:.3f}'),
                ('decision_latency_p99_ms', f'{p99:.3f}')]
+        c50, c99 = self.compute.percentiles_ms()
+        kv += [('compute_latency_p50_ms', f'{c50:.3f}'), ('compute_latency_p99_ms', f'{c99:.3f}')]
         kv += self.diagnostic_values()
         st.values = [KeyValue(key=k, value=v) for k, v in kv]
         arr = DiagnosticArray()

@@ -146,6 +146,12 @@ def events_msg(events: np.ndarray, stamp_ns: int, frame_id: str = 'finger_0') ->
     return events_to_pointcloud2(events, rclpy_types(), frame_id=frame_id, stamp_ns=stamp_ns)
 
 
+def serialized(msg: Any) -> bytes:
+    """CDR bytes of a message (``publisher.publish(bytes)`` sends them as they are)."""
+    from rclpy.serialization import serialize_message
+    return serialize_message(msg)
+
+
 def node_command(node: str, *ros_args: str) -> list[str]:
     """The command line of ``lsn-ros run <node> --ros-args ...`` with this interpreter."""
     cmd = [sys.executable, '-m', 'lsn_ros.cli', 'run', node]

@@ -153,6 +153,7 @@ class SlipDetectorNode(EventNode):
             was = self.engine.policy.alarm
             self.engine.reset()
             self.latency.clear()
+            self.compute.clear()
             if was:
                 self._publish_alarm(False)
 
