@@ -91,6 +91,9 @@ def accuracy_table(res: Path) -> tuple[list[str], list[str]]:
         if goal is not None:
             acc += (' ✅' if rep['accuracy_mean'] >= goal else ' ❌') + f' (goal ≥ {goal:.0%})'
         splits = f'{done}/{k} × {rep["epochs"]}'
+        full = _recipe_epochs(rep['model'])
+        if full is not None and full != rep['epochs']:
+            splits += f' (recipe: {full})'
         wall = f'{rep["wall_time_s"] / 60:.1f} min'
         if rep.get('parallel_parts', 1) > 1:
             wall += (f' ({rep["parallel_parts"]} processes in parallel; '
@@ -121,11 +124,30 @@ def goals(res: Path) -> list[str]:
     rep = _load(res / 'crossval_hybrid_lif_gnn.json')
     if rep and rep.get('accuracy_per_split'):
         w = rep['wall_time_s']
-        out.append(f'- 5-split Hybrid_LIF_GNN protocol ≤ {WALL_GOAL_S // 60} min: '
-                   f'**{"met" if w <= WALL_GOAL_S and rep["completed_splits"] == 5 else "not met"}**'
-                   f' — {w / 60:.1f} min wall for {rep["completed_splits"]} rounds × '
-                   f'{rep["epochs"]} epochs (recorded in the JSON as wall_time_s).')
+        full = _recipe_epochs('hybrid_lif_gnn')
+        ok = w <= WALL_GOAL_S and rep['completed_splits'] == 5
+        short = full is not None and rep['epochs'] < full
+        verdict = ('met' if ok and not short else
+                   f'met only for the shortened run ({rep["epochs"]} of the recipe\'s {full} '
+                   'epochs)' if ok else 'not met')
+        par = (f', {rep["parallel_parts"]} processes in parallel, '
+               f'{rep["wall_time_serial_s"] / 60:.0f} min summed' if
+               rep.get('parallel_parts', 1) > 1 else '')
+        out.append(f'- 5-split Hybrid_LIF_GNN protocol ≤ {WALL_GOAL_S // 60} min on the 2-core '
+                   f'CPU: **{verdict}** — {w / 60:.1f} min wall for {rep["completed_splits"]} '
+                   f'rounds × {rep["epochs"]} epochs{par}, on a machine shared with other '
+                   'jobs (recorded in the JSON as wall_time_s).')
     return out
+
+
+def _recipe_epochs(model: str) -> int | None:
+    """The epoch count of a model's TRAIN_DEFAULTS (None if the model is not importable)."""
+    try:
+        sys.path.insert(0, str(ROOT))
+        from lsn_ros.snn.registry import model_class
+        return int(model_class(model).TRAIN_DEFAULTS['epochs'])
+    except Exception:  # noqa: BLE001 - the doc is still generated without it
+        return None
 
 
 def timestep_plot(res: Path, out_dir: Path) -> list[str]:
@@ -154,7 +176,7 @@ def timestep_plot(res: Path, out_dir: Path) -> list[str]:
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
         ax.legend(loc='lower right')
-        ax.set_title(f'{label}: timestep-wise inference (Objects-v0)')
+        ax.set_title(f'{label}: timestep-wise inference (Objects-v0)', fontsize=9)
         fig.tight_layout()
         png = out_dir / f'timesteps_{row}.png'
         fig.savefig(png)
@@ -175,17 +197,18 @@ def energy_tables(res: Path) -> list[str]:
         e = _load(res / f'energy_{row}.json')
         if not e or not e.get('rows'):
             continue
-        keys: list[str] = []
-        for r in e['rows']:
-            keys.extend(k for k in r if k not in keys)
-        lines.append(f'**{label}** (measured on {e["n_samples"]} samples):')
+        keys = [k for k in ('layer', 'rate', 'F', 'synops', 'ann_ops', 'energy_pJ',
+                            'ann_energy_pJ', 'ratio') if k in e['rows'][0]]
+        lines.append(f'**{label}** (measured spike rates on {e["n_samples"]} held-out samples; '
+                     'per sample; F = mean presynaptic rate, F1 over time / F2 over '
+                     'locations; ratio = ANN energy / SNN energy):')
         lines.append('')
         lines.append('| ' + ' | '.join(keys) + ' |')
         lines.append('|' + '---|' * len(keys))
         for r in e['rows']:
             lines.append('| ' + ' | '.join(
-                (f'{r[k]:.4g}' if isinstance(r.get(k), float) else str(r.get(k, '')))
-                for k in keys) + ' |')
+                (f'{r[k]:.4g}' if isinstance(r.get(k), float) else
+                 ('' if r.get(k) is None else str(r[k]))) for k in keys) + ' |')
         lines.append('')
     if not lines:
         lines = ['No energy table was measured (`lsn-ros energy --json` missing).', '']
