@@ -853,7 +853,8 @@ def run(args: argparse.Namespace) -> int:
             from .crossval import load_tactilesgnet
             dataset = load_tactilesgnet(args.tactilesgnet)
         out = train_from_bags(
-            args.bags or [], dataset=dataset, model=args.model, out=args.out, task=args.task, binning=binning,
+            args.bags or [], dataset=dataset, model=args.model, out=args.out, task=args.task,
+            binning=binning,
             topic=args.topic, model_kwargs=parse_model_args(args.model_arg), seed=args.seed,
             epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, recipe=recipe,
             val_frac=args.val_frac, device=args.device,

@@ -120,7 +120,8 @@ def goals(res: Path) -> list[str]:
         out.append(f'- {label} ≥ {goal:.0%} (honest): **{"met" if ok else "not met"}** — '
                    f'{_pct(rep["accuracy_mean"], rep["accuracy_std"])} % over '
                    f'{rep["completed_splits"]} rounds of {rep["epochs"]} epochs '
-                   f'(per round: {", ".join(f"{100 * a:.2f}" for a in rep["accuracy_per_split"])}).')
+                   '(per round: ' +
+                   ', '.join(f'{100 * a:.2f}' for a in rep['accuracy_per_split']) + ').')
     rep = _load(res / 'crossval_hybrid_lif_gnn.json')
     if rep and rep.get('accuracy_per_split'):
         w = rep['wall_time_s']

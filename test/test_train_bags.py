@@ -3,7 +3,6 @@ energy, and refusal of a checkpoint on bags from another sensor (the real Object
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 

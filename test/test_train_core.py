@@ -26,7 +26,7 @@ from lsn_ros.checkpoint import (CheckpointError, CheckpointMismatch,  # noqa: E4
                                 load_checkpoint, read_raw, save_checkpoint)
 from lsn_ros.data.binning import BinningConfig  # noqa: E402
 from lsn_ros.data.layout import neutouch, SensorLayout  # noqa: E402
-from lsn_ros.train import fit, History  # noqa: E402
+from lsn_ros.train import fit  # noqa: E402
 
 L, C, T, K = 6, 2, 10, 3
 
