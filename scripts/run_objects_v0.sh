@@ -31,6 +31,11 @@ cv hybrid_lif_gnn "$EPOCHS_LIF" "$W/cv_lif_b.json" --rounds 3 4 \
   --save-ckpt "$W/hybrid_lif_gnn_r4.pt" > "$W/cv_lif_b.log" 2>&1 &
 wait
 lsn-ros crossval --merge "$W"/cv_lif_{a,c,b}.json --json "$ROOT/docs/results/crossval_hybrid_lif_gnn.json"
+cv tactile_sgnet "$EPOCHS_LIF" "$W/cv_sg_a.json" --rounds 0 1 > "$W/cv_sg_a.log" 2>&1 &
+cv tactile_sgnet "$EPOCHS_LIF" "$W/cv_sg_b.json" --rounds 2 3 > "$W/cv_sg_b.log" 2>&1 &
+cv tactile_sgnet "$EPOCHS_LIF" "$W/cv_sg_c.json" --rounds 4 > "$W/cv_sg_c.log" 2>&1 &
+wait
+lsn-ros crossval --merge "$W"/cv_sg_{a,b,c}.json --json "$ROOT/docs/results/crossval_tactile_sgnet.json"
 cv hybrid_srm_fc "$EPOCHS_SRM" "$ROOT/docs/results/crossval_hybrid_srm_fc.json" \
   --save-ckpt "$W/hybrid_srm_fc_r4.pt" > "$W/cv_srm.log" 2>&1
 cv logreg 60 "$ROOT/docs/results/crossval_logreg.json" > "$W/cv_logreg.log" 2>&1
