@@ -36,6 +36,11 @@ cv tactile_sgnet "$EPOCHS_LIF" "$W/cv_sg_b.json" --rounds 2 3 > "$W/cv_sg_b.log"
 cv tactile_sgnet "$EPOCHS_LIF" "$W/cv_sg_c.json" --rounds 4 > "$W/cv_sg_c.log" 2>&1 &
 wait
 lsn-ros crossval --merge "$W"/cv_sg_{a,b,c}.json --json "$ROOT/docs/results/crossval_tactile_sgnet.json"
+cv temporal_sgnn "$EPOCHS_LIF" "$W/cv_tg_a.json" --rounds 0 1 > "$W/cv_tg_a.log" 2>&1 &
+cv temporal_sgnn "$EPOCHS_LIF" "$W/cv_tg_b.json" --rounds 2 3 > "$W/cv_tg_b.log" 2>&1 &
+cv temporal_sgnn "$EPOCHS_LIF" "$W/cv_tg_c.json" --rounds 4 > "$W/cv_tg_c.log" 2>&1 &
+wait
+lsn-ros crossval --merge "$W"/cv_tg_{a,b,c}.json --json "$ROOT/docs/results/crossval_temporal_sgnn.json"
 cv hybrid_srm_fc "$EPOCHS_SRM" "$ROOT/docs/results/crossval_hybrid_srm_fc.json" \
   --save-ckpt "$W/hybrid_srm_fc_r4.pt" > "$W/cv_srm.log" 2>&1
 cv logreg 60 "$ROOT/docs/results/crossval_logreg.json" > "$W/cv_logreg.log" 2>&1
