@@ -48,10 +48,12 @@ from .snn.base import TactileModel
 RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
                'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas')
 
-#: per-task binning defaults (NeuTouch preprocessing published with VT-SNN)
+#: per-task binning defaults (NeuTouch preprocessing published with VT-SNN: the object
+#: windows bin with threshold 1; ``slip_detection/preprocess_slip_data.py`` uses 0, i.e. a
+#: channel fires on any event in its 1 ms bin)
 TASK_DEFAULTS: dict[str, dict[str, Any]] = {
     'objects': {'bin_duration_s': 0.02, 'threshold': 1},
-    'slip': {'bin_duration_s': 0.001, 'threshold': 1},
+    'slip': {'bin_duration_s': 0.001, 'threshold': 0},
 }
 
 #: datasets up to this many bytes (as uint8 0/1) are held in memory as one tensor
