@@ -60,18 +60,7 @@ def timestep_scores_at(model: TactileModel, x: torch.Tensor, ts: Sequence[int]
         defines a running output, ``'time_weighted'`` (same names as
         ``model.timestep_scores``).
     """
-    rows: dict[str, list[torch.Tensor]] = {}
-    for t in ts:
-        xt = torch.zeros_like(x)
-        xt[..., :t] = x[..., :t]
-        out = model(xt)
-        run = model.running_output(out, t)
-        named = {**out.branches, 'hybrid': out.scores}
-        if run is not out:
-            named['time_weighted'] = run.scores
-        for k, v in named.items():
-            rows.setdefault(k, []).append(v)
-    return {k: torch.stack(v) for k, v in rows.items()}
+    return model.timestep_scores_at(x, ts)
 
 
 @torch.no_grad()

@@ -8,7 +8,7 @@ locations (taxels; 2 fingers = 78, finger-major) × channels (polarities) × tim
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Iterable
 
 import torch
 from torch import nn, Tensor
@@ -161,8 +161,15 @@ class TactileModel(nn.Module):
             the model defines it, ``'time_weighted'``.
         """
         self.check_input(x)
+        return self.timestep_scores_at(x, range(1, x.shape[-1] + 1))
+
+    @torch.no_grad()
+    def timestep_scores_at(self, x: Tensor, ts: Iterable[int]) -> dict[str, Tensor]:
+        """Alg. 1/2 literally, at chosen times only: for each t in ``ts`` the decisions
+        on the first t bins (the rest zero-padded); name -> ``(len(ts), N, K)``, the same
+        names as :meth:`timestep_scores`."""
         rows: dict[str, list[Tensor]] = {}
-        for t in range(1, x.shape[-1] + 1):
+        for t in ts:
             xt = torch.zeros_like(x)
             xt[..., :t] = x[..., :t]
             out = self(xt)
