@@ -26,19 +26,10 @@ from std_srvs.srv import Trigger
 
 from lsn_ros import engine as eng
 from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, main_for, \
-    output_qos
+    output_qos, sensor_params
 
 PARAMS = (
-    Param('checkpoint', '', 'object-classifier checkpoint (.pt); empty = the shipped '
-          'default models/objects.pt', read_only=True),
-    Param('sensor_fingers', 0, 'configured sensor: 1 finger (39 taxels) or 2 (78); '
-          '0 = take the checkpoint\'s layout. A checkpoint that does not fit refuses '
-          'to start', read_only=True, lo=0, hi=2),
-    Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
-          read_only=True, lo=0.0, hi=10.0),
-    Param('lag_s', -1.0, 'how late (s) a packet may arrive after its bin ended (fingers '
-          'publish separate packets); -1 = automatic: 0.01 for multi-finger sensors, else 0',
-          read_only=True, lo=-1.0, hi=10.0),
+    *sensor_params('objects.pt', 'object-classifier'),
     Param('grasp_mode', 'auto', 'how grasp windows start and end: "topic" (std_msgs/Bool '
           'on grasp_active) or "auto" (event activity); ~/reset works in both',
           read_only=True, choices=('topic', 'auto')),

@@ -109,6 +109,23 @@ COMMON_PARAMS: tuple[Param, ...] = (
 )
 
 
+def sensor_params(task_file: str, what: str) -> tuple[Param, ...]:
+    """The checkpoint and sensor parameters every model node declares (read-only: the
+    engine is built from them once). ``task_file`` is the shipped default model."""
+    return (
+        Param('checkpoint', '', f'{what} checkpoint (.pt); empty = the shipped default '
+              f'models/{task_file}', read_only=True),
+        Param('sensor_fingers', 0, 'configured sensor: 1 finger (39 taxels) or 2 (78); '
+              '0 = take the checkpoint\'s layout. A checkpoint that does not fit refuses '
+              'to start', read_only=True, lo=0, hi=2),
+        Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
+              read_only=True, lo=0.0, hi=10.0),
+        Param('lag_s', -1.0, 'how late (s) a packet may arrive after its bin ended '
+              '(fingers publish separate packets); -1 = automatic: 0.01 for multi-finger '
+              'sensors, else 0', read_only=True, lo=-1.0, hi=10.0),
+    )
+
+
 def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
     """Declare ``params`` with descriptors and return their (start-up) values.
 

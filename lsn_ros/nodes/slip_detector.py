@@ -28,19 +28,10 @@ from std_srvs.srv import Trigger
 
 from lsn_ros import engine as eng
 from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, \
-    latched_qos, main_for, output_qos
+    latched_qos, main_for, output_qos, sensor_params
 
 PARAMS = (
-    Param('checkpoint', '', 'slip checkpoint (.pt); empty = the shipped default '
-          'models/slip.pt', read_only=True),
-    Param('sensor_fingers', 0, 'configured sensor: 1 finger (39 taxels) or 2 (78); '
-          '0 = take the checkpoint\'s layout. A checkpoint that does not fit refuses '
-          'to start', read_only=True, lo=0, hi=2),
-    Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
-          read_only=True, lo=0.0, hi=10.0),
-    Param('lag_s', -1.0, 'how late (s) a packet may arrive after its bin ended (fingers '
-          'publish separate packets); -1 = automatic: 0.01 for multi-finger sensors, else 0',
-          read_only=True, lo=-1.0, hi=10.0),
+    *sensor_params('slip.pt', 'slip'),
     Param('window_bins', 0, 'sliding window length in bins; must equal the checkpoint\'s '
           'T (0 = take it from the checkpoint, 150 for the default model)',
           read_only=True, lo=0, hi=100000),
