@@ -70,24 +70,27 @@ def test_frames_become_events_windows_open_and_reset_closes_them(frames_classifi
     L = node.n_taxels
     types = rclpy_types()
     rng = np.random.default_rng(0)
-    # a pressure ramp on a footprint of taxels, 1 ms frames for 0.3 s
+    cli = driver.create_client(Trigger, '/classifier/reset')
+    assert cli.wait_for_service(timeout_sec=20.0)
+    # A pressure ramp on a footprint of taxels, 1 ms frames for ~0.1 s. Frames carry no
+    # stamp (receipt time is theirs), so the burst is kept short: the checkpoint's window
+    # is 200 bins = 4 s, and a slow, loaded machine must not fill it before the reset.
     foot = rng.random(L) < 0.4
-    for k in range(300):
-        frame = np.where(foot, np.minimum(k / 40.0, 5.0), 0.0) + rng.normal(0, 0.01, L)
+    for k in range(100):
+        frame = np.where(foot, np.minimum(k / 15.0, 5.0), 0.0) + rng.normal(0, 0.01, L)
         pub.publish(frame_to_multiarray(frame.astype(np.float32), types))
         time.sleep(0.001)
+    assert _wait(lambda: len(running) > 0, 20.0), 'no running decision during the grasp'
+    assert node.events_total > 100, 'send-on-delta produced no events'
+    assert node.windows == 1 and node.engine.active, 'the first burst opens one window'
+    fut = cli.call_async(Trigger.Request())
+    assert _wait(fut.done, 20.0) and fut.result().success
+    assert _wait(lambda: len(finals) == 1, 20.0), 'reset closes the window with a decision'
+    assert finals[0] in node.classes
+    # bad frames are counted under their reason; the node keeps serving
     bad = frame_to_multiarray(np.full(L, np.nan, np.float32), types)
     pub.publish(bad)
     short = frame_to_multiarray(np.zeros(L - 1, np.float32), types)
     pub.publish(short)
     assert _wait(lambda: node.invalid['non_finite'] == 1 and
                  node.invalid['size_mismatch'] == 1, 20.0), dict(node.invalid)
-    assert node.events_total > 100, 'send-on-delta produced no events'
-    assert node.windows == 1 and node.engine.active, 'the first burst opens one window'
-    assert _wait(lambda: len(running) > 0, 20.0), 'no running decision during the grasp'
-    cli = driver.create_client(Trigger, '/classifier/reset')
-    assert cli.wait_for_service(timeout_sec=20.0)
-    fut = cli.call_async(Trigger.Request())
-    assert _wait(fut.done, 20.0) and fut.result().success
-    assert _wait(lambda: len(finals) == 1, 20.0), 'reset closes the window with a decision'
-    assert finals[0] in node.classes
