@@ -306,6 +306,15 @@ def _open_reader(path: Path):
     return r
 
 
+def _bag_topics(path: Path) -> dict[str, str]:
+    """topic -> message type of a bag (opens and closes it; BagError if unreadable)."""
+    r = _open_reader(path)
+    try:
+        return {c.topic: c.msgtype for c in r.connections}
+    finally:
+        r.close()
+
+
 def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
                       start_ns: int | None = None, stop_ns: int | None = None
                       ) -> Iterator[tuple[str, str, int, bytes]]:
@@ -369,11 +378,7 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
     if on_error not in ('raise', 'skip'):
         raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
     path = Path(path)
-    r = _open_reader(path)
-    try:
-        topics = {c.topic: c.msgtype for c in r.connections}
-    finally:
-        r.close()
+    topics = _bag_topics(path)
     if topic not in topics:
         raise BagError(f'{path}: no topic {topic!r} (topics: {sorted(topics)})')
     if topics[topic] == DVS_EVENTARRAY:
@@ -544,11 +549,7 @@ def read_labels(path: Path | str, *, label_topic: str = LABEL_TOPIC,
             label message does not deserialise.
     """
     path = Path(path)
-    r = _open_reader(path)
-    try:
-        topics = {c.topic: c.msgtype for c in r.connections}
-    finally:
-        r.close()
+    topics = _bag_topics(path)
     if label_topic not in topics:
         return []
     if topics[label_topic] != STRING:
