@@ -47,6 +47,16 @@ cv logreg 60 "$ROOT/docs/results/crossval_logreg.json" > "$W/cv_logreg.log" 2>&1
 cv location_tactile_snn 40 "$ROOT/docs/results/crossval_location_tactile_snn.json" > /dev/null 2>&1
 cv cnn3d 20 "$ROOT/docs/results/crossval_cnn3d.json" > /dev/null 2>&1
 cv tactile_snn 30 "$ROOT/docs/results/crossval_tactile_snn.json" > /dev/null 2>&1
+# the remaining comparison rows (run last, two processes at a time)
+cv tactile_sgnet_mlp "$EPOCHS_LIF" "$ROOT/docs/results/crossval_tactile_sgnet_mlp.json" > /dev/null 2>&1 &
+cv gru_mlp 30 "$ROOT/docs/results/crossval_gru_mlp.json" > /dev/null 2>&1
+cv recurrent_gnn 10 "$ROOT/docs/results/crossval_recurrent_gnn_linear.json" > /dev/null 2>&1
+wait
+for a in elu leaky_relu; do
+  cv recurrent_gnn 10 "$ROOT/docs/results/crossval_recurrent_gnn_$a.json" \
+    --model-arg activation=$a > /dev/null 2>&1 &
+done
+wait
 # timestep-wise accuracy and energy of the last round's models, on that round's test split
 for m in hybrid_lif_gnn hybrid_srm_fc; do
   lsn-ros eval --ckpt "$W/${m}_r4.pt" --bags "${BAGS[@]}" --cache-dir "$W/cache" --heldout \
