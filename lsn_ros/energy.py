@@ -93,29 +93,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .checkpoint import CheckpointError, CheckpointMismatch, load_checkpoint
-    from .evaluate import load_for_bags
-    try:
-        if args.tactilesgnet:
-            from .crossval import load_tactilesgnet
-            data = load_tactilesgnet(args.tactilesgnet)
-            ck = load_checkpoint(args.ckpt, layout=data.layout, binning=data.binning)
-        else:
-            ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
-                                     cache_dir=args.cache_dir)
-    except CheckpointMismatch as exc:
-        print(f'lsn-ros energy: refused: {exc}', file=sys.stderr)
-        return 3
-    except (CheckpointError, ValueError, FileNotFoundError) as exc:
-        print(f'lsn-ros energy: error: {exc}', file=sys.stderr)
-        return 2
-    if args.heldout:
-        from .evaluate import heldout_subset
-        try:
-            data = heldout_subset(data, ck.provenance, str(args.ckpt))
-        except ValueError as exc:
-            print(f'lsn-ros energy: error: {exc}', file=sys.stderr)
-            return 2
+    from .evaluate import open_for_cli
+    opened = open_for_cli(args, 'lsn-ros energy', remap=False)
+    if isinstance(opened, int):
+        return opened
+    ck, data = opened
     x = data.x if args.max_samples is None else data.x[:args.max_samples]
     rows = energy_table(ck.model, x, batch_size=args.batch_size)
     name = ck.meta['model_config']['name']

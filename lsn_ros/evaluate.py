@@ -263,33 +263,44 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--cache-dir', default=None)
 
 
-def run(args: argparse.Namespace) -> int:
-    from .checkpoint import CheckpointError, CheckpointMismatch
-    from .train import resolve_device
-    args.device = resolve_device(args.device)
+def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
+                 remap: bool = True) -> tuple[Any, TensorSet] | int:
+    """The checkpoint and data an ``eval``/``energy`` command line names (``--ckpt`` with
+    ``--bags`` or ``--tactilesgnet``, optionally ``--heldout``); on failure prints one line
+    and returns the exit code (3 refused mismatch, 2 other errors).
+
+    ``remap`` re-indexes a TactileSGNet folder's labels to the checkpoint's classes
+    (bags are always matched by class name in :func:`load_for_bags`)."""
+    from .checkpoint import CheckpointError, CheckpointMismatch, load_checkpoint
     try:
         if args.tactilesgnet:
-            from .checkpoint import load_checkpoint
             from .crossval import load_tactilesgnet
             data = load_tactilesgnet(args.tactilesgnet)
             ck = load_checkpoint(args.ckpt, layout=data.layout, binning=data.binning,
-                                 map_location=args.device)
-            data = remap_labels(data, ck.classes, str(args.ckpt))
+                                 map_location=device)
+            if remap:
+                data = remap_labels(data, ck.classes, str(args.ckpt))
         else:
             ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
-                                     cache_dir=args.cache_dir, device=args.device)
+                                     cache_dir=args.cache_dir, device=device)
+        if args.heldout:
+            data = heldout_subset(data, ck.provenance, str(args.ckpt))
     except CheckpointMismatch as exc:
-        print(f'lsn-ros eval: refused: {exc}', file=sys.stderr)
+        print(f'{prog}: refused: {exc}', file=sys.stderr)
         return 3
     except (CheckpointError, ValueError, FileNotFoundError) as exc:
-        print(f'lsn-ros eval: error: {exc}', file=sys.stderr)
+        print(f'{prog}: error: {exc}', file=sys.stderr)
         return 2
-    if args.heldout:
-        try:
-            data = heldout_subset(data, ck.provenance, str(args.ckpt))
-        except ValueError as exc:
-            print(f'lsn-ros eval: error: {exc}', file=sys.stderr)
-            return 2
+    return ck, data
+
+
+def run(args: argparse.Namespace) -> int:
+    from .train import resolve_device
+    args.device = resolve_device(args.device)
+    opened = open_for_cli(args, 'lsn-ros eval', device=args.device)
+    if isinstance(opened, int):
+        return opened
+    ck, data = opened
     res = evaluate(ck.model, data, classes=ck.classes, timesteps=not args.no_timesteps,
                    batch_size=args.batch_size, device=args.device,
                    timestep_stride=args.timestep_stride)
