@@ -161,6 +161,12 @@ def plot_timesteps(res: dict[str, Any], path: str | os.PathLike, *, title: str =
     ax.grid(alpha=0.3)
     ax.legend(loc='lower right')
     ax.set_title(title or 'timestep-wise inference (Alg. 1/2)')
+    return _save_figure(fig, path)
+
+
+def _save_figure(fig: Any, path: str | os.PathLike) -> Path:
+    """Write a matplotlib figure as PNG (parents created) and release it."""
+    import matplotlib.pyplot as plt
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -184,12 +190,7 @@ def plot_confusion(res: dict[str, Any], path: str | os.PathLike, *, title: str =
         ax.set_xticks(range(K), res['classes'], rotation=90, fontsize=6)
         ax.set_yticks(range(K), res['classes'], fontsize=6)
     ax.set_title(title or f"confusion (accuracy {100 * res['accuracy']:.2f} %)")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save_figure(fig, path)
 
 
 def save_plots(res: dict[str, Any], folder: str | os.PathLike, *, prefix: str = ''
