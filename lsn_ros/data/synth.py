@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass
 import json
 from pathlib import Path
 import sys
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -189,14 +189,21 @@ def _footprint(xy, centre, axes, angle, soft=0.8):
     return 1.0 / (1.0 + np.exp((r - 1.0) * np.mean(axes) / soft))
 
 
-def _object_grasp(cls: ObjectClass, spec: ObjectsSpec, layout: SensorLayout,
-                  rng: np.random.Generator) -> np.ndarray:
-    L = layout.n_locations
+def _sample_grid(spec: Any, layout: SensorLayout
+                 ) -> tuple[int, int, np.ndarray, float, int, np.ndarray]:
+    """What every generated sample starts from: L, taxels per finger, one pad's centred
+    coordinates ``(tpf, 2)``, the window length (s), and the K simulation times ``(K,)``
+    at ``spec.dt_s`` covering it."""
     tpf = layout.taxels_per_finger
     base_xy = layout.coords[:tpf] - layout.coords[:tpf].mean(axis=0)
     window_s = spec.n_bins * spec.bin_duration_s
     K = int(round(window_s / spec.dt_s)) + 1
-    t = np.arange(K) * spec.dt_s
+    return layout.n_locations, tpf, base_xy, window_s, K, np.arange(K) * spec.dt_s
+
+
+def _object_grasp(cls: ObjectClass, spec: ObjectsSpec, layout: SensorLayout,
+                  rng: np.random.Generator) -> np.ndarray:
+    L, tpf, base_xy, window_s, K, t = _sample_grid(spec, layout)
     gain = rng.normal(1.0, 0.12)
     t_grasp = rng.uniform(0.2, 0.5)
     sweep_s = 0.35 * rng.uniform(0.8, 1.2)
@@ -259,12 +266,7 @@ SLIP_CLASSES = ('stable', 'rotate')
 
 def _slip_sample(rotate: bool, spec: SlipSpec, layout: SensorLayout,
                  rng: np.random.Generator) -> np.ndarray:
-    L = layout.n_locations
-    tpf = layout.taxels_per_finger
-    base_xy = layout.coords[:tpf] - layout.coords[:tpf].mean(axis=0)
-    window_s = spec.n_bins * spec.bin_duration_s
-    K = int(round(window_s / spec.dt_s)) + 1
-    t = np.arange(K) * spec.dt_s
+    L, tpf, base_xy, window_s, K, t = _sample_grid(spec, layout)
     onset = rng.uniform(0.005, 0.08)
     omega = rng.uniform(15.0, 35.0)                 # rad/s
     direction = rng.choice([-1.0, 1.0])
