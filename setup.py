@@ -18,6 +18,8 @@ setup(
         'lsn_ros', 'lsn_ros.snn', 'lsn_ros.data', 'lsn_ros.nodes', 'lsn_ros.bench',
         'msg_adapters',
     ],
+    # the C source of the native neuron loops, compiled on first use (lsn_ros/snn/native.py)
+    package_data={'lsn_ros.snn': ['_kernels.c']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),

@@ -87,6 +87,8 @@ def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
     assert Path(pkg_prefix) == prefix
     assert (Path(share) / 'package.xml').is_file()
     assert (Path(share) / 'models').is_dir()
+    # the native neuron loops' C source is installed beside the module that compiles it
+    assert list(Path(pkg_prefix).glob('lib/python*/site-packages/lsn_ros/snn/_kernels.c'))
     for exe in NODE_EXES + ('lsn-ros',):
         path = Path(pkg_prefix) / 'lib' / 'lsn_ros' / exe
         assert path.is_file(), f'{path} missing: ros2 run lsn_ros {exe} would fail'

@@ -27,6 +27,8 @@ from typing import Any, Callable, NamedTuple, Sequence
 import torch
 from torch import Tensor
 
+from . import native
+
 StepFn = Callable[[Tensor, Any, Any], tuple[Any, Any]]
 
 
@@ -113,6 +115,13 @@ def scan(step: StepFn, x: Tensor, p: Any = None, state: Any = None, *, dim: int 
         z_seq = _tree_map(lambda t: t.index_select(0, inv), z_seq)
     z_seq = _tree_map(lambda t: t.movedim(0, dim), z_seq)
     return z_seq, state
+
+
+def _membrane_dtype(i: Tensor) -> Tensor:
+    """Membrane potentials integrate in float32 at least: under mixed precision
+    (``torch.autocast`` with bfloat16 / float16 matmuls) the input currents arrive in
+    16 bits, and a 16-bit potential would lose the threshold crossings."""
+    return i.float() if i.dtype in (torch.bfloat16, torch.float16) else i
 
 
 # --------------------------------------------------------------------------- LIF
@@ -213,41 +222,53 @@ class _LIFSeq(torch.autograd.Function):
                 a: float):  # noqa: D102
         n = i_seq.shape[0]
         v_seq = torch.empty_like(i_seq)
-        r_seq = torch.empty_like(i_seq)  # reset factors 1 - o = [u < u_th]
-        r = 1.0 - z0
-        v = v0
-        with _serial():
-            for k in range(n):  # 2 in-place ops per step, no temporaries
-                torch.addcmul(i_seq[k], v, r, value=decay, out=v_seq[k])
-                v = v_seq[k]
-                r = r_seq[k]
-                torch.lt(v, u_th, out=r)
-        z_seq = torch.rsub(r_seq, 1.0)  # o = H(u - u_th) = 1 - [u < u_th]
+        if native.usable(i_seq, v0, z0):
+            z_seq = torch.empty_like(i_seq)
+            native.lif_forward(i_seq, v0.contiguous(), z0.contiguous(), v_seq, z_seq,
+                               decay, u_th)
+        else:
+            r_seq = torch.empty_like(i_seq)  # reset factors 1 - o = [u < u_th]
+            r = 1.0 - z0
+            v = v0
+            with _serial():
+                for k in range(n):  # 2 in-place ops per step, no temporaries
+                    torch.addcmul(i_seq[k], v, r, value=decay, out=v_seq[k])
+                    v = v_seq[k]
+                    r = r_seq[k]
+                    torch.lt(v, u_th, out=r)
+            z_seq = torch.rsub(r_seq, 1.0)  # o = H(u - u_th) = 1 - [u < u_th]
+            del r_seq
         ctx.set_materialize_grads(False)
-        ctx.save_for_backward(v_seq, r_seq, v0, z0)
+        ctx.save_for_backward(v_seq, z_seq, v0, z0)
         ctx.consts = (decay, u_th, a)
         return z_seq, v_seq
 
     @staticmethod
     def backward(ctx, gz_seq: Tensor | None, gv_out: Tensor | None):  # noqa: D102
-        v_seq, r_seq, v0, z0 = ctx.saved_tensors
+        v_seq, z_seq, v0, z0 = ctx.saved_tensors
         decay, u_th, a = ctx.consts
         if gz_seq is None:
             gz_seq = torch.zeros_like(v_seq)
+        if native.usable(v_seq, gz_seq, *(() if gv_out is None else (gv_out,))):
+            gi = torch.empty_like(v_seq)
+            native.lif_backward(v_seq, z_seq, gz_seq.contiguous(),
+                                None if gv_out is None else gv_out.contiguous(), gi,
+                                decay, u_th, a)
+            return gi, decay * (1.0 - z0) * gi[0], -decay * v0 * gi[0], None, None, None
         # chunks of time keep the element-wise temporaries cache-sized
         per = max(1, (1 << 18) // max(1, v_seq[0].numel()))
         with _serial():
-            return _LIFSeq._bptt(v_seq, r_seq, v0, z0, gz_seq, gv_out, decay, u_th, a, per)
+            return _LIFSeq._bptt(v_seq, z_seq, v0, z0, gz_seq, gv_out, decay, u_th, a, per)
 
     @staticmethod
-    def _bptt(v_seq: Tensor, r_seq: Tensor, v0: Tensor, z0: Tensor, gz_seq: Tensor,
+    def _bptt(v_seq: Tensor, z_seq: Tensor, v0: Tensor, z0: Tensor, gz_seq: Tensor,
               gv_out: Tensor | None, decay: float, u_th: float, a: float, per: int):
         n = v_seq.shape[0]
         gi = torch.empty_like(v_seq)
         g_next = None
         for k1 in range(n, 0, -per):
             k0 = max(0, k1 - per)
-            vc, rc = v_seq[k0:k1], r_seq[k0:k1]
+            vc, rc = v_seq[k0:k1], torch.rsub(z_seq[k0:k1], 1.0)
             surr = ((vc - u_th).abs_() < a).to(vc.dtype)
             acc = gz_seq[k0:k1] * surr
             if gv_out is not None:
@@ -286,7 +307,7 @@ def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState |
     """
     if not fused:
         return scan(lif_step, i_seq, p, state, dim=dim, order=order)
-    x = i_seq.movedim(dim, 0)
+    x = _membrane_dtype(i_seq).movedim(dim, 0)
     idx = check_order(order, x.shape[0])
     if idx is not None:
         x = x.index_select(0, idx)
@@ -432,7 +453,7 @@ def recurrent_seq(i_seq: Tensor, p: RecurrentParameters, *, dim: int = 0,
                          f'got {p.activation!r}')
     if not fused:
         return scan(recurrent_step, i_seq, p, dim=dim, order=order)[0]
-    x = i_seq.movedim(dim, 0)
+    x = _membrane_dtype(i_seq).movedim(dim, 0)
     idx = check_order(order, x.shape[0])
     if idx is not None:
         x = x.index_select(0, idx)

@@ -50,7 +50,8 @@ from typing import NamedTuple, Sequence
 import torch
 from torch import Tensor
 
-from .neurons import check_order, scan
+from . import native
+from .neurons import _membrane_dtype, check_order, scan
 
 __all__ = ['SRM', 'SRMParameters', 'SRMState', 'SlayerSpike', 'alpha_kernel', 'psp_kernel',
            'refractory_kernel', 'srm_step', 'srm_seq', 'srm_potential', 'spike_pdf']
@@ -236,14 +237,17 @@ class _SRMFire(torch.autograd.Function):
     def forward(ctx, psp: Tensor, hr0: Tensor, gr0: Tensor, theta: float, ar: float,
                 cr: float, tau_pdf: float, scale_rho: float):  # noqa: D102
         n = psp.shape[0]
-        u_seq = torch.empty_like(psp)
+        u_seq = torch.empty_like(psp, memory_format=torch.contiguous_format)
         fired = torch.empty(psp.shape, dtype=torch.bool, device=psp.device)
-        hr, gr = hr0.clone(), gr0.clone()
-        for k in range(n):                     # in place: no allocation per step
-            gr.add_(hr).mul_(ar)               # gr = a_r (gr + hr)
-            u = torch.add(psp[k], gr, alpha=cr, out=u_seq[k])
-            torch.ge(u, theta, out=fired[k])   # o = H(u - theta)
-            hr.mul_(ar).add_(fired[k])         # hr = a_r hr + o
+        hr, gr = hr0.clone().contiguous(), gr0.clone().contiguous()
+        if native.usable(psp, hr, gr):
+            native.srm_fire(psp.contiguous(), hr, gr, u_seq, fired, theta, ar, cr)
+        else:
+            for k in range(n):                     # in place: no allocation per step
+                gr.add_(hr).mul_(ar)               # gr = a_r (gr + hr)
+                u = torch.add(psp[k], gr, alpha=cr, out=u_seq[k])
+                torch.ge(u, theta, out=fired[k])   # o = H(u - theta)
+                hr.mul_(ar).add_(fired[k])         # hr = a_r hr + o
         o_seq = fired.to(psp.dtype)
         ctx.save_for_backward(u_seq)
         ctx.consts = (theta, tau_pdf, scale_rho)
@@ -309,7 +313,7 @@ def srm_seq(i_seq: Tensor, p: SRMParameters = SRMParameters(), state: SRMState |
     """
     if not fused:
         return scan(srm_step, i_seq, p, state, dim=dim, order=order)
-    x = i_seq.movedim(dim, 0)
+    x = _membrane_dtype(i_seq).movedim(dim, 0)
     idx = check_order(order, x.shape[0])
     if idx is not None:
         x = x.index_select(0, idx)

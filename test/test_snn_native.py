@@ -1,0 +1,111 @@
+"""The native (C) neuron loops: equal to the Python loops they replace (values, spikes,
+gradients, carried state), built into a fresh cache by a fresh process, and the Python
+fallback when disabled."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from lsn_ros.snn import native
+from lsn_ros.snn.neurons import LIFParameters, LIFState, lif_seq
+from lsn_ros.snn.srm import SRMParameters, SRMState, srm_seq
+
+pytestmark = pytest.mark.skipif(not native.available(),
+                                reason=f'native kernels unavailable: {native.status()}')
+
+
+@pytest.fixture
+def python_loops(monkeypatch):
+    """Make every caller take its Python loop (as without a compiler)."""
+    def off():
+        monkeypatch.setattr(native, 'usable', lambda *t: False)
+    return off
+
+
+def _lif_run(x, p, state, w):
+    x = x.clone().requires_grad_(True)
+    st = None if state is None else LIFState(*(t.clone().requires_grad_(True) for t in state))
+    z, last = lif_seq(x, p, st, dim=1, order=[2, 0, 3, 1, 4] if x.shape[1] == 5 else None)
+    ((z * w).sum() + (last.v * 0.7).sum()).backward()
+    grads = [x.grad] + ([] if st is None else [st.v.grad, st.z.grad])
+    return z.detach(), last.v.detach(), grads
+
+
+@pytest.mark.parametrize('dtype', [torch.float32, torch.float64])
+@pytest.mark.parametrize('with_state', [False, True])
+def test_lif_native_equals_python_loop(dtype, with_state, python_loops):
+    torch.manual_seed(0)
+    p = LIFParameters(u_th=0.5, decay=0.3, a=0.4)
+    x = (torch.rand(6, 5, 7, dtype=dtype) * 0.9)       # scan over dim 1 in an order
+    w = torch.randn(6, 5, 7, dtype=dtype)
+    state = None
+    if with_state:
+        state = (torch.rand(6, 7, dtype=dtype), (torch.rand(6, 7) < 0.5).to(dtype))
+    z_n, v_n, g_n = _lif_run(x, p, state, w)
+    python_loops()
+    z_p, v_p, g_p = _lif_run(x, p, state, w)
+    assert torch.equal(z_n, z_p)
+    assert z_n.sum() > 0 and (1 - z_n).sum() > 0    # both spikes and silences
+    torch.testing.assert_close(v_n, v_p, rtol=0, atol=1e-6 if dtype == torch.float32 else 1e-12)
+    for a, b in zip(g_n, g_p):
+        assert a.abs().sum() > 0
+        torch.testing.assert_close(a, b, rtol=0,
+                                   atol=1e-5 if dtype == torch.float32 else 1e-12)
+
+
+@pytest.mark.parametrize('dtype', [torch.float32, torch.float64])
+def test_srm_native_equals_python_loop(dtype, python_loops):
+    torch.manual_seed(1)
+    p = SRMParameters()
+    i = torch.randn(40, 3, 6, dtype=dtype) * 8 + 4
+    h0 = torch.rand(3, 6, dtype=dtype)
+    state = SRMState(h0, h0 * 2, h0 * 0.5, h0 * 0.1)
+
+    def run():
+        x = i.clone().requires_grad_(True)
+        o, last = srm_seq(x, p, state)
+        (o * torch.linspace(-1, 1, 6, dtype=dtype)).sum().backward()
+        return o.detach(), last, x.grad
+
+    o_n, s_n, g_n = run()
+    python_loops()
+    o_p, s_p, g_p = run()
+    assert torch.equal(o_n, o_p) and 0 < o_n.mean() < 1
+    tol = 1e-4 if dtype == torch.float32 else 1e-10
+    for a, b in zip(s_n, s_p):
+        torch.testing.assert_close(a, b, rtol=0, atol=tol)
+    torch.testing.assert_close(g_n, g_p, rtol=0, atol=tol)
+
+
+def _child(env_extra: dict[str, str]) -> str:
+    code = ('import torch; from lsn_ros.snn import native; from lsn_ros.snn.neurons import '
+            'lif_seq; z, _ = lif_seq(torch.full((3, 2), 0.6)); '
+            'print(native.available(), int(z.sum())); print(native.status())')
+    env = {**os.environ, **env_extra}
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                       env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout
+
+
+def test_fresh_cache_builds_and_loads(tmp_path):
+    out = _child({'LSN_ROS_CACHE': str(tmp_path)})
+    assert out.startswith('True 6'), out
+    built = list((tmp_path / 'native').glob('lsn_kernels_*.so'))
+    assert len(built) == 1 and str(built[0]) in out
+    assert not list((tmp_path / 'native').glob('.build_*'))   # no temp file left behind
+
+
+def test_disabled_falls_back_to_python_loops(tmp_path):
+    out = _child({'LSN_ROS_NATIVE': '0', 'LSN_ROS_CACHE': str(tmp_path)})
+    assert out.startswith('False 6') and 'LSN_ROS_NATIVE=0' in out, out
+    assert not (tmp_path / 'native').exists()
+
+
+def test_no_compiler_falls_back(tmp_path):
+    out = _child({'CC': '', 'PATH': str(tmp_path), 'LSN_ROS_CACHE': str(tmp_path)})
+    assert out.startswith('False 6') and 'no C compiler' in out, out
