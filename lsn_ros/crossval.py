@@ -365,6 +365,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--epochs', type=int, default=None)
     p.add_argument('--batch-size', type=int, default=None)
     p.add_argument('--lr', type=float, default=None)
+    p.add_argument('--precision', default=None, choices=['fp32', 'bf16'],
+                   help="training passes in fp32 or bf16 mixed precision (default: the "
+                        "model's recipe)")
     p.add_argument('--select', choices=['final', 'val'], default='final',
                    help='final: last epoch; val: best epoch on a validation split carved '
                         'out of the training part (never the test split)')
@@ -414,7 +417,8 @@ def run(args: argparse.Namespace) -> int:
         rep = crossval(ds, args.model, splits=args.splits, test_frac=args.test_frac,
                        epochs=args.epochs, seed=args.seed, select=args.select,
                        val_frac=args.val_frac, model_kwargs=parse_model_args(args.model_arg),
-                       recipe={'batch_size': args.batch_size, 'lr': args.lr},
+                       recipe={'batch_size': args.batch_size, 'lr': args.lr,
+                               'precision': args.precision},
                        device=args.device, progress=args.progress, json_out=args.json,
                        dataset_name=args.name, save_ckpt=args.save_ckpt, log=sys.stderr,
                        rounds=args.rounds)

@@ -17,7 +17,8 @@ arguments under ``torchrun --nproc_per_node N -m lsn_ros.train ...``.
 Recipes (``TRAIN_DEFAULTS`` keys): ``optimizer`` (``adam`` | ``adamw`` | ``rmsprop`` |
 ``sgd``), ``lr``, ``weight_decay`` (the L2 term for RMSProp), ``amsgrad``, ``momentum``,
 ``batch_size``, ``epochs``, ``lr_step`` / ``lr_gamma`` (StepLR: ×gamma every step epochs;
-``lr_step`` 0 = constant), ``grad_clip`` (max grad norm, 0 = none).
+``lr_step`` 0 = constant), ``grad_clip`` (max grad norm, 0 = none), ``precision``
+(``fp32`` | ``bf16`` mixed precision for the training passes; evaluation stays fp32).
 
 Distributed equivalence: the global batch is ``batch_size`` whatever the number of
 processes; each rank takes a share of every batch and scales its (batch-mean) loss by its
@@ -46,7 +47,13 @@ from .snn.base import TactileModel
 
 #: keys a recipe may hold (anything else is rejected, so typos fail loudly)
 RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
-               'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas')
+               'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas',
+               'precision')
+
+#: ``precision`` recipe values: ``fp32`` (default), or ``bf16`` = mixed precision
+#: (``torch.autocast``: the linear maps in bfloat16, membrane potentials, losses and the
+#: fp32 master weights in float32; used for the forward/backward passes of training only)
+PRECISIONS = ('fp32', 'bf16')
 
 #: per-task binning defaults (NeuTouch preprocessing published with VT-SNN: the object
 #: windows bin with threshold 1; ``slip_detection/preprocess_slip_data.py`` uses 0, i.e. a
@@ -397,6 +404,9 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
     n_epochs, bs = int(rec['epochs']), int(rec['batch_size'])
     if bs < 1 or n_epochs < 0:
         raise ValueError(f'batch_size must be ≥ 1 and epochs ≥ 0, got {bs}, {n_epochs}')
+    precision = str(rec.get('precision') or 'fp32')
+    if precision not in PRECISIONS:
+        raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
     if deterministic and dev.type == 'cpu':
         torch.use_deterministic_algorithms(True, warn_only=True)
 
@@ -466,8 +476,10 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
                 mine, weight = gb[:1], 0.0
             x = tr.x[mine].to(device=dev, dtype=torch.float32)
             y = tr.y[mine].to(dev)
-            out = net(x)
-            loss = _unwrap(model).loss(out, y)
+            with torch.autocast(dev.type, dtype=torch.bfloat16,
+                                enabled=precision == 'bf16'):
+                out = net(x)
+                loss = _unwrap(model).loss(out, y).float()
             if not torch.isfinite(loss):
                 raise FloatingPointError(f'epoch {epoch + 1}: loss became {loss.item()}; '
                                          'lower --lr or check the input binning')
@@ -801,6 +813,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--weight-decay', type=float, default=None, help='L2 coefficient')
     p.add_argument('--lr-step', type=int, default=None, help='decay lr every N epochs')
     p.add_argument('--lr-gamma', type=float, default=None, help='lr decay factor')
+    p.add_argument('--precision', default=None, choices=list(PRECISIONS),
+                   help="training passes in fp32 or bf16 mixed precision (default: the "
+                        "model's recipe)")
     p.add_argument('--val-frac', type=float, default=0.0,
                    help='hold out a stratified validation split and keep the best-val '
                         'epoch (default 0: final weights)')
@@ -844,7 +859,8 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     import_plugins(args.plugin)
     recipe = {'optimizer': args.optimizer, 'weight_decay': args.weight_decay,
-              'lr_step': args.lr_step, 'lr_gamma': args.lr_gamma}
+              'lr_step': args.lr_step, 'lr_gamma': args.lr_gamma,
+              'precision': args.precision}
     binning = None
     if any(v is not None for v in (args.bin_duration, args.threshold, args.n_bins)):
         binning = binning_for(args.task, bin_duration_s=args.bin_duration,

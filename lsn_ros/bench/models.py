@@ -62,6 +62,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'jobs on a shared machine)')
     parser.add_argument('--no-stream', action='store_true',
                         help='skip the per-bin streamer timing')
+    parser.add_argument('--precision', choices=('fp32', 'bf16'), default='fp32',
+                        help="fast models' training step in fp32 or bf16 mixed precision "
+                             '(torch.autocast; the naive twin stays fp32)')
+    parser.add_argument('--no-native', action='store_true',
+                        help='fast models use their Python neuron loops instead of the '
+                             'native C kernels (as LSN_ROS_NATIVE=0)')
     parser.add_argument('--seed', type=int, default=0)
 
 
@@ -217,12 +223,13 @@ def _median_time(fn: Callable[[], Any], reps: int, warmup: int = 1) -> float:
 
 
 def _train_step(model: Any, fwd: Callable[[Tensor], Any], loss_of: Callable[[Any], Tensor],
-                params: list[Tensor], x: Tensor) -> Callable[[], None]:
+                params: list[Tensor], x: Tensor, bf16: bool = False) -> Callable[[], None]:
     opt = torch.optim.Adam(params, lr=1e-4, amsgrad=True)
 
     def step() -> None:
         opt.zero_grad(set_to_none=True)
-        loss = loss_of(fwd(x))
+        with torch.autocast('cpu', dtype=torch.bfloat16, enabled=bf16):
+            loss = loss_of(fwd(x)).float()
         loss.backward()
         opt.step()
     return step
@@ -282,7 +289,8 @@ def bench_one(name: str, args: argparse.Namespace) -> dict[str, Any]:
     row['check'] = ('skipped' if args.no_check or nv is None else
                     _check_equal(model, x[:2]))
     model.train()
-    step = _train_step(model, model, lambda o: model.loss(o, y), list(model.parameters()), x)
+    step = _train_step(model, model, lambda o: model.loss(o, y), list(model.parameters()), x,
+                       bf16=args.precision == 'bf16')
     row['train_s'] = _median_time(step, args.reps)
     model.eval()
     x1 = x[:1]
@@ -333,11 +341,17 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     CLOCK = time.process_time if args.clock == 'cpu' else time.perf_counter
     names = args.models or _default_models()
+    from lsn_ros.snn import native
+    if args.no_native:
+        native.usable = lambda *t: False  # this process only: every fast path's Python loop
     print(f'lsn-ros bench models: batch {args.batch}, T={args.steps}, L={args.locations}, '
           f'K={args.classes}, input rate {args.rate}; torch {torch.__version__}, '
           f'{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}')
     print(f'reps: fast {args.reps}, naive {args.naive_reps} (median); clock: '
-          f'{"process CPU time" if args.clock == "cpu" else "wall time"}')
+          f'{"process CPU time" if args.clock == "cpu" else "wall time"}; fast training '
+          f'step in {args.precision}')
+    print('fast neuron loops: ' + ('Python (--no-native)' if args.no_native else
+                                   native.status()))
     head = (f'{"model":<22} {"train smp/s":>11} {"naive":>9} {"ratio":>7} '
             f'{"infer ms":>9} {"naive":>9} {"ratio":>7} {"bin ms first/last":>17}  check')
     print(head)
