@@ -136,3 +136,17 @@ def test_recurrent_unit_fused_equals_scan(act):
         assert torch.allclose(o1[:, b], 0.3 * x[:, a] + x[:, b], atol=1e-6)
     with pytest.raises(ValueError, match='activation'):
         recurrent_seq(x, RecurrentParameters(activation='tanh'))
+
+
+def test_membranes_integrate_in_float32_under_bf16_autocast():
+    """Mixed precision: the linear map runs in bfloat16, the LIF potential in float32."""
+    torch.manual_seed(3)
+    lin = torch.nn.Linear(16, 8)
+    x = (torch.rand(20, 4, 16) < 0.3).float()
+    with torch.autocast('cpu', dtype=torch.bfloat16):
+        i = lin(x)
+        z, st = lif_seq(i, LIFParameters())
+    assert i.dtype == torch.bfloat16
+    assert z.dtype == torch.float32 and st.v.dtype == torch.float32
+    z_ref, st_ref = lif_seq(i.float(), LIFParameters())
+    assert torch.equal(z, z_ref) and torch.equal(st.v, st_ref.v)

@@ -298,3 +298,19 @@ def test_crossval_checkpoint_eval_heldout(tmp_path):
     res = json.loads(ev.read_text())
     assert res['n_samples'] == 6
     assert res['accuracy'] == pytest.approx(json.loads(cv.read_text())['accuracy_per_split'][1])
+
+
+def test_bf16_precision_trains_with_float32_master_weights():
+    ds = make_tensor_set()
+    tr, te = ds.subset(range(0, 36, 2)), ds.subset(range(1, 36, 2))
+    m32, m16 = _model(0), _model(0)
+    h32 = fit(m32, tr, test_ds=te, seed=5)
+    h16 = fit(m16, tr, test_ds=te, seed=5, recipe={'precision': 'bf16'})
+    assert h16.recipe['precision'] == 'bf16'
+    # autocast really ran (other rounding), and the model still learns
+    assert [e['loss'] for e in h16.epochs] != [e['loss'] for e in h32.epochs]
+    assert h16.epochs[-1]['loss'] < h16.epochs[0]['loss']
+    assert h16.epochs[-1]['test_acc'] > 0.8
+    assert all(p.dtype == torch.float32 for p in m16.parameters())
+    with pytest.raises(ValueError, match='precision'):
+        fit(_model(0), tr, recipe={'precision': 'fp8'})
