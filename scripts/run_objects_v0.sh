@@ -4,17 +4,20 @@
 #
 #   bash scripts/run_objects_v0.sh [WORK_DIR]        (default /tmp/lsn_objects_v0)
 #
-# Epochs per model are set below (EPOCHS_*): on the shared 2-core CPU the published
-# recipes' epoch counts (100 / 500 / 200) do not fit, see docs/results.md "Runs".
-# Hybrid_LIF_GNN runs its 5 rounds in parallel parts (--rounds) merged afterwards, one
-# torch thread each (on a loaded 2-core box one thread per process is fastest).
+# Epochs per model are set below (EPOCHS_*). Hybrid_LIF_GNN runs 50 of its recipe's 100
+# epochs (one lr step, at 40) in bf16 mixed precision, so the 5 rounds fit the 60-min
+# budget on a 2-core CPU; the SRM models run their full published 500 epochs; the other
+# comparison rows ran shortened (see docs/results.md "Runs").
+# Long runs go as two processes (rounds {0,1,2} and {3,4}) merged afterwards, one torch
+# thread each (on a 2-core box one thread per process is fastest).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$ROOT/scripts/setup_env.sh"
 W="${1:-/tmp/lsn_objects_v0}"
 mkdir -p "$W" "$ROOT/docs/results"
-EPOCHS_LIF=${EPOCHS_LIF:-15}
-EPOCHS_SRM=${EPOCHS_SRM:-80}
+EPOCHS_LIF=${EPOCHS_LIF:-50}
+EPOCHS_SRM=${EPOCHS_SRM:-500}
+EPOCHS_SHORT=${EPOCHS_SHORT:-15}  # TactileSGNet family rows
 [ -d "$W/Ev-Objects" ] || unzip -q "$ROOT/../shared/data/Ev-Objects.zip" -d "$W"
 [ -d "$W/bags/train" ] || lsn-ros convert tactilesgnet "$W/Ev-Objects" "$W/bags"
 BAGS=("$W/bags/train" "$W/bags/test")
@@ -24,31 +27,33 @@ cv() {  # model epochs json [extra args]
     --cache-dir "$W/cache" --name Objects-v0 --model "$m" --splits 5 --epochs "$e" \
     --threads 1 --json "$j" "$@"
 }
-# Hybrid_LIF_GNN: 3 parallel parts, merged
-cv hybrid_lif_gnn "$EPOCHS_LIF" "$W/cv_lif_a.json" --rounds 0 1 > "$W/cv_lif_a.log" 2>&1 &
-cv hybrid_lif_gnn "$EPOCHS_LIF" "$W/cv_lif_c.json" --rounds 2 > "$W/cv_lif_c.log" 2>&1 &
-cv hybrid_lif_gnn "$EPOCHS_LIF" "$W/cv_lif_b.json" --rounds 3 4 \
-  --save-ckpt "$W/hybrid_lif_gnn_r4.pt" > "$W/cv_lif_b.log" 2>&1 &
-wait
-lsn-ros crossval --merge "$W"/cv_lif_{a,c,b}.json --json "$ROOT/docs/results/crossval_hybrid_lif_gnn.json"
-cv tactile_sgnet "$EPOCHS_LIF" "$W/cv_sg_a.json" --rounds 0 1 > "$W/cv_sg_a.log" 2>&1 &
-cv tactile_sgnet "$EPOCHS_LIF" "$W/cv_sg_b.json" --rounds 2 3 > "$W/cv_sg_b.log" 2>&1 &
-cv tactile_sgnet "$EPOCHS_LIF" "$W/cv_sg_c.json" --rounds 4 > "$W/cv_sg_c.log" 2>&1 &
+two() {  # model epochs name [extra args]: rounds {0,1,2} || {3,4} (saves round 4), merged
+  local m=$1 e=$2 n=$3; shift 3
+  cv "$m" "$e" "$W/cv_${n}_a.json" --rounds 0 1 2 "$@" > "$W/cv_${n}_a.log" 2>&1 &
+  cv "$m" "$e" "$W/cv_${n}_b.json" --rounds 3 4 --save-ckpt "$W/${n}_r4.pt" "$@" \
+    > "$W/cv_${n}_b.log" 2>&1 &
+  wait
+  lsn-ros crossval --merge "$W/cv_${n}_a.json" "$W/cv_${n}_b.json" \
+    --json "$ROOT/docs/results/crossval_${n}.json"
+}
+two hybrid_lif_gnn "$EPOCHS_LIF" hybrid_lif_gnn --precision bf16
+two hybrid_srm_fc "$EPOCHS_SRM" hybrid_srm_fc
+two tactile_snn "$EPOCHS_SRM" tactile_snn
+two location_tactile_snn "$EPOCHS_SRM" location_tactile_snn
+cv tactile_sgnet "$EPOCHS_SHORT" "$W/cv_sg_a.json" --rounds 0 1 > "$W/cv_sg_a.log" 2>&1 &
+cv tactile_sgnet "$EPOCHS_SHORT" "$W/cv_sg_b.json" --rounds 2 3 > "$W/cv_sg_b.log" 2>&1 &
+cv tactile_sgnet "$EPOCHS_SHORT" "$W/cv_sg_c.json" --rounds 4 > "$W/cv_sg_c.log" 2>&1 &
 wait
 lsn-ros crossval --merge "$W"/cv_sg_{a,b,c}.json --json "$ROOT/docs/results/crossval_tactile_sgnet.json"
-cv temporal_sgnn "$EPOCHS_LIF" "$W/cv_tg_a.json" --rounds 0 1 > "$W/cv_tg_a.log" 2>&1 &
-cv temporal_sgnn "$EPOCHS_LIF" "$W/cv_tg_b.json" --rounds 2 3 > "$W/cv_tg_b.log" 2>&1 &
-cv temporal_sgnn "$EPOCHS_LIF" "$W/cv_tg_c.json" --rounds 4 > "$W/cv_tg_c.log" 2>&1 &
+cv temporal_sgnn "$EPOCHS_SHORT" "$W/cv_tg_a.json" --rounds 0 1 > "$W/cv_tg_a.log" 2>&1 &
+cv temporal_sgnn "$EPOCHS_SHORT" "$W/cv_tg_b.json" --rounds 2 3 > "$W/cv_tg_b.log" 2>&1 &
+cv temporal_sgnn "$EPOCHS_SHORT" "$W/cv_tg_c.json" --rounds 4 > "$W/cv_tg_c.log" 2>&1 &
 wait
 lsn-ros crossval --merge "$W"/cv_tg_{a,b,c}.json --json "$ROOT/docs/results/crossval_temporal_sgnn.json"
-cv hybrid_srm_fc "$EPOCHS_SRM" "$ROOT/docs/results/crossval_hybrid_srm_fc.json" \
-  --save-ckpt "$W/hybrid_srm_fc_r4.pt" > "$W/cv_srm.log" 2>&1
 cv logreg 60 "$ROOT/docs/results/crossval_logreg.json" > "$W/cv_logreg.log" 2>&1
-cv location_tactile_snn 40 "$ROOT/docs/results/crossval_location_tactile_snn.json" > /dev/null 2>&1
 cv cnn3d 20 "$ROOT/docs/results/crossval_cnn3d.json" > /dev/null 2>&1
-cv tactile_snn 30 "$ROOT/docs/results/crossval_tactile_snn.json" > /dev/null 2>&1
 # the remaining comparison rows (run last, two processes at a time)
-cv tactile_sgnet_mlp "$EPOCHS_LIF" "$ROOT/docs/results/crossval_tactile_sgnet_mlp.json" > /dev/null 2>&1 &
+cv tactile_sgnet_mlp "$EPOCHS_SHORT" "$ROOT/docs/results/crossval_tactile_sgnet_mlp.json" > /dev/null 2>&1 &
 cv gru_mlp 30 "$ROOT/docs/results/crossval_gru_mlp.json" > /dev/null 2>&1
 cv recurrent_gnn 10 "$ROOT/docs/results/crossval_recurrent_gnn_linear.json" > /dev/null 2>&1
 wait
