@@ -368,6 +368,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--precision', default=None, choices=['fp32', 'bf16'],
                    help="training passes in fp32 or bf16 mixed precision (default: the "
                         "model's recipe)")
+    p.add_argument('--spike-drop', type=float, default=None, metavar='P',
+                   help='augmentation: delete each training input spike with probability P')
+    p.add_argument('--time-shift', type=int, default=None, metavar='BINS',
+                   help='augmentation: shift each training sample by up to ±BINS bins')
     p.add_argument('--select', choices=['final', 'val'], default='final',
                    help='final: last epoch; val: best epoch on a validation split carved '
                         'out of the training part (never the test split)')
@@ -418,7 +422,8 @@ def run(args: argparse.Namespace) -> int:
                        epochs=args.epochs, seed=args.seed, select=args.select,
                        val_frac=args.val_frac, model_kwargs=parse_model_args(args.model_arg),
                        recipe={'batch_size': args.batch_size, 'lr': args.lr,
-                               'precision': args.precision},
+                               'precision': args.precision, 'spike_drop': args.spike_drop,
+                               'time_shift': args.time_shift},
                        device=args.device, progress=args.progress, json_out=args.json,
                        dataset_name=args.name, save_ckpt=args.save_ckpt, log=sys.stderr,
                        rounds=args.rounds)

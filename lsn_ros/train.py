@@ -18,7 +18,8 @@ Recipes (``TRAIN_DEFAULTS`` keys): ``optimizer`` (``adam`` | ``adamw`` | ``rmspr
 ``sgd``), ``lr``, ``weight_decay`` (the L2 term for RMSProp), ``amsgrad``, ``momentum``,
 ``batch_size``, ``epochs``, ``lr_step`` / ``lr_gamma`` (StepLR: ×gamma every step epochs;
 ``lr_step`` 0 = constant), ``grad_clip`` (max grad norm, 0 = none), ``precision``
-(``fp32`` | ``bf16`` mixed precision for the training passes; evaluation stays fp32).
+(``fp32`` | ``bf16`` mixed precision for the training passes; evaluation stays fp32),
+``spike_drop`` / ``time_shift`` (training-time augmentation, see :func:`augment`; 0 = off).
 
 Distributed equivalence: the global batch is ``batch_size`` whatever the number of
 processes; each rank takes a share of every batch and scales its (batch-mean) loss by its
@@ -48,7 +49,7 @@ from .snn.base import TactileModel
 #: keys a recipe may hold (anything else is rejected, so typos fail loudly)
 RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
                'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas',
-               'precision')
+               'precision', 'spike_drop', 'time_shift')
 
 #: ``precision`` recipe values: ``fp32`` (default), or ``bf16`` = mixed precision
 #: (``torch.autocast``: the linear maps in bfloat16, membrane potentials, losses and the
@@ -294,6 +295,36 @@ def _epoch_permutation(n: int, seed: int, epoch: int) -> Tensor:
 
 
 @torch.no_grad()
+def augment(x: Tensor, *, spike_drop: float = 0.0, time_shift: int = 0,
+            generator: torch.Generator | None = None) -> Tensor:
+    """Training-time augmentation of a batch of spike tensors ``x (N, L, C, T)``.
+
+    * ``spike_drop`` p: every input spike is deleted with probability p (a sensor that
+      misses events);
+    * ``time_shift`` s: each sample is shifted along time by a uniform integer in
+      ``[-s, s]`` bins, zero-filled (the grasp starts a little earlier or later in its
+      window).
+
+    Both are off at 0 (the published recipes use none) and never applied to evaluation.
+    """
+    if time_shift:
+        s = int(time_shift)
+        n, T = x.shape[0], x.shape[-1]
+        shifts = torch.randint(-s, s + 1, (n,), generator=generator)
+        out = torch.zeros_like(x)
+        for k, d in enumerate(shifts.tolist()):
+            if d >= 0:
+                out[k, ..., d:] = x[k, ..., :T - d]
+            else:
+                out[k, ..., :T + d] = x[k, ..., -d:]
+        x = out
+    if spike_drop:
+        keep = torch.rand(x.shape, generator=generator, device='cpu') >= float(spike_drop)
+        x = x * keep.to(device=x.device, dtype=x.dtype)
+    return x
+
+
+@torch.no_grad()
 def predict_tensor_set(model: TactileModel, ds: TensorSet, *, batch_size: int = 64,
                        device: torch.device | str = 'cpu',
                        info: DistInfo | None = None) -> tuple[int, int]:
@@ -407,6 +438,10 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
     precision = str(rec.get('precision') or 'fp32')
     if precision not in PRECISIONS:
         raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
+    aug = {'spike_drop': float(rec.get('spike_drop') or 0.0),
+           'time_shift': int(rec.get('time_shift') or 0)}
+    if not 0.0 <= aug['spike_drop'] < 1.0 or aug['time_shift'] < 0:
+        raise ValueError(f'spike_drop must be in [0, 1) and time_shift ≥ 0, got {aug}')
     if deterministic and dev.type == 'cpu':
         torch.use_deterministic_algorithms(True, warn_only=True)
 
@@ -475,6 +510,11 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
             if len(mine) == 0:  # fewer samples than ranks in this batch: join with 0 weight
                 mine, weight = gb[:1], 0.0
             x = tr.x[mine].to(device=dev, dtype=torch.float32)
+            if aug['spike_drop'] or aug['time_shift']:
+                # a pure function of (seed, epoch, batch): resumed runs draw the same
+                g = torch.Generator().manual_seed(
+                    (int(seed) * 1_000_003 + epoch * 10_007 + s + 7 * info.rank) % (2 ** 63))
+                x = augment(x, **aug, generator=g)
             y = tr.y[mine].to(dev)
             with torch.autocast(dev.type, dtype=torch.bfloat16,
                                 enabled=precision == 'bf16'):
@@ -816,6 +856,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--precision', default=None, choices=list(PRECISIONS),
                    help="training passes in fp32 or bf16 mixed precision (default: the "
                         "model's recipe)")
+    p.add_argument('--spike-drop', type=float, default=None, metavar='P',
+                   help='augmentation: delete each training input spike with probability P')
+    p.add_argument('--time-shift', type=int, default=None, metavar='BINS',
+                   help='augmentation: shift each training sample by up to ±BINS bins')
     p.add_argument('--val-frac', type=float, default=0.0,
                    help='hold out a stratified validation split and keep the best-val '
                         'epoch (default 0: final weights)')
@@ -860,7 +904,8 @@ def run(args: argparse.Namespace) -> int:
     import_plugins(args.plugin)
     recipe = {'optimizer': args.optimizer, 'weight_decay': args.weight_decay,
               'lr_step': args.lr_step, 'lr_gamma': args.lr_gamma,
-              'precision': args.precision}
+              'precision': args.precision, 'spike_drop': args.spike_drop,
+              'time_shift': args.time_shift}
     binning = None
     if any(v is not None for v in (args.bin_duration, args.threshold, args.n_bins)):
         binning = binning_for(args.task, bin_duration_s=args.bin_duration,

@@ -314,3 +314,33 @@ def test_bf16_precision_trains_with_float32_master_weights():
     assert all(p.dtype == torch.float32 for p in m16.parameters())
     with pytest.raises(ValueError, match='precision'):
         fit(_model(0), tr, recipe={'precision': 'fp8'})
+
+
+def test_augment_drops_and_shifts_spikes():
+    from lsn_ros.train import augment
+    g = torch.Generator().manual_seed(0)
+    x = torch.zeros(4, 3, 2, 20)
+    x[..., 5] = 1.0
+    assert torch.equal(augment(x), x)                       # off by default
+    sh = augment(x, time_shift=3, generator=g)
+    for k in range(4):                                      # one bin, moved by <= 3
+        t = sh[k].sum((0, 1)).nonzero().flatten().tolist()
+        assert len(t) == 1 and abs(t[0] - 5) <= 3 and sh[k].sum() == 6
+    dense = torch.ones(8, 39, 2, 100)
+    kept = augment(dense, spike_drop=0.2, generator=g).mean().item()
+    assert 0.78 < kept < 0.82
+
+
+def test_resume_equals_uninterrupted_with_augmentation():
+    ds = make_tensor_set()
+    rec = {'spike_drop': 0.1, 'time_shift': 2}
+    m_full = _model(0)
+    h_full = fit(m_full, ds, seed=3, recipe=rec)
+    m_part = _model(0)
+    h_part = fit(m_part, ds, seed=3, recipe=rec, stop_after=2)
+    m_res = _model(0)
+    fit(m_res, ds, seed=3, recipe=rec, resume=h_part.train_state())
+    for a, b in zip(m_full.state_dict().values(), m_res.state_dict().values()):
+        assert torch.equal(a, b)
+    plain = fit(_model(0), ds, seed=3)
+    assert [e['loss'] for e in plain.epochs] != [e['loss'] for e in h_full.epochs]
