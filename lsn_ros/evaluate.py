@@ -64,6 +64,24 @@ def timestep_scores_at(model: TactileModel, x: torch.Tensor, ts: Sequence[int]
 
 
 @torch.no_grad()
+def tie_split_hits(scores: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Correct decisions in ``scores (T', N, K)`` per t, ties split evenly.
+
+    Early in a window a spiking output is often tied over many classes (no output spike
+    yet: all zero); ``argmax`` would hand every tie to class 0 and make an informative
+    tie look wrong. A sample whose true class is among the ``k`` top-scoring classes
+    counts ``1/k``: the expected accuracy of a uniformly random tie-break (equal to the
+    argmax accuracy when there are no ties).
+
+    Returns:
+        ``(T',)`` float tensor of (fractional) hits summed over N.
+    """
+    top = scores.max(-1, keepdim=True).values
+    tied = scores == top                                            # (T', N, K)
+    hit_true = tied.gather(-1, y.view(1, -1, 1).expand(scores.shape[0], -1, 1)).squeeze(-1)
+    return (hit_true.double() / tied.sum(-1).double()).sum(1)
+
+
 def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = None,
              timesteps: bool = True, batch_size: int = 32,
              device: str | torch.device = 'cpu', timestep_stride: int = 1
@@ -86,7 +104,8 @@ def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = No
         rows = true class, columns = predicted), ``per_class_accuracy``,
         ``branch_accuracy`` (final accuracy of each branch) and, with ``timesteps``,
         ``timestep_accuracy``: ``{name: [acc at t=1..T]}`` for every branch, ``'hybrid'``
-        and ``'time_weighted'`` where defined, plus ``bin_duration_s`` if known.
+        and ``'time_weighted'`` where defined (ties split, :func:`tie_split_hits`), plus
+        ``bin_duration_s`` if known.
     """
     data = as_tensor_set(ds)
     classes = list(classes if classes is not None else (data.classes or []))
@@ -115,7 +134,7 @@ def evaluate(model: TactileModel, ds: Any, *, classes: Sequence[str] | None = No
             else:
                 sc_all = model.timestep_scores(x)
             for name, sc in sc_all.items():  # (T', N, K)
-                hit = (sc.argmax(-1) == y.unsqueeze(0)).sum(1).cpu().numpy()
+                hit = tie_split_hits(sc, y).cpu().numpy()
                 ts_correct[name] = ts_correct.get(name, 0) + hit
     n = len(data)
     res: dict[str, Any] = {
@@ -156,7 +175,7 @@ def plot_timesteps(res: dict[str, Any], path: str | os.PathLike, *, title: str =
                  'hybrid': dict(color='black', lw=2)}.get(name, dict(lw=1.2))
         ax.plot(t, 100 * np.asarray(acc), label=_LABELS.get(name, name), **style)
     ax.set_xlabel('time [s]' if bd else 'time bin')
-    ax.set_ylabel('accuracy [%]')
+    ax.set_ylabel('accuracy [%] (ties split)')
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(loc='lower right')

@@ -136,8 +136,8 @@ def goals(res: Path) -> list[str]:
                rep.get('parallel_parts', 1) > 1 else '')
         out.append(f'- 5-split Hybrid_LIF_GNN protocol ≤ {WALL_GOAL_S // 60} min on the 2-core '
                    f'CPU: **{verdict}** — {w / 60:.1f} min wall for {rep["completed_splits"]} '
-                   f'rounds × {rep["epochs"]} epochs{par}, on a machine shared with other '
-                   'jobs (recorded in the JSON as wall_time_s).')
+                   f'rounds × {rep["epochs"]} epochs{par} (recorded in the JSON as '
+                   'wall_time_s; the machine\'s load during the runs: "Runs" below).')
     return out
 
 
@@ -173,7 +173,7 @@ def timestep_plot(res: Path, out_dir: Path) -> list[str]:
                      'hybrid': dict(color='black', lw=2)}.get(name, dict(lw=1.2))
             ax.plot(t, 100 * np.asarray(acc), label=name.replace('_', '-'), **style)
         ax.set_xlabel('time [s]' if e.get('bin_duration_s') else 'time bin')
-        ax.set_ylabel('accuracy [%]')
+        ax.set_ylabel('accuracy [%] (ties split)')
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
         ax.legend(loc='lower right')

@@ -344,3 +344,11 @@ def test_resume_equals_uninterrupted_with_augmentation():
         assert torch.equal(a, b)
     plain = fit(_model(0), ds, seed=3)
     assert [e['loss'] for e in plain.epochs] != [e['loss'] for e in h_full.epochs]
+
+
+def test_timestep_accuracy_splits_ties():
+    from lsn_ros.evaluate import tie_split_hits
+    y = torch.tensor([2, 0, 1])
+    sc = torch.tensor([[[0., 0., 0.], [0., 0., 0.], [0., 0., 0.]],     # all tied: 1/3 each
+                       [[0., 1., 1.], [5., 0., 0.], [0., 2., 2.]]])    # 1/2 + 1 + 1/2
+    assert tie_split_hits(sc, y).tolist() == pytest.approx([1.0, 2.0])
