@@ -352,3 +352,32 @@ def test_timestep_accuracy_splits_ties():
     sc = torch.tensor([[[0., 0., 0.], [0., 0., 0.], [0., 0., 0.]],     # all tied: 1/3 each
                        [[0., 1., 1.], [5., 0., 0.], [0., 2., 2.]]])    # 1/2 + 1 + 1/2
     assert tie_split_hits(sc, y).tolist() == pytest.approx([1.0, 2.0])
+
+
+@pytest.mark.parametrize('name', ['hybrid_lif_gnn', 'tactile_sgnet', 'hybrid_srm_fc',
+                                  'tactile_snn'])
+def test_strided_timesteps_equal_running_timesteps_for_real_models(name):
+    """Alg. 1/2 at chosen t (zero-padded windows) == the one-pass / streamed curves: in
+    particular a time branch's decision after t bins is its rate over its first t steps,
+    not over the padded window (whose silent tail still fires from biases)."""
+    from lsn_ros.snn.registry import build_model
+    from lsn_ros.snn.lif_gnn import LIFGNN
+    from lsn_ros.snn.registry import model_class
+    lay = neutouch(1)
+    kw = dict(n_locations=39, n_channels=2, n_steps=16, n_classes=4)
+    if issubclass(model_class(name), LIFGNN):
+        kw.update(coords=lay.coords.tolist(), taxels_per_finger=39)
+    torch.manual_seed(0)
+    m = build_model(name, **kw).double().eval()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.mul_(3.0)
+    x = (torch.rand(3, 39, 2, 16, dtype=torch.float64) < 0.3).double()
+    x[..., 10:] = 0.0                       # a silent tail, as before and after a grasp
+    ts = [4, 9, 13, 16]
+    at = m.timestep_scores_at(x, ts)
+    every = m.timestep_scores(x)
+    assert set(at) == set(every)
+    for k, v in every.items():
+        torch.testing.assert_close(at[k], v[[t - 1 for t in ts]], msg=k)
+    assert any(v.abs().sum() > 0 for v in every.values())

@@ -176,7 +176,13 @@ class TactileModel(nn.Module):
             run = self.running_output(out, t)
             named = {**out.branches, 'hybrid': out.scores}
             if run is not out:
-                named['time_weighted'] = run.scores
+                # the running decision after t bins replaces the padded-window outputs
+                # (e.g. a time branch's rate over its first t steps, not over all T)
+                named.update(run.branches)
+                if not run.branches:
+                    named['hybrid'] = run.scores
+                elif not any(run.scores is v for v in run.branches.values()):
+                    named['time_weighted'] = run.scores
             for k, v in named.items():
                 rows.setdefault(k, []).append(v)
         return {k: torch.stack(v) for k, v in rows.items()}
