@@ -241,6 +241,10 @@ class EventNode(Node):
             self.create_subscription(Float32MultiArray, 'tactile/frames', on_frame, qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(self.values['diagnostics_period_s'], self.publish_diagnostics)
+        # The executor thread (message intake) and the worker share the GIL; at Python's
+        # default 5 ms switch interval a worker that wakes for a packet waits up to 5 ms
+        # per hand-off behind the executor. 0.5 ms keeps decisions near their compute time.
+        sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))
         self._worker = threading.Thread(target=self._work, name=f'{self.get_name()}_engine',
                                         daemon=True)
         self._worker.start()
