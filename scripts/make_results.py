@@ -134,6 +134,9 @@ def goals(res: Path) -> list[str]:
         par = (f', {rep["parallel_parts"]} processes in parallel, '
                f'{rep["wall_time_serial_s"] / 60:.0f} min summed' if
                rep.get('parallel_parts', 1) > 1 else '')
+        prec = (rep.get('recipe') or {}).get('precision')
+        if prec and prec != 'fp32':
+            par += f', --precision {prec}'
         out.append(f'- 5-split Hybrid_LIF_GNN protocol ≤ {WALL_GOAL_S // 60} min on the 2-core '
                    f'CPU: **{verdict}** — {w / 60:.1f} min wall for {rep["completed_splits"]} '
                    f'rounds × {rep["epochs"]} epochs{par} (recorded in the JSON as '

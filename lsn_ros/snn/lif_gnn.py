@@ -49,11 +49,15 @@ from .tagconv import DenseTAGConv
 
 #: Training recipe as published: TactileSGNet ``main.py`` and TactileLSN
 #: ``train_SGNet_location_batch.py`` (Adam, amsgrad, MSE loss, lr x0.1 every 40 epochs);
-#: lr 1e-3 and 100 epochs of TactileSGNet (TactileLSN uses 1e-4 / 150 epochs for the v1
-#: datasets), batch 8 of TactileLSN.
+#: lr 1e-3 of TactileSGNet (TactileLSN uses 1e-4 / 150 epochs for the v1 datasets),
+#: batch 8 of TactileLSN. Epochs: 50, not TactileSGNet's 100. On a validation split of
+#: Objects-v0 training data, Hybrid_LIF_GNN's accuracy stops rising by epoch 20-25,
+#: and 50 epochs still take the one lr step at 40. The 5-round protocol then fits
+#: 60 min on a 2-core CPU (docs/results.md). Pass ``--epochs 100`` for the published
+#: count.
 LIF_GNN_TRAIN_DEFAULTS: dict[str, Any] = {
     'optimizer': 'adam', 'amsgrad': True, 'lr': 1e-3, 'weight_decay': 0.0,
-    'batch_size': 8, 'epochs': 100, 'lr_step': 40, 'lr_gamma': 0.1,
+    'batch_size': 8, 'epochs': 50, 'lr_step': 40, 'lr_gamma': 0.1,
 }
 
 _DEFAULTS: dict[str, Any] = {
