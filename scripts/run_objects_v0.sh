@@ -6,7 +6,8 @@
 #
 # Epochs per model are set below (EPOCHS_*). Hybrid_LIF_GNN runs its default 50 epochs
 # (one lr step, at 40) in bf16 mixed precision; the SRM models run their full published 500
-# epochs; the other comparison rows ran shortened (see docs/results.md "Runs").
+# epochs, TactileSGNet its 50 and CNN-3D its 200; the other comparison rows ran shortened
+# (see docs/results.md "Runs").
 # Long runs go as two processes (rounds {0,1,2} and {3,4}) merged afterwards, one torch
 # thread each (on a 2-core box one thread per process is fastest).
 set -euo pipefail
@@ -16,7 +17,7 @@ W="${1:-/tmp/lsn_objects_v0}"
 mkdir -p "$W" "$ROOT/docs/results"
 EPOCHS_LIF=${EPOCHS_LIF:-50}   # = the default recipe
 EPOCHS_SRM=${EPOCHS_SRM:-500}
-EPOCHS_SHORT=${EPOCHS_SHORT:-15}  # TactileSGNet family rows
+EPOCHS_SHORT=${EPOCHS_SHORT:-15}  # TactileSGNet-MLP, temporal spiking GNN rows
 [ -d "$W/Ev-Objects" ] || unzip -q "$ROOT/../shared/data/Ev-Objects.zip" -d "$W"
 [ -d "$W/bags/train" ] || lsn-ros convert tactilesgnet "$W/Ev-Objects" "$W/bags"
 BAGS=("$W/bags/train" "$W/bags/test")
@@ -39,18 +40,14 @@ two hybrid_lif_gnn "$EPOCHS_LIF" hybrid_lif_gnn --precision bf16
 two hybrid_srm_fc "$EPOCHS_SRM" hybrid_srm_fc
 two tactile_snn "$EPOCHS_SRM" tactile_snn
 two location_tactile_snn "$EPOCHS_SRM" location_tactile_snn
-cv tactile_sgnet "$EPOCHS_SHORT" "$W/cv_sg_a.json" --rounds 0 1 > "$W/cv_sg_a.log" 2>&1 &
-cv tactile_sgnet "$EPOCHS_SHORT" "$W/cv_sg_b.json" --rounds 2 3 > "$W/cv_sg_b.log" 2>&1 &
-cv tactile_sgnet "$EPOCHS_SHORT" "$W/cv_sg_c.json" --rounds 4 > "$W/cv_sg_c.log" 2>&1 &
-wait
-lsn-ros crossval --merge "$W"/cv_sg_{a,b,c}.json --json "$ROOT/docs/results/crossval_tactile_sgnet.json"
+two tactile_sgnet "$EPOCHS_LIF" tactile_sgnet
 cv temporal_sgnn "$EPOCHS_SHORT" "$W/cv_tg_a.json" --rounds 0 1 > "$W/cv_tg_a.log" 2>&1 &
 cv temporal_sgnn "$EPOCHS_SHORT" "$W/cv_tg_b.json" --rounds 2 3 > "$W/cv_tg_b.log" 2>&1 &
 cv temporal_sgnn "$EPOCHS_SHORT" "$W/cv_tg_c.json" --rounds 4 > "$W/cv_tg_c.log" 2>&1 &
 wait
 lsn-ros crossval --merge "$W"/cv_tg_{a,b,c}.json --json "$ROOT/docs/results/crossval_temporal_sgnn.json"
 cv logreg 60 "$ROOT/docs/results/crossval_logreg.json" > "$W/cv_logreg.log" 2>&1
-cv cnn3d 20 "$ROOT/docs/results/crossval_cnn3d.json" > /dev/null 2>&1
+two cnn3d 200 cnn3d
 # the remaining comparison rows (run last, two processes at a time)
 cv tactile_sgnet_mlp "$EPOCHS_SHORT" "$ROOT/docs/results/crossval_tactile_sgnet_mlp.json" > /dev/null 2>&1 &
 cv gru_mlp 30 "$ROOT/docs/results/crossval_gru_mlp.json" > /dev/null 2>&1
