@@ -33,9 +33,9 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from .train import (TensorSet, as_tensor_set, build_for, dataset_meta, fit, open_bags,
-                    parse_model_args, predict_tensor_set, resolve_device, resolve_recipe,
-                    versions)
+from .train import (TensorSet, add_recipe_flags, as_tensor_set, build_for, dataset_meta, fit,
+                    open_bags, parse_model_args, predict_tensor_set, recipe_flags,
+                    resolve_device, resolve_recipe, versions)
 
 #: keys every crossval JSON has (the contract of issue 5; make_results reads them)
 REQUIRED_KEYS = ('model', 'accuracy_mean', 'accuracy_std', 'accuracy_per_split',
@@ -365,13 +365,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--epochs', type=int, default=None)
     p.add_argument('--batch-size', type=int, default=None)
     p.add_argument('--lr', type=float, default=None)
-    p.add_argument('--precision', default=None, choices=['fp32', 'bf16'],
-                   help="training passes in fp32 or bf16 mixed precision (default: the "
-                        "model's recipe)")
-    p.add_argument('--spike-drop', type=float, default=None, metavar='P',
-                   help='augmentation: delete each training input spike with probability P')
-    p.add_argument('--time-shift', type=int, default=None, metavar='BINS',
-                   help='augmentation: shift each training sample by up to ±BINS bins')
+    add_recipe_flags(p)
     p.add_argument('--select', choices=['final', 'val'], default='final',
                    help='final: last epoch; val: best epoch on a validation split carved '
                         'out of the training part (never the test split)')
@@ -422,8 +416,7 @@ def run(args: argparse.Namespace) -> int:
                        epochs=args.epochs, seed=args.seed, select=args.select,
                        val_frac=args.val_frac, model_kwargs=parse_model_args(args.model_arg),
                        recipe={'batch_size': args.batch_size, 'lr': args.lr,
-                               'precision': args.precision, 'spike_drop': args.spike_drop,
-                               'time_shift': args.time_shift},
+                               **recipe_flags(args)},
                        device=args.device, progress=args.progress, json_out=args.json,
                        dataset_name=args.name, save_ckpt=args.save_ckpt, log=sys.stderr,
                        rounds=args.rounds)

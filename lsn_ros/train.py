@@ -853,13 +853,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--weight-decay', type=float, default=None, help='L2 coefficient')
     p.add_argument('--lr-step', type=int, default=None, help='decay lr every N epochs')
     p.add_argument('--lr-gamma', type=float, default=None, help='lr decay factor')
-    p.add_argument('--precision', default=None, choices=list(PRECISIONS),
-                   help="training passes in fp32 or bf16 mixed precision (default: the "
-                        "model's recipe)")
-    p.add_argument('--spike-drop', type=float, default=None, metavar='P',
-                   help='augmentation: delete each training input spike with probability P')
-    p.add_argument('--time-shift', type=int, default=None, metavar='BINS',
-                   help='augmentation: shift each training sample by up to ±BINS bins')
+    add_recipe_flags(p)
     p.add_argument('--val-frac', type=float, default=0.0,
                    help='hold out a stratified validation split and keep the best-val '
                         'epoch (default 0: final weights)')
@@ -875,6 +869,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--plugin', action='append', default=[], metavar='MODULE',
                    help='import MODULE first (registers your own @register models)')
+
+
+def add_recipe_flags(p: argparse.ArgumentParser) -> None:
+    """``--precision``, ``--spike-drop``, ``--time-shift`` (``lsn-ros train`` and
+    ``crossval``); :func:`recipe_flags` reads them back as recipe overrides."""
+    p.add_argument('--precision', default=None, choices=list(PRECISIONS),
+                   help="training passes in fp32 or bf16 mixed precision (default: the "
+                        "model's recipe)")
+    p.add_argument('--spike-drop', type=float, default=None, metavar='P',
+                   help='augmentation: delete each training input spike with probability P')
+    p.add_argument('--time-shift', type=int, default=None, metavar='BINS',
+                   help='augmentation: shift each training sample by up to ±BINS bins')
+
+
+def recipe_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The recipe overrides of :func:`add_recipe_flags` (``None`` = the model's)."""
+    return {'precision': args.precision, 'spike_drop': args.spike_drop,
+            'time_shift': args.time_shift}
 
 
 def parse_model_args(items: Sequence[str]) -> dict[str, Any]:
@@ -903,9 +915,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     import_plugins(args.plugin)
     recipe = {'optimizer': args.optimizer, 'weight_decay': args.weight_decay,
-              'lr_step': args.lr_step, 'lr_gamma': args.lr_gamma,
-              'precision': args.precision, 'spike_drop': args.spike_drop,
-              'time_shift': args.time_shift}
+              'lr_step': args.lr_step, 'lr_gamma': args.lr_gamma, **recipe_flags(args)}
     binning = None
     if any(v is not None for v in (args.bin_duration, args.threshold, args.n_bins)):
         binning = binning_for(args.task, bin_duration_s=args.bin_duration,

@@ -254,15 +254,18 @@ class _LIFSeq(torch.autograd.Function):
             native.lif_backward(v_seq, z_seq, gz_seq.contiguous(),
                                 None if gv_out is None else gv_out.contiguous(), gi,
                                 decay, u_th, a)
-            return gi, decay * (1.0 - z0) * gi[0], -decay * v0 * gi[0], None, None, None
-        # chunks of time keep the element-wise temporaries cache-sized
-        per = max(1, (1 << 18) // max(1, v_seq[0].numel()))
-        with _serial():
-            return _LIFSeq._bptt(v_seq, z_seq, v0, z0, gz_seq, gv_out, decay, u_th, a, per)
+        else:
+            # chunks of time keep the element-wise temporaries cache-sized
+            per = max(1, (1 << 18) // max(1, v_seq[0].numel()))
+            with _serial():
+                gi = _LIFSeq._bptt(v_seq, z_seq, gz_seq, gv_out, decay, u_th, a, per)
+        # the initial state enters step 0 as decay * v0 * (1 - z0)
+        return gi, decay * (1.0 - z0) * gi[0], -decay * v0 * gi[0], None, None, None
 
     @staticmethod
-    def _bptt(v_seq: Tensor, z_seq: Tensor, v0: Tensor, z0: Tensor, gz_seq: Tensor,
-              gv_out: Tensor | None, decay: float, u_th: float, a: float, per: int):
+    def _bptt(v_seq: Tensor, z_seq: Tensor, gz_seq: Tensor, gv_out: Tensor | None,
+              decay: float, u_th: float, a: float, per: int) -> Tensor:
+        """dL/di of every step (the Python loop of ``lsn_lif_bwd``)."""
         n = v_seq.shape[0]
         gi = torch.empty_like(v_seq)
         g_next = None
@@ -280,9 +283,7 @@ class _LIFSeq(torch.autograd.Function):
                 else:
                     torch.addcmul(acc[j], coef[j], g_next, out=gi[k0 + j])
                 g_next = gi[k0 + j]
-        gv0 = decay * (1.0 - z0) * gi[0]
-        gz0 = -decay * v0 * gi[0]
-        return gi, gv0, gz0, None, None, None
+        return gi
 
 
 def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState | None = None,
