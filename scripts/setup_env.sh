@@ -23,6 +23,12 @@ _lsn_stamp="$LSN_VENV/.lsn_ros_stamp"
 _lsn_want="$(cat "$LSN_ROOT/requirements.txt" "$LSN_ROOT/requirements-test.txt" \
   "$LSN_ROOT/setup.py" "$LSN_ROOT/setup.cfg" | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$_lsn_stamp" 2>/dev/null)" != "$_lsn_want" ]; then
+  # One installer at a time: parallel shells (or CI jobs) sharing this venv wait here and
+  # re-check the stamp, instead of running two pip installs into one environment.
+  exec 9>"$LSN_VENV/.lsn_ros_lock"
+  flock 9
+fi
+if [ "$(cat "$_lsn_stamp" 2>/dev/null)" != "$_lsn_want" ]; then
   echo "lsn_ros setup: installing pinned dependencies into $LSN_VENV (first run takes ~1 min)" >&2
   "$LSN_VENV/bin/python" -m pip install -q --disable-pip-version-check \
     -r "$LSN_ROOT/requirements-test.txt"
@@ -30,6 +36,7 @@ if [ "$(cat "$_lsn_stamp" 2>/dev/null)" != "$_lsn_want" ]; then
     --no-deps --no-build-isolation -e "$LSN_ROOT"
   echo "$_lsn_want" > "$_lsn_stamp"
 fi
+exec 9>&-
 # Activate, and make ament_index_python and the ROS middleware work from the venv.
 export VIRTUAL_ENV="$LSN_VENV"
 export PATH="$LSN_VENV/bin:$PATH"
