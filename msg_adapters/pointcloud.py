@@ -25,7 +25,7 @@ from .events import EVENT_DTYPE, empty_events
 from .types import MessageTypes
 
 __all__ = ['pointcloud2_view', 'pointcloud2_to_events', 'events_to_pointcloud2',
-           'stamp_to_ns', 'TIME_ENCODINGS', 'POINTFIELD_DTYPES']
+           'stamp_to_ns', 'TIME_ENCODINGS', 'POINTFIELD_DTYPES', 'MAX_TIME_NS']
 
 # PointField datatype constants (sensor_msgs/msg/PointField) -> numpy little-endian dtype.
 POINTFIELD_DTYPES = {1: np.dtype('i1'), 2: np.dtype('u1'), 3: np.dtype('<i2'),
@@ -35,6 +35,9 @@ _INT_TYPES = (1, 2, 3, 4, 5, 6)
 UINT8, UINT16, UINT32, FLOAT64 = 2, 4, 6, 8
 TIME_ENCODINGS = ('uint32_ns', 'float64_s')
 _UINT32_SPAN = 1 << 32
+#: largest absolute event time (ns) a packet may carry: 2^62 ns (year ~2116) keeps
+#: ``stamp + offset`` and later differences far from int64 overflow
+MAX_TIME_NS = 1 << 62
 
 
 def stamp_to_ns(stamp: Any) -> int:
@@ -144,8 +147,9 @@ def pointcloud2_to_events(msg: Any, *, n_taxels: int | None = None,
     Raises:
         FieldError, SizeError: see :func:`pointcloud2_view`.
         NonFiniteError: NaN/inf float64 times (``non_finite``).
-        TimeError: negative offsets or absolute times (``bad_time``), decreasing times
-            (``non_monotonic``).
+        TimeError: negative offsets or absolute times, or FLOAT64 offsets whose absolute
+            time would pass :data:`MAX_TIME_NS` (e.g. ``1e10`` s; ``bad_time``), decreasing
+            times (``non_monotonic``).
         RangeError: taxel ``>= n_taxels`` (``taxel_out_of_range``), polarity not 0/1
             (``bad_polarity``).
     """
@@ -168,6 +172,11 @@ def pointcloud2_to_events(msg: Any, *, n_taxels: int | None = None,
         if np.any(t_raw < 0):
             raise TimeError(f'negative float64 time offsets (min {float(t_raw.min())} s)',
                             'bad_time')
+        t_max = float(t_raw.max())
+        if t_max * 1e9 > MAX_TIME_NS - stamp:  # checked in float before any int cast
+            raise TimeError(f'float64 time offset {t_max:g} s after header.stamp is past '
+                            f'the representable range (absolute time must stay below '
+                            f'2^62 ns)', 'bad_time')
         out['t'] = np.rint(t_raw * 1e9).astype(np.int64) + stamp
     taxel = view['taxel']
     if taxel.dtype.kind == 'i' and np.any(taxel < 0):

@@ -208,6 +208,26 @@ def test_negative_and_non_finite_float_times():
     assert exc.value.reason == 'non_finite'
 
 
+@pytest.mark.parametrize('offset_s', [1e10, 9.3e9, 1e300])
+def test_float_offsets_past_int64_ns_are_bad_time_not_garbage(offset_s):
+    """1e10 s after the stamp overflows int64 ns (numpy would cast it to about -9.2e18
+    with only a RuntimeWarning): the packet is refused as ``bad_time`` before any cast."""
+    import warnings
+    ev = _events(10)
+    msg = events_to_pointcloud2(ev, RB, frame_id='f', time_encoding='float64_s')
+    tv = msg.data.view(np.dtype({'names': ['t'], 'formats': ['<f8'], 'offsets': [0],
+                                 'itemsize': 16}))
+    tv['t'][-1] = offset_s
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # no numpy overflow warning on the way
+        with pytest.raises(TimeError, match='representable range') as exc:
+            pointcloud2_to_events(msg)
+    assert exc.value.reason == 'bad_time'
+    tv['t'][-1] = 3600.0  # an hour after the stamp is representable: decoded exactly
+    out = pointcloud2_to_events(msg)
+    assert int(out['t'][-1]) == int(ev['t'][0]) + 3_600_000_000_000
+
+
 def test_encoder_refuses_unrepresentable_times():
     ev = _events(10)
     with pytest.raises(TimeError, match='precedes stamp'):
