@@ -30,7 +30,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray
 
-from lsn_ros.engine import DropOldestQueue, EngineError, LatencyStats
+# lsn_ros.engine (torch) is imported where the model nodes use it, so that replay,
+# which shares this module, starts without torch (issue 11: ~100 MB less RSS).
 
 # --------------------------------------------------------------------------- parameters
 
@@ -187,6 +188,7 @@ class EventNode(Node):
         self._param_specs = {p.name: p for p in (*COMMON_PARAMS, *params)}
         self.values = declare(self, tuple(self._param_specs.values()))
         self.invalid: Counter[str] = Counter()
+        from lsn_ros.engine import DropOldestQueue, LatencyStats
         self.latency = LatencyStats()
         self.compute = LatencyStats()   # dequeue -> publish: the engine's own share
         self._t_work = 0.0
@@ -291,6 +293,8 @@ class EventNode(Node):
         :meth:`process`. Packets that queued up while the engine was busy are decided
         together; their latency is counted from the OLDEST packet's receipt."""
         from msg_adapters.events import concat_events
+
+        from lsn_ros.engine import EngineError
         run: list[np.ndarray] = []
         run_t: float = 0.0
         run_stamp: int | None = None
