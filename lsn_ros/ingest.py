@@ -1,0 +1,258 @@
+"""Input checks between the message adapters and the engines (no rclpy).
+
+A live node takes packets from DDS, decodes them (``msg_adapters``) and hands them to an
+engine. Between decoding and the engine, nothing may be trusted blindly and nothing may
+vanish without a counter:
+
+* :class:`StampGuard` - a packet whose stream time (header stamp + event offsets) jumps
+  ahead of the stream by more than ``max_jump_ns`` (plus the wall time since the last
+  accepted packet: a real pause of the sensor moves its clock too) or lies wholly behind
+  it beyond ``behind_ns`` (the lag) is *held*, never allowed to re-anchor the stream. If
+  the stream goes on where it was, the held packets are rejected (``bad_stamp``). If
+  instead ``confirm_packets`` consistent packets arrive at the new time (the sensor's clock
+  really jumped, or a replay skipped a gap faster than real time), the stream re-anchors
+  there: ``clock_jumps`` counts it and the held packets are released for processing, in
+  order, so none is lost.
+* :class:`SequenceTracker` - samples lost between the publisher and the node (DDS history
+  overwritten, best-effort losses), from gaps in the publication sequence numbers rclpy
+  hands to a ``callback(msg, info)``.
+* :class:`Intake` - decode + guard for one packet, counting every refused packet under its
+  reason (the ``AdapterError`` reason, ``bad_stamp``).
+
+Telling publishers apart: rclpy 7.1.6's message info is a dict with ``source_timestamp``,
+``received_timestamp``, ``publication_sequence_number`` and ``reception_sequence_number``
+(None on Fast DDS); it carries no publisher GID. Sequence numbers are per publisher (per
+DDS writer, starting at 1), so :class:`SequenceTracker` keeps tracks per ``frame_id`` and,
+within a frame, matches each number to the track it continues (the nearest smaller last
+number); a number no track can continue opens a new track (a new publisher). The nodes also
+announce newly matched publishers (the subscription's ``matched`` event), so a publisher
+that joins with a high sequence number is not mistaken for a loss.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ['Intake', 'Packet', 'SequenceTracker', 'StampGuard', 'stamp_ns_of']
+
+
+@dataclass(eq=False)
+class Packet:
+    """One decoded packet on its way to the engine.
+
+    Attributes:
+        events: (E,) ``EVENT_DTYPE`` events, absolute ``t`` in ns (may be empty).
+        stamp_ns: the message's header stamp (None for stamp-less dense frames).
+        t_rx: receipt time (``time.perf_counter`` seconds, for latency).
+        t_first, t_last: the packet's stream-time span (its stamp when empty).
+    """
+
+    events: np.ndarray
+    stamp_ns: int | None
+    t_rx: float
+    t_first: int
+    t_last: int
+
+
+def stamp_ns_of(msg: Any) -> int | None:
+    """``header.stamp`` in ns, or None for a message without a header."""
+    h = getattr(msg, 'header', None)
+    if h is None:
+        return None
+    return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
+
+
+class StampGuard:
+    """Checks each packet's stream time against the stream before the engine sees it.
+
+    Args:
+        max_jump_ns: how far ahead of the stream's latest time a packet may reach (beyond
+            the wall time elapsed since the last accepted packet).
+        behind_ns: how far behind the stream's latest time a packet may lie entirely
+            (the binner's lag plus one bin; partly late packets pass, their late events
+            are the binner's ``late_events``).
+        confirm_packets: consistent packets at a new time that confirm a clock jump.
+
+    The first packet anchors the stream. :meth:`admit` returns the packets to process now
+    (usually just the one given; none while it is held; the whole held run, oldest first,
+    when a jump is confirmed) and whether they start a re-anchored stream.
+
+    Counters: ``rejected`` (packets refused as ``bad_stamp``), ``clock_jumps``,
+    ``last_jump_ns`` (size of the last confirmed jump, signed), :attr:`held`.
+    """
+
+    def __init__(self, max_jump_ns: int, behind_ns: int, confirm_packets: int = 5):
+        if max_jump_ns <= 0 or behind_ns < 0 or confirm_packets < 1:
+            raise ValueError(f'need max_jump_ns > 0, behind_ns >= 0, confirm_packets >= 1; '
+                             f'got {max_jump_ns}, {behind_ns}, {confirm_packets}')
+        self.max_jump_ns = int(max_jump_ns)
+        self.behind_ns = int(behind_ns)
+        self.confirm_packets = int(confirm_packets)
+        self.rejected = 0
+        self.clock_jumps = 0
+        self.last_jump_ns = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (the next packet anchors a new one); held packets are
+        rejected and counted."""
+        self.rejected += len(getattr(self, '_run', ()))
+        self.high_ns: int | None = None
+        self._last_rx = 0.0
+        self._run: list[Packet] = []
+        self._run_high = 0
+        self._run_rx = 0.0
+
+    @property
+    def held(self) -> int:
+        """Packets held while a possible clock jump is being confirmed."""
+        return len(self._run)
+
+    def _fits(self, p: Packet, high: int, last_rx: float) -> bool:
+        pause_ns = max(0, int((p.t_rx - last_rx) * 1e9))
+        return (p.t_last <= high + self.max_jump_ns + pause_ns
+                and p.t_last >= high - self.behind_ns)
+
+    def admit(self, p: Packet) -> tuple[list[Packet], bool]:
+        """Check one packet; return ``(packets_to_process, re_anchored)``."""
+        if p.t_last - p.t_first > self.max_jump_ns:  # one packet spanning a "jump"
+            self.rejected += 1
+            return [], False
+        if self.high_ns is None:
+            self.high_ns, self._last_rx = p.t_last, p.t_rx
+            return [p], False
+        if self._fits(p, self.high_ns, self._last_rx):
+            if self._run:  # the stream went on where it was: the outliers were bad
+                self.rejected += len(self._run)
+                self._run = []
+            self.high_ns = max(self.high_ns, p.t_last)
+            self._last_rx = p.t_rx
+            return [p], False
+        if self._run and self._fits(p, self._run_high, self._run_rx):
+            self._run.append(p)
+            self._run_high = max(self._run_high, p.t_last)
+        else:  # a new candidate time; an older, different candidate run was bad
+            self.rejected += len(self._run)
+            self._run = [p]
+            self._run_high = p.t_last
+        self._run_rx = p.t_rx
+        if len(self._run) < self.confirm_packets:
+            return [], False
+        run, self._run = self._run, []
+        self.last_jump_ns = run[0].t_first - self.high_ns
+        self.clock_jumps += 1
+        self.high_ns, self._last_rx = self._run_high, self._run_rx
+        return run, True
+
+    def expire(self, now_rx: float, hold_s: float) -> int:
+        """Reject a held run whose last packet came more than ``hold_s`` ago (the stream
+        stopped before confirming a jump); return how many were rejected."""
+        if self._run and now_rx - self._run_rx > hold_s:
+            n = len(self._run)
+            self.rejected += n
+            self._run = []
+            return n
+        return 0
+
+
+class SequenceTracker:
+    """Samples lost before the node took them, from publication sequence numbers.
+
+    Args:
+        max_tracks: publisher tracks kept per key (the oldest is forgotten beyond it).
+
+    ``lost`` is the total of all gaps; ``tracks_opened`` counts publishers seen.
+    """
+
+    def __init__(self, max_tracks: int = 16):
+        self.max_tracks = int(max_tracks)
+        self._tracks: dict[Any, list[int]] = {}
+        self._expect_new = 0
+        self.lost = 0
+        self.tracks_opened = 0
+        self.unnumbered = 0
+
+    def expect_publishers(self, n: int) -> None:
+        """``n`` publishers just matched: the next ``n`` numbers that continue no track
+        exactly open new tracks instead of counting gaps."""
+        self._expect_new += max(0, int(n))
+
+    def observe(self, key: Any, seq: int | None) -> int:
+        """One sample with publication sequence number ``seq`` from the publisher(s) of
+        ``key`` (e.g. the frame id); return the samples it shows lost (0 if none)."""
+        if seq is None or int(seq) <= 0:
+            self.unnumbered += 1
+            return 0
+        seq = int(seq)
+        lasts = self._tracks.setdefault(key, [])
+        best = -1
+        for j, last in enumerate(lasts):
+            if last < seq and (best < 0 or last > lasts[best]):
+                best = j
+        if best >= 0 and lasts[best] == seq - 1:
+            lasts[best] = seq
+            return 0
+        if best < 0 or self._expect_new > 0:
+            self._expect_new = max(0, self._expect_new - 1)
+            lasts.append(seq)
+            self.tracks_opened += 1
+            if len(lasts) > self.max_tracks:
+                lasts.remove(min(lasts))
+            return 0
+        gap = seq - lasts[best] - 1
+        lasts[best] = seq
+        self.lost += gap
+        return gap
+
+
+class Intake:
+    """Decode + stamp check of one packet, every refusal counted by reason.
+
+    Args:
+        decode: message -> events (raises an error with a ``reason`` for bad packets).
+        guard: the stream's :class:`StampGuard`.
+        invalid: the node's counter of refused packets by reason (``bad_stamp`` for the
+            guard's rejections).
+    """
+
+    def __init__(self, decode: Callable[[Any], np.ndarray], guard: StampGuard,
+                 invalid: Counter[str]):
+        self.decode = decode
+        self.guard = guard
+        self.invalid = invalid
+
+    def _count_guard(self, before: int) -> None:
+        if self.guard.rejected != before:
+            self.invalid['bad_stamp'] += self.guard.rejected - before
+
+    def take(self, msg: Any, t_rx: float) -> tuple[list[Packet], bool]:
+        """Decode and check one message; return ``(packets_to_process, re_anchored)``."""
+        try:
+            events = self.decode(msg)
+        except Exception as exc:  # noqa: BLE001 - the node never dies from input
+            self.invalid[getattr(exc, 'reason', type(exc).__name__)] += 1
+            return [], False
+        stamp = stamp_ns_of(msg)
+        if len(events):
+            t_first, t_last = int(events['t'][0]), int(events['t'][-1])
+        elif stamp is not None:
+            t_first = t_last = stamp
+        else:  # an empty stamp-less frame: nothing to place in time
+            return [], False
+        before = self.guard.rejected
+        out = self.guard.admit(Packet(events, stamp, t_rx, t_first, t_last))
+        self._count_guard(before)
+        return out
+
+    def expire(self, now_rx: float, hold_s: float) -> None:
+        before = self.guard.rejected
+        self.guard.expire(now_rx, hold_s)
+        self._count_guard(before)
+
+    def reset(self) -> None:
+        before = self.guard.rejected
+        self.guard.reset()
+        self._count_guard(before)

@@ -1,0 +1,218 @@
+"""lsn_ros.ingest: stamp checks and loss accounting between the adapters and the engines
+(no ROS). The end-to-end cases feed the real default slip engine and compare decision
+sequences with a clean run."""
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from lsn_ros.ingest import Intake, Packet, SequenceTracker, StampGuard
+from msg_adapters.events import EVENT_DTYPE
+from msg_adapters.pointcloud import events_to_pointcloud2, pointcloud2_to_events
+from msg_adapters.types import rosbags_types
+
+MS = 1_000_000
+S = 1_000_000_000
+T0 = 1_700_000_000 * S
+RB = rosbags_types()
+
+
+def _pkt(t_ns: int, t_rx: float, span_ns: int = MS - 1) -> Packet:
+    return Packet(np.zeros(0, EVENT_DTYPE), t_ns, t_rx, t_ns, t_ns + span_ns)
+
+
+def _guard() -> StampGuard:
+    return StampGuard(max_jump_ns=S, behind_ns=11 * MS, confirm_packets=5)
+
+
+def test_one_far_future_packet_is_rejected_and_never_re_anchors():
+    g = _guard()
+    for k in range(10):
+        p = _pkt(T0 + k * MS, k * 1e-3)
+        ready, jumped = g.admit(p)
+        assert len(ready) == 1 and ready[0] is p and not jumped
+    ready, jumped = g.admit(_pkt(T0 + 3600 * S, 10e-3))
+    assert ready == [] and not jumped and g.held == 1
+    ready, jumped = g.admit(_pkt(T0 + 10 * MS, 11e-3))
+    assert len(ready) == 1 and not jumped
+    assert g.rejected == 1 and g.clock_jumps == 0 and g.held == 0
+    assert g.high_ns == T0 + 11 * MS - 1, 'the stream time was never moved by the outlier'
+
+
+@pytest.mark.parametrize('jump_ns', [-10 * S, +3600 * S])
+def test_a_run_of_consistent_packets_confirms_a_clock_jump_and_loses_none(jump_ns):
+    g = _guard()
+    for k in range(10):
+        g.admit(_pkt(T0 + k * MS, k * 1e-3))
+    released = []
+    for k in range(10, 20):
+        ready, jumped = g.admit(_pkt(T0 + jump_ns + k * MS, k * 1e-3))
+        if k < 14:
+            assert ready == [] and g.held == k - 9
+        elif k == 14:
+            assert jumped and [p.t_first for p in ready] == \
+                [T0 + jump_ns + j * MS for j in range(10, 15)], 'held packets come back in order'
+        else:
+            assert not jumped and len(ready) == 1
+        released += ready
+    assert len(released) == 10 and g.rejected == 0 and g.clock_jumps == 1
+    assert g.last_jump_ns == jump_ns + 1, 'signed size of the jump (stream end -> new start)'
+    # the old time is now the outlier
+    assert g.admit(_pkt(T0 + 20 * MS, 20e-3)) == ([], False)
+
+
+def test_a_real_pause_moves_the_stream_without_a_jump():
+    """A sensor that stops for 5 s and resumes: its stamps moved by as much as the wall
+    clock, so the first packet after the pause is accepted at once."""
+    g = _guard()
+    g.admit(_pkt(T0, 0.0))
+    ready, jumped = g.admit(_pkt(T0 + 5 * S, 5.0))
+    assert len(ready) == 1 and not jumped and g.rejected == 0
+
+
+def test_late_and_internally_spanning_packets_are_bad_stamps():
+    g = _guard()
+    for k in range(20):
+        g.admit(_pkt(T0 + k * MS, k * 1e-3))
+    # 15 ms behind (> 11 ms): held, then rejected by the stream going on
+    assert g.admit(_pkt(T0 + 4 * MS, 20e-3)) == ([], False)
+    assert len(g.admit(_pkt(T0 + 20 * MS, 21e-3))[0]) == 1 and g.rejected == 1
+    # partly late packets pass (the binner counts their late events)
+    assert len(g.admit(_pkt(T0 + 5 * MS, 22e-3, span_ns=17 * MS))[0]) == 1
+    # one packet whose events span 2 s
+    assert g.admit(_pkt(T0 + 22 * MS, 23e-3, span_ns=2 * S)) == ([], False)
+    assert g.rejected == 2 and g.held == 0
+
+
+def test_held_packets_expire_counted():
+    g = _guard()
+    g.admit(_pkt(T0, 0.0))
+    g.admit(_pkt(T0 - 100 * S, 0.001))
+    assert g.expire(0.01, hold_s=0.5) == 0 and g.held == 1
+    assert g.expire(1.0, hold_s=0.5) == 1 and g.held == 0 and g.rejected == 1
+
+
+def test_sequence_gaps_count_losses_per_publisher():
+    tr = SequenceTracker()
+    for s in [1, 2, 3, 7, 8, 10]:
+        tr.observe('finger0', s)
+    assert tr.lost == 4 and tr.tracks_opened == 1
+    # two publishers on one frame, interleaved, each losing one sample
+    tr = SequenceTracker()
+    for a, b in zip([1, 2, 4, 5], [1, 2, 3, 5]):
+        tr.observe('f', a)
+        tr.observe('f', b)
+    assert tr.lost == 2 and tr.tracks_opened == 2
+    # frames are tracked apart; unnumbered samples are counted, not guessed
+    tr.observe('g', 1)
+    tr.observe('g', None)
+    assert tr.lost == 2 and tr.unnumbered == 1
+
+
+def test_a_newly_matched_publisher_with_high_numbers_is_not_a_loss():
+    tr = SequenceTracker()
+    for s in range(1, 6):
+        tr.observe('f', s)
+    tr.expect_publishers(1)
+    tr.observe('f', 5000)      # a long-running publisher just matched
+    tr.observe('f', 6)         # the first one goes on
+    tr.observe('f', 5001)
+    assert tr.lost == 0 and tr.tracks_opened == 2
+    tr.observe('f', 5003)
+    assert tr.lost == 1
+
+
+# --------------------------------------------------------------------------- engine level
+@pytest.fixture(scope='module')
+def slip_ck():
+    from lsn_ros import engine as eng
+    return eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'))
+
+
+def _engine(ck):
+    from lsn_ros import engine as eng
+    return eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=10,
+                          lag_ns=eng.default_lag_ns(ck.layout, -1.0))
+
+
+def _stream(n_packets: int, n_taxels: int, seed: int, t0: int = T0,
+            time_encoding: str = 'uint32_ns') -> list:
+    """1 ms PointCloud2 packets (rosbags messages) of a busy random stream."""
+    rng = np.random.default_rng(seed)
+    msgs = []
+    for k in range(n_packets):
+        n = int(rng.integers(20, 120))
+        ev = np.zeros(n, EVENT_DTYPE)
+        ev['t'] = np.sort(t0 + k * MS + rng.integers(0, MS, n))
+        ev['taxel'] = rng.integers(0, n_taxels, n)
+        ev['polarity'] = rng.integers(0, 2, n)
+        msgs.append(events_to_pointcloud2(ev, RB, frame_id='tactile', stamp_ns=t0 + k * MS,
+                                          time_encoding=time_encoding))
+    return msgs
+
+
+def _run(ck, msgs, guarded: bool = True):
+    """The node's path without DDS: decode -> guard -> engine; a confirmed jump restarts
+    the engine's stream (as the slip node does). Returns decisions, invalid counts."""
+    from lsn_ros import engine as eng
+    n = int(ck.layout.n_locations)
+    engine = _engine(ck)
+    invalid: Counter[str] = Counter()
+    intake = Intake(lambda m: pointcloud2_to_events(m, n_taxels=n),
+                    StampGuard(S, engine._binner.lag_ns + engine.bin_ns), invalid)
+    out = []
+    for k, m in enumerate(msgs):
+        if guarded:
+            ready, jumped = intake.take(m, t_rx=k * 1e-3)
+        else:
+            ev = pointcloud2_to_events(m, n_taxels=n)
+            ready, jumped = [Packet(ev, None, 0.0, 0, 0)], False
+        if jumped:
+            engine.quiet()
+        for p in ready:
+            try:
+                out += [(d.t_ns, round(d.probability, 6), d.alarm)
+                        for d in engine.push(p.events, p.stamp_ns)]
+            except eng.EngineError as exc:
+                invalid[exc.reason] += 1
+    return out, invalid
+
+
+def test_one_far_future_packet_leaves_the_decisions_of_a_clean_run(slip_ck):
+    n = int(slip_ck.layout.n_locations)
+    clean = _stream(600, n, seed=1)
+    bad = _stream(1, n, seed=2, t0=T0 + 3600 * S)
+    faulty = clean[:300] + bad + clean[300:]
+    ref, _ = _run(slip_ck, clean)
+    got, invalid = _run(slip_ck, faulty)
+    assert len(ref) >= 50 and got == ref
+    assert invalid == Counter(bad_stamp=1)
+    blind, _ = _run(slip_ck, faulty, guarded=False)
+    assert len(blind) < len(ref) - 10, 'without the guard one packet blinds the detector'
+
+
+def test_a_clock_jump_back_re_anchors_and_decides_like_a_clean_run(slip_ck):
+    n = int(slip_ck.layout.n_locations)
+    before = _stream(300, n, seed=1)
+    after = _stream(400, n, seed=3, t0=T0 - 10 * S)
+    ref, _ = _run(slip_ck, after)
+    got, invalid = _run(slip_ck, before + after)
+    n_before = len(_run(slip_ck, before)[0])
+    assert len(ref) >= 30 and got[n_before:] == ref, 'no packet of the new time is lost'
+    assert sum(invalid.values()) == 0
+    blind, _ = _run(slip_ck, before + after, guarded=False)
+    assert len(blind) - n_before < len(ref) // 2
+
+
+def test_an_overflowing_float_offset_is_bad_time_and_changes_nothing_else(slip_ck):
+    n = int(slip_ck.layout.n_locations)
+    clean = _stream(400, n, seed=4, time_encoding='float64_s')
+    bad = _stream(1, n, seed=5, t0=T0 + 200 * MS, time_encoding='float64_s')[0]
+    tv = bad.data.view(np.dtype({'names': ['t'], 'formats': ['<f8'], 'offsets': [0],
+                                 'itemsize': 16}))
+    tv['t'][-1] = 1e10
+    ref, _ = _run(slip_ck, clean)
+    got, invalid = _run(slip_ck, clean[:200] + [bad] + clean[200:])
+    assert got == ref and invalid == Counter(bad_time=1)
