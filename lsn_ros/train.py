@@ -58,10 +58,11 @@ PRECISIONS = ('fp32', 'bf16')
 
 #: per-task binning defaults (NeuTouch preprocessing published with VT-SNN: the object
 #: windows bin with threshold 1; ``slip_detection/preprocess_slip_data.py`` uses 0, i.e. a
-#: channel fires on any event in its 1 ms bin)
+#: channel fires on any event in its 1 ms bin); slip windows are T = 150 bins from each
+#: label (a slip window starts at the slip onset, README "Bags"), however long the episode
 TASK_DEFAULTS: dict[str, dict[str, Any]] = {
     'objects': {'bin_duration_s': 0.02, 'threshold': 1},
-    'slip': {'bin_duration_s': 0.001, 'threshold': 0},
+    'slip': {'bin_duration_s': 0.001, 'threshold': 0, 'n_bins': 150},
 }
 
 #: datasets up to this many bytes (as uint8 0/1) are held in memory as one tensor

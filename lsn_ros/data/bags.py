@@ -55,9 +55,13 @@ __all__ = ['EVENT_TOPIC', 'LABEL_TOPIC', 'POINTCLOUD2', 'STRING', 'BagError', 'B
            'Packet', 'EventBagWriter', 'write_event_bag', 'iter_event_packets',
            'iter_raw_messages', 'read_events', 'read_labels', 'read_windows', 'read_layout',
            'read_manifest', 'LAYOUT_KEY', 'GLOBAL_FRAME', 'read_custom_data',
-           'write_manifest', 'bag_hash', 'is_bag', 'find_bags', 'STORAGES', 'Window']
+           'write_manifest', 'bag_hash', 'is_bag', 'find_bags', 'STORAGES', 'Window',
+           'Episode', 'read_episodes', 'EPISODES_KEY']
 
 LAYOUT_KEY = 'lsn_ros.layout'
+#: custom_data key of optional per-episode metadata (JSON list of dicts with ``start_ns``
+#: and e.g. ``kind``, ``speed``, ``grasp``; written by ``lsn_ros.data.synth``)
+EPISODES_KEY = 'lsn_ros.episodes'
 GLOBAL_FRAME = 'tactile'
 EVENT_TOPIC = '/tactile/events'
 LABEL_TOPIC = '/tactile/label'
@@ -536,6 +540,57 @@ def read_windows(path: Path | str, *, label_topic: str = LABEL_TOPIC) -> list[Wi
             continue
         end = marks[i + 1].start_ns if i + 1 < len(marks) else bag_end
         out.append(Window(w.bag, w.start_ns, w.label, w.source, end))
+    return out
+
+
+@dataclass(frozen=True)
+class Episode:
+    """A continuous grasp recording ``[start_ns, end_ns)``: consecutive label windows
+    (each ending where the next starts) up to an end marker. ``onset_ns`` is the start of
+    its first window whose label is not the stable label (a slip onset), None when every
+    window is stable; ``label`` is that window's label, else the stable label. ``info``
+    holds the bag's per-episode metadata (``EPISODES_KEY``, e.g. ``kind``), if any."""
+
+    bag: str
+    start_ns: int
+    end_ns: int
+    onset_ns: int | None
+    label: str
+    windows: tuple[Window, ...]
+    info: dict
+
+    @property
+    def kind(self) -> str:
+        return str(self.info.get('kind', ''))
+
+
+def read_episodes(path: Path | str, *, label_topic: str = LABEL_TOPIC,
+                  stable_label: str = 'stable') -> list[Episode]:
+    """The episodes of a bag by the label convention (README "Bags"): a label after an
+    end marker (or the first label) starts an episode, further labels before the next end
+    marker cut it into windows; the first non-stable label marks the (slip) onset."""
+    import json
+    path = Path(path)
+    wins = read_windows(path, label_topic=label_topic)
+    info_of: dict[int, dict] = {}
+    text = read_custom_data(path).get(EPISODES_KEY)
+    if text:
+        try:
+            info_of = {int(d['start_ns']): dict(d) for d in json.loads(text)}
+        except (ValueError, KeyError, TypeError) as exc:
+            raise BagError(f'{path}: unreadable custom_data {EPISODES_KEY!r} ({exc})') from exc
+    groups: list[list[Window]] = []
+    for w in wins:
+        if groups and groups[-1][-1].end_ns == w.start_ns:
+            groups[-1].append(w)
+        else:
+            groups.append([w])
+    out = []
+    for g in groups:
+        onset = next((w for w in g if w.label != stable_label), None)
+        out.append(Episode(str(path), g[0].start_ns, int(g[-1].end_ns), None if onset is None
+                           else onset.start_ns, stable_label if onset is None else
+                           onset.label, tuple(g), info_of.get(g[0].start_ns, {})))
     return out
 
 

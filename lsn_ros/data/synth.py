@@ -20,11 +20,17 @@ linear model cannot separate them, while the temporal order of taxel onsets can.
 grasp: grip gain, footprint position/scale, timings, sweep speed, texture phase and
 frequency, per-taxel gain are jittered; noise events are added.
 
-**slip**: a 0.15 s hold window. *rotate*: from a random onset an angular pressure wave
-runs around the pad centre (rotational slip, random direction and speed) over a random
-sector. *stable*: at the same kind of onset, the same sector gets a grip-adjustment pulse
-— the same taxels, the same amplitude, the same per-taxel event counts — but all at
-once instead of in angular order. Both have tremor and noise events.
+**slip** (``docs/synthetic_sensor.md``): continuous grasp episodes (0.45-1 s) of a hold
+(tremor, noise) until an event time, then to the episode's end either slip -- a
+*rotational* (a lobed pressure pattern turning about the pad centre) or *translational*
+(surface ridges sliding across the pad) travelling wave, label ``slip``, the event time
+being the recorded onset -- or a stable disturbance at the same event rate, label
+``stable``: *vibration* (all taxels in phase), *squeeze* (the contact breathes),
+*regrasp* (release-and-press pulses, all taxels at once). Speeds (slow / fast: temporal
+frequency per taxel) and grasps (light / firm: footprint size, event rate) are drawn the
+same way for both labels, and every disturbance is scaled to its drawn event rate
+(level crossings = total variation / δ), so counting events cannot tell slip from a
+stable disturbance; the spatio-temporal order of the events can.
 
 Class definitions come from ``class_seed`` (fixed by default), samples from ``seed``, so
 bags of different seeds share their classes (train on one seed, test on another).
@@ -48,7 +54,9 @@ from .layout import neutouch, SensorLayout
 
 __all__ = ['make', 'ObjectsSpec', 'SlipSpec', 'Grasp', 'object_classes', 'generate_objects',
            'generate_slip', 'write_bag', 'binning_for', 'SYNTH_KEY', 'add_arguments', 'run',
-           'OBJECT_NAMES', 'level_crossing_events']
+           'OBJECT_NAMES', 'level_crossing_events', 'SlipEpisode', 'SLIP_CLASSES',
+           'SLIP_KINDS', 'STABLE_KINDS', 'SPEEDS', 'GRASPS', 'write_slip_bag',
+           'episode_records']
 
 S = 1_000_000_000
 SYNTH_KEY = 'lsn_ros.synth'
@@ -71,22 +79,6 @@ class ObjectsSpec:
     delta: float = 0.02             # pressure per event level
     noise_hz: float = 1.0           # noise events per channel per second
     class_seed: int = 12345
-
-    @property
-    def bin_ns(self) -> int:
-        return int(round(self.bin_duration_s * S))
-
-
-@dataclass(frozen=True)
-class SlipSpec:
-    """Slip task parameters."""
-
-    per_class: int = 50
-    bin_duration_s: float = 0.001
-    n_bins: int = 150               # window 0.15 s (VT-SNN slip selection)
-    dt_s: float = 0.0001
-    delta: float = 0.025
-    noise_hz: float = 5.0
 
     @property
     def bin_ns(self) -> int:
@@ -261,59 +253,220 @@ def generate_objects(spec: ObjectsSpec = ObjectsSpec(), seed: int = 0,
 
 
 # ------------------------------------------------------------------------ slip
-SLIP_CLASSES = ('stable', 'rotate')
+#: class names of the slip task (two classes; the kind is metadata, not a class)
+SLIP_CLASSES = ('stable', 'slip')
+#: what happens after an episode's event time: slip kinds (label ``slip``) and stable
+#: kinds at the same event rate (label ``stable``)
+SLIP_KINDS = ('rotational', 'translational')
+STABLE_KINDS = ('vibration', 'squeeze', 'regrasp')
+SPEEDS = ('slow', 'fast')
+GRASPS = ('light', 'firm')
 
 
-def _slip_sample(rotate: bool, spec: SlipSpec, layout: SensorLayout,
-                 rng: np.random.Generator) -> np.ndarray:
-    L, tpf, base_xy, window_s, K, t = _sample_grid(spec, layout)
-    onset = rng.uniform(0.005, 0.08)
-    omega = rng.uniform(15.0, 35.0)                 # rad/s
-    direction = rng.choice([-1.0, 1.0])
-    phi0 = rng.uniform(0, 2 * np.pi)
-    extent = omega * (window_s - onset)             # angle the wave sweeps in the window
-    width = 0.3                                     # angular width of the wave (rad)
-    amp = rng.uniform(30, 45)                       # levels δ
-    p = np.zeros((L, K))
+@dataclass(frozen=True)
+class SlipSpec:
+    """Slip task parameters (times in s, rates in events/s, pressures in levels δ).
+
+    Every episode is a continuous recording of a grasp already holding the object: a
+    quiet hold (tremor, noise) until an *event time* ``t_e``, then until the episode's end
+    either slip (``slip``: rotational or translational, the recorded onset is ``t_e``) or
+    a stable disturbance (``stable``: vibration, squeeze, regrasp) whose event rate is
+    drawn from the same distribution. ``t_e`` lies at least ``margin_s`` after the start
+    and before the end, so a training window of ``n_bins`` bins from the episode start
+    is pure hold and one from ``t_e`` is pure slip / pure disturbance.
+    """
+
+    per_class: int = 50             # episodes with slip, and stable episodes
+    bin_duration_s: float = 0.001
+    n_bins: int = 150               # training window 0.15 s (VT-SNN slip selection)
+    dt_s: float = 0.0002            # simulation step
+    delta: float = 0.025
+    noise_hz: float = 5.0           # noise events per channel per second
+    episode_s: tuple[float, float] = (0.45, 1.0)
+    margin_s: float = 0.2           # t_e at least this far from both episode ends
+    gap_s: float = 0.5              # silence between episodes in a bag (> gap_reset_s)
+    #: event rate of the disturbance / slip (both classes), events/s, by grasp
+    rate_hz: tuple[tuple[float, float], tuple[float, float]] = ((6000.0, 11000.0),
+                                                                (10000.0, 18000.0))
+    #: temporal frequency at each taxel (Hz), by speed (both classes)
+    freq_hz: tuple[tuple[float, float], tuple[float, float]] = ((4.0, 10.0), (12.0, 30.0))
+
+    @property
+    def bin_ns(self) -> int:
+        return int(round(self.bin_duration_s * S))
+
+
+@dataclass
+class SlipEpisode:
+    """One continuous grasp recording.
+
+    Attributes:
+        events: ``EVENT_DTYPE``, ``t`` in ns from the episode start, sorted.
+        label: ``'slip'`` or ``'stable'``.
+        kind: one of :data:`SLIP_KINDS` (slip) or :data:`STABLE_KINDS` (stable).
+        speed: ``'slow'`` / ``'fast'``; grasp: ``'light'`` / ``'firm'``.
+        duration_ns: episode length.
+        event_ns: when the slip / the disturbance starts (from the episode start).
+        rate_hz: the drawn event rate of the disturbance / slip.
+    """
+
+    events: np.ndarray
+    label: str
+    kind: str
+    speed: str
+    grasp: str
+    duration_ns: int
+    event_ns: int
+    rate_hz: float
+
+    @property
+    def onset_ns(self) -> int | None:
+        """The slip onset (from the episode start); None for a stable episode."""
+        return self.event_ns if self.label == 'slip' else None
+
+
+def _pattern(kind: str, xy: np.ndarray, t: np.ndarray, f_hz: float,
+             rng: np.random.Generator) -> np.ndarray:
+    """Zero-mean dynamic pressure ``(taxels, K)`` of one kind at temporal frequency
+    ``f_hz`` (each taxel oscillates at about f): travelling for slip, in place for the
+    stable kinds. Amplitude is arbitrary (normalised later to the event rate)."""
+    r = np.hypot(xy[:, 0], xy[:, 1])
+    phi = np.arctan2(xy[:, 1], xy[:, 0])
+    psi = rng.uniform(0, 2 * np.pi)
+    w = 2 * np.pi * f_hz
+    if kind == 'rotational':             # m-lobed pattern rotating about the pad centre
+        m = int(rng.integers(1, 4))
+        direction = rng.choice([-1.0, 1.0])
+        radial = _smoothstep((r - 0.8) / 2.0)
+        return radial[:, None] * np.cos(m * phi[:, None] - direction * w * t[None, :] + psi)
+    if kind == 'translational':          # surface ridges sliding across the pad
+        lam = rng.uniform(3.0, 6.0)      # mm
+        a = rng.uniform(0, 2 * np.pi)
+        x = xy @ np.array([np.cos(a), np.sin(a)])
+        return np.cos(2 * np.pi * x[:, None] / lam - w * t[None, :] + psi)
+    if kind == 'vibration':              # every taxel in phase
+        return np.cos(w * t + psi)[None, :].repeat(xy.shape[0], 0)
+    if kind == 'squeeze':                # the contact breathes: radius and force
+        s = 1.0 + 0.3 * np.sin(w * t + psi)
+        prof = 1.0 / (1.0 + np.exp((r[:, None] / 4.0 - s[None, :]) * 4.0))
+        return prof - prof.mean(1, keepdims=True)
+    if kind == 'regrasp':                # release-and-press pulses, all taxels at once
+        n = int(np.ceil((t[-1] - t[0]) * f_hz)) + 2
+        times = t[0] + np.cumsum(rng.uniform(0.7, 1.3, n)) / f_hz - 0.5 / f_hz
+        width = 0.18 / f_hz
+        d = np.exp(-0.5 * ((t[None, :] - times[:, None]) / width) ** 2).sum(0)
+        return -(d - d.mean())[None, :].repeat(xy.shape[0], 0)
+    raise ValueError(f'unknown slip kind {kind!r}')
+
+
+def _slip_episode(label: str, kind: str, speed: str, grasp: str, spec: SlipSpec,
+                  layout: SensorLayout, rng: np.random.Generator) -> SlipEpisode:
+    tpf = layout.taxels_per_finger
+    L = layout.n_locations
+    base_xy = layout.coords[:tpf] - layout.coords[:tpf].mean(axis=0)
+    dur = rng.uniform(*spec.episode_s)
+    dur = max(dur, 2 * spec.margin_s + spec.dt_s)
+    t_e = rng.uniform(spec.margin_s, dur - spec.margin_s)
+    K = int(round(dur / spec.dt_s)) + 1
+    t = np.arange(K) * spec.dt_s
+    g = GRASPS.index(grasp)
+    rate = rng.uniform(*spec.rate_hz[g])
+    f_hz = rng.uniform(*spec.freq_hz[SPEEDS.index(speed)])
+    ramp = rng.uniform(0.004, 0.015)
+    env = _smoothstep((t - t_e) / ramp)                         # (K,)
+    post = t >= t_e
+    firm = grasp == 'firm'
+    dyn = np.zeros((L, K))
+    tremor = np.zeros((L, K))
     for f in range(layout.fingers):
-        xy = base_xy * (np.array([-1.0, 1.0]) if f == 1 else 1.0)
-        r = np.hypot(xy[:, 0], xy[:, 1])
-        phi = np.arctan2(xy[:, 1], xy[:, 0])
-        radial = _smoothstep((r - 1.5) / 2.0)       # the wave lives off-centre
-        # angle of each taxel along the sweep, from its start
-        rel = np.mod(direction * (phi - phi0), 2 * np.pi)
-        in_sector = rel <= extent
-        if rotate:
-            t_pass = onset + rel / omega            # the wave reaches the taxel then
-        else:
-            t_pass = onset + rng.normal(0, 0.002, tpf)  # all at once
-        pulse_s = width / omega
-        bump = np.exp(-0.5 * ((t[None, :] - t_pass[:, None]) / pulse_s) ** 2)
-        pf = amp * radial[:, None] * in_sector[:, None] * bump
-        # tremor: small smooth random fluctuations on every taxel (both classes)
-        tremor = np.cumsum(rng.normal(0, 0.35, (tpf, K)), axis=1)
-        tremor -= np.linspace(0, 1, K)[None, :] * tremor[:, -1:]
-        pf = pf + 0.15 * tremor
-        p[f * tpf:(f + 1) * tpf] = pf * rng.normal(1.0, 0.08, (tpf, 1)) * spec.delta
+        xy = base_xy * (np.array([-1.0, 1.0]) if f == 1 else 1.0)  # opposing finger
+        centre = rng.normal(0, 0.8, 2)
+        axes = np.array([rng.uniform(3.5, 5.5), rng.uniform(3.0, 4.5)]) * \
+            (1.2 if firm else 0.9)
+        foot = _footprint(xy, centre, axes, rng.uniform(0, np.pi))
+        pat = _pattern(kind, xy - centre, t, f_hz, rng)
+        sl = slice(f * tpf, (f + 1) * tpf)
+        dyn[sl] = foot[:, None] * pat * env[None, :]
+        # tremor of the hold (both classes, everywhere): small smooth random walks
+        walk = np.cumsum(rng.normal(0, 0.35, (tpf, K)), axis=1)
+        walk -= np.linspace(0, 1, K)[None, :] * walk[:, -1:]
+        tremor[sl] = (0.05 if firm else 0.035) * walk * foot[:, None]
+    # the disturbance's amplitude gives exactly `rate` level crossings per second
+    # (events of a level-crossing sensor = total variation / δ)
+    tv = np.abs(np.diff(dyn[:, post], axis=1)).sum()
+    dyn *= rate * (dur - t_e) / max(tv, 1e-12)
+    gain = rng.normal(1.0, 0.08, (L, 1))
+    p = (dyn + tremor) * gain * spec.delta
     ev = level_crossing_events(p, int(round(spec.dt_s * S)), spec.delta, rng)
-    noise = _noise_events(rng, L, 2, spec.n_bins * spec.bin_ns, spec.noise_hz)
-    return _finish(ev, noise, spec.n_bins * spec.bin_ns)
+    dur_ns = int(round(dur * S))
+    noise = _noise_events(rng, L, 2, dur_ns, spec.noise_hz)
+    return SlipEpisode(_finish(ev, noise, dur_ns), label, kind, speed, grasp, dur_ns,
+                       int(round(t_e * S)), float(rate))
 
 
 def generate_slip(spec: SlipSpec = SlipSpec(), seed: int = 0,
-                  layout: SensorLayout | None = None) -> list[Grasp]:
-    """``spec.per_class`` windows of each of ``stable`` / ``rotate``, seeded order."""
+                  layout: SensorLayout | None = None) -> list[SlipEpisode]:
+    """``spec.per_class`` slip episodes and as many stable ones, in a seeded order; kinds,
+    speeds and grasps are dealt evenly (cycled) within each class before shuffling."""
     layout = layout or neutouch(2)
     rng = np.random.default_rng(seed)
-    order = rng.permutation(np.repeat([0, 1], spec.per_class))
-    return [Grasp(_slip_sample(bool(k), spec, layout, rng), SLIP_CLASSES[k]) for k in order]
+    plan = []
+    for label, kinds in (('slip', SLIP_KINDS), ('stable', STABLE_KINDS)):
+        combos = [(k, s, g) for k in kinds for s in SPEEDS for g in GRASPS]
+        start = int(rng.integers(len(combos)))
+        plan += [(label, *combos[(start + i) % len(combos)]) for i in range(spec.per_class)]
+    order = rng.permutation(len(plan))
+    return [_slip_episode(*plan[i], spec, layout, rng) for i in order]
+
+
+def episode_records(episodes: Sequence[SlipEpisode], *, t0_ns: int = T_BASE_NS,
+                    gap_ns: int = S // 2) -> list[dict[str, Any]]:
+    """Where each episode lies in a bag written by :func:`write_slip_bag` (absolute ns):
+    ``start_ns``, ``end_ns``, ``event_ns``, ``onset_ns`` (None for stable), ``label``,
+    ``kind``, ``speed``, ``grasp``, ``rate_hz``."""
+    out, t = [], int(t0_ns)
+    for e in episodes:
+        out.append({'start_ns': t, 'end_ns': t + e.duration_ns, 'event_ns': t + e.event_ns,
+                    'onset_ns': None if e.onset_ns is None else t + e.onset_ns,
+                    'label': e.label, 'kind': e.kind, 'speed': e.speed, 'grasp': e.grasp,
+                    'rate_hz': round(e.rate_hz, 1)})
+        t += e.duration_ns + int(gap_ns)
+    return out
+
+
+def write_slip_bag(path: Path | str, episodes: Sequence[SlipEpisode], *,
+                   gap_ns: int = S // 2, storage: str = 'mcap', packet_ns: int = 2_000_000,
+                   meta: dict | None = None, layout: SensorLayout | None = None) -> Path:
+    """One session bag of episodes, ``gap_ns`` of silence apart, by the label convention:
+    ``stable`` at each episode's start, at its event time ``slip`` (the slip onset) or
+    ``stable`` again (the disturbance starts), an end marker at its end. The episodes'
+    kinds etc. (:func:`episode_records`) go to ``custom_data`` ``bags.EPISODES_KEY``."""
+    layout = layout or neutouch(2)
+    recs = episode_records(episodes, gap_ns=gap_ns)
+    custom = {bags.EPISODES_KEY: json.dumps(recs)}
+    if meta is not None:
+        custom[SYNTH_KEY] = json.dumps(meta, sort_keys=True)
+    with bags.EventBagWriter(path, storage=storage, layout=layout, packet_ns=packet_ns,
+                             custom_data=custom) as w:
+        parts = []
+        for e, r in zip(episodes, recs):
+            w.write_label(r['start_ns'], 'stable')
+            w.write_label(r['event_ns'], e.label)
+            w.write_label(r['end_ns'], '')
+            ev = e.events.copy()
+            ev['t'] += r['start_ns']
+            parts.append(ev)
+        w.write_events(np.concatenate(parts) if parts else np.zeros(0, EVENT_DTYPE))
+    return Path(path)
 
 
 # -------------------------------------------------------------------- bags, CLI
 def binning_for(task: str, spec=None) -> BinningConfig:
-    """The binning the synthetic bags are meant for (VT-SNN rule, θ = 1, L = 78)."""
+    """The binning the synthetic bags are meant for (L = 78; as ``lsn-ros train``: objects
+    θ = 1, the VT-SNN object rule; slip θ = 0, VT-SNN's slip preprocessing)."""
     spec = spec or (ObjectsSpec() if task == 'objects' else SlipSpec())
-    return BinningConfig(spec.bin_duration_s, threshold=1, n_bins=spec.n_bins, n_taxels=78)
+    return BinningConfig(spec.bin_duration_s, threshold=1 if task == 'objects' else 0,
+                         n_bins=spec.n_bins, n_taxels=78)
 
 
 def write_bag(path: Path | str, grasps: Sequence[Grasp], *, window_ns: int,
@@ -375,16 +528,20 @@ def make(task: str, out: Path | str, *, seed: int = 0, per_class: int | None = N
         if n_bins is not None:
             kw['n_bins'] = n_bins
         spec = SlipSpec(**kw)
-        grasps = generate_slip(spec, seed)
-        classes = list(SLIP_CLASSES)
+        episodes = generate_slip(spec, seed)
+        meta = {'task': task, 'seed': seed, 'spec': asdict(spec),
+                'classes': list(SLIP_CLASSES), 'kinds': {'slip': list(SLIP_KINDS),
+                                                         'stable': list(STABLE_KINDS)},
+                'binning': binning_for(task, spec).to_dict()}
+        return write_slip_bag(out / (name or task), episodes, gap_ns=int(spec.gap_s * S),
+                              storage=storage, meta=meta, packet_ns=2 * spec.bin_ns)
     else:
         raise ValueError(f"task must be 'objects' or 'slip', got {task!r}")
     meta = {'task': task, 'seed': seed, 'spec': asdict(spec), 'classes': classes,
             'binning': binning_for(task, spec).to_dict()}
-    # packets: one per bin for objects (a 50 Hz sensor), 2 ms for slip (1 ms bins)
-    packet_ns = spec.bin_ns if task == 'objects' else 2 * spec.bin_ns
+    # packets: one per bin (a 50 Hz sensor)
     return write_bag(out / (name or task), grasps, window_ns=spec.n_bins * spec.bin_ns,
-                     storage=storage, meta=meta, packet_ns=packet_ns)
+                     storage=storage, meta=meta, packet_ns=spec.bin_ns)
 
 
 def run(args: argparse.Namespace) -> int:
