@@ -109,3 +109,55 @@ def test_disabled_falls_back_to_python_loops(tmp_path):
 def test_no_compiler_falls_back(tmp_path):
     out = _child({'CC': '', 'PATH': str(tmp_path), 'LSN_ROS_CACHE': str(tmp_path)})
     assert out.startswith('False 6') and 'no C compiler' in out, out
+
+
+@pytest.mark.parametrize('dtype', [torch.float32, torch.float64])
+def test_srm_step_native_is_bitwise_the_torch_step(dtype):
+    """The per-bin kernel of the SRM streamers does srm_step's ops in srm_step's order."""
+    from lsn_ros.snn.srm import _consts, srm_step
+    torch.manual_seed(2)
+    p = SRMParameters()
+    i_seq = torch.randn(30, 4, 16, dtype=dtype) * 6 + 3
+    st_t = None
+    st_n = SRMState(*(torch.zeros(4, 16, dtype=dtype) for _ in range(4)))
+    fired = 0
+    for i in i_seq:
+        o_t, st_t = srm_step(i, st_t, p)
+        o_n = torch.empty_like(i)
+        native.srm_step(i, *st_n, o_n, *_consts(p), float(p.theta))
+        assert torch.equal(o_n, o_t)
+        for a, b in zip(st_n, st_t):
+            assert torch.equal(a, b)
+        fired += int(o_t.sum())
+    assert 0 < fired < i_seq.numel()   # spikes, silences and refractory periods exercised
+
+
+@pytest.mark.parametrize('n', [2, 3])
+def test_srm_fc_scan_native_equals_the_fused_location_scan(n):
+    """The LSRM tail (two SRM layers over the locations in an order, FC between them)
+    gives the spike counts of SpikingFC.from_current (float64)."""
+    from lsn_ros.snn.srm import _consts
+    from lsn_ros.snn.srm_fc import SpikingFC
+    torch.manual_seed(3)
+    p = SRMParameters()
+    net = SpikingFC(20, 16, 3, p, weight_scale=30.0).double()
+    i1 = torch.randn(40, n, 16, dtype=torch.float64) * 8 + 2    # (S, N, H)
+    order = torch.randperm(40)
+    with torch.no_grad():
+        _, o2 = net.from_current(i1, order)
+    want = o2.sum(0)
+    got = torch.full((n, 3), -1.0, dtype=torch.float64)
+    scratch = torch.full((5 * n * 16 + 4 * n * 3,), 7.0, dtype=torch.float64)  # zeroed by C
+    native.srm_fc_scan(i1, order, net.fc2.weight.detach(), scratch, got, *_consts(p),
+                       float(p.theta))
+    assert torch.equal(got, want)
+    assert 0 < want.sum() < 40 * n * 3
+    # a different visiting order changes the result (the order reaches the kernel)
+    native.srm_fc_scan(i1, torch.arange(40), net.fc2.weight.detach(), scratch, got,
+                       *_consts(p), float(p.theta))
+    with torch.no_grad():
+        want_nat = net.from_current(i1, torch.arange(40))[1].sum(0)
+    assert torch.equal(got, want_nat) and not torch.equal(want_nat, want)
+    with pytest.raises(ValueError, match='inconsistent'):
+        native.srm_fc_scan(i1, order.int(), net.fc2.weight.detach(), scratch, got,
+                           *_consts(p), float(p.theta))

@@ -173,3 +173,92 @@ def test_naive_per_step_reference_equals_the_model_values_and_gradients(name):
     g_slow = torch.autograd.grad(m.loss(slow, y), list(m.parameters()))
     for a, b in zip(g_fast, g_slow):
         assert torch.allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+@pytest.fixture(params=['native', 'python'])
+def neuron_loops(request, monkeypatch):
+    """Run a test with the native kernels (when built) and with the Python loops."""
+    from lsn_ros.snn import native
+    if request.param == 'native' and not native.available():
+        pytest.skip(f'native kernels unavailable: {native.status()}')
+    if request.param == 'python':
+        monkeypatch.setattr(native, 'usable', lambda *t: False)
+    return request.param
+
+
+@pytest.mark.parametrize('name', ('hybrid_srm_fc', 'tactile_snn'))
+def test_lazy_streamer_equals_timestep_scores_at_every_decision_slip_config(name,
+                                                                            neuron_loops):
+    """The slip configuration (78 taxels x 2 polarities, T = 150): bins fed with update()
+    only, the running output asked for every 10 bins (as SlipEngine decides) equals Alg. 1
+    at that t, float64, for both samples of a batch; the scan runs once per decision."""
+    T, stride = 150, 10
+    torch.manual_seed(7)
+    m = build_model(name, n_locations=78, n_channels=2, n_steps=T, n_classes=2,
+                    location_order='loop', weight_scale=20).double().eval()
+    g = torch.Generator().manual_seed(8)
+    x = (torch.rand(2, 78, 2, T, generator=g) < 0.08).double()
+    ts = m.timestep_scores(x)
+    key = 'time_weighted' if name == 'hybrid_srm_fc' else 'hybrid'
+    assert ts[key][-1].sum() > 0 and ts['hybrid'].std(0).sum() > 0   # outputs move in t
+    if name == 'hybrid_srm_fc':
+        assert ts['lsrm'][-1].sum() > 0 and ts['lsrm'].std(0).sum() > 0
+    s = m.streamer(batch_size=2)
+    with pytest.raises(ValueError, match='no bin fed'):
+        s.output()
+    for t in range(1, T + 1):
+        s.update(x[..., t - 1])
+        if t % stride == 0 or t == 1:
+            out = s.output()
+            assert s.output() is out                                # computed once per bin
+            assert torch.equal(out.scores, ts[key][t - 1]), t
+            if name == 'hybrid_srm_fc':
+                for b in ('tsrm', 'lsrm', 'hybrid'):
+                    assert torch.equal(out.branches[b], ts[b][t - 1]), (b, t)
+    s.reset()
+    assert torch.equal(s.step(x[..., 0]).scores, ts[key][0])
+
+
+def test_lazy_streamer_outputs_are_not_aliased_to_its_state(neuron_loops):
+    """An output handed out stays what it was when later bins arrive (in-place state)."""
+    m = _model('hybrid_srm_fc', seed=3, weight_scale=20).double()
+    x, _ = _batch(n=1, T=20, density=0.4, seed=3)
+    s = m.streamer(1)
+    first = [s.step(x[..., t].double()) for t in range(20)]
+    ts = m.timestep_scores(x.double())
+    for t, out in enumerate(first):
+        assert torch.equal(out.branches['tsrm'], ts['tsrm'][t])
+        assert torch.equal(out.scores, ts['time_weighted'][t])
+
+
+@pytest.fixture
+def one_thread():
+    """Small per-bin torch ops on a loaded 2-core machine: one intra-op thread (as live)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_native_and_torch_streamers_agree_in_float32(one_thread):
+    """The live dtype: the native LSRM scan (IIR PSP) and the torch path the streamer ran
+    before (Toeplitz PSP, at every bin) round differently, so spike counts could differ
+    where a potential sits within rounding of the threshold; on this input they agree at
+    every bin."""
+    from lsn_ros.snn import native
+    if not native.available():
+        pytest.skip(native.status())
+    torch.manual_seed(9)
+    m = build_model('hybrid_srm_fc', n_locations=78, n_channels=2, n_steps=150,
+                    n_classes=2, weight_scale=20).eval()
+    x = (torch.rand(1, 78, 2, 150, generator=torch.Generator().manual_seed(9)) < 0.08)
+    x = x.float()
+    nat, ref = m.streamer(1), m.streamer(1)
+    ref.use_native = False
+    ref.reset()
+    assert nat._native and not ref._native
+    for t in range(150):
+        a, b = nat.step(x[..., t]), ref.step(x[..., t])
+        assert torch.equal(a.scores, b.scores), t
+        assert torch.equal(a.branches['lsrm'], b.branches['lsrm']), t
+    assert a.branches['lsrm'].sum() > 0 and a.branches['tsrm'].sum() > 0

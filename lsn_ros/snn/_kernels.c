@@ -70,9 +70,72 @@ void lsn_srm_fire_##SUF(const T *psp, T *hr, T *gr, T *u, uint8_t *fired, int64_
             hr[j] = hr[j] * ar + (T)o;                                                  \
         }                                                                               \
     }                                                                                   \
+}                                                                                       \
+/* One SRM step (srm.srm_step) in place on the state (h, g, hr, gr), w neurons:         \
+ * g = (g + h) a; h = h a + i; gr = (gr + hr) a_r; u = c g + c_r gr; o = [u >= theta];  \
+ * hr = hr a_r + o. Same operations and order as the torch ops of srm_step. */          \
+void lsn_srm_step_##SUF(const T *i, T *h, T *g, T *hr, T *gr, T *o, int64_t w,          \
+                         T a, T c, T ar, T cr, T theta) {                               \
+    for (int64_t j = 0; j < w; ++j) {                                                   \
+        T gj = (g[j] + h[j]) * a;                                                       \
+        g[j] = gj;                                                                      \
+        h[j] = h[j] * a + i[j];                                                         \
+        T grj = (gr[j] + hr[j]) * ar;                                                   \
+        gr[j] = grj;                                                                    \
+        T u = c * gj + cr * grj;                                                        \
+        T oj = u >= theta ? (T)1 : (T)0;                                                \
+        o[j] = oj;                                                                      \
+        hr[j] = hr[j] * ar + oj;                                                        \
+    }                                                                                   \
+}                                                                                       \
+/* The LSRM FC branch of Hybrid_SRM_FC given its first layer's input current: two SRM   \
+ * layers (the ops of lsn_srm_step each) scanned over S locations visited in `order`,   \
+ * the second fed i2[n, k] = sum_j w2[k, j] z1[n, j] (j ascending). i1: (S, N, H),    \
+ * index order; w2: (K, H); scratch: 5 N H + 4 N K values (state and z1, zeroed here);  \
+ * counts: (N, K), set to the output spike counts over the S locations. */              \
+void lsn_srm_fc_scan_##SUF(const T *i1, const int64_t *order, const T *w2, T *scratch,    \
+                          T *counts, int64_t S, int64_t N, int64_t H, int64_t K,        \
+                          T a, T c, T ar, T cr, T theta) {                              \
+    const int64_t w1 = N * H, wk = N * K;                                               \
+    for (int64_t j = 0; j < 5 * w1 + 4 * wk; ++j) scratch[j] = (T)0;                    \
+    for (int64_t j = 0; j < wk; ++j) counts[j] = (T)0;                                  \
+    T *h1 = scratch, *g1 = h1 + w1, *hr1 = g1 + w1, *gr1 = hr1 + w1, *z1 = gr1 + w1;    \
+    T *h2 = z1 + w1, *g2 = h2 + wk, *hr2 = g2 + wk, *gr2 = hr2 + wk;                    \
+    for (int64_t l = 0; l < S; ++l) {                                                   \
+        const T *il = i1 + order[l] * w1;                                               \
+        for (int64_t j = 0; j < w1; ++j) {                                              \
+            T gj = (g1[j] + h1[j]) * a;                                                 \
+            g1[j] = gj;                                                                 \
+            h1[j] = h1[j] * a + il[j];                                                  \
+            T grj = (gr1[j] + hr1[j]) * ar;                                             \
+            gr1[j] = grj;                                                               \
+            T u = c * gj + cr * grj;                                                    \
+            T oj = u >= theta ? (T)1 : (T)0;                                            \
+            z1[j] = oj;                                                                 \
+            hr1[j] = hr1[j] * ar + oj;                                                  \
+        }                                                                               \
+        for (int64_t n = 0; n < N; ++n) {                                               \
+            const T *zn = z1 + n * H;                                                   \
+            for (int64_t k = 0; k < K; ++k) {                                           \
+                const T *wrow = w2 + k * H;                                             \
+                T x = (T)0;                                                             \
+                for (int64_t j = 0; j < H; ++j) x += wrow[j] * zn[j];                   \
+                int64_t q = n * K + k;                                                  \
+                T gq = (g2[q] + h2[q]) * a;                                             \
+                g2[q] = gq;                                                             \
+                h2[q] = h2[q] * a + x;                                                  \
+                T grq = (gr2[q] + hr2[q]) * ar;                                         \
+                gr2[q] = grq;                                                           \
+                T u = c * gq + cr * grq;                                                \
+                T oq = u >= theta ? (T)1 : (T)0;                                        \
+                hr2[q] = hr2[q] * ar + oq;                                              \
+                counts[q] += oq;                                                        \
+            }                                                                           \
+        }                                                                               \
+    }                                                                                   \
 }
 
 LSN_KERNELS(float, f32, fabsf)
 LSN_KERNELS(double, f64, fabs)
 
-int lsn_kernels_version(void) { return 1; }
+int lsn_kernels_version(void) { return 2; }

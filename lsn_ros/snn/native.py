@@ -30,13 +30,15 @@ from typing import Any
 import torch
 from torch import Tensor
 
-__all__ = ['lib', 'available', 'status', 'lif_forward', 'lif_backward', 'srm_fire']
+__all__ = ['lib', 'available', 'status', 'lif_forward', 'lif_backward', 'srm_fire',
+           'srm_step', 'srm_fc_scan']
 
 _SRC = Path(__file__).with_name('_kernels.c')
 _FLAGS = ['-O3', '-ffp-contract=off', '-fno-fast-math', '-shared', '-fPIC']
 _LOG = logging.getLogger(__name__)
 _lock = threading.Lock()
-_state: dict[str, Any] = {'lib': None, 'tried': False, 'why': 'not loaded yet'}
+_state: dict[str, Any] = {'lib': None, 'held': None, 'tried': False,
+                         'why': 'not loaded yet'}
 _SUFFIX = {torch.float32: ('f32', ctypes.c_float), torch.float64: ('f64', ctypes.c_double)}
 
 
@@ -90,6 +92,11 @@ def _declare(so: ctypes.CDLL) -> None:
         f.argtypes, f.restype = [p, p, p, p, p, i64, i64, real, real, real], None
         f = getattr(so, f'lsn_srm_fire_{suf}')
         f.argtypes, f.restype = [p, p, p, p, u8, i64, i64, real, real, real], None
+        f = getattr(so, f'lsn_srm_step_{suf}')
+        f.argtypes, f.restype = [p, p, p, p, p, p, i64, real, real, real, real, real], None
+        f = getattr(so, f'lsn_srm_fc_scan_{suf}')
+        f.argtypes, f.restype = [p, p, p, p, p, i64, i64, i64, i64, real, real, real, real,
+                                 real], None
 
 
 def lib() -> ctypes.CDLL | None:
@@ -107,11 +114,17 @@ def lib() -> ctypes.CDLL | None:
             cc = _compiler()
             if cc is None:
                 raise RuntimeError('no C compiler (cc / gcc / clang, or $CC) on PATH')
-            so = ctypes.CDLL(str(_build(cc)))
+            path = str(_build(cc))
+            so = ctypes.CDLL(path)
             _declare(so)
-            _state.update(lib=so, why=f'native kernels from {so._name}')
+            # the same library through PyDLL: calls that keep the GIL, for per-bin kernels
+            # of a few microseconds, where releasing it would hand the interpreter to
+            # another thread for up to a switch interval (a live-latency outlier)
+            held = ctypes.PyDLL(path)
+            _declare(held)
+            _state.update(lib=so, held=held, why=f'native kernels from {so._name}')
         except Exception as e:  # noqa: BLE001 - any failure means: use the Python loop
-            _state.update(lib=None, why=f'Python loops ({e})')
+            _state.update(lib=None, held=None, why=f'Python loops ({e})')
             _LOG.info('lsn_ros native kernels unavailable, using Python loops: %s', e)
         _state['tried'] = True
     return _state['lib']
@@ -179,3 +192,34 @@ def srm_fire(psp: Tensor, hr: Tensor, gr: Tensor, u_seq: Tensor, fired: Tensor,
     getattr(lib(), f'lsn_srm_fire_{suf}')(
         _ptr(psp), _ptr(hr), _ptr(gr), _ptr(u_seq), _ptr(fired), n,
         psp.numel() // max(n, 1), real(theta), real(ar), real(cr))
+
+
+def srm_step(i: Tensor, h: Tensor, g: Tensor, hr: Tensor, gr: Tensor, o: Tensor,
+             a: float, c: float, ar: float, cr: float, theta: float) -> None:
+    """One SRM step in place on the state ``(h, g, hr, gr)``, spikes into ``o`` (all shaped
+    like ``i``; see ``lsn_srm_step`` in ``_kernels.c``): the ops of
+    :func:`lsn_ros.snn.srm.srm_step` in the same order, without its ~12 torch dispatches.
+    Keeps the GIL (a call takes microseconds)."""
+    suf, real = _SUFFIX[i.dtype]
+    lib()
+    getattr(_state['held'], f'lsn_srm_step_{suf}')(
+        _ptr(i), _ptr(h), _ptr(g), _ptr(hr), _ptr(gr), _ptr(o), i.numel(), real(a), real(c),
+        real(ar), real(cr), real(theta))
+
+
+def srm_fc_scan(i1: Tensor, order: Tensor, w2: Tensor, scratch: Tensor, counts: Tensor,
+                a: float, c: float, ar: float, cr: float, theta: float) -> None:
+    """Two SRM layers scanned over the locations of ``i1 (S, N, H)`` (first layer's input
+    current) in ``order`` (int64, visiting order), the second through ``w2 (K, H)``; fills
+    ``counts (N, K)`` with the output spike counts (see ``lsn_srm_fc_scan`` in
+    ``_kernels.c``). ``scratch``: at least ``5 N H + 4 N K`` values. Keeps the GIL."""
+    suf, real = _SUFFIX[i1.dtype]
+    s_, n, h = i1.shape
+    k = w2.shape[0]
+    if order.dtype != torch.int64 or order.numel() != s_ or tuple(w2.shape) != (k, h) or \
+            tuple(counts.shape) != (n, k) or scratch.numel() < 5 * n * h + 4 * n * k:
+        raise ValueError('srm_fc_scan: inconsistent shapes or dtypes')
+    lib()
+    getattr(_state['held'], f'lsn_srm_fc_scan_{suf}')(
+        _ptr(i1), _ptr(order), _ptr(w2), _ptr(scratch), _ptr(counts), s_, n, h, k, real(a),
+        real(c), real(ar), real(cr), real(theta))

@@ -32,10 +32,10 @@ from typing import Any, ClassVar, Sequence
 import torch
 from torch import nn, Tensor
 
-from . import graphs, losses
+from . import graphs, losses, native
 from .base import ModelOutput, Streamer, SynLayer, TactileModel
 from .registry import register
-from .srm import SRMParameters, SRMState, srm_seq, srm_step
+from .srm import SRMParameters, SRMState, _consts, srm_seq, srm_step
 
 __all__ = ['SRMFCBase', 'HybridSRMFC', 'TactileSNN', 'LocationTactileSNN', 'SpikingFC',
            'time_weight']
@@ -261,7 +261,8 @@ class SRMFCBase(TactileModel):
         return {'hybrid': c1 if c1 is not None else c2}
 
     def streamer(self, batch_size: int = 1) -> 'SRMFCStreamer':
-        """Incremental streamer: TSRM O(1) per bin, LSRM per-bin cost independent of T."""
+        """Incremental, lazy streamer: TSRM O(1) per bin, LSRM first-layer current updated
+        per bin and scanned only when an output is asked for (cost independent of T)."""
         return SRMFCStreamer(self, batch_size)
 
     # ------------------------------------------------------------------ training
@@ -290,51 +291,120 @@ class SRMFCBase(TactileModel):
 class SRMFCStreamer(Streamer):
     """Bin-by-bin inference with explicit state, equal to :meth:`timestep_scores`.
 
-    TSRM: one :func:`srm_step` per layer per bin (O(1)). LSRM: bin ``t`` is input feature
-    ``t`` of every location, so the first layer's input current is updated by one column
-    of ``W1`` (``O(L·C·H)``) and the location scan re-run (``O(L·C)`` steps): the per-bin
-    cost does not depend on T.
+    Lazy: :meth:`update` feeds a bin and only updates state, :meth:`output` computes the
+    running decision when it is asked for (:meth:`step` = both), so a caller that decides
+    every ``stride`` bins pays the location scan once per decision, not once per bin.
+
+    * TSRM: one SRM step per layer per bin (O(1); one native C call per layer when the
+      kernels are there, bitwise equal to :func:`srm_step`).
+    * LSRM: bin ``t`` is input feature ``t`` of every location, so :meth:`update` adds one
+      column of ``W1`` to the first layer's input current (``O(L·C·H)``); :meth:`output`
+      runs the two location scans on it (``O(L·C)`` steps, cost independent of T), the
+      same :meth:`SpikingFC.from_current` the non-lazy path ran at every bin, so outputs
+      are those of that path exactly.
     """
 
     model: SRMFCBase
+    #: use the native per-bin kernels when they are built (False: the torch ops)
+    use_native: bool = True
 
-    def reset(self) -> None:  # noqa: D102
+    def reset(self) -> None:
+        """Start a new window (no bins seen). Takes the model's current weights (detached
+        views: no autograd graph, no ``no_grad`` needed per bin) and dtype."""
+        m = self.model
+        n = self.batch_size
+        w = next(m.parameters())
         self.t = 0
-        self._s1: SRMState | None = None
-        self._s2: SRMState | None = None
-        self._c1: Tensor | None = None
-        self._i1: Tensor | None = None
+        self._dtype, self._device = w.dtype, w.device
+        self._native = self.use_native and native.usable(w)
+        a, c, ar, cr = _consts(m.p)
+        self._k = (a, c, ar, cr, float(m.p.theta))
+        self._out: ModelOutput | None = None
+        z = lambda *shape: torch.zeros(shape, dtype=w.dtype, device=w.device)  # noqa: E731
+        if m.USE_TIME:
+            self._tw = (m.tsrm.fc1.weight.detach(), m.tsrm.fc2.weight.detach())
+            hk = (m.tsrm.fc1.out_features, m.n_classes)
+            self._s: list[SRMState | None] = [None, None]
+            if self._native:  # state updated in place by the kernel
+                self._s = [SRMState(*(z(n, f) for _ in range(4))) for f in hk]
+                self._z = [z(n, f) for f in hk]
+            self._c1 = z(n, m.n_classes)
+        if m.USE_LOCATION:
+            self._lw1 = m.lsrm.fc1.weight.detach()                      # (H, T)
+            self._lw2 = m.lsrm.fc2.weight.detach().contiguous()         # (K, H)
+            h = self._lw1.shape[0]
+            self._i1 = z(m.n_sites, n, h)
+            if self._native:
+                self._scratch = z(5 * n * h + 4 * n * m.n_classes)
 
-    @torch.no_grad()
-    def step(self, frame: Tensor) -> ModelOutput:
-        """Feed one bin ``frame: (N, L, C)``; return the running decision (eq. 20).
+    def _tsrm_step(self, k: int, i: Tensor) -> Tensor:
+        """Layer ``k`` (0, 1) of the TSRM branch: one SRM step on ``i (N, F)``."""
+        if self._native:
+            st, o = self._s[k], self._z[k]
+            native.srm_step(i.contiguous(), st.h, st.g, st.hr, st.gr, o, *self._k)
+            return o
+        o, self._s[k] = srm_step(i, self._s[k], self.model.p)
+        return o
+
+    def update(self, frame: Tensor) -> None:
+        """Feed one bin ``frame: (N, L, C)``; update the state only (no decision).
 
         Raises:
             ValueError: on a wrong frame shape, or past T bins without :meth:`reset`.
         """
         m = self.model
-        want = (self.batch_size, m.n_locations, m.n_channels)
-        if tuple(frame.shape) != want:
-            raise ValueError(f'{m.name} streamer: expected frame (N={want[0]}, L={want[1]}, '
-                             f'C={want[2]}), got {tuple(frame.shape)}')
+        if tuple(frame.shape) != (self.batch_size, m.n_locations, m.n_channels):
+            raise ValueError(f'{m.name} streamer: expected frame (N={self.batch_size}, '
+                             f'L={m.n_locations}, C={m.n_channels}), got '
+                             f'{tuple(frame.shape)}')
         if self.t >= m.n_steps:
             raise ValueError(f'window full ({self.t} bins): call reset() for a new window')
-        w = next(m.parameters())
-        xt = frame.reshape(self.batch_size, m.n_sites).to(device=w.device, dtype=w.dtype)
-        c1 = c2 = None
+        xt = frame.reshape(self.batch_size, m.n_sites).to(device=self._device,
+                                                          dtype=self._dtype)
         if m.USE_TIME:
-            z1, self._s1 = srm_step(m.tsrm.fc1(xt), self._s1, m.p)
-            o, self._s2 = srm_step(m.tsrm.fc2(z1), self._s2, m.p)
-            self._c1 = o if self._c1 is None else self._c1 + o
-            c1 = self._c1
+            w1, w2 = self._tw
+            z1 = self._tsrm_step(0, torch.nn.functional.linear(xt, w1))
+            self._c1 += self._tsrm_step(1, torch.nn.functional.linear(z1, w2))
         if m.USE_LOCATION:
-            col = m.lsrm.fc1.weight[:, self.t]                          # (H,)
-            add = xt.t().unsqueeze(-1) * col                            # (S, N, H)
-            self._i1 = add if self._i1 is None else self._i1 + add
-            _, o2 = m.lsrm.from_current(self._i1, m.site_order)
-            c2 = o2.sum(0)
+            # (S, N, 1) * (H,): column t of W1 added where location s fired in bin t
+            self._i1 += xt.t().unsqueeze(-1) * self._lw1[:, self.t]
         self.t += 1
-        return m._decision(c1, c2, self.t)
+        self._out = None
+
+    def output(self) -> ModelOutput:
+        """The running decision (eq. 20) after the bins fed so far (computed once per bin).
+
+        Raises:
+            ValueError: before the first bin.
+        """
+        if self.t == 0:
+            raise ValueError(f'{self.model.name} streamer: no bin fed since reset()')
+        if self._out is None:
+            m = self.model
+            c1 = self._c1.clone() if m.USE_TIME else None
+            c2 = None
+            if m.USE_LOCATION:
+                if self._native:
+                    c2 = torch.empty(self.batch_size, m.n_classes, dtype=self._dtype,
+                                     device=self._device)
+                    native.srm_fc_scan(self._i1, m.site_order, self._lw2, self._scratch, c2,
+                                       *self._k)
+                else:
+                    with torch.no_grad():
+                        _, o2 = m.lsrm.from_current(self._i1, m.site_order)
+                    c2 = o2.sum(0)
+            self._out = m._decision(c1, c2, self.t)
+        return self._out
+
+    def step(self, frame: Tensor) -> ModelOutput:
+        """Feed one bin ``frame: (N, L, C)``; return the running decision (eq. 20):
+        :meth:`update` then :meth:`output`.
+
+        Raises:
+            ValueError: on a wrong frame shape, or past T bins without :meth:`reset`.
+        """
+        self.update(frame)
+        return self.output()
 
 
 @register('hybrid_srm_fc')
