@@ -12,17 +12,34 @@ Topics (relative names, remappable):
 * out ``grasp_active`` (``std_msgs/Bool``): True at each window start, False at its end
   (so a classifier in ``grasp_mode:=topic`` follows the recorded windows)
 
+* out ``/clock`` (``rosgraph_msgs/Clock``, only with ``publish_clock:=true``): the bag
+  time of the playback, every ``clock_period_s`` of bag time and before each message that
+  is due later than that, so nodes can run with ``use_sim_time:=true``
+
+**No start is lost by default.** Before the first message replay waits until
+``tactile/events`` has ``wait_subscribers`` (1) *matched* subscriptions (the DDS writer
+has matched the readers, ``get_subscription_count``), then ``start_delay_s`` (0.5 s) more:
+discovery is two-sided, and a subscriber whose side has not matched the writer yet drops
+what arrives (a BEST_EFFORT reader for good; a RELIABLE one gets it again only from the
+writer's history). The events publisher is RELIABLE with KEEP_LAST ``depth`` (1000 packets,
+1 s of a 1 kHz sensor) so a RELIABLE subscriber that falls behind at the start gets the
+packets resent. No subscriber within ``wait_timeout_s`` is an error: one line on stderr,
+exit code 2. ``wait_subscribers:=0`` publishes at once (a start may be lost).
+
 The node exits (code 0) when the bag is done, unless ``loop``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+import sys
 import threading
 import time
 from typing import Any
 
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Bool, String
 
@@ -38,18 +55,24 @@ PARAMS = (
     Param('rate', 1.0, 'playback speed factor; 0 = as fast as possible', read_only=True,
           lo=0.0, hi=1e6),
     Param('loop', False, 'start over at the end', read_only=True),
-    Param('wait_subscribers', 0, 'wait until tactile/events has this many subscribers '
-          'before starting', read_only=True, lo=0, hi=1000),
+    Param('wait_subscribers', 1, 'wait until tactile/events has this many matched '
+          'subscribers before the first message (0 = publish at once: a start may be lost)',
+          read_only=True, lo=0, hi=1000),
     Param('wait_label_subscribers', 0, 'also wait until tactile/label has this many '
           'subscribers', read_only=True, lo=0, hi=1000),
     Param('wait_grasp_subscribers', 0, 'also wait until grasp_active has this many '
           'subscribers (a classifier in grasp_mode topic)', read_only=True, lo=0, hi=1000),
-    Param('wait_timeout_s', 30.0, 'give up waiting for subscribers after this long '
-          '(start anyway)', read_only=True, lo=0.0, hi=3600.0),
-    Param('start_delay_s', 0.5, 'pause after discovery before the first message',
+    Param('wait_timeout_s', 30.0, 'give up waiting for subscribers after this long: an '
+          'error, exit code 2', read_only=True, lo=0.0, hi=3600.0),
+    Param('start_delay_s', 0.5, 'pause after the subscribers matched, before the first '
+          'message (the subscriber side of DDS discovery completes too)',
           read_only=True, lo=0.0, hi=3600.0),
     Param('linger_s', 1.0, 'stay up this long after the last message (so reliable '
           'subscribers get everything)', read_only=True, lo=0.0, hi=3600.0),
+    Param('publish_clock', False, 'publish the bag time on /clock (rosgraph_msgs/Clock) '
+          'so nodes can run with use_sim_time', read_only=True),
+    Param('clock_period_s', 0.01, 'with publish_clock: publish /clock at least every this '
+          'much bag time', read_only=True, lo=1e-4, hi=60.0),
     Param('depth', 1000, 'publisher history depth', read_only=True, lo=1, hi=1000000),
 )
 
@@ -67,6 +90,8 @@ class ReplayConfig:
     wait_timeout_s: float
     start_delay_s: float
     linger_s: float
+    publish_clock: bool
+    clock_period_s: float
     depth: int
 
 
@@ -122,6 +147,12 @@ class ReplayNode(Node):
         self.pub_events = self.create_publisher(PointCloud2, 'tactile/events', qos)
         self.pub_label = self.create_publisher(String, 'tactile/label', output_qos(100))
         self.pub_grasp = self.create_publisher(Bool, 'grasp_active', output_qos(100))
+        # rclcpp's ClockQoS (what ros2 bag play --clock uses): depth 1, best effort
+        self.pub_clock = self.create_publisher(
+            Clock, '/clock', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                        reliability=ReliabilityPolicy.BEST_EFFORT)
+        ) if self.config.publish_clock else None
+        self._clock_ns: int | None = None
         self.done = Future()
         self.exit_code = 0
         self.published = 0
@@ -143,29 +174,78 @@ class ReplayNode(Node):
         items.sort(key=lambda it: (it[0], it[1]))
         return items
 
-    def _play(self) -> None:
+    def _wait_for_subscribers(self) -> bool:
+        """Wait for the configured matched subscribers; False on timeout or stop."""
         cfg = self.config
         deadline = time.monotonic() + cfg.wait_timeout_s
         waits = ((self.pub_events, cfg.wait_subscribers),
                  (self.pub_label, cfg.wait_label_subscribers),
                  (self.pub_grasp, cfg.wait_grasp_subscribers))
-        while not self._stop.is_set() and time.monotonic() < deadline and \
-                any(pub.get_subscription_count() < n for pub, n in waits):
-            time.sleep(0.02)
+        while any(pub.get_subscription_count() < n for pub, n in waits):
+            if self._stop.is_set():
+                return False
+            if time.monotonic() >= deadline:
+                missing = ', '.join(
+                    f'{pub.topic_name} has {pub.get_subscription_count()} of {n}'
+                    for pub, n in waits if pub.get_subscription_count() < n)
+                print(f'replay: no subscriber within wait_timeout_s={cfg.wait_timeout_s:g} s '
+                      f'({missing}); start the consumer first, or set -p '
+                      'wait_subscribers:=0 to publish anyway', file=sys.stderr, flush=True)
+                self.exit_code = 2
+                return False
+            time.sleep(0.01)
+        return True
+
+    def _publish_clock(self, t_ns: int) -> None:
+        if self.pub_clock is None or (self._clock_ns is not None and t_ns <= self._clock_ns):
+            return
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
+        self.pub_clock.publish(msg)
+        self._clock_ns = int(t_ns)
+
+    def _sleep_until(self, due: float, stream_at: Any) -> bool:
+        """Sleep until ``perf_counter() >= due``, publishing /clock meanwhile (every
+        ``clock_period_s`` of bag time, ``stream_at(wall)`` maps wall time to bag ns);
+        False if stopped."""
+        step = self.config.clock_period_s / max(self.config.rate, 1e-9)
+        while True:
+            delay = due - time.perf_counter()
+            if delay <= 0:
+                return not self._stop.is_set()
+            if self.pub_clock is None:
+                return not self._stop.wait(delay)
+            if self._stop.wait(min(delay, step)):
+                return False
+            self._publish_clock(stream_at(min(time.perf_counter(), due)))
+
+    def _play(self) -> None:
+        cfg = self.config
+        items = self._timeline()
+        if not self._wait_for_subscribers():
+            self._finish()
+            return
+        if items:
+            self._publish_clock(items[0][0])
         if self._stop.wait(cfg.start_delay_s):
             return
-        items = self._timeline()
+        period_ns = int(cfg.clock_period_s * 1e9)
         while not self._stop.is_set() and items:
             t_first = items[0][0]
             wall0 = time.perf_counter()
+
+            def stream_at(wall: float) -> int:
+                return t_first + int((wall - wall0) * cfg.rate * 1e9)
+
             for t, _, payload in items:
                 if self._stop.is_set():
                     return
-                if cfg.rate > 0:
-                    due = wall0 + (t - t_first) * 1e-9 / cfg.rate
-                    delay = due - time.perf_counter()
-                    if delay > 0:
-                        time.sleep(delay)
+                if cfg.rate > 0 and not self._sleep_until(
+                        wall0 + (t - t_first) * 1e-9 / cfg.rate, stream_at):
+                    return
+                if self.pub_clock is not None and (
+                        self._clock_ns is None or t - self._clock_ns >= period_ns):
+                    self._publish_clock(t)
                 if isinstance(payload, bytes):
                     self.pub_events.publish(payload)
                     self.published += 1
@@ -175,7 +255,14 @@ class ReplayNode(Node):
                     self.pub_grasp.publish(Bool(data=payload[1]))
             if not cfg.loop:
                 break
-        if not self._stop.wait(cfg.linger_s) and not self.done.done():
+            self._clock_ns = None  # a new lap starts the bag time over
+        if items:
+            self._publish_clock(items[-1][0])
+        if not self._stop.wait(cfg.linger_s):
+            self._finish()
+
+    def _finish(self) -> None:
+        if not self.done.done():
             self.done.set_result(True)
 
     def shutdown(self) -> None:
