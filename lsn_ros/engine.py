@@ -253,6 +253,7 @@ class ClassifierEngine:
         self.n_bins = 0
         self.t0_ns = 0
         self._last: ClassDecision | None = None
+        self._rebase_pending = False
         self.warmup()
 
     def warmup(self) -> None:
@@ -270,7 +271,22 @@ class ClassifierEngine:
         self.t0_ns = int(t0_ns)
         self.n_bins = 0
         self._last = None
+        self._rebase_pending = False
         self.active = True
+
+    def re_anchor(self) -> None:
+        """The sensor clock jumped (confirmed by :class:`lsn_ros.ingest.StampGuard`): the
+        open window goes on, its bin grid continues at the next packet's time. The next
+        :meth:`push` first closes the bins pending before the jump, then rebases."""
+        self._rebase_pending = self.active
+
+    def _rebase(self, t_ns: int) -> list[ClassDecision]:
+        out = self._feed(self._binner.flush())
+        self._rebase_pending = False
+        if self.active:
+            self._binner.reset(int(t_ns))
+            self.t0_ns = int(t_ns) - self.n_bins * self.bin_ns
+        return out
 
     def stop(self) -> ClassDecision | None:
         """Close the window: bin the partial last bin and return the final decision
@@ -305,11 +321,14 @@ class ClassifierEngine:
         """
         if not self.active or len(events) == 0:
             return []
+        out = self._rebase(int(events['t'][0])) if self._rebase_pending else []
+        if not self.active:
+            return out
         try:
             frames = self._binner.push(events)
         except ValueError as exc:  # BinningError: taxel out of range, time jump
             raise EngineError(getattr(exc, 'reason', 'bad_time'), str(exc)) from exc
-        return self._feed(frames)
+        return out + self._feed(frames)
 
     @property
     def late_events(self) -> int:
@@ -372,6 +391,11 @@ class ActivityGate:
                 self.armed = False
             self.last_event_ns = span[1]
         return end, start
+
+    def re_anchor(self) -> None:
+        """The sensor clock jumped: the time of the last event says nothing about the
+        next one (an open window neither ends nor splits because of the jump)."""
+        self.last_event_ns = None
 
     def idle(self, now_ns: int) -> bool:
         """True when ``now_ns`` is ``idle_s`` past the last event (re-arms the gate)."""
@@ -500,6 +524,7 @@ class SlipEngine:
         if decision == 'stream':
             self._streamers = [model.streamer(1), model.streamer(1)]
         self.started = False
+        self._rebase_pending = False
         self.reset()
         self.warmup()
 
@@ -521,9 +546,27 @@ class SlipEngine:
         self._buf.zero_()
         self.policy.reset()
         self._t_end = 0
+        self._rebase_pending = False
+
+    def re_anchor(self) -> None:
+        """The sensor clock jumped (confirmed by :class:`lsn_ros.ingest.StampGuard`): the
+        stream goes on - windows, streamers and alarm state are kept - with its bin grid
+        continued at the next packet's time, so the detector keeps deciding at its stride
+        as if the clock had not jumped. The next :meth:`push` first closes the bins pending
+        before the jump, then rebases."""
+        self._rebase_pending = self.started
+
+    def _rebase(self, t_ns: int) -> list[SlipDecision]:
+        out = self._feed(self._binner.flush())
+        self._rebase_pending = False
+        self._binner.reset(int(t_ns))
+        self._t0 = int(t_ns) - self.n_bins * self.bin_ns
+        self._t_end = int(t_ns)
+        return out
 
     def _restart_stream(self, t0_ns: int) -> None:
         self._binner.reset(int(t0_ns))
+        self._rebase_pending = False
         self.started = True
         self.n_bins = self._fill = 0
         self._t0 = self._t_end = int(t0_ns)
@@ -546,6 +589,10 @@ class SlipEngine:
             EngineError: events the binner refuses (see :meth:`ClassifierEngine.push`).
         """
         span = _event_times(events)
+        if self._rebase_pending and (span is not None or stamp_ns is not None):
+            starts = [int(v) for v in (stamp_ns, span and span[0]) if v is not None]
+            out = self._rebase(min(starts))
+            return out + self.push(events, stamp_ns)
         if span is None:
             return [] if stamp_ns is None or not self.started else \
                 self.advance_to(int(stamp_ns))
