@@ -35,7 +35,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     'ActivityGate', 'ClassDecision', 'ClassifierEngine', 'DropOldestQueue', 'EngineError',
-    'LatencyStats', 'SlipDecision', 'SlipEngine', 'SlipPolicy', 'slip_probability',
+    'LatencyStats', 'SlipDecision', 'SlipEngine', 'SlipPolicy', 'checkpoint_task',
+    'slip_probability',
 ]
 
 Q = TypeVar('Q')
@@ -735,7 +736,21 @@ def default_lag_ns(layout: Any, lag_s: float) -> int:
     return 10_000_000 if int(getattr(layout, 'fingers', 1) or 1) > 1 else 0
 
 
-def load_for_sensor(path: str, *, fingers: int = 0, bin_duration_s: float = 0.0) -> Any:
+def checkpoint_task(ck: Any) -> str:
+    """The task a loaded checkpoint was trained for: ``'objects'`` or ``'slip'``.
+
+    ``lsn-ros train`` records it in ``provenance['task']``; checkpoints without it (e.g.
+    cross-validation rounds) are judged by their classes: a slip class name
+    (:data:`SLIP_CLASS_NAMES`) means the slip task.
+    """
+    task = (getattr(ck, 'provenance', None) or {}).get('task')
+    if task in DEFAULT_CHECKPOINTS:
+        return str(task)
+    return 'slip' if any(c in SLIP_CLASS_NAMES for c in ck.classes) else 'objects'
+
+
+def load_for_sensor(path: str, *, fingers: int = 0, bin_duration_s: float = 0.0,
+                    task: str | None = None) -> Any:
     """Load a checkpoint for the configured sensor.
 
     Args:
@@ -743,17 +758,19 @@ def load_for_sensor(path: str, *, fingers: int = 0, bin_duration_s: float = 0.0)
         fingers: configured sensor fingers (1: 39 taxels, 2: 78); 0 = take the
             checkpoint's layout.
         bin_duration_s: configured bin duration; 0 = the checkpoint's.
+        task: the task the caller serves (``'objects'`` / ``'slip'``); None = any.
 
     Returns:
         The :class:`lsn_ros.checkpoint.Checkpoint` (model in eval mode).
 
     Raises:
-        lsn_ros.checkpoint.CheckpointMismatch: the checkpoint does not fit the sensor or
-            the binning (the message says what differs).
+        lsn_ros.checkpoint.CheckpointMismatch: the checkpoint does not fit the sensor, the
+            binning or the task (the message says what differs).
+        lsn_ros.checkpoint.CheckpointError: unreadable or malformed file.
         FileNotFoundError: no such file.
     """
     from lsn_ros import checkpoint as ckpt_mod
-    layout = binning = None
+    layout = None
     if fingers:
         from lsn_ros.data.layout import neutouch
         layout = neutouch(fingers=int(fingers))
@@ -762,8 +779,15 @@ def load_for_sensor(path: str, *, fingers: int = 0, bin_duration_s: float = 0.0)
     ck = ckpt_mod.load_checkpoint(path, layout=layout)
     if bin_duration_s and abs(ck.binning.bin_duration_s - bin_duration_s) > 1e-12:
         raise ckpt_mod.CheckpointMismatch(
-            f'checkpoint {path} was trained on {ck.binning.bin_duration_s * 1e3:g} ms bins, '
-            f'the node is configured for {bin_duration_s * 1e3:g} ms: retrain with that '
-            'binning or set bin_duration_s to 0 to use the checkpoint\'s')
+            path, [('bin duration [s]', f'{ck.binning.bin_duration_s:g}',
+                    f'{bin_duration_s:g} (bin_duration_s)')],
+            'Retrain with that binning or set bin_duration_s:=0 to use the checkpoint\'s.')
+    if task is not None and checkpoint_task(ck) != task:
+        have = checkpoint_task(ck)
+        raise ckpt_mod.CheckpointMismatch(
+            path, [('task', f'{have} (classes {", ".join(ck.classes)})', task)],
+            f'Load a checkpoint trained with --task {task}'
+            + (f' or run the {"slip_detector" if have == "slip" else "classifier"} node '
+               'with this one.' if have in DEFAULT_CHECKPOINTS else '.'))
     ck.model.eval()
     return ck

@@ -4,10 +4,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from msg_adapters.errors import AdapterError, NonFiniteError, SizeError, TimeError
+from msg_adapters.errors import (AdapterError, FieldError, NonFiniteError, SizeError,
+                                 TimeError)
 from msg_adapters.frames import frame_to_multiarray, multiarray_to_frame, SendOnDeltaEncoder
-from msg_adapters.outputs import (label_to_string_msg, multiarray_msg_to_scores,
-                                  scores_to_multiarray_msg, slip_to_bool_msg)
+from msg_adapters.outputs import (diagnostic_array_to_final_class, FinalClass,
+                                  final_class_to_diagnostic_array, format_stamp,
+                                  label_to_string_msg, multiarray_msg_to_scores, parse_stamp,
+                                  scores_to_multiarray_msg, slip_to_bool_msg,
+                                  stamp_to_header_msg, stamp_to_time_msg, time_msg_to_ns)
 from msg_adapters.types import rclpy_types, rosbags_types
 
 RB = rosbags_types()
@@ -78,6 +82,99 @@ def test_outputs(types):
     with pytest.raises(AdapterError, match='NaN/inf'):
         scores_to_multiarray_msg([np.nan], ['a'], types.Float32MultiArray,
                                  types.MultiArrayDimension, **kw)
+
+
+def _diag_classes(types):
+    """DiagnosticArray, DiagnosticStatus, KeyValue of the same kind as ``types``."""
+    if types.kind == 'rclpy':
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        return DiagnosticArray, DiagnosticStatus, KeyValue
+    t = types.typestore.types
+    return (t['diagnostic_msgs/msg/DiagnosticArray'], t['diagnostic_msgs/msg/DiagnosticStatus'],
+            t['diagnostic_msgs/msg/KeyValue'])
+
+
+def _final(types, n_bins=200, **kw):
+    DA, DS, KV = _diag_classes(types)
+    args = dict(t_start_ns=1_700_000_000_999_999_999, t_end_ns=1_700_000_004_999_999_999,
+                n_bins=n_bins, window_bins=200, frame_id='finger0', name='classifier: final',
+                hardware_id='hand_left', DiagnosticArray=DA, DiagnosticStatus=DS,
+                KeyValue=KV, Header=types.Header, Time=types.Time)
+    args.update(kw)
+    return final_class_to_diagnostic_array('cup', [0.25, 0.5, 0.25], ['ball', 'cup', 'mug'],
+                                           **args)
+
+
+def test_stamps_are_exact_in_nanoseconds(types):
+    t = 1_700_000_123_000_000_001
+    h = stamp_to_header_msg(t, 'finger1', types.Header, types.Time)
+    assert (h.stamp.sec, h.stamp.nanosec, h.frame_id) == (1_700_000_123, 1, 'finger1')
+    assert time_msg_to_ns(h.stamp) == t
+    assert format_stamp(t) == '1700000123.000000001' and parse_stamp(format_stamp(t)) == t
+    assert format_stamp(5) == '0.000000005'
+    with pytest.raises(TimeError) as exc:
+        stamp_to_time_msg(-1, types.Time)
+    assert exc.value.reason == 'bad_time'
+    for bad in ('12', '12.5', '1.0000000001', '-1.000000000', 'a.000000000'):
+        with pytest.raises(FieldError):
+            parse_stamp(bad)
+
+
+def test_final_class_stamped_round_trip(types):
+    msg = _final(types)
+    assert time_msg_to_ns(msg.header.stamp) == 1_700_000_004_999_999_999
+    (st,) = msg.status
+    assert st.message == 'cup' and st.hardware_id == 'hand_left'
+    assert st.level == types_level(types, 'OK'), 'a complete window is OK'
+    fc = diagnostic_array_to_final_class(msg)
+    assert fc == FinalClass(label='cup', scores={'ball': 0.25, 'cup': 0.5, 'mug': 0.25},
+                            t_start_ns=1_700_000_000_999_999_999,
+                            t_end_ns=1_700_000_004_999_999_999, n_bins=200,
+                            window_bins=200, complete=True, frame_id='finger0', level=0)
+    part = _final(types, n_bins=37)
+    assert part.status[0].level == types_level(types, 'WARN'), 'a partial window is WARN'
+    fc = diagnostic_array_to_final_class(part)
+    assert (fc.complete, fc.n_bins, fc.level) == (False, 37, 1)
+
+
+def types_level(types, name):
+    return getattr(_diag_classes(types)[1], name)
+
+
+def test_final_class_refuses_inconsistent_decisions(types):
+    with pytest.raises(TimeError, match='before it starts'):
+        _final(types, t_start_ns=10, t_end_ns=9)
+    with pytest.raises(ValueError, match='outside 1..200'):
+        _final(types, n_bins=0)
+    with pytest.raises(ValueError, match='outside 1..200'):
+        _final(types, n_bins=201)
+    DA, DS, KV = _diag_classes(types)
+    with pytest.raises(SizeError):
+        final_class_to_diagnostic_array('a', [1.0], ['a', 'b'], t_start_ns=0, t_end_ns=1,
+                                        n_bins=1, window_bins=1, frame_id='', name='',
+                                        hardware_id='', DiagnosticArray=DA,
+                                        DiagnosticStatus=DS, KeyValue=KV, Header=types.Header,
+                                        Time=types.Time)
+    msg = _final(types)
+    msg.status[0].values = [v for v in msg.status[0].values if v.key != 'complete']
+    with pytest.raises(FieldError, match="lacks 'complete'"):
+        diagnostic_array_to_final_class(msg)
+
+
+def test_stamped_outputs_are_plain_common_interfaces_on_the_wire():
+    """Built with rosbags classes, serialised to CDR, read by rclpy's generated types: a
+    stack needs no custom message to parse them."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Header
+    msg = _final(RB, n_bins=50)
+    raw = RB.typestore.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray')
+    back = deserialize_message(bytes(raw), DiagnosticArray)
+    assert diagnostic_array_to_final_class(back) == diagnostic_array_to_final_class(msg)
+    h = stamp_to_header_msg(123_000_000_007, 'tactile', RB.Header, RB.Time)
+    raw = RB.typestore.serialize_cdr(h, 'std_msgs/msg/Header')
+    back = deserialize_message(bytes(raw), Header)
+    assert time_msg_to_ns(back.stamp) == 123_000_000_007 and back.frame_id == 'tactile'
 
 
 def test_rclpy_types_does_not_import_rclpy():

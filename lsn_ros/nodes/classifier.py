@@ -10,9 +10,16 @@ Topics (relative names, remap the ROS way, e.g. ``--ros-args -r tactile/events:=
   ``publish_every`` bins, during the grasp, and the final one
 * out ``~/class_scores`` (``std_msgs/Float32MultiArray``, dimension label = class names)
 * out ``~/final_class`` (``std_msgs/String``): only the decision at window end
-* out ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``)
+* out ``~/final_class_stamped`` (``diagnostic_msgs/DiagnosticArray``): the same final
+  decision with the window's sensor-time stamps: header = window end + input frame, one
+  status (message = label, level OK for a complete window of T bins, WARN for a partial
+  one) with KeyValues ``window_start``, ``window_end``, ``n_bins``, ``window_bins``,
+  ``complete``, ``score.<class>`` (``msg_adapters.outputs``)
+* out ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``): WARN "no input" when a
+  window is open and no packet arrived for ``stale_after_s``
 * service ``~/reset`` (``std_srvs/Trigger``): close the open window (final decision),
-  start a new one at the next packet, restart the latency statistics
+  start a new one at the next packet, restart the latency statistics and the
+  diagnostics period
 """
 from __future__ import annotations
 
@@ -20,8 +27,9 @@ from dataclasses import dataclass
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
-from std_msgs.msg import Bool, Float32MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Bool, Float32MultiArray, Header, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
 from lsn_ros import engine as eng
@@ -66,7 +74,8 @@ class ClassifierNode(EventNode):
         path = eng.resolve_checkpoint(self.config.checkpoint, 'objects')
         try:
             ck = eng.load_for_sensor(path, fingers=self.config.sensor_fingers,
-                                     bin_duration_s=self.config.bin_duration_s)
+                                     bin_duration_s=self.config.bin_duration_s,
+                                     task='objects')
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         import torch
@@ -80,6 +89,8 @@ class ClassifierNode(EventNode):
         self.model_name = eng.describe(ck.model)
         self.checkpoint_path = path
         self.windows = 0
+        self.finals_complete = 0
+        self.finals_partial = 0
         self._pending_start = False
         self._grasp = False
         self._last_rx = time.monotonic()
@@ -87,10 +98,13 @@ class ClassifierNode(EventNode):
         self.pub_class = self.create_publisher(String, '~/object_class', qos)
         self.pub_scores = self.create_publisher(Float32MultiArray, '~/class_scores', qos)
         self.pub_final = self.create_publisher(String, '~/final_class', qos)
+        self.pub_final_stamped = self.create_publisher(DiagnosticArray,
+                                                       '~/final_class_stamped', qos)
         if self.config.grasp_mode == 'topic':
             self.create_subscription(Bool, 'grasp_active', self._on_grasp, qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.start_io(ck.layout)
+        self.track_input()
         self.get_logger().info(
             f'{self.model_name} from {path}: {len(self.classes)} classes, '
             f'{ck.binning.bin_duration_s * 1e3:g} ms bins x {self.engine.n_steps}, '
@@ -122,6 +136,7 @@ class ClassifierNode(EventNode):
             self._finish(t_rx)
             self.latency.clear()
             self.compute.clear()
+            self.restart_health_period()
             self.gate.armed = True
             self._pending_start = self.config.grasp_mode == 'auto' or self._grasp
 
@@ -166,9 +181,28 @@ class ClassifierNode(EventNode):
             self.pub_class.publish(label)
             if dec.final:
                 self.pub_final.publish(label)
+                self._publish_final_stamped(dec)
                 self.get_logger().info(f'grasp {self.windows}: {dec.label} after '
                                        f'{dec.n_bins} bins')
             self.record_latency(t_rx)
+
+    def _publish_final_stamped(self, dec: eng.ClassDecision) -> None:
+        """The final decision with its window's sensor time (start of the first bin, end
+        of the last) and whether it saw all T bins."""
+        from builtin_interfaces.msg import Time
+        from msg_adapters.outputs import final_class_to_diagnostic_array
+        complete = dec.n_bins == self.engine.n_steps
+        self.finals_complete += int(complete)
+        self.finals_partial += int(not complete)
+        self.pub_final_stamped.publish(final_class_to_diagnostic_array(
+            dec.label, dec.scores, self.classes, t_start_ns=self.engine.t0_ns,
+            t_end_ns=dec.t_ns, n_bins=dec.n_bins, window_bins=self.engine.n_steps,
+            frame_id=self.output_frame_id(), name=f'{self.get_name()}: final class',
+            hardware_id=self.hardware_id(), DiagnosticArray=DiagnosticArray,
+            DiagnosticStatus=DiagnosticStatus, KeyValue=KeyValue, Header=Header, Time=Time))
+
+    def active_state(self) -> str:
+        return f'grasp window {self.windows} is open' if self.engine.active else ''
 
     # ---- parameters
     def validate_update(self, new: dict[str, Any]) -> str | None:
@@ -183,6 +217,8 @@ class ClassifierNode(EventNode):
     def diagnostic_values(self) -> list[tuple[str, str]]:
         return [('grasp_mode', self.config.grasp_mode), ('windows', str(self.windows)),
                 ('window_open', str(self.engine.active)),
+                ('finals_complete', str(self.finals_complete)),
+                ('finals_partial', str(self.finals_partial)),
                 ('late_events', str(self.engine.late_events)),
                 ('classes', ','.join(self.classes))]
 

@@ -107,6 +107,16 @@ COMMON_PARAMS: tuple[Param, ...] = (
           lo=0.0, hi=1e9),
     Param('num_threads', 1, 'torch intra-op threads for the model (1 is fastest for '
           'one small model on a shared CPU)', read_only=True, lo=1, hi=256),
+    # ---- health and output stamps (H2)
+    Param('stale_after_s', 1.0, 'no input packet for this long while a grasp window is '
+          'open or the slip alarm is ON makes /diagnostics WARN "no input" (the window '
+          'stays open, the alarm is held, neither is turned off by wall-clock silence)',
+          lo=0.01, hi=3600.0),
+    Param('hardware_id', '', '/diagnostics hardware_id; empty = the header.frame_id of '
+          'the first input packet (the node name until one arrived)', read_only=True),
+    Param('output_frame_id', '', 'header.frame_id of the stamped outputs (slip_onset, '
+          'final_class_stamped); empty = the header.frame_id of the first input packet',
+          read_only=True),
 )
 
 
@@ -372,10 +382,113 @@ class EventNode(Node):
         self.apply_update(new)
         return SetParametersResult(successful=True)
 
-    # ---- diagnostics
+    # ---- health and /diagnostics (H2)
     def diagnostic_values(self) -> list[tuple[str, str]]:
         """Subclasses add their own key/values."""
         return []
+
+    def active_state(self) -> str:
+        """Subclasses: what is active that needs input (``'grasp window open'``,
+        ``'slip alarm ON'``), or ``''``. No input for ``stale_after_s`` while something
+        is active makes the status WARN "no input"."""
+        return ''
+
+    def note_input(self, frame_id: str | None = None) -> None:
+        """One input packet taken (worker side): its receipt time and frame id (the first
+        frame id seen is the default ``hardware_id`` and ``output_frame_id``)."""
+        self._last_input = time.monotonic()
+        if frame_id and not getattr(self, 'first_frame_id', ''):
+            self.first_frame_id = str(frame_id)
+
+    def track_input(self) -> None:
+        """Make every decoded packet call :meth:`note_input` with its
+        ``header.frame_id`` (call once, after :meth:`start_io`)."""
+        decode = self._decode
+
+        def tracked(msg: Any) -> np.ndarray:
+            h = getattr(msg, 'header', None)
+            self.note_input(h.frame_id if h is not None else None)
+            return decode(msg)
+        self._decode = tracked
+
+    def input_age_s(self) -> float | None:
+        """Seconds since the last input packet (None: none yet)."""
+        t = getattr(self, '_last_input', None)
+        return None if t is None else time.monotonic() - t
+
+    def input_stale(self) -> str:
+        """``'no input for X s while <active>'`` when stale, else ``''``."""
+        active = self.active_state()
+        age = self.input_age_s()
+        if not active or age is None or age <= self.values['stale_after_s']:
+            return ''
+        return f'no input for {age:.1f} s while {active}'
+
+    def output_frame_id(self) -> str:
+        """``header.frame_id`` of the stamped outputs."""
+        return self.values['output_frame_id'] or getattr(self, 'first_frame_id', '')
+
+    def hardware_id(self) -> str:
+        return (self.values['hardware_id'] or getattr(self, 'first_frame_id', '')
+                or self.get_fully_qualified_name())
+
+    def health_counters(self) -> dict[str, int]:
+        """Cumulative fault counters; an increase within a diagnostics period makes that
+        period WARN. The input path's counters are included when it has them (attributes
+        ``packets_lost_before_node``, ``qos_incompatible``, ``clock_jumps`` or a dict
+        ``input_counters``)."""
+        c = {'packets_dropped_queue_full': int(self._queue.dropped),
+             'invalid_packets': int(sum(self.invalid.values()))}
+        for name in ('packets_lost_before_node', 'qos_incompatible', 'clock_jumps'):
+            v = getattr(self, name, None)
+            if isinstance(v, (int, np.integer)):
+                c[name] = int(v)
+        extra = getattr(self, 'input_counters', None)
+        if isinstance(extra, dict):
+            c.update({str(k): int(v) for k, v in extra.items()
+                      if isinstance(v, (int, np.integer))})
+        return c
+
+    def restart_health_period(self) -> None:
+        """Start a new diagnostics period now (``~/reset``): faults before it no longer
+        make the status WARN; the counters stay cumulative."""
+        self._health_prev = self.health_counters()
+
+    def health(self) -> tuple[int, str, dict[str, int]]:
+        """``(level, message, faults of this period)`` for the period since the last call
+        (or :meth:`restart_health_period`): WARN when input went stale while something
+        is active, or a fault counter grew in the period; else OK. Only the
+        diagnostics timer should call it (it ends the period)."""
+        counters = self.health_counters()
+        prev = getattr(self, '_health_prev', {})
+        self._health_prev = counters
+        faults = {k: v - prev.get(k, 0) for k, v in counters.items() if v > prev.get(k, 0)}
+        problems = []
+        stale = self.input_stale()
+        if stale:
+            problems.append(stale)
+        if faults:
+            problems.append(', '.join(f'{v} {k}' for k, v in faults.items())
+                            + ' in the last period')
+        if problems:
+            return 1, '; '.join(problems), faults   # DiagnosticStatus.WARN
+        age = self.input_age_s()
+        if age is None:
+            msg = 'ok, no input yet'
+        elif age > self.values['stale_after_s']:
+            msg = f'ok, idle (no input for {age:.1f} s)'
+        else:
+            msg = 'ok'
+        return 0, msg, faults
+
+    def input_state(self) -> str:
+        """``none yet`` | ``ok`` | ``idle`` (no input, nothing active) | ``stale``."""
+        age = self.input_age_s()
+        if age is None:
+            return 'none yet'
+        if age <= self.values['stale_after_s']:
+            return 'ok'
+        return 'stale' if self.active_state() else 'idle'
 
     def publish_diagnostics(self) -> None:
         now = time.monotonic()
@@ -383,14 +496,18 @@ class EventNode(Node):
         self._rate = self._events_window / dt
         self._events_window, self._window_t = 0, now
         p50, p99 = self.latency.percentiles_ms()
+        level, message, _ = self.health()
         st = DiagnosticStatus()
         st.name = f'{self.get_name()}: tactile {self.task}'
-        st.hardware_id = self.get_fully_qualified_name()
-        bad = self._queue.dropped + sum(self.invalid.values())
-        st.level = DiagnosticStatus.OK if bad == 0 else DiagnosticStatus.WARN
-        st.message = ('ok' if bad == 0 else
-                      f'{self._queue.dropped} dropped, {sum(self.invalid.values())} invalid')
+        st.hardware_id = self.hardware_id()
+        st.level = DiagnosticStatus.WARN if level else DiagnosticStatus.OK
+        st.message = message
+        age = self.input_age_s()
+        counters = self.health_counters()
         kv = [('model', self.model_name), ('checkpoint', self.checkpoint_path),
+              ('input', self.input_state()),
+              ('last_input_age_s', 'none' if age is None else f'{age:.3f}'),
+              ('frame_id', getattr(self, 'first_frame_id', '')),
               ('event_rate_per_s', f'{self._rate:.1f}'),
               ('events_total', str(self.events_total)),
               ('packets_received', str(self.packets + len(self._queue) + self._queue.dropped)),
@@ -399,6 +516,8 @@ class EventNode(Node):
               ('queue_depth', str(len(self._queue))),
               ('queue_high_water', str(self._queue.high_water)),
               ('invalid_packets', str(sum(self.invalid.values())))]
+        kv += [(k, str(v)) for k, v in counters.items()
+               if k not in ('packets_dropped_queue_full', 'invalid_packets')]
         kv += [(f'invalid.{k}', str(v)) for k, v in sorted(self.invalid.items())]
         kv += [('decisions', str(self.decisions)),
                ('decision_latency_p50_ms', f'{p50:.3f}'),
@@ -462,24 +581,44 @@ class StartupError(RuntimeError):
     """A node cannot start (bad checkpoint, mismatched sensor, bad parameter)."""
 
 
+#: start-up failures that are the user's configuration, not a bug: one line, exit 2
+STARTUP_ERRORS: tuple[type[BaseException], ...] = (
+    StartupError, ValueError, FileNotFoundError, ParameterException)
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message as one line (multi-line checkpoint mismatches joined by
+    ``'; '``), e.g. ``checkpoint x.pt does not match ...: taxels: checkpoint has 78,
+    requested 39; Train a model ...``."""
+    parts = [ln.strip().lstrip('-').strip() for ln in str(exc).splitlines()]
+    parts = [p for p in parts if p]
+    if not parts:
+        return type(exc).__name__
+    head, rest = parts[0], parts[1:]
+    return head + (' ' + '; '.join(rest) if rest else '')
+
+
 def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """``rclpy.init`` → build the node → spin → clean shutdown (no traceback on Ctrl-C).
 
-    A start-up failure (checkpoint missing or not fitting the sensor, invalid parameter)
-    prints one clear line to stderr and returns 2.
+    A start-up failure that is a configuration problem (checkpoint missing, unreadable,
+    of the other task or not fitting the sensor / binning / window; an invalid parameter
+    or ROS argument) prints ONE line ``<node>: cannot start: <what differs>`` to stderr
+    and returns 2, without a traceback. Anything else raised while building the node is
+    a bug and keeps its traceback (exit 1).
     """
     prog = (sys.argv[0] if sys.argv else 'node').rsplit('/', 1)[-1]
     try:
         rclpy.init(args=args)
     except Exception as exc:  # noqa: BLE001 - e.g. a malformed --ros-args rule
-        print(f'{prog}: cannot start: {exc}', file=sys.stderr, flush=True)
+        print(f'{prog}: cannot start: {one_line(exc)}', file=sys.stderr, flush=True)
         return 2
     node = None
     try:
         try:
             node = factory()
-        except (StartupError, ValueError, FileNotFoundError, ParameterException) as exc:
-            print(f'{prog}: cannot start: {exc}', file=sys.stderr, flush=True)
+        except STARTUP_ERRORS as exc:
+            print(f'{prog}: cannot start: {one_line(exc)}', file=sys.stderr, flush=True)
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)

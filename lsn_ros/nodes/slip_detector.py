@@ -8,13 +8,21 @@ and hysteresis + debounce (:class:`lsn_ros.engine.SlipPolicy`) before the alarm 
 Topics (relative names, remappable):
 
 * in ``tactile/events`` (``sensor_msgs/PointCloud2``) or ``tactile/frames``
-* out ``~/slip_alarm`` (``std_msgs/Bool``): published on every change and every
-  ``heartbeat_s``; RELIABLE + TRANSIENT_LOCAL with depth ``alarm_depth`` so a
-  manipulation stack never misses an onset and a late subscriber gets the current state
+* out ``~/slip_alarm`` (``std_msgs/Bool``): the current alarm state, published on every
+  change and every ``heartbeat_s``; RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1: a late
+  subscriber receives exactly one message, the current state
+* out ``~/slip_onset`` (``std_msgs/Header``): one message per OFF -> ON change; stamp =
+  sensor time of the end of the bin whose decision turned the alarm on, frame_id = the
+  input frame (``output_frame_id``); RELIABLE, KEEP_LAST 10, volatile
 * out ``~/slip_probability`` (``std_msgs/Float32``): every decision
-* out ``/diagnostics``
+* out ``/diagnostics``: WARN "no input" when the alarm is ON and no packet arrived for
+  ``stale_after_s`` (the alarm is held ON, never turned off by wall-clock silence)
 * service ``~/reset`` (``std_srvs/Trigger``): forget the stream, alarm off, restart the
-  latency statistics
+  latency statistics and the diagnostics period
+
+The alarm turns off only on evidence: ``debounce`` decisions at or below
+``off_threshold``, a packet whose events start more than ``quiet_reset_s`` (sensor time)
+after the stream's last bin, or ``~/reset``.
 """
 from __future__ import annotations
 
@@ -23,7 +31,7 @@ import time
 from typing import Any
 
 import numpy as np
-from std_msgs.msg import Bool, Float32
+from std_msgs.msg import Bool, Float32, Header
 from std_srvs.srv import Trigger
 
 from lsn_ros import engine as eng
@@ -47,12 +55,11 @@ PARAMS = (
     Param('debounce', 2, 'consecutive votes needed to change the alarm', lo=1, hi=1000),
     Param('heartbeat_s', 0.5, 'republish the current alarm state this often',
           lo=0.01, hi=3600.0),
-    Param('alarm_depth', 50, 'slip_alarm QoS history depth (reliable, transient local)',
-          read_only=True, lo=1, hi=10000),
     Param('slip_class', '', 'the checkpoint class that means slip (empty = "slip" or '
           '"rotate", whichever the checkpoint has)', read_only=True),
-    Param('quiet_reset_s', 0.2, 'this long without events (stream or wall time) turns '
-          'the alarm off and restarts the window: nothing sensed, nothing slipping',
+    Param('quiet_reset_s', 0.2, 'a packet whose events start this long (sensor time) '
+          'after the stream\'s last bin restarts the window and turns the alarm off: the '
+          'sensor sensed nothing in between. Wall-clock silence never turns it off',
           read_only=True, lo=0.001, hi=3600.0),
 )
 
@@ -72,7 +79,6 @@ class SlipConfig:
     off_threshold: float
     debounce: int
     heartbeat_s: float
-    alarm_depth: int
     slip_class: str
     quiet_reset_s: float
 
@@ -89,7 +95,7 @@ class SlipDetectorNode(EventNode):
         path = eng.resolve_checkpoint(self.config.checkpoint, 'slip')
         try:
             ck = eng.load_for_sensor(path, fingers=self.config.sensor_fingers,
-                                     bin_duration_s=self.config.bin_duration_s)
+                                     bin_duration_s=self.config.bin_duration_s, task='slip')
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         if self.config.window_bins and self.config.window_bins != ck.model.n_steps:
@@ -112,13 +118,15 @@ class SlipDetectorNode(EventNode):
         self.model_name = eng.describe(ck.model)
         self.checkpoint_path = path
         self.alarms = 0
+        self.last_onset_ns: int | None = None
         self._last_rx = time.monotonic()
-        self.pub_alarm = self.create_publisher(Bool, '~/slip_alarm',
-                                               latched_qos(self.config.alarm_depth))
+        self.pub_alarm = self.create_publisher(Bool, '~/slip_alarm', latched_qos(1))
+        self.pub_onset = self.create_publisher(Header, '~/slip_onset', output_qos(10))
         self.pub_prob = self.create_publisher(Float32, '~/slip_probability', output_qos(10))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._heartbeat = self.create_timer(self.config.heartbeat_s, self._beat)
         self.start_io(ck.layout)
+        self.track_input()
         self._publish_alarm(False)
         self.get_logger().info(
             f'{self.model_name} from {path}: window {self.engine.window} x '
@@ -145,24 +153,33 @@ class SlipDetectorNode(EventNode):
             self.engine.reset()
             self.latency.clear()
             self.compute.clear()
+            self.restart_health_period()
             if was:
                 self._publish_alarm(False)
 
-    def idle(self) -> None:
-        if self.engine.started and \
-                time.monotonic() - self._last_rx > self.config.quiet_reset_s:
-            dec = self.engine.quiet()
-            if dec.changed:
-                self._publish_alarm(False)
+    # No wall-clock idle rule: silence (a dead sensor or an untouched one) keeps the
+    # alarm as it is; /diagnostics says "no input" while it is held ON.
 
     def process(self, events: np.ndarray, stamp_ns: int | None, t_rx: float) -> None:
         self._last_rx = time.monotonic()
         for dec in self.engine.push(events, stamp_ns):
             if dec.changed:
+                if dec.alarm:
+                    self._publish_onset(dec.t_ns)
                 self._publish_alarm(dec.alarm)
                 self.alarms += int(dec.alarm)
             self.pub_prob.publish(Float32(data=float(dec.probability)))
             self.record_latency(t_rx)
+
+    def _publish_onset(self, t_ns: int) -> None:
+        from msg_adapters.outputs import stamp_to_header_msg
+        from builtin_interfaces.msg import Time
+        self.last_onset_ns = int(t_ns)
+        self.pub_onset.publish(stamp_to_header_msg(t_ns, self.output_frame_id(), Header,
+                                                   Time))
+
+    def active_state(self) -> str:
+        return 'slip alarm ON (held)' if self.engine.policy.alarm else ''
 
     # ---- parameters
     def validate_update(self, new: dict[str, Any]) -> str | None:
@@ -188,6 +205,7 @@ class SlipDetectorNode(EventNode):
 
     def diagnostic_values(self) -> list[tuple[str, str]]:
         return [('alarm', str(self.engine.policy.alarm)),
+                ('last_onset_stamp_ns', str(self.last_onset_ns or '')),
                 ('slip_class', self.engine.classes[self.engine.slip_index]),
                 ('alarms_raised', str(self.alarms)),
                 ('window_bins', str(self.engine.window)), ('stride', str(self.engine.stride)),
