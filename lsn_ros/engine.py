@@ -489,8 +489,9 @@ class SlipEngine:
       streamers run windows of ``W`` bins staggered by ``W/2``; every ``stride`` bins the
       one that has seen more of its window (between ``W/2`` and ``W`` bins) gives its
       time-weighted running output (eqs. 20, 21), which equals the full-window output
-      whenever a window completes. Cost: two streamer steps per bin, so a decision costs
-      no more than a bin - this is what keeps the decision latency at a bin's cost.
+      whenever a window completes. Cost: two streamer updates per bin and one running
+      output per decision; lazy streamers (SRM FC, LIF-GNN) compute that output, e.g. the
+      location scan, only then, so a decision costs two bin updates plus one scan.
     """
 
     DECISIONS = ('stream', 'window')
@@ -683,25 +684,41 @@ class SlipEngine:
         src = torch.from_numpy(np.ascontiguousarray(frames, dtype=np.float32))  # (k, L, C)
         for i in range(n):
             frame = src[i:i + 1]
-            best, best_age = None, -1
+            best, best_res, best_age = None, None, -1
             for j, st in enumerate(self._streamers):
                 if self._age[j] < 0:
                     self._age[j] += 1
                     continue
-                res = st.step(frame)
+                res = _stream_feed(st, frame)
                 self._age[j] += 1
                 if self._age[j] > best_age:
-                    best, best_age = res, self._age[j]
+                    best, best_res, best_age = st, res, self._age[j]
+            self.n_bins += 1
+            self._t_end = self._t0 + self.n_bins * self.bin_ns
+            decide = self.n_bins % self.stride == 0 and best is not None and best_age >= half
+            if decide and best_res is None:
+                best_res = best.output()  # lazy streamer: the scan runs at decisions only
+            for j, st in enumerate(self._streamers):
                 if self._age[j] == w:
                     st.reset()
                     self._age[j] = 0
-            self.n_bins += 1
-            self._t_end = self._t0 + self.n_bins * self.bin_ns
-            if self.n_bins % self.stride == 0 and best is not None and best_age >= half:
-                p = slip_probability(best.scores[0].detach().cpu().numpy(), self.slip_index)
+            if decide:
+                p = slip_probability(best_res.scores[0].detach().cpu().numpy(),
+                                     self.slip_index)
                 changed = self.policy.update(p)
                 out.append(SlipDecision(p, self.policy.alarm, changed, self._t_end))
         return out
+
+
+def _stream_feed(streamer: Any, frame: torch.Tensor) -> Any:
+    """Feed one bin to a model streamer. Lazy streamers (with ``update`` / ``output``,
+    e.g. the SRM FC and LIF-GNN ones) only update their state and return None (the caller
+    asks :meth:`output` at a decision); others return their running output."""
+    update = getattr(streamer, 'update', None)
+    if update is None:
+        return streamer.step(frame)
+    update(frame)
+    return None
 
 
 def describe(model: Any) -> str:

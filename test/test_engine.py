@@ -94,9 +94,10 @@ def test_slip_window_decision_equals_full_forward_on_last_window():
     assert len({round(d.probability, 6) for d in decs}) > 1, 'decisions must differ'
 
 
-def test_slip_stream_decisions_equal_full_window_when_a_window_completes():
+@pytest.mark.parametrize('name', ['tactile_snn', 'hybrid_srm_fc'])
+def test_slip_stream_decisions_equal_full_window_when_a_window_completes(name):
     torch.manual_seed(1)
-    m = registry.build_model('tactile_snn', n_locations=12, n_channels=2, n_steps=20,
+    m = registry.build_model(name, n_locations=12, n_channels=2, n_steps=20,
                              n_classes=2, weight_scale=60.0).eval()
     cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
     ev = _random_stream(81, cfg.bin_ns, 12, rate=5.0, seed=6)
@@ -112,8 +113,54 @@ def test_slip_stream_decisions_equal_full_window_when_a_window_completes():
             continue
         x = torch.from_numpy(bin_events(ev, cfg, T0 + (end - 20) * cfg.bin_ns))[None]
         with torch.no_grad():
-            want = m(x).scores[0].numpy()
+            want = m.running_output(m(x), 20).scores[0].numpy()
         assert d.probability == pytest.approx(eng.slip_probability(want, 1), abs=1e-6)
+    assert len({round(d.probability, 6) for d in decs}) >= 2   # decisions that vary
+
+
+class _EagerStreamer:
+    """A streamer without the lazy update() / output() split: its output every bin."""
+
+    def __init__(self, st):
+        self.st, self.calls = st, 0
+
+    def step(self, frame):
+        self.calls += 1
+        return self.st.step(frame)
+
+    def reset(self):
+        self.st.reset()
+
+
+def test_slip_stream_lazy_streamers_decide_exactly_as_stepping_every_bin():
+    """The engine feeds lazy streamers update() per bin and asks output() only at its
+    decisions: the decisions equal those of streamers computing their output every bin,
+    and the running output (the location scan) is computed once per decision."""
+    torch.manual_seed(2)
+    m = registry.build_model('hybrid_srm_fc', n_locations=12, n_channels=2, n_steps=20,
+                             n_classes=2, weight_scale=60.0).eval()
+    cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
+    ev = _random_stream(123, cfg.bin_ns, 12, rate=4.0, seed=8)
+    lazy = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=7,
+                          policy=eng.SlipPolicy(0.5, 0.5, 1))
+    eager = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=7,
+                           policy=eng.SlipPolicy(0.5, 0.5, 1))
+    eager._streamers = [_EagerStreamer(st) for st in eager._streamers]
+    outputs = []
+    for st in lazy._streamers:   # count the running outputs the lazy engine computes
+        def counted(real=st.output):
+            outputs.append(1)
+            return real()
+        st.output = counted
+    da, db = [], []
+    for i, pk in enumerate(_packets(ev, 17, seed=9)):
+        da += lazy.push(pk, T0 if i == 0 else None)
+        db += eager.push(pk, T0 if i == 0 else None)
+    assert [(d.probability, d.alarm, d.t_ns) for d in da] == \
+        [(d.probability, d.alarm, d.t_ns) for d in db]
+    assert len(da) == 16 and len({d.probability for d in da}) > 2   # bins 14, 21, .., 119
+    assert len(outputs) == len(da)
+    assert sum(st.calls for st in eager._streamers) > 10 * len(da)
 
 
 def test_slip_gap_restarts_stream():
