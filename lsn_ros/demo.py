@@ -8,9 +8,10 @@
 3. prints, as it happens, each grasp's true and predicted class and each slip alarm with
    its latency, then one summary line (accuracy, alarm latency p50/p99).
 
-Slip alarm latency is measured from the start of the 0.15 s slip window (the replayed
-label's arrival, scaled to stream time); the synthetic slip starts 5-80 ms into it, so the
-onset-to-alarm latency is this minus that.
+Slip alarm latency is measured from the TRUE slip onset: the slip bag's episodes carry a
+``slip`` label at the onset (``lsn_ros.data.synth``), replayed at 1x, so the label's
+arrival is the onset in stream time; each label (``stable`` hold, ``slip`` or a stable
+disturbance) opens a window judged on its own (README "Bags").
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--grasps-per-class', type=int, default=1,
                         help='object grasps per class (10 classes; default 1)')
     parser.add_argument('--slips-per-class', type=int, default=5,
-                        help='slip windows per class (stable / rotate; default 5)')
+                        help='slip episodes per class (slip / stable; default 5)')
     parser.add_argument('--rate', type=float, default=1.5,
                         help='replay speed of the objects bag (the slip bag plays at 1x)')
     parser.add_argument('--seed', type=int, default=7, help='sample seed of the bags')
@@ -62,7 +63,7 @@ def make_bags(folder: Path, *, seed: int, grasps_per_class: int,
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     for task, n in (('objects', grasps_per_class), ('slip', slips_per_class)):
-        name = f'{task}_seed{seed}_n{n}'
+        name = f'{task}{"_episodes" if task == "slip" else ""}_seed{seed}_n{n}'
         path = folder / name
         if not (path / 'metadata.yaml').is_file():
             if path.exists():
@@ -151,11 +152,15 @@ class _Monitor:
             if w['alarm_at'] is not None:
                 return
             w['alarm_at'] = t
-            lat_ms = (t - w['t0']) * 1e3  # slip bag plays at 1x: wall = stream time
+            # slip bag plays at 1x: wall = stream time; a slip window starts at the onset
+            lat_ms = (t - w['t0']) * 1e3
             if w['label'] != 'stable':
                 self.latencies_ms.append(lat_ms)
+                when = f'{lat_ms:.0f} ms after the true slip onset'
+            else:
+                when = f'{lat_ms:.0f} ms into a stable window'
             print(f'slip alarm ON in window {len(self.slip_windows)} (true '
-                  f'{w["label"]}): {lat_ms:.0f} ms after the window start', flush=True)
+                  f'{w["label"]}): {when}', flush=True)
 
     def finish(self) -> None:
         with self.lock:
@@ -171,7 +176,7 @@ class _Monitor:
             hit = sum(w['alarm_at'] is not None for w in slips)
             false = sum(w['alarm_at'] is not None for w in stables)
             lat = np.array(self.latencies_ms)
-            lat_txt = (f'alarm latency after window start p50 {np.percentile(lat, 50):.0f} ms'
+            lat_txt = (f'onset -> alarm latency p50 {np.percentile(lat, 50):.0f} ms'
                        f' p99 {np.percentile(lat, 99):.0f} ms' if lat.size else
                        'no alarm latency (no slip detected)')
             acc = correct / max(len(self.truth), 1)

@@ -5,6 +5,13 @@ Timestep-wise inference (Alg. 1 for Hybrid_SRM_FC, Alg. 2 for Hybrid_LIF_GNN) co
 every branch (``O1'``/``O2'``, eqs. 15/16, or TSRM/LSRM), the hybrid and — where the model
 defines it — the time-weighted hybrid (eq. 20 with ψ, eq. 21 with ζ).
 
+Slip checkpoints on bags of episodes (``lsn-ros synth --task slip``; README "Bags") are
+also judged as the node runs them: :func:`evaluate_slip_stream` replays each bag through
+the streaming :class:`~lsn_ros.engine.SlipEngine` (decision policy included) and
+:func:`slip_stream_metrics` scores the alarms from the true onsets: recall, false alarms
+per stable window and per minute of stable grasp, onset -> alarm latency p50 / p99 in
+sensor time, per kind (JSON key ``slip_stream``).
+
 Python API: :func:`evaluate` ``(model, ds, *, classes=None, timesteps=True) -> dict`` and
 :func:`save_plots`. CLI: ``lsn-ros eval --ckpt CKPT --bags BAG... [--json OUT]
 [--plots DIR]``. Bags are binned with the checkpoint's own binning; eval bags may hold a
@@ -261,6 +268,213 @@ def heldout_subset(data: TensorSet, prov: dict[str, Any], path: str = 'checkpoin
     return data.subset(idx)
 
 
+# --------------------------------------------------------------------------- slip stream
+def _pcts_ms(values_ns: Sequence[float]) -> dict[str, float | None]:
+    """p50 / p99 / mean / max in ms of ``values_ns`` (None when empty)."""
+    if len(values_ns) == 0:
+        return {'p50': None, 'p99': None, 'mean': None, 'max': None}
+    v = np.asarray(values_ns, dtype=np.float64) / 1e6
+    return {'p50': float(np.percentile(v, 50)), 'p99': float(np.percentile(v, 99)),
+            'mean': float(v.mean()), 'max': float(v.max())}
+
+
+def slip_stream_metrics(episodes: Sequence[Any], rises_ns: Sequence[int], *,
+                        stable_label: str = 'stable',
+                        ready_ns: Sequence[int] | None = None) -> dict[str, Any]:
+    """Slip quality of one alarm stream, judged from the true onsets.
+
+    Args:
+        episodes: :class:`lsn_ros.data.bags.Episode` s of one stream, in time order
+            (``start_ns``, ``end_ns``, ``onset_ns`` or None, ``windows``, ``info``).
+        rises_ns: sensor times (ns) at which the alarm turned ON (the deciding bin's end).
+        stable_label: the label of windows without slip.
+        ready_ns: for each rise, the sensor time of the packet that produced it (the
+            alarm could not exist before: includes the binner's lag); optional.
+
+    A rise belongs to the last episode that started at or before it. In an episode it
+    is a **false alarm** if it falls before the onset (or the episode has none), a
+    **detection** if it is the first rise at or after the onset; later rises in the slip
+    part count as ``re_alarms``. An alarm already on at the onset (a false alarm that did
+    not clear) does not detect the slip. Latency = first rise after the onset - onset.
+    Stable time: the pre-onset parts of slip episodes plus whole stable episodes; stable
+    windows: the label windows labelled ``stable_label``.
+
+    Returns:
+        JSON-able dict: ``n_episodes``, ``n_slip``, ``detected``, ``recall``,
+        ``latency_ms`` (p50/p99/mean/max), ``ready_latency_ms`` (with ``ready_ns``),
+        ``stable_windows``, ``false_alarms``, ``false_alarm_windows``,
+        ``false_alarms_per_stable_window``, ``stable_minutes``,
+        ``false_alarms_per_minute``, ``re_alarms``, and the same per ``kind``, ``speed``
+        and ``grasp`` (episode ``info``; ``''`` when unknown) under ``per_kind`` etc.
+    """
+    eps = list(episodes)
+    starts = np.array([e.start_ns for e in eps], dtype=np.int64)
+    rises = np.asarray(list(rises_ns), dtype=np.int64)
+    ready = None if ready_ns is None else np.asarray(list(ready_ns), dtype=np.int64)
+    owner = np.searchsorted(starts, rises, side='right') - 1
+    rows = []
+    for i, e in enumerate(eps):
+        mine = np.flatnonzero(owner == i)
+        r = rises[mine]
+        onset = e.onset_ns
+        stable_end = onset if onset is not None else e.end_ns
+        fa = r[r < stable_end] if onset is not None else r
+        row = {'slip': onset is not None, 'false_alarms': int(fa.size),
+               'stable_ns': int(stable_end - e.start_ns), 'latency_ns': None,
+               'ready_ns': None, 're_alarms': 0, 'info': dict(e.info)}
+        after = mine[r >= onset] if onset is not None else mine[:0]
+        if after.size:
+            row['latency_ns'] = int(rises[after[0]] - onset)
+            if ready is not None:
+                row['ready_ns'] = int(ready[after[0]] - onset)
+            row['re_alarms'] = int(after.size - 1)
+        wins = [w for w in e.windows if w.label == stable_label]
+        row['stable_windows'] = len(wins)
+        fa_w = 0
+        for k, w in enumerate(wins):   # the last window of an episode runs to the next
+            hi = w.end_ns if w.end_ns is not None and (w is not e.windows[-1]) else \
+                (starts[i + 1] if i + 1 < len(eps) else np.iinfo(np.int64).max)
+            fa_w += bool(((r >= w.start_ns) & (r < hi)).any())
+        row['false_alarm_windows'] = fa_w
+        rows.append(row)
+
+    def summarise(rs: list[dict[str, Any]]) -> dict[str, Any]:
+        slips = [x for x in rs if x['slip']]
+        lat = [x['latency_ns'] for x in slips if x['latency_ns'] is not None]
+        n_fa = sum(x['false_alarms'] for x in rs)
+        n_sw = sum(x['stable_windows'] for x in rs)
+        minutes = sum(x['stable_ns'] for x in rs) / 60e9
+        out = {'n_episodes': len(rs), 'n_slip': len(slips), 'detected': len(lat),
+               'recall': (len(lat) / len(slips)) if slips else None,
+               'latency_ms': _pcts_ms(lat), 'stable_windows': n_sw,
+               'false_alarms': n_fa,
+               'false_alarm_windows': sum(x['false_alarm_windows'] for x in rs),
+               'false_alarms_per_stable_window': (n_fa / n_sw) if n_sw else None,
+               'stable_minutes': minutes,
+               'false_alarms_per_minute': (n_fa / minutes) if minutes else None,
+               're_alarms': sum(x['re_alarms'] for x in rs)}
+        if ready is not None:
+            out['ready_latency_ms'] = _pcts_ms([x['ready_ns'] for x in slips
+                                                if x['ready_ns'] is not None])
+        return out
+
+    res = summarise(rows)
+    for key in ('kind', 'speed', 'grasp'):
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for x in rows:
+            groups.setdefault(str(x['info'].get(key, '')), []).append(x)
+        if set(groups) != {''}:
+            res[f'per_{key}'] = {k: summarise(v) for k, v in sorted(groups.items())}
+    return res
+
+
+@torch.no_grad()
+def replay_slip_stream(engine: Any, bag: str | os.PathLike, *, layout: Any = None,
+                       topic: str | None = None) -> tuple[list[int], list[int], int]:
+    """Feed a bag's packets, in bag order, to a :class:`lsn_ros.engine.SlipEngine` (as
+    the slip_detector node does: ``push(events, stamp)`` per packet).
+
+    Returns:
+        ``(rises_ns, ready_ns, n_decisions)``: the sensor time of each alarm turn-on, the
+        last event time of the packet that produced it, and the decision count.
+    """
+    from .data import bags as bagmod
+    engine.reset()
+    rises: list[int] = []
+    ready: list[int] = []
+    n = 0
+    kw = {'topic': topic} if topic else {}
+    for pk in bagmod.iter_event_packets(bag, layout=layout, **kw):
+        ev = pk.events
+        decs = engine.push(ev, pk.stamp_ns)
+        n += len(decs)
+        t_last = int(ev['t'][-1]) if len(ev) else int(pk.stamp_ns)
+        for d in decs:
+            if d.changed and d.alarm:
+                rises.append(int(d.t_ns))
+                ready.append(max(t_last, int(d.t_ns)))
+    return rises, ready, n
+
+
+def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
+                         stride: int = 10, on_threshold: float = 0.6,
+                         off_threshold: float = 0.4, debounce: int = 2,
+                         decision: str = 'stream', lag_s: float = -1.0,
+                         gap_reset_s: float = 0.2, slip_class: str = '',
+                         topic: str | None = None) -> dict[str, Any]:
+    """Replay each slip bag (its episodes: :func:`lsn_ros.data.bags.read_episodes`)
+    through the streaming :class:`~lsn_ros.engine.SlipEngine` the slip_detector node
+    uses (defaults = the node's parameters) and judge the alarms from the true onsets
+    (:func:`slip_stream_metrics`, over all bags together, plus ``per_bag``)."""
+    from . import engine as eng
+    from .data import bags as bagmod
+    from .data.bags import find_bags
+    paths = find_bags([str(b) for b in bag_paths])
+    policy = eng.SlipPolicy(on_threshold, off_threshold, debounce)
+    e = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=stride,
+                       policy=policy, slip_class=slip_class, decision=decision,
+                       gap_reset_s=gap_reset_s,
+                       lag_ns=eng.default_lag_ns(ck.layout, lag_s))
+    all_eps: list[Any] = []
+    all_rises: list[int] = []
+    all_ready: list[int] = []
+    per_bag = {}
+    n_dec = 0
+    offset = 0  # bags are judged together: shift each bag after the previous one
+    for p in paths:
+        eps = bagmod.read_episodes(p)
+        if not eps:
+            continue
+        rises, ready, n = replay_slip_stream(e, p, layout=ck.layout, topic=topic)
+        n_dec += n
+        per_bag[str(p)] = slip_stream_metrics(eps, rises, ready_ns=ready)
+        shift = offset - eps[0].start_ns
+        all_eps += [_shifted_episode(x, shift) for x in eps]
+        all_rises += [r + shift for r in rises]
+        all_ready += [r + shift for r in ready]
+        offset = max(x.end_ns for x in eps) + shift + 10**12
+    if not all_eps:
+        raise ValueError('no labelled episodes in ' + ', '.join(map(str, paths)) +
+                         ' (README "Bags": stable / slip labels and end markers)')
+    res = slip_stream_metrics(all_eps, all_rises, ready_ns=all_ready)
+    res['per_bag'] = per_bag
+    res['n_decisions'] = n_dec
+    res['engine'] = {'decision': decision, 'stride': stride, 'on_threshold': on_threshold,
+                     'off_threshold': off_threshold, 'debounce': debounce,
+                     'gap_reset_s': gap_reset_s,
+                     'lag_ns': eng.default_lag_ns(ck.layout, lag_s),
+                     'slip_class': e.classes[e.slip_index]}
+    return res
+
+
+def _shifted_episode(e: Any, shift: int) -> Any:
+    import dataclasses
+    ws = tuple(dataclasses.replace(w, start_ns=w.start_ns + shift,
+                                   end_ns=None if w.end_ns is None else w.end_ns + shift)
+               for w in e.windows)
+    return dataclasses.replace(e, start_ns=e.start_ns + shift, end_ns=e.end_ns + shift,
+                               onset_ns=None if e.onset_ns is None else e.onset_ns + shift,
+                               windows=ws)
+
+
+def format_slip_stream(res: dict[str, Any]) -> list[str]:
+    """Printable lines of :func:`evaluate_slip_stream`'s result."""
+    def line(name: str, r: dict[str, Any]) -> str:
+        lat = r['latency_ms']
+        rec = '-' if r['recall'] is None else f"{100 * r['recall']:.1f} %"
+        fa = r['false_alarms_per_stable_window']
+        fpm = r['false_alarms_per_minute']
+        txt = (f"{name:>14}: recall {rec} ({r['detected']}/{r['n_slip']}), false alarms "
+               f"{r['false_alarms']} in {r['stable_windows']} stable windows"
+               + ('' if fa is None else f' ({fa:.3f}/window, {fpm:.2f}/min)'))
+        if lat['p50'] is not None:
+            txt += f", onset->alarm p50 {lat['p50']:.0f} ms p99 {lat['p99']:.0f} ms"
+        return txt
+    out = [line('slip (all)', res)]
+    for k, r in res.get('per_kind', {}).items():
+        out.append(line(k or '?', r))
+    return out
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--ckpt', required=True, help='checkpoint (lsn-ros train --out)')
     src = p.add_mutually_exclusive_group(required=True)
@@ -281,6 +495,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--device', default='auto',
                    help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
     p.add_argument('--cache-dir', default=None)
+    s = p.add_argument_group('slip stream (checkpoints with a slip class, bags of '
+                             'episodes; defaults = the slip_detector node\'s parameters)')
+    s.add_argument('--no-stream', action='store_true',
+                   help='skip replaying the episodes through the streaming SlipEngine')
+    s.add_argument('--decision', default='stream', choices=('stream', 'window'))
+    s.add_argument('--stride', type=int, default=10, help='one decision every N bins')
+    s.add_argument('--on-threshold', type=float, default=0.6)
+    s.add_argument('--off-threshold', type=float, default=0.4)
+    s.add_argument('--debounce', type=int, default=2)
+    s.add_argument('--lag-s', type=float, default=-1.0,
+                   help='binner lag (negative: automatic, 10 ms for two fingers)')
+    s.add_argument('--quiet-reset-s', type=float, default=0.2,
+                   help='a gap this long restarts the stream and clears the alarm')
 
 
 def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
@@ -336,6 +563,19 @@ def run(args: argparse.Namespace) -> int:
             print(f'  timestep-wise {k:>14}: ' + ' '.join(
                 f'{int(f * 100)}% of T: {100 * a:5.1f}' for f, a in
                 zip((0.25, 0.5, 0.75, 1.0), q)))
+    from .engine import SLIP_CLASS_NAMES
+    if args.bags and not args.no_stream and any(c in SLIP_CLASS_NAMES for c in ck.classes):
+        try:
+            res['slip_stream'] = evaluate_slip_stream(
+                ck, args.bags, stride=args.stride, on_threshold=args.on_threshold,
+                off_threshold=args.off_threshold, debounce=args.debounce,
+                decision=args.decision, lag_s=args.lag_s, gap_reset_s=args.quiet_reset_s,
+                topic=args.topic)
+        except ValueError as exc:
+            print(f'lsn-ros eval: slip stream: {exc}', file=sys.stderr)
+            return 2
+        for line in format_slip_stream(res['slip_stream']):
+            print('  ' + line)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(res, indent=1))
