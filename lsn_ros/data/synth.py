@@ -475,6 +475,9 @@ def write_bag(path: Path | str, grasps: Sequence[Grasp], *, window_ns: int,
     """One session bag: grasp i at ``T_BASE + i·(window + gap)``, label at its start,
     end marker at its end, packets per finger (live-replayable); ``meta`` (generator
     task, seed, spec, classes, binning) goes to custom_data ``SYNTH_KEY`` as JSON."""
+    if any(isinstance(g, SlipEpisode) for g in grasps):
+        raise TypeError('slip episodes are continuous recordings of their own length: '
+                        'write them with write_slip_bag')
     layout = layout or neutouch(2)
     custom = {SYNTH_KEY: json.dumps(meta, sort_keys=True)} if meta is not None else None
     with bags.EventBagWriter(path, storage=storage, layout=layout, packet_ns=packet_ns,
