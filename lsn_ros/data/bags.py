@@ -14,6 +14,10 @@ The convention (README "Bags") that ``ros2 bag record`` users can follow:
   window's length is T·Δ of the binning config; without T, the window ends at an
   *end marker* (a label message with empty ``data``, e.g. published at release), else at
   the next label, else at the bag's last event. One bag may hold many grasps.
+- **Episodes** (slip): a continuous recording is a run of labels without end markers in
+  between, e.g. ``stable`` at its start and ``slip`` at the slip onset, then an end
+  marker; :func:`read_episodes` returns them with the onset (the first non-``stable``
+  label) and per-episode metadata from ``custom_data['lsn_ros.episodes']`` (JSON).
 - **Layout** (optional): bags written here store the sensor layout as JSON in the
   metadata's ``custom_data['lsn_ros.layout']`` (readers fall back to NeuTouch).
 - **Fallback: a manifest** (YAML), for bags recorded without a label topic::
