@@ -132,13 +132,31 @@ class _EagerStreamer:
         self.st.reset()
 
 
-def test_slip_stream_lazy_streamers_decide_exactly_as_stepping_every_bin():
+@pytest.fixture
+def one_thread():
+    """Per-bin streaming as live (one intra-op thread): on a loaded 2-core machine two
+    threads make every small op wait for a descheduled worker."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.mark.parametrize('name', ['hybrid_srm_fc', 'hybrid_lif_gnn'])
+def test_slip_stream_lazy_streamers_decide_exactly_as_stepping_every_bin(name, one_thread):
     """The engine feeds lazy streamers update() per bin and asks output() only at its
     decisions: the decisions equal those of streamers computing their output every bin,
     and the running output (the location scan) is computed once per decision."""
-    torch.manual_seed(2)
-    m = registry.build_model('hybrid_srm_fc', n_locations=12, n_channels=2, n_steps=20,
-                             n_classes=2, weight_scale=60.0).eval()
+    torch.manual_seed(2 if name == 'hybrid_srm_fc' else 3)
+    kw = dict(weight_scale=60.0) if name == 'hybrid_srm_fc' else dict(
+        coords=np.random.default_rng(0).uniform(0, 10, (12, 2)).tolist(),
+        taxels_per_finger=12)
+    m = registry.build_model(name, n_locations=12, n_channels=2, n_steps=20,
+                             n_classes=2, **kw).eval()
+    if name == 'hybrid_lif_gnn':
+        with torch.no_grad():   # random weights strong enough that both outputs spike
+            for prm in m.parameters():
+                prm.mul_(4.0)
     cfg = BinningConfig(0.001, threshold=0, n_bins=20, n_taxels=12)
     ev = _random_stream(123, cfg.bin_ns, 12, rate=4.0, seed=8)
     lazy = eng.SlipEngine(m, ['stable', 'slip'], cfg, stride=7,

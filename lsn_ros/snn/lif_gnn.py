@@ -360,7 +360,8 @@ class LIFGNNStreamer(Streamer):
       node for the dense graph), so only those TAGConv outputs and their LLIF spikes are
       recomputed; the FC1 pre-activation of every location is updated by the change of
       those spikes (``W1[:, j] · Δz0[j]``); the three LLIF scans over L on FC1..FC3 run
-      again (their cost depends on L, not T).
+      again (their cost depends on L, not T) - lazily: :meth:`update` feeds a bin,
+      :meth:`output` runs the scans when a decision is asked for (:meth:`step` = both).
 
     Equal to :meth:`LIFGNN.timestep_scores` at every t (tested in float64).
     """
@@ -395,7 +396,7 @@ class LIFGNNStreamer(Streamer):
             # FC1 weight as (H1, T, F); pre-activation kept in float64 (exact updates)
             self._w1 = fc1.weight.view(fc1.out_features, T, -1)
             self._p1 = fc1(self._z0.flatten(2)).double()  # (L, N, H1)
-            self._o2 = self._temporal_tail()
+        self._out: ModelOutput | None = None
 
     def _temporal_tail(self) -> Tensor:
         m = self.model
@@ -405,9 +406,10 @@ class LIFGNNStreamer(Streamer):
         return z3.mean(0)  # eq. 16
 
     @torch.no_grad()
-    def step(self, frame: Tensor) -> ModelOutput:
-        """Feed one bin ``frame (N, L, C)``; return the decision after this bin (as
-        :meth:`LIFGNN.running_output`).
+    def update(self, frame: Tensor) -> None:
+        """Feed one bin ``frame (N, L, C)``; update the state only (spatial branch step,
+        temporal hop features, LLIF spikes of the touched nodes, FC1 pre-activation); the
+        three LLIF scans over L run in :meth:`output`.
 
         Raises:
             ValueError: wrong frame shape, or more than T bins without :meth:`reset`.
@@ -421,7 +423,6 @@ class LIFGNNStreamer(Streamer):
             raise ValueError(f'window full ({self.t} bins): call reset() for a new window')
         t = self.t
         frame = frame.to(self._o1_sum.dtype if 'spatial' in m.BRANCHES else self._h.dtype)
-        br: dict[str, Tensor] = {}
         if 'spatial' in m.BRANCHES:
             st = self._sstate
             z, st[0] = m.act_step(m.spatial_input(frame), st[0])
@@ -429,7 +430,6 @@ class LIFGNNStreamer(Streamer):
             z, st[2] = m.act_step(m.s_fc2(z), st[2])
             z, st[3] = m.act_step(m.s_fc3(z), st[3])
             self._o1_sum += z
-            br['spatial'] = self._o1_sum / (t + 1)
         if 'temporal' in m.BRANCHES:
             s = self._cols[t]
             coef = self._hops[:, s, t].t()  # (|S|, K+1)
@@ -441,10 +441,38 @@ class LIFGNNStreamer(Streamer):
             self._z0[:, :, s] = z0
             self._p1 += torch.einsum('lnsf,osf->lno', dz.double(),
                                      self._w1[:, s].double())
-            self._o2 = self._temporal_tail()
-            br['temporal'] = self._o2
         self.t += 1
-        return m._decision(br, self.t)
+        self._out = None
+
+    @torch.no_grad()
+    def output(self) -> ModelOutput:
+        """The decision after the bins fed so far (as :meth:`LIFGNN.running_output`),
+        computed once per bin.
+
+        Raises:
+            ValueError: before the first bin.
+        """
+        if self.t == 0:
+            raise ValueError(f'{self.model.name} streamer: no bin fed since reset()')
+        if self._out is None:
+            m = self.model
+            br: dict[str, Tensor] = {}
+            if 'spatial' in m.BRANCHES:
+                br['spatial'] = self._o1_sum / self.t
+            if 'temporal' in m.BRANCHES:
+                br['temporal'] = self._temporal_tail()
+            self._out = m._decision(br, self.t)
+        return self._out
+
+    def step(self, frame: Tensor) -> ModelOutput:
+        """Feed one bin ``frame (N, L, C)``; return the decision after this bin:
+        :meth:`update` then :meth:`output`.
+
+        Raises:
+            ValueError: wrong frame shape, or more than T bins without :meth:`reset`.
+        """
+        self.update(frame)
+        return self.output()
 
 
 @register('hybrid_lif_gnn')
