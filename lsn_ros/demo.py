@@ -6,7 +6,9 @@
    ``slip_detector`` and one ``replay`` per bag as separate processes, on a ROS domain id
    of its own (``lsn_ros.rosenv``) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``;
 3. prints, as it happens, each grasp's true and predicted class and each slip alarm with
-   its latency, then one summary line (accuracy, alarm latency p50/p99).
+   its latency, then one summary line (accuracy, alarm latency p50/p99) and, per node, the
+   packets it received out of the packets in its bag (from the node's own ``/diagnostics``
+   ``packets_received``); a node that did not get every packet fails the demo (exit 1).
 
 Slip alarm latency is measured from the TRUE slip onset: the slip bag's episodes carry a
 ``slip`` label at the onset (``lsn_ros.data.synth``), replayed at 1x, so the label's
@@ -187,6 +189,39 @@ class _Monitor:
             return text, complete
 
 
+def count_packets(bag: Path) -> int:
+    """Event packets in ``bag`` (what replay publishes on ``tactile/events``)."""
+    from lsn_ros.data import bags
+    return sum(1 for _ in bags.iter_raw_messages(bag, [bags.EVENT_TOPIC]))
+
+
+def delivery_report(probe: Any, expected: dict[str, int], timeout: float = 5.0
+                    ) -> tuple[list[str], bool]:
+    """Per node: packets received (its ``/diagnostics`` ``packets_received``) of the
+    ``expected`` packets of its bag, with every loss counter the node reports.
+
+    Waits up to ``timeout`` for the nodes' next diagnostics (they publish every
+    ``diagnostics_period_s``). Returns the lines to print and whether every node got
+    every packet.
+    """
+    def received(node: str) -> int:
+        return int(probe.diagnostics.get(node, {}).get('packets_received', -1))
+
+    probe.wait_for(lambda: all(received(n) >= k for n, k in expected.items()), timeout)
+    lines, ok = [], True
+    for node, want in expected.items():
+        d = probe.diag(node)
+        got = int(d.get('packets_received', 0)) if d else 0
+        losses = {k: v for k, v in sorted(d.items()) if v not in ('0', '0.0') and (
+            k.startswith(('packets_dropped', 'packets_lost')) or k == 'invalid_packets')}
+        extra = ', '.join(f'{k} {v}' for k, v in losses.items()) or 'nothing dropped'
+        if not d:
+            extra = 'no /diagnostics received'
+        lines.append(f'delivery: {node} received {got}/{want} packets ({extra})')
+        ok = ok and got == want and not losses
+    return lines, ok
+
+
 def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     from lsn_ros import rosenv
@@ -214,6 +249,8 @@ def run(args: argparse.Namespace) -> int:
     from lsn_ros.data import bags
     n_grasps = len(bags.read_windows(objects_bag))
     n_slip = len(bags.read_windows(slip_bag))
+    expected = {'classifier': count_packets(objects_bag),
+                'slip_detector': count_packets(slip_bag)}
     print(f'lsn-ros demo: ROS domain {domain} (loopback only); bags in {folder}: '
           f'{n_grasps} grasps ({objects_bag.name}, replayed x{args.rate:g}), {n_slip} slip '
           f'windows ({slip_bag.name}, x1)', flush=True)
@@ -260,6 +297,8 @@ def run(args: argparse.Namespace) -> int:
     procs: dict[str, Any] = {}
     files = []
     rc = 0
+    delivered: list[str] = []
+    all_delivered = False
     try:
         for name, ros_args in specs.items():
             node = 'replay' if name.startswith('replay') else name
@@ -278,6 +317,7 @@ def run(args: argparse.Namespace) -> int:
         # the last final decision arrives shortly after the last packet
         probe.wait_for(lambda: len(mon.preds) >= len(mon.truth), timeout=5.0)
         mon.finish()
+        delivered, all_delivered = delivery_report(probe, expected)
         for name, p in procs.items():
             if p.poll() is not None and p.returncode != 0:
                 print(f'{name} exited with code {p.returncode}; log: {log_dir / name}.log')
@@ -298,6 +338,12 @@ def run(args: argparse.Namespace) -> int:
             tmp.cleanup()
     text, complete = mon.summary()
     print(text + f' ({time.monotonic() - t_start:.0f} s)', flush=True)
+    for line in delivered:
+        print(line, flush=True)
+    if not all_delivered and rc == 0:
+        print('lsn-ros demo: a node did not receive every packet of its bag; node logs in '
+              + str(log_dir))
+        rc = 1
     if not complete and rc == 0:
         print('lsn-ros demo: not every grasp got a decision; node logs in ' + str(log_dir))
         rc = 1
