@@ -80,13 +80,24 @@ def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
              'get_package_share_directory as s; '
              'print(get_package_prefix("lsn_ros")); print(s("lsn_ros"))')
     env['AMENT_PREFIX_PATH'] = f'{prefix}:{sys.prefix}'
+    # what `source install/setup.bash` adds: the installed package (and its entry-point
+    # metadata) comes before this checkout's editable pip install, which has no node
+    # executables (pip mode puts only lsn-ros on PATH)
+    site = sorted(prefix.glob('lib/python*/site-packages'))
+    assert site, 'colcon installed no site-packages'
+    env['PYTHONPATH'] = os.pathsep.join([str(site[0]), *filter(None, [env.get('PYTHONPATH')])])
     found = subprocess.run([sys.executable, '-c', probe], env=env, capture_output=True,
                            text=True, timeout=60)
     assert found.returncode == 0, found.stderr
     pkg_prefix, share = found.stdout.split()
     assert Path(pkg_prefix) == prefix
     assert (Path(share) / 'package.xml').is_file()
+    assert (Path(share) / 'LICENSE').is_file()
     assert (Path(share) / 'models').is_dir()
+    # params files and the launch file, where ros2 launch / --params-file users look
+    for f in ('config/classifier.yaml', 'config/slip_detector.yaml',
+              'launch/lsn_ros.launch.py'):
+        assert (Path(share) / f).is_file(), f'share/lsn_ros/{f} not installed'
     # the native neuron loops' C source is installed beside the module that compiles it
     assert list(Path(pkg_prefix).glob('lib/python*/site-packages/lsn_ros/snn/_kernels.c'))
     for exe in NODE_EXES + ('lsn-ros',):
@@ -100,9 +111,11 @@ def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
 
 
 def _installed_nodes_start(prefix: Path, share: Path, env: dict, tmp_path: Path) -> None:
-    """What ``ros2 run lsn_ros <node>`` execs starts: classifier and slip_detector load
-    the default models installed in share/lsn_ros/models and exit cleanly after a timed
-    run; replay plays a small bag and exits 0 (all on this session's loopback domain)."""
+    """What ``ros2 run lsn_ros <node>`` execs starts: classifier (with the installed
+    params file share/lsn_ros/config/classifier.yaml) and slip_detector (through the
+    installed ``lsn-ros run``) load the default models installed in share/lsn_ros/models
+    and exit cleanly after a timed run; replay plays a small bag and exits 0 (all on this
+    session's loopback domain)."""
     from lsn_ros.data import bags
     from msg_adapters.events import make_events
     bag = tmp_path / 'tiny_bag'
@@ -111,15 +124,20 @@ def _installed_nodes_start(prefix: Path, share: Path, env: dict, tmp_path: Path)
                                           np.arange(50) % 2), labels=[(t0, 'mug')])
     env = rosenv.loopback_env(int(os.environ['ROS_DOMAIN_ID']), env)
     env.pop('LSN_ROS_MODELS', None)
+    lib = prefix / 'lib' / 'lsn_ros'
     runs = {
-        'classifier': ['--ros-args', '-p', 'exit_after_s:=1.0'],
-        'slip_detector': ['--ros-args', '-p', 'exit_after_s:=1.0'],
-        'replay': ['--ros-args', '-p', f'bag:={bag}', '-p', 'rate:=0.0',
-                   '-p', 'start_delay_s:=0.0', '-p', 'linger_s:=0.1'],
+        'classifier': [str(lib / 'classifier'), '--ros-args', '--params-file',
+                       str(share / 'config' / 'classifier.yaml'), '-p', 'exit_after_s:=1.0'],
+        'slip_detector': [str(lib / 'lsn-ros'), 'run', 'slip_detector', '--ros-args',
+                          '-p', 'exit_after_s:=1.0'],
+        # nobody subscribes here: publish without waiting for a subscriber
+        'replay': [str(lib / 'replay'), '--ros-args', '-p', f'bag:={bag}', '-p', 'rate:=0.0',
+                   '-p', 'wait_subscribers:=0', '-p', 'start_delay_s:=0.0',
+                   '-p', 'linger_s:=0.1'],
     }
-    procs = {exe: subprocess.Popen([str(prefix / 'lib' / 'lsn_ros' / exe), *args], env=env,
-                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for exe, args in runs.items()}
+    procs = {exe: subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True)
+             for exe, cmd in runs.items()}
     for exe, p in procs.items():
         out, _ = p.communicate(timeout=120)
         assert p.returncode == 0, f'{exe} did not start and stop cleanly:\n{out[-3000:]}'

@@ -1,0 +1,94 @@
+# ROS 2 parameters of the lsn_ros classifier node, with their defaults.
+# Generated from lsn_ros.nodes.classifier.PARAMS and lsn_ros.nodes.common.COMMON_PARAMS by
+# scripts/make_config.py: do not edit here, copy the file and change what you need:
+#   ros2 run lsn_ros classifier --ros-args --params-file my_classifier.yaml
+#   lsn-ros run classifier --ros-args --params-file my_classifier.yaml
+# /**/ matches any namespace. QoS of a topic can be overridden here too, as
+# qos_overrides.<topic>.<subscription|publisher>.<policy> (see README "QoS").
+/**/classifier:
+  ros__parameters:
+    # input message: PointCloud2 event packets on "tactile/events" or dense
+    # Float32MultiArray frames on "tactile/frames" turned into events by send-on-
+    # delta (one of: events, frames; read-only: set at start)
+    input_type: 'events'
+    # send-on-delta threshold for dense frames: an event fires when a taxel moved by
+    # more than this since its last event (range [1e-09, 1e+09]; read-only: set at
+    # start)
+    frame_delta: 0.05
+    # input subscription reliability. False (default): BEST_EFFORT, which connects
+    # to BEST_EFFORT (REP 2003 sensor-data) and RELIABLE publishers alike; True:
+    # RELIABLE, which gets nothing from a BEST_EFFORT driver.
+    # qos_overrides.<topic>.subscription.* parameters override it (read-only: set at
+    # start)
+    input_reliable: false
+    # input subscription history depth (KEEP_LAST messages): 1000 absorbs a 1 s
+    # stall at 1 kHz packets; samples DDS overwrites anyway are counted as
+    # packets_lost_before_node (range [1, 100000]; read-only: set at start)
+    input_depth: 1000
+    # a packet whose stream time (stamp + event offsets) lies more than this ahead
+    # of the stream (beyond the wall time since the last packet), or wholly behind
+    # it beyond the lag, is held: rejected as bad_stamp when the stream goes on, or,
+    # after clock_jump_packets consistent packets at the new time, the stream re-
+    # anchors there (clock_jumps, WARN) (range [0.001, 1e+06]; read-only: set at
+    # start)
+    max_stamp_jump_s: 1.0
+    # consistent packets at a new stream time that confirm a sensor clock jump (see
+    # max_stamp_jump_s) (range [1, 10000]; read-only: set at start)
+    clock_jump_packets: 5
+    # multi-finger sensors: the header.frame_id of each finger's packets (per-finger
+    # taxels), in finger order; packets of any other frame than these and "tactile"
+    # (global locations) are invalid (unknown_frame). A 1-finger sensor ignores
+    # frame ids (read-only: set at start)
+    finger_frames: ['finger0', 'finger1']
+    # bounded input queue: packets waiting for the engine; when full the oldest is
+    # dropped and counted (range [1, 1e+06]; read-only: set at start)
+    max_queue_packets: 2000
+    # period of the /diagnostics status (range [0.05, 3600]; read-only: set at
+    # start)
+    diagnostics_period_s: 1.0
+    # shut down cleanly after this many seconds (0 = run until Ctrl-C); for smoke
+    # tests and scripted runs (range [0, 1e+09]; read-only: set at start)
+    exit_after_s: 0.0
+    # torch intra-op threads for the model (1 is fastest for one small model on a
+    # shared CPU) (range [1, 256]; read-only: set at start)
+    num_threads: 1
+    # no input packet for this long while a grasp window is open or the slip alarm
+    # is ON makes /diagnostics WARN "no input" (the window stays open, the alarm is
+    # held, neither is turned off by wall-clock silence) (range [0.01, 3600]; can
+    # change at runtime)
+    stale_after_s: 1.0
+    # /diagnostics hardware_id; empty = the header.frame_id of the first input
+    # packet (the node name until one arrived) (read-only: set at start)
+    hardware_id: ''
+    # header.frame_id of the stamped outputs (slip_onset, final_class_stamped);
+    # empty = the header.frame_id of the first input packet (read-only: set at
+    # start)
+    output_frame_id: ''
+    # object-classifier checkpoint (.pt); empty = the shipped default
+    # models/objects.pt (read-only: set at start)
+    checkpoint: ''
+    # configured sensor: 1 finger (39 taxels) or 2 (78); 0 = take the checkpoint's
+    # layout. A checkpoint that does not fit refuses to start (range [0, 2]; read-
+    # only: set at start)
+    sensor_fingers: 0
+    # expected bin duration (s); 0 = the checkpoint's (range [0, 10]; read-only: set
+    # at start)
+    bin_duration_s: 0.0
+    # how late (s) a packet may arrive after its bin ended (fingers publish separate
+    # packets); -1 = automatic: 0.01 for multi-finger sensors, else 0 (range [-1,
+    # 10]; read-only: set at start)
+    lag_s: -1.0
+    # how grasp windows start and end: "topic" (std_msgs/Bool on grasp_active) or
+    # "auto" (event activity); ~/reset works in both (one of: topic, auto; read-
+    # only: set at start)
+    grasp_mode: 'auto'
+    # publish a running decision every this many bins (range [1, 100000]; can change
+    # at runtime)
+    publish_every: 1
+    # auto mode: events in one packet that open a window (range [1, 1e+09]; can
+    # change at runtime)
+    auto_min_events: 5
+    # auto mode: this long without events ends the window and re-arms the trigger
+    # (stream time, or wall time when no packet arrives) (range [0.001, 3600]; can
+    # change at runtime)
+    auto_idle_s: 0.3

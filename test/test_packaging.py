@@ -1,0 +1,287 @@
+"""lsn_ros ships like a released ROS package: LICENSE, a package.xml that names every
+dependency, params files in sync with the declared parameters, a launch file that names
+only what exists, and node executables only where ``ros2 run`` looks (not on PATH).
+
+``launch`` / ``launch_ros`` do not come from pip here, so the launch file is checked from
+its syntax tree; the params files start the real nodes.
+"""
+from __future__ import annotations
+
+import ast
+import importlib.util
+import os
+from pathlib import Path
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / 'config'
+LAUNCH = ROOT / 'launch' / 'lsn_ros.launch.py'
+OWN = {'lsn_ros', 'msg_adapters'}
+
+#: import name -> rosdep key in package.xml
+ROSDEP_KEYS = {
+    'rclpy': 'rclpy', 'rcl_interfaces': 'rcl_interfaces',
+    'builtin_interfaces': 'builtin_interfaces', 'std_msgs': 'std_msgs',
+    'sensor_msgs': 'sensor_msgs', 'diagnostic_msgs': 'diagnostic_msgs',
+    'std_srvs': 'std_srvs', 'rosgraph_msgs': 'rosgraph_msgs',
+    'ament_index_python': 'ament_index_python', 'launch': 'launch',
+    'launch_ros': 'launch_ros', 'numpy': 'python3-numpy', 'yaml': 'python3-yaml',
+    'tqdm': 'python3-tqdm', 'matplotlib': 'python3-matplotlib',
+    'sklearn': 'python3-sklearn', 'torch': 'python3-pytorch-pip',
+}
+#: imports without a rosdep key (package.xml says why): pip name pinned in requirements*
+PIP_ONLY = {'rosbags': 'rosbags', 'threadpoolctl': 'threadpoolctl',
+            'torch_geometric': 'torch-geometric'}
+
+
+def _load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / 'scripts' / f'{name}.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+make_config = _load_script('make_config')
+
+
+def _third_party_imports(files) -> dict[str, set[str]]:
+    found: dict[str, set[str]] = {}
+    for f in files:
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                top = name.split('.')[0]
+                if top not in sys.stdlib_module_names and top not in OWN:
+                    found.setdefault(top, set()).add(str(f.relative_to(ROOT)))
+    return found
+
+
+def _package_xml_depends() -> set[str]:
+    root = ET.parse(ROOT / 'package.xml').getroot()
+    return {e.text.strip() for e in root if e.tag.endswith('depend') and e.text}
+
+
+def _pinned_requirements() -> dict[str, str]:
+    pins = {}
+    for req in ('requirements.txt', 'requirements-test.txt'):
+        for line in (ROOT / req).read_text().splitlines():
+            m = re.match(r'^([A-Za-z0-9_.\-]+)==(\S+)', line.strip())
+            if m:
+                pins[m.group(1).lower()] = m.group(2)
+    return pins
+
+
+# --------------------------------------------------------------------------- metadata
+def test_license_is_the_apache_2_text_package_xml_declares():
+    text = (ROOT / 'LICENSE').read_text()
+    assert 'Apache License' in text and 'Version 2.0, January 2004' in text
+    assert 'TERMS AND CONDITIONS FOR USE, REPRODUCTION, AND DISTRIBUTION' in text
+    assert 'END OF TERMS AND CONDITIONS' in text and len(text) > 10_000
+    root = ET.parse(ROOT / 'package.xml').getroot()
+    assert root.findtext('license') == 'Apache-2.0'
+
+
+def test_package_xml_names_every_third_party_import():
+    """An import scan of the package (and the launch file): each third-party module is a
+    package.xml dependency through its rosdep key, or, where no key exists, a pinned pip
+    requirement."""
+    files = [*(ROOT / 'lsn_ros').rglob('*.py'), *(ROOT / 'msg_adapters').rglob('*.py'),
+             LAUNCH]
+    imports = _third_party_imports(files)
+    assert {'rclpy', 'torch', 'rosbags', 'numpy', 'rcl_interfaces'} <= set(imports)
+    depends, pins = _package_xml_depends(), _pinned_requirements()
+    unknown = {m: sorted(f)[:3] for m, f in imports.items()
+               if m not in ROSDEP_KEYS and m not in PIP_ONLY}
+    assert not unknown, (f'new third-party imports {unknown}: add their rosdep key to '
+                         'package.xml (or the pip pin to requirements*.txt) and to this test')
+    missing = sorted(f'{ROSDEP_KEYS[m]} (import {m})' for m in imports
+                     if m in ROSDEP_KEYS and ROSDEP_KEYS[m] not in depends)
+    assert not missing, f'package.xml lacks {missing}'
+    unpinned = sorted(PIP_ONLY[m] for m in imports if m in PIP_ONLY
+                      and PIP_ONLY[m].lower() not in pins)
+    assert not unpinned, f'not pinned (==) in requirements*.txt: {unpinned}'
+
+
+def test_setup_puts_only_lsn_ros_on_path_for_pip():
+    """pip builds (wheel, editable wheel) install one console script, ``lsn-ros``; the
+    colcon commands also get the node executables (setup.cfg sends them to
+    lib/lsn_ros/, where ``ros2 run`` looks)."""
+    code = ('import sys, setuptools; seen = {}\n'
+            'setuptools.setup = lambda **kw: seen.update(kw)\n'
+            'sys.argv = ["setup.py", sys.argv[1]]\n'
+            'exec(open("setup.py").read())\n'
+            'print(sorted(s.split("=")[0].strip() for s in '
+            'seen["entry_points"]["console_scripts"]))')
+    got = {}
+    for cmd in ('bdist_wheel', 'editable_wheel', 'dist_info', 'install', 'develop'):
+        out = subprocess.run([sys.executable, '-c', code, cmd], cwd=ROOT, capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        got[cmd] = ast.literal_eval(out.stdout.strip())
+    for cmd in ('bdist_wheel', 'editable_wheel', 'dist_info'):
+        assert got[cmd] == ['lsn-ros'], (cmd, got[cmd])
+    for cmd in ('install', 'develop'):
+        assert got[cmd] == sorted(['lsn-ros', *make_config.NODES, 'replay']), (cmd, got[cmd])
+    cfg = (ROOT / 'setup.cfg').read_text()
+    assert 'install_scripts=$base/lib/lsn_ros' in cfg and 'script_dir=$base/lib/lsn_ros' in cfg
+
+
+def test_this_pip_install_has_no_node_executables_on_path():
+    """The venv's bin/ (the editable pip install of this checkout) holds ``lsn-ros`` and
+    none of the generic node names."""
+    bindir = Path(sys.executable).parent
+    assert (bindir / 'lsn-ros').is_file()
+    for exe in ('classifier', 'slip_detector', 'replay'):
+        assert not (bindir / exe).exists(), f'{bindir / exe} is on PATH'
+
+
+# --------------------------------------------------------------------------- params files
+@pytest.mark.parametrize('stem', sorted(make_config.NODES))
+def test_params_file_in_sync_with_declared_parameters(stem):
+    """config/<node>.yaml is what scripts/make_config.py writes from the PARAMS: every
+    declared parameter, with its default and type, and nothing else."""
+    path = CONFIG / f'{stem}.yaml'
+    assert path.is_file(), f'{path} missing: python scripts/make_config.py'
+    assert path.read_text() == make_config.render(stem), \
+        f'{path} is out of date: run python scripts/make_config.py'
+    node, module = make_config.NODES[stem]
+    doc = yaml.safe_load(path.read_text())
+    assert list(doc) == [f'/**/{node}'] and list(doc[f'/**/{node}']) == ['ros__parameters']
+    values = doc[f'/**/{node}']['ros__parameters']
+    declared = {p.name: p for p in make_config.node_params(module)}
+    listed = {n for n, p in declared.items() if make_config.yaml_value(p.default) is not None}
+    assert set(values) == listed
+    assert 'checkpoint' in values and 'exit_after_s' in values
+    for name, value in values.items():
+        default = declared[name].default
+        assert type(value) is type(default) or (
+            isinstance(default, tuple) and isinstance(value, list)), (name, value, default)
+        assert value == (list(default) if isinstance(default, tuple) else default), name
+
+
+def test_yaml_values_keep_their_ros_types():
+    """A float default must stay a double in ROS (``1.0``, ``1.0e-09``), never an int."""
+    for value, text in ((1.0, '1.0'), (0.05, '0.05'), (1e-9, '1.0e-09'), (1e9, '1000000000.0'),
+                        (3, '3'), (True, 'true'), ('', "''"), ("it's", "'it''s'"),
+                        (['a', 'b'], "['a', 'b']")):
+        assert make_config.yaml_value(value) == text
+        assert yaml.safe_load(text) == value
+    assert make_config.yaml_value([]) is None
+
+
+def _node_run(stem: str, params_file: Path, env: dict, *extra: str) -> subprocess.Popen:
+    from lsn_ros.nodes.probe import node_command
+    cmd = node_command(make_config.NODES[stem][0])
+    cmd += ['--ros-args', '--params-file', str(params_file), '-p', 'exit_after_s:=1.0',
+            *extra]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def _out_of_range_copy(stem: str, tmp_path: Path) -> tuple[Path, str]:
+    """A copy of the params file with one writable or read-only ranged parameter set
+    below its range: a node that reads the file must refuse to start naming it."""
+    _, module = make_config.NODES[stem]
+    p = next(p for p in make_config.node_params(module) if p.lo is not None
+             and isinstance(p.default, int) and not isinstance(p.default, bool) and p.lo >= 1)
+    text = (CONFIG / f'{stem}.yaml').read_text()
+    line = f'    {p.name}: {make_config.yaml_value(p.default)}\n'
+    assert line in text
+    bad = tmp_path / f'bad_{stem}.yaml'
+    bad.write_text(text.replace(line, f'    {p.name}: {int(p.lo) - 1}\n'))
+    return bad, p.name
+
+
+@pytest.mark.ros
+def test_params_files_start_the_real_nodes(domain_id, tmp_path):
+    """Each node starts from its shipped params file (also under a namespace: the
+    ``/**/`` key) and exits 0 after its timed run; a copy with one value out of range
+    makes it refuse with exit 2 naming that parameter, so the file is really read."""
+    from lsn_ros import rosenv
+    env = rosenv.loopback_env(domain_id)
+    runs = {}
+    for stem in sorted(make_config.NODES):
+        runs[(stem, 'plain')] = _node_run(stem, CONFIG / f'{stem}.yaml', env)
+        bad, name = _out_of_range_copy(stem, tmp_path)
+        runs[(stem, name)] = _node_run(stem, bad, env, '-r', '__ns:=/left_hand')
+    for (stem, what), proc in runs.items():
+        out, _ = proc.communicate(timeout=180)
+        assert 'Traceback' not in out, out[-3000:]
+        if what == 'plain':
+            assert proc.returncode == 0, f'{stem} with its params file:\n{out[-3000:]}'
+        else:
+            assert proc.returncode == 2, f'{stem} ignored {what} from the file:\n{out[-3000:]}'
+            assert what in out and 'cannot start' in out, out[-3000:]
+
+
+# --------------------------------------------------------------------------- launch file
+def _kw(call: ast.Call) -> dict[str, ast.AST]:
+    return {k.arg: k.value for k in call.keywords if k.arg}
+
+
+def _call_name(call: ast.Call) -> str:
+    f = call.func
+    return f.id if isinstance(f, ast.Name) else getattr(f, 'attr', '')
+
+
+def _constants(node: ast.AST) -> list[str]:
+    return [n.value for n in ast.walk(node) if isinstance(n, ast.Constant)
+            and isinstance(n.value, str)]
+
+
+def _node_scripts() -> set[str]:
+    tree = ast.parse((ROOT / 'setup.py').read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == 'NODE_SCRIPTS' for t in node.targets):
+            return {s.split('=')[0].strip() for s in ast.literal_eval(node.value)}
+    raise AssertionError('setup.py has no NODE_SCRIPTS')
+
+
+def test_launch_file_names_only_existing_executables_and_params_files():
+    """Each launch_ros Node is one of the package's node executables, named as its params
+    file's node key, and its parameters come from config/<name>.yaml (a launch argument
+    whose default is that file under share/lsn_ros/config); every .yaml the launch file
+    names exists in config/ (installed to share/lsn_ros/config by setup.py)."""
+    tree = ast.parse(LAUNCH.read_text(), str(LAUNCH))
+    funcs = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)]
+    assert 'generate_launch_description' in funcs
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert 'launch_ros.actions' in imported
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+    args = {ast.literal_eval(c.args[0]): c for c in calls
+            if _call_name(c) == 'DeclareLaunchArgument'}
+    nodes = [c for c in calls if _call_name(c) == 'Node']
+    exes = _node_scripts()
+    assert sorted(_kw(n)['executable'].value for n in nodes) == sorted(make_config.NODES)
+    for n in nodes:
+        kw = _kw(n)
+        exe, name = kw['executable'].value, kw['name'].value
+        assert kw['package'].value == 'lsn_ros'
+        assert exe in exes, f'launch names executable {exe!r}; setup.py has {sorted(exes)}'
+        params = kw['parameters']
+        assert isinstance(params, ast.List) and params.elts
+        first = params.elts[0]
+        assert isinstance(first, ast.Call) and _call_name(first) == 'LaunchConfiguration'
+        arg = ast.literal_eval(first.args[0])
+        default = _kw(args[arg])['default_value']
+        assert f'{name}.yaml' in _constants(default) and 'config' in _constants(
+            tree), f'{exe}: parameters do not come from config/{name}.yaml'
+        doc = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())
+        assert f'/**/{name}' in doc
+    yamls = [c for c in _constants(tree) if c.endswith('.yaml')]
+    assert yamls and all((CONFIG / y).is_file() for y in yamls), yamls
+    setup_text = (ROOT / 'setup.py').read_text()
+    assert "'/config', _files('config/*.yaml')" in setup_text
+    assert "'/launch', _files('launch/*.launch.py')" in setup_text
