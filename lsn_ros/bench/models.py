@@ -32,6 +32,10 @@ from torch import Tensor
 
 DEFAULT_MODELS = ('hybrid_lif_gnn', 'tactile_sgnet', 'tactile_sgnet_mlp', 'temporal_sgnn',
                   'recurrent_gnn')
+#: the slip streaming table: the hybrids next to Tactile-SNN (the former default)
+SLIP_MODELS = ('hybrid_srm_fc', 'hybrid_lif_gnn', 'tactile_snn')
+#: the slip configuration: 2 NeuTouch fingers, 2 polarities, T = 150 bins of 1 ms
+SLIP_CONFIG = {'n_locations': 78, 'n_channels': 2, 'n_steps': 150, 'n_classes': 2}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -68,6 +72,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-native', action='store_true',
                         help='fast models use their Python neuron loops instead of the '
                              'native C kernels (as LSN_ROS_NATIVE=0)')
+    parser.add_argument('--no-slip', action='store_true',
+                        help='skip the slip streaming table (78 taxels x 2 polarities, '
+                             'T = 150 bins of 1 ms, 2 classes)')
+    parser.add_argument('--slip-only', action='store_true',
+                        help='only the slip streaming table')
+    parser.add_argument('--slip-models', nargs='*', default=list(SLIP_MODELS),
+                        help='models of the slip streaming table')
+    parser.add_argument('--slip-windows', type=int, default=4,
+                        help='windows of T bins streamed per model (per-bin samples: '
+                             '2 x windows x T)')
+    parser.add_argument('--stride', type=int, default=10,
+                        help='slip decision every STRIDE bins (SlipEngine default 10)')
     parser.add_argument('--seed', type=int, default=0)
 
 
@@ -344,6 +360,8 @@ def run(args: argparse.Namespace) -> int:
     from lsn_ros.snn import native
     if args.no_native:
         native.usable = lambda *t: False  # this process only: every fast path's Python loop
+    if args.slip_only:
+        return slip_table(args)
     print(f'lsn-ros bench models: batch {args.batch}, T={args.steps}, L={args.locations}, '
           f'K={args.classes}, input rate {args.rate}; torch {torch.__version__}, '
           f'{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}')
@@ -385,4 +403,139 @@ def run(args: argparse.Namespace) -> int:
     print('train: Adam step on a batch (forward + loss + backward); infer: one sample, no '
           'grad; bin ms: incremental streamer, one sample, mean over the first / last 25 '
           'bins of a window (flat = per-bin cost does not grow with T)')
+    if not args.no_slip:
+        print()
+        slip_table(args)
+    return 0
+
+
+# --------------------------------------------------------------------------- slip streaming
+def _pcts(ts: list[float]) -> tuple[float, float]:
+    """``(p50, p99)`` in ms."""
+    import numpy as np
+    a = np.asarray(ts) * 1e3
+    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
+
+
+def slip_stream_cost(model: Any, *, rate: float = 0.05, windows: int = 4, stride: int = 10,
+                     events_per_packet: int = 200, seed: int = 0) -> dict[str, Any]:
+    """Streaming cost of ``model`` in the slip configuration, the way
+    :class:`lsn_ros.engine.SlipEngine` runs it (decision ``'stream'``).
+
+    * ``bin``: one streamer fed one bin (``update()``; ``step()`` for streamers without
+      the lazy split) - what every 1 ms bin costs per streamer;
+    * ``decision``: the bin that ends in a decision: both staggered streamers fed, then
+      the running output (e.g. the location scan) of the older one;
+    * ``eager_bin``: one ``step()`` (update + running output) - what every bin cost
+      before the lazy streamers;
+    * ``engine``: ``SlipEngine.push`` of a 1 ms packet of ``events_per_packet`` events
+      that ends in a decision (binning + model + policy), in process.
+
+    Returns:
+        ``{name: (p50_ms, p99_ms)}`` and ``'n'`` sample counts.
+    """
+    import numpy as np
+    from lsn_ros import engine as eng
+    from lsn_ros.data.binning import BinningConfig
+    from msg_adapters.events import make_events
+    model = model.eval()
+    T, L, C = model.n_steps, model.n_locations, model.n_channels
+    g = torch.Generator().manual_seed(seed)
+    x = (torch.rand(windows, 1, L, C, T, generator=g) < rate).float()
+    sts = [model.streamer(1), model.streamer(1)]
+    with torch.no_grad():
+        sts[0].step(x[0, ..., 0])       # first-call costs out of the way
+        sts[0].reset()
+        bins, decs, eager = [], [], []
+        half = T // 2
+        for w in range(windows):
+            for t in range(T):
+                frame, frame2 = x[w, ..., t], x[w, ..., (t + half) % T]
+                if t == 0:
+                    sts[0].reset()
+                if t == half:
+                    sts[1].reset()
+                t0 = CLOCK()
+                eng._stream_feed(sts[0], frame)
+                t1 = CLOCK()
+                if (t + 1) % stride == 0 and (w > 0 or t >= half):
+                    eng._stream_feed(sts[1], frame2)
+                    out = getattr(sts[0], 'output', None)
+                    if out is not None:
+                        out()
+                    decs.append(CLOCK() - t0)
+                else:
+                    eng._stream_feed(sts[1], frame2)
+                bins.append(t1 - t0)
+        st = model.streamer(1)
+        for w in range(windows):
+            st.reset()
+            for t in range(T):
+                t0 = CLOCK()
+                st.step(x[w, ..., t])
+                eager.append(CLOCK() - t0)
+    # the engine on a live-like stream: 1 ms packets of random events
+    bin_ns = 1_000_000
+    cfg = BinningConfig(0.001, threshold=0, n_bins=T, n_taxels=L)
+    se = eng.SlipEngine(model, ['stable', 'slip'], cfg, stride=stride)
+    rng = np.random.default_rng(seed)
+    t_base = 1_000_000_000
+    packets = []
+    for k in range(windows * T):
+        t = t_base + k * bin_ns + np.sort(rng.integers(0, bin_ns, events_per_packet))
+        packets.append(make_events(t, rng.integers(0, L, events_per_packet),
+                                   rng.integers(0, C, events_per_packet)))
+    engine_dec = []
+    with torch.no_grad():
+        for k, pk in enumerate(packets):
+            t0 = CLOCK()
+            d = se.push(pk, t_base if k == 0 else None)
+            dt = CLOCK() - t0
+            if d:
+                engine_dec.append(dt)
+    return {'bin': _pcts(bins), 'decision': _pcts(decs), 'eager_bin': _pcts(eager),
+            'engine': _pcts(engine_dec) if engine_dec else (float('nan'),) * 2,
+            'n': {'bin': len(bins), 'decision': len(decs), 'eager_bin': len(eager),
+                  'engine': len(engine_dec)}}
+
+
+def _build_slip(name: str, seed: int) -> Any:
+    from lsn_ros.snn.registry import build_model, model_class
+    from lsn_ros.snn.lif_gnn import LIFGNN
+    kw: dict[str, Any] = dict(SLIP_CONFIG)
+    if issubclass(model_class(name), LIFGNN):
+        from lsn_ros.data.layout import neutouch
+        lay = neutouch(2)
+        kw.update(coords=lay.coords.tolist(), taxels_per_finger=lay.taxels_per_finger)
+    torch.manual_seed(seed)
+    return build_model(name, **kw)
+
+
+def slip_table(args: argparse.Namespace) -> int:
+    """Print the slip streaming table (per-bin and per-decision cost, p50 / p99)."""
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    from lsn_ros.snn import native
+    c = SLIP_CONFIG
+    print(f'slip streaming: L={c["n_locations"]} taxels x C={c["n_channels"]}, '
+          f'T={c["n_steps"]} bins of 1 ms, K={c["n_classes"]}, decision every '
+          f'{args.stride} bins, 2 staggered streamers (SlipEngine decision=stream), '
+          f'input rate {args.rate}; {torch.get_num_threads()} threads; clock: '
+          f'{"process CPU time" if args.clock == "cpu" else "wall time"}; neuron loops: '
+          + ('Python (--no-native)' if args.no_native else native.status()))
+    head = (f'{"model":<16} {"bin ms p50/p99":>16} {"decision ms p50/p99":>20} '
+            f'{"engine pkt ms p50/p99":>22} {"eager bin ms p50/p99":>21}')
+    print(head)
+    print('-' * len(head))
+    for name in args.slip_models:
+        r = slip_stream_cost(_build_slip(name, args.seed), rate=args.rate,
+                             windows=args.slip_windows, stride=args.stride, seed=args.seed)
+        cell = lambda k, w: f'{r[k][0]:.3f}/{r[k][1]:.3f}'.rjust(w)  # noqa: E731
+        print(f'{name:<16} {cell("bin", 16)} {cell("decision", 20)} {cell("engine", 22)} '
+              f'{cell("eager_bin", 21)}', flush=True)
+    print('bin: one streamer fed one bin (lazy update); decision: the bin that ends in a '
+          'decision (both streamers fed + the running output of one); engine pkt: '
+          'SlipEngine.push of a 1 ms packet of 200 events that ends in a decision '
+          '(binning + model + policy, in process); eager bin: update + running output '
+          'at every bin (the streamers before the lazy split)')
     return 0
