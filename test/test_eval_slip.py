@@ -117,3 +117,20 @@ def test_eval_replays_slip_episodes_through_the_streaming_engine(tmp_path):
     assert {k: again[k] for k in ('detected', 'false_alarms', 'latency_ms')} == \
         {k: s[k] for k in ('detected', 'false_alarms', 'latency_ms')}
     assert np.isfinite(s['false_alarms_per_minute'])
+
+
+def test_read_episodes_of_a_recorded_bag_without_metadata(tmp_path):
+    """Any bag that follows the label convention has episodes (kinds unknown)."""
+    from lsn_ros.data.bags import write_event_bag
+    from msg_adapters.events import make_events
+    t = np.arange(0, 1_600, 5) * MS
+    ev = make_events(t, np.arange(t.size) % 78, np.arange(t.size) % 2)
+    path = write_event_bag(tmp_path / 'rec', ev, storage='sqlite3', labels=[
+        (0, 'stable'), (300 * MS, 'slip'), (700 * MS, ''), (1000 * MS, 'stable'),
+        (1500 * MS, '')])
+    eps = read_episodes(path)
+    assert [(e.start_ns, e.end_ns, e.onset_ns, e.label, e.kind) for e in eps] == [
+        (0, 700 * MS, 300 * MS, 'slip', ''), (1000 * MS, 1500 * MS, None, 'stable', '')]
+    r = slip_stream_metrics(eps, [320 * MS, 1200 * MS])
+    assert r['recall'] == 1.0 and r['false_alarms'] == 1 and 'per_kind' not in r
+    assert r['stable_minutes'] == pytest.approx(0.8 / 60)
