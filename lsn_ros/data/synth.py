@@ -408,6 +408,11 @@ def generate_slip(spec: SlipSpec = SlipSpec(), seed: int = 0,
                   layout: SensorLayout | None = None) -> list[SlipEpisode]:
     """``spec.per_class`` slip episodes and as many stable ones, in a seeded order; kinds,
     speeds and grasps are dealt evenly (cycled) within each class before shuffling."""
+    window_s = spec.n_bins * spec.bin_duration_s
+    if spec.margin_s < window_s - 1e-12 or 2 * spec.margin_s > spec.episode_s[0]:
+        raise ValueError(f'SlipSpec: margin_s {spec.margin_s} must cover a training window '
+                         f'(n_bins x bin = {window_s:g} s) and fit twice into the shortest '
+                         f'episode ({spec.episode_s[0]} s)')
     layout = layout or neutouch(2)
     rng = np.random.default_rng(seed)
     plan = []
