@@ -154,8 +154,8 @@ def _stream(n_packets: int, n_taxels: int, seed: int, t0: int = T0,
 
 
 def _run(ck, msgs, guarded: bool = True):
-    """The node's path without DDS: decode -> guard -> engine; a confirmed jump restarts
-    the engine's stream (as the slip node does). Returns decisions, invalid counts."""
+    """The node's path without DDS: decode -> guard -> engine; a confirmed jump re-anchors
+    the engine's stream (as the nodes do). Returns decisions, invalid counts."""
     from lsn_ros import engine as eng
     n = int(ck.layout.n_locations)
     engine = _engine(ck)
@@ -170,7 +170,7 @@ def _run(ck, msgs, guarded: bool = True):
             ev = pointcloud2_to_events(m, n_taxels=n)
             ready, jumped = [Packet(ev, None, 0.0, 0, 0)], False
         if jumped:
-            engine.quiet()
+            engine.re_anchor()
         for p in ready:
             try:
                 out += [(d.t_ns, round(d.probability, 6), d.alarm)
@@ -193,17 +193,24 @@ def test_one_far_future_packet_leaves_the_decisions_of_a_clean_run(slip_ck):
     assert len(blind) < len(ref) - 10, 'without the guard one packet blinds the detector'
 
 
-def test_a_clock_jump_back_re_anchors_and_decides_like_a_clean_run(slip_ck):
+@pytest.mark.parametrize('jump_ns', [-10 * S, 3600 * S])
+def test_a_clock_jump_re_anchors_and_decides_like_a_clean_run(slip_ck, jump_ns):
+    """The sensor clock jumps mid-stream (back 10 s, ahead 1 h) while the data go on: the
+    detector keeps deciding at its stride, with exactly the decisions of the same data
+    without the jump (stream times after it on the new clock)."""
     n = int(slip_ck.layout.n_locations)
-    before = _stream(300, n, seed=1)
-    after = _stream(400, n, seed=3, t0=T0 - 10 * S)
-    ref, _ = _run(slip_ck, after)
-    got, invalid = _run(slip_ck, before + after)
-    n_before = len(_run(slip_ck, before)[0])
-    assert len(ref) >= 30 and got[n_before:] == ref, 'no packet of the new time is lost'
-    assert sum(invalid.values()) == 0
-    blind, _ = _run(slip_ck, before + after, guarded=False)
-    assert len(blind) - n_before < len(ref) // 2
+    clean = _stream(700, n, seed=1)
+    jumped = clean[:300] + _stream(700, n, seed=1, t0=T0 + jump_ns)[300:]
+    ref, _ = _run(slip_ck, clean)
+    got, invalid = _run(slip_ck, jumped)
+    assert sum(invalid.values()) == 0, 'no packet of the new time is lost'
+    assert len(ref) >= 50 and [d[1:] for d in got] == [d[1:] for d in ref]
+    m = sum(t <= T0 + 300 * MS for t, *_ in ref)  # decided before the jump: old clock
+    assert 0 < m < len(ref)
+    assert [t for t, *_ in got[:m]] + [t - jump_ns for t, *_ in got[m:]] == \
+        [t for t, *_ in ref]
+    blind, _ = _run(slip_ck, jumped, guarded=False)
+    assert [d[1:] for d in blind] != [d[1:] for d in ref], 'unguarded, the jump shows'
 
 
 def test_an_overflowing_float_offset_is_bad_time_and_changes_nothing_else(slip_ck):

@@ -144,6 +144,8 @@ class ClassifierNode(EventNode):
         self._last_rx = time.monotonic()
         if self.config.grasp_mode == 'auto':
             end, start = self.gate.observe(events)
+            if not len(events) and stamp_ns is not None:  # sensor time passes, no events
+                end = self.gate.idle(stamp_ns)
             if end and self.engine.active:
                 self._finish(t_rx)
             if start or (self._pending_start and len(events)):
@@ -167,8 +169,11 @@ class ClassifierNode(EventNode):
             self._publish([dec], t_rx)
 
     def idle(self) -> None:
+        # auto windows end on sensor time (process); wall clock only when no packet comes
+        # at all, counted while the worker was awake (quiet_s): a stalled process (load)
+        # then receiving a backlog of the same grasp does not split the window.
         if self.config.grasp_mode == 'auto' and self.engine.active and \
-                time.monotonic() - self._last_rx > self.config.auto_idle_s:
+                self.quiet_s > self.config.auto_idle_s:
             self.gate.armed = True
             self._finish(time.perf_counter())
 

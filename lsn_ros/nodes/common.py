@@ -23,10 +23,12 @@ import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray
 
@@ -93,10 +95,27 @@ COMMON_PARAMS: tuple[Param, ...] = (
     Param('frame_delta', 0.05, 'send-on-delta threshold for dense frames: an event '
           'fires when a taxel moved by more than this since its last event',
           read_only=True, lo=1e-9, hi=1e9),
-    Param('input_reliable', True, 'subscribe to the input with RELIABLE QoS (False: '
-          'BEST_EFFORT, sensor-data style)', read_only=True),
-    Param('input_depth', 100, 'input subscription history depth (messages)',
-          read_only=True, lo=1, hi=100000),
+    Param('input_reliable', False, 'input subscription reliability. False (default): '
+          'BEST_EFFORT, which connects to BEST_EFFORT (REP 2003 sensor-data) and RELIABLE '
+          'publishers alike; True: RELIABLE, which gets nothing from a BEST_EFFORT driver. '
+          'qos_overrides.<topic>.subscription.* parameters override it', read_only=True),
+    Param('input_depth', 1000, 'input subscription history depth (KEEP_LAST messages): '
+          '1000 absorbs a 1 s stall at 1 kHz packets; samples DDS overwrites anyway are '
+          'counted as packets_lost_before_node', read_only=True, lo=1, hi=100000),
+    Param('max_stamp_jump_s', 1.0, 'a packet whose stream time (stamp + event offsets) '
+          'lies more than this ahead of the stream (beyond the wall time since the last '
+          'packet), or wholly behind it beyond the lag, is held: rejected as bad_stamp '
+          'when the stream goes on, or, after clock_jump_packets consistent packets at '
+          'the new time, the stream re-anchors there (clock_jumps, WARN)',
+          read_only=True, lo=1e-3, hi=1e6),
+    Param('clock_jump_packets', 5, 'consistent packets at a new stream time that '
+          'confirm a sensor clock jump (see max_stamp_jump_s)', read_only=True,
+          lo=1, hi=10000),
+    Param('finger_frames', ['finger0', 'finger1'], 'multi-finger sensors: the '
+          'header.frame_id of each finger\'s packets (per-finger taxels), in finger order; '
+          'packets of any other frame than these and "tactile" (global locations) are '
+          'invalid (unknown_frame). A 1-finger sensor ignores frame ids',
+          read_only=True),
     Param('max_queue_packets', 2000, 'bounded input queue: packets waiting for the '
           'engine; when full the oldest is dropped and counted', read_only=True,
           lo=1, hi=1000000),
@@ -231,11 +250,26 @@ class EventNode(Node):
                 (moved to ``finger * taxels_per_finger + taxel``, README "Bags"); other
                 frames carry global location indices.
         """
+        from lsn_ros.ingest import Intake, SequenceTracker, StampGuard
         self.n_taxels = int(layout.n_locations)
         qos = input_qos(self.values['input_reliable'], self.values['input_depth'])
+        engine = getattr(self, 'engine', None)
+        binner = getattr(engine, '_binner', None)
+        behind_ns = int(getattr(binner, 'lag_ns', 0)) + int(getattr(engine, 'bin_ns', 0))
+        self._guard = StampGuard(int(self.values['max_stamp_jump_s'] * 1e9), behind_ns,
+                                 self.values['clock_jump_packets'])
+        self._seq = SequenceTracker()
+        self.qos_incompatible = 0
+        self._intake = Intake(lambda m: self._decode(m), self._guard, self.invalid)
+        self.quiet_s = 0.0           # time the worker was awake and saw no input
+        sub_opts = {'qos_overriding_options': QoSOverridingOptions.with_default_policies(),
+                    'event_callbacks': SubscriptionEventCallbacks(
+                        incompatible_qos=self._on_incompatible_qos,
+                        matched=self._on_matched)}
         if self.values['input_type'] == 'events':
-            self._decode = make_event_decoder(layout)
-            self.create_subscription(PointCloud2, 'tactile/events', self._on_packet, qos)
+            self._decode = make_event_decoder(layout, self.values['finger_frames'])
+            self._input_sub = self.create_subscription(
+                PointCloud2, 'tactile/events', self._on_packet, qos, **sub_opts)
         else:
             from msg_adapters.frames import SendOnDeltaEncoder, multiarray_to_frame
             enc = SendOnDeltaEncoder(self.n_taxels, self.values['frame_delta'])
@@ -246,11 +280,13 @@ class EventNode(Node):
                 frame = multiarray_to_frame(msg, n_taxels=self.n_taxels)
                 return enc.encode(frame, t_ns)
 
-            def on_frame(msg: Float32MultiArray) -> None:
+            def on_frame(msg: Float32MultiArray, info: dict) -> None:
                 self._queue.put((_PACKET, time.perf_counter(),
                                  (msg, clock.now().nanoseconds)))
+                self._seq.observe('frames', info.get('publication_sequence_number'))
             self._decode = decode
-            self.create_subscription(Float32MultiArray, 'tactile/frames', on_frame, qos)
+            self._input_sub = self.create_subscription(
+                Float32MultiArray, 'tactile/frames', on_frame, qos, **sub_opts)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(self.values['diagnostics_period_s'], self.publish_diagnostics)
         # The executor thread (message intake) and the worker share the GIL; at Python's
@@ -262,8 +298,69 @@ class EventNode(Node):
         self._worker.start()
 
     # ---- executor-side callbacks (cheap)
-    def _on_packet(self, msg: Any) -> None:
+    def _on_packet(self, msg: Any, info: dict) -> None:
         self._queue.put((_PACKET, time.perf_counter(), msg))
+        # rclpy 7.1.6 message info has no publisher GID: tracks per frame (lsn_ros.ingest)
+        self._seq.observe(msg.header.frame_id, info.get('publication_sequence_number'))
+
+    def _on_matched(self, info: Any) -> None:
+        if info.current_count_change > 0:
+            self._seq.expect_publishers(info.current_count_change)
+
+    def _on_incompatible_qos(self, info: Any) -> None:
+        from rclpy.qos import qos_policy_name_from_kind
+        self.qos_incompatible += int(info.total_count_change)
+        self.get_logger().warn(
+            f'{info.total_count_change} endpoint(s) with incompatible QoS on an input or '
+            f'output of this node (last policy: {qos_policy_name_from_kind(info.last_policy_kind)}'
+            f'); they exchange nothing with it. Counted as qos_incompatible in /diagnostics')
+
+    def make_publisher(self, msg_type: Any, topic: str, qos: QoSProfile) -> Any:
+        """``create_publisher`` with ``qos_overrides.<topic>.publisher.*`` parameters
+        (history, depth, reliability; ``QoSOverridingOptions``) and incompatible-QoS
+        events counted as ``qos_incompatible``. For the nodes' outputs."""
+        if not hasattr(self, 'qos_incompatible'):
+            self.qos_incompatible = 0
+        return self.create_publisher(
+            msg_type, topic, qos,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+            event_callbacks=PublisherEventCallbacks(
+                incompatible_qos=self._on_incompatible_qos))
+
+    @property
+    def packets_lost_before_node(self) -> int:
+        """Samples the publishers sent that never reached the node's callback (DDS
+        history overwritten, best-effort losses): gaps in publication sequence numbers."""
+        seq = getattr(self, '_seq', None)
+        return 0 if seq is None else int(seq.lost)
+
+    @property
+    def clock_jumps(self) -> int:
+        """Confirmed sensor clock jumps (the stream re-anchored)."""
+        guard = getattr(self, '_guard', None)
+        return 0 if guard is None else int(guard.clock_jumps)
+
+    def input_diagnostic_values(self) -> list[tuple[str, str]]:
+        """The input path's state for /diagnostics (its fault counters come through
+        :meth:`health_counters`)."""
+        sub = getattr(self, '_input_sub', None)
+        if sub is None:
+            return []
+        q = sub.qos_profile
+        return [('input_qos', f'{q.reliability.name} {q.history.name} {q.depth}'),
+                ('input_publishers_seen', str(self._seq.tracks_opened)),
+                ('packets_held_stamp_check', str(self._guard.held)),
+                ('last_clock_jump_s', f'{self._guard.last_jump_ns / 1e9:.6f}')]
+
+    def _on_clock_jump(self) -> None:
+        g = self._guard
+        self.get_logger().warn(
+            f'sensor clock jumped {g.last_jump_ns / 1e9:+.6f} s (confirmed by '
+            f'{g.confirm_packets} consistent packets): the stream goes on at the new time '
+            f'({g.clock_jumps} clock jumps so far)')
+        for part in (getattr(self, 'engine', None), getattr(self, 'gate', None)):
+            if hasattr(part, 're_anchor'):
+                part.re_anchor()
 
     def enqueue_control(self, what: Any) -> None:
         """Queue a control item (grasp start/stop, reset) in order with the packets; a
@@ -276,11 +373,26 @@ class EventNode(Node):
     #: ... and never across a silence longer than this (grasp boundaries stay visible)
     BATCH_GAP_NS = 50_000_000
 
+    #: wall-clock tick of the worker while idle; a longer tick (the process was not
+    #: scheduled) adds at most this much to :attr:`quiet_s`
+    IDLE_TICK_S = 0.05
+    #: packets held by the stamp check are rejected after this long without input
+    HOLD_S = 0.5
+
     def _work(self) -> None:
+        last_tick = time.monotonic()
         while not self._stop.is_set():
-            items = self._queue.get_batch(self.MAX_BATCH, timeout=0.05)
+            items = self._queue.get_batch(self.MAX_BATCH, timeout=self.IDLE_TICK_S)
+            now = time.monotonic()
+            # quiet_s: input silence the worker was awake to see. A stall of the whole
+            # process (a loaded machine) adds at most two ticks, so it cannot pass for
+            # a pause of the sensor (auto grasp windows are not split by it).
+            self.quiet_s = self.quiet_s + min(now - last_tick, 2 * self.IDLE_TICK_S) \
+                if not items else 0.0
+            last_tick = now
             try:
                 if not items:
+                    self._intake.expire(time.perf_counter(), self.HOLD_S)
                     self.idle()
                     continue
                 pending: list[tuple[float, Any]] = []
@@ -299,9 +411,11 @@ class EventNode(Node):
                 self.get_logger().error(f'engine error (skipped): {exc!r}')
 
     def _process_packets(self, packets: list[tuple[float, Any]]) -> None:
-        """Decode packets (counting bad ones by reason) and hand runs of good ones to
-        :meth:`process`. Packets that queued up while the engine was busy are decided
-        together; their latency is counted from the OLDEST packet's receipt."""
+        """Decode and stamp-check packets (:class:`lsn_ros.ingest.Intake`: bad ones
+        counted by reason, outliers held until the stream shows whether they are bad
+        stamps or a clock jump) and hand runs of good ones to :meth:`process`. Packets
+        that queued up while the engine was busy are decided together; their latency is
+        counted from the OLDEST packet's receipt."""
         from msg_adapters.events import concat_events
 
         from lsn_ros.engine import EngineError
@@ -322,21 +436,23 @@ class EventNode(Node):
 
         for t_rx, msg in packets:
             self.packets += 1
-            try:
-                events = self._decode(msg)
-            except Exception as exc:  # noqa: BLE001 - the node never dies from input
-                self.invalid[getattr(exc, 'reason', type(exc).__name__)] += 1
-                continue
-            self.events_total += len(events)
-            self._events_window += len(events)
-            if len(events) and last_t is not None and \
-                    int(events['t'][0]) - last_t > self.BATCH_GAP_NS:
+            ready, jumped = self._intake.take(msg, t_rx)  # decode + stamp check
+            if jumped:
                 flush()
-            if not run:
-                run_t, run_stamp = t_rx, _stamp_ns(msg)
-            run.append(events)
-            if len(events):
-                last_t = int(events['t'][-1])
+                last_t = None
+                self._on_clock_jump()
+            for pkt in ready:
+                events = pkt.events
+                self.events_total += len(events)
+                self._events_window += len(events)
+                if len(events) and last_t is not None and \
+                        pkt.t_first - last_t > self.BATCH_GAP_NS:
+                    flush()
+                if not run:
+                    run_t, run_stamp = pkt.t_rx, pkt.stamp_ns
+                run.append(events)
+                if len(events):
+                    last_t = pkt.t_last
         flush()
 
     def record_latency(self, t_rx: float) -> None:
@@ -518,6 +634,7 @@ class EventNode(Node):
               ('invalid_packets', str(sum(self.invalid.values())))]
         kv += [(k, str(v)) for k, v in counters.items()
                if k not in ('packets_dropped_queue_full', 'invalid_packets')]
+        kv += self.input_diagnostic_values()
         kv += [(f'invalid.{k}', str(v)) for k, v in sorted(self.invalid.items())]
         kv += [('decisions', str(self.decisions)),
                ('decision_latency_p50_ms', f'{p50:.3f}'),
@@ -541,22 +658,50 @@ class EventNode(Node):
             self._worker.join(timeout=2.0)
 
 
-def make_event_decoder(layout: Any) -> Callable[[Any], np.ndarray]:
+#: frame id of packets whose taxels are global location indices (lsn_ros.data.bags)
+GLOBAL_FRAME = 'tactile'
+
+
+def make_event_decoder(layout: Any, finger_frames: Sequence[str] | None = None
+                       ) -> Callable[[Any], np.ndarray]:
     """PointCloud2 -> events in the layout's global locations (same rule as
     :func:`lsn_ros.data.bags.iter_event_packets`, so live == offline).
 
+    Args:
+        layout: the sensor layout.
+        finger_frames: a multi-finger sensor's frame id per finger (default the layout's
+            ``frame_ids``, ``finger0``, ``finger1``): such packets carry per-finger taxels,
+            moved to ``finger * taxels_per_finger + taxel``; packets of frame
+            ``"tactile"`` carry global locations; any other frame is ``unknown_frame``.
+            A 1-finger sensor takes any frame id (it names the one sensor).
+
     Raises (from the returned function):
-        msg_adapters.errors.AdapterError: a malformed packet (its ``reason`` is counted).
+        msg_adapters.errors.AdapterError: a malformed packet or (multi-finger) an unknown
+            frame id (its ``reason`` is counted).
+        ValueError (here): ``finger_frames`` does not name one frame per finger.
     """
+    from msg_adapters.errors import AdapterError
     from msg_adapters.pointcloud import pointcloud2_to_events
     n_loc = int(layout.n_locations)
+    fingers = int(getattr(layout, 'fingers', 1) or 1)
     per = int(getattr(layout, 'taxels_per_finger', n_loc) or n_loc)
-    offsets = {fid: f * per for f, fid in enumerate(getattr(layout, 'frame_ids', ()) or ())}
+    if fingers == 1:
+        return lambda msg: pointcloud2_to_events(msg, n_taxels=n_loc)
+    frames = list(finger_frames if finger_frames is not None
+                  else getattr(layout, 'frame_ids', ()) or ())
+    if len(frames) != fingers or len(set(frames)) != fingers or GLOBAL_FRAME in frames:
+        raise ValueError(f'finger_frames must name {fingers} distinct frames (one per '
+                         f'finger, not {GLOBAL_FRAME!r}), got {frames}')
+    offsets = {fid: f * per for f, fid in enumerate(frames)}
 
     def decode(msg: Any) -> np.ndarray:
-        off = offsets.get(msg.header.frame_id)
+        fid = msg.header.frame_id
+        off = offsets.get(fid)
         if off is None:
-            return pointcloud2_to_events(msg, n_taxels=n_loc)
+            if fid == GLOBAL_FRAME:
+                return pointcloud2_to_events(msg, n_taxels=n_loc)
+            raise AdapterError(f'frame_id {fid!r} is none of finger_frames {frames} '
+                               f'nor {GLOBAL_FRAME!r}', 'unknown_frame')
         ev = pointcloud2_to_events(msg, n_taxels=per)
         if off:
             ev['taxel'] += off

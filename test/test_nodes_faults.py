@@ -1,0 +1,362 @@
+"""The live input path under faults, on a real graph: node processes over Fast DDS on
+loopback (this session's own domain), fed by this test process.
+
+Three node processes run for the module:
+
+* ``classifier`` and ``slip_detector`` with the default input QoS (BEST_EFFORT, depth
+  1000): a BEST_EFFORT (REP 2003 sensor-data) and a RELIABLE publisher both deliver;
+  faulty packets (far-future stamp, a clock jump back, an overflowing FLOAT64 offset, an
+  unknown frame id) are counted under their reason and the slip decisions on the valid data
+  equal those of a clean run of the same data through the same engine in this process;
+* ``slip_tuned``: a slip detector whose input QoS comes from a params file
+  (``qos_overrides``: RELIABLE, depth 50) with a small queue: a BEST_EFFORT publisher is
+  refused and counted (``qos_incompatible``, WARN), and a flood beyond depth and queue
+  loses nothing without a counter.
+
+Each scenario's stream starts 0.5 s of sensor time after the previous one ended, so the
+slip engine starts a fresh stream for it (its quiet gap is 0.2 s), exactly like a clean run.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+import subprocess
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from lsn_ros import rosenv
+
+pytestmark = pytest.mark.ros
+
+MS = 1_000_000
+S = 1_000_000_000
+SLIP, TUNED, OBJ = 'slip', 'tuned', 'objects'
+
+
+@dataclass
+class Graph:
+    probe: Any
+    procs: dict[str, subprocess.Popen]
+    logs: dict[str, Path]
+    diag_rows: list
+    t_next: int = 1_700_000_000 * S
+
+    def diag(self, node: str) -> dict[str, str]:
+        return self.probe.diag(node)
+
+    def wait_diag(self, node: str, pred, timeout: float = 30.0) -> dict[str, str]:
+        ok = self.probe.wait_for(lambda: bool(self.probe.diagnostics.get(node)) and
+                                 pred(self.probe.diagnostics[node]), timeout)
+        d = self.diag(node)
+        assert ok, (f'{node} (alive: {self.procs[node].poll() is None}) diagnostics never '
+                    f'satisfied the condition: {d}')
+        return d
+
+
+@pytest.fixture(scope='module')
+def graph(domain_id, tmp_path_factory):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    logdir = tmp_path_factory.mktemp('fault_logs')
+    params = logdir / 'slip_tuned.yaml'
+    params.write_text(
+        '/**:\n'
+        '  ros__parameters:\n'
+        '    max_queue_packets: 50\n'
+        '    on_threshold: 0.999\n'
+        '    off_threshold: 0.0\n'
+        '    diagnostics_period_s: 0.2\n'
+        '    qos_overrides:\n'
+        f'      /{TUNED}/tactile/events:\n'
+        '        subscription:\n'
+        '          reliability: reliable\n'
+        '          depth: 50\n')
+    env = rosenv.loopback_env(domain_id)
+    specs = {
+        'classifier': ['-p', 'grasp_mode:=topic', '-p', 'diagnostics_period_s:=0.2',
+                       '-r', f'tactile/events:={OBJ}/tactile/events',
+                       '-r', f'grasp_active:={OBJ}/grasp_active'],
+        # thresholds out of reach: the alarm never turns on, so a stream's decisions are
+        # exactly its probabilities (nothing extra when the next stream starts)
+        'slip_detector': ['-p', 'diagnostics_period_s:=0.2', '-p', 'on_threshold:=0.999',
+                          '-p', 'off_threshold:=0.0',
+                          '-r', f'tactile/events:={SLIP}/tactile/events'],
+        'slip_tuned': ['--params-file', str(params), '-r', '__node:=slip_tuned',
+                       '-r', f'tactile/events:={TUNED}/tactile/events'],
+    }
+    procs, logs, files = {}, {}, []
+    for name, args in specs.items():
+        logs[name] = logdir / f'{name}.log'
+        f = open(logs[name], 'w')
+        files.append(f)
+        node = 'slip_detector' if name == 'slip_tuned' else name
+        procs[name] = start_node(node, *args, env=env, log=f)
+    probe = Probe('test_faults_probe', domain_id)
+    rows = probe.subscribe('/diagnostics', DiagnosticArray, depth=1000)
+    g = Graph(probe, procs, logs, rows)
+    try:
+        if not probe.wait_for(lambda: all(n in probe.diagnostics for n in specs), 120.0):
+            pytest.fail('nodes did not start: ' + ' | '.join(
+                f'{n} rc={p.poll()}: {logs[n].read_text()[-1500:]}' for n, p in procs.items()))
+        yield g
+    finally:
+        probe.close()
+        codes = {n: stop_node(p) for n, p in procs.items()}
+        for f in files:
+            f.close()
+    for n, rc in codes.items():
+        text = logs[n].read_text()
+        assert rc == 0, f'{n} exited {rc} on SIGINT:\n{text[-2000:]}'
+        assert 'Traceback' not in text, text[-2000:]
+
+
+@pytest.fixture(scope='module')
+def slip_ck():
+    from lsn_ros import engine as eng
+    return eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'))
+
+
+# --------------------------------------------------------------------------- helpers
+def _events(t0: int, k: int, n_taxels: int, seed: int):
+    rng = np.random.default_rng([seed, k])
+    n = int(rng.integers(20, 100))
+    from msg_adapters.events import make_events
+    return make_events(np.sort(t0 + k * MS + rng.integers(0, MS, n)),
+                       rng.integers(0, n_taxels, n), rng.integers(0, 2, n))
+
+
+def _stream(t0: int, n: int, n_taxels: int, seed: int, frame_id: str = 'tactile',
+            time_encoding: str = 'uint32_ns') -> list:
+    """``n`` 1 ms rclpy PointCloud2 packets from ``t0`` (global taxels, frame 'tactile')."""
+    from msg_adapters.pointcloud import events_to_pointcloud2
+    from msg_adapters.types import rclpy_types
+    types = rclpy_types()
+    return [events_to_pointcloud2(_events(t0, k, n_taxels, seed), types, frame_id=frame_id,
+                                  stamp_ns=t0 + k * MS, time_encoding=time_encoding)
+            for k in range(n)]
+
+
+def _reference(ck, msgs) -> list[float]:
+    """Slip probabilities of a clean run: the same engine, in this process."""
+    from lsn_ros import engine as eng
+    from msg_adapters.pointcloud import pointcloud2_to_events
+    engine = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=10,
+                            lag_ns=eng.default_lag_ns(ck.layout, -1.0))
+    out = []
+    for m in msgs:
+        ev = pointcloud2_to_events(m, n_taxels=int(ck.layout.n_locations))
+        stamp = m.header.stamp.sec * S + m.header.stamp.nanosec
+        out += [float(np.float32(d.probability)) for d in engine.push(ev, stamp)]
+    return out
+
+
+def _publish(pub, msgs, pause_s: float = 0.0007) -> None:
+    for m in msgs:
+        pub.publish(m)
+        time.sleep(pause_s)
+
+
+def _best_effort_publisher(probe, topic: str):
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import PointCloud2
+    return probe.node.create_publisher(PointCloud2, topic, qos_profile_sensor_data)
+
+
+def _level(st) -> int:
+    return st.level if isinstance(st.level, int) else int.from_bytes(st.level, 'little')
+
+
+def _n(d: dict[str, str], key: str) -> int:
+    return int(d.get(key, 0))
+
+
+class SlipRun:
+    """Publish one scenario to the default slip detector and collect its decisions."""
+
+    def __init__(self, graph, ck, pub):
+        from std_msgs.msg import Float32
+        self.g, self.ck, self.pub = graph, ck, pub
+        self.n_taxels = int(ck.layout.n_locations)
+        if not hasattr(graph, 'slip_probs'):
+            graph.slip_probs = graph.probe.subscribe('/slip_detector/slip_probability',
+                                                     Float32, depth=5000)
+        self.probs = graph.slip_probs
+
+    def stream(self, n: int, seed: int, **kw) -> list:
+        msgs = _stream(self.g.t_next, n, self.n_taxels, seed, **kw)
+        self.g.t_next += n * MS + S // 2
+        return msgs
+
+    def run(self, sent: list, expected: list[float], timeout: float = 60.0,
+            pub: Any = None) -> list[float]:
+        n0 = len(self.probs)
+        _publish(pub or self.pub, sent)
+        ok = self.g.probe.wait_for(lambda: len(self.probs) >= n0 + len(expected), timeout)
+        time.sleep(0.3)  # nothing more may come
+        with self.g.probe.lock:
+            got = [float(m.data) for _, m in self.probs[n0:]]
+        assert ok, (f'{len(got)} of {len(expected)} decisions: '
+                    f'{self.g.diag("slip_detector")}')
+        return got
+
+
+@pytest.fixture(scope='module')
+def slip(graph, slip_ck):
+    from sensor_msgs.msg import PointCloud2
+    pub = graph.probe.publisher(f'{SLIP}/tactile/events', PointCloud2)
+    assert graph.probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30.0)
+    return SlipRun(graph, slip_ck, pub)
+
+
+# --------------------------------------------------------------------------- QoS
+def test_best_effort_and_reliable_publishers_both_deliver_to_each_node(graph, slip):
+    """The default input (BEST_EFFORT) takes a REP 2003 sensor-data publisher and a
+    RELIABLE one: every packet arrives (exact counts) and the slip decisions equal a
+    clean run's."""
+    from sensor_msgs.msg import PointCloud2
+    probe = graph.probe
+    # classifier: exact packet counts from each publisher
+    rel = probe.publisher(f'{OBJ}/tactile/events', PointCloud2)
+    be = _best_effort_publisher(probe, f'{OBJ}/tactile/events')
+    for pub in (rel, be):
+        assert probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30.0)
+    base = graph.t_next
+    for i, pub in enumerate((rel, be)):
+        before = _n(graph.diag('classifier'), 'packets_processed')
+        msgs = _stream(base + i * (40 * MS + S // 2), 40, 39, seed=i)
+        _publish(pub, msgs, 0.002)
+        graph.wait_diag('classifier', lambda d: _n(d, 'packets_processed') == before + 40)
+    d = graph.diag('classifier')
+    assert d['input_qos'] == 'BEST_EFFORT KEEP_LAST 1000'
+    assert _n(d, 'invalid_packets') == 0 and _n(d, 'packets_lost_before_node') == 0
+    # slip detector: decisions through each publisher equal the clean run
+    be_slip = _best_effort_publisher(probe, f'{SLIP}/tactile/events')
+    assert probe.wait_for(lambda: be_slip.get_subscription_count() >= 1, 30.0)
+    for pub in (slip.pub, be_slip):
+        msgs = slip.stream(300, seed=11)
+        ref = _reference(slip.ck, msgs)
+        assert len(ref) >= 20
+        assert slip.run(msgs, ref, pub=pub) == ref
+    d = graph.diag('slip_detector')
+    assert _n(d, 'qos_incompatible') == 0 and _n(d, 'packets_lost_before_node') == 0
+
+
+def test_qos_overrides_from_a_params_file_take_effect_and_mismatches_are_counted(graph):
+    """slip_tuned's input is RELIABLE depth 50 by qos_overrides in its params file: a
+    BEST_EFFORT publisher cannot connect; the node says so (qos_incompatible, WARN)."""
+    probe = graph.probe
+    d = graph.wait_diag('slip_tuned', lambda d: 'input_qos' in d)
+    assert d['input_qos'] == 'RELIABLE KEEP_LAST 50'
+    be = _best_effort_publisher(probe, f'{TUNED}/tactile/events')
+    d = graph.wait_diag('slip_tuned', lambda d: _n(d, 'qos_incompatible') >= 1)
+    assert be.get_subscription_count() == 0
+    with probe.lock:
+        warned = [st for _, arr in graph.diag_rows for st in arr.status
+                  if st.name.startswith('slip_tuned') and
+                  any(kv.key == 'qos_incompatible' and kv.value != '0' for kv in st.values)
+                  and _level(st) == 1]
+    assert warned, 'no WARN status when the incompatible publisher appeared'
+    _publish(be, _stream(graph.t_next, 20, 39, seed=3))
+    time.sleep(0.5)
+    assert _n(graph.diag('slip_tuned'), 'packets_processed') == 0, 'nothing came through'
+
+
+# --------------------------------------------------------------------------- faults
+def test_one_far_future_packet_is_a_bad_stamp_and_changes_no_decision(graph, slip):
+    msgs = slip.stream(400, seed=21)
+    ref = _reference(slip.ck, msgs)
+    far = _stream(msgs[200].header.stamp.sec * S + 3600 * S, 1, slip.n_taxels, seed=22)
+    before = graph.diag('slip_detector')
+    got = slip.run(msgs[:200] + far + msgs[200:], ref)
+    assert got == ref
+    graph.wait_diag('slip_detector', lambda d: _n(d, 'invalid.bad_stamp') ==
+                    _n(before, 'invalid.bad_stamp') + 1)
+
+
+def test_an_overflowing_float_offset_is_bad_time_and_changes_no_decision(graph, slip):
+    msgs = slip.stream(300, seed=31, time_encoding='float64_s')
+    ref = _reference(slip.ck, msgs)
+    bad = _stream(graph.t_next - S, 1, slip.n_taxels, seed=32, time_encoding='float64_s')[0]
+    raw = np.frombuffer(bytes(bad.data), np.uint8).copy()
+    raw.view(np.dtype({'names': ['t'], 'formats': ['<f8'], 'offsets': [0],
+                       'itemsize': 16}))['t'][-1] = 1e10
+    bad.data = raw.tobytes()
+    before = graph.diag('slip_detector')
+    assert slip.run(msgs[:150] + [bad] + msgs[150:], ref) == ref
+    graph.wait_diag('slip_detector', lambda d: _n(d, 'invalid.bad_time') ==
+                    _n(before, 'invalid.bad_time') + 1)
+
+
+def test_unknown_frame_ids_are_counted_and_change_no_decision(graph, slip):
+    assert int(slip.ck.layout.fingers) == 2, 'the default slip model is a two-finger one'
+    msgs = slip.stream(300, seed=41)
+    ref = _reference(slip.ck, msgs)
+    typo = _stream(graph.t_next - S, 2, 39, seed=42, frame_id='finger_1')  # not finger1
+    tf = _stream(graph.t_next - S, 1, 39, seed=43, frame_id='left_fingertip_link')
+    before = graph.diag('slip_detector')
+    assert slip.run(msgs[:100] + typo + msgs[100:200] + tf + msgs[200:], ref) == ref
+    graph.wait_diag('slip_detector', lambda d: _n(d, 'invalid.unknown_frame') ==
+                    _n(before, 'invalid.unknown_frame') + 3)
+
+
+def test_a_clock_jump_back_re_anchors_and_the_detector_keeps_deciding(graph, slip):
+    """The sensor clock jumps back 10 s mid-stream while the data go on: after a few
+    confirming packets the stream continues on the new clock and every decision equals
+    the one of the same data without the jump; the jump is counted."""
+    clean = slip.stream(500, seed=51)
+    ref = _reference(slip.ck, clean)
+    t0 = clean[0].header.stamp.sec * S + clean[0].header.stamp.nanosec
+    jumped = clean[:250] + _stream(t0 - 10 * S, 500, slip.n_taxels, seed=51)[250:]
+    before = graph.diag('slip_detector')
+    assert slip.run(jumped, ref) == ref
+    d = graph.wait_diag('slip_detector', lambda d: _n(d, 'clock_jumps') ==
+                        _n(before, 'clock_jumps') + 1)
+    assert _n(d, 'invalid.bad_stamp') == _n(before, 'invalid.bad_stamp'), 'none lost'
+    assert float(d['last_clock_jump_s']) == pytest.approx(-10.0, abs=0.01)
+    graph.t_next = t0 - 10 * S + 500 * MS + S // 2   # the stream now lives on the new clock
+    assert 'sensor clock jumped' in graph.logs['slip_detector'].read_text()
+
+
+def test_a_flood_beyond_depth_and_queue_loses_nothing_without_a_counter(graph, slip_ck):
+    """3000 packets as fast as the publisher can (slip_tuned: input depth 50, queue 50):
+    every packet sent is processed, dropped by the queue, or counted lost before the node,
+    exactly; then a clean stream decides like a clean run."""
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import Float32
+    probe = graph.probe
+    pub = probe.publisher(f'{TUNED}/tactile/events', PointCloud2)
+    probs = probe.subscribe('/slip_tuned/slip_probability', Float32, depth=5000)
+    assert probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30.0)
+    n_taxels = int(slip_ck.layout.n_locations)
+    flood = _stream(graph.t_next, 3000, n_taxels, seed=61)
+    graph.t_next += 3000 * MS
+    tail = _stream(graph.t_next, 20, n_taxels, seed=62)   # shows a loss at the flood's end
+    graph.t_next += 20 * MS + S // 2
+    for m in flood:
+        pub.publish(m)
+    _publish(pub, tail, 0.005)
+    sent = len(flood) + len(tail)
+
+    def settled(d):
+        return (_n(d, 'packets_processed') + _n(d, 'packets_dropped_queue_full') +
+                _n(d, 'packets_lost_before_node') == sent and _n(d, 'queue_depth') == 0)
+    d = graph.wait_diag('slip_tuned', settled, timeout=60.0)
+    assert _n(d, 'packets_dropped_queue_full') + _n(d, 'packets_lost_before_node') > 0
+    assert _n(d, 'packets_received') == sent - _n(d, 'packets_lost_before_node')
+    assert _n(d, 'invalid_packets') == 0
+    # the valid data after the flood decide exactly like a clean run
+    msgs = _stream(graph.t_next, 300, n_taxels, seed=63)
+    graph.t_next += 300 * MS + S // 2
+    ref = _reference(slip_ck, msgs)
+    time.sleep(0.5)
+    n0 = len(probs)
+    _publish(pub, msgs, 0.001)
+    assert probe.wait_for(lambda: len(probs) >= n0 + len(ref), 60.0)
+    time.sleep(0.3)
+    with probe.lock:
+        got = [float(m.data) for _, m in probs[n0:]]
+    assert got == ref
