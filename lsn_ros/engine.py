@@ -255,6 +255,7 @@ class ClassifierEngine:
         self.t0_ns = 0
         self._last: ClassDecision | None = None
         self._rebase_pending = False
+        self._rebase_t: int | None = None
         self.warmup()
 
     def warmup(self) -> None:
@@ -275,11 +276,13 @@ class ClassifierEngine:
         self._rebase_pending = False
         self.active = True
 
-    def re_anchor(self) -> None:
+    def re_anchor(self, t_ns: int | None = None) -> None:
         """The sensor clock jumped (confirmed by :class:`lsn_ros.ingest.StampGuard`): the
-        open window goes on, its bin grid continues at the next packet's time. The next
+        open window goes on, its bin grid continues at ``t_ns`` on the new clock (the
+        first packet's stamp; None: the next packet's first event). The next
         :meth:`push` first closes the bins pending before the jump, then rebases."""
         self._rebase_pending = self.active
+        self._rebase_t = t_ns
 
     def _rebase(self, t_ns: int) -> list[ClassDecision]:
         out = self._feed(self._binner.flush())
@@ -322,7 +325,9 @@ class ClassifierEngine:
         """
         if not self.active or len(events) == 0:
             return []
-        out = self._rebase(int(events['t'][0])) if self._rebase_pending else []
+        out = self._rebase(int(events['t'][0]) if self._rebase_t is None else
+                           min(int(self._rebase_t), int(events['t'][0]))) \
+            if self._rebase_pending else []
         if not self.active:
             return out
         try:
@@ -393,9 +398,10 @@ class ActivityGate:
             self.last_event_ns = span[1]
         return end, start
 
-    def re_anchor(self) -> None:
+    def re_anchor(self, t_ns: int | None = None) -> None:
         """The sensor clock jumped: the time of the last event says nothing about the
         next one (an open window neither ends nor splits because of the jump)."""
+        del t_ns
         self.last_event_ns = None
 
     def idle(self, now_ns: int) -> bool:
@@ -527,6 +533,7 @@ class SlipEngine:
             self._streamers = [model.streamer(1), model.streamer(1)]
         self.started = False
         self._rebase_pending = False
+        self._rebase_t: int | None = None
         self.reset()
         self.warmup()
 
@@ -550,13 +557,15 @@ class SlipEngine:
         self._t_end = 0
         self._rebase_pending = False
 
-    def re_anchor(self) -> None:
+    def re_anchor(self, t_ns: int | None = None) -> None:
         """The sensor clock jumped (confirmed by :class:`lsn_ros.ingest.StampGuard`): the
         stream goes on - windows, streamers and alarm state are kept - with its bin grid
-        continued at the next packet's time, so the detector keeps deciding at its stride
-        as if the clock had not jumped. The next :meth:`push` first closes the bins pending
-        before the jump, then rebases."""
+        continued at ``t_ns`` on the new clock (None: the next packet's stamp or first
+        event), so the detector keeps deciding at its stride as if the clock had not
+        jumped. The next :meth:`push` first closes the bins pending before the jump, then
+        rebases."""
         self._rebase_pending = self.started
+        self._rebase_t = t_ns
 
     def _rebase(self, t_ns: int) -> list[SlipDecision]:
         out = self._feed(self._binner.flush())
@@ -592,7 +601,8 @@ class SlipEngine:
         """
         span = _event_times(events)
         if self._rebase_pending and (span is not None or stamp_ns is not None):
-            starts = [int(v) for v in (stamp_ns, span and span[0]) if v is not None]
+            starts = [int(v) for v in (self._rebase_t, stamp_ns, span and span[0])
+                      if v is not None]
             out = self._rebase(min(starts))
             return out + self.push(events, stamp_ns)
         if span is None:

@@ -170,7 +170,7 @@ def _run(ck, msgs, guarded: bool = True):
             ev = pointcloud2_to_events(m, n_taxels=n)
             ready, jumped = [Packet(ev, None, 0.0, 0, 0)], False
         if jumped:
-            engine.re_anchor()
+            engine.re_anchor(ready[0].stamp_ns)
         for p in ready:
             try:
                 out += [(d.t_ns, round(d.probability, 6), d.alarm)
@@ -223,3 +223,56 @@ def test_an_overflowing_float_offset_is_bad_time_and_changes_nothing_else(slip_c
     ref, _ = _run(slip_ck, clean)
     got, invalid = _run(slip_ck, clean[:200] + [bad] + clean[200:])
     assert got == ref and invalid == Counter(bad_time=1)
+
+
+def test_activity_gate_gaps_shorter_than_idle_do_not_split_a_window_nor_do_clock_jumps():
+    from lsn_ros.engine import ActivityGate
+    from msg_adapters.events import make_events
+
+    def pkt(t):
+        return make_events(np.arange(10) + t, np.zeros(10, int), np.zeros(10, int))
+    gate = ActivityGate(min_events=5, idle_s=0.3)
+    assert gate.observe(pkt(T0)) == (False, True)
+    assert gate.observe(pkt(T0 + 290 * MS)) == (False, False), '0.29 s gap: same window'
+    gate.re_anchor()                                      # the clock jumped back 10 s
+    assert gate.observe(pkt(T0 - 10 * S)) == (False, False), 'a jump neither ends nor opens'
+    assert gate.observe(pkt(T0 - 10 * S + 320 * MS)) == (True, True), '0.32 s: a new grasp'
+
+
+def test_classifier_window_goes_on_across_a_clock_jump():
+    """A clock jump inside a grasp window: the window continues on the new clock and its
+    decisions equal those of the same data without the jump."""
+    from lsn_ros import engine as eng
+    ck = eng.load_for_sensor(eng.resolve_checkpoint('', 'objects'))
+    n = int(ck.layout.n_locations)
+    bin_ns = int(round(ck.binning.bin_duration_s * 1e9))
+    rng = np.random.default_rng(7)
+
+    def packets(t0):
+        out = []
+        for k in range(60):  # 60 packets of one bin each
+            m = int(rng.integers(20, 80))
+            ev = np.zeros(m, EVENT_DTYPE)
+            ev['t'] = np.sort(t0 + k * bin_ns + rng.integers(0, bin_ns, m))
+            ev['taxel'] = rng.integers(0, n, m)
+            ev['polarity'] = rng.integers(0, 2, m)
+            out.append(ev)
+        return out
+    clean = packets(T0)
+    shifted = [p.copy() for p in clean]
+    for p in shifted[30:]:
+        p['t'] -= 10 * S
+
+    def run(pkts, jump_at=None):
+        e = eng.ClassifierEngine(ck.model, list(ck.classes), ck.binning, publish_every=5)
+        e.start(T0)
+        out = []
+        for k, p in enumerate(pkts):
+            if k == jump_at:
+                e.re_anchor(T0 - 10 * S + k * bin_ns)  # the packet's stamp
+            out += [(d.n_bins, d.label, np.round(d.scores, 5).tolist()) for d in e.push(p)]
+        fin = e.stop()
+        return out + [(fin.n_bins, fin.label, np.round(fin.scores, 5).tolist())]
+    ref = run(clean)
+    assert len(ref) >= 10 and run(shifted, jump_at=30) == ref
+    assert run(shifted) != ref, 'without re-anchoring the jump shows'

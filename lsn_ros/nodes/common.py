@@ -352,7 +352,8 @@ class EventNode(Node):
                 ('packets_held_stamp_check', str(self._guard.held)),
                 ('last_clock_jump_s', f'{self._guard.last_jump_ns / 1e9:.6f}')]
 
-    def _on_clock_jump(self) -> None:
+    def _on_clock_jump(self, first: Any) -> None:
+        """A confirmed clock jump; ``first`` is the first packet on the new clock."""
         g = self._guard
         self.get_logger().warn(
             f'sensor clock jumped {g.last_jump_ns / 1e9:+.6f} s (confirmed by '
@@ -360,7 +361,8 @@ class EventNode(Node):
             f'({g.clock_jumps} clock jumps so far)')
         for part in (getattr(self, 'engine', None), getattr(self, 'gate', None)):
             if hasattr(part, 're_anchor'):
-                part.re_anchor()
+                part.re_anchor(first.t_first if first.stamp_ns is None
+                               else min(first.stamp_ns, first.t_first))
 
     def enqueue_control(self, what: Any) -> None:
         """Queue a control item (grasp start/stop, reset) in order with the packets; a
@@ -440,7 +442,7 @@ class EventNode(Node):
             if jumped:
                 flush()
                 last_t = None
-                self._on_clock_jump()
+                self._on_clock_jump(ready[0])
             for pkt in ready:
                 events = pkt.events
                 self.events_total += len(events)
