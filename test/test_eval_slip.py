@@ -134,3 +134,26 @@ def test_read_episodes_of_a_recorded_bag_without_metadata(tmp_path):
     r = slip_stream_metrics(eps, [320 * MS, 1200 * MS])
     assert r['recall'] == 1.0 and r['false_alarms'] == 1 and 'per_kind' not in r
     assert r['stable_minutes'] == pytest.approx(0.8 / 60)
+
+
+def test_demo_reports_alarm_latency_from_the_true_onset(capsys):
+    """The demo's monitor (no ROS): a slip episode's labels are `stable` at its start and
+    `slip` at the onset, so an alarm 30 ms after the `slip` label is 30 ms after the
+    onset; an alarm in a hold window is a false alarm, not a latency."""
+    from types import SimpleNamespace as Msg
+
+    from lsn_ros.demo import _Monitor
+    mon = _Monitor(1.0, 0.001, 0.15, 0)
+    mon.on_slip_label(10.0, Msg(data='stable'))
+    mon.on_slip_label(10.3, Msg(data='slip'))
+    mon.on_alarm(10.33, Msg(data=True))
+    mon.on_alarm(10.5, Msg(data=False))
+    mon.on_slip_label(11.5, Msg(data='stable'))
+    mon.on_alarm(11.6, Msg(data=True))
+    mon.finish()
+    out = capsys.readouterr().out
+    assert '30 ms after the true slip onset' in out and 'FALSE ALARM' in out
+    assert mon.latencies_ms == pytest.approx([30.0])
+    text, _ = mon.summary()
+    assert 'slip 1/1 detected, 1/2 false alarms' in text
+    assert 'onset -> alarm latency p50 30 ms' in text
