@@ -4,16 +4,23 @@
 Both are trained on the synthetic NeuTouch-like sensor (``lsn_ros.data.synth``, two
 fingers = 78 taxels) with fixed seeds: training bags from one sample seed, held-out bags
 from another (the class definitions are shared through ``class_seed``), so anyone gets the
-same files back (CPU, deterministic). Each model gets a model card ``models/<task>.md``
-(task, model, classes, binning, held-out synthetic accuracy, how it was made).
+same files back (CPU, deterministic). Each model gets a model card ``models/<task>.md``.
 
-    python scripts/train_default_models.py            # ~2-4 min on 2 cores
-    python scripts/train_default_models.py --out /tmp/models --epochs-objects 2  # smoke
+    python scripts/train_default_models.py                  # both tasks
+    python scripts/train_default_models.py --tasks slip     # slip only (~20 min, 1 core)
+    python scripts/train_default_models.py --out /tmp/models --epochs-objects 2 \
+        --epochs-slip 1 --slip-per-class 6                  # smoke
 
-Model choice (see the cards): objects = ``hybrid_srm_fc`` (the paper's Hybrid_SRM_FC,
-location spiking neurons; its streamer costs a few ms per 20 ms bin live); slip =
-``tactile_snn`` (the TSRM branch alone): a live slip decision every 1 ms bin must cost well
-under a millisecond, and the location branch re-scans all 78 locations at every bin.
+objects = ``hybrid_srm_fc`` (the paper's Hybrid_SRM_FC). slip: every candidate hybrid
+(``hybrid_srm_fc``, ``hybrid_lif_gnn``) and the reference ``tactile_snn`` are trained on
+the same training seeds; a stratified validation split carved from them picks each
+model's epoch (best validation accuracy) and then the shipped model: the most accurate
+candidate on validation among those whose live decision (two staggered streamers, the
+running output every ``stride`` bins, ``lsn_ros.bench.models.slip_stream_cost``) costs
+under ``--max-decision-ms`` at p99 in process, ties to the cheaper one. A logistic
+regression on spike counts in time chunks (chunks and C picked on the same validation
+split) is the baseline beside them. The held-out seed is only evaluated, never used to
+choose.
 """
 from __future__ import annotations
 
@@ -34,9 +41,25 @@ TASKS = {
     'objects': {'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32},
                 'train_seed': 1, 'test_seed': 2, 'train_per_class': 16, 'test_per_class': 6,
                 'epochs': 12, 'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
-    'slip': {'model': 'tactile_snn', 'model_kwargs': {'hidden': 32},
-             'train_seed': 1, 'test_seed': 2, 'train_per_class': 100, 'test_per_class': 40,
-             'epochs': 12, 'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
+}
+
+#: the slip task: candidates (the shipped model is one of them), references trained and
+#: reported beside them. SRM targets 80 / 5 spikes at T = 150 bins: VT-SNN's and
+#: TactileLocNeurons' slip configuration (issue 11); psi 2: TactileLocNeurons'
+#: ``TIME_CONSTANT`` for slip (``snn_timestep.py``, see ``srm_fc.time_weight``).
+SRM_SLIP = {'hidden': 32, 'target_true': 80, 'target_false': 5}
+SLIP: dict = {
+    'train_seed': 1, 'test_seed': 2, 'train_per_class': 100, 'test_per_class': 50,
+    'val_frac': 0.2, 'seed': 0, 'stride': 10,
+    'candidates': {
+        'hybrid_srm_fc': {'model_kwargs': {**SRM_SLIP, 'psi': 2.0}, 'epochs': 30,
+                          'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
+        'hybrid_lif_gnn': {'model_kwargs': {}, 'epochs': 8, 'recipe': {}},
+    },
+    'references': {
+        'tactile_snn': {'model_kwargs': dict(SRM_SLIP), 'epochs': 30,
+                        'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
+    },
 }
 
 
@@ -112,13 +135,288 @@ def train_task(task: str, out_dir: Path, work: Path, *, epochs: int | None = Non
     return {'task': task, 'accuracy': acc, 'path': str(out), 'wall_s': wall}
 
 
+# --------------------------------------------------------------------------- slip
+def _window_kinds(ds, bag: Path) -> list[str]:
+    """Per window of ``ds``: ``'hold'`` (the quiet grasp before an episode's event) or the
+    episode's kind (``rotational`` ... ``regrasp``), from the bag's episode records."""
+    from lsn_ros.data import bags
+    eps = bags.read_episodes(bag)
+    out = []
+    for w in ds.windows:
+        ep = next((e for e in eps if e.start_ns <= w.start_ns < e.end_ns), None)
+        if ep is None:
+            out.append('?')
+        else:
+            out.append('hold' if w.start_ns == ep.start_ns else ep.kind or '?')
+    return out
+
+
+def _metrics(pred, y, classes: list[str], kinds: list[str] | None = None) -> dict:
+    import numpy as np
+    pred, y = np.asarray(pred), np.asarray(y)
+    si = classes.index('slip')
+    slip, stable = y == si, y != si
+    out = {'accuracy': float((pred == y).mean()),
+           'slip_recall': float((pred[slip] == si).mean()) if slip.any() else None,
+           'stable_false_alarm_rate': float((pred[stable] == si).mean())
+           if stable.any() else None,
+           'n': int(len(y)), 'n_slip': int(slip.sum())}
+    if kinds is not None:
+        ks = np.asarray(kinds)
+        out['accuracy_by_kind'] = {k: round(float((pred[ks == k] == y[ks == k]).mean()), 4)
+                                   for k in sorted(set(kinds))}
+    return out
+
+
+def _predict(model, x, batch: int = 64):
+    import torch
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for s in range(0, len(x), batch):
+            out.append(model(x[s:s + batch].float()).scores.argmax(-1))
+    return torch.cat(out).numpy()
+
+
+def _chunk_features(x, k: int):
+    """``(S, L·C·k)`` log1p spike counts per (taxel, polarity) in k equal time chunks."""
+    import numpy as np
+    T = x.shape[-1]
+    edges = np.linspace(0, T, k + 1).round().astype(int)
+    xf = x.float().numpy()
+    f = np.stack([xf[..., a:b].sum(-1) for a, b in zip(edges[:-1], edges[1:])], -1)
+    return np.log1p(f.reshape(len(x), -1))
+
+
+def logreg_baseline(tr, va, te, classes, te_kinds) -> dict:
+    """Logistic regression on chunked counts: chunks k and C picked on validation
+    (standardised with the training part), evaluated on the held-out set."""
+    import warnings
+    import numpy as np
+    from sklearn.linear_model import LogisticRegression
+    best = None
+    for k in (1, 5, 10, 25):
+        ftr, fva = _chunk_features(tr.x, k), _chunk_features(va.x, k)
+        mu, sd = ftr.mean(0), ftr.std(0)
+        sd[sd <= 0] = 1.0
+        for c in (0.01, 0.1, 1.0, 10.0):
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore')
+                clf = LogisticRegression(C=c, max_iter=5000).fit((ftr - mu) / sd,
+                                                                 tr.labels)
+            acc = float((clf.predict((fva - mu) / sd) == va.labels).mean())
+            if best is None or acc > best[0]:
+                best = (acc, k, c, clf, mu, sd)
+    acc, k, c, clf, mu, sd = best
+    pred = clf.predict((_chunk_features(te.x, k) - mu) / sd)
+    return {'model': 'logreg (chunked counts)', 'chosen': {'chunks': k, 'C': c},
+            'val_accuracy': acc, 'heldout': _metrics(pred, te.labels, classes, te_kinds)}
+
+
+def train_slip(out_dir: Path, work: Path, *, epochs: int | None = None,
+               per_class: int | None = None, models: list[str] | None = None,
+               max_decision_ms: float = 1.0, progress: bool = True) -> dict:
+    """Train the slip candidates and references, pick and write ``slip.pt`` + card."""
+    import shutil
+    import numpy as np
+    from lsn_ros import train
+    from lsn_ros.bench.models import slip_stream_cost
+    from lsn_ros.checkpoint import load_checkpoint
+    from lsn_ros.crossval import carve_validation
+    from lsn_ros.data import synth
+    spec = SLIP
+    ntr = per_class or spec['train_per_class']
+    nte = per_class or spec['test_per_class']
+    binning = train.binning_for('slip')
+    t0 = time.time()
+    tr_bag = synth.make('slip', work, seed=spec['train_seed'], per_class=ntr,
+                        name='slip_train')
+    te_bag = synth.make('slip', work, seed=spec['test_seed'], per_class=nte,
+                        name='slip_test')
+    print(f'slip data: {time.time() - t0:.0f} s', flush=True)
+    tr_ds = train.open_bags([tr_bag], task='slip', binning=binning)
+    te_ds = train.open_bags([te_bag], task='slip', binning=binning)
+    full, test = train.as_tensor_set(tr_ds), train.as_tensor_set(te_ds)
+    classes = list(full.classes)
+    a, b = carve_validation(full.labels, spec['val_frac'], spec['seed'])
+    tr_part, va_part = full.subset(a), full.subset(b)
+    te_kinds = _window_kinds(te_ds, te_bag)
+    rate = float(test.x.float().mean())
+    rows: dict[str, dict] = {}
+    todo = {**{k: (v, True) for k, v in spec['candidates'].items()},
+            **{k: (v, False) for k, v in spec['references'].items()}}
+    for name, (cfg, candidate) in todo.items():
+        if models and name not in models:
+            continue
+        ep = epochs or cfg['epochs']
+        out = work / f'slip_{name}.pt'
+        t1 = time.time()
+        train.train_from_bags([tr_bag], model=name, out=out, task='slip', binning=binning,
+                              model_kwargs=cfg['model_kwargs'], seed=spec['seed'],
+                              epochs=ep, recipe=cfg['recipe'] or None,
+                              val_frac=spec['val_frac'], device='cpu', progress=progress,
+                              dataset=tr_ds)
+        wall = time.time() - t1
+        ck = load_checkpoint(out)
+        cost = slip_stream_cost(ck.model, rate=rate, windows=4, stride=spec['stride'])
+        row = {'model': name, 'candidate': candidate, 'epochs': ep,
+               'best_val_epoch': ck.provenance.get('best_val_epoch'),
+               'model_kwargs': cfg['model_kwargs'], 'recipe': cfg['recipe'],
+               'parameters': sum(p.numel() for p in ck.model.parameters()),
+               'val_accuracy': _metrics(_predict(ck.model, va_part.x), va_part.labels,
+                                        classes)['accuracy'],
+               'heldout': _metrics(_predict(ck.model, test.x), test.labels, classes,
+                                   te_kinds),
+               'cost_ms': {k: [round(v, 4) for v in cost[k]]
+                           for k in ('bin', 'decision', 'engine', 'eager_bin')},
+               'train_wall_s': round(wall, 1), 'path': str(out)}
+        rows[name] = row
+        print(f"slip {name}: val {row['val_accuracy'] * 100:.1f} %, held-out "
+              f"{row['heldout']['accuracy'] * 100:.1f} %, decision p99 "
+              f"{row['cost_ms']['decision'][1]:.3f} ms, {wall:.0f} s", flush=True)
+    base = logreg_baseline(tr_part, va_part, test, classes, te_kinds)
+    print(f"slip logreg: val {base['val_accuracy'] * 100:.1f} %, held-out "
+          f"{base['heldout']['accuracy'] * 100:.1f} %", flush=True)
+    cands = [r for r in rows.values() if r['candidate']]
+    live = [r for r in cands if r['cost_ms']['decision'][1] < max_decision_ms] or cands
+    pick = max(live, key=lambda r: (r['val_accuracy'], -r['cost_ms']['decision'][1]))
+    dst = out_dir / 'slip.pt'
+    shutil.copyfile(pick['path'], dst)
+    info = {'rows': rows, 'baseline': base, 'pick': pick['model'],
+            'max_decision_ms': max_decision_ms, 'rate': rate,
+            'data': {'generator': 'lsn_ros.data.synth (slip)', 'train_seed':
+                     spec['train_seed'], 'test_seed': spec['test_seed'],
+                     'train_episodes_per_class': ntr, 'test_episodes_per_class': nte,
+                     'train_windows': len(tr_part), 'val_windows': len(va_part),
+                     'test_windows': len(test),
+                     'train_slip_windows': int((tr_part.labels == classes.index('slip'))
+                                               .sum()),
+                     'kinds': {'slip': list(synth.SLIP_KINDS),
+                               'stable': list(synth.STABLE_KINDS),
+                               'speeds': list(synth.SPEEDS), 'grasps': list(synth.GRASPS)}},
+            'val_frac': spec['val_frac'], 'threads': torch.get_num_threads()}
+    (out_dir / 'slip.md').write_text(_slip_card(info, load_checkpoint(dst), dst))
+    (work / 'slip_summary.json').write_text(json.dumps(info, indent=2, default=str))
+    print(f"slip: shipped {pick['model']} -> {dst}", flush=True)
+    return info
+
+
+def _pct(v) -> str:
+    return '-' if v is None else f'{v * 100:.1f} %'
+
+
+def _slip_card(info: dict, ck, path: Path) -> str:
+    from lsn_ros.engine import describe
+    pick = info['rows'][info['pick']]
+    b = ck.binning
+    d = info['data']
+    meta = {
+        'task': 'slip', 'file': path.name, 'model': ck.model.config['name'],
+        'model_kwargs': {k: v for k, v in ck.model.config['kwargs'].items()
+                         if not isinstance(v, list)},
+        'parameters': pick['parameters'], 'classes': list(ck.classes),
+        'binning': {'bin_duration_s': b.bin_duration_s, 'threshold': b.threshold,
+                    'n_bins': ck.model.n_steps, 'n_taxels': b.n_taxels,
+                    'n_polarities': b.n_polarities},
+        'sensor': {'layout': ck.layout.name, 'fingers': ck.layout.fingers,
+                   'taxels': ck.layout.n_locations},
+        'data': d,
+        'training': {'epochs': pick['epochs'], 'best_val_epoch': pick['best_val_epoch'],
+                     'recipe': pick['recipe'], 'seed': 0, 'val_frac': info['val_frac'],
+                     'wall_time_s': pick['train_wall_s'], 'threads': info['threads']},
+        'validation_accuracy': round(pick['val_accuracy'], 4),
+        'heldout': pick['heldout'],
+        'cost_ms_p50_p99': pick['cost_ms'],
+        'size_bytes': path.stat().st_size,
+    }
+    rows = list(info['rows'].values())
+    table = ['| model | role | val acc | held-out acc | slip recall | stable windows '
+             'called slip | bin ms p50/p99 | decision ms p50/p99 | epochs (best val) |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for r in rows:
+        h = r['heldout']
+        role = ('**shipped**' if r['model'] == info['pick'] else
+                'candidate' if r['candidate'] else 'reference')
+        c = r['cost_ms']
+        table.append(f"| `{r['model']}` | {role} | {_pct(r['val_accuracy'])} | "
+                     f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
+                     f"{_pct(h['stable_false_alarm_rate'])} | {c['bin'][0]:.3f}/"
+                     f"{c['bin'][1]:.3f} | {c['decision'][0]:.3f}/{c['decision'][1]:.3f} | "
+                     f"{r['epochs']} ({r['best_val_epoch']}) |")
+    bl = info['baseline']
+    h = bl['heldout']
+    table.append(f"| logreg, chunked counts ({bl['chosen']['chunks']} chunks, C "
+                 f"{bl['chosen']['C']:g}) | baseline | {_pct(bl['val_accuracy'])} | "
+                 f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
+                 f"{_pct(h['stable_false_alarm_rate'])} | - | - | - |")
+    kinds = pick['heldout'].get('accuracy_by_kind', {})
+    kb = bl['heldout'].get('accuracy_by_kind', {})
+    by_kind = ', '.join(f'{k} {v * 100:.0f} % (logreg {kb.get(k, 0) * 100:.0f} %)'
+                        for k, v in kinds.items())
+    why = (f"`{info['pick']}` has the best validation accuracy among the candidates whose "
+           f"live decision costs under {info['max_decision_ms']:g} ms at p99 in process "
+           '(ties to the cheaper one).')
+    slow = [r['model'] for r in rows if r['candidate'] and
+            r['cost_ms']['decision'][1] >= info['max_decision_ms']]
+    if slow:
+        why += (' Not live at 1 ms bins: ' + ', '.join(f'`{m}`' for m in slow) +
+                ' (its per-bin update alone costs more than a bin on this CPU, two '
+                'streamers per bin).')
+    text = ['---', json.dumps(meta, indent=2), '---', '',
+            f'# Default slip model: `{path.name}`', '',
+            '- **Task**: slip detection on the synthetic NeuTouch-like sensor '
+            f'({ck.layout.fingers} fingers, {ck.layout.n_locations} taxels, 2 polarities): '
+            'is the object slipping in this 150 ms window?',
+            f'- **Model**: `{ck.model.config["name"]}` — {describe(ck.model)}.',
+            f'- **Classes** ({len(ck.classes)}): {", ".join(ck.classes)}.',
+            f"- **Trained on**: synthetic slip episodes (`lsn_ros.data.synth`, "
+            f"docs/synthetic_sensor.md): slip kinds {', '.join(d['kinds']['slip'])}; "
+            f"stable kinds at the same event rate {', '.join(d['kinds']['stable'])}; "
+            f"speeds {', '.join(d['kinds']['speeds'])}; grasps "
+            f"{', '.join(d['kinds']['grasps'])}. Each episode gives a `stable` hold window "
+            'from its start and a window from its event time (slip onset or '
+            f"disturbance): {d['train_windows']} training + {d['val_windows']} validation "
+            f"windows (sample seed {d['train_seed']}, {d['train_episodes_per_class']} "
+            f"episodes per class), {d['test_windows']} held-out windows (seed "
+            f"{d['test_seed']}).",
+            f'- **Binning**: {b.bin_duration_s * 1e3:g} ms bins × T = {ck.model.n_steps}, a '
+            f'channel fires when its event count in a bin exceeds {b.threshold}.',
+            f'- **Why this model**: {why}',
+            f"- **Cost** (this CPU, 1 torch thread, wall clock, shared machine): per bin "
+            f"{pick['cost_ms']['bin'][0]:.3f} / {pick['cost_ms']['bin'][1]:.3f} ms p50 / p99 "
+            f"per streamer; per decision (both streamers fed + the running output) "
+            f"{pick['cost_ms']['decision'][0]:.3f} / {pick['cost_ms']['decision'][1]:.3f} "
+            f"ms; SlipEngine packet → decision {pick['cost_ms']['engine'][0]:.3f} / "
+            f"{pick['cost_ms']['engine'][1]:.3f} ms (`lsn-ros bench models --slip-only`).",
+            '', '## Validation and held-out windows', '',
+            *table, '',
+            f'Held-out accuracy by window kind: {by_kind}.', '',
+            'Window-level numbers; onset → alarm latency and false alarms per stable '
+            'window through the live node are `lsn-ros eval` / the demo\'s job.', '',
+            '- **Not** a model of real NeuTouch data: train your own with '
+            '`lsn-ros train --bags ...` on recorded bags (README).',
+            '- Made by: `python scripts/train_default_models.py --tasks slip` (CPU, '
+            f"{info['threads']} torch thread(s)).", '']
+    return '\n'.join(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--out', default=str(ROOT / 'models'), help='output folder (models/)')
-    p.add_argument('--tasks', nargs='+', default=list(TASKS), choices=list(TASKS))
+    p.add_argument('--tasks', nargs='+', default=['objects', 'slip'],
+                   choices=['objects', 'slip'])
     p.add_argument('--epochs-objects', type=int, default=None)
     p.add_argument('--epochs-slip', type=int, default=None)
-    p.add_argument('--threads', type=int, default=2, help='torch threads')
+    p.add_argument('--slip-per-class', type=int, default=None,
+                   help='slip episodes per class in the training and held-out bags')
+    p.add_argument('--slip-models', nargs='*', default=None,
+                   help='train only these slip candidates / references')
+    p.add_argument('--max-decision-ms', type=float, default=1.0,
+                   help='a slip candidate is live when its decision costs less than '
+                        'this at p99 (in process)')
+    p.add_argument('--threads', type=int, default=1,
+                   help='torch threads (1: on a shared 2-core machine more threads slow '
+                        'the small per-step ops)')
     p.add_argument('--no-progress', action='store_true')
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -126,9 +424,13 @@ def main(argv: list[str] | None = None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix='lsn_default_models_') as work:
         for task in args.tasks:
-            train_task(task, out_dir, Path(work),
-                       epochs={'objects': args.epochs_objects,
-                               'slip': args.epochs_slip}[task],
+            if task == 'slip':
+                train_slip(out_dir, Path(work), epochs=args.epochs_slip,
+                           per_class=args.slip_per_class, models=args.slip_models,
+                           max_decision_ms=args.max_decision_ms,
+                           progress=not args.no_progress)
+                continue
+            train_task(task, out_dir, Path(work), epochs=args.epochs_objects,
                        progress=not args.no_progress)
     total = sum(f.stat().st_size for f in out_dir.iterdir() if f.is_file())
     print(f'{out_dir}: {total / 1e6:.2f} MB in total')
