@@ -11,7 +11,10 @@ import importlib
 BENCHMARKS = {
     'models': 'training samples/s and inference ms per model vs a naive per-step model',
     'binning': 'events/s of batch and streaming binning vs a per-event loop',
-    'live': 'decision latency p50/p99 and sustained event rate through Fast DDS',
+    'live': 'decision latency p50/p99/p99.9 (3 runs, stage breakdown) and sustained event '
+            'rate through Fast DDS',
+    'soak': 'both nodes fed >= 10 min of sensor time: RSS growth, decisions made vs '
+            'expected, losses',
 }
 PASS_THROUGH = True
 
