@@ -641,6 +641,7 @@ class EventNode(Node):
         kv += [('decisions', str(self.decisions)),
                ('decision_latency_p50_ms', f'{p50:.3f}'),
                ('decision_latency_p99_ms', f'{p99:.3f}')]
+        kv += [('decision_latency_p999_ms', f'{self.latency.percentiles_ms((99.9,))[0]:.3f}')]
         c50, c99 = self.compute.percentiles_ms()
         kv += [('compute_latency_p50_ms', f'{c50:.3f}'), ('compute_latency_p99_ms', f'{c99:.3f}')]
         kv += self.diagnostic_values()
