@@ -202,7 +202,8 @@ def delivery_report(probe: Any, expected: dict[str, int], timeout: float = 5.0
 
     Waits up to ``timeout`` for the nodes' next diagnostics (they publish every
     ``diagnostics_period_s``). Returns the lines to print and whether every node got
-    every packet.
+    every packet (``packets_received`` is the truth; loss counters are printed when not
+    zero, and flagged when they contradict a complete delivery).
     """
     def received(node: str) -> int:
         return int(probe.diagnostics.get(node, {}).get('packets_received', -1))
@@ -217,8 +218,12 @@ def delivery_report(probe: Any, expected: dict[str, int], timeout: float = 5.0
         extra = ', '.join(f'{k} {v}' for k, v in losses.items()) or 'nothing dropped'
         if not d:
             extra = 'no /diagnostics received'
+        if got == want and any(k.startswith('packets_lost') for k in losses):
+            # every packet arrived, so a non-zero loss counter is itself wrong: show it
+            extra += '; every packet arrived, so these counters overcount'
         lines.append(f'delivery: {node} received {got}/{want} packets ({extra})')
-        ok = ok and got == want and not losses
+        # received includes packets the node's own queue dropped: those were not decided
+        ok = ok and got == want and int(d.get('packets_dropped_queue_full', 0) or 0) == 0
     return lines, ok
 
 

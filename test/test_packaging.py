@@ -146,6 +146,28 @@ def test_this_pip_install_has_no_node_executables_on_path():
         assert not (bindir / exe).exists(), f'{bindir / exe} is on PATH'
 
 
+@pytest.mark.ros
+def test_lsn_ros_run_starts_a_node_in_pip_mode(domain_id, tmp_path):
+    """With no node executable on PATH, the installed ``lsn-ros`` console script still
+    starts nodes: ``lsn-ros run replay`` with nobody subscribing refuses after its wait
+    (exit 2, one line), i.e. the command reached the node's own main."""
+    import numpy as np
+
+    from lsn_ros import rosenv
+    from lsn_ros.data import bags
+    from msg_adapters.events import make_events
+    bag = tmp_path / 'bag'
+    t0 = 1_700_000_000 * 10**9
+    bags.write_event_bag(bag, make_events(t0 + np.arange(20) * 1_000_000, np.arange(20) % 39,
+                                          np.arange(20) % 2))
+    exe = Path(sys.executable).parent / 'lsn-ros'
+    out = subprocess.run([str(exe), 'run', 'replay', '--ros-args', '-p', f'bag:={bag}',
+                          '-p', 'wait_timeout_s:=0.3'], env=rosenv.loopback_env(domain_id),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert out.stderr.count('no subscriber within wait_timeout_s') == 1, out.stderr
+
+
 # --------------------------------------------------------------------------- params files
 @pytest.mark.parametrize('stem', sorted(make_config.NODES))
 def test_params_file_in_sync_with_declared_parameters(stem):
