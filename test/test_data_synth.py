@@ -140,12 +140,17 @@ def test_slip_and_stable_have_the_same_event_rate_and_counting_fails(slip_episod
     W = SLIP.n_bins * SLIP.bin_ns
     hold = np.array([(e.events['t'] < W).sum() for e in slip_episodes])
     assert hold.mean() < 0.4 * total.mean()
+    # polarity: in a travelling wave some taxels rise while others fall, in a stable
+    # disturbance they move together (both fingers in step)
+    on, off = X[:, :, 1].sum(1), X[:, :, 0].sum(1)
+    mix = (np.minimum(on, off) / np.maximum(on + off, 1)).mean(1)
+    assert mix[y == 1].min() > mix[y == 0].max(), (mix[y == 1].min(), mix[y == 0].max())
     N = len(y)
     assert _ridge_cv(total[:, None], y) < 0.65
     assert _ridge_cv(X.sum((1, 2)), y) < 0.65                 # counts per bin
     assert _ridge_cv(X.sum(3).reshape(N, -1), y) < 0.68       # counts per taxel
     active = np.sort((X.sum(2) > 0).sum(1), axis=1)           # (N, T)
-    assert _ridge_cv(active, y) > 0.75
+    assert _ridge_cv(active, y) > 0.9
 
 
 @pytest.mark.parametrize('storage', bags.STORAGES)

@@ -26,7 +26,8 @@ frequency, per-taxel gain are jittered; noise events are added.
 (surface ridges sliding across the pad) travelling wave, label ``slip``, the event time
 being the recorded onset -- or a stable disturbance at the same event rate, label
 ``stable``: *vibration* (all taxels in phase), *squeeze* (the contact breathes),
-*regrasp* (release-and-press pulses, all taxels at once). Speeds (slow / fast: temporal
+*regrasp* (release-and-press pulses, all taxels at once), felt by both fingers in step.
+Speeds (slow / fast: temporal
 frequency per taxel) and grasps (light / firm: footprint size, event rate) are drawn the
 same way for both labels, and every disturbance is scaled to its drawn event rate
 (level crossings = total variation / δ), so counting events cannot tell slip from a
@@ -378,13 +379,17 @@ def _slip_episode(label: str, kind: str, speed: str, grasp: str, spec: SlipSpec,
     firm = grasp == 'firm'
     dyn = np.zeros((L, K))
     tremor = np.zeros((L, K))
+    # a stable disturbance is one object-level motion that both fingers feel in step
+    # (same phase, same pulses); each finger sees its own slip pattern
+    shared = int(rng.integers(1 << 62))
     for f in range(layout.fingers):
         xy = base_xy * (np.array([-1.0, 1.0]) if f == 1 else 1.0)  # opposing finger
         centre = rng.normal(0, 0.8, 2)
         axes = np.array([rng.uniform(3.5, 5.5), rng.uniform(3.0, 4.5)]) * \
             (1.2 if firm else 0.9)
         foot = _footprint(xy, centre, axes, rng.uniform(0, np.pi))
-        pat = _pattern(kind, xy - centre, t, f_hz, rng)
+        pat = _pattern(kind, xy - centre, t, f_hz,
+                       rng if kind in SLIP_KINDS else np.random.default_rng(shared))
         sl = slice(f * tpf, (f + 1) * tpf)
         dyn[sl] = foot[:, None] * pat * env[None, :]
         # tremor of the hold (both classes, everywhere): small smooth random walks
