@@ -5,19 +5,26 @@ Starts ``classifier`` (auto grasp windows) and ``slip_detector`` as their own pr
 with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, and publishes synthetic event packets
 (PointCloud2, ``msg_adapters`` encoding) at controlled rates:
 
-One node at a time (so the two do not compete for the CPU):
+One node at a time (so the two do not compete for the CPU), ``--runs`` times (default 3),
+each run a fresh node process (start-up and thread scheduling vary per process: that is
+what a robot team's p99 must survive):
 
 1. **latency**: grasp-like bursts at ``--latency-rate`` events/s (1 ms packets for the slip
-   detector, 10 ms for the classifier); the node measures its decision latency from packet
-   receipt (subscription callback) to publish
-   and reports p50/p99 in ``/diagnostics``.
-2. **throughput**: increasing event rates in ``--packet-ms`` packets; a level is
-   *sustained* when every packet sent was received and processed, none was dropped by the
-   bounded queue, and the node caught up within ``--drain-s`` after the level ended.
+   detector, 10 ms for the classifier); the node measures each decision's latency from
+   packet receipt (subscription callback) to publish and reports p50 / p99 / p99.9 in
+   ``/diagnostics`` (``decision_latency_*``), the engine's share (``compute_latency_*``)
+   and, when it has them, per-stage percentiles (``stage.<name>_p50_ms`` / ``_p99_ms`` /
+   ``_p999_ms``). Each run's numbers are printed and kept; the overall row is the median
+   of the runs' p50 and the worst run's p99 and p99.9 (conservative: percentiles of
+   separate runs cannot be pooled from their summaries).
+2. **throughput** (last run only): increasing event rates in ``--packet-ms`` packets; a
+   level is *sustained* when every packet sent was received and processed, none was
+   dropped by the bounded queue or lost before the node, and the node caught up within
+   ``--drain-s`` after the level ended.
 
 Everything shares the CPU with the publisher (this process): on a 2-core machine with
-other jobs the numbers are pessimistic. Goals (issue 6): slip p99 <= 2 ms, class p99 <= 10
-ms, >= 1e6 events/s.
+other jobs the numbers are pessimistic. Goals (issue 11): slip p99 <= 2 ms and p99.9 <= 5
+ms, classifier p99 <= 2 ms, >= 1e7 events/s sustained per node.
 """
 from __future__ import annotations
 
@@ -30,7 +37,9 @@ from typing import Any
 
 import numpy as np
 
-GOALS = {'slip_p99_ms': 2.0, 'class_p99_ms': 10.0, 'events_per_s': 1e6}
+GOALS = {'slip_p99_ms': 2.0, 'slip_p999_ms': 5.0, 'class_p99_ms': 2.0, 'events_per_s': 1e7}
+#: packets in the sensor's global frame (taxels 0..L-1): valid whatever finger_frames says
+FRAME_ID = 'tactile'
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,6 +59,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='a level is sustained if the node caught up within this long')
     p.add_argument('--nodes', nargs='+', default=['slip_detector', 'classifier'],
                    choices=['slip_detector', 'classifier'], help='which nodes to measure')
+    p.add_argument('--runs', type=int, default=3,
+                   help='runs per node, each a fresh node process (latency every run, the '
+                   'throughput ramp in the last)')
+    p.add_argument('--start-timeout-s', type=float, default=120.0,
+                   help='give up when a node is not up after this long')
     p.add_argument('--json', default='', help='write the results here')
     p.add_argument('--log-dir', default='', help='keep the node logs here')
 
@@ -68,7 +82,7 @@ class _Stream:
         t = self.t_ns + np.sort(self.rng.integers(0, period_ns, n_events))
         ev = make_events(t, self.rng.integers(0, self.n_taxels, n_events),
                          self.rng.integers(0, 2, n_events))
-        msg = events_msg(ev, self.t_ns)
+        msg = events_msg(ev, self.t_ns, frame_id=FRAME_ID)
         self.t_ns += period_ns
         return msg
 
@@ -110,9 +124,38 @@ def _send_paced(pub: Any, msgs_fn: Any, n: int, period_s: float,
     return time.perf_counter() - t0
 
 
+def _f(d: dict[str, str], key: str) -> float | None:
+    """A float diagnostics value, None when absent or not a number (keys of other
+    versions of the nodes must not break the bench)."""
+    try:
+        v = float(d[key])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return None if v != v else v  # NaN: no samples yet
+
+
+def stages(d: dict[str, str]) -> dict[str, dict[str, float]]:
+    """``stage.<name>_p50_ms`` / ``_p99_ms`` / ``_p999_ms`` keys -> ``{name: {p50: ..}}``."""
+    out: dict[str, dict[str, float]] = {}
+    for k in d:
+        if not k.startswith('stage.') or not k.endswith('_ms'):
+            continue
+        name, _, q = k[len('stage.'):-len('_ms')].rpartition('_')
+        v = _f(d, k)
+        if name and q in ('p50', 'p99', 'p999') and v is not None:
+            out.setdefault(name, {})[q] = v
+    return out
+
+
+def _lost(d: dict[str, str]) -> int:
+    return int(_f(d, 'packets_lost_before_node') or 0)
+
+
 def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, str],
-                domain: int, n_taxels: int, grasp_s: float) -> dict[str, Any]:
-    """Start one node, measure its latency and sustained rate, stop it."""
+                domain: int, n_taxels: int, grasp_s: float, run_i: int, ramp: bool
+                ) -> dict[str, Any]:
+    """Start one node, measure its latency (and, with ``ramp``, its sustained rate),
+    stop it."""
     from sensor_msgs.msg import PointCloud2
 
     from lsn_ros.nodes.probe import Probe, start_node, stop_node
@@ -125,22 +168,24 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
     log: Any = subprocess.DEVNULL
     if args.log_dir:
         os.makedirs(args.log_dir, exist_ok=True)
-        log = open(os.path.join(args.log_dir, f'{node}.log'), 'w')
+        log = open(os.path.join(args.log_dir, f'{node}_run{run_i + 1}.log'), 'w')
     proc = start_node(node, *extra, env=env, log=log)
     probe = Probe(f'bench_live_{node}', domain_id=domain)
     topic = 'tactile/events'
     pub = probe.publisher(topic, PointCloud2, depth=5000)
-    out: dict[str, Any] = {'node': node}
+    out: dict[str, Any] = {'node': node, 'run': run_i + 1}
+    tag = f'{node:14s} run {run_i + 1}'
     try:
         ok = probe.wait_for(lambda: (pub.get_subscription_count() >= 1 and
                                      node in probe.diagnostics) or proc.poll() is not None,
-                            timeout=90.0)
+                            timeout=args.start_timeout_s)
         if not ok or proc.poll() is not None:
-            raise RuntimeError(f'{node} did not come up (exit code {proc.poll()})')
-        stream = _Stream(n_taxels)
+            raise RuntimeError(f'{node} did not come up within {args.start_timeout_s:g} s '
+                               f'(exit code {proc.poll()}; --log-dir keeps its log)')
+        stream = _Stream(n_taxels, seed=run_i)
 
         def processed() -> int:
-            return int(probe.diagnostics[node].get('packets_processed', 0))
+            return int(_f(probe.diagnostics[node], 'packets_processed') or 0)
         # ---- latency: grasp-like bursts; slip: 1 ms packets, classifier: 10 ms packets
         period_ms = 1.0 if node == 'slip_detector' else 10.0
         per_packet = max(1, int(round(args.latency_rate * period_ms * 1e-3)))
@@ -161,20 +206,30 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
             sent += burst
             stream.gap(0.35)
             time.sleep(0.35)
-        probe.wait_for(lambda: processed() >= sent, timeout=20.0)
+        if not probe.wait_for(lambda: processed() >= sent, timeout=60.0):
+            print(f'  {tag}: only {processed()} of {sent} packets processed after 60 s',
+                  flush=True)
         time.sleep(0.6)
         d = probe.diag(node)
-        out['latency'] = {'p50_ms': float(d['decision_latency_p50_ms']),
-                          'p99_ms': float(d['decision_latency_p99_ms']),
-                          'compute_p50_ms': float(d['compute_latency_p50_ms']),
-                          'compute_p99_ms': float(d['compute_latency_p99_ms']),
-                          'decisions': int(d['decisions']), 'model': d['model'],
-                          'events_per_s': args.latency_rate, 'packet_ms': period_ms}
-        lat = out['latency']
-        print(f'  {node:14s} decision latency p50 {lat["p50_ms"]:.3f} ms, p99 '
-              f'{lat["p99_ms"]:.3f} ms (engine share p50 {lat["compute_p50_ms"]:.3f} / p99 '
-              f'{lat["compute_p99_ms"]:.3f} ms) over {lat["decisions"]} decisions ({d["model"]}; '
-              f'{args.latency_rate:.3g} events/s in {period_ms:g} ms packets)', flush=True)
+        lat = {'p50_ms': _f(d, 'decision_latency_p50_ms'),
+               'p99_ms': _f(d, 'decision_latency_p99_ms'),
+               'p999_ms': _f(d, 'decision_latency_p999_ms'),
+               'compute_p50_ms': _f(d, 'compute_latency_p50_ms'),
+               'compute_p99_ms': _f(d, 'compute_latency_p99_ms'),
+               'decisions': int(_f(d, 'decisions') or 0), 'model': d.get('model', '?'),
+               'stages': stages(d), 'events_per_s': args.latency_rate,
+               'packet_ms': period_ms}
+        out['latency'] = lat
+        print(f'  {tag}: decision latency p50 {_ms(lat["p50_ms"])}, p99 '
+              f'{_ms(lat["p99_ms"])}, p99.9 {_ms(lat["p999_ms"])} (engine share p50 '
+              f'{_ms(lat["compute_p50_ms"])} / p99 {_ms(lat["compute_p99_ms"])}) over '
+              f'{lat["decisions"]} decisions ({lat["model"]}; {args.latency_rate:.3g} '
+              f'events/s in {period_ms:g} ms packets)', flush=True)
+        for name, q in sorted(lat['stages'].items()):
+            print(f'  {"":14s}   stage {name:18s} p50 {_ms(q.get("p50"))}  p99 '
+                  f'{_ms(q.get("p99"))}  p99.9 {_ms(q.get("p999"))}', flush=True)
+        if not ramp:
+            return out
         # ---- throughput levels
         period_ns = int(args.packet_ms * 1e6)
         n_pk = max(1, int(round(args.level_s * 1e3 / args.packet_ms)))
@@ -189,27 +244,30 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
             t_sent = time.perf_counter()
             done = probe.wait_for(lambda: processed() >= sent, timeout=args.drain_s + 0.3)
             catch_up = (time.perf_counter() - t_sent) if done else None
-            probe.wait_for(lambda: int(probe.diagnostics[node].get('packets_received', 0))
+            probe.wait_for(lambda: int(_f(probe.diagnostics[node], 'packets_received') or 0)
                            >= sent, timeout=5.0)
             time.sleep(0.3)
             d = probe.diag(node)
-            dropped = int(d['packets_dropped_queue_full']) - \
-                int(before['packets_dropped_queue_full'])
-            recv = int(d['packets_received']) - int(before['packets_received'])
-            ok = (dropped == 0 and recv == n_pk and catch_up is not None
+            dropped = int(_f(d, 'packets_dropped_queue_full') or 0) - \
+                int(_f(before, 'packets_dropped_queue_full') or 0)
+            recv = int(_f(d, 'packets_received') or 0) - \
+                int(_f(before, 'packets_received') or 0)
+            lost = _lost(d) - _lost(before)
+            ok = (dropped == 0 and lost <= 0 and recv == n_pk and catch_up is not None
                   and catch_up <= args.drain_s)
             row = {'events_per_s': per * 1e3 / args.packet_ms, 'events_per_packet': per,
                    'sent': n_pk, 'received': recv, 'dropped': dropped,
-                   'catch_up_s': catch_up, 'send_wall_s': wall, 'sustained': ok}
+                   'lost_before_node': lost, 'catch_up_s': catch_up, 'send_wall_s': wall,
+                   'sustained': ok}
             levels.append(row)
             if ok:
                 best = max(best, row['events_per_s'])
-            print(f'  {node:14s} {row["events_per_s"]:10.3g} events/s: recv {recv}/{n_pk} '
-                  f'dropped {dropped} caught up ' +
+            print(f'  {tag}: {row["events_per_s"]:10.3g} events/s: recv {recv}/{n_pk} '
+                  f'dropped {dropped} lost before node {lost} caught up ' +
                   ('-' if catch_up is None else f'{catch_up:.2f} s') +
                   (' ok' if ok else ' NOT sustained'), flush=True)
             if not ok:
-                probe.wait_for(lambda: int(probe.diagnostics[node].get('queue_depth', 1))
+                probe.wait_for(lambda: int(_f(probe.diagnostics[node], 'queue_depth') or 0)
                                == 0, timeout=30.0)
                 break
             if wall > args.level_s * 1.5:
@@ -225,9 +283,43 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
             log.close()
 
 
+def _ms(v: float | None) -> str:
+    return '-' if v is None else f'{v:.3f} ms'
+
+
+def overall(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Across runs: median of the p50s, worst p99 and p99.9 (also per stage)."""
+    lats = [r['latency'] for r in runs if 'latency' in r]
+
+    def col(key: str, stats: list[dict[str, Any]] = lats) -> list[float]:
+        return [x[key] for x in stats if x.get(key) is not None]
+    out: dict[str, Any] = {
+        'runs': len(lats),
+        'p50_ms': float(np.median(col('p50_ms'))) if col('p50_ms') else None,
+        'p99_ms': max(col('p99_ms'), default=None),
+        'p999_ms': max(col('p999_ms'), default=None),
+        'compute_p50_ms': float(np.median(col('compute_p50_ms'))) if col('compute_p50_ms')
+        else None,
+        'compute_p99_ms': max(col('compute_p99_ms'), default=None),
+        'decisions': sum(x['decisions'] for x in lats)}
+    names = sorted({n for x in lats for n in x.get('stages', {})})
+    st = {}
+    for n in names:
+        qs = [x['stages'][n] for x in lats if n in x.get('stages', {})]
+        st[n] = {'p50': float(np.median([q['p50'] for q in qs if 'p50' in q]))
+                 if any('p50' in q for q in qs) else None,
+                 'p99': max((q['p99'] for q in qs if 'p99' in q), default=None),
+                 'p999': max((q['p999'] for q in qs if 'p999' in q), default=None)}
+    out['stages'] = st
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     from lsn_ros import rosenv
 
+    if args.runs < 1:
+        print('bench live: --runs must be >= 1')
+        return 2
     domain = rosenv.isolate_this_process()
     env = rosenv.loopback_env(domain)
     n_taxels = _n_taxels(args.objects_ckpt, 'objects')
@@ -238,29 +330,60 @@ def run(args: argparse.Namespace) -> int:
     load = os.getloadavg()
     print(f'bench live: domain {domain}, {n_taxels} taxels, loopback Fast DDS, '
           f'{os.cpu_count()} CPUs, load average {load[0]:.2f} (other jobs share the CPU); '
-          'one node at a time, publisher in this process', flush=True)
+          f'one node at a time, {args.runs} run(s) each, publisher in this process',
+          flush=True)
     results: dict[str, Any] = {'domain_id': domain, 'n_taxels': n_taxels, 'goals': GOALS,
-                               'cpu_count': os.cpu_count(), 'load_avg_start': load}
+                               'cpu_count': os.cpu_count(), 'load_avg_start': load,
+                               'runs': args.runs}
     try:
         for node, ck in (('slip_detector', args.slip_ckpt),
                          ('classifier', args.objects_ckpt)):
-            if node in args.nodes:
-                results[node] = _bench_node(node, ck, args, env, domain, n_taxels, grasp_s)
+            if node not in args.nodes:
+                continue
+            runs = [_bench_node(node, ck, args, env, domain, n_taxels, grasp_s, i,
+                                ramp=i == args.runs - 1) for i in range(args.runs)]
+            last = runs[-1]
+            results[node] = {'runs': runs, 'overall': overall(runs),
+                             'throughput': last.get('throughput', []),
+                             'sustained_events_per_s': last.get('sustained_events_per_s',
+                                                                0.0),
+                             # kept for readers of the one-run JSON
+                             'latency': {**overall(runs), 'model':
+                                         last['latency']['model']}}
     except RuntimeError as exc:
         print(f'bench live: {exc}')
         return 1
     results['load_avg_end'] = os.getloadavg()
     measured = [(n, results[n]) for n in ('slip_detector', 'classifier') if n in results]
-    print('summary: ' + '; '.join(
-        f'{n}: p50 {r["latency"]["p50_ms"]:.2f} ms p99 {r["latency"]["p99_ms"]:.2f} ms, '
-        f'sustained {r["sustained_events_per_s"]:.3g} events/s' for n, r in measured))
-    goals = []
+    print(f'summary over {args.runs} run(s) (p50: median of runs; p99, p99.9: worst run):')
     for n, r in measured:
-        key = 'slip_p99_ms' if n == 'slip_detector' else 'class_p99_ms'
-        ok = r['latency']['p99_ms'] <= GOALS[key]
-        goals.append(f'{n} p99 <= {GOALS[key]} ms ({"met" if ok else "MISSED"})')
-    rate_ok = min(r['sustained_events_per_s'] for _, r in measured) >= GOALS['events_per_s']
-    goals.append(f'>= 1e6 events/s ({"met" if rate_ok else "MISSED"})')
+        o = r['overall']
+        print(f'  {n:14s} p50 {_ms(o["p50_ms"])}  p99 {_ms(o["p99_ms"])}  p99.9 '
+              f'{_ms(o["p999_ms"])}  engine share p50 {_ms(o["compute_p50_ms"])} / p99 '
+              f'{_ms(o["compute_p99_ms"])}; sustained {r["sustained_events_per_s"]:.3g} '
+              'events/s')
+        for name, q in sorted(o['stages'].items()):
+            print(f'  {"":14s} stage {name:18s} p50 {_ms(q["p50"])}  p99 {_ms(q["p99"])}  '
+                  f'p99.9 {_ms(q["p999"])}')
+        if not o['stages']:
+            print(f'  {"":14s} (no stage.* keys in its /diagnostics: no stage breakdown)')
+    goals = []
+
+    def verdict(v: float | None, goal: float) -> str:
+        return 'not measured' if v is None else ('met' if v <= goal else 'MISSED')
+    for n, r in measured:
+        o = r['overall']
+        if n == 'slip_detector':
+            goals.append(f'slip p99 <= {GOALS["slip_p99_ms"]} ms '
+                         f'({verdict(o["p99_ms"], GOALS["slip_p99_ms"])})')
+            goals.append(f'slip p99.9 <= {GOALS["slip_p999_ms"]} ms '
+                         f'({verdict(o["p999_ms"], GOALS["slip_p999_ms"])})')
+        else:
+            goals.append(f'classifier p99 <= {GOALS["class_p99_ms"]} ms '
+                         f'({verdict(o["p99_ms"], GOALS["class_p99_ms"])})')
+        ok = r['sustained_events_per_s'] >= GOALS['events_per_s']
+        goals.append(f'{n} >= {GOALS["events_per_s"]:.0e} events/s '
+                     f'({"met" if ok else "MISSED"})')
     print('goals: ' + ', '.join(goals) +
           f'; load average at the end {results["load_avg_end"][0]:.2f}')
     if args.json:
