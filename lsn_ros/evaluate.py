@@ -311,6 +311,9 @@ def slip_stream_metrics(episodes: Sequence[Any], rises_ns: Sequence[int], *,
     starts = np.array([e.start_ns for e in eps], dtype=np.int64)
     rises = np.asarray(list(rises_ns), dtype=np.int64)
     ready = None if ready_ns is None else np.asarray(list(ready_ns), dtype=np.int64)
+    order = np.argsort(rises, kind='stable')        # time order (first rise = detection)
+    rises = rises[order]
+    ready = None if ready is None else ready[order]
     owner = np.searchsorted(starts, rises, side='right') - 1
     rows = []
     for i, e in enumerate(eps):

@@ -35,7 +35,7 @@ EPISODES = [_ep(0, 700, 300, 'rotational'),        # A
 def test_metrics_on_a_hand_made_stream():
     # A: false alarm at 100 (before its onset 300), detection at 320, re-alarm at 400;
     # B: false alarm at 1600 (its second stable window); C: detection at 2650; D: none
-    rises = [100, 320, 400, 1600, 2650]
+    rises = [100, 400, 320, 1600, 2650]     # any order: judged in time order
     r = slip_stream_metrics(EPISODES, [t * MS for t in rises],
                             ready_ns=[(t + 11) * MS for t in rises])
     assert (r['n_episodes'], r['n_slip'], r['detected']) == (4, 3, 2)
