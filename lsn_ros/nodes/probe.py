@@ -87,7 +87,8 @@ class Probe:
                     **diagnostics_dict(st), '_level': str(int.from_bytes(st.level, 'little')
                                                            if isinstance(st.level, bytes)
                                                            else st.level),
-                    '_message': st.message, '_t': str(time.perf_counter())}
+                    '_message': st.message, '_hardware_id': st.hardware_id,
+                    '_t': str(time.perf_counter())}
 
     def subscribe(self, topic: str, msg_type: Any, *, latched: bool = False,
                   depth: int = 100, callback: Callable[[float, Any], None] | None = None
