@@ -20,7 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'eval': ('lsn_ros.evaluate', 'evaluate a checkpoint on bags (accuracy, confusion, '
              'timestep-wise accuracy)'),
     'energy': ('lsn_ros.energy', 'SynOps / energy table from measured spike rates'),
-    'bench': ('lsn_ros.bench', 'benchmarks: models, binning, live'),
+    'bench': ('lsn_ros.bench', 'benchmarks: models, binning, live, soak'),
     'demo': ('lsn_ros.demo', 'live demo: replay + classifier + slip_detector'),
     'run': ('lsn_ros.nodes.run', 'run a node without the ros2 CLI: '
             'lsn-ros run classifier|slip_detector|replay [--ros-args ...]'),
