@@ -226,6 +226,7 @@ def _out_of_range_copy(stem: str, tmp_path: Path) -> tuple[Path, str]:
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_params_files_start_the_real_nodes(domain_id, tmp_path):
     """Each node starts from its shipped params file (also under a namespace: the
     ``/**/`` key) and exits 0 after its timed run; a copy with one value out of range
