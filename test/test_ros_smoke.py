@@ -141,6 +141,34 @@ def test_replay_waits_for_a_late_subscriber_and_delivers_every_packet(
         node.destroy_node()
 
 
+def test_replay_ends_once_a_slow_reliable_subscriber_has_everything(
+        rclpy_context, domain_id, replay_bag):
+    """rate:=0 (as fast as possible) into a RELIABLE subscriber that is not spun until
+    replay has published everything: every packet arrives, and replay ends as soon as the
+    subscriber acknowledged them, not after the whole linger_s (20 s here)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import PointCloud2
+    node = rclpy.create_node('slow_sink', context=rclpy_context)
+    got: list = []
+    node.create_subscription(PointCloud2, 'tactile/events', got.append, QoSProfile(
+        depth=N_PACKETS, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    try:
+        t0 = time.monotonic()
+        proc = _start_replay(replay_bag, domain_id, 'rate:=0.0', 'linger_s:=20.0')
+        time.sleep(3.0)  # replay matched and published; nothing taken yet
+        out, err = _spin_until_exit(executor, proc)
+        assert proc.returncode == 0, err
+        assert time.monotonic() - t0 < 15.0, 'replay waited out linger_s instead of the acks'
+        assert len(got) == N_PACKETS, f'{len(got)} of {N_PACKETS} packets delivered'
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
 def test_replay_without_subscriber_fails_with_one_line(domain_id, replay_bag):
     proc = _start_replay(replay_bag, domain_id, 'wait_timeout_s:=0.5')
     out, err = proc.communicate(timeout=60)
@@ -158,7 +186,10 @@ def test_replay_publishes_bag_time_on_clock(rclpy_context, domain_id, replay_bag
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import PointCloud2
-    node = rclpy.create_node('clock_sink', context=rclpy_context)
+    from rclpy.parameter import Parameter
+    # a node on sim time, as the lsn_ros nodes run with -p use_sim_time:=true
+    node = rclpy.create_node('clock_sink', context=rclpy_context, parameter_overrides=[
+        Parameter('use_sim_time', Parameter.Type.BOOL, True)])
     clocks: list[int] = []
     node.create_subscription(Clock, '/clock', lambda m: clocks.append(
         m.clock.sec * 10**9 + m.clock.nanosec), QoSProfile(
@@ -180,6 +211,7 @@ def test_replay_publishes_bag_time_on_clock(rclpy_context, domain_id, replay_bag
         assert clocks[0] == T0_NS and clocks[-1] == last
         # 0.2 s of bag time at one clock per 10 ms (best effort on loopback: allow a few)
         assert len(clocks) >= 15, clocks
+        assert node.get_clock().now().nanoseconds == last  # the node's time is bag time
     finally:
         executor.shutdown()
         node.destroy_node()

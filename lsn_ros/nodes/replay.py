@@ -24,7 +24,9 @@ what arrives (a BEST_EFFORT reader for good; a RELIABLE one gets it again only f
 writer's history). The events publisher is RELIABLE with KEEP_LAST ``depth`` (1000 packets,
 1 s of a 1 kHz sensor) so a RELIABLE subscriber that falls behind at the start gets the
 packets resent. No subscriber within ``wait_timeout_s`` is an error: one line on stderr,
-exit code 2. ``wait_subscribers:=0`` publishes at once (a start may be lost).
+exit code 2. ``wait_subscribers:=0`` publishes at once (a start may be lost). After the
+last message replay stays up until every RELIABLE subscriber acknowledged everything (at
+most ``linger_s``; a warning says when one did not), so the end is not lost either.
 
 The node exits (code 0) when the bag is done, unless ``loop``.
 """
@@ -67,8 +69,8 @@ PARAMS = (
     Param('start_delay_s', 0.5, 'pause after the subscribers matched, before the first '
           'message (the subscriber side of DDS discovery completes too)',
           read_only=True, lo=0.0, hi=3600.0),
-    Param('linger_s', 1.0, 'stay up this long after the last message (so reliable '
-          'subscribers get everything)', read_only=True, lo=0.0, hi=3600.0),
+    Param('linger_s', 1.0, 'after the last message, wait at most this long until every '
+          'reliable subscriber acknowledged everything', read_only=True, lo=0.0, hi=3600.0),
     Param('publish_clock', False, 'publish the bag time on /clock (rosgraph_msgs/Clock) '
           'so nodes can run with use_sim_time', read_only=True),
     Param('clock_period_s', 0.01, 'with publish_clock: publish /clock at least every this '
@@ -258,8 +260,24 @@ class ReplayNode(Node):
             self._clock_ns = None  # a new lap starts the bag time over
         if items:
             self._publish_clock(items[-1][0])
-        if not self._stop.wait(cfg.linger_s):
+        if self._linger():
             self._finish()
+
+    def _linger(self) -> bool:
+        """After the last message: wait (at most ``linger_s``) until every RELIABLE
+        subscriber acknowledged everything, then give best-effort ones a short moment;
+        warn if some did not. False if stopped."""
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + self.config.linger_s
+        for pub in (self.pub_events, self.pub_label, self.pub_grasp):
+            left = deadline - time.monotonic()
+            if left <= 0 or not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                self.get_logger().warn(
+                    f'{pub.topic_name}: not every reliable subscriber acknowledged all '
+                    f'messages within linger_s={self.config.linger_s:g} s; they may miss '
+                    'the end of the bag')
+                break
+        return not self._stop.wait(max(0.0, min(0.1, deadline - time.monotonic())))
 
     def _finish(self) -> None:
         if not self.done.done():
