@@ -17,6 +17,16 @@ with ``lsn-ros convert``), or ``--tactilesgnet DIR`` for a TactileSGNet release 
 
 The JSON (``--json OUT``) is rewritten after every round, so a long run that is stopped
 still leaves the rounds it finished (``completed_splits``).
+
+The linear anchor (``--model anchor``, :mod:`lsn_ros.anchor`) runs through the same
+protocol: per round, its chunk count k, log-or-not and C are picked on a validation split
+carved from the round's training part (``--anchor-val-frac``, 0.2) and it is refitted on
+the whole training part (no epochs); ``rounds[i]['anchor']`` records the grid and the choice.
+
+Derived datasets (issue 12 item 2, reproducible): ``--class-subset 3 5 ...`` keeps only
+those label ids (relabelled 0..k-1 in the given order, before the splits are drawn);
+``--train-per-class N`` keeps N (seeded, stratified) samples per class of each round's
+training part (the test part is unchanged).
 """
 from __future__ import annotations
 
@@ -147,6 +157,37 @@ def load_tactilesgnet(folder: str | os.PathLike) -> TensorSet:
                      sources={'tactilesgnet_folder': str(folder), 'n_files': len(files)})
 
 
+def restrict_classes(ds: TensorSet, class_ids: Sequence[int]) -> TensorSet:
+    """The samples of ``class_ids`` only, relabelled ``0..len(class_ids)-1`` in the order
+    given (class names kept), e.g. a harder half of Objects-v0's classes.
+
+    Raises:
+        ValueError: on an unknown, repeated or empty class list.
+    """
+    ids = [int(c) for c in class_ids]
+    n_cls = len(ds.classes) if ds.classes is not None else int(ds.y.max()) + 1
+    if not ids or len(set(ids)) != len(ids) or min(ids) < 0 or max(ids) >= n_cls:
+        raise ValueError(f'class subset must be distinct ids in 0..{n_cls - 1}, got {ids}')
+    remap = torch.full((n_cls,), -1, dtype=torch.long)
+    remap[torch.tensor(ids)] = torch.arange(len(ids))
+    keep = torch.nonzero(remap[ds.y] >= 0).flatten()
+    names = [ds.classes[i] for i in ids] if ds.classes is not None else None
+    sources = {'parent': ds.sources, 'class_subset': ids}
+    return TensorSet(ds.x[keep], remap[ds.y[keep]], classes=names, layout=ds.layout,
+                     binning=ds.binning, sources=sources)
+
+
+def per_class_subset(labels: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """Indices of ``n`` samples per class (all of a class that has fewer), a seeded
+    permutation per class; sorted."""
+    if n < 1:
+        raise ValueError(f'train-per-class must be >= 1, got {n}')
+    labels = np.asarray(labels)
+    rng = np.random.default_rng([int(seed), 104729])
+    out = [rng.permutation(np.flatnonzero(labels == c))[:n] for c in np.unique(labels)]
+    return np.sort(np.concatenate(out)).astype(np.int64)
+
+
 def _std(v: Sequence[float]) -> float:
     return float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
 
@@ -167,7 +208,9 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
              recipe: dict[str, Any] | None = None, device: str = 'cpu',
              progress: bool = False, json_out: str | os.PathLike | None = None,
              dataset_name: str | None = None, save_ckpt: str | os.PathLike | None = None,
-             log: Any = None, rounds: Sequence[int] | None = None) -> dict[str, Any]:
+             log: Any = None, rounds: Sequence[int] | None = None,
+             train_per_class: int | None = None, anchor_val_frac: float = 0.2,
+             anchor_grid: dict[str, Sequence[Any]] | None = None) -> dict[str, Any]:
     """Run the protocol (module docstring) and return the report dict.
 
     Args:
@@ -185,6 +228,9 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
         dataset_name: label for the report (default: from the dataset's sources).
         save_ckpt: write the last round's model as a checkpoint (for eval/energy).
         rounds: run only these round indices (0-based) of the k splits.
+        train_per_class: keep only this many samples per class of each training part.
+        anchor_val_frac, anchor_grid: validation fraction and grid of the closed-form
+            ``anchor`` model (:func:`lsn_ros.anchor.fit_anchor`).
 
     Returns:
         The report (``REQUIRED_KEYS`` and more: per-split histories, best epochs, ...).
@@ -196,8 +242,14 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
                                    seed=seed)
     todo = list(range(splits)) if rounds is None else list(rounds)
     probe = build_for(model, full, model_kwargs, seed)
-    rec = resolve_recipe(probe, {**(recipe or {}), 'epochs': epochs})
+    closed = bool(getattr(probe, 'CLOSED_FORM', False))
+    rec = resolve_recipe(probe, {**(recipe or {}), 'epochs': 0 if closed else epochs})
     del probe
+    if closed:
+        grid = dict(anchor_grid or {})
+        for k in ('n_chunks', 'log'):  # a --model-arg pins that axis of the grid
+            if k in (model_kwargs or {}):
+                grid[k] = [(model_kwargs or {})[k]]
     report: dict[str, Any] = {
         'model': model, 'dataset': dataset_name or _name_of(meta['sources']),
         'n_samples': len(full), 'n_classes': len(meta['classes']),
@@ -216,7 +268,19 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
         'best_epoch_per_split': [], 'final_epoch_test_accuracy_per_split': [],
         'split_wall_time_s': [], 'rounds': [], 'histories': [],
         'completed_splits': 0, 'versions': versions(), 'machine': machine(),
+        'train_per_class': train_per_class,
+        'class_subset': (meta['sources'] or {}).get('class_subset')
+        if isinstance(meta['sources'], dict) else None,
     }
+    if closed:
+        report['protocol'] = (
+            f'{splits} rounds of a stratified {1 - test_frac:.0%}/{test_frac:.0%} split; in '
+            f'each, chunks k, log-or-not and C picked on a {anchor_val_frac:.0%} validation '
+            'split carved out of the training part, then refitted (L-BFGS, to convergence) '
+            'on the whole training part; accuracy_* = test accuracy of that model (no '
+            'epochs: best_epoch_accuracy_* = accuracy_*)')
+        report.update(select='val', val_frac=anchor_val_frac, fit='closed-form L-BFGS',
+                      chosen_per_split=[], fit_time_s_per_split=[])
 
     def emit() -> None:
         acc = report['accuracy_per_split']
@@ -239,7 +303,44 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
         tr_idx, te_idx = split_list[r]
         t0 = time.perf_counter()
         tr, te = full.subset(tr_idx), full.subset(te_idx)
+        if train_per_class:
+            tr = tr.subset(per_class_subset(tr.labels, train_per_class, seed + r))
         va = None
+        if closed:
+            from .anchor import fit_anchor
+            net, af = fit_anchor(tr, n_classes=len(meta['classes']), val_frac=anchor_val_frac,
+                                 seed=seed + r, grid=grid,
+                                 threads=torch.get_num_threads())
+            c, n = predict_tensor_set(net, te, device='cpu')
+            acc = c / n
+            for key in ('accuracy_per_split', 'best_epoch_accuracy_per_split',
+                        'final_epoch_test_accuracy_per_split'):
+                report[key].append(acc)
+            report['best_epoch_per_split'].append(0)
+            report['split_wall_time_s'].append(time.perf_counter() - t0)
+            report['chosen_per_split'].append(af.chosen)
+            report['fit_time_s_per_split'].append(af.fit_time_s)
+            report['rounds'].append({'round': r, 'n_train': len(tr), 'n_test': len(te),
+                                     'n_val': af.n_val, 'selected_epoch': None,
+                                     'anchor': af.to_dict()})
+            report['histories'].append([])
+            emit()
+            if log is not None:
+                print(f'[crossval {model}] round {r + 1}/{splits}: test acc {acc:.4f} '
+                      f'(chosen {af.chosen}, val {af.val_accuracy:.4f}, fit '
+                      f'{af.fit_time_s:.1f} s)', file=log, flush=True)
+            if save_ckpt is not None and r == todo[-1]:
+                from .checkpoint import save_checkpoint
+                from .train import provenance
+                save_checkpoint(save_ckpt, model=net, classes=meta['classes'],
+                                binning=meta['binning'], layout=meta['layout'],
+                                provenance=provenance(
+                                    sources=meta['sources'], seed=seed + r, recipe=rec,
+                                    history=None,
+                                    extra={'crossval_round': r, 'anchor': af.to_dict(),
+                                           'test_indices': [int(i) for i in te_idx],
+                                           'crossval_split_seed': seed}))
+            continue
         if select == 'val':
             a, b = carve_validation(tr.labels, val_frac, seed + r)
             tr, va = tr.subset(a), tr.subset(b)
@@ -320,8 +421,9 @@ def merge_reports(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:
     out = {k: v for k, v in base.items()}
     per = ('accuracy_per_split', 'best_epoch_accuracy_per_split', 'best_epoch_per_split',
            'final_epoch_test_accuracy_per_split', 'split_wall_time_s', 'rounds', 'histories')
-    for k in per:
-        out[k] = [rep[k][i] for _, rep, i in rows]
+    for k in per + ('chosen_per_split', 'fit_time_s_per_split'):
+        if all(k in rep for _, rep, _ in rows):
+            out[k] = [rep[k][i] for _, rep, i in rows]
     acc, best = out['accuracy_per_split'], out['best_epoch_accuracy_per_split']
     out.update(accuracy_mean=float(np.mean(acc)), accuracy_std=_std(acc),
                best_epoch_accuracy_mean=float(np.mean(best)),
@@ -334,6 +436,8 @@ def merge_reports(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _name_of(sources: Any) -> str:
+    if isinstance(sources, dict) and 'class_subset' in sources:
+        return f"{_name_of(sources.get('parent'))} classes {sources['class_subset']}"
     if isinstance(sources, dict) and 'tactilesgnet_folder' in sources:
         return Path(sources['tactilesgnet_folder']).name
     if isinstance(sources, (list, tuple)) and sources:
@@ -370,6 +474,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='final: last epoch; val: best epoch on a validation split carved '
                         'out of the training part (never the test split)')
     p.add_argument('--val-frac', type=float, default=0.1)
+    p.add_argument('--class-subset', type=int, nargs='+', default=None, metavar='ID',
+                   help='derived dataset: keep only these label ids (relabelled 0..k-1)')
+    p.add_argument('--train-per-class', type=int, default=None, metavar='N',
+                   help='derived dataset: keep N samples per class of each training part')
+    p.add_argument('--anchor-val-frac', type=float, default=0.2,
+                   help='anchor model: validation fraction carved from each training part')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--device', default='auto',
                    help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
@@ -412,6 +522,8 @@ def run(args: argparse.Namespace) -> int:
                            cache_dir=args.cache_dir,
                            binning=binning_for(args.task, bin_duration_s=args.bin_duration,
                                                threshold=args.threshold, n_bins=args.n_bins))
+        if args.class_subset:
+            ds = restrict_classes(as_tensor_set(ds), args.class_subset)
         rep = crossval(ds, args.model, splits=args.splits, test_frac=args.test_frac,
                        epochs=args.epochs, seed=args.seed, select=args.select,
                        val_frac=args.val_frac, model_kwargs=parse_model_args(args.model_arg),
@@ -419,7 +531,8 @@ def run(args: argparse.Namespace) -> int:
                                **recipe_flags(args)},
                        device=args.device, progress=args.progress, json_out=args.json,
                        dataset_name=args.name, save_ckpt=args.save_ckpt, log=sys.stderr,
-                       rounds=args.rounds)
+                       rounds=args.rounds, train_per_class=args.train_per_class,
+                       anchor_val_frac=args.anchor_val_frac)
     except (ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros crossval: error: {exc}', file=sys.stderr)
         return 2

@@ -12,7 +12,13 @@
   treated as a 1-D line of taxels (kernel (7, 3, 1)) — ``grid='line'``.
 * ``logreg`` — plain multinomial logistic regression on binned spike counts: per
   (taxel, polarity) the spike count in each of ``n_windows`` equal time windows,
-  ``log1p``, one linear layer, cross-entropy. A strong, honest baseline.
+  ``log1p``, one linear layer, cross-entropy, trained by the epoch loop (Adam).
+* ``anchor`` — the strong linear anchor (issue 12): the same kind of features
+  (``n_chunks`` equal time chunks, optionally ``log1p``), **standardised** with the
+  training set's mean / std (buffers), one linear layer. Its weights are not trained by
+  the epoch loop: :func:`lsn_ros.anchor.fit_anchor` fits them to convergence (L-BFGS,
+  scikit-learn) and picks ``n_chunks`` / ``log`` / C on a validation split carved from the
+  training part. As a ``TactileModel`` it checkpoints, evaluates and streams like any other.
 
 Timestep-wise inference and streaming use the base class's literal Alg. 1 (the model on the
 zero-padded window, O(T) per bin): these are comparison models, not the live ones.
@@ -28,7 +34,8 @@ import torch.nn.functional as F
 from .base import ModelOutput, SynLayer, TactileModel
 from .registry import register
 
-__all__ = ['GRUMLP', 'CNN3D', 'LogReg', 'VTSNN_GRID', 'grid_matrix']
+__all__ = ['GRUMLP', 'CNN3D', 'LogReg', 'LinearAnchor', 'VTSNN_GRID', 'grid_matrix',
+           'chunk_matrix']
 
 #: VT-SNN's 9 × 7 arrangement of one NeuTouch pad (0-based taxel ids per cell; a cell
 #: with several ids is their mean), transcribed from clear-nus/VT_SNN
@@ -252,4 +259,79 @@ class LogReg(_ANNBase):
         """One linear layer (the window sums are additions, not counted)."""
         return [SynLayer('linear', self.n_classes,
                          self.n_locations * self.n_channels * self.n_windows, 'input',
+                         'time', 1, spiking=False)]
+
+
+def chunk_matrix(n_steps: int, n_chunks: int) -> Tensor:
+    """``(T, W)`` 0/1 matrix summing T bins into ``W = min(n_chunks, T)`` contiguous,
+    (near-)equal chunks (edges ``round(linspace(0, T, W + 1))``)."""
+    w_n = min(int(n_chunks), int(n_steps))
+    edges = torch.linspace(0, n_steps, w_n + 1).round().long()
+    w = torch.zeros(n_steps, w_n)
+    for k in range(w_n):
+        w[edges[k]:edges[k + 1], k] = 1.0
+    return w
+
+
+@register('anchor')
+class LinearAnchor(_ANNBase):
+    """The strong linear anchor: standardised (log-)counts per (taxel, polarity) in
+    ``n_chunks`` equal time chunks -> one linear layer (multinomial logistic regression).
+
+    .. math::
+        f = \\frac{g(x W_{chunks}) - \\mu}{\\sigma}, \\qquad
+        \\mathrm{scores} = f A^\\top + b, \\qquad g = \\log(1 + \\cdot) \\text{ or id}
+
+    ``mu`` / ``sigma`` are persistent buffers (set by :meth:`set_standardisation`, saved in
+    the checkpoint). Fitted in closed loop by :func:`lsn_ros.anchor.fit_anchor`
+    (``CLOSED_FORM``: crossval and train call it instead of the epoch loop).
+
+    Args:
+        n_chunks: equal time chunks per channel (clamped to T).
+        log: ``log1p`` the counts before standardising.
+    """
+
+    #: fitted by :func:`lsn_ros.anchor.fit_anchor`, not by the epoch loop
+    CLOSED_FORM: ClassVar[bool] = True
+
+    def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
+                 n_chunks: int = 25, log: bool = True):
+        super().__init__(n_locations=n_locations, n_channels=n_channels, n_steps=n_steps,
+                         n_classes=n_classes, n_chunks=int(n_chunks), log=bool(log))
+        self._init_sizes(n_chunks=n_chunks)
+        self.n_chunks = min(int(n_chunks), n_steps)
+        self.log = bool(log)
+        self.register_buffer('chunks', chunk_matrix(n_steps, self.n_chunks), persistent=False)
+        d = n_locations * n_channels * self.n_chunks
+        self.register_buffer('mu', torch.zeros(d))
+        self.register_buffer('sigma', torch.ones(d))
+        self.linear = nn.Linear(d, n_classes)
+
+    def raw_features(self, x: Tensor) -> Tensor:
+        """``x (N, L, C, T)`` -> ``(N, L·C·W)`` (log-)counts, before standardising."""
+        counts = x.to(self.chunks.dtype) @ self.chunks                      # (N, L, C, W)
+        f = torch.log1p(counts) if self.log else counts
+        return f.reshape(x.shape[0], -1)
+
+    def features(self, x: Tensor) -> Tensor:
+        """Standardised features ``(N, L·C·W)``."""
+        return (self.raw_features(x) - self.mu) / self.sigma
+
+    @torch.no_grad()
+    def set_standardisation(self, mu: Tensor, sigma: Tensor) -> None:
+        """Store the training features' mean / std (``sigma`` 0 -> 1: constant features)."""
+        sigma = torch.as_tensor(sigma, dtype=self.sigma.dtype).clone()
+        sigma[sigma <= 0] = 1.0
+        self.mu.copy_(torch.as_tensor(mu, dtype=self.mu.dtype))
+        self.sigma.copy_(sigma)
+
+    def forward(self, x: Tensor) -> ModelOutput:
+        """``x (N, L, C, T)`` -> logits ``(N, K)``."""
+        self.check_input(x)
+        return ModelOutput(scores=self.linear(self.features(x)), spikes={'input': x})
+
+    def synops_layers(self) -> list[SynLayer]:
+        """One linear layer (chunk sums and standardising are not counted)."""
+        return [SynLayer('linear', self.n_classes,
+                         self.n_locations * self.n_channels * self.n_chunks, 'input',
                          'time', 1, spiking=False)]
