@@ -21,6 +21,16 @@ Recipes (``TRAIN_DEFAULTS`` keys): ``optimizer`` (``adam`` | ``adamw`` | ``rmspr
 (``fp32`` | ``bf16`` mixed precision for the training passes; evaluation stays fp32),
 ``spike_drop`` / ``time_shift`` (training-time augmentation, see :func:`augment`; 0 = off).
 
+Generalisation levers (issue 12; all off by default, each ``lsn-ros train`` / ``crossval``
+flag of the same name): ``dropout`` p on the hidden spikes (models with a
+``hidden_dropout`` attribute: the LIF-GNN and SRM families), ``label_smoothing`` ε of the
+MSE targets (LIF-GNN family), ``ema`` decay β (an exponential moving average of the
+weights, updated after every step, is what validation / test logging and the final model
+use), ``loss_scale`` (SRM family: ``'paper'`` eq. 17/18 batch mean, ``'slayer'`` SLAYER's
+numSpikes, :func:`lsn_ros.snn.losses.slayer_spike_count_loss`), ``patience`` (with
+``select='val'``: stop after this many epochs without a strictly better validation
+accuracy; the kept weights are still the best-val epoch's, latest among ties; 0 = off). They live in the recipe, so the checkpoint's provenance and resume state carry them.
+
 Distributed equivalence: the global batch is ``batch_size`` whatever the number of
 processes; each rank takes a share of every batch and scales its (batch-mean) loss by its
 share, so the averaged DDP gradient equals the single-process gradient of the same batch.
@@ -49,7 +59,18 @@ from .snn.base import TactileModel
 #: keys a recipe may hold (anything else is rejected, so typos fail loudly)
 RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
                'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas',
-               'precision', 'spike_drop', 'time_shift')
+               'precision', 'spike_drop', 'time_shift', 'dropout', 'label_smoothing',
+               'ema', 'loss_scale', 'patience')
+
+#: recipe key -> (model attribute, default, allowed values or range) of the training-time
+#: model options :func:`apply_train_options` sets
+TRAIN_OPTIONS: dict[str, tuple[str, Any, Any]] = {
+    'dropout': ('hidden_dropout', 0.0, (0.0, 1.0)),
+    'label_smoothing': ('label_smoothing', 0.0, (0.0, 1.0)),
+    'loss_scale': ('loss_scale', 'paper', ('paper', 'slayer')),
+}
+#: ``loss_scale`` values
+LOSS_SCALES = TRAIN_OPTIONS['loss_scale'][2]
 
 #: ``precision`` recipe values: ``fp32`` (default), or ``bf16`` = mixed precision
 #: (``torch.autocast``: the linear maps in bfloat16, membrane potentials, losses and the
@@ -188,6 +209,56 @@ def make_scheduler(opt: torch.optim.Optimizer,
         return torch.optim.lr_scheduler.LambdaLR(opt, lambda e: 1.0)
     return torch.optim.lr_scheduler.StepLR(opt, step_size=step,
                                            gamma=float(recipe.get('lr_gamma', 0.1)))
+
+
+def apply_train_options(model: TactileModel, recipe: dict[str, Any]) -> None:
+    """Set the recipe's training-time model options (:data:`TRAIN_OPTIONS`) on ``model``.
+
+    Raises:
+        ValueError: a value out of range, or a non-default option the model does not have
+            (e.g. ``label_smoothing`` on an SRM model).
+    """
+    for key, (attr, default, allowed) in TRAIN_OPTIONS.items():
+        v = recipe.get(key)
+        v = default if v is None else v
+        if isinstance(default, float):
+            v = float(v)
+            lo, hi = allowed
+            if not lo <= v < hi:
+                raise ValueError(f'{key} must be in [{lo}, {hi}), got {v}')
+        elif v not in allowed:
+            raise ValueError(f'{key} must be one of {allowed}, got {v!r}')
+        if hasattr(model, attr):
+            setattr(model, attr, v)
+        elif v != default:
+            raise ValueError(f'{model.name}: the model has no {key} option (recipe {key}='
+                             f'{v!r}); leave it at {default!r}')
+
+
+@torch.no_grad()
+def _ema_update(ema: dict[str, Tensor], model: torch.nn.Module, decay: float) -> None:
+    for k, v in model.state_dict().items():
+        if v.dtype.is_floating_point:
+            ema[k].mul_(decay).add_(v.detach(), alpha=1.0 - decay)
+        else:
+            ema[k].copy_(v)
+
+
+class _Swapped:
+    """``with _Swapped(model, state):`` the model holds ``state`` inside, its own weights
+    after (for evaluating the EMA weights; ``state`` None = no-op)."""
+
+    def __init__(self, model: torch.nn.Module, state: dict[str, Tensor] | None):
+        self.model, self.state, self.live = model, state, None
+
+    def __enter__(self) -> None:
+        if self.state is not None:
+            self.live = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+            self.model.load_state_dict(self.state)
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.live is not None:
+            self.model.load_state_dict(self.live)
 
 
 # --------------------------------------------------------------------------- distributed
@@ -443,6 +514,15 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
            'time_shift': int(rec.get('time_shift') or 0)}
     if not 0.0 <= aug['spike_drop'] < 1.0 or aug['time_shift'] < 0:
         raise ValueError(f'spike_drop must be in [0, 1) and time_shift ≥ 0, got {aug}')
+    ema_decay = float(rec.get('ema') or 0.0)
+    patience = int(rec.get('patience') or 0)
+    if not 0.0 <= ema_decay < 1.0 or patience < 0:
+        raise ValueError(f'ema must be in [0, 1) and patience >= 0, got {ema_decay}, '
+                         f'{patience}')
+    if patience and select != 'val':
+        raise ValueError("patience (early stopping) needs select='val' and a val_ds")
+    apply_train_options(_unwrap(model), rec)
+    sum_loss = getattr(_unwrap(model), 'loss_reduction', 'mean') == 'sum'
     if deterministic and dev.type == 'cpu':
         torch.use_deterministic_algorithms(True, warn_only=True)
 
@@ -459,6 +539,10 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
     best_state: dict[str, Tensor] | None = None
     best_val = -1.0
     start_epoch = 0
+    improved = (-1.0, 0)  # (best val_acc, its first epoch): strict improvements, patience
+    ema: dict[str, Tensor] | None = None
+    if ema_decay:
+        ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     if resume is not None:
         if resume.get('model_config') != _unwrap(model).config:
             raise ValueError('resume state belongs to another model configuration '
@@ -478,6 +562,9 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
         hist.wall_time_s = float(resume.get('wall_time_s', 0.0))
         best_state = resume.get('best_state')
         best_val = float(resume.get('best_val', -1.0))
+        if ema is not None:
+            ema = {k: v.to(dev) for k, v in resume['ema'].items()}
+        improved = tuple(resume.get('improved', improved))
 
     net: torch.nn.Module = model
     if info.enabled:
@@ -507,7 +594,9 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
         for s in range(0, len(perm), bs):
             gb = perm[s:s + bs]
             mine = gb[info.rank::info.world]
-            weight = len(mine) * info.world / len(gb)
+            # batch-mean losses: each rank's share of the global batch; batch-sum losses
+            # (SLAYER): DDP's gradient average undone by the world size
+            weight = float(info.world) if sum_loss else len(mine) * info.world / len(gb)
             if len(mine) == 0:  # fewer samples than ranks in this batch: join with 0 weight
                 mine, weight = gb[:1], 0.0
             x = tr.x[mine].to(device=dev, dtype=torch.float32)
@@ -529,8 +618,10 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
             if rec.get('grad_clip'):
                 torch.nn.utils.clip_grad_norm_(model.parameters(), float(rec['grad_clip']))
             opt.step()
+            if ema is not None:
+                _ema_update(ema, model, ema_decay)
             if weight > 0:
-                loss_sum += loss.detach().double().cpu() * len(mine)
+                loss_sum += loss.detach().double().cpu() * (1 if sum_loss else len(mine))
                 correct += (out.scores.detach().argmax(-1) == y).sum().double().cpu()
                 seen += len(mine)
             if bar is not None:
@@ -546,17 +637,21 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
             'lr': float(opt.param_groups[0]['lr'])}
         sched.step()
         if va is not None:
-            c, n = predict_tensor_set(model, va, batch_size=eval_batch_size, device=dev,
-                                      info=info)
+            with _Swapped(model, ema):
+                c, n = predict_tensor_set(model, va, batch_size=eval_batch_size, device=dev,
+                                          info=info)
             row['val_acc'] = c / max(n, 1)
+            if row['val_acc'] > improved[0]:
+                improved = (row['val_acc'], epoch + 1)
             if select == 'val' and row['val_acc'] >= best_val:
                 best_val = row['val_acc']
                 hist.best_val_epoch = epoch + 1
-                best_state = {k: v.detach().cpu().clone()
-                              for k, v in model.state_dict().items()}
+                best_state = {k: v.detach().cpu().clone() for k, v in
+                              (ema if ema is not None else model.state_dict()).items()}
         if te is not None:
-            c, n = predict_tensor_set(model, te, batch_size=eval_batch_size, device=dev,
-                                      info=info)
+            with _Swapped(model, ema):
+                c, n = predict_tensor_set(model, te, batch_size=eval_batch_size, device=dev,
+                                          info=info)
             row['test_acc'] = c / max(n, 1)
         row['time_s'] = time.perf_counter() - t0
         hist.wall_time_s += row['time_s']
@@ -569,18 +664,28 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
             'optimizer': opt.state_dict(), 'scheduler': sched.state_dict(),
             'rng': _rng_state(), 'history': list(hist.epochs),
             'best_val_epoch': hist.best_val_epoch, 'best_val': best_val,
-            'best_state': best_state, 'wall_time_s': hist.wall_time_s, 'select': select}
+            'best_state': best_state, 'wall_time_s': hist.wall_time_s, 'select': select,
+            'ema': ({k: v.detach().cpu().clone() for k, v in ema.items()}
+                    if ema is not None else None), 'improved': list(improved)}
+        stop = bool(patience) and va is not None and epoch + 1 - improved[1] >= patience
+        if stop:
+            row['early_stop'] = True
         if bar is not None:
             msg = ' '.join(f'{k}={v:.4f}' for k, v in row.items()
                            if k.endswith('acc') or k == 'loss')
             bar.write(f'epoch {epoch + 1}/{n_epochs} {msg}', file=sys.stderr)
         if on_epoch_end is not None:
             on_epoch_end(hist)
+        if stop:
+            break
     if bar is not None:
         bar.close()
-    hist.completed = len(hist.epochs) >= n_epochs
+    hist.completed = len(hist.epochs) >= n_epochs or bool(
+        hist.epochs and hist.epochs[-1].get('early_stop'))
     if hist.completed and select == 'val' and best_state is not None:
         model.load_state_dict(best_state)
+    elif hist.completed and ema is not None:
+        model.load_state_dict(ema)
     model.eval()
     return hist
 
@@ -811,6 +916,18 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
                                                                    'val_frac': val_frac}),
                         train_state=train_state)
 
+    if getattr(net, 'CLOSED_FORM', False):  # the linear anchor: L-BFGS, no epoch loop
+        from .anchor import fit_anchor
+        net, af = fit_anchor(full, n_classes=len(meta['classes']),
+                             val_frac=val_frac or 0.2, seed=seed)
+        if info.main:
+            save_checkpoint(out, model=net, classes=meta['classes'], binning=meta['binning'],
+                            layout=meta['layout'],
+                            provenance=provenance(sources=sources, seed=seed,
+                                                  recipe={'fit': 'closed-form L-BFGS'},
+                                                  history=None,
+                                                  extra={'task': task, 'anchor': af.to_dict()}))
+        return out
     hist = fit(net, train_set, val_ds=val_set, epochs=epochs, batch_size=batch_size, lr=lr,
                recipe=recipe, seed=seed, device=device,
                select='val' if val_set is not None else 'final', progress=progress,
@@ -882,12 +999,26 @@ def add_recipe_flags(p: argparse.ArgumentParser) -> None:
                    help='augmentation: delete each training input spike with probability P')
     p.add_argument('--time-shift', type=int, default=None, metavar='BINS',
                    help='augmentation: shift each training sample by up to ±BINS bins')
+    p.add_argument('--dropout', type=float, default=None, metavar='P',
+                   help='dropout P on hidden spikes during training (LIF-GNN, SRM models)')
+    p.add_argument('--label-smoothing', type=float, default=None, metavar='EPS',
+                   help='MSE targets (1-EPS)*one_hot + EPS/K (LIF-GNN models)')
+    p.add_argument('--ema', type=float, default=None, metavar='DECAY',
+                   help='evaluate / keep an exponential moving average of the weights')
+    p.add_argument('--loss-scale', default=None, choices=list(LOSS_SCALES),
+                   help="SRM models: 'paper' (eq. 17/18, batch mean) or 'slayer' "
+                        '(numSpikes: PSP-weighted, batch sum)')
+    p.add_argument('--patience', type=int, default=None, metavar='E',
+                   help='with validation selection: stop after E epochs without a better '
+                        'validation accuracy')
 
 
 def recipe_flags(args: argparse.Namespace) -> dict[str, Any]:
     """The recipe overrides of :func:`add_recipe_flags` (``None`` = the model's)."""
     return {'precision': args.precision, 'spike_drop': args.spike_drop,
-            'time_shift': args.time_shift}
+            'time_shift': args.time_shift, 'dropout': args.dropout,
+            'label_smoothing': args.label_smoothing, 'ema': args.ema,
+            'loss_scale': args.loss_scale, 'patience': args.patience}
 
 
 def parse_model_args(items: Sequence[str]) -> dict[str, Any]:

@@ -381,3 +381,145 @@ def test_strided_timesteps_equal_running_timesteps_for_real_models(name):
     for k, v in every.items():
         torch.testing.assert_close(at[k], v[[t - 1 for t in ts]], msg=k)
     assert any(v.abs().sum() > 0 for v in every.values())
+
+
+# --------------------------------------------------------------------------- issue 12 levers
+def _hybrid(name, seed=0):
+    """A small real hybrid (LIF-GNN or SRM-FC) on the toy layout, one that learns."""
+    from lsn_ros.snn.registry import build_model
+    torch.manual_seed(seed)
+    kw = (dict(coords=_layout().coords.tolist(), taxels_per_finger=L, conv_channels=4,
+               hidden=[8, 8], k_hops=2) if name == 'hybrid_lif_gnn'
+          else dict(hidden=8, taxels_per_finger=L, theta=2.0))
+    return build_model(name, n_locations=L, n_channels=C, n_steps=T, n_classes=K, **kw)
+
+
+LEVERS = {'hybrid_lif_gnn': {'dropout': 0.2, 'label_smoothing': 0.1, 'ema': 0.8,
+                             'epochs': 3},
+          'hybrid_srm_fc': {'dropout': 0.2, 'loss_scale': 'slayer', 'ema': 0.8, 'epochs': 3,
+                            'lr': 0.01, 'weight_decay': 0.0}}
+
+
+@pytest.mark.parametrize('name', sorted(LEVERS))
+def test_levers_resume_through_checkpoint_equals_uninterrupted(tmp_path, name):
+    """Dropout + EMA (+ label smoothing / SLAYER loss scale) on: stop after 1 epoch, save
+    through a real .state file, resume in a fresh model: identical history and weights;
+    the options are in the checkpoint's provenance and the levers change the run."""
+    from lsn_ros.train import provenance
+    ds = make_tensor_set()
+    rec = LEVERS[name]
+    full = _hybrid(name)
+    h_full = fit(full, ds, seed=4, recipe=rec)
+    assert h_full.epochs[-1]['loss'] < h_full.epochs[0]['loss']  # it learns
+    part = _hybrid(name)
+    h_part = fit(part, ds, seed=4, recipe=rec, stop_after=1)
+    save_checkpoint(tmp_path / 'r.pt.state', model=part, classes=list('abc'),
+                    binning=_binning(), layout=_layout(), train_state=h_part.train_state(),
+                    provenance=provenance(sources=[], seed=4, recipe=h_part.recipe,
+                                          history=h_part))
+    torch.manual_seed(99)
+    raw = read_raw(tmp_path / 'r.pt.state')
+    for k in ('dropout', 'ema'):
+        assert raw['provenance']['recipe'][k] == rec[k]
+        assert raw['train_state']['recipe'][k] == rec[k]
+    resumed = _hybrid(name)
+    h_res = fit(resumed, ds, seed=4, recipe=rec, resume=raw['train_state'])
+    assert [e['loss'] for e in h_res.epochs] == [e['loss'] for e in h_full.epochs]
+    for (k, a), b in zip(full.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), k
+    plain = fit(_hybrid(name), ds, seed=4, recipe={k: v for k, v in rec.items()
+                                                   if k in ('epochs', 'lr', 'weight_decay')})
+    assert [e['loss'] for e in plain.epochs] != [e['loss'] for e in h_full.epochs]
+    # a resume with the levers changed is refused
+    with pytest.raises(ValueError, match='recipe'):
+        fit(_hybrid(name), ds, seed=4, recipe={**rec, 'dropout': 0.3},
+            resume=raw['train_state'])
+
+
+def test_ema_weights_are_the_final_and_evaluated_model():
+    ds = make_tensor_set()
+    tr, va = ds.subset(range(0, 36, 2)), ds.subset(range(1, 36, 2))
+    m = _model(0)
+    h = fit(m, tr, val_ds=va, seed=2, recipe={'ema': 0.5})
+    st = h.train_state()
+    for k, v in m.state_dict().items():
+        assert torch.equal(v, st['ema'][k]), k
+    assert any(not torch.equal(st['ema'][k], st['model'][k]) for k in st['model'])
+    # the logged validation accuracy is that of the averaged weights
+    from lsn_ros.train import predict_tensor_set
+    c, n = predict_tensor_set(m, va)
+    assert h.epochs[-1]['val_acc'] == c / n
+    # ema 0 is exactly the plain run
+    a, b = _model(0), _model(0)
+    fit(a, tr, seed=2, recipe={'ema': 0.0})
+    fit(b, tr, seed=2)
+    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(),
+                                                  b.state_dict().values()))
+
+
+def test_hidden_dropout_only_in_training_and_zeroes_spikes():
+    for name in LEVERS:
+        m = _hybrid(name)
+        x = make_tensor_set().x[:4].float()
+        m.eval()
+        ref = m(x).scores
+        m.hidden_dropout = 0.5
+        assert torch.equal(m(x).scores, ref)  # eval: the identity
+        m.train()
+        torch.manual_seed(0)
+        a = m(x).scores
+        m.hidden_dropout = 0.0
+        assert not torch.equal(a, m(x).scores)
+
+
+def test_train_options_validated_and_refused_where_meaningless():
+    ds = make_tensor_set()
+    with pytest.raises(ValueError, match='label_smoothing'):
+        fit(_hybrid('hybrid_srm_fc'), ds, recipe={'label_smoothing': 0.1, 'epochs': 1})
+    with pytest.raises(ValueError, match='dropout'):
+        fit(_model(0), ds, recipe={'dropout': 0.2, 'epochs': 1})  # TinyRate has none
+    with pytest.raises(ValueError, match='loss_scale'):
+        fit(_hybrid('hybrid_srm_fc'), ds, recipe={'loss_scale': 'bogus', 'epochs': 1})
+    with pytest.raises(ValueError, match='dropout'):
+        fit(_hybrid('hybrid_lif_gnn'), ds, recipe={'dropout': 1.0, 'epochs': 1})
+    with pytest.raises(ValueError, match="select='val'"):
+        fit(_model(0), ds, recipe={'patience': 2})
+
+
+def test_patience_stops_when_validation_stops_improving():
+    ds = make_tensor_set()
+    tr, va = ds.subset(range(0, 36, 2)), ds.subset(range(1, 36, 2))
+    h = fit(_model(0), tr, val_ds=va, seed=1, select='val',
+            recipe={'patience': 2, 'epochs': 40})
+    assert h.completed and len(h.epochs) < 40 and h.epochs[-1].get('early_stop')
+    acc = [e['val_acc'] for e in h.epochs]
+    first_best = acc.index(max(acc)) + 1   # no strict improvement in the last 2 epochs
+    assert len(h.epochs) - first_best == 2
+    assert acc[h.best_val_epoch - 1] == max(acc)  # the best-val weights are kept
+
+
+def test_label_smoothing_targets_and_slayer_loss_scale():
+    from lsn_ros.snn import losses
+    from lsn_ros.snn.srm import psp_kernel
+    y = torch.tensor([0, 2])
+    t = losses.smoothed_one_hot(y, 4, 0.2)
+    assert torch.allclose(t[0], torch.tensor([0.85, 0.05, 0.05, 0.05]))
+    out = torch.full((2, 4), 0.25)
+    assert losses.mse_one_hot_loss(out, y, smoothing=0.2) == pytest.approx(
+        float(((out - t) ** 2).mean()))
+    # SLAYER numSpikes over the hybrid's 325 + 156 = 481 window, batch 8: its gradient is
+    # 0.45x the eq.-17 (batch-mean) gradient at the window start, fading to 0 at its end
+    S, N, Kc = 481, 8, 5
+    o = (torch.rand(S, N, Kc, generator=torch.Generator().manual_seed(0)) < 0.2).float()
+    o.requires_grad_(True)
+    yy = torch.arange(N) % Kc
+    ls = losses.slayer_spike_count_loss(o, yy, 150, 5, psp_kernel(S))
+    d = losses.desired_counts(yy, Kc, 150, 5)
+    assert ls.item() == pytest.approx(float(((o.sum(0) - d) ** 2).sum() / (2 * S)), rel=1e-5)
+    g_slayer = torch.autograd.grad(ls, o)[0]
+    g_paper = torch.autograd.grad(losses.spike_count_loss(o.sum(0), yy, 150, 5), o)[0]
+    ratio = g_slayer / g_paper
+    assert ratio[0].mean().item() == pytest.approx(0.4517, abs=1e-3)
+    assert torch.allclose(ratio[0], ratio[0, 0, 0].expand_as(ratio[0]))
+    assert ratio[-1].abs().max().item() == 0.0          # eps(0) = 0: the end-of-window fade
+    assert (ratio[:-1].diff(dim=0) <= 1e-6).all()        # non-increasing towards the end

@@ -40,6 +40,7 @@ import torch
 from torch import nn, Tensor
 import torch.nn.functional as F
 
+from . import losses
 from .base import ModelOutput, Streamer, SynLayer, TactileModel
 from .graphs import location_order, spatial_graph, temporal_graph
 from .neurons import (ACTIVATIONS, LIFParameters, RecurrentParameters, lif_seq, lif_step,
@@ -97,6 +98,10 @@ class LIFGNN(TactileModel):
     SPATIAL_INPUT: ClassVar[str] = 'tagconv'
     SPIKING: ClassVar[bool] = True
     TRAIN_DEFAULTS = LIF_GNN_TRAIN_DEFAULTS
+    #: training-time options set by the recipe (lsn_ros.train.fit: ``dropout``,
+    #: ``label_smoothing``); not part of the config: they do not change the eval model
+    hidden_dropout: float = 0.0
+    label_smoothing: float = 0.0
 
     def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
                  **hparams: Any):
@@ -189,9 +194,9 @@ class LIFGNN(TactileModel):
         """``x (N, L, C, T)`` -> ``O1 (T, N, K)`` and the layer spikes (each ``(T, N, F)``)."""
         xt = x.permute(3, 0, 1, 2)  # (T, N, L, C): all steps through one linear map
         z0 = self.act_seq(self.spatial_input(xt))
-        z1 = self.act_seq(self.s_fc1(z0))
-        z2 = self.act_seq(self.s_fc2(z1))
-        z3 = self.act_seq(self.s_fc3(z2))
+        z1 = self.act_seq(self.s_fc1(self._drop(z0)))
+        z2 = self.act_seq(self.s_fc2(self._drop(z1)))
+        z3 = self.act_seq(self.s_fc3(self._drop(z2)))
         first = 'spatial.conv' if self.SPATIAL_INPUT == 'tagconv' else 'spatial.fc0'
         return z3, {first: z0, 'spatial.fc1': z1, 'spatial.fc2': z2, 'spatial.fc3': z3}
 
@@ -200,11 +205,18 @@ class LIFGNN(TactileModel):
         then ``(L, N, F)``), LLIF over L in the location order."""
         xl = x.permute(1, 0, 3, 2)  # (L, N, T, C): L temporal graphs, all at once
         z0 = self.act_seq(self.t_conv(xl), self.order)
-        z1 = self.act_seq(self.t_fc1(z0.flatten(2)), self.order)
-        z2 = self.act_seq(self.t_fc2(z1), self.order)
-        z3 = self.act_seq(self.t_fc3(z2), self.order)
+        z1 = self.act_seq(self.t_fc1(self._drop(z0.flatten(2))), self.order)
+        z2 = self.act_seq(self.t_fc2(self._drop(z1)), self.order)
+        z3 = self.act_seq(self.t_fc3(self._drop(z2)), self.order)
         return z3, {'temporal.conv': z0, 'temporal.fc1': z1, 'temporal.fc2': z2,
                     'temporal.fc3': z3}
+
+    def _drop(self, z: Tensor) -> Tensor:
+        """Dropout on hidden spikes (training only; ``hidden_dropout`` p, inverted
+        scaling); the identity in eval mode and at p = 0."""
+        if self.training and self.hidden_dropout > 0:
+            return F.dropout(z, self.hidden_dropout, training=True)
+        return z
 
     def fuse(self, branches: dict[str, Tensor]) -> Tensor:
         """``O'`` = mean or element-wise max of the branch label vectors ``(N, K)``."""
@@ -236,9 +248,9 @@ class LIFGNN(TactileModel):
         return ModelOutput(self.fuse(branches), branches, spikes, extra)
 
     def loss(self, out: ModelOutput, y: Tensor) -> Tensor:
-        """Eq. 19: MSE between O' and the one-hot label (``nn.MSELoss``, mean)."""
-        target = F.one_hot(y.long(), self.n_classes).to(out.scores.dtype)
-        return F.mse_loss(out.scores, target)
+        """Eq. 19: MSE between O' and the one-hot label (``nn.MSELoss``, mean); with
+        ``label_smoothing`` ε the targets are ``(1 - ε)·one_hot + ε/K``."""
+        return losses.mse_one_hot_loss(out.scores, y, smoothing=self.label_smoothing)
 
     # ------------------------------------------------------------------ timestep-wise
     def _decision(self, branches: dict[str, Tensor], t: int) -> ModelOutput:

@@ -12,9 +12,17 @@ locations and 481 = 325 + 156 steps. :func:`default_count_targets` scales them w
 window.
 
 Note on form: these are the paper's equations, ``1/2 sum_k (count_k - desired_k)^2`` per
-sample, averaged over the batch. SLAYER's ``numSpikes`` implements the same error with the
-count error spread over the target window (its value is the eq. value divided by the
-window length); with RMSProp (the published optimiser) the scale is immaterial.
+sample, averaged over the batch. SLAYER's ``numSpikes`` (what the reference code trains
+with) spreads the count error over the target window of S steps, passes it back through
+the PSP kernel and **sums** over the batch: :func:`slayer_spike_count_loss`. Its gradient
+w.r.t. an output spike at step τ is ``(count - desired) / S · Σ_{u ≤ S-1-τ} ε(u)`` per
+sample, i.e. ``N · K_ε / S`` times the eq.-17 gradient (0.45× for the hybrid's S = 481,
+batch 8, ε with τ_sr = 10), fading to 0 at the end of the window. RMSProp normalises the
+gradient scale away, but not its ratio to the weight decay (0.5): the reference therefore
+regularises about 2.2× harder than eq. 17 with the same recipe. ``loss_scale='slayer'`` on
+the SRM models selects it.
+
+* :func:`mse_one_hot_loss` takes ``smoothing`` ε: targets ``(1 - ε)·one_hot + ε/K``.
 """
 from __future__ import annotations
 
@@ -22,7 +30,8 @@ import torch
 from torch import Tensor
 
 __all__ = ['default_count_targets', 'desired_counts', 'spike_count_loss',
-           'weighted_spike_count_loss', 'mse_one_hot_loss']
+           'weighted_spike_count_loss', 'slayer_spike_count_loss', 'mse_one_hot_loss',
+           'smoothed_one_hot']
 
 
 def default_count_targets(window: int, reference: int = 325) -> tuple[int, int]:
@@ -105,7 +114,58 @@ def weighted_spike_count_loss(counts_time: Tensor, counts_location: Tensor, y: T
                             target_false)
 
 
-def mse_one_hot_loss(out: Tensor, y: Tensor, *, reduction: str = 'mean') -> Tensor:
+def slayer_spike_count_loss(o_seq: Tensor, y: Tensor, target_true: float,
+                            target_false: float, psp: Tensor) -> Tensor:
+    """SLAYER's ``numSpikes`` loss (slayerPytorch ``spikeLoss.numSpikes``, Ts = 1, the
+    whole window as target region), **summed** over the batch as SLAYER does.
+
+    .. math::
+        e_k[t] = \\big(\\varepsilon * (o_k - \\mathrm{sg}(o_k))\\big)[t]
+                 + \\frac{\\mathrm{sg}(c_k) - \\hat{c}_k}{S}, \\qquad
+        \\mathcal{L} = \\frac{1}{2} \\sum_{n, k, t} e_k[t]^2
+
+    (``sg`` = no gradient: SLAYER computes the count error in numpy). The value is
+    ``Σ (c - ĉ)² / (2 S)``; the gradient w.r.t. ``o_k[τ]`` is
+    ``(c_k - ĉ_k) / S · Σ_{u=0}^{S-1-τ} ε(u)`` (the end-of-window fade). Computed in that
+    closed form (no convolution).
+
+    Args:
+        o_seq: ``(S, N, K)`` output spike trains over the target window (for the hybrid,
+            TSRM's T steps then λ · LSRM's L·C locations, as the reference concatenates).
+        y: ``(N,)`` class indices.
+        target_true, target_false: desired counts over the window.
+        psp: ``(≥ S,)`` the PSP kernel ε(0), ε(1), ... (:func:`lsn_ros.snn.srm.psp_kernel`).
+
+    Returns:
+        scalar loss (batch sum).
+    """
+    if o_seq.dim() != 3:
+        raise ValueError(f'o_seq must be (S, N, K), got {tuple(o_seq.shape)}')
+    S = o_seq.shape[0]
+    if psp.dim() != 1 or psp.shape[0] < S:
+        raise ValueError(f'psp must be a (>= {S},) kernel, got {tuple(psp.shape)}')
+    counts = o_seq.sum(0)
+    _check(counts, y)
+    d = desired_counts(y, counts.shape[1], target_true, target_false, dtype=counts.dtype)
+    err = ((counts - d) / S).detach()                                   # (N, K)
+    mass = torch.cumsum(psp[:S].to(o_seq.dtype), 0).flip(0)             # (S,): K(S-1-τ)
+    grad_path = (mass[:, None, None] * (o_seq - o_seq.detach())).sum(0)  # value 0
+    return 0.5 * S * (err ** 2).sum() + (err * grad_path).sum()
+
+
+def smoothed_one_hot(y: Tensor, n_classes: int, smoothing: float = 0.0,
+                     dtype: torch.dtype = torch.float32) -> Tensor:
+    """``(N, K)`` targets ``(1 - ε)·one_hot(y) + ε/K`` (label smoothing, ε in [0, 1))."""
+    if not 0.0 <= float(smoothing) < 1.0:
+        raise ValueError(f'label smoothing must be in [0, 1), got {smoothing}')
+    one_hot = torch.nn.functional.one_hot(y.long(), n_classes).to(dtype)
+    if smoothing:
+        one_hot = one_hot * (1.0 - float(smoothing)) + float(smoothing) / n_classes
+    return one_hot
+
+
+def mse_one_hot_loss(out: Tensor, y: Tensor, *, reduction: str = 'mean',
+                     smoothing: float = 0.0) -> Tensor:
     """MSE between the decision vector and the one-hot label (eq. 19).
 
     .. math::
@@ -117,9 +177,10 @@ def mse_one_hot_loss(out: Tensor, y: Tensor, *, reduction: str = 'mean') -> Tens
         reduction: ``'mean'`` = mean over N and K, as ``torch.nn.MSELoss()`` in the
             TactileSGNet / Hybrid_LIF_GNN reference code; ``'batchmean'`` = the squared norm
             of eq. 19 per sample (sum over K), mean over N.
+        smoothing: label smoothing ε (:func:`smoothed_one_hot`; 0 = the paper's one-hot).
     """
     _check(out, y)
-    one_hot = torch.nn.functional.one_hot(y.long(), out.shape[1]).to(out.dtype)
+    one_hot = smoothed_one_hot(y, out.shape[1], smoothing, out.dtype)
     sq = (out - one_hot) ** 2
     if reduction == 'mean':
         return sq.mean()

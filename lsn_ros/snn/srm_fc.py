@@ -35,7 +35,7 @@ from torch import nn, Tensor
 from . import graphs, losses, native
 from .base import ModelOutput, Streamer, SynLayer, TactileModel
 from .registry import register
-from .srm import SRMParameters, SRMState, _consts, srm_seq, srm_step
+from .srm import SRMParameters, SRMState, _consts, psp_kernel, srm_seq, srm_step
 
 __all__ = ['SRMFCBase', 'HybridSRMFC', 'TactileSNN', 'LocationTactileSNN', 'SpikingFC',
            'time_weight']
@@ -80,16 +80,18 @@ class SpikingFC(nn.Module):
             self.fc1.weight.mul_(weight_scale)
             self.fc2.weight.mul_(weight_scale)
 
-    def forward(self, x_seq: Tensor, order: Sequence[int] | Tensor | None = None
-                ) -> tuple[Tensor, Tensor]:
-        """Args: ``x_seq (S, N, n_in)`` 0/1 input, S steps (T or locations).
+    def forward(self, x_seq: Tensor, order: Sequence[int] | Tensor | None = None,
+                dropout: float = 0.0) -> tuple[Tensor, Tensor]:
+        """Args: ``x_seq (S, N, n_in)`` 0/1 input, S steps (T or locations);
+        ``dropout`` p on the hidden spikes entering fc2 (training only, inverted scaling).
 
         Returns:
             ``(z1, z2)``: hidden spikes ``(S, N, n_hidden)`` and output spikes
             ``(S, N, n_out)``, index order.
         """
         z1, _ = srm_seq(self.fc1(x_seq), self.p, order=order)
-        z2, _ = srm_seq(self.fc2(z1), self.p, order=order)
+        zd = torch.nn.functional.dropout(z1, dropout, training=True) if dropout > 0 else z1
+        z2, _ = srm_seq(self.fc2(zd), self.p, order=order)
         return z1, z2
 
     def from_current(self, i1: Tensor, order: Tensor | None = None) -> tuple[Tensor, Tensor]:
@@ -121,6 +123,10 @@ class SRMFCBase(TactileModel):
     USE_TIME: ClassVar[bool] = True
     USE_LOCATION: ClassVar[bool] = True
     TRAIN_DEFAULTS: ClassVar[dict[str, Any]] = SRM_TRAIN_DEFAULTS
+    #: training-time options set by the recipe (lsn_ros.train.fit: ``dropout``,
+    #: ``loss_scale`` 'paper' = eq. 17/18 batch mean | 'slayer' = SLAYER numSpikes)
+    hidden_dropout: float = 0.0
+    loss_scale: str = 'paper'
 
     def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
                  hidden: int = 32, lam: float = 1.0, target_true: float | None = None,
@@ -190,12 +196,13 @@ class SRMFCBase(TactileModel):
         extra: dict[str, Tensor] = {}
         counts: dict[str, Tensor] = {}
         if self.USE_TIME:
-            z1, o1 = self.tsrm(self._time_in(x))
+            z1, o1 = self.tsrm(self._time_in(x), dropout=self._p_drop())
             spikes['tsrm.fc1'], spikes['tsrm.fc2'] = z1, o1
             extra['o1'] = o1
             counts['tsrm'] = o1.sum(0)
         if self.USE_LOCATION:
-            z1, o2 = self.lsrm(self._location_in(x), self.site_order)
+            z1, o2 = self.lsrm(self._location_in(x), self.site_order,
+                               dropout=self._p_drop())
             spikes['lsrm.fc1'], spikes['lsrm.fc2'] = z1, o2
             extra['o2'] = o2
             counts['lsrm'] = o2.sum(0)
@@ -266,8 +273,28 @@ class SRMFCBase(TactileModel):
         return SRMFCStreamer(self, batch_size)
 
     # ------------------------------------------------------------------ training
+    def _p_drop(self) -> float:
+        return float(self.hidden_dropout) if self.training else 0.0
+
+    @property
+    def loss_reduction(self) -> str:
+        """``'sum'`` over the batch for SLAYER's loss, else ``'mean'`` (train.fit)."""
+        return 'sum' if self.loss_scale == 'slayer' else 'mean'
+
     def loss(self, out: ModelOutput, y: Tensor) -> Tensor:
-        """Eq. 18 (hybrid: TSRM count + λ·LSRM count) or eq. 17 (one branch)."""
+        """Eq. 18 (hybrid: TSRM count + λ·LSRM count) or eq. 17 (one branch); with
+        ``loss_scale='slayer'`` the same error as SLAYER's numSpikes over the
+        concatenated window (:func:`losses.slayer_spike_count_loss`, batch sum)."""
+        if self.loss_scale == 'slayer':
+            seq = [out.extra[k] * (self.lam if k == 'o2' and self.USE_TIME else 1.0)
+                   for k in ('o1', 'o2') if k in out.extra]
+            o_seq = torch.cat(seq, 0)
+            return losses.slayer_spike_count_loss(o_seq, y, self.target_true,
+                                                   self.target_false,
+                                                   psp_kernel(o_seq.shape[0], self.p))
+        if self.loss_scale != 'paper':
+            raise ValueError(f"loss_scale must be 'paper' or 'slayer', got "
+                             f'{self.loss_scale!r}')
         if self.USE_TIME and self.USE_LOCATION:
             return losses.weighted_spike_count_loss(
                 out.extra['o1'].sum(0), out.extra['o2'].sum(0), y, self.target_true,
