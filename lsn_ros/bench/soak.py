@@ -42,6 +42,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 import json
+import math
 import os
 from pathlib import Path
 import struct
@@ -59,6 +60,8 @@ NODES = ('classifier', 'slip_detector')
 _STAMP = struct.Struct('<iI')
 _CDR_LE = b'\x00\x01'
 SHORT_SENSOR_S = 5.0
+#: default playback speed: the slip detector on 2 shared cores falls behind at 4x
+DEFAULT_RATE = 2.0
 #: diagnostics keys that count packets lost before the node took them (issue 10 item 3);
 #: any other integer key with "lost" in its name (and no ".") counts too
 LOST_KEYS = ('packets_lost_before_node', 'packets_lost', 'lost_before_node')
@@ -68,7 +71,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--sensor-s', type=float, default=GOALS['sensor_s'],
                    help='sensor time fed to each node (s; default 600 = 10 min)')
     p.add_argument('--rate', type=float, default=None,
-                   help='playback speed x real time (default 4; --short: 1). Up to 10 on '
+                   help=f'playback speed x real time (default {DEFAULT_RATE:g}; --short: 1). '
+                   'Up to 10 on '
                    'a machine where the nodes keep up; a node that falls behind shows a '
                    'growing queue and, past its bounds, counted drops')
     p.add_argument('--short', action='store_true',
@@ -426,6 +430,9 @@ def losses(d: dict[str, str], sent: int) -> dict[str, Any]:
         'late_events': counters.get('late_events', 0),
         'queue_high_water': counters.get('queue_high_water'),
         'counters': counters}
+    # packets that never reached the node's queue (DDS history overwritten, best-effort
+    # losses): what the node's lost-before-node counter should have counted
+    out['missing_before_node'] = None if processed is None else sent - processed - dropped
     out['unexplained'] = None if processed is None else \
         sent - processed - dropped - (lost or 0)
     return out
@@ -500,6 +507,8 @@ def _report_node(run: _NodeRun, d: dict[str, str], expected: dict[str, Any]
                       'outputs_received': {k: len(v) for k, v in run.outputs.items()}},
         'losses': acc}
     exp = expected.get('expected')
+    # the expectation holds for a node that processed every packet sent
+    res['decisions']['every_packet_processed'] = acc['processed'] == run.stats.sent
     res['decisions']['ok'] = exp is not None and made == exp and \
         expected.get('finals_expected') in (None, expected.get('finals_made'))
     res['ok_no_unexplained_loss'] = acc['unexplained'] == 0
@@ -514,7 +523,7 @@ def run(args: argparse.Namespace) -> int:
     from lsn_ros.data import synth
     from lsn_ros.nodes.probe import Probe, stop_node
 
-    rate = args.rate if args.rate is not None else (1.0 if args.short else 4.0)
+    rate = args.rate if args.rate is not None else (1.0 if args.short else DEFAULT_RATE)
     sensor_s = SHORT_SENSOR_S if args.short and args.sensor_s == GOALS['sensor_s'] \
         else args.sensor_s
     if rate <= 0 or sensor_s <= 0:
@@ -540,7 +549,8 @@ def run(args: argparse.Namespace) -> int:
             bag = synth.make('objects', tmp.name, seed=args.seed, per_class=1)
             f = ObjectsFeed(bag, 1)
             per = f.period_ns / len(f.windows) / S
-            f.n_windows = max(1, int(round(sensor_s / per)))
+            # whole windows covering sensor_s (a few % short of it: one window less)
+            f.n_windows = max(1, math.ceil(sensor_s / per - 0.15))
             feeds['classifier'] = f
             ex = f.expected(args.objects_ckpt)
             expected['classifier'] = {'expected': ex['decisions'],
@@ -678,7 +688,8 @@ def _fmt(v: Any, spec: str = '.0f') -> str:
 def _print_table(results: dict[str, Any], nodes: list[str]) -> None:
     print(f'{"node":14s} {"sensor s":>8s} {"RSS start":>9s} {"first":>6s} {"last":>6s} '
           f'{"peak":>6s} {"growth":>7s} {"decisions":>17s} {"sent":>7s} {"proc":>7s} '
-          f'{"drop":>5s} {"lost":>5s} {"inval":>5s} {"unexpl":>6s} {"late ev":>7s}')
+          f'{"drop":>5s} {"missing":>7s} {"lost":>5s} {"inval":>5s} {"unexpl":>6s} '
+          f'{"late ev":>7s}')
     for n in nodes:
         r = results.get(n)
         if r is None:
@@ -689,7 +700,8 @@ def _print_table(results: dict[str, Any], nodes: list[str]) -> None:
               f'{_fmt(m.get("first_mb")):>6s} {_fmt(m.get("last_mb")):>6s} '
               f'{_fmt(m.get("peak_mb")):>6s} {_fmt(m.get("growth_pct"), "+.1f"):>6s}% '
               f'{dec:>17s} {ls["sent"]:7d} {_fmt(ls["processed"], "d"):>7s} '
-              f'{ls["dropped_queue"]:5d} {_fmt(ls["lost_before_node"], "d"):>5s} '
+              f'{ls["dropped_queue"]:5d} {_fmt(ls["missing_before_node"], "d"):>7s} '
+              f'{_fmt(ls["lost_before_node"], "d"):>5s} '
               f'{ls["invalid"]:5d} {_fmt(ls["unexplained"], "d"):>6s} {ls["late_events"]:7d}')
         mem = r.get('memory_end') or {}
         if mem:
@@ -710,6 +722,10 @@ def _print_table(results: dict[str, Any], nodes: list[str]) -> None:
         peak = r['rss'].get('peak_mb')
         goals.append(f'{n}: RSS <= 200 MB ({"met" if peak and peak <= 200 else "MISSED"})')
         ok_dec, ok_loss = r['decisions']['ok'], r['ok_no_unexplained_loss']
+        if not r['decisions']['every_packet_processed']:
+            goals.append(f'{n}: {r["losses"]["sent"] - (r["losses"]["processed"] or 0)} '
+                         'packets not processed (the node fell behind or lost them): '
+                         'decisions cannot match the expectation')
         unexpl = r['losses']['unexplained']
         loss = ('no unexplained loss' if ok_loss else
                 'loss not checked (no packets_processed key)' if unexpl is None else
