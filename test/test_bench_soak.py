@@ -130,9 +130,15 @@ def test_soak_short_accounting(tmp_path, domain_id, capsys):
         ls, dc = r['losses'], r['decisions']
         assert ls['sent'] > 0
         assert ls['processed'] == ls['sent'], (name, ls)
-        assert ls['unexplained'] == 0 and ls['dropped_queue'] == 0, (name, ls)
+        assert ls['dropped_queue'] == 0 and ls['missing_before_node'] == 0, (name, ls)
+        # nothing went missing, so the node's own loss counter must say 0 too (one
+        # publisher sends finger0 and finger1 packets, as replay of a synthetic bag does)
+        assert ls['lost_before_node'] in (0, None), \
+            f'{name} reports {ls["lost_before_node"]} packets lost before it; none was'
+        assert ls['unexplained'] == 0, (name, ls)
         assert ls['invalid'] == 0, (name, ls)
-        assert dc['expected'] and dc['made'] == dc['expected'], (name, dc)
+        assert dc['expected'] and dc['made'] == dc['expected'], \
+            f'{name}: {dc["made"]} decisions, {dc["expected"]} expected from the fed data ({dc})'
         assert r['rss']['samples'] >= 3 and r['rss']['start_mb'] > 50, r['rss']
         assert r['rss']['growth_pct'] is not None
         assert r['memory_end'].get('uss_mb', 0) > 0
