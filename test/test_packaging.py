@@ -133,6 +133,8 @@ def test_setup_puts_only_lsn_ros_on_path_for_pip():
         assert got[cmd] == ['lsn-ros'], (cmd, got[cmd])
     for cmd in ('install', 'develop'):
         assert got[cmd] == sorted(['lsn-ros', *make_config.NODES, 'replay']), (cmd, got[cmd])
+    from lsn_ros.nodes import run
+    assert set(run.NODES) == _node_scripts(), 'lsn-ros run and setup.py name other nodes'
     cfg = (ROOT / 'setup.cfg').read_text()
     assert 'install_scripts=$base/lib/lsn_ros' in cfg and 'script_dir=$base/lib/lsn_ros' in cfg
 
