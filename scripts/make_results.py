@@ -9,6 +9,8 @@ Nothing in docs/results.md is typed by hand: every number comes from a JSON file
 
 Files read (any may be missing; the table then says "not run"):
   ``crossval_<row>.json``  honest k-round protocol, one per comparison row (ROWS below)
+  ``crossval_<row>_hard18.json``  the same on the second dataset (SECOND below)
+  ``validation/*.json``    validation-only recipe runs (scripts/validate_recipe.py)
   ``eval_<row>.json``      timestep-wise accuracies of one checkpoint (per-timestep plot)
   ``energy_<row>.json``    SynOps / energy table of one checkpoint
   ``runs.json``            optional notes about the runs (commands, machine, contention)
@@ -38,8 +40,16 @@ ROWS: list[tuple[str, str, str, float | None, str | None]] = [
     ('location_tactile_snn', 'Location Tactile-SNN (LSRM branch alone)', 'SNN', None, '0.89'),
     ('gru_mlp', 'GRU-MLP', 'ANN', None, '0.72'),
     ('cnn3d', 'CNN-3D', 'ANN', None, '0.90'),
-    ('logreg', 'logistic regression on binned spike counts', 'linear', None, None),
+    ('anchor', '**strong linear anchor**: standardised (log-)counts in k chunks, L-BFGS '
+     'logistic regression, k / log / C picked on validation', 'linear', None, None),
 ]
+#: the second dataset (issue 12 item 2): Objects-v0 restricted to its harder half of
+#: classes (scripts/derive_hard_classes.py, docs/results/objects_v0_hard_classes.json);
+#: its crossval JSON is ``crossval_<row>_<SECOND>.json``
+SECOND = 'hard18'
+SECOND_LABEL = 'Objects-v0-hard18 (second dataset: 18 hardest classes)'
+#: goals of issue 12 on every other dataset: hybrid ≥ anchor + margin (points)
+ANCHOR_MARGIN = {'hybrid_lif_gnn': 0.03, 'hybrid_srm_fc': 0.02}
 #: wall-time goal of the 5-split Hybrid_LIF_GNN protocol (issue 5), seconds
 WALL_GOAL_S = 3600
 
@@ -74,25 +84,28 @@ def accuracy_table(res: Path) -> tuple[list[str], list[str]]:
     lines = ['| model | type | **honest: final-model test acc. %** (mean ± std) | '
              "best epoch on test % (paper's optimistic protocol) | splits × epochs | "
              'wall time | paper Objects-v0 % (best epoch) | paper Objects-v1 (other '
-             'dataset) |', '|---|---|---|---|---|---|---|---|']
+             f'dataset) | {SECOND_LABEL}: honest % |', '|---|---|---|---|---|---|---|---|---|']
     notes: list[str] = []
     for row, label, kind, p0, p1 in ROWS:
         rep = _load(res / f'crossval_{row}.json')
         if rep is None or not rep.get('accuracy_per_split'):
             lines.append(f'| {label} | {kind} | not run in time | — | — | — | '
-                         f'{p0 if p0 else "—"} | {p1 if p1 else "—"} |')
+                         f'{p0 if p0 else "—"} | {p1 if p1 else "—"} | {_second(res, row)} |')
             continue
         done, k = rep.get('completed_splits', len(rep['accuracy_per_split'])), rep['splits']
         sel = rep.get('select', 'final')
         acc = _pct(rep['accuracy_mean'], rep['accuracy_std'])
-        if sel == 'val':
+        closed = bool(rep.get('fit'))
+        if closed:
+            acc += ' (k / log / C picked on validation)'
+        elif sel == 'val':
             acc += ' (val-picked epoch)'
         goal = GOALS.get(row)
         if goal is not None:
             acc += (' ✅' if rep['accuracy_mean'] >= goal else ' ❌') + f' (goal ≥ {goal:.0%})'
-        splits = f'{done}/{k} × {rep["epochs"]}'
+        splits = f'{done}/{k} × ' + (rep['fit'] if closed else str(rep['epochs']))
         full = _recipe_epochs(rep['model'])
-        if full is not None and full != rep['epochs']:
+        if full is not None and full != rep['epochs'] and not closed:
             splits += f' (recipe: {full})'
         wall = f'{rep["wall_time_s"] / 60:.1f} min'
         if rep.get('parallel_parts', 1) > 1:
@@ -101,10 +114,122 @@ def accuracy_table(res: Path) -> tuple[list[str], list[str]]:
         lines.append(f'| {label} | {kind} | {acc} | '
                      f'{_pct(rep["best_epoch_accuracy_mean"], rep.get("best_epoch_accuracy_std"))}'
                      f' | {splits} | {wall} | {p0 if p0 else "—"} | '
-                     f'{p1 if p1 else "—"} |')
+                     f'{p1 if p1 else "—"} | {_second(res, row)} |')
         if done < k:
             notes.append(f'- {label}: only {done} of {k} rounds finished in time.')
     return lines, notes
+
+
+def _second(res: Path, row: str) -> str:
+    rep = _load(res / f'crossval_{row}_{SECOND}.json')
+    if rep is None or not rep.get('accuracy_per_split'):
+        return 'not run'
+    return (f'{_pct(rep["accuracy_mean"], rep["accuracy_std"])} '
+            f'({rep["completed_splits"]}/{rep["splits"]} × '
+            f'{rep.get("fit") or rep["epochs"]})')
+
+
+def anchor_notes(res: Path) -> list[str]:
+    """What the anchor chose per round, on each dataset."""
+    out = []
+    for suffix, name in (('', 'Objects-v0'), (f'_{SECOND}', SECOND_LABEL)):
+        rep = _load(res / f'crossval_anchor{suffix}.json')
+        if not rep or not rep.get('chosen_per_split'):
+            continue
+        ch = '; '.join(f'k={c["n_chunks"]}, {"log" if c["log"] else "raw"}, C={c["C"]:g}'
+                       for c in rep['chosen_per_split'])
+        ft = rep.get('fit_time_s_per_split') or []
+        out.append(f'- anchor on {name}: per round {ch} (grid k ∈ {{1, 5, 10, 25}} × log/raw '
+                   f'× C ∈ {{0.01, 0.1, 1, 10}} on a {rep["val_frac"]:.0%} validation carve of '
+                   f'the training part); per-round test accuracy ' +
+                   ', '.join(f'{100 * a:.2f}' for a in rep['accuracy_per_split']) +
+                   (f'; selection + refit {min(ft):.0f}–{max(ft):.0f} s per round on the '
+                    'shared 2-core CPU' if ft else '') + '.')
+    return out
+
+
+def anchor_goals(res: Path) -> list[str]:
+    """Issue 12's goals against the anchor, on the second dataset."""
+    out = []
+    anc = _load(res / f'crossval_anchor_{SECOND}.json')
+    for row, margin in ANCHOR_MARGIN.items():
+        label = next(lab for r, lab, *_ in ROWS if r == row)
+        rep = _load(res / f'crossval_{row}_{SECOND}.json')
+        if anc is None or rep is None or not rep.get('accuracy_per_split'):
+            out.append(f'- {label} ≥ anchor + {100 * margin:.0f} points on {SECOND_LABEL}: '
+                       '**not run** (no 5-round crossval of it on this dataset yet'
+                       + (f'; the anchor scores {_pct(anc["accuracy_mean"], anc["accuracy_std"])}'
+                          ' %' if anc else '') + ').')
+            continue
+        ok = rep['accuracy_mean'] >= anc['accuracy_mean'] + margin
+        out.append(f'- {label} ≥ anchor + {100 * margin:.0f} points on {SECOND_LABEL}: '
+                   f'**{"met" if ok else "not met"}** — '
+                   f'{_pct(rep["accuracy_mean"], rep["accuracy_std"])} % vs the anchor\'s '
+                   f'{_pct(anc["accuracy_mean"], anc["accuracy_std"])} %.')
+    return out
+
+
+#: a lever replaces a default only if, on EVERY dataset, its final-epoch and last-5-epoch
+#: mean validation accuracy beat the baseline's by at least this many validation samples
+MIN_GAIN_SAMPLES = 2
+
+
+def validation_section(res: Path) -> list[str]:
+    """Validation-only evidence (docs/results/validation/*.json) and the decisions."""
+    runs = [r for r in (_load(f) for f in sorted((res / 'validation').glob('*.json'))) if r]
+    if not runs:
+        return ['No validation runs recorded.', '']
+    lines = ['Every run: round 0\'s training part of the 5-round split, carved 80/20 into '
+             'fit / validation (`scripts/validate_recipe.py`; the test part is never '
+             'loaded). One seed, one run per setting, run under `nice -n 10` on the shared '
+             '2-core CPU, so a difference of one or two validation samples is noise.', '',
+             '| dataset | model | setting | epochs | val. acc. final % | best % (epoch) | '
+             'mean of last 5 % | train acc. final % | wall |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for r in sorted(runs, key=lambda r: (r['dataset'], r['model'], r['tag'] != 'base',
+                                         r['tag'])):
+        lines.append(f'| {r["dataset"]} (n_val {r["n_val"]}) | {r["model"]} | {r["tag"]} | '
+                     f'{r["epochs"]} | {100 * r["val_acc_final"]:.2f} | '
+                     f'{100 * r["val_acc_best"]:.2f} ({r["val_acc_best_epoch"]}) | '
+                     f'{100 * r["val_acc_last5_mean"]:.2f} | '
+                     f'{100 * r["train_acc_final"]:.1f} | {r["wall_time_s"] / 60:.1f} min |')
+    lines.append('')
+    lines.append('**What was tried, what was chosen, why** (rule: a lever becomes a default '
+                 f'only if it beats the baseline by ≥ {MIN_GAIN_SAMPLES} validation samples in '
+                 'both the final and the last-5 mean, on every dataset):')
+    lines.append('')
+    by: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
+    for r in runs:
+        by.setdefault((r['model'], r['tag']), {})[r['dataset']] = r
+    models = sorted({r['model'] for r in runs})
+    for model in models:
+        base = by.get((model, 'base'), {})
+        for (m, tag), per in sorted(by.items()):
+            if m != model or tag == 'base':
+                continue
+            verdicts, wins = [], []
+            for ds, r in sorted(per.items()):
+                b = base.get(ds)
+                if b is None or b['epochs'] != r['epochs']:
+                    verdicts.append(f'{ds}: no matching baseline')
+                    wins.append(False)
+                    continue
+                step = 1.0 / r['n_val']
+                d_fin = r['val_acc_final'] - b['val_acc_final']
+                d_l5 = r['val_acc_last5_mean'] - b['val_acc_last5_mean']
+                wins.append(d_fin >= MIN_GAIN_SAMPLES * step - 1e-9 and
+                            d_l5 >= MIN_GAIN_SAMPLES * step - 1e-9)
+                verdicts.append(f'{ds}: final {100 * d_fin:+.2f}, last-5 {100 * d_l5:+.2f} '
+                                f'points ({r["epochs"]} epochs)')
+            datasets = {r['dataset'] for r in runs if r['model'] == model}
+            chosen = all(wins) and set(per) == datasets and len(datasets) > 1
+            lines.append(f'- {model} `{tag}` vs baseline — ' + '; '.join(verdicts) + '. ' +
+                         ('Better on every dataset by the rule: a candidate default, to be '
+                          'confirmed by the full 5-round protocol before it replaces the '
+                          'recipe.' if chosen else
+                          'Not enough evidence: default unchanged.'))
+    lines.append('')
+    return lines
 
 
 def goals(res: Path) -> list[str]:
@@ -187,7 +312,7 @@ def timestep_plot(res: Path, out_dir: Path) -> list[str]:
         plt.close(fig)
         lines.append(f'![timestep-wise accuracy, {label}]({png.relative_to(out_dir.parent)})')
         lines.append('')
-        lines.append(f'{label}, checkpoint `{e.get("checkpoint", "?")}` on '
+        lines.append(f'{label}, checkpoint `{Path(str(e.get("checkpoint", "?"))).name}` on '
                      f'{e["n_samples"]} held-out samples; final accuracy per decision: ' +
                      ', '.join(f'{k} {100 * v[-1]:.2f} %'
                                for k, v in e['timestep_accuracy'].items()) + '.')
@@ -251,6 +376,8 @@ def run_notes(res: Path) -> list[str]:
         for r, p in reps:
             rec = p.get('recipe', {})
             rs = ', '.join(f'{k}={v}' for k, v in rec.items() if v not in (None, 0, 0.0))
+            if p.get('fit'):
+                rs = f'fit={p["fit"]}'
             la = p.get('machine', {}).get('loadavg_at_end')
             las = '/'.join(f'{v:.1f}' for v in la) if la else '?'
             lines.append(f'| {r} | {rs} | {las} | {p.get("seed")} |')
@@ -289,12 +416,17 @@ def main(argv: list[str] | None = None) -> int:
         "the best test accuracy over epochs (the paper's optimistic protocol, which selects on "
         'the test set) is shown beside it, clearly labelled.', '',
         *table, '',
+        *anchor_notes(res), '',
         '**Goals of issue 5:**', '', *goals(res), '',
+        '**Goals of issue 12 (same defaults on a second dataset):**', '',
+        *anchor_goals(res), '',
         'Paper columns: Objects-v0 numbers are Kang et al. Table 5 (TactileSGNet rows quoted '
         'there from Gu et al.); they report the best epoch on the test split. Objects-v1 '
         'numbers (Tables 2, 3, 7) are on a *different* dataset and are shown only as '
         'reference.', '',
         *notes, '',
+        '## Validation evidence for the recipes (issue 12)', '',
+        *validation_section(res),
         '## Timestep-wise inference (Alg. 1/2, eqs. 20/21)', '',
         *timestep_plot(res, plots),
         '## Energy (SynOps, paper Tables 4 and 6)', '',

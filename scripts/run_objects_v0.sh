@@ -46,7 +46,16 @@ cv temporal_sgnn "$EPOCHS_SHORT" "$W/cv_tg_b.json" --rounds 2 3 > "$W/cv_tg_b.lo
 cv temporal_sgnn "$EPOCHS_SHORT" "$W/cv_tg_c.json" --rounds 4 > "$W/cv_tg_c.log" 2>&1 &
 wait
 lsn-ros crossval --merge "$W"/cv_tg_{a,b,c}.json --json "$ROOT/docs/results/crossval_temporal_sgnn.json"
-cv logreg 60 "$ROOT/docs/results/crossval_logreg.json" > "$W/cv_logreg.log" 2>&1
+# the strong linear anchor (closed-form, no epochs; replaces the old logreg row) on
+# Objects-v0 and on the second dataset: its 18 hardest classes, derived from round 0's
+# training part only (scripts/derive_hard_classes.py -> objects_v0_hard_classes.json)
+HARD_JSON="$ROOT/docs/results/objects_v0_hard_classes.json"
+[ -f "$HARD_JSON" ] || python "$ROOT/scripts/derive_hard_classes.py" "$W/Ev-Objects" --out "$HARD_JSON"
+HARD=$(python -c "import json,sys; print(' '.join(map(str, json.load(open(sys.argv[1]))['hard_classes'])))" "$HARD_JSON")
+cv anchor 0 "$ROOT/docs/results/crossval_anchor.json" > "$W/cv_anchor.log" 2>&1
+nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 --cache-dir "$W/cache" \
+  --name Objects-v0-hard18 --class-subset $HARD --model anchor --splits 5 --threads 1 \
+  --json "$ROOT/docs/results/crossval_anchor_hard18.json" > "$W/cv_anchor_hard18.log" 2>&1
 two cnn3d 200 cnn3d
 # the remaining comparison rows (run last, two processes at a time)
 cv tactile_sgnet_mlp "$EPOCHS_SHORT" "$ROOT/docs/results/crossval_tactile_sgnet_mlp.json" > /dev/null 2>&1 &

@@ -1,0 +1,96 @@
+"""Validation-only recipe comparison (issue 12 item 3): never touches a test split.
+
+Round 0 of the 5-round stratified 80/20 protocol (seed 0) gives a training part; it is
+carved 80/20 (stratified, :func:`lsn_ros.crossval.carve_validation`, seed 0) into a
+fitting part and a validation part. The model is trained on the fitting part with the
+recipe overrides given, and the validation accuracy is logged every epoch. The test part
+of round 0 is never loaded into the run.
+
+    python scripts/validate_recipe.py --tactilesgnet DIR --model hybrid_lif_gnn \\
+        --tag dropout0.2 --dropout 0.2 --epochs 15 [--class-subset 0 1 ...] \\
+        --json docs/results/validation/<dataset>_<model>_<tag>.json
+
+The flags after the data ones are ``lsn-ros train``'s recipe flags (``--dropout``,
+``--ema``, ``--label-smoothing``, ``--loss-scale``, ``--spike-drop``, ...).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import sys
+import time
+
+import torch
+
+from lsn_ros.crossval import (carve_validation, load_tactilesgnet, machine,
+                              restrict_classes, stratified_splits)
+from lsn_ros.train import add_recipe_flags, build_for, fit, recipe_flags, versions
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--tactilesgnet', required=True, metavar='DIR')
+    ap.add_argument('--class-subset', type=int, nargs='+', default=None)
+    ap.add_argument('--dataset', required=True, help='label, e.g. Objects-v0')
+    ap.add_argument('--model', required=True)
+    ap.add_argument('--tag', required=True, help='what this run varies, e.g. dropout0.2')
+    ap.add_argument('--epochs', type=int, default=None)
+    ap.add_argument('--lr', type=float, default=None)
+    ap.add_argument('--weight-decay', type=float, default=None)
+    ap.add_argument('--val-frac', type=float, default=0.2)
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--threads', type=int, default=1)
+    ap.add_argument('--json', required=True)
+    add_recipe_flags(ap)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    ds = load_tactilesgnet(a.tactilesgnet)
+    if a.class_subset:
+        ds = restrict_classes(ds, a.class_subset)
+    tr_idx, _ = stratified_splits(ds.labels, n_splits=5, test_frac=0.2, seed=a.seed)[0]
+    train = ds.subset(tr_idx)
+    del ds  # the test part of round 0 goes no further
+    fit_idx, val_idx = carve_validation(train.labels, a.val_frac, a.seed)
+    fit_set, val_set = train.subset(fit_idx), train.subset(val_idx)
+    recipe = {'epochs': a.epochs, 'lr': a.lr, 'weight_decay': a.weight_decay,
+              **recipe_flags(a)}
+    recipe = {k: v for k, v in recipe.items() if v is not None}
+    net = build_for(a.model, train, None, a.seed)
+    t0 = time.perf_counter()
+
+    def log(h):
+        e = h.epochs[-1]
+        print(f'[{a.tag}] epoch {e["epoch"]}: loss {e["loss"]:.4f} train {e["train_acc"]:.3f}'
+              f' val {e["val_acc"]:.3f} {e["time_s"]:.0f} s', file=sys.stderr, flush=True)
+    hist = fit(net, fit_set, val_ds=val_set, recipe=recipe, seed=a.seed, select='final',
+               on_epoch_end=log)
+    val = [e['val_acc'] for e in hist.epochs]
+    out = {
+        'kind': 'validation-only', 'dataset': a.dataset, 'class_subset': a.class_subset,
+        'model': a.model, 'tag': a.tag, 'overrides': recipe, 'recipe': hist.recipe,
+        'protocol': (f'round 0 training part of the 5-round stratified 80/20 split (seed '
+                     f'{a.seed}), carved {1 - a.val_frac:.0%}/{a.val_frac:.0%} into fit / '
+                     'validation; the test part is never used'),
+        'n_fit': len(fit_set), 'n_val': len(val_set), 'epochs': len(hist.epochs),
+        'val_acc_final': val[-1], 'val_acc_best': max(val),
+        'val_acc_best_epoch': val.index(max(val)) + 1,
+        'val_acc_last5_mean': sum(val[-5:]) / len(val[-5:]),
+        'train_acc_final': hist.epochs[-1]['train_acc'],
+        'val_curve': val, 'train_curve': [e['train_acc'] for e in hist.epochs],
+        'loss_curve': [e['loss'] for e in hist.epochs],
+        'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
+        'machine': machine(), 'versions': versions(),
+    }
+    p = Path(a.json)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(out, indent=1))
+    print(f'{a.dataset} {a.model} {a.tag}: val final {val[-1]:.4f} best {max(val):.4f} '
+          f'(epoch {out["val_acc_best_epoch"]}), train {out["train_acc_final"]:.3f}; '
+          f'{out["wall_time_s"]:.0f} s -> {p}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
