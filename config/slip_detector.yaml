@@ -35,6 +35,11 @@
     # consistent packets at a new stream time that confirm a sensor clock jump (see
     # max_stamp_jump_s) (range [1, 10000]; read-only: set at start)
     clock_jump_packets: 5
+    # decide in the subscription callback when nothing is queued and the executor is
+    # not behind (no thread hand-off on the fast path); bursts still go through the
+    # bounded queue and the worker thread. False: every packet through the queue
+    # (read-only: set at start)
+    inline_decisions: true
     # multi-finger sensors: the header.frame_id of each finger's packets (per-finger
     # taxels), in finger order; packets of any other frame than these and "tactile"
     # (global locations) are invalid (unknown_frame). A 1-finger sensor ignores
