@@ -24,14 +24,17 @@ Telling publishers apart: rclpy 7.1.6's message info is a dict with ``source_tim
 (None on Fast DDS); it carries no publisher GID. Sequence numbers are per publisher (per
 DDS writer, starting at 1), so :class:`SequenceTracker` keeps tracks per ``frame_id`` and,
 within a frame, matches each number to the track it continues (the nearest smaller last
-number); a number no track can continue opens a new track (a new publisher). The nodes also
-announce newly matched publishers (the subscription's ``matched`` event), so a publisher
-that joins with a high sequence number is not mistaken for a loss.
+number); a number no track can continue (not above any track's last) opens a new track (a
+new publisher). Limitation: a publisher that joins a frame already tracked while its own
+numbers are far above the existing track's (a long-running publisher matched late) is
+taken for a loss. The subscription ``matched`` event is no help: under load it reaches the
+executor after the first samples (seen: a 114-sample gap taken for a new publisher).
 """
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+import time
 from typing import Any, Callable
 
 import numpy as np
@@ -170,15 +173,9 @@ class SequenceTracker:
     def __init__(self, max_tracks: int = 16):
         self.max_tracks = int(max_tracks)
         self._tracks: dict[Any, list[int]] = {}
-        self._expect_new = 0
         self.lost = 0
         self.tracks_opened = 0
         self.unnumbered = 0
-
-    def expect_publishers(self, n: int) -> None:
-        """``n`` publishers just matched: the next ``n`` numbers that continue no track
-        exactly open new tracks instead of counting gaps."""
-        self._expect_new += max(0, int(n))
 
     def observe(self, key: Any, seq: int | None) -> int:
         """One sample with publication sequence number ``seq`` from the publisher(s) of
@@ -195,8 +192,7 @@ class SequenceTracker:
         if best >= 0 and lasts[best] == seq - 1:
             lasts[best] = seq
             return 0
-        if best < 0 or self._expect_new > 0:
-            self._expect_new = max(0, self._expect_new - 1)
+        if best < 0:
             lasts.append(seq)
             self.tracks_opened += 1
             if len(lasts) > self.max_tracks:
@@ -223,6 +219,8 @@ class Intake:
         self.decode = decode
         self.guard = guard
         self.invalid = invalid
+        self.decode_s = 0.0   # time of the last take's decode and stamp check (stages)
+        self.guard_s = 0.0
 
     def _count_guard(self, before: int) -> None:
         if self.guard.rejected != before:
@@ -230,11 +228,16 @@ class Intake:
 
     def take(self, msg: Any, t_rx: float) -> tuple[list[Packet], bool]:
         """Decode and check one message; return ``(packets_to_process, re_anchored)``."""
+        t0 = time.perf_counter()
+        self.guard_s = 0.0
         try:
             events = self.decode(msg)
         except Exception as exc:  # noqa: BLE001 - the node never dies from input
             self.invalid[getattr(exc, 'reason', type(exc).__name__)] += 1
+            self.decode_s = time.perf_counter() - t0
             return [], False
+        t1 = time.perf_counter()
+        self.decode_s = t1 - t0
         stamp = stamp_ns_of(msg)
         if len(events):
             t_first, t_last = int(events['t'][0]), int(events['t'][-1])
@@ -245,6 +248,7 @@ class Intake:
         before = self.guard.rejected
         out = self.guard.admit(Packet(events, stamp, t_rx, t_first, t_last))
         self._count_guard(before)
+        self.guard_s = time.perf_counter() - t1
         return out
 
     def expire(self, now_rx: float, hold_s: float) -> None:

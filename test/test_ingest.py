@@ -111,17 +111,13 @@ def test_sequence_gaps_count_losses_per_publisher():
     assert tr.lost == 2 and tr.unnumbered == 1
 
 
-def test_a_newly_matched_publisher_with_high_numbers_is_not_a_loss():
+def test_a_publisher_restarting_opens_a_new_track_not_a_loss():
     tr = SequenceTracker()
-    for s in range(1, 6):
+    for s in range(1, 501):
         tr.observe('f', s)
-    tr.expect_publishers(1)
-    tr.observe('f', 5000)      # a long-running publisher just matched
-    tr.observe('f', 6)         # the first one goes on
-    tr.observe('f', 5001)
-    assert tr.lost == 0 and tr.tracks_opened == 2
-    tr.observe('f', 5003)
-    assert tr.lost == 1
+    for s in (1, 2, 4):        # a new writer on the same frame (e.g. the driver restarted)
+        tr.observe('f', s)
+    assert tr.tracks_opened == 2 and tr.lost == 1
 
 
 # --------------------------------------------------------------------------- engine level

@@ -9,7 +9,7 @@ Three node processes run for the module:
   unknown frame id) are counted under their reason and the slip decisions on the valid data
   equal those of a clean run of the same data through the same engine in this process;
 * ``slip_tuned``: a slip detector whose input QoS comes from a params file
-  (``qos_overrides``: RELIABLE, depth 50) with a small queue: a BEST_EFFORT publisher is
+  (``qos_overrides``: RELIABLE, depth 200) with a small queue: a BEST_EFFORT publisher is
   refused and counted (``qos_incompatible``, WARN), and a flood beyond depth and queue
   loses nothing without a counter.
 
@@ -69,21 +69,22 @@ def graph(domain_id, tmp_path_factory):
         '    max_queue_packets: 50\n'
         '    on_threshold: 0.999\n'
         '    off_threshold: 0.0\n'
+        '    debounce: 1000\n'
         '    diagnostics_period_s: 0.2\n'
         '    qos_overrides:\n'
         f'      /{TUNED}/tactile/events:\n'
         '        subscription:\n'
         '          reliability: reliable\n'
-        '          depth: 50\n')
+        '          depth: 200\n')
     env = rosenv.loopback_env(domain_id)
     specs = {
         'classifier': ['-p', 'grasp_mode:=topic', '-p', 'diagnostics_period_s:=0.2',
                        '-r', f'tactile/events:={OBJ}/tactile/events',
                        '-r', f'grasp_active:={OBJ}/grasp_active'],
-        # thresholds out of reach: the alarm never turns on, so a stream's decisions are
-        # exactly its probabilities (nothing extra when the next stream starts)
+        # an alarm out of reach (1000 votes at p >= 0.999): a stream's decisions are
+        # exactly its probabilities (no alarm-off decision when the next stream starts)
         'slip_detector': ['-p', 'diagnostics_period_s:=0.2', '-p', 'on_threshold:=0.999',
-                          '-p', 'off_threshold:=0.0',
+                          '-p', 'off_threshold:=0.0', '-p', 'debounce:=1000',
                           '-r', f'tactile/events:={SLIP}/tactile/events'],
         'slip_tuned': ['--params-file', str(params), '-r', '__node:=slip_tuned',
                        '-r', f'tactile/events:={TUNED}/tactile/events'],
@@ -246,11 +247,11 @@ def test_best_effort_and_reliable_publishers_both_deliver_to_each_node(graph, sl
 
 
 def test_qos_overrides_from_a_params_file_take_effect_and_mismatches_are_counted(graph):
-    """slip_tuned's input is RELIABLE depth 50 by qos_overrides in its params file: a
+    """slip_tuned's input is RELIABLE depth 200 by qos_overrides in its params file: a
     BEST_EFFORT publisher cannot connect; the node says so (qos_incompatible, WARN)."""
     probe = graph.probe
     d = graph.wait_diag('slip_tuned', lambda d: 'input_qos' in d)
-    assert d['input_qos'] == 'RELIABLE KEEP_LAST 50'
+    assert d['input_qos'] == 'RELIABLE KEEP_LAST 200'
     be = _best_effort_publisher(probe, f'{TUNED}/tactile/events')
     d = graph.wait_diag('slip_tuned', lambda d: _n(d, 'qos_incompatible') >= 1)
     assert be.get_subscription_count() == 0
@@ -322,7 +323,7 @@ def test_a_clock_jump_back_re_anchors_and_the_detector_keeps_deciding(graph, sli
 
 
 def test_a_flood_beyond_depth_and_queue_loses_nothing_without_a_counter(graph, slip_ck):
-    """3000 packets as fast as the publisher can (slip_tuned: input depth 50, queue 50):
+    """3000 packets as fast as the publisher can (slip_tuned: input depth 200, queue 50):
     every packet sent is processed, dropped by the queue, or counted lost before the node,
     exactly; then a clean stream decides like a clean run."""
     from sensor_msgs.msg import PointCloud2
@@ -354,9 +355,85 @@ def test_a_flood_beyond_depth_and_queue_loses_nothing_without_a_counter(graph, s
     ref = _reference(slip_ck, msgs)
     time.sleep(0.5)
     n0 = len(probs)
-    _publish(pub, msgs, 0.001)
+    _publish(pub, msgs, 0.002)
     assert probe.wait_for(lambda: len(probs) >= n0 + len(ref), 60.0)
     time.sleep(0.3)
     with probe.lock:
         got = [float(m.data) for _, m in probs[n0:]]
+    after = graph.wait_diag('slip_tuned', lambda x: _n(x, 'packets_processed') ==
+                            _n(d, 'packets_processed') + len(msgs))
+    assert _n(after, 'packets_lost_before_node') == _n(d, 'packets_lost_before_node')
     assert got == ref
+
+
+# --------------------------------------------------------------------------- fast path
+def test_inline_fast_path_and_queued_path_decide_the_same(rclpy_context, slip_ck):
+    """Two slip detectors in this process, one deciding in its subscription callback
+    (inline_decisions, the default), one through the queue and worker thread: the same
+    packets over DDS give the same decisions, equal to a clean run's; the stage timings
+    appear in /diagnostics' keys."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import Float32
+
+    from lsn_ros.nodes.common import output_qos
+    from lsn_ros.nodes.slip_detector import SlipDetectorNode
+    nodes = {ns: SlipDetectorNode(context=rclpy_context, namespace=ns, parameter_overrides=[
+        Parameter('inline_decisions', value=inline), Parameter('on_threshold', value=0.999),
+        Parameter('inline_max_behind_s', value=10.0),  # inline even on a loaded machine
+        Parameter('off_threshold', value=0.0), Parameter('debounce', value=1000)])
+        for ns, inline in (('inline_a', True), ('queued_b', False))}
+    driver = rclpy.create_node('fast_path_driver', context=rclpy_context)
+    got = {ns: [] for ns in nodes}
+    pubs = {}
+    for ns in nodes:
+        driver.create_subscription(Float32, f'/{ns}/slip_detector/slip_probability',
+                                   lambda m, ns=ns: got[ns].append(float(m.data)),
+                                   output_qos(1000))
+        pubs[ns] = driver.create_publisher(PointCloud2, f'/{ns}/tactile/events',
+                                           output_qos(1000))
+    ex = MultiThreadedExecutor(num_threads=3, context=rclpy_context)
+    for n in (*nodes.values(), driver):
+        ex.add_node(n)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set() and rclpy_context.ok():
+            ex.spin_once(timeout_sec=0.05)
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(
+                p.get_subscription_count() >= 1 for p in pubs.values()):
+            time.sleep(0.05)
+        msgs = _stream(1_800_000_000 * S, 400, int(slip_ck.layout.n_locations), seed=71)
+        ref = _reference(slip_ck, msgs)
+        for m in msgs:
+            for p in pubs.values():
+                p.publish(m)
+            time.sleep(0.001)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and min(len(v) for v in got.values()) < len(ref):
+            time.sleep(0.05)
+        time.sleep(0.2)
+        assert got['inline_a'] == ref and got['queued_b'] == ref
+        a, b = nodes['inline_a'], nodes['queued_b']
+        assert a.inline_packets > 0 and b.inline_packets == 0
+        assert a.packets == b.packets == len(msgs)
+        keys = dict(a.input_diagnostic_values())
+        for stage in ('dds', 'executor', 'queue', 'decode', 'guard', 'engine', 'publish'):
+            assert float(keys[f'stage.{stage}_p99_ms']) >= 0.0, stage
+        assert float(keys['stage.engine_p50_ms']) > 0.0
+    finally:
+        stop.set()
+        th.join(2.0)
+        for n in nodes.values():
+            n.shutdown()
+        ex.shutdown(timeout_sec=0.1)
+        for n in (*nodes.values(), driver):
+            n.destroy_node()

@@ -111,6 +111,14 @@ COMMON_PARAMS: tuple[Param, ...] = (
     Param('clock_jump_packets', 5, 'consistent packets at a new stream time that '
           'confirm a sensor clock jump (see max_stamp_jump_s)', read_only=True,
           lo=1, hi=10000),
+    Param('inline_decisions', True, 'decide in the subscription callback when nothing is '
+          'queued and the executor is not behind (no thread hand-off on the fast path); '
+          'bursts still go through the bounded queue and the worker thread. False: every '
+          'packet through the queue', read_only=True),
+    Param('inline_max_behind_s', 0.005, 'decide inline only while the executor takes each '
+          'packet at most this long after DDS received it; further behind, packets go '
+          'through the queue, where the worker decides them in batches',
+          read_only=True, lo=0.0, hi=10.0),
     Param('finger_frames', ['finger0', 'finger1'], 'multi-finger sensors: the '
           'header.frame_id of each finger\'s packets (per-finger taxels), in finger order; '
           'packets of any other frame than these and "tactile" (global locations) are '
@@ -262,10 +270,26 @@ class EventNode(Node):
         self.qos_incompatible = 0
         self._intake = Intake(lambda m: self._decode(m), self._guard, self.invalid)
         self.quiet_s = 0.0           # time the worker was awake and saw no input
+        from lsn_ros.engine import LatencyStats
+        self.stages = {name: LatencyStats() for name in self.STAGES}
+        self.inline_packets = 0
+        self._inline = bool(self.values['inline_decisions'])
+        self._inline_max_behind = float(self.values['inline_max_behind_s'])
+        self._engine_lock = threading.Lock()   # one decider at a time: callback or worker
+        self._kick = threading.Event()         # something was queued for the worker
+        self._engine_s = 0.0
+        push = getattr(engine, 'push', None)
+        if push is not None:  # time the engine's share of each process() call
+            def timed_push(*args: Any, **kwargs: Any) -> Any:
+                t = time.perf_counter()
+                try:
+                    return push(*args, **kwargs)
+                finally:
+                    self._engine_s += time.perf_counter() - t
+            engine.push = timed_push
         sub_opts = {'qos_overriding_options': QoSOverridingOptions.with_default_policies(),
                     'event_callbacks': SubscriptionEventCallbacks(
-                        incompatible_qos=self._on_incompatible_qos,
-                        matched=self._on_matched)}
+                        incompatible_qos=self._on_incompatible_qos)}
         if self.values['input_type'] == 'events':
             self._decode = make_event_decoder(layout, self.values['finger_frames'])
             self._input_sub = self.create_subscription(
@@ -283,7 +307,9 @@ class EventNode(Node):
             def on_frame(msg: Float32MultiArray, info: dict) -> None:
                 self._queue.put((_PACKET, time.perf_counter(),
                                  (msg, clock.now().nanoseconds)))
+                self._kick.set()
                 self._seq.observe('frames', info.get('publication_sequence_number'))
+                self._note_dds(info, time.time_ns())
             self._decode = decode
             self._input_sub = self.create_subscription(
                 Float32MultiArray, 'tactile/frames', on_frame, qos, **sub_opts)
@@ -298,14 +324,45 @@ class EventNode(Node):
         self._worker.start()
 
     # ---- executor-side callbacks (cheap)
+    #: stages of a packet's way, timed for /diagnostics (``stage.<name>_p50_ms`` ...):
+    #: dds (publish -> DDS reception, source/received timestamps), executor (DDS
+    #: reception -> callback), queue (callback -> processing starts; 0 inline), decode,
+    #: guard (stamp check), engine (engine.push), publish (the rest of process():
+    #: output messages, publish, bookkeeping). Per packet up to guard, per decided run after.
+    STAGES = ('dds', 'executor', 'queue', 'decode', 'guard', 'engine', 'publish')
     def _on_packet(self, msg: Any, info: dict) -> None:
-        self._queue.put((_PACKET, time.perf_counter(), msg))
+        t_rx = time.perf_counter()
         # rclpy 7.1.6 message info has no publisher GID: tracks per frame (lsn_ros.ingest)
         self._seq.observe(msg.header.frame_id, info.get('publication_sequence_number'))
+        behind = self._note_dds(info, time.time_ns())
+        if self._inline and behind <= self._inline_max_behind and not len(self._queue) \
+                and self._engine_lock.acquire(blocking=False):
+            try:
+                if not len(self._queue):  # nothing older waits: decide here, now
+                    self.inline_packets += 1
+                    try:
+                        self._process_packets([(t_rx, msg)])
+                    except Exception as exc:  # noqa: BLE001 - log, count, keep serving
+                        self.invalid['internal_error'] += 1
+                        self.get_logger().error(f'engine error (skipped): {exc!r}')
+                    return
+            finally:
+                self._engine_lock.release()
+        self._queue.put((_PACKET, t_rx, msg))
+        self._kick.set()
 
-    def _on_matched(self, info: Any) -> None:
-        if info.current_count_change > 0:
-            self._seq.expect_publishers(info.current_count_change)
+    def _note_dds(self, info: dict, now_ns: int) -> float:
+        """Time the DDS and executor stages of one sample; return how far (s) the
+        executor is behind DDS (0 when the RMW gives no reception time)."""
+        rcv = int(info.get('received_timestamp') or 0)
+        if rcv <= 0:
+            return 0.0
+        src = int(info.get('source_timestamp') or 0)
+        if src > 0:
+            self.stages['dds'].add((rcv - src) * 1e-9)
+        behind = (now_ns - rcv) * 1e-9
+        self.stages['executor'].add(behind)
+        return behind
 
     def _on_incompatible_qos(self, info: Any) -> None:
         from rclpy.qos import qos_policy_name_from_kind
@@ -347,7 +404,12 @@ class EventNode(Node):
         if sub is None:
             return []
         q = sub.qos_profile
-        return [('input_qos', f'{q.reliability.name} {q.history.name} {q.depth}'),
+        kv = []
+        for name, st in self.stages.items():
+            for tag, v in zip(('p50', 'p99', 'p999'), st.percentiles_ms((50, 99, 99.9))):
+                kv.append((f'stage.{name}_{tag}_ms', f'{v:.3f}'))
+        return kv + [('inline_packets', str(self.inline_packets)),
+                ('input_qos', f'{q.reliability.name} {q.history.name} {q.depth}'),
                 ('input_publishers_seen', str(self._seq.tracks_opened)),
                 ('packets_held_stamp_check', str(self._guard.held)),
                 ('last_clock_jump_s', f'{self._guard.last_jump_ns / 1e9:.6f}')]
@@ -368,6 +430,7 @@ class EventNode(Node):
         """Queue a control item (grasp start/stop, reset) in order with the packets; a
         full queue drops packets, never controls."""
         self._queue.put((_CONTROL, time.perf_counter(), what))
+        self._kick.set()
 
     # ---- worker
     #: at most this many queued packets are decided together when the worker is behind
@@ -384,33 +447,41 @@ class EventNode(Node):
     def _work(self) -> None:
         last_tick = time.monotonic()
         while not self._stop.is_set():
-            items = self._queue.get_batch(self.MAX_BATCH, timeout=self.IDLE_TICK_S)
-            now = time.monotonic()
-            # quiet_s: input silence the worker was awake to see. A stall of the whole
-            # process (a loaded machine) adds at most two ticks, so it cannot pass for
-            # a pause of the sensor (auto grasp windows are not split by it).
-            self.quiet_s = self.quiet_s + min(now - last_tick, 2 * self.IDLE_TICK_S) \
-                if not items else 0.0
-            last_tick = now
-            try:
+            self._kick.wait(self.IDLE_TICK_S)
+            self._kick.clear()
+            # pop and decide under the engine lock: the callback's inline path never
+            # overtakes packets the worker has taken
+            with self._engine_lock:
+                items = self._queue.get_batch(self.MAX_BATCH, timeout=0)
+                now = time.monotonic()
+                # quiet_s: input silence the worker was awake to see. A stall of the whole
+                # process (a loaded machine) adds at most two ticks, so it cannot pass
+                # for a pause of the sensor (auto grasp windows are not split by it).
+                # Packets (inline or queued) reset it in _process_packets.
                 if not items:
-                    self._intake.expire(time.perf_counter(), self.HOLD_S)
-                    self.idle()
-                    continue
-                pending: list[tuple[float, Any]] = []
-                for kind, t_rx, payload in items:
-                    if kind == _CONTROL:
-                        self._process_packets(pending)
-                        pending = []
-                        self.control(payload, t_rx)
-                    else:
-                        pending.append((t_rx, payload))
-                self._process_packets(pending)
-            except Exception as exc:  # noqa: BLE001 - log, count, keep serving
-                if self._stop.is_set():
-                    break
-                self.invalid['internal_error'] += 1
-                self.get_logger().error(f'engine error (skipped): {exc!r}')
+                    self.quiet_s += min(now - last_tick, 2 * self.IDLE_TICK_S)
+                last_tick = now
+                try:
+                    if not items:
+                        self._intake.expire(time.perf_counter(), self.HOLD_S)
+                        self.idle()
+                        continue
+                    pending: list[tuple[float, Any]] = []
+                    for kind, t_rx, payload in items:
+                        if kind == _CONTROL:
+                            self._process_packets(pending)
+                            pending = []
+                            self.control(payload, t_rx)
+                        else:
+                            pending.append((t_rx, payload))
+                    self._process_packets(pending)
+                except Exception as exc:  # noqa: BLE001 - log, count, keep serving
+                    if self._stop.is_set():
+                        break
+                    self.invalid['internal_error'] += 1
+                    self.get_logger().error(f'engine error (skipped): {exc!r}')
+            if len(self._queue):
+                self._kick.set()
 
     def _process_packets(self, packets: list[tuple[float, Any]]) -> None:
         """Decode and stamp-check packets (:class:`lsn_ros.ingest.Intake`: bad ones
@@ -426,19 +497,31 @@ class EventNode(Node):
         run_stamp: int | None = None
         last_t: int | None = None
 
+        stages = self.stages
+        if packets:
+            self.quiet_s = 0.0
+
         def flush() -> None:
             if run:
                 ev = run[0] if len(run) == 1 else concat_events(run)
-                self._t_work = time.perf_counter()
+                self._t_work = t = time.perf_counter()
+                self._engine_s = 0.0
                 try:
                     self.process(ev, run_stamp, run_t)
                 except EngineError as exc:
                     self.invalid[exc.reason] += 1
+                dt = time.perf_counter() - t
+                stages['engine'].add(self._engine_s)
+                stages['publish'].add(max(dt - self._engine_s, 0.0))
                 run.clear()
 
+        t_start = time.perf_counter()
         for t_rx, msg in packets:
             self.packets += 1
+            stages['queue'].add(max(t_start - t_rx, 0.0))
             ready, jumped = self._intake.take(msg, t_rx)  # decode + stamp check
+            stages['decode'].add(self._intake.decode_s)
+            stages['guard'].add(self._intake.guard_s)
             if jumped:
                 flush()
                 last_t = None
