@@ -127,3 +127,19 @@ def test_class_subset_and_train_per_class(tmp_path):
     assert rep['n_classes'] == 2 and rep['n_samples'] == 20
     assert rep['class_subset'] == [0, 2] and rep['train_per_class'] == 5
     assert all(r['n_train'] == 10 and r['n_test'] == 4 for r in rep['rounds'])
+
+
+def test_train_cli_fits_the_anchor_without_epochs(tmp_path):
+    from lsn_ros.checkpoint import load_checkpoint
+    from lsn_ros.cli import main
+    from test_train_core import _write_tsg
+    ds = make_tensor_set(n_per_class=10)
+    folder = _write_tsg(tmp_path / 'tsg', ds)
+    out = tmp_path / 'a.pt'
+    assert main(['train', '--tactilesgnet', str(folder), '--model', 'anchor', '--out',
+                 str(out), '--no-progress']) == 0
+    c = load_checkpoint(out)
+    assert 'history' not in c.provenance and c.provenance['anchor']['converged']
+    assert c.provenance['anchor']['n_val'] == 6     # 20 % of 10 per class
+    acc = (c.model.predict(ds.x.float()) == ds.y).float().mean().item()
+    assert acc > 0.9

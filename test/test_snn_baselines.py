@@ -1,4 +1,4 @@
-"""ANN comparison models (lsn_ros.snn.baselines): gru_mlp, cnn3d, logreg."""
+"""ANN comparison models (lsn_ros.snn.baselines): gru_mlp, cnn3d, logreg, anchor."""
 from __future__ import annotations
 
 import math
@@ -12,7 +12,8 @@ from lsn_ros.train import make_optimizer
 
 K = 3
 CASES = (('gru_mlp', 39, 20, {}), ('cnn3d', 39, 24, {}), ('cnn3d', 78, 24, {}),
-         ('cnn3d', 10, 24, {'grid': 'line'}), ('logreg', 39, 20, {}))
+         ('cnn3d', 10, 24, {'grid': 'line'}), ('logreg', 39, 20, {}),
+         ('anchor', 39, 20, {'n_chunks': 5}))
 
 
 def _batch(n, L, T, density=0.2, seed=0):
