@@ -29,7 +29,8 @@ weights, updated after every step, is what validation / test logging and the fin
 use), ``loss_scale`` (SRM family: ``'paper'`` eq. 17/18 batch mean, ``'slayer'`` SLAYER's
 numSpikes, :func:`lsn_ros.snn.losses.slayer_spike_count_loss`), ``patience`` (with
 ``select='val'``: stop after this many epochs without a strictly better validation
-accuracy; the kept weights are still the best-val epoch's, latest among ties; 0 = off). They live in the recipe, so the checkpoint's provenance and resume state carry them.
+accuracy; the kept weights are still the best-val epoch's, latest among ties; 0 = off).
+They live in the recipe, so the checkpoint's provenance and resume state carry them.
 
 Distributed equivalence: the global batch is ``batch_size`` whatever the number of
 processes; each rank takes a share of every batch and scales its (batch-mean) loss by its

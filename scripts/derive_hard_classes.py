@@ -6,7 +6,8 @@ class) of the linear anchor on a 20 % validation split carved from round 0's *tr
 part (5-round stratified 80/20 protocol, seed 0), with the anchor configuration chosen by
 that round's own validation grid. The test part of round 0 is never touched.
 
-    python scripts/derive_hard_classes.py EV_OBJECTS_DIR [--out docs/results/objects_v0_hard_classes.json]
+    python scripts/derive_hard_classes.py EV_OBJECTS_DIR \\
+        [--out docs/results/objects_v0_hard_classes.json]
 
 Then: ``lsn-ros crossval --tactilesgnet DIR --class-subset $(ids) ...``.
 """
