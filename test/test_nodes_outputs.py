@@ -24,7 +24,10 @@ pytestmark = pytest.mark.ros
 NS = '/h2out'
 STALE_S = 0.5
 SLIP_SEED = 22
-CUT_AFTER_ONSET_NS = 30_000_000   # the sensor dies 30 ms after the alarm turned on
+# The sensor dies 15 ms after the end of the bin whose decision turned the alarm on: the
+# onset decision needs the stream 10 ms (lag, 2 fingers) past that bin, the next decision
+# (stride 10 bins of 1 ms) 20 ms, so the stream ends with the alarm ON whatever the model.
+CUT_AFTER_ONSET_NS = 15_000_000
 
 
 # --------------------------------------------------------------------------- offline
@@ -52,7 +55,7 @@ def _offline_slip(bag: Path, policy: tuple[float, float, int]) -> dict[str, Any]
 
 @pytest.fixture(scope='module')
 def slip_bag(tmp_path_factory):
-    """Synthetic slip episodes, cut 30 ms after the first alarm onset: the sensor stops
+    """Synthetic slip episodes, cut 15 ms after the first alarm onset: the sensor stops
     mid-slip. The alarm policy is chosen from the shipped model's own probabilities on
     these episodes (on_threshold just under their maximum, debounce 1, off_threshold 0),
     so the test needs an onset from whatever model is shipped, not a given accuracy.
@@ -209,7 +212,7 @@ def test_slip_onset_is_stamped_with_the_deciding_bin_and_alarm_latches_one_state
 
 
 def test_dead_sensor_mid_slip_holds_the_alarm_warns_and_recovers(graph, slip_bag):
-    """The bag ended 30 ms after an onset: the alarm stays ON (held, not turned off by
+    """The bag ended 15 ms after an onset: the alarm stays ON (held, not turned off by
     wall-clock silence) and /diagnostics says WARN "no input"; input that resumes after
     a sensor-time gap turns it off on evidence and the status returns to OK."""
     from sensor_msgs.msg import PointCloud2

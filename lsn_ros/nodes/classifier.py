@@ -95,10 +95,10 @@ class ClassifierNode(EventNode):
         self._grasp = False
         self._last_rx = time.monotonic()
         qos = output_qos(10)
-        self.pub_class = self.create_publisher(String, '~/object_class', qos)
-        self.pub_scores = self.create_publisher(Float32MultiArray, '~/class_scores', qos)
-        self.pub_final = self.create_publisher(String, '~/final_class', qos)
-        self.pub_final_stamped = self.create_publisher(DiagnosticArray,
+        self.pub_class = self.make_publisher(String, '~/object_class', qos)
+        self.pub_scores = self.make_publisher(Float32MultiArray, '~/class_scores', qos)
+        self.pub_final = self.make_publisher(String, '~/final_class', qos)
+        self.pub_final_stamped = self.make_publisher(DiagnosticArray,
                                                        '~/final_class_stamped', qos)
         if self.config.grasp_mode == 'topic':
             self.create_subscription(Bool, 'grasp_active', self._on_grasp, qos)

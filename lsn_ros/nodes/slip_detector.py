@@ -120,9 +120,9 @@ class SlipDetectorNode(EventNode):
         self.alarms = 0
         self.last_onset_ns: int | None = None
         self._last_rx = time.monotonic()
-        self.pub_alarm = self.create_publisher(Bool, '~/slip_alarm', latched_qos(1))
-        self.pub_onset = self.create_publisher(Header, '~/slip_onset', output_qos(10))
-        self.pub_prob = self.create_publisher(Float32, '~/slip_probability', output_qos(10))
+        self.pub_alarm = self.make_publisher(Bool, '~/slip_alarm', latched_qos(1))
+        self.pub_onset = self.make_publisher(Header, '~/slip_onset', output_qos(10))
+        self.pub_prob = self.make_publisher(Float32, '~/slip_probability', output_qos(10))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._heartbeat = self.create_timer(self.config.heartbeat_s, self._beat)
         self.start_io(ck.layout)
