@@ -94,6 +94,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='give up when a node is not up after this long')
     p.add_argument('--drain-timeout-s', type=float, default=120.0,
                    help='after the feed, wait this long for the nodes to catch up')
+    p.add_argument('--node-env', action='append', default=[], metavar='KEY=VALUE',
+                   help='extra environment variable for the node processes (repeatable; '
+                   'e.g. MALLOC_ARENA_MAX=2 to compare allocator settings)')
     p.add_argument('--json', default='', help='write the results here')
     p.add_argument('--log-dir', default='', help='keep the node logs here')
 
@@ -531,12 +534,19 @@ def run(args: argparse.Namespace) -> int:
         return 2
     domain = rosenv.isolate_this_process()
     env = rosenv.loopback_env(domain)
+    for kv in args.node_env:
+        k, sep, v = kv.partition('=')
+        if not sep or not k or k.startswith('ROS_'):
+            print(f'bench soak: --node-env wants KEY=VALUE (not ROS_*), got {kv!r}')
+            return 2
+        env[k] = v
     load = os.getloadavg()
     print(f'bench soak: domain {domain}, loopback Fast DDS, {os.cpu_count()} CPUs, load '
           f'average {load[0]:.2f}; {sensor_s:g} s of sensor time per node at {rate:g}x, '
           f'nodes {", ".join(args.nodes)}', flush=True)
     results: dict[str, Any] = {'domain_id': domain, 'goals': GOALS, 'rate': rate,
                                'sensor_s': sensor_s, 'short': bool(args.short),
+                               'node_env': list(args.node_env),
                                'cpu_count': os.cpu_count(), 'load_avg_start': load}
     tmp = tempfile.TemporaryDirectory(prefix='lsn_soak_')
     runs: dict[str, _NodeRun] = {}
