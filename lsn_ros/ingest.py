@@ -22,12 +22,13 @@ vanish without a counter:
 Telling publishers apart: rclpy 7.1.6's message info is a dict with ``source_timestamp``,
 ``received_timestamp``, ``publication_sequence_number`` and ``reception_sequence_number``
 (None on Fast DDS); it carries no publisher GID. Sequence numbers are per publisher (per
-DDS writer, starting at 1), so :class:`SequenceTracker` keeps tracks per ``frame_id`` and,
-within a frame, matches each number to the track it continues (the nearest smaller last
-number); a number no track can continue (not above any track's last) opens a new track (a
-new publisher). Limitation: a publisher that joins a frame already tracked while its own
-numbers are far above the existing track's (a long-running publisher matched late) is
-taken for a loss. The subscription ``matched`` event is no help: under load it reaches the
+DDS writer, starting at 1, over all the frames it sends: one publisher may send both
+fingers), so :class:`SequenceTracker` keeps tracks per topic (key) and matches each number
+to the track it continues (the nearest smaller last number); a number no track can continue
+(not above any track's last) opens a new track (a new publisher). Limitation: a publisher
+that joins while its numbers are far above an existing track's (a long-running publisher
+matched late) is taken for a loss; two publishers whose numbers run close together can
+swap tracks (the total lost stays right while their gaps do not overlap). The subscription ``matched`` event is no help: under load it reaches the
 executor after the first samples (seen: a 114-sample gap taken for a new publisher).
 """
 from __future__ import annotations

@@ -105,7 +105,12 @@ def test_sequence_gaps_count_losses_per_publisher():
         tr.observe('f', a)
         tr.observe('f', b)
     assert tr.lost == 2 and tr.tracks_opened == 2
-    # frames are tracked apart; unnumbered samples are counted, not guessed
+    # one publisher sending both fingers: one continuous sequence, no loss
+    tr1 = SequenceTracker()
+    for s in range(1, 101):
+        tr1.observe('events', s)
+    assert tr1.lost == 0 and tr1.tracks_opened == 1
+    # keys are tracked apart; unnumbered samples are counted, not guessed
     tr.observe('g', 1)
     tr.observe('g', None)
     assert tr.lost == 2 and tr.unnumbered == 1

@@ -114,7 +114,8 @@ COMMON_PARAMS: tuple[Param, ...] = (
     Param('inline_decisions', True, 'decide in the subscription callback when nothing is '
           'queued and the executor is not behind (no thread hand-off on the fast path); '
           'bursts still go through the bounded queue and the worker thread. False: every '
-          'packet through the queue', read_only=True),
+          'packet through the queue (always so for the classifier in grasp_mode:=topic, '
+          'whose grasp_active must stay in order with the packets)', read_only=True),
     Param('inline_max_behind_s', 0.005, 'decide inline only while the executor takes each '
           'packet at most this long after DDS received it; further behind, packets go '
           'through the queue, where the worker decides them in batches',
@@ -273,7 +274,12 @@ class EventNode(Node):
         from lsn_ros.engine import LatencyStats
         self.stages = {name: LatencyStats() for name in self.STAGES}
         self.inline_packets = 0
-        self._inline = bool(self.values['inline_decisions'])
+        # A node driven by a control topic (classifier, grasp_mode:=topic) keeps packets
+        # and grasp_active in ONE queue: deciding inline slows the executor's intake, and
+        # a grasp_active False taken before the last packets of its grasp would cut the
+        # window short (measured: 152 instead of 164 decisions for 4 replayed grasps).
+        self._inline = bool(self.values['inline_decisions']) and \
+            self.values.get('grasp_mode') != 'topic'
         self._inline_max_behind = float(self.values['inline_max_behind_s'])
         self._engine_lock = threading.Lock()   # one decider at a time: callback or worker
         self._kick = threading.Event()         # something was queued for the worker
@@ -332,8 +338,10 @@ class EventNode(Node):
     STAGES = ('dds', 'executor', 'queue', 'decode', 'guard', 'engine', 'publish')
     def _on_packet(self, msg: Any, info: dict) -> None:
         t_rx = time.perf_counter()
-        # rclpy 7.1.6 message info has no publisher GID: tracks per frame (lsn_ros.ingest)
-        self._seq.observe(msg.header.frame_id, info.get('publication_sequence_number'))
+        # rclpy 7.1.6 message info has no publisher GID: publishers are told apart by
+        # their sequence numbers (lsn_ros.ingest.SequenceTracker); one key for the topic,
+        # since one publisher may send several frames (fingers)
+        self._seq.observe('events', info.get('publication_sequence_number'))
         behind = self._note_dds(info, time.time_ns())
         if self._inline and behind <= self._inline_max_behind and not len(self._queue) \
                 and self._engine_lock.acquire(blocking=False):
