@@ -28,8 +28,9 @@ to the track it continues (the nearest smaller last number); a number no track c
 (not above any track's last) opens a new track (a new publisher). Limitation: a publisher
 that joins while its numbers are far above an existing track's (a long-running publisher
 matched late) is taken for a loss; two publishers whose numbers run close together can
-swap tracks (the total lost stays right while their gaps do not overlap). The subscription ``matched`` event is no help: under load it reaches the
-executor after the first samples (seen: a 114-sample gap taken for a new publisher).
+swap tracks (the total lost stays right while their gaps do not overlap). The
+subscription ``matched`` event is no help: under load it reaches the executor after the
+first samples (seen: a 114-sample gap taken for a new publisher).
 """
 from __future__ import annotations
 
