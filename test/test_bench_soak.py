@@ -149,3 +149,19 @@ def test_soak_short_accounting(tmp_path, domain_id, capsys):
     assert s['decisions']['outputs_received']['slip_probability'] == s['decisions']['made']
     # the slip stream is continuous: about one bin per ms of sensor time
     assert abs(s['decisions']['bins_closed'] - s['sensor_s_fed'] * 1e3) <= 20
+
+
+def test_bench_live_stage_keys_and_overall():
+    """bench live reads stage.* keys of any stage name, skips NaN / foreign keys, and
+    its overall row is the median p50 and the worst p99 / p99.9 of the runs."""
+    from lsn_ros.bench import live
+    d = {'stage.engine_p50_ms': '0.300', 'stage.engine_p99_ms': 'nan',
+         'stage.dds_wait_p999_ms': '2.000', 'stage.odd': '1', 'decision_latency_p50_ms': '1'}
+    assert live.stages(d) == {'engine': {'p50': 0.3}, 'dds_wait': {'p999': 2.0}}
+    runs = [{'latency': {'p50_ms': p50, 'p99_ms': p99, 'p999_ms': p999,
+                         'compute_p50_ms': 0.1, 'compute_p99_ms': 0.2, 'decisions': 10,
+                         'stages': {'engine': {'p50': p50, 'p99': p99, 'p999': p999}}}}
+            for p50, p99, p999 in ((1.0, 3.0, 9.0), (2.0, 30.0, 40.0), (5.0, 4.0, None))]
+    o = live.overall(runs)
+    assert (o['p50_ms'], o['p99_ms'], o['p999_ms'], o['decisions']) == (2.0, 30.0, 40.0, 30)
+    assert o['stages']['engine'] == {'p50': 2.0, 'p99': 30.0, 'p999': 40.0}

@@ -64,6 +64,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    'throughput ramp in the last)')
     p.add_argument('--start-timeout-s', type=float, default=120.0,
                    help='give up when a node is not up after this long')
+    p.add_argument('--reliable-input', action='store_true',
+                   help='start the nodes with input_reliable:=true (default: the nodes\' '
+                   'own default, BEST_EFFORT, where large packets can be lost in DDS)')
     p.add_argument('--json', default='', help='write the results here')
     p.add_argument('--log-dir', default='', help='keep the node logs here')
 
@@ -134,6 +137,14 @@ def _f(d: dict[str, str], key: str) -> float | None:
     return None if v != v else v  # NaN: no samples yet
 
 
+#: the nodes' stages in the order a packet passes them (others follow by name)
+STAGE_ORDER = ('dds', 'executor', 'queue', 'decode', 'guard', 'engine', 'publish')
+
+
+def _stage_key(name: str) -> tuple[int, str]:
+    return (STAGE_ORDER.index(name) if name in STAGE_ORDER else len(STAGE_ORDER), name)
+
+
 def stages(d: dict[str, str]) -> dict[str, dict[str, float]]:
     """``stage.<name>_p50_ms`` / ``_p99_ms`` / ``_p999_ms`` keys -> ``{name: {p50: ..}}``."""
     out: dict[str, dict[str, float]] = {}
@@ -163,6 +174,8 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
              '-p', 'max_queue_packets:=5000']
     if ckpt:
         extra += ['-p', f'checkpoint:={ckpt}']
+    if args.reliable_input:
+        extra += ['-p', 'input_reliable:=true']
     if node == 'classifier':
         extra += ['-p', 'grasp_mode:=auto', '-p', 'auto_idle_s:=0.2']
     log: Any = subprocess.DEVNULL
@@ -225,7 +238,7 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
               f'{_ms(lat["compute_p50_ms"])} / p99 {_ms(lat["compute_p99_ms"])}) over '
               f'{lat["decisions"]} decisions ({lat["model"]}; {args.latency_rate:.3g} '
               f'events/s in {period_ms:g} ms packets)', flush=True)
-        for name, q in sorted(lat['stages'].items()):
+        for name, q in sorted(lat['stages'].items(), key=lambda kv: _stage_key(kv[0])):
             print(f'  {"":14s}   stage {name:18s} p50 {_ms(q.get("p50"))}  p99 '
                   f'{_ms(q.get("p99"))}  p99.9 {_ms(q.get("p999"))}', flush=True)
         if not ramp:
@@ -306,10 +319,12 @@ def overall(runs: list[dict[str, Any]]) -> dict[str, Any]:
     st = {}
     for n in names:
         qs = [x['stages'][n] for x in lats if n in x.get('stages', {})]
-        st[n] = {'p50': float(np.median([q['p50'] for q in qs if 'p50' in q]))
-                 if any('p50' in q for q in qs) else None,
-                 'p99': max((q['p99'] for q in qs if 'p99' in q), default=None),
-                 'p999': max((q['p999'] for q in qs if 'p999' in q), default=None)}
+
+        def vals(q: str) -> list[float]:
+            return [v[q] for v in qs if v.get(q) is not None]
+        st[n] = {'p50': float(np.median(vals('p50'))) if vals('p50') else None,
+                 'p99': max(vals('p99'), default=None),
+                 'p999': max(vals('p999'), default=None)}
     out['stages'] = st
     return out
 
@@ -362,7 +377,7 @@ def run(args: argparse.Namespace) -> int:
               f'{_ms(o["p999_ms"])}  engine share p50 {_ms(o["compute_p50_ms"])} / p99 '
               f'{_ms(o["compute_p99_ms"])}; sustained {r["sustained_events_per_s"]:.3g} '
               'events/s')
-        for name, q in sorted(o['stages'].items()):
+        for name, q in sorted(o['stages'].items(), key=lambda kv: _stage_key(kv[0])):
             print(f'  {"":14s} stage {name:18s} p50 {_ms(q["p50"])}  p99 {_ms(q["p99"])}  '
                   f'p99.9 {_ms(q["p999"])}')
         if not o['stages']:
