@@ -9,9 +9,10 @@ Three node processes run for the module:
   unknown frame id) are counted under their reason and the slip decisions on the valid data
   equal those of a clean run of the same data through the same engine in this process;
 * ``slip_tuned``: a slip detector whose input QoS comes from a params file
-  (``qos_overrides``: RELIABLE, depth 200) with a small queue: a BEST_EFFORT publisher is
-  refused and counted (``qos_incompatible``, WARN), and a flood beyond depth and queue
-  loses nothing without a counter.
+  (``qos_overrides``: RELIABLE, depth 200): a BEST_EFFORT publisher is refused and counted
+  (``qos_incompatible``, WARN).
+
+A flood beyond the default input's depth and queue loses nothing without a counter.
 
 Each scenario's stream starts 0.5 s of sensor time after the previous one ended, so the
 slip engine starts a fresh stream for it (its quiet gap is 0.2 s), exactly like a clean run.
@@ -322,48 +323,41 @@ def test_a_clock_jump_back_re_anchors_and_the_detector_keeps_deciding(graph, sli
     assert 'sensor clock jumped' in graph.logs['slip_detector'].read_text()
 
 
-def test_a_flood_beyond_depth_and_queue_loses_nothing_without_a_counter(graph, slip_ck):
-    """3000 packets as fast as the publisher can (slip_tuned: input depth 200, queue 50):
-    every packet sent is processed, dropped by the queue, or counted lost before the node,
-    exactly; then a clean stream decides like a clean run."""
-    from sensor_msgs.msg import PointCloud2
-    from std_msgs.msg import Float32
-    probe = graph.probe
-    pub = probe.publisher(f'{TUNED}/tactile/events', PointCloud2)
-    probs = probe.subscribe('/slip_tuned/slip_probability', Float32, depth=5000)
-    assert probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30.0)
-    n_taxels = int(slip_ck.layout.n_locations)
-    flood = _stream(graph.t_next, 3000, n_taxels, seed=61)
-    graph.t_next += 3000 * MS
-    tail = _stream(graph.t_next, 20, n_taxels, seed=62)   # shows a loss at the flood's end
-    graph.t_next += 20 * MS + S // 2
+def test_a_flood_beyond_depth_and_queue_loses_nothing_without_a_counter(graph, slip):
+    """10000 packets as fast as the publisher can, into the default input (BEST_EFFORT,
+    depth 1000, queue 2000): every packet sent is processed, dropped by the queue, or
+    counted lost before the node, exactly; then a clean stream decides like a clean run.
+    (A RELIABLE reader can instead hold the flood's tail in DDS for a long time, neither
+    delivered nor provably lost: the default BEST_EFFORT input never does.)"""
+    before = graph.diag('slip_detector')
+    keys = ('packets_processed', 'packets_dropped_queue_full', 'packets_lost_before_node',
+            'packets_received')
+    flood = slip.stream(10000, seed=61)
+    tail = slip.stream(20, seed=62)          # shows a loss at the flood's very end
     for m in flood:
-        pub.publish(m)
-    _publish(pub, tail, 0.005)
+        slip.pub.publish(m)
+    _publish(slip.pub, tail, 0.005)
     sent = len(flood) + len(tail)
 
+    def delta(d):
+        return {k: _n(d, k) - _n(before, k) for k in keys}
+
     def settled(d):
-        return (_n(d, 'packets_processed') + _n(d, 'packets_dropped_queue_full') +
-                _n(d, 'packets_lost_before_node') == sent and _n(d, 'queue_depth') == 0)
-    d = graph.wait_diag('slip_tuned', settled, timeout=60.0)
-    assert _n(d, 'packets_dropped_queue_full') + _n(d, 'packets_lost_before_node') > 0
-    assert _n(d, 'packets_received') == sent - _n(d, 'packets_lost_before_node')
-    assert _n(d, 'invalid_packets') == 0
+        x = delta(d)
+        return (x['packets_processed'] + x['packets_dropped_queue_full'] +
+                x['packets_lost_before_node'] == sent and _n(d, 'queue_depth') == 0)
+    d = graph.wait_diag('slip_detector', settled, timeout=90.0)
+    x = delta(d)
+    assert x['packets_dropped_queue_full'] + x['packets_lost_before_node'] > 0, x
+    assert x['packets_received'] == sent - x['packets_lost_before_node'], x
+    assert _n(d, 'invalid_packets') == _n(before, 'invalid_packets')
     # the valid data after the flood decide exactly like a clean run
-    msgs = _stream(graph.t_next, 300, n_taxels, seed=63)
-    graph.t_next += 300 * MS + S // 2
-    ref = _reference(slip_ck, msgs)
     time.sleep(0.5)
-    n0 = len(probs)
-    _publish(pub, msgs, 0.002)
-    assert probe.wait_for(lambda: len(probs) >= n0 + len(ref), 60.0)
-    time.sleep(0.3)
-    with probe.lock:
-        got = [float(m.data) for _, m in probs[n0:]]
-    after = graph.wait_diag('slip_tuned', lambda x: _n(x, 'packets_processed') ==
-                            _n(d, 'packets_processed') + len(msgs))
-    assert _n(after, 'packets_lost_before_node') == _n(d, 'packets_lost_before_node')
-    assert got == ref
+    msgs = slip.stream(300, seed=63)
+    ref = _reference(slip.ck, msgs)
+    lost0 = _n(graph.diag('slip_detector'), 'packets_lost_before_node')
+    assert slip.run(msgs, ref) == ref
+    assert _n(graph.diag('slip_detector'), 'packets_lost_before_node') == lost0
 
 
 # --------------------------------------------------------------------------- fast path
