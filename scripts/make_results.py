@@ -193,6 +193,20 @@ def validation_section(res: Path) -> list[str]:
                      f'{100 * r["val_acc_best"]:.2f} ({r["val_acc_best_epoch"]}) | '
                      f'{100 * r["val_acc_last5_mean"]:.2f} | '
                      f'{100 * r["train_acc_final"]:.1f} | {r["wall_time_s"] / 60:.1f} min |')
+    for ds, suffix in (('Objects-v0', ''), ('Objects-v0-hard18', f'_{SECOND}')):
+        anc = _load(res / f'crossval_anchor{suffix}.json')
+        r0 = next((r for r in (anc or {}).get('rounds', []) if r.get('round') == 0), None)
+        if r0 and r0.get('anchor') and any(r['dataset'] == ds for r in runs):
+            a0 = r0['anchor']
+            lines.append(f'| {ds} (n_val {a0["n_val"]}) | anchor (reference) | chosen '
+                         f'k={a0["chosen"]["n_chunks"]}, C={a0["chosen"]["C"]:g} | — | '
+                         f'{100 * a0["val_accuracy"]:.2f} | — | — | — | '
+                         f'{a0["fit_time_s"] / 60:.1f} min |')
+    lines.append('')
+    lines.append('The anchor rows are the same validation split (round 0, carve seed 0) as '
+                 'seen by `fit_anchor` inside `crossval --model anchor`; its number is '
+                 'that of the grid point chosen on this very split, so it is optimistic by '
+                 'the selection (the hybrids\' best-epoch column likewise).')
     lines.append('')
     lines.append('**What was tried, what was chosen, why** (rule: a lever becomes a default '
                  f'only if it beats the baseline by ≥ {MIN_GAIN_SAMPLES} validation samples in '
