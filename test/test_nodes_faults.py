@@ -431,3 +431,36 @@ def test_inline_fast_path_and_queued_path_decide_the_same(rclpy_context, slip_ck
         ex.shutdown(timeout_sec=0.1)
         for n in (*nodes.values(), driver):
             n.destroy_node()
+
+
+def test_a_queued_batch_with_empty_packets_closes_the_same_bins(rclpy_context, slip_ck):
+    """Empty packets carry stream time (their stamp closes bins). When the worker takes a
+    backlog as one batch, each empty packet still advances the stream, so the batch
+    gives as many decisions as the same packets one by one (the inline path) and a clean
+    run: a batch that passed only its first packet's stamp closed fewer bins."""
+    from rclpy.parameter import Parameter
+
+    from lsn_ros.nodes.slip_detector import SlipDetectorNode
+    from msg_adapters.pointcloud import events_to_pointcloud2
+    from msg_adapters.types import rclpy_types
+    msgs = _stream(1_900_000_000 * S, 120, int(slip_ck.layout.n_locations), seed=5)
+    t_end = 1_900_000_000 * S + 120 * MS
+    empty = _events(t_end, 0, 1, 0)[:0]
+    msgs += [events_to_pointcloud2(empty, rclpy_types(), frame_id='tactile',
+                                   stamp_ns=t_end + k * MS) for k in range(1, 61)]
+    ref = _reference(slip_ck, msgs)
+    counts = []
+    for ns, batch in (('one_by_one', 1), ('batched', len(msgs))):
+        node = SlipDetectorNode(context=rclpy_context, namespace=ns, parameter_overrides=[
+            Parameter('inline_decisions', value=False)])
+        try:
+            t = time.perf_counter()
+            for i in range(0, len(msgs), batch):
+                node._process_packets([(t, m) for m in msgs[i:i + batch]])
+            counts.append(node.decisions)
+        finally:
+            node.shutdown()
+            node.destroy_node()
+    assert counts == [len(ref), len(ref)], (counts, len(ref))
+    # the trailing empty packets closed bins of their own
+    assert len(ref) > len(_reference(slip_ck, msgs[:120]))

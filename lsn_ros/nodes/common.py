@@ -538,8 +538,16 @@ class EventNode(Node):
                 events = pkt.events
                 self.events_total += len(events)
                 self._events_window += len(events)
-                if len(events) and last_t is not None and \
-                        pkt.t_first - last_t > self.BATCH_GAP_NS:
+                if not len(events):
+                    # An empty packet's stamp moves stream time forward (bins close
+                    # without events): decided on its own, exactly as the inline path
+                    # would, never merged into a run that passes only its first stamp.
+                    flush()
+                    run_t, run_stamp = pkt.t_rx, pkt.stamp_ns
+                    run.append(events)
+                    flush()
+                    continue
+                if last_t is not None and pkt.t_first - last_t > self.BATCH_GAP_NS:
                     flush()
                 if not run:
                     run_t, run_stamp = pkt.t_rx, pkt.stamp_ns
