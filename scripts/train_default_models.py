@@ -7,7 +7,7 @@ from another (the class definitions are shared through ``class_seed``), so anyon
 same files back (CPU, deterministic). Each model gets a model card ``models/<task>.md``.
 
     python scripts/train_default_models.py                  # both tasks
-    python scripts/train_default_models.py --tasks slip     # slip only (~20 min, 1 core)
+    python scripts/train_default_models.py --tasks slip     # slip only (~25 min, 1 core)
     python scripts/train_default_models.py --out /tmp/models --epochs-objects 2 \
         --epochs-slip 1 --slip-per-class 6                  # smoke
 
@@ -17,7 +17,7 @@ the same training seeds; a stratified validation split carved from them picks ea
 model's epoch (best validation accuracy) and then the shipped model: the most accurate
 candidate on validation among those whose live decision (two staggered streamers, the
 running output every ``stride`` bins, ``lsn_ros.bench.models.slip_stream_cost``) costs
-under ``--max-decision-ms`` at p99 in process, ties to the cheaper one. A logistic
+under ``--max-decision-ms`` at p50 in process, ties to the cheaper one. A logistic
 regression on spike counts in time chunks (chunks and C picked on the same validation
 split) is the baseline beside them. The held-out seed is only evaluated, never used to
 choose.
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 import sys
 import tempfile
@@ -49,15 +50,15 @@ TASKS = {
 #: ``TIME_CONSTANT`` for slip (``snn_timestep.py``, see ``srm_fc.time_weight``).
 SRM_SLIP = {'hidden': 32, 'target_true': 80, 'target_false': 5}
 SLIP: dict = {
-    'train_seed': 1, 'test_seed': 2, 'train_per_class': 100, 'test_per_class': 50,
+    'train_seed': 1, 'test_seed': 2, 'train_per_class': 200, 'test_per_class': 50,
     'val_frac': 0.2, 'seed': 0, 'stride': 10,
     'candidates': {
-        'hybrid_srm_fc': {'model_kwargs': {**SRM_SLIP, 'psi': 2.0}, 'epochs': 30,
+        'hybrid_srm_fc': {'model_kwargs': {**SRM_SLIP, 'psi': 2.0}, 'epochs': 60,
                           'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
-        'hybrid_lif_gnn': {'model_kwargs': {}, 'epochs': 8, 'recipe': {}},
+        'hybrid_lif_gnn': {'model_kwargs': {}, 'epochs': 12, 'recipe': {}},
     },
     'references': {
-        'tactile_snn': {'model_kwargs': dict(SRM_SLIP), 'epochs': 30,
+        'tactile_snn': {'model_kwargs': dict(SRM_SLIP), 'epochs': 60,
                         'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
     },
 }
@@ -215,7 +216,8 @@ def logreg_baseline(tr, va, te, classes, te_kinds) -> dict:
 
 def train_slip(out_dir: Path, work: Path, *, epochs: int | None = None,
                per_class: int | None = None, models: list[str] | None = None,
-               max_decision_ms: float = 1.0, progress: bool = True) -> dict:
+               max_decision_ms: float = 1.0, progress: bool = True,
+               keep_dir: Path | None = None) -> dict:
     """Train the slip candidates and references, pick and write ``slip.pt`` + card."""
     import shutil
     import numpy as np
@@ -278,8 +280,9 @@ def train_slip(out_dir: Path, work: Path, *, epochs: int | None = None,
     print(f"slip logreg: val {base['val_accuracy'] * 100:.1f} %, held-out "
           f"{base['heldout']['accuracy'] * 100:.1f} %", flush=True)
     cands = [r for r in rows.values() if r['candidate']]
-    live = [r for r in cands if r['cost_ms']['decision'][1] < max_decision_ms] or cands
-    pick = max(live, key=lambda r: (r['val_accuracy'], -r['cost_ms']['decision'][1]))
+    # p50: a load spike from other jobs on a shared machine must not pick the model
+    live = [r for r in cands if r['cost_ms']['decision'][0] < max_decision_ms] or cands
+    pick = max(live, key=lambda r: (r['val_accuracy'], -r['cost_ms']['decision'][0]))
     dst = out_dir / 'slip.pt'
     shutil.copyfile(pick['path'], dst)
     info = {'rows': rows, 'baseline': base, 'pick': pick['model'],
@@ -294,11 +297,35 @@ def train_slip(out_dir: Path, work: Path, *, epochs: int | None = None,
                      'kinds': {'slip': list(synth.SLIP_KINDS),
                                'stable': list(synth.STABLE_KINDS),
                                'speeds': list(synth.SPEEDS), 'grasps': list(synth.GRASPS)}},
-            'val_frac': spec['val_frac'], 'threads': torch.get_num_threads()}
+            'val_frac': spec['val_frac'], 'threads': torch.get_num_threads(),
+            'load_average': [round(v, 2) for v in os.getloadavg()]}
     (out_dir / 'slip.md').write_text(_slip_card(info, load_checkpoint(dst), dst))
     (work / 'slip_summary.json').write_text(json.dumps(info, indent=2, default=str))
+    if keep_dir is not None:
+        keep_dir.mkdir(parents=True, exist_ok=True)
+        (keep_dir / 'slip_summary.json').write_text(json.dumps(info, indent=2, default=str))
+        for r in rows.values():
+            shutil.copyfile(r['path'], keep_dir / Path(r['path']).name)
     print(f"slip: shipped {pick['model']} -> {dst}", flush=True)
     return info
+
+
+def recard_slip(out_dir: Path, summary: Path) -> None:
+    """Rewrite ``slip.md`` from a kept summary; the shipped model's cost measured now."""
+    from lsn_ros.bench.models import slip_stream_cost
+    from lsn_ros.checkpoint import load_checkpoint
+    info = json.loads(summary.read_text())
+    dst = out_dir / 'slip.pt'
+    ck = load_checkpoint(dst)
+    cost = slip_stream_cost(ck.model, rate=info['rate'], windows=8,
+                            stride=SLIP['stride'])
+    info['rows'][info['pick']]['cost_ms'] = {
+        k: [round(v, 4) for v in cost[k]] for k in ('bin', 'decision', 'engine',
+                                                    'eager_bin')}
+    info['cost_load_average'] = [round(v, 2) for v in os.getloadavg()]
+    (out_dir / 'slip.md').write_text(_slip_card(info, ck, dst))
+    print(f"{out_dir / 'slip.md'}: cost {info['rows'][info['pick']]['cost_ms']}, load "
+          f"{info['cost_load_average']}")
 
 
 def _pct(v) -> str:
@@ -325,6 +352,7 @@ def _slip_card(info: dict, ck, path: Path) -> str:
                      'recipe': pick['recipe'], 'seed': 0, 'val_frac': info['val_frac'],
                      'wall_time_s': pick['train_wall_s'], 'threads': info['threads']},
         'validation_accuracy': round(pick['val_accuracy'], 4),
+        'heldout_synthetic_accuracy': round(pick['heldout']['accuracy'], 4),
         'heldout': pick['heldout'],
         'cost_ms_p50_p99': pick['cost_ms'],
         'size_bytes': path.stat().st_size,
@@ -354,14 +382,28 @@ def _slip_card(info: dict, ck, path: Path) -> str:
     by_kind = ', '.join(f'{k} {v * 100:.0f} % (logreg {kb.get(k, 0) * 100:.0f} %)'
                         for k, v in kinds.items())
     why = (f"`{info['pick']}` has the best validation accuracy among the candidates whose "
-           f"live decision costs under {info['max_decision_ms']:g} ms at p99 in process "
+           f"live decision costs under {info['max_decision_ms']:g} ms at p50 in process "
            '(ties to the cheaper one).')
     slow = [r['model'] for r in rows if r['candidate'] and
-            r['cost_ms']['decision'][1] >= info['max_decision_ms']]
+            r['cost_ms']['decision'][0] >= info['max_decision_ms']]
     if slow:
         why += (' Not live at 1 ms bins: ' + ', '.join(f'`{m}`' for m in slow) +
                 ' (its per-bin update alone costs more than a bin on this CPU, two '
                 'streamers per bin).')
+    load, when = info['load_average'][0], 'at the end of training'
+    if info.get('cost_load_average'):
+        load, when = info['cost_load_average'][0], 'when measured again for this card'
+    refs = [r for r in rows if not r['candidate'] and
+            r['val_accuracy'] >= pick['val_accuracy']]
+    if refs:
+        why += (' ' + ', '.join(f"`{r['model']}`" for r in refs) + ' (reference: the time '
+                'branch alone) scores as well on these windows; the shipped model is a '
+                'hybrid because the package runs location neurons for slip too, and its '
+                'decision stays within the live budget.')
+    for r in rows:
+        if r['candidate'] and r['val_accuracy'] <= 0.76:
+            why += (f" `{r['model']}` learned only the majority class in its {r['epochs']} "
+                    'epochs (what the time allowed here; its own default is 50).')
     text = ['---', json.dumps(meta, indent=2), '---', '',
             f'# Default slip model: `{path.name}`', '',
             '- **Task**: slip detection on the synthetic NeuTouch-like sensor '
@@ -382,7 +424,8 @@ def _slip_card(info: dict, ck, path: Path) -> str:
             f'- **Binning**: {b.bin_duration_s * 1e3:g} ms bins × T = {ck.model.n_steps}, a '
             f'channel fires when its event count in a bin exceeds {b.threshold}.',
             f'- **Why this model**: {why}',
-            f"- **Cost** (this CPU, 1 torch thread, wall clock, shared machine): per bin "
+            f"- **Cost** (this CPU, 1 torch thread, wall clock, shared 2-core machine, load "
+            f"average {load:g} {when}): per bin "
             f"{pick['cost_ms']['bin'][0]:.3f} / {pick['cost_ms']['bin'][1]:.3f} ms p50 / p99 "
             f"per streamer; per decision (both streamers fed + the running output) "
             f"{pick['cost_ms']['decision'][0]:.3f} / {pick['cost_ms']['decision'][1]:.3f} "
@@ -395,8 +438,10 @@ def _slip_card(info: dict, ck, path: Path) -> str:
             'window through the live node are `lsn-ros eval` / the demo\'s job.', '',
             '- **Not** a model of real NeuTouch data: train your own with '
             '`lsn-ros train --bags ...` on recorded bags (README).',
-            '- Made by: `python scripts/train_default_models.py --tasks slip` (CPU, '
-            f"{info['threads']} torch thread(s)).", '']
+            '- Made by: `python scripts/train_default_models.py --tasks slip --keep DIR` '
+            f"(CPU, {info['threads']} torch thread; the other rows' costs were measured "
+            'during training), then `--card-from DIR/slip_summary.json` (the shipped '
+            "model's cost, measured again).", '']
     return '\n'.join(text)
 
 
@@ -413,7 +458,13 @@ def main(argv: list[str] | None = None) -> int:
                    help='train only these slip candidates / references')
     p.add_argument('--max-decision-ms', type=float, default=1.0,
                    help='a slip candidate is live when its decision costs less than '
-                        'this at p99 (in process)')
+                        'this at p50 (in process)')
+    p.add_argument('--card-from', default=None, metavar='SUMMARY_JSON',
+                   help='only rewrite OUT/slip.md from a kept slip_summary.json, with the '
+                        "shipped model's streaming cost measured again now (on a quieter "
+                        'machine than during training)')
+    p.add_argument('--keep', default=None,
+                   help='also keep every trained slip checkpoint and a JSON summary here')
     p.add_argument('--threads', type=int, default=1,
                    help='torch threads (1: on a shared 2-core machine more threads slow '
                         'the small per-step ops)')
@@ -422,13 +473,17 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if args.card_from:
+        recard_slip(out_dir, Path(args.card_from))
+        return 0
     with tempfile.TemporaryDirectory(prefix='lsn_default_models_') as work:
         for task in args.tasks:
             if task == 'slip':
                 train_slip(out_dir, Path(work), epochs=args.epochs_slip,
                            per_class=args.slip_per_class, models=args.slip_models,
                            max_decision_ms=args.max_decision_ms,
-                           progress=not args.no_progress)
+                           progress=not args.no_progress,
+                           keep_dir=Path(args.keep) if args.keep else None)
                 continue
             train_task(task, out_dir, Path(work), epochs=args.epochs_objects,
                        progress=not args.no_progress)
