@@ -38,8 +38,13 @@
     # decide in the subscription callback when nothing is queued and the executor is
     # not behind (no thread hand-off on the fast path); bursts still go through the
     # bounded queue and the worker thread. False: every packet through the queue
-    # (read-only: set at start)
+    # (always so for the classifier in grasp_mode:=topic, whose grasp_active must
+    # stay in order with the packets) (read-only: set at start)
     inline_decisions: true
+    # decide inline only while the executor takes each packet at most this long
+    # after DDS received it; further behind, packets go through the queue, where the
+    # worker decides them in batches (range [0, 10]; read-only: set at start)
+    inline_max_behind_s: 0.005
     # multi-finger sensors: the header.frame_id of each finger's packets (per-finger
     # taxels), in finger order; packets of any other frame than these and "tactile"
     # (global locations) are invalid (unknown_frame). A 1-finger sensor ignores
@@ -80,8 +85,8 @@
     # at start)
     bin_duration_s: 0.0
     # how late (s) a packet may arrive after its bin ended (fingers publish separate
-    # packets); -1 = automatic: 0.01 for multi-finger sensors, else 0 (range [-1,
-    # 10]; read-only: set at start)
+    # packets); -1 = automatic: for multi-finger sensors 0.01 or one bin, whichever
+    # is longer, else 0 (range [-1, 10]; read-only: set at start)
     lag_s: -1.0
     # sliding window length in bins; must equal the checkpoint's T (0 = take it from
     # the checkpoint, 150 for the default model) (range [0, 100000]; read-only: set

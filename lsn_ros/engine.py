@@ -755,12 +755,17 @@ def resolve_checkpoint(path: str, task: str) -> str:
     return str(resources.default_model(DEFAULT_CHECKPOINTS[task]))
 
 
-def default_lag_ns(layout: Any, lag_s: float) -> int:
-    """``lag_s`` (s) in ns; a negative value means automatic: 10 ms (one packet) for a
-    multi-finger layout, whose fingers publish separate packets of the same span, else 0."""
+def default_lag_ns(layout: Any, lag_s: float, binning: BinningConfig | None = None) -> int:
+    """``lag_s`` (s) in ns; a negative value means automatic: for a multi-finger layout,
+    whose fingers publish separate packets of the same span, one packet of 10 ms or one
+    bin, whichever is longer (a finger's packet of one 20 ms bin would otherwise find half
+    of that bin already emitted); 0 for one finger."""
     if lag_s >= 0:
         return int(round(lag_s * 1e9))
-    return 10_000_000 if int(getattr(layout, 'fingers', 1) or 1) > 1 else 0
+    if int(getattr(layout, 'fingers', 1) or 1) <= 1:
+        return 0
+    bin_ns = int(round(binning.bin_duration_s * 1e9)) if binning is not None else 0
+    return max(10_000_000, bin_ns)
 
 
 def checkpoint_task(ck: Any) -> str:

@@ -417,7 +417,7 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
     e = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=stride,
                        policy=policy, slip_class=slip_class, decision=decision,
                        gap_reset_s=gap_reset_s,
-                       lag_ns=eng.default_lag_ns(ck.layout, lag_s))
+                       lag_ns=eng.default_lag_ns(ck.layout, lag_s, ck.binning))
     all_eps: list[Any] = []
     all_rises: list[int] = []
     all_ready: list[int] = []
@@ -445,7 +445,7 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
     res['engine'] = {'decision': decision, 'stride': stride, 'on_threshold': on_threshold,
                      'off_threshold': off_threshold, 'debounce': debounce,
                      'gap_reset_s': gap_reset_s,
-                     'lag_ns': eng.default_lag_ns(ck.layout, lag_s),
+                     'lag_ns': eng.default_lag_ns(ck.layout, lag_s, ck.binning),
                      'slip_class': e.classes[e.slip_index]}
     return res
 

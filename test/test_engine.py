@@ -308,3 +308,34 @@ def test_two_finger_packets_need_the_lag_to_match_offline(srm_model):
         assert scores.shape == want.shape
         assert np.allclose(scores, want, atol=1e-5) == equal
         assert (ce.late_events > 0) != equal
+
+
+def test_automatic_lag_covers_a_finger_packet_of_one_bin():
+    """The automatic two-finger lag is 10 ms or one bin, whichever is longer: the
+    synthetic object bags publish one 20 ms bin per finger packet, and a 10 ms lag let
+    half of each second-finger packet arrive after its bin (counted late, not binned)."""
+    from lsn_ros.data.layout import neutouch
+    two, one = neutouch(fingers=2), neutouch(fingers=1)
+    objects, slip = BinningConfig(0.02, n_taxels=78), BinningConfig(0.001, n_taxels=78)
+    assert eng.default_lag_ns(two, -1.0, objects) == 20_000_000
+    assert eng.default_lag_ns(two, -1.0, slip) == 10_000_000
+    assert eng.default_lag_ns(two, -1.0) == 10_000_000
+    assert eng.default_lag_ns(one, -1.0, objects) == 0
+    assert eng.default_lag_ns(two, 0.004, objects) == 4_000_000
+    from lsn_ros.data.binning import StreamBinner
+    ev = make_events(T0 + np.arange(0, 20_000_000, 100_000), np.arange(200) % 78,
+                     np.zeros(200, dtype=np.uint8))
+    # the window's bin grid need not start on a packet: here a bin ends 5 ms into each
+    # 20 ms packet span, so finger 1's first 5 ms fall into a bin that a 10 ms lag has
+    # already emitted when finger 0's packet of the same span arrives
+    early = int(((ev['t'] < T0 + 5_000_000) & (ev['taxel'] >= 39)).sum())
+    assert early > 0
+    for lag, late in ((eng.default_lag_ns(two, -1.0, objects), 0), (10_000_000, early)):
+        b = StreamBinner(objects, lag_ns=lag)
+        b.reset(T0 - 15_000_000)
+        for k in range(3):  # per 20 ms span: finger 0's packet, then finger 1's
+            span = ev.copy()
+            span['t'] += k * 20_000_000
+            b.push(span[span['taxel'] < 39])
+            b.push(span[span['taxel'] >= 39])
+        assert b.stats['late'] == 3 * late, (lag, b.stats)

@@ -206,7 +206,7 @@ class ObjectsFeed:
         ck = eng.load_for_sensor(eng.resolve_checkpoint(ckpt, 'objects'))
         engine = eng.ClassifierEngine(ck.model, list(ck.classes), ck.binning,
                                       publish_every=1,
-                                      lag_ns=eng.default_lag_ns(ck.layout, -1.0))
+                                      lag_ns=eng.default_lag_ns(ck.layout, -1.0, ck.binning))
         decode = make_event_decoder(ck.layout)
         per_window = []
         for _, _, _, pks in self.windows:
@@ -570,7 +570,7 @@ def run(args: argparse.Namespace) -> int:
             bag = synth.make('slip', tmp.name, seed=args.seed, per_class=args.slip_episodes)
             ck = eng.load_for_sensor(eng.resolve_checkpoint(args.slip_ckpt, 'slip'))
             bin_ns = int(round(ck.binning.bin_duration_s * S))
-            lag_ns = eng.default_lag_ns(ck.layout, -1.0)
+            lag_ns = eng.default_lag_ns(ck.layout, -1.0, ck.binning)
             pk = _read_packets(bag)
             slot = min((b.stamp_ns - a.stamp_ns for a, b in zip(pk, pk[1:])
                         if b.stamp_ns - a.stamp_ns >= bin_ns), default=2 * bin_ns)

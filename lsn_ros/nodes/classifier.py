@@ -84,7 +84,8 @@ class ClassifierNode(EventNode):
         self.engine = eng.ClassifierEngine(ck.model, self.classes, ck.binning,
                                            publish_every=self.config.publish_every,
                                            lag_ns=eng.default_lag_ns(ck.layout,
-                                                                     self.config.lag_s))
+                                                                     self.config.lag_s,
+                                                                     ck.binning))
         self.gate = eng.ActivityGate(self.config.auto_min_events, self.config.auto_idle_s)
         self.model_name = eng.describe(ck.model)
         self.checkpoint_path = path

@@ -160,8 +160,8 @@ def sensor_params(task_file: str, what: str) -> tuple[Param, ...]:
         Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
               read_only=True, lo=0.0, hi=10.0),
         Param('lag_s', -1.0, 'how late (s) a packet may arrive after its bin ended '
-              '(fingers publish separate packets); -1 = automatic: 0.01 for multi-finger '
-              'sensors, else 0', read_only=True, lo=-1.0, hi=10.0),
+              '(fingers publish separate packets); -1 = automatic: for multi-finger '
+              'sensors 0.01 or one bin, whichever is longer, else 0', read_only=True, lo=-1.0, hi=10.0),
     )
 
 

@@ -109,7 +109,7 @@ class SlipDetectorNode(EventNode):
             self.engine = eng.SlipEngine(
                 ck.model, self.classes, ck.binning, stride=self.config.stride,
                 slip_class=self.config.slip_class, decision=self.config.decision,
-                lag_ns=eng.default_lag_ns(ck.layout, self.config.lag_s),
+                lag_ns=eng.default_lag_ns(ck.layout, self.config.lag_s, ck.binning),
                 gap_reset_s=self.config.quiet_reset_s,
                 policy=eng.SlipPolicy(self.config.on_threshold, self.config.off_threshold,
                                       self.config.debounce))
