@@ -116,7 +116,7 @@ def _replay(graph, bag, ns: str, rate: float) -> int:
                    '-p', f'rate:={rate}', '-p', 'wait_subscribers:=1',
                    '-p', f'wait_label_subscribers:={1 if ns == OBJ_NS else 0}',
                    '-p', f'wait_grasp_subscribers:={1 if ns == OBJ_NS else 0}',
-                   '-p', 'start_delay_s:=0.5', '-p', 'linger_s:=0.5',
+                   '-p', 'start_delay_s:=0.5', '-p', 'linger_s:=10.0',
                    '-r', f'tactile/events:={ns}/tactile/events',
                    '-r', f'tactile/label:={ns}/tactile/label',
                    '-r', f'grasp_active:={ns}/grasp_active', env=graph.env, log=log)

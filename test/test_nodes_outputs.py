@@ -106,8 +106,11 @@ def graph(domain_id, tmp_path_factory, slip_bag):
     logdir = tmp_path_factory.mktemp('outputs_logs')
     env = rosenv.loopback_env(domain_id)
     on, off, debounce = slip_bag[1]
+    # RELIABLE inputs: these tests compare live outputs with offline decisions on every
+    # packet, so the (best-effort by default) input must not lose any under load; input
+    # QoS and loss counting are tested in test_nodes_faults.py
     common = ['-r', f'__ns:={NS}', '-p', 'diagnostics_period_s:=0.2',
-              '-p', f'stale_after_s:={STALE_S}']
+              '-p', f'stale_after_s:={STALE_S}', '-p', 'input_reliable:=true']
     specs = {
         'classifier': [*common, '-p', 'grasp_mode:=topic', '-p', 'hardware_id:=left_hand'],
         'slip_detector': [*common, '-p', 'heartbeat_s:=3600.0',
@@ -154,7 +157,7 @@ def _replay(g, bag: Path, ns: str, rate: float, grasp: bool = False) -> int:
         p = start_node('replay', '-r', f'__node:=replay_{ns}', '-p', f'bag:={bag}',
                        '-p', f'rate:={rate}', '-p', 'wait_subscribers:=1',
                        '-p', f'wait_grasp_subscribers:={int(grasp)}',
-                       '-p', 'start_delay_s:=0.5', '-p', 'linger_s:=0.5',
+                       '-p', 'start_delay_s:=0.5', '-p', 'linger_s:=10.0',
                        '-r', f'tactile/events:={NS}/tactile/events',
                        '-r', f'tactile/label:={NS}/{ns}/tactile/label',
                        '-r', f'grasp_active:={NS}/grasp_active', env=g['env'], log=log)
