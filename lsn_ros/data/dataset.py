@@ -29,7 +29,7 @@ from .bags import (BagError, BagIssue, EVENT_TOPIC, find_bags, bag_hash, LABEL_T
 from .binning import bin_events, BinningConfig
 from .layout import neutouch, SensorLayout
 
-__all__ = ['BagDataset', 'stratified_splits', 'CACHE_VERSION']
+__all__ = ['BagDataset', 'stratified_splits', 'onset_windows', 'CACHE_VERSION']
 
 log = logging.getLogger(__name__)
 CACHE_VERSION = 1
@@ -310,3 +310,64 @@ def stratified_splits(labels: Sequence[int] | np.ndarray, n_splits: int = 5,
         mask[te] = False
         out.append((np.flatnonzero(mask), te))
     return out
+
+
+def onset_windows(x: np.ndarray, event_bin: int, *, n_bins: int, rng: np.random.Generator,
+                  n_before: int = 2, n_after: int = 6, d_min: int = 0,
+                  d_early: int = 40, min_age: int | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Training windows of one continuous episode as a streaming detector sees them.
+
+    A live ``SlipEngine`` (``decision='stream'``) decides on a streamer that has seen the
+    last ``a`` bins (its age, ``n_bins // 2 <= a <= n_bins``) of its window, the rest of
+    the window still empty: its running output equals the model's output on those ``a``
+    bins followed by ``n_bins - a`` zero bins (Alg. 1). Each window here is exactly that:
+    ``a`` drawn uniformly in ``[min_age, n_bins]``, an end bin ``e`` drawn relative to
+    the episode's event bin (slip onset / disturbance start), ``x[..., e - a:e]`` placed at
+    the window's start and zero-padded.
+
+    Args:
+        x: ``(L, C, T_ep)`` the whole episode binned from its start.
+        event_bin: the event's bin index in ``x``.
+        n_bins: window length ``W``.
+        rng: draws ages and ends.
+        n_before: windows ending at or before the event (``e <= event_bin``).
+        n_after: windows ending ``d = e - event_bin`` bins after the event, ``d >= d_min``:
+            half with ``d < d_early`` (the first moments, where latency is decided), half
+            up to the episode's end.
+        d_min: the earliest end after the event (bins); the ambiguous first ``d_min``
+            bins after an onset get no window.
+        min_age: smallest age (default ``n_bins // 2``).
+
+    Returns:
+        ``(xw (k, L, C, W) uint8, after (k,) bool, d (k,) int64)``: the windows, whether
+        each ends after the event, and its end relative to the event (bins, <= 0 before).
+
+    Raises:
+        ValueError: the episode is too short for a window before or after its event.
+    """
+    L, C, T = x.shape
+    lo = n_bins // 2 if min_age is None else int(min_age)
+    if not 0 < lo <= n_bins:
+        raise ValueError(f'min_age {lo} must be in (0, {n_bins}]')
+    if event_bin < n_bins or T - event_bin <= d_min:
+        raise ValueError(f'episode of {T} bins, event at {event_bin}: needs >= {n_bins} '
+                         f'bins before the event and > {d_min} after it')
+    ends, after = [], []
+    for _ in range(n_before):
+        ends.append(int(rng.integers(n_bins, event_bin + 1)))
+        after.append(False)
+    top = T - event_bin
+    for i in range(n_after):
+        if i % 2 == 0 and d_early > d_min:
+            d = int(rng.integers(d_min, min(d_early, top) + 1))
+        else:
+            d = int(rng.integers(min(max(d_early, d_min), top), top + 1))
+        ends.append(event_bin + d)
+        after.append(True)
+    xw = np.zeros((len(ends), L, C, n_bins), np.uint8)
+    for k, e in enumerate(ends):
+        a = int(rng.integers(lo, n_bins + 1))
+        xw[k, ..., :a] = x[..., e - a:e]
+    e_arr = np.asarray(ends, np.int64)
+    return xw, np.asarray(after, bool), e_arr - int(event_bin)
