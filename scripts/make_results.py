@@ -182,12 +182,18 @@ def validation_section(res: Path) -> list[str]:
     lines = ['Every run: round 0\'s training part of the 5-round split, carved 80/20 into '
              'fit / validation (`scripts/validate_recipe.py`; the test part is never '
              'loaded). One seed, one run per setting, run under `nice -n 10` on the shared '
-             '2-core CPU, so a difference of one or two validation samples is noise.', '',
+             '2-core CPU, so a difference of one or two validation samples is noise. '
+             'Runs are short: ' + ', '.join(
+                 f'{r["model"]} {r["epochs"]} epochs on {r["dataset"]}' for r in
+                 {(r['model'], r['dataset'], r['epochs']): r for r in runs}.values()) +
+             ' (recipes: ' + ', '.join(f'{m} {_recipe_epochs(m)}' for m in
+                                       sorted({r['model'] for r in runs})) +
+             ' epochs, lr step at 40 never reached), all in bf16.', '',
              '| dataset | model | setting | epochs | val. acc. final % | best % (epoch) | '
              'mean of last 5 % | train acc. final % | wall |',
              '|---|---|---|---|---|---|---|---|---|']
-    for r in sorted(runs, key=lambda r: (r['dataset'], r['model'], r['tag'] != 'base',
-                                         r['tag'])):
+    for r in sorted(runs, key=lambda r: (r['dataset'], r['model'], r['epochs'],
+                                         r['tag'] != 'base', r['tag'])):
         lines.append(f'| {r["dataset"]} (n_val {r["n_val"]}) | {r["model"]} | {r["tag"]} | '
                      f'{r["epochs"]} | {100 * r["val_acc_final"]:.2f} | '
                      f'{100 * r["val_acc_best"]:.2f} ({r["val_acc_best_epoch"]}) | '
@@ -212,36 +218,33 @@ def validation_section(res: Path) -> list[str]:
                  f'only if it beats the baseline by ≥ {MIN_GAIN_SAMPLES} validation samples in '
                  'both the final and the last-5 mean, on every dataset):')
     lines.append('')
-    by: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
+    bases = {(r['model'], r['dataset'], r['epochs']): r for r in runs if r['tag'] == 'base'}
+    by: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in runs:
-        by.setdefault((r['model'], r['tag']), {})[r['dataset']] = r
-    models = sorted({r['model'] for r in runs})
-    for model in models:
-        base = by.get((model, 'base'), {})
-        for (m, tag), per in sorted(by.items()):
-            if m != model or tag == 'base':
+        if r['tag'] != 'base':
+            by.setdefault((r['model'], r['tag']), []).append(r)
+    for (model, tag), rs in sorted(by.items()):
+        verdicts, wins = [], []
+        for r in sorted(rs, key=lambda r: (r['dataset'], r['epochs'])):
+            b = bases.get((model, r['dataset'], r['epochs']))
+            where = f'{r["dataset"]}, {r["epochs"]} epochs'
+            if b is None:
+                verdicts.append(f'{where}: no matching baseline')
+                wins.append(False)
                 continue
-            verdicts, wins = [], []
-            for ds, r in sorted(per.items()):
-                b = base.get(ds)
-                if b is None or b['epochs'] != r['epochs']:
-                    verdicts.append(f'{ds}: no matching baseline')
-                    wins.append(False)
-                    continue
-                step = 1.0 / r['n_val']
-                d_fin = r['val_acc_final'] - b['val_acc_final']
-                d_l5 = r['val_acc_last5_mean'] - b['val_acc_last5_mean']
-                wins.append(d_fin >= MIN_GAIN_SAMPLES * step - 1e-9 and
-                            d_l5 >= MIN_GAIN_SAMPLES * step - 1e-9)
-                verdicts.append(f'{ds}: final {100 * d_fin:+.2f}, last-5 {100 * d_l5:+.2f} '
-                                f'points ({r["epochs"]} epochs)')
-            datasets = {r['dataset'] for r in runs if r['model'] == model}
-            chosen = all(wins) and set(per) == datasets and len(datasets) > 1
-            lines.append(f'- {model} `{tag}` vs baseline — ' + '; '.join(verdicts) + '. ' +
-                         ('Better on every dataset by the rule: a candidate default, to be '
-                          'confirmed by the full 5-round protocol before it replaces the '
-                          'recipe.' if chosen else
-                          'Not enough evidence: default unchanged.'))
+            step = 1.0 / r['n_val']
+            d_fin = r['val_acc_final'] - b['val_acc_final']
+            d_l5 = r['val_acc_last5_mean'] - b['val_acc_last5_mean']
+            wins.append(d_fin >= MIN_GAIN_SAMPLES * step - 1e-9 and
+                        d_l5 >= MIN_GAIN_SAMPLES * step - 1e-9)
+            verdicts.append(f'{where}: final {100 * d_fin:+.2f}, last-5 mean '
+                            f'{100 * d_l5:+.2f} points')
+        datasets = {r['dataset'] for r in runs if r['model'] == model}
+        chosen = all(wins) and {r['dataset'] for r in rs} == datasets and len(datasets) > 1
+        lines.append(f'- {model} `{tag}` vs baseline — ' + '; '.join(verdicts) + '. ' +
+                     ('Better on every dataset by the rule: a candidate default, to be '
+                      'confirmed by the full 5-round protocol before it replaces the '
+                      'recipe.' if chosen else 'Not enough evidence: default unchanged.'))
     lines.append('')
     return lines
 
