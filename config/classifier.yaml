@@ -102,3 +102,9 @@
     # (stream time, or wall time when no packet arrives) (range [0.001, 3600]; can
     # change at runtime)
     auto_idle_s: 0.3
+    # topic mode: a grasp_active message takes effect in publish order with the
+    # event packets (DDS source timestamps, one host clock): it waits at most this
+    # long for the packets published before it, so a release that overtook the
+    # grasp's last packets does not cut the window short (0 = act on receipt) (range
+    # [0, 10]; read-only: set at start)
+    grasp_sync_s: 0.2

@@ -464,3 +464,53 @@ def test_a_queued_batch_with_empty_packets_closes_the_same_bins(rclpy_context, s
     assert counts == [len(ref), len(ref)], (counts, len(ref))
     # the trailing empty packets closed bins of their own
     assert len(ref) > len(_reference(slip_ck, msgs[:120]))
+
+
+def test_a_release_that_overtook_its_grasp_packets_waits_for_them(rclpy_context):
+    """grasp_active travels on its own topic, so under load a release can be taken
+    before the last event packets of its grasp. In topic mode a grasp_active message
+    takes effect in PUBLISH order (DDS source timestamps): the window still gets every
+    packet published before the release, as if nothing had overtaken; with
+    ``grasp_sync_s:=0`` (act on receipt) the same order cuts the window short."""
+    from rclpy.parameter import Parameter
+
+    from lsn_ros import engine as eng
+    from lsn_ros.nodes.classifier import ClassifierNode
+    from lsn_ros.nodes.common import _PACKET
+    ck = eng.load_for_sensor(eng.resolve_checkpoint('', 'objects'))
+    n_loc = int(ck.layout.n_locations)
+    msgs = _stream(1_950_000_000 * S, 200, n_loc, seed=13)  # 200 ms of 1 ms packets
+    later = _stream(1_950_000_000 * S + 300 * MS, 1, n_loc, seed=14)[0]
+    finals = {}
+    for sync in (0.2, 0.0):
+        node = ClassifierNode(context=rclpy_context, namespace=f'sync_{int(sync * 10)}',
+                              parameter_overrides=[
+                                  Parameter('grasp_mode', value='topic'),
+                                  Parameter('grasp_sync_s', value=sync)])
+        got = []
+        publish = node._publish
+        node._publish = lambda decs, t_rx, got=got, publish=publish: (
+            got.extend(d for d in decs if d.final), publish(decs, t_rx))
+        try:
+            src = 10**18  # DDS source timestamps: press, 200 packets, release
+            node.enqueue_control(('grasp', True), src)
+            t = time.perf_counter()
+            for k, m in enumerate(msgs[:100]):
+                node._queue.put((_PACKET, t, m, src + 1 + k))
+            node.enqueue_control(('grasp', False), src + 500)  # overtook 100 packets
+            for k, m in enumerate(msgs[100:], start=100):
+                node._queue.put((_PACKET, t, m, src + 1 + k))
+            # published after the release: it lets the release act, and is not in the window
+            node._queue.put((_PACKET, t, later, src + 600))
+            node._kick.set()
+            deadline = time.monotonic() + 20
+            while not got and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert len(got) == 1, got
+            finals[sync] = got[0].n_bins
+        finally:
+            node.shutdown()
+            node.destroy_node()
+    bin_ms = ck.binning.bin_duration_s * 1e3
+    assert finals[0.2] == int(np.ceil(200 / bin_ms)), finals  # every packet's bins
+    assert finals[0.0] < finals[0.2], finals

@@ -48,6 +48,11 @@ PARAMS = (
     Param('auto_idle_s', 0.3, 'auto mode: this long without events ends the window and '
           're-arms the trigger (stream time, or wall time when no packet arrives)',
           lo=0.001, hi=3600.0),
+    Param('grasp_sync_s', 0.2, 'topic mode: a grasp_active message takes effect in '
+          'publish order with the event packets (DDS source timestamps, one host clock): '
+          'it waits at most this long for the packets published before it, so a release '
+          'that overtook the grasp\'s last packets does not cut the window short '
+          '(0 = act on receipt)', read_only=True, lo=0.0, hi=10.0),
 )
 
 
@@ -102,6 +107,7 @@ class ClassifierNode(EventNode):
         self.pub_final_stamped = self.make_publisher(DiagnosticArray,
                                                        '~/final_class_stamped', qos)
         if self.config.grasp_mode == 'topic':
+            self.control_sync_s = float(self.values['grasp_sync_s'])
             self.create_subscription(Bool, 'grasp_active', self._on_grasp, qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.start_io(ck.layout)
@@ -112,8 +118,9 @@ class ClassifierNode(EventNode):
             f'grasp_mode={self.config.grasp_mode}')
 
     # ---- executor callbacks
-    def _on_grasp(self, msg: Bool) -> None:
-        self.enqueue_control(('grasp', bool(msg.data)))
+    def _on_grasp(self, msg: Bool, info: dict) -> None:
+        self.enqueue_control(('grasp', bool(msg.data)),
+                             int(info.get('source_timestamp') or 0))
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:

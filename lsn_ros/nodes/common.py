@@ -237,8 +237,10 @@ class EventNode(Node):
         self._window_t = time.monotonic()
         self._rate = 0.0
         self._stop = threading.Event()
-        self._queue: DropOldestQueue[tuple[str, float, Any]] = DropOldestQueue(
+        # (kind, receipt perf_counter, payload, DDS source timestamp ns or 0)
+        self._queue: DropOldestQueue[tuple[str, float, Any, int]] = DropOldestQueue(
             self.values['max_queue_packets'], droppable=lambda item: item[0] == _PACKET)
+        self._held_controls: list[tuple[float, Any, int]] = []  # see enqueue_control
         self.model_name = '?'
         self.checkpoint_path = ''
         self._worker: threading.Thread | None = None
@@ -312,7 +314,8 @@ class EventNode(Node):
 
             def on_frame(msg: Float32MultiArray, info: dict) -> None:
                 self._queue.put((_PACKET, time.perf_counter(),
-                                 (msg, clock.now().nanoseconds)))
+                                 (msg, clock.now().nanoseconds),
+                                 int(info.get('source_timestamp') or 0)))
                 self._kick.set()
                 self._seq.observe('frames', info.get('publication_sequence_number'))
                 self._note_dds(info, time.time_ns())
@@ -344,7 +347,7 @@ class EventNode(Node):
         self._seq.observe('events', info.get('publication_sequence_number'))
         behind = self._note_dds(info, time.time_ns())
         if self._inline and behind <= self._inline_max_behind and not len(self._queue) \
-                and self._engine_lock.acquire(blocking=False):
+                and not self._held_controls and self._engine_lock.acquire(blocking=False):
             try:
                 if not len(self._queue):  # nothing older waits: decide here, now
                     self.inline_packets += 1
@@ -356,7 +359,7 @@ class EventNode(Node):
                     return
             finally:
                 self._engine_lock.release()
-        self._queue.put((_PACKET, t_rx, msg))
+        self._queue.put((_PACKET, t_rx, msg, int(info.get('source_timestamp') or 0)))
         self._kick.set()
 
     def _note_dds(self, info: dict, now_ns: int) -> float:
@@ -434,11 +437,38 @@ class EventNode(Node):
                 part.re_anchor(first.t_first if first.stamp_ns is None
                                else min(first.stamp_ns, first.t_first))
 
-    def enqueue_control(self, what: Any) -> None:
+    def enqueue_control(self, what: Any, source_ns: int = 0) -> None:
         """Queue a control item (grasp start/stop, reset) in order with the packets; a
-        full queue drops packets, never controls."""
-        self._queue.put((_CONTROL, time.perf_counter(), what))
+        full queue drops packets, never controls.
+
+        Args:
+            what: passed to :meth:`control`.
+            source_ns: the DDS source timestamp of the message that carried it (0: none,
+                e.g. a service call). With :attr:`control_sync_s` > 0 such a control takes
+                effect in PUBLISH order with the event packets: it waits (at most
+                ``control_sync_s``) until a packet published after it is taken, so a
+                ``grasp_active`` False that overtook the last packets of its grasp on
+                another topic no longer cuts the window short.
+        """
+        self._queue.put((_CONTROL, time.perf_counter(), what, int(source_ns)))
         self._kick.set()
+
+    #: how long (s) a control with a source timestamp waits for the packets published
+    #: before it (0 = controls act when taken); subclasses set it from a parameter
+    control_sync_s = 0.0
+
+    def _release_controls(self, pending: list, src_ns: int | None, now: float) -> list:
+        """Apply the held controls that are due before a packet published at ``src_ns``
+        (None: the hold timed out at ``now`` for those older than ``control_sync_s``);
+        ``pending`` packets, all published before them, are decided first."""
+        held = self._held_controls
+        while held and ((src_ns is not None and (src_ns <= 0 or src_ns >= held[0][2]))
+                        or (src_ns is None and now - held[0][0] >= self.control_sync_s)):
+            self._process_packets(pending)
+            pending = []
+            t_rx, what, _ = held.pop(0)
+            self.control(what, t_rx)
+        return pending
 
     # ---- worker
     #: at most this many queued packets are decided together when the worker is behind
@@ -472,17 +502,26 @@ class EventNode(Node):
                 try:
                     if not items:
                         self._intake.expire(time.perf_counter(), self.HOLD_S)
+                        self._release_controls([], None, time.perf_counter())
                         self.idle()
                         continue
                     pending: list[tuple[float, Any]] = []
-                    for kind, t_rx, payload in items:
+                    for kind, t_rx, payload, src_ns in items:
                         if kind == _CONTROL:
+                            if self.control_sync_s > 0 and (src_ns > 0 or
+                                                            self._held_controls):
+                                # acts in publish order (enqueue_control)
+                                self._held_controls.append((t_rx, payload, src_ns))
+                                continue
                             self._process_packets(pending)
                             pending = []
                             self.control(payload, t_rx)
                         else:
+                            if self._held_controls:
+                                pending = self._release_controls(pending, src_ns, 0.0)
                             pending.append((t_rx, payload))
                     self._process_packets(pending)
+                    self._release_controls([], None, time.perf_counter())
                 except Exception as exc:  # noqa: BLE001 - log, count, keep serving
                     if self._stop.is_set():
                         break
