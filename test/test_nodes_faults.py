@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 
 from lsn_ros import rosenv
+from nodegraph import running_nodes  # noqa: I100 - test helper beside this file
 
 pytestmark = pytest.mark.ros
 
@@ -61,7 +62,7 @@ class Graph:
 def graph(domain_id, tmp_path_factory):
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    from lsn_ros.nodes.probe import Probe
     logdir = tmp_path_factory.mktemp('fault_logs')
     params = logdir / 'slip_tuned.yaml'
     params.write_text(
@@ -90,30 +91,11 @@ def graph(domain_id, tmp_path_factory):
         'slip_tuned': ['--params-file', str(params), '-r', '__node:=slip_tuned',
                        '-r', f'tactile/events:={TUNED}/tactile/events'],
     }
-    procs, logs, files = {}, {}, []
-    for name, args in specs.items():
-        logs[name] = logdir / f'{name}.log'
-        f = open(logs[name], 'w')
-        files.append(f)
-        node = 'slip_detector' if name == 'slip_tuned' else name
-        procs[name] = start_node(node, *args, env=env, log=f)
     probe = Probe('test_faults_probe', domain_id)
     rows = probe.subscribe('/diagnostics', DiagnosticArray, depth=1000)
-    g = Graph(probe, procs, logs, rows)
-    try:
-        if not probe.wait_for(lambda: all(n in probe.diagnostics for n in specs), 120.0):
-            pytest.fail('nodes did not start: ' + ' | '.join(
-                f'{n} rc={p.poll()}: {logs[n].read_text()[-1500:]}' for n, p in procs.items()))
-        yield g
-    finally:
-        probe.close()
-        codes = {n: stop_node(p) for n, p in procs.items()}
-        for f in files:
-            f.close()
-    for n, rc in codes.items():
-        text = logs[n].read_text()
-        assert rc == 0, f'{n} exited {rc} on SIGINT:\n{text[-2000:]}'
-        assert 'Traceback' not in text, text[-2000:]
+    with running_nodes(specs, env, logdir, probe, 120.0,
+                       executables={'slip_tuned': 'slip_detector'}) as (procs, logs):
+        yield Graph(probe, procs, logs, rows)
 
 
 @pytest.fixture(scope='module')

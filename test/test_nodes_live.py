@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from lsn_ros import rosenv
+from nodegraph import running_nodes  # noqa: I100 - test helper beside this file
 
 pytestmark = pytest.mark.ros
 
@@ -53,7 +54,7 @@ def _rss_kb(pid: int) -> int:
 
 @pytest.fixture(scope='module')
 def graph(domain_id, tmp_path_factory):
-    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    from lsn_ros.nodes.probe import Probe
     logdir = tmp_path_factory.mktemp('node_logs')
     env = rosenv.loopback_env(domain_id)
     specs = {
@@ -65,30 +66,9 @@ def graph(domain_id, tmp_path_factory):
                           '-p', 'input_depth:=1000', '-p', 'stride:=10',
                           '-r', f'tactile/events:={SLIP_NS}/tactile/events'],
     }
-    procs, logs, files = {}, {}, []
-    for name, args in specs.items():
-        logs[name] = logdir / f'{name}.log'
-        f = open(logs[name], 'w')
-        files.append(f)
-        procs[name] = start_node(name, *args, env=env, log=f)
     probe = Probe('test_nodes_probe', domain_id)
-    g = Graph(probe, procs, logs, env, domain_id)
-    try:
-        up = probe.wait_for(lambda: all(n in probe.diagnostics for n in specs), 90.0)
-        if not up:
-            pytest.fail('nodes did not start: ' + ' | '.join(
-                f'{n} rc={p.poll()}: {logs[n].read_text()[-1500:]}' for n, p in procs.items()))
-        yield g
-    finally:
-        probe.close()
-        codes = {n: stop_node(p) for n, p in procs.items()}
-        for f in files:
-            f.close()
-    # clean Ctrl-C: exit code 0, no traceback
-    for n, rc in codes.items():
-        text = logs[n].read_text()
-        assert rc == 0, f'{n} exited {rc} on SIGINT:\n{text[-2000:]}'
-        assert 'Traceback' not in text, text[-2000:]
+    with running_nodes(specs, env, logdir, probe) as (procs, logs):
+        yield Graph(probe, procs, logs, env, domain_id)
 
 
 # Synthetic bags with a fixed sample seed the default models never saw. Objects: classes

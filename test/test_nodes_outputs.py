@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from lsn_ros import rosenv
+from nodegraph import running_nodes  # noqa: I100 - test helper beside this file
 
 pytestmark = pytest.mark.ros
 
@@ -102,7 +103,7 @@ def objects_bag(tmp_path_factory):
 # --------------------------------------------------------------------------- graph
 @pytest.fixture(scope='module')
 def graph(domain_id, tmp_path_factory, slip_bag):
-    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    from lsn_ros.nodes.probe import Probe
     logdir = tmp_path_factory.mktemp('outputs_logs')
     env = rosenv.loopback_env(domain_id)
     on, off, debounce = slip_bag[1]
@@ -118,28 +119,9 @@ def graph(domain_id, tmp_path_factory, slip_bag):
                           '-p', f'debounce:={debounce}',
                           '-p', 'max_queue_packets:=20000', '-p', 'input_depth:=2000'],
     }
-    procs, logs, files = {}, {}, []
-    for name, args in specs.items():
-        logs[name] = logdir / f'{name}.log'
-        f = open(logs[name], 'w')
-        files.append(f)
-        procs[name] = start_node(name, *args, env=env, log=f)
     probe = Probe('test_outputs_probe', domain_id)
-    try:
-        up = probe.wait_for(lambda: all(n in probe.diagnostics for n in specs), 90.0)
-        if not up:
-            pytest.fail('nodes did not start: ' + ' | '.join(
-                f'{n} rc={p.poll()}: {logs[n].read_text()[-1500:]}' for n, p in procs.items()))
+    with running_nodes(specs, env, logdir, probe) as (procs, logs):
         yield {'probe': probe, 'procs': procs, 'logs': logs, 'env': env, 'logdir': logdir}
-    finally:
-        probe.close()
-        codes = {n: stop_node(p) for n, p in procs.items()}
-        for f in files:
-            f.close()
-    for n, rc in codes.items():
-        text = logs[n].read_text()
-        assert rc == 0, f'{n} exited {rc} on SIGINT:\n{text[-2000:]}'
-        assert 'Traceback' not in text, text[-2000:]
 
 
 def _wait_diag(g, node: str, pred, timeout: float = 20.0) -> dict[str, str]:

@@ -1,0 +1,44 @@
+"""Node processes for the live-graph tests: started on this session's domain, awaited
+until each publishes /diagnostics, and stopped with a clean Ctrl-C checked (exit code 0,
+no traceback in its log)."""
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+import pytest
+
+
+@contextmanager
+def running_nodes(specs: Mapping[str, Sequence[str]], env: dict[str, str], logdir: Path,
+                  probe: Any, timeout: float = 90.0,
+                  executables: Mapping[str, str] | None = None
+                  ) -> Iterator[tuple[dict[str, Any], dict[str, Path]]]:
+    """Start one node process per ``specs`` entry (name -> ``--ros-args`` list; the
+    executable is ``executables.get(name, name)``) and yield ``(procs, logs)`` once the
+    probe has seen every node's diagnostics; on exit close the probe, SIGINT the nodes
+    and assert each exited 0 without a traceback."""
+    from lsn_ros.nodes.probe import start_node, stop_node
+    procs: dict[str, Any] = {}
+    logs: dict[str, Path] = {}
+    files = []
+    try:
+        for name, args in specs.items():
+            logs[name] = logdir / f'{name}.log'
+            files.append(open(logs[name], 'w'))
+            procs[name] = start_node((executables or {}).get(name, name), *args, env=env,
+                                     log=files[-1])
+        if not probe.wait_for(lambda: all(n in probe.diagnostics for n in specs), timeout):
+            pytest.fail('nodes did not start: ' + ' | '.join(
+                f'{n} rc={p.poll()}: {logs[n].read_text()[-1500:]}' for n, p in procs.items()))
+        yield procs, logs
+    finally:
+        probe.close()
+        codes = {n: stop_node(p) for n, p in procs.items()}
+        for f in files:
+            f.close()
+    for n, rc in codes.items():  # clean Ctrl-C
+        text = logs[n].read_text()
+        assert rc == 0, f'{n} exited {rc} on SIGINT:\n{text[-2000:]}'
+        assert 'Traceback' not in text, text[-2000:]
