@@ -699,15 +699,15 @@ class SlipEngine:
                 if self._age[j] < 0:
                     self._age[j] += 1
                     continue
-                res = _stream_feed(st, frame)
+                st.update(frame)  # state only: the decision is computed at decisions
                 self._age[j] += 1
                 if self._age[j] > best_age:
-                    best, best_res, best_age = st, res, self._age[j]
+                    best, best_age = st, self._age[j]
             self.n_bins += 1
             self._t_end = self._t0 + self.n_bins * self.bin_ns
             decide = self.n_bins % self.stride == 0 and best is not None and best_age >= half
-            if decide and best_res is None:
-                best_res = best.output()  # lazy streamer: the scan runs at decisions only
+            if decide:
+                best_res = best.output()
             for j, st in enumerate(self._streamers):
                 if self._age[j] == w:
                     st.reset()
@@ -718,17 +718,6 @@ class SlipEngine:
                 changed = self.policy.update(p)
                 out.append(SlipDecision(p, self.policy.alarm, changed, self._t_end))
         return out
-
-
-def _stream_feed(streamer: Any, frame: torch.Tensor) -> Any:
-    """Feed one bin to a model streamer. Lazy streamers (with ``update`` / ``output``,
-    e.g. the SRM FC and LIF-GNN ones) only update their state and return None (the caller
-    asks :meth:`output` at a decision); others return their running output."""
-    update = getattr(streamer, 'update', None)
-    if update is None:
-        return streamer.step(frame)
-    update(frame)
-    return None
 
 
 def describe(model: Any) -> str:

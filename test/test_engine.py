@@ -119,14 +119,18 @@ def test_slip_stream_decisions_equal_full_window_when_a_window_completes(name):
 
 
 class _EagerStreamer:
-    """A streamer without the lazy update() / output() split: its output every bin."""
+    """A streamer that computes its running output at every bin it is fed (``step``),
+    whether or not the engine asks for a decision."""
 
     def __init__(self, st):
         self.st, self.calls = st, 0
 
-    def step(self, frame):
+    def update(self, frame):
         self.calls += 1
-        return self.st.step(frame)
+        self._last = self.st.step(frame)
+
+    def output(self):
+        return self._last
 
     def reset(self):
         self.st.reset()

@@ -456,16 +456,12 @@ def slip_stream_cost(model: Any, *, rate: float = 0.05, windows: int = 4, stride
                 if t == half:
                     sts[1].reset()
                 t0 = CLOCK()
-                eng._stream_feed(sts[0], frame)
+                sts[0].update(frame)
                 t1 = CLOCK()
+                sts[1].update(frame2)
                 if (t + 1) % stride == 0 and (w > 0 or t >= half):
-                    eng._stream_feed(sts[1], frame2)
-                    out = getattr(sts[0], 'output', None)
-                    if out is not None:
-                        out()
+                    sts[0].output()
                     decs.append(CLOCK() - t0)
-                else:
-                    eng._stream_feed(sts[1], frame2)
                 bins.append(t1 - t0)
         st = model.streamer(1)
         for w in range(windows):

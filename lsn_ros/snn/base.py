@@ -66,10 +66,15 @@ class SynLayer:
 class Streamer:
     """Live, bin-by-bin inference with explicit state (the engine owns one per stream).
 
+    Lazy by protocol: :meth:`update` feeds one bin and only updates state;
+    :meth:`output` computes the running decision after the bins fed so far when it is
+    asked for (once per bin, cached); :meth:`step` is both. A caller that decides every
+    ``stride`` bins (the slip engine) pays the decision once per decision.
+
     This generic version keeps the bins seen so far and re-runs the model on the
-    zero-padded window (Alg. 1/2 literally, O(T) per bin). Models override
-    :meth:`TactileModel.streamer` with incremental versions whose per-bin cost does not
-    grow with T; tests check both agree.
+    zero-padded window (Alg. 1/2 literally, O(T) per decision). Models override
+    :meth:`TactileModel.streamer` with incremental versions (their own :meth:`update` and
+    :meth:`_compute_output`) whose cost does not grow with T; tests check both agree.
     """
 
     def __init__(self, model: 'TactileModel', batch_size: int = 1):
@@ -78,14 +83,15 @@ class Streamer:
         self.reset()
 
     def reset(self) -> None:
+        """Start a new window (no bins seen)."""
         k = self.model.config['kwargs']
         self.t = 0
         self._x = torch.zeros(self.batch_size, k['n_locations'], k['n_channels'],
                               k['n_steps'])
+        self._out: ModelOutput | None = None
 
-    @torch.no_grad()
-    def step(self, frame: Tensor) -> ModelOutput:
-        """Feed one bin ``frame: (N, L, C)``; return the running decision at this time.
+    def update(self, frame: Tensor) -> None:
+        """Feed one bin ``frame: (N, L, C)`` (state only; no decision computed).
 
         Raises:
             ValueError: if more than ``n_steps`` bins are fed without :meth:`reset`.
@@ -94,7 +100,34 @@ class Streamer:
             raise ValueError(f'window full ({self.t} bins): call reset() for a new window')
         self._x[..., self.t] = frame
         self.t += 1
+        self._out = None
+
+    def output(self) -> ModelOutput:
+        """The running decision after the bins fed so far (computed once per bin).
+
+        Raises:
+            ValueError: before the first bin.
+        """
+        if self.t == 0:
+            raise ValueError(f'{getattr(self.model, "name", "model")} streamer: no bin fed '
+                             'since reset()')
+        if self._out is None:
+            with torch.no_grad():
+                self._out = self._compute_output()
+        return self._out
+
+    def _compute_output(self) -> ModelOutput:
         return self.model.running_output(self.model(self._x), self.t)
+
+    def step(self, frame: Tensor) -> ModelOutput:
+        """Feed one bin ``frame: (N, L, C)``; return the running decision at this time
+        (:meth:`update` then :meth:`output`).
+
+        Raises:
+            ValueError: if more than ``n_steps`` bins are fed without :meth:`reset`.
+        """
+        self.update(frame)
+        return self.output()
 
 
 class TactileModel(nn.Module):

@@ -456,35 +456,16 @@ class LIFGNNStreamer(Streamer):
         self.t += 1
         self._out = None
 
-    @torch.no_grad()
-    def output(self) -> ModelOutput:
-        """The decision after the bins fed so far (as :meth:`LIFGNN.running_output`),
-        computed once per bin.
-
-        Raises:
-            ValueError: before the first bin.
-        """
-        if self.t == 0:
-            raise ValueError(f'{self.model.name} streamer: no bin fed since reset()')
-        if self._out is None:
-            m = self.model
-            br: dict[str, Tensor] = {}
-            if 'spatial' in m.BRANCHES:
-                br['spatial'] = self._o1_sum / self.t
-            if 'temporal' in m.BRANCHES:
-                br['temporal'] = self._temporal_tail()
-            self._out = m._decision(br, self.t)
-        return self._out
-
-    def step(self, frame: Tensor) -> ModelOutput:
-        """Feed one bin ``frame (N, L, C)``; return the decision after this bin:
-        :meth:`update` then :meth:`output`.
-
-        Raises:
-            ValueError: wrong frame shape, or more than T bins without :meth:`reset`.
-        """
-        self.update(frame)
-        return self.output()
+    def _compute_output(self) -> ModelOutput:
+        """The decision after the bins fed so far (as :meth:`LIFGNN.running_output`);
+        :meth:`Streamer.output` calls it once per bin."""
+        m = self.model
+        br: dict[str, Tensor] = {}
+        if 'spatial' in m.BRANCHES:
+            br['spatial'] = self._o1_sum / self.t
+        if 'temporal' in m.BRANCHES:
+            br['temporal'] = self._temporal_tail()
+        return m._decision(br, self.t)
 
 
 @register('hybrid_lif_gnn')

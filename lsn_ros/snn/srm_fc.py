@@ -398,40 +398,22 @@ class SRMFCStreamer(Streamer):
         self.t += 1
         self._out = None
 
-    def output(self) -> ModelOutput:
-        """The running decision (eq. 20) after the bins fed so far (computed once per bin).
-
-        Raises:
-            ValueError: before the first bin.
-        """
-        if self.t == 0:
-            raise ValueError(f'{self.model.name} streamer: no bin fed since reset()')
-        if self._out is None:
-            m = self.model
-            c1 = self._c1.clone() if m.USE_TIME else None
-            c2 = None
-            if m.USE_LOCATION:
-                if self._native:
-                    c2 = torch.empty(self.batch_size, m.n_classes, dtype=self._dtype,
-                                     device=self._device)
-                    native.srm_fc_scan(self._i1, m.site_order, self._lw2, self._scratch, c2,
-                                       *self._k)
-                else:
-                    with torch.no_grad():
-                        _, o2 = m.lsrm.from_current(self._i1, m.site_order)
-                    c2 = o2.sum(0)
-            self._out = m._decision(c1, c2, self.t)
-        return self._out
-
-    def step(self, frame: Tensor) -> ModelOutput:
-        """Feed one bin ``frame: (N, L, C)``; return the running decision (eq. 20):
-        :meth:`update` then :meth:`output`.
-
-        Raises:
-            ValueError: on a wrong frame shape, or past T bins without :meth:`reset`.
-        """
-        self.update(frame)
-        return self.output()
+    def _compute_output(self) -> ModelOutput:
+        """The running decision (eq. 20) after the bins fed so far;
+        :meth:`Streamer.output` calls it once per bin."""
+        m = self.model
+        c1 = self._c1.clone() if m.USE_TIME else None
+        c2 = None
+        if m.USE_LOCATION:
+            if self._native:
+                c2 = torch.empty(self.batch_size, m.n_classes, dtype=self._dtype,
+                                 device=self._device)
+                native.srm_fc_scan(self._i1, m.site_order, self._lw2, self._scratch, c2,
+                                   *self._k)
+            else:
+                _, o2 = m.lsrm.from_current(self._i1, m.site_order)
+                c2 = o2.sum(0)
+        return m._decision(c1, c2, self.t)
 
 
 @register('hybrid_srm_fc')
