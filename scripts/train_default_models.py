@@ -7,11 +7,18 @@ from another (the class definitions are shared through ``class_seed``), so anyon
 same files back (CPU, deterministic). Each model gets a model card ``models/<task>.md``.
 
     python scripts/train_default_models.py                  # both tasks
-    python scripts/train_default_models.py --tasks slip     # slip only (~25 min, 1 core)
+    python scripts/train_default_models.py --tasks slip     # slip only (streaming-matched)
     python scripts/train_default_models.py --out /tmp/models --epochs-objects 2 \
         --epochs-slip 1 --slip-per-class 6                  # smoke
 
-objects = ``hybrid_srm_fc`` (the paper's Hybrid_SRM_FC). slip: every candidate hybrid
+objects = ``hybrid_srm_fc`` (the paper's Hybrid_SRM_FC). slip (default,
+``--slip-windows stream``, :func:`train_slip_stream`): ``hybrid_srm_fc`` trained on
+windows as the streaming SlipEngine decides on them (``dataset.onset_windows``: the last
+a = W/2..W bins, zero-padded, ending before or d ms after the slip onset / the stable
+disturbance); the slip_detector parameters and the model (this one or the previously
+shipped one) are picked on a validation stream (20 % of the training seed's episodes
+replayed through the engine, judged from the true onsets), the held-out seed replayed
+once at the end. ``--slip-windows episode`` (:func:`train_slip`): every candidate hybrid
 (``hybrid_srm_fc``, ``hybrid_lif_gnn``) and the reference ``tactile_snn`` are trained on
 the same training seeds; a stratified validation split carved from them picks each
 model's epoch (best validation accuracy) and then the shipped model: the most accurate
@@ -310,6 +317,218 @@ def train_slip(out_dir: Path, work: Path, *, epochs: int | None = None,
     return info
 
 
+# --------------------------------------------------------------------------- slip (stream)
+#: streaming-matched slip training (issue 11: fast from the TRUE onset, judged only by the
+#: streaming eval): windows as the SlipEngine's staggered streamers see them at a decision
+#: (``lsn_ros.data.dataset.onset_windows``); validation = 20 % of the training seed's
+#: episodes (stratified), written to their own bag and replayed through the engine; the
+#: alarm policy is picked on that validation stream; the held-out seed is judged once.
+SLIP_STREAM: dict = {
+    'train_seed': 1, 'test_seed': 2, 'train_per_class': 600, 'test_per_class': 50,
+    'val_frac': 0.1, 'seed': 0, 'model': 'hybrid_srm_fc',
+    'model_kwargs': {**SRM_SLIP, 'psi': 2.0}, 'epochs': 15,
+    'recipe': {'lr': 1e-2, 'weight_decay': 0.0},
+    # per episode: windows ending before the event; after it, d >= d_min bins (slip label
+    # in slip episodes; stable episodes from d = 0), half of them within d_early bins
+    'windows': {'n_before': 1, 'n_after': 4, 'd_min': 8, 'd_early': 40},
+    # node parameters tried on validation (the node's defaults first)
+    'policies': [dict(stride=s, on_threshold=on, off_threshold=round(on - 0.2, 2),
+                      debounce=db)
+                 for s, on, db in ((10, 0.6, 2), (10, 0.7, 2), (10, 0.8, 2), (10, 0.8, 3),
+                                   (5, 0.7, 2), (5, 0.8, 3), (5, 0.8, 4))],
+}
+SLIP_GOAL = {'recall': 0.98, 'false_alarms_per_stable_window': 0.01, 'p50': 30.0,
+             'p99': 60.0}
+
+
+def _episode_frames(ep, binning):
+    """``(L, C, T_ep)`` uint8: a synthetic episode binned from its start."""
+    import numpy as np
+    from lsn_ros.data.binning import bin_events
+    n = int(np.ceil(ep.duration_ns / binning.bin_ns))
+    return bin_events(ep.events, binning, 0, n_bins=n).astype(np.uint8)
+
+
+def onset_window_set(episodes, binning, classes: list[str], *, n_bins: int, seed: int,
+                     n_before: int, n_after: int, d_min: int, d_early: int):
+    """A ``TensorSet`` of :func:`~lsn_ros.data.dataset.onset_windows` over ``episodes``:
+    before the event ``stable``; after it the episode's label (slip: ``d >= d_min``)."""
+    import numpy as np
+    from lsn_ros import train
+    from lsn_ros.data.dataset import onset_windows
+    rng = np.random.default_rng(seed)
+    xs, ys = [], []
+    si, st = classes.index('slip'), classes.index('stable')
+    for ep in episodes:
+        x = _episode_frames(ep, binning)
+        slip = ep.label == 'slip'
+        xw, after, _ = onset_windows(x, ep.event_ns // binning.bin_ns, n_bins=n_bins,
+                                     rng=rng, n_before=n_before, n_after=n_after,
+                                     d_min=d_min if slip else 0, d_early=d_early)
+        xs.append(xw)
+        ys.append(np.where(after & slip, si, st))
+    return train.TensorSet(torch.from_numpy(np.concatenate(xs)),
+                           torch.from_numpy(np.concatenate(ys)), classes=classes,
+                           binning=binning)
+
+
+def _stream_eval(ckpt: Path, bag: Path, policy: dict) -> dict:
+    from lsn_ros.checkpoint import load_checkpoint
+    from lsn_ros.evaluate import evaluate_slip_stream
+    r = evaluate_slip_stream(load_checkpoint(ckpt), [bag], **policy)
+    keep = ('n_slip', 'detected', 'recall', 'latency_ms', 'stable_windows', 'false_alarms',
+            'false_alarms_per_stable_window', 'false_alarms_per_minute', 're_alarms')
+    out = {k: r[k] for k in keep}
+    out['per_kind'] = {k: {kk: v[kk] for kk in keep} for k, v in r['per_kind'].items()}
+    out['policy'] = dict(policy)
+    return out
+
+
+def _meets(r: dict) -> bool:
+    lat = r['latency_ms']
+    return (r['recall'] is not None and r['recall'] >= SLIP_GOAL['recall'] and
+            (r['false_alarms_per_stable_window'] or 0.0) <=
+            SLIP_GOAL['false_alarms_per_stable_window'] and lat['p50'] is not None and
+            lat['p50'] <= SLIP_GOAL['p50'] and lat['p99'] <= SLIP_GOAL['p99'])
+
+
+def _policy_key(r: dict) -> tuple:
+    """Order of validation results: goals met first, then fewest errors (missed slips +
+    false alarms), then the latency p99 and p50, then fewer decisions (larger stride)."""
+    lat = r['latency_ms']
+    errors = (r['n_slip'] - r['detected']) + r['false_alarms']
+    return (not _meets(r), errors, lat['p99'] if lat['p99'] is not None else 1e9,
+            lat['p50'] if lat['p50'] is not None else 1e9, -r['policy']['stride'])
+
+
+def train_slip_stream(out_dir: Path, work: Path, *, epochs: int | None = None,
+                      per_class: int | None = None, progress: bool = True,
+                      keep_dir: Path | None = None, previous: Path | None = None) -> dict:
+    """Train the streaming-matched Hybrid_SRM_FC, pick the alarm policy on validation,
+    compare with ``previous`` (the shipped model) on the same validation stream, and ship
+    the better one with its card; held-out numbers once, at the end."""
+    import dataclasses
+    import shutil
+    import numpy as np
+    from lsn_ros import train
+    from lsn_ros.bench.models import slip_stream_cost
+    from lsn_ros.checkpoint import load_checkpoint
+    from lsn_ros.crossval import carve_validation
+    from lsn_ros.data import bags as bagmod, synth
+    from lsn_ros.data.layout import neutouch
+    spec = SLIP_STREAM
+    ntr = per_class or spec['train_per_class']
+    nte = per_class or spec['test_per_class']
+    sspec = synth.SlipSpec(per_class=ntr)
+    layout = neutouch(2)
+    binning = dataclasses.replace(train.binning_for('slip'), n_taxels=layout.n_locations)
+    classes = ['slip', 'stable']
+    t0 = time.time()
+    eps = synth.generate_slip(sspec, spec['train_seed'])
+    labels = np.array([classes.index(e.label) for e in eps])
+    a, b = carve_validation(labels, spec['val_frac'], spec['seed'])
+    tr_eps, va_eps = [eps[i] for i in a], [eps[i] for i in b]
+    meta = {'task': 'slip', 'seed': spec['train_seed'], 'validation_of_seed': True,
+            'episodes': [int(i) for i in b]}
+    va_bag = synth.write_slip_bag(work / 'slip_val', va_eps, gap_ns=int(sspec.gap_s * 1e9),
+                                  meta=meta, packet_ns=2 * sspec.bin_ns)
+    te_bag = synth.make('slip', work, seed=spec['test_seed'], per_class=nte,
+                        name='slip_test')
+    w = spec['windows']
+    tr_set = onset_window_set(tr_eps, binning, classes, n_bins=sspec.n_bins,
+                              seed=spec['seed'], **w)
+    va_set = onset_window_set(va_eps, binning, classes, n_bins=sspec.n_bins,
+                              seed=spec['seed'] + 1, **w)
+    tr_set.layout = va_set.layout = layout
+    tr_set.sources = [{'generator': 'lsn_ros.data.synth.generate_slip',
+                       'seed': spec['train_seed'], 'per_class': ntr,
+                       'episodes': [int(i) for i in a]}]
+    print(f'slip stream data: {len(tr_set)} train / {len(va_set)} val windows, '
+          f'{time.time() - t0:.0f} s', flush=True)
+    ep = epochs or spec['epochs']
+    out = work / 'slip_stream.pt'
+    t1 = time.time()
+    train.train_from_bags([], model=spec['model'], out=out, task='slip', binning=binning,
+                          model_kwargs=spec['model_kwargs'], seed=spec['seed'], epochs=ep,
+                          recipe=spec['recipe'], val_frac=0.0, device='cpu',
+                          progress=progress, dataset=tr_set)
+    wall = time.time() - t1
+    print(f'slip stream training: {wall:.0f} s', flush=True)
+    cands = {'onset-windows (new)': out}
+    if previous is not None and previous.is_file():
+        prev = work / 'slip_previous.pt'
+        shutil.copyfile(previous, prev)
+        cands['episode-windows (previous)'] = prev
+    val: dict[str, list[dict]] = {}
+    for name, path in cands.items():
+        val[name] = [_stream_eval(path, va_bag, pol) for pol in spec['policies']]
+        best = min(val[name], key=_policy_key)
+        print(f"slip val {name}: default {_brief(val[name][0])}; best {_brief(best)}",
+              flush=True)
+    best_of = {n: min(v, key=_policy_key) for n, v in val.items()}
+    pick = min(best_of, key=lambda n: _policy_key(best_of[n]))
+    policy = best_of[pick]['policy']
+    # held out, once: the pick at its policy, every candidate at the node's defaults
+    held = {n: {'default': _stream_eval(p, te_bag, spec['policies'][0])}
+            for n, p in cands.items()}
+    held[pick]['picked'] = _stream_eval(cands[pick], te_bag, policy)
+    for n in held:
+        print(f"slip held-out {n}: {', '.join(f'{k} {_brief(v)}' for k, v in held[n].items())}",
+              flush=True)
+    # window level: onset windows of validation, the episode windows of the held-out bag
+    te_ds = train.open_bags([te_bag], task='slip', binning=binning)
+    test = train.as_tensor_set(te_ds)
+    te_kinds = _window_kinds(te_ds, te_bag)
+    win = {}
+    for n, p in cands.items():
+        m = load_checkpoint(p).model
+        win[n] = {'val_onset_windows': _metrics(_predict(m, va_set.x), va_set.labels,
+                                                classes),
+                  'heldout_episode_windows': _metrics(_predict(m, test.x), test.labels,
+                                                      classes, te_kinds)}
+    base = logreg_baseline(tr_set, va_set, test, classes, te_kinds)
+    ck = load_checkpoint(cands[pick])
+    cost = slip_stream_cost(ck.model, rate=float(test.x.float().mean()), windows=8,
+                            stride=policy['stride'])
+    dst = out_dir / 'slip.pt'
+    new = pick == 'onset-windows (new)'
+    if new:
+        shutil.copyfile(cands[pick], dst)
+    info = {'pick': pick, 'policy': policy, 'validation': val, 'heldout': held,
+            'windows': win, 'baseline': base,
+            'cost_ms': {k: [round(v, 4) for v in cost[k]]
+                        for k in ('bin', 'decision', 'engine', 'eager_bin')},
+            'spec': {k: v for k, v in spec.items() if k != 'policies'},
+            'n_policies': len(spec['policies']), 'goal': SLIP_GOAL,
+            'data': {'train_windows': len(tr_set), 'val_windows': len(va_set),
+                     'train_episodes': len(tr_eps), 'val_episodes': len(va_eps),
+                     'test_episodes': 2 * nte, 'test_windows': len(test),
+                     'train_per_class': ntr,
+                     'train_slip_windows': int((tr_set.labels == 0).sum())},
+            'epochs': ep, 'train_wall_s': round(wall, 1), 'threads': torch.get_num_threads(),
+            'load_average': [round(v, 2) for v in os.getloadavg()]}
+    (work / 'slip_stream_summary.json').write_text(json.dumps(info, indent=2, default=str))
+    if new:  # the previous model keeps its own card
+        (out_dir / 'slip.md').write_text(_slip_stream_card(info, load_checkpoint(dst), dst))
+    if keep_dir is not None:
+        keep_dir.mkdir(parents=True, exist_ok=True)
+        (keep_dir / 'slip_stream_summary.json').write_text(json.dumps(info, indent=2,
+                                                                      default=str))
+        for p in cands.values():
+            shutil.copyfile(p, keep_dir / p.name)
+    print(f"slip: {'shipped' if new else 'kept'} {pick} with {policy} -> {dst}", flush=True)
+    return info
+
+
+def _brief(r: dict) -> str:
+    lat, p = r['latency_ms'], r['policy']
+    txt = (f"[stride {p['stride']} on {p['on_threshold']} deb {p['debounce']}] recall "
+           f"{r['detected']}/{r['n_slip']}, FA {r['false_alarms']}/{r['stable_windows']}")
+    if lat['p50'] is not None:
+        txt += f", lat p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} ms"
+    return txt
+
+
 def recard_slip(out_dir: Path, summary: Path) -> None:
     """Rewrite ``slip.md`` from a kept summary; the shipped model's cost measured now."""
     from lsn_ros.bench.models import slip_stream_cost
@@ -445,6 +664,156 @@ def _slip_card(info: dict, ck, path: Path) -> str:
     return '\n'.join(text)
 
 
+def _stream_row(name: str, r: dict) -> str:
+    lat, p = r['latency_ms'], r['policy']
+    fa = r['false_alarms_per_stable_window']
+    fpm = r['false_alarms_per_minute']
+    lat_s = '-' if lat['p50'] is None else f"{lat['p50']:.0f} / {lat['p99']:.0f}"
+    return (f"| {name} | {p['stride']} / {p['on_threshold']:g} / {p['off_threshold']:g} / "
+            f"{p['debounce']} | {_pct(r['recall'])} ({r['detected']}/{r['n_slip']}) | "
+            f"{r['false_alarms']} / {r['stable_windows']} | "
+            f"{'-' if fa is None else f'{100 * fa:.1f}'} | "
+            f"{'-' if fpm is None else f'{fpm:.2f}'} | {lat_s} |")
+
+
+def _ms(v) -> str:
+    return '-' if v is None else f'{v:.0f} ms'
+
+
+def _slip_stream_card(info: dict, ck, path: Path) -> str:
+    """``slip.md`` for a model picked by :func:`train_slip_stream`."""
+    from lsn_ros.data import synth
+    from lsn_ros.engine import describe
+    pick, pol, sp = info['pick'], info['policy'], info['spec']
+    b, d, w = ck.binning, info['data'], sp['windows']
+    other = [n for n in info['validation'] if n != pick]
+    held = info['heldout'][pick].get('picked', info['heldout'][pick]['default'])
+    hw = info['windows'][pick]['heldout_episode_windows']
+    kinds = {'slip': list(synth.SLIP_KINDS), 'stable': list(synth.STABLE_KINDS),
+             'speeds': list(synth.SPEEDS), 'grasps': list(synth.GRASPS)}
+    meta = {
+        'task': 'slip', 'file': path.name, 'model': ck.model.config['name'],
+        'model_kwargs': {k: v for k, v in ck.model.config['kwargs'].items()
+                         if not isinstance(v, list)},
+        'parameters': sum(p.numel() for p in ck.model.parameters()),
+        'classes': list(ck.classes),
+        'binning': {'bin_duration_s': b.bin_duration_s, 'threshold': b.threshold,
+                    'n_bins': ck.model.n_steps, 'n_taxels': b.n_taxels,
+                    'n_polarities': b.n_polarities},
+        'sensor': {'layout': ck.layout.name, 'fingers': ck.layout.fingers,
+                   'taxels': ck.layout.n_locations},
+        'data': {'generator': 'lsn_ros.data.synth (slip)', 'train_seed': sp['train_seed'],
+                 'test_seed': sp['test_seed'], **d, 'windows': w, 'kinds': kinds},
+        'training': {'epochs': info['epochs'], 'recipe': sp['recipe'], 'seed': sp['seed'],
+                     'wall_time_s': info['train_wall_s'], 'threads': info['threads']},
+        'slip_detector_parameters': pol,
+        'validation_stream': min(info['validation'][pick], key=_policy_key),
+        'heldout_stream': held,
+        'heldout_synthetic_accuracy': round(hw['accuracy'], 4),
+        'heldout': hw,
+        'cost_ms_p50_p99': info['cost_ms'],
+        'size_bytes': path.stat().st_size,
+    }
+    head = ['| model | stride / on / off / debounce | slip recall | false alarms / stable '
+            'windows | per 100 stable windows | per min | onset → alarm ms p50 / p99 |',
+            '|---|---|---|---|---|---|---|']
+    val = [*head]
+    for n in [pick, *other]:
+        rs = info['validation'][n]
+        tag = f'**{n}** (shipped)' if n == pick else n
+        val.append(_stream_row(f'{tag}, node defaults', rs[0]))
+        best = min(rs, key=_policy_key)
+        if best is not rs[0] and best['policy'] != rs[0]['policy']:
+            val.append(_stream_row(f'{tag}, best on validation', best))
+    ho = [*head]
+    for n in [pick, *other]:
+        tag = f'**{n}** (shipped)' if n == pick else n
+        hs = info['heldout'][n]
+        if 'picked' in hs:
+            ho.append(_stream_row(f'{tag}, picked parameters', hs['picked']))
+        ho.append(_stream_row(f'{tag}, node defaults', hs['default']))
+    kind_rows = [_stream_row(k or '?', {**v, 'policy': held['policy']})
+                 for k, v in held['per_kind'].items()]
+    wt = ['| model | onset windows, validation | episode windows, held-out | held-out slip '
+          'recall | held-out stable windows called slip |', '|---|---|---|---|---|']
+    for n in [pick, *other]:
+        v = info['windows'][n]
+        h = v['heldout_episode_windows']
+        wt.append(f"| {n} | {_pct(v['val_onset_windows']['accuracy'])} | "
+                  f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
+                  f"{_pct(h['stable_false_alarm_rate'])} |")
+    bl = info['baseline']
+    h = bl['heldout']
+    wt.append(f"| logreg, chunked counts ({bl['chosen']['chunks']} chunks, C "
+              f"{bl['chosen']['C']:g}), same onset windows | {_pct(bl['val_accuracy'])} | "
+              f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
+              f"{_pct(h['stable_false_alarm_rate'])} |")
+    g = info['goal']
+    met = _meets(held)
+    lat = held['latency_ms']
+    verdict = ('**met**' if met else '**missed**') + (
+        f" on the held-out seed: recall {_pct(held['recall'])}, "
+        f"{100 * (held['false_alarms_per_stable_window'] or 0):.1f} false alarms per 100 "
+        f"stable windows, onset → alarm p50 {_ms(lat['p50'])}, p99 {_ms(lat['p99'])} "
+        f"(goal: recall ≥ {100 * g['recall']:g} %, ≤ {100 * g['false_alarms_per_stable_window']:g} "
+        f"per 100 stable windows, p50 ≤ {g['p50']:g} ms, p99 ≤ {g['p99']:g} ms)")
+    c = info['cost_ms']
+    pol_s = (f"stride {pol['stride']}, on_threshold {pol['on_threshold']:g}, off_threshold "
+             f"{pol['off_threshold']:g}, debounce {pol['debounce']}")
+    text = ['---', json.dumps(meta, indent=2), '---', '',
+            f'# Default slip model: `{path.name}`', '',
+            '- **Task**: streaming slip detection on the synthetic NeuTouch-like sensor '
+            f'({ck.layout.fingers} fingers, {ck.layout.n_locations} taxels, 2 polarities): '
+            'the slip_detector decides every `stride` bins on its staggered streamers '
+            f'(windows of {ck.model.n_steps} bins); judged by the alarm from the TRUE onset.',
+            f'- **Model**: `{ck.model.config["name"]}` — {describe(ck.model)}.',
+            f'- **Classes** ({len(ck.classes)}): {", ".join(ck.classes)}.',
+            f"- **Trained on** windows as the streaming engine sees them at a decision "
+            f"(`lsn_ros.data.dataset.onset_windows`): a streamer of age a (uniform in "
+            f"[{ck.model.n_steps // 2}, {ck.model.n_steps}] bins) has seen the last a bins, "
+            f"the rest of its window is empty, so a training window is those a bins "
+            f"zero-padded. Per episode {w['n_before']} windows ending before the event "
+            f"(`stable`) and {w['n_after']} ending d bins after it (half with d < "
+            f"{w['d_early']}, half up to the episode's end): `slip` in slip episodes "
+            f"(d ≥ {w['d_min']}: the first {w['d_min']} ms after an onset get no window), "
+            f"`stable` after a same-rate disturbance. Synthetic episodes (`lsn_ros.data."
+            f"synth`, docs/synthetic_sensor.md): slip {', '.join(kinds['slip'])}; stable "
+            f"{', '.join(kinds['stable'])}; speeds {', '.join(kinds['speeds'])}; grasps "
+            f"{', '.join(kinds['grasps'])}. Seed {sp['train_seed']}, "
+            f"{d['train_per_class']} episodes per class: {d['train_episodes']} episodes "
+            f"({d['train_windows']} windows) train, {d['val_episodes']} (stratified, "
+            f"{d['val_windows']} windows) validation; held out: seed {sp['test_seed']}, "
+            f"{d['test_episodes']} episodes.",
+            f'- **Binning**: {b.bin_duration_s * 1e3:g} ms bins × T = {ck.model.n_steps}, a '
+            f'channel fires when its event count in a bin exceeds {b.threshold}.',
+            f"- **slip_detector parameters** picked on validation ({info['n_policies']} "
+            f"tried; goals met first, then fewest missed slips + false alarms, then latency "
+            f"p99): {pol_s}.",
+            f"- **Goal** (issue 11) {verdict}.",
+            f"- **Cost** (this CPU, 1 torch thread, wall clock, shared 2-core machine, load "
+            f"average {info['load_average'][0]:g} at the end of the run): per bin "
+            f"{c['bin'][0]:.3f} / {c['bin'][1]:.3f} ms p50 / p99 per streamer; per decision "
+            f"(both streamers fed + the running output) {c['decision'][0]:.3f} / "
+            f"{c['decision'][1]:.3f} ms; SlipEngine packet → decision {c['engine'][0]:.3f} / "
+            f"{c['engine'][1]:.3f} ms (`lsn-ros bench models --slip-only`). Same model "
+            'size as before: the cost per decision does not depend on the training.', '',
+            '## Validation stream (picks the model and the parameters)', '',
+            f"{d['val_episodes']} episodes of the training seed replayed through the "
+            'SlipEngine (`lsn_ros.evaluate.evaluate_slip_stream`, as `lsn-ros eval`):', '',
+            *val, '',
+            f"## Held-out stream (seed {sp['test_seed']}, evaluated once, at the end)", '',
+            *ho, '', f'Per kind (shipped model, picked parameters):', '',
+            head[0], head[1], *kind_rows, '',
+            '## Window accuracy', '', *wt, '',
+            '- **Not** a model of real NeuTouch data: train your own with '
+            '`lsn-ros train --bags ...` on recorded bags (README).',
+            '- Made by: `python scripts/train_default_models.py --tasks slip --keep DIR` '
+            f"(CPU, {info['threads']} torch thread, {info['train_wall_s']:.0f} s of "
+            'training on the shared machine); the previous shipped model is compared on '
+            'the same validation stream and kept if it is better.', '']
+    return '\n'.join(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--out', default=str(ROOT / 'models'), help='output folder (models/)')
@@ -454,6 +823,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--epochs-slip', type=int, default=None)
     p.add_argument('--slip-per-class', type=int, default=None,
                    help='slip episodes per class in the training and held-out bags')
+    p.add_argument('--slip-windows', default='stream', choices=('stream', 'episode'),
+                   help='stream: the shipped Hybrid_SRM_FC trained on onset-relative '
+                        'windows as the streaming SlipEngine sees them, parameters and '
+                        'model picked on the validation stream (train_slip_stream); '
+                        'episode: the candidates on hold / event windows (train_slip)')
     p.add_argument('--slip-models', nargs='*', default=None,
                    help='train only these slip candidates / references')
     p.add_argument('--max-decision-ms', type=float, default=1.0,
@@ -474,10 +848,25 @@ def main(argv: list[str] | None = None) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     if args.card_from:
-        recard_slip(out_dir, Path(args.card_from))
+        summary = Path(args.card_from)
+        if 'validation' in json.loads(summary.read_text()):
+            from lsn_ros.checkpoint import load_checkpoint
+            dst = out_dir / 'slip.pt'
+            info = json.loads(summary.read_text())
+            (out_dir / 'slip.md').write_text(_slip_stream_card(info, load_checkpoint(dst),
+                                                               dst))
+        else:
+            recard_slip(out_dir, summary)
         return 0
     with tempfile.TemporaryDirectory(prefix='lsn_default_models_') as work:
         for task in args.tasks:
+            if task == 'slip' and args.slip_windows == 'stream':
+                train_slip_stream(out_dir, Path(work), epochs=args.epochs_slip,
+                                  per_class=args.slip_per_class,
+                                  progress=not args.no_progress,
+                                  keep_dir=Path(args.keep) if args.keep else None,
+                                  previous=out_dir / 'slip.pt')
+                continue
             if task == 'slip':
                 train_slip(out_dir, Path(work), epochs=args.epochs_slip,
                            per_class=args.slip_per_class, models=args.slip_models,
