@@ -299,6 +299,20 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
             tmp.write_text(json.dumps(report, indent=1))
             os.replace(tmp, p)
 
+    def save_round(net: Any, r: int, te_idx: Any, rec: Any, hist: Any,
+                   extra: dict[str, Any]) -> None:
+        """The last round's model as a self-describing checkpoint (``--save-ckpt``)."""
+        from .checkpoint import save_checkpoint
+        from .train import provenance
+        save_checkpoint(save_ckpt, model=net, classes=meta['classes'],
+                        binning=meta['binning'], layout=meta['layout'],
+                        provenance=provenance(
+                            sources=meta['sources'], seed=seed + r, recipe=rec,
+                            history=hist,
+                            extra={'crossval_round': r, **extra,
+                                   'test_indices': [int(i) for i in te_idx],
+                                   'crossval_split_seed': seed}))
+
     for r in todo:
         tr_idx, te_idx = split_list[r]
         t0 = time.perf_counter()
@@ -330,16 +344,7 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
                       f'(chosen {af.chosen}, val {af.val_accuracy:.4f}, fit '
                       f'{af.fit_time_s:.1f} s)', file=log, flush=True)
             if save_ckpt is not None and r == todo[-1]:
-                from .checkpoint import save_checkpoint
-                from .train import provenance
-                save_checkpoint(save_ckpt, model=net, classes=meta['classes'],
-                                binning=meta['binning'], layout=meta['layout'],
-                                provenance=provenance(
-                                    sources=meta['sources'], seed=seed + r, recipe=rec,
-                                    history=None,
-                                    extra={'crossval_round': r, 'anchor': af.to_dict(),
-                                           'test_indices': [int(i) for i in te_idx],
-                                           'crossval_split_seed': seed}))
+                save_round(net, r, te_idx, rec, None, {'anchor': af.to_dict()})
             continue
         if select == 'val':
             a, b = carve_validation(tr.labels, val_frac, seed + r)
@@ -377,16 +382,7 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
                   f'(best epoch {best_i + 1}: {report["best_epoch_accuracy_per_split"][-1]:.4f})'
                   f' in {report["split_wall_time_s"][-1]:.0f} s', file=log, flush=True)
         if save_ckpt is not None and r == todo[-1]:
-            from .checkpoint import save_checkpoint
-            from .train import provenance
-            save_checkpoint(save_ckpt, model=net, classes=meta['classes'],
-                            binning=meta['binning'], layout=meta['layout'],
-                            provenance=provenance(
-                                sources=meta['sources'], seed=seed + r, recipe=rec,
-                                history=hist,
-                                extra={'crossval_round': r, 'n_samples': len(full),
-                                       'test_indices': [int(i) for i in te_idx],
-                                       'crossval_split_seed': seed}))
+            save_round(net, r, te_idx, rec, hist, {'n_samples': len(full)})
     emit()
     return report
 
