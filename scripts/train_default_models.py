@@ -508,8 +508,12 @@ def train_slip_stream(out_dir: Path, work: Path, *, epochs: int | None = None,
             'epochs': ep, 'train_wall_s': round(wall, 1), 'threads': torch.get_num_threads(),
             'load_average': [round(v, 2) for v in os.getloadavg()]}
     (work / 'slip_stream_summary.json').write_text(json.dumps(info, indent=2, default=str))
-    if new:  # the previous model keeps its own card
+    if new:
         (out_dir / 'slip.md').write_text(_slip_stream_card(info, load_checkpoint(dst), dst))
+    elif (out_dir / 'slip.md').is_file():  # the kept model: its card + the stream tables
+        card = (out_dir / 'slip.md').read_text()
+        card = card.split(STREAM_SECTION)[0].rstrip('\n') + '\n\n'
+        (out_dir / 'slip.md').write_text(card + _stream_section(info))
     if keep_dir is not None:
         keep_dir.mkdir(parents=True, exist_ok=True)
         (keep_dir / 'slip_stream_summary.json').write_text(json.dumps(info, indent=2,
@@ -676,6 +680,72 @@ def _stream_row(name: str, r: dict) -> str:
             f"{'-' if fpm is None else f'{fpm:.2f}'} | {lat_s} |")
 
 
+STREAM_SECTION = '## Streaming evaluation from the true onset (issue 11)'
+
+
+def _stream_section(info: dict) -> str:
+    """The validation / held-out stream tables when the shipped model was kept."""
+    pick, sp, w = info['pick'], info['spec'], info['spec']['windows']
+    held = info['heldout'][pick].get('picked', info['heldout'][pick]['default'])
+    head = ['| model | stride / on / off / debounce | slip recall | false alarms / stable '
+            'windows | per 100 stable windows | per min | onset → alarm ms p50 / p99 |',
+            '|---|---|---|---|---|---|---|']
+    names = [pick, *[n for n in info['validation'] if n != pick]]
+    val, ho = [*head], [*head]
+    for n in names:
+        rs = info['validation'][n]
+        val.append(_stream_row(f'{n}, node defaults', rs[0]))
+        best = min(rs, key=_policy_key)
+        if best['policy'] != rs[0]['policy']:
+            val.append(_stream_row(f'{n}, best on validation', best))
+        hs = info['heldout'][n]
+        if 'picked' in hs:
+            ho.append(_stream_row(f'{n}, picked parameters', hs['picked']))
+        ho.append(_stream_row(f'{n}, node defaults', hs['default']))
+    kind_rows = [_stream_row(k or '?', {**v, 'policy': held['policy']})
+                 for k, v in held['per_kind'].items()]
+    lat = held['latency_ms']
+    d = info['data']
+    return '\n'.join([
+        STREAM_SECTION, '',
+        f"Kept: **{pick}** (this model). Tried: the same `{sp['model']}` trained on "
+        f"windows as the streaming engine sees them (`lsn_ros.data.dataset.onset_windows`:"
+        f" age W/2..W, zero-padded; {w['n_before']} before the event, {w['n_after']} after "
+        f"it, slip from d ≥ {w['d_min']} ms; {sp['train_per_class']} episodes per class of "
+        f"seed {sp['train_seed']}, {d['train_windows']} windows, {info['epochs']} epochs); "
+        f"not better on the validation stream ({d['val_episodes']} episodes carved from the "
+        f"training seed, {info['n_policies']} slip_detector parameter sets tried). Goal "
+        f"(recall ≥ 98 %, ≤ 1 false alarm per 100 stable windows, onset → alarm p50 "
+        f"≤ 30 ms, p99 ≤ 60 ms) {'met' if _meets(held) else '**missed**'} on the held-out "
+        f"seed: recall {_pct(held['recall'])}, p50 {_ms(lat['p50'])}, p99 {_ms(lat['p99'])}.", '',
+        '### Validation stream', '', *val, '',
+        f"### Held-out stream (seed {sp['test_seed']}, once)", '', *ho, '',
+        'Per kind (kept model, picked parameters):', '',
+        head[0].replace('| model |', '| kind |', 1), head[1], *kind_rows, '',
+        '### Window accuracy (beside a simple baseline)', '', *_window_table(info, names),
+        '',
+        'Made by `python scripts/train_default_models.py --tasks slip` (`--slip-windows '
+        'stream`, the default).', ''])
+
+
+def _window_table(info: dict, names: list[str]) -> list[str]:
+    wt = ['| model | onset windows, validation | episode windows, held-out | held-out slip '
+          'recall | held-out stable windows called slip |', '|---|---|---|---|---|']
+    for n in names:
+        v = info['windows'][n]
+        h = v['heldout_episode_windows']
+        wt.append(f"| {n} | {_pct(v['val_onset_windows']['accuracy'])} | "
+                  f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
+                  f"{_pct(h['stable_false_alarm_rate'])} |")
+    bl = info['baseline']
+    h = bl['heldout']
+    wt.append(f"| logreg, chunked counts ({bl['chosen']['chunks']} chunks, C "
+              f"{bl['chosen']['C']:g}), trained on the onset windows | "
+              f"{_pct(bl['val_accuracy'])} | {_pct(h['accuracy'])} | {_pct(h['slip_recall'])} "
+              f"| {_pct(h['stable_false_alarm_rate'])} |")
+    return wt
+
+
 def _ms(v) -> str:
     return '-' if v is None else f'{v:.0f} ms'
 
@@ -755,8 +825,9 @@ def _slip_stream_card(info: dict, ck, path: Path) -> str:
         f" on the held-out seed: recall {_pct(held['recall'])}, "
         f"{100 * (held['false_alarms_per_stable_window'] or 0):.1f} false alarms per 100 "
         f"stable windows, onset → alarm p50 {_ms(lat['p50'])}, p99 {_ms(lat['p99'])} "
-        f"(goal: recall ≥ {100 * g['recall']:g} %, ≤ {100 * g['false_alarms_per_stable_window']:g} "
-        f"per 100 stable windows, p50 ≤ {g['p50']:g} ms, p99 ≤ {g['p99']:g} ms)")
+        f"(goal: recall ≥ {100 * g['recall']:g} %, ≤ "
+        f"{100 * g['false_alarms_per_stable_window']:g} per 100 stable windows, p50 ≤ "
+        f"{g['p50']:g} ms, p99 ≤ {g['p99']:g} ms)")
     c = info['cost_ms']
     pol_s = (f"stride {pol['stride']}, on_threshold {pol['on_threshold']:g}, off_threshold "
              f"{pol['off_threshold']:g}, debounce {pol['debounce']}")
@@ -802,8 +873,8 @@ def _slip_stream_card(info: dict, ck, path: Path) -> str:
             'SlipEngine (`lsn_ros.evaluate.evaluate_slip_stream`, as `lsn-ros eval`):', '',
             *val, '',
             f"## Held-out stream (seed {sp['test_seed']}, evaluated once, at the end)", '',
-            *ho, '', f'Per kind (shipped model, picked parameters):', '',
-            head[0], head[1], *kind_rows, '',
+            *ho, '', 'Per kind (shipped model, picked parameters):', '',
+            head[0].replace('| model |', '| kind |', 1), head[1], *kind_rows, '',
             '## Window accuracy', '', *wt, '',
             '- **Not** a model of real NeuTouch data: train your own with '
             '`lsn-ros train --bags ...` on recorded bags (README).',
