@@ -804,20 +804,7 @@ def _slip_stream_card(info: dict, ck, path: Path) -> str:
         ho.append(_stream_row(f'{tag}, node defaults', hs['default']))
     kind_rows = [_stream_row(k or '?', {**v, 'policy': held['policy']})
                  for k, v in held['per_kind'].items()]
-    wt = ['| model | onset windows, validation | episode windows, held-out | held-out slip '
-          'recall | held-out stable windows called slip |', '|---|---|---|---|---|']
-    for n in [pick, *other]:
-        v = info['windows'][n]
-        h = v['heldout_episode_windows']
-        wt.append(f"| {n} | {_pct(v['val_onset_windows']['accuracy'])} | "
-                  f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
-                  f"{_pct(h['stable_false_alarm_rate'])} |")
-    bl = info['baseline']
-    h = bl['heldout']
-    wt.append(f"| logreg, chunked counts ({bl['chosen']['chunks']} chunks, C "
-              f"{bl['chosen']['C']:g}), same onset windows | {_pct(bl['val_accuracy'])} | "
-              f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
-              f"{_pct(h['stable_false_alarm_rate'])} |")
+    wt = _window_table(info, [pick, *other])
     g = info['goal']
     met = _meets(held)
     lat = held['latency_ms']
