@@ -61,7 +61,7 @@ _STAMP = struct.Struct('<iI')
 _CDR_LE = b'\x00\x01'
 SHORT_SENSOR_S = 5.0
 #: default playback speed: the slip detector on 2 shared cores falls behind at 4x
-DEFAULT_RATE = 2.0
+DEFAULT_RATE = 1.0  # real time: the slip detector does not keep up at 2x on 2 cores
 #: diagnostics keys that count packets lost before the node took them (issue 10 item 3);
 #: any other integer key with "lost" in its name (and no ".") counts too
 LOST_KEYS = ('packets_lost_before_node', 'packets_lost', 'lost_before_node')
