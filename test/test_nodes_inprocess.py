@@ -94,3 +94,32 @@ def test_frames_become_events_windows_open_and_reset_closes_them(frames_classifi
     pub.publish(short)
     assert _wait(lambda: node.invalid['non_finite'] == 1 and
                  node.invalid['size_mismatch'] == 1, 20.0), dict(node.invalid)
+
+
+def test_spin_until_done_keeps_no_callback_per_executed_callback(rclpy_context):
+    """The nodes' main loop spins until their ``done`` future: rclpy's own
+    spin_until_future_complete adds one done callback to the future per executed
+    callback and never removes it (a 1 kHz slip detector grew ~0.3 MB/s); ours adds
+    none, however many callbacks run."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.task import Future
+
+    from lsn_ros.nodes.common import spin_until_done
+    node = rclpy.create_node('spin_probe', context=rclpy_context)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    done, ticks = Future(), []
+
+    def tick():
+        ticks.append(len(done._callbacks))   # done callbacks pending on the future
+        if len(ticks) == 200:
+            done.set_result(True)
+    node.create_timer(0.001, tick)
+    try:
+        spin_until_done(ex, done)
+        assert len(ticks) >= 200
+        assert max(ticks) <= 1, max(ticks)   # rclpy's own loop: ~200 by the last tick
+    finally:
+        ex.shutdown(timeout_sec=0.1)
+        node.destroy_node()

@@ -884,6 +884,17 @@ def one_line(exc: BaseException) -> str:
     return head + (' ' + '; '.join(rest) if rest else '')
 
 
+def spin_until_done(executor: Any, future: Future, poll_s: float = 0.1) -> None:
+    """Spin ``executor`` until ``future`` is done (or the context shuts down).
+
+    Not ``executor.spin_until_future_complete``: rclpy 7.1.6 adds a done callback to the
+    future on every ``spin_once_until_future_complete``, i.e. one per executed callback,
+    never removed - a node taking 1 kHz packets grew ~0.3 MB/s (``bench soak``).
+    """
+    while not future.done() and executor.context.ok():
+        executor.spin_once(timeout_sec=poll_s)
+
+
 def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """``rclpy.init`` → build the node → spin → clean shutdown (no traceback on Ctrl-C).
 
@@ -910,7 +921,7 @@ def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         executor.add_node(node)
         try:
             if hasattr(node, 'done'):
-                executor.spin_until_future_complete(node.done)
+                spin_until_done(executor, node.done)
             else:
                 executor.spin()
         finally:
