@@ -71,11 +71,11 @@ SLIP: dict = {
 }
 
 
-def _card(task: str, spec: dict, ck, acc: float, n_train: int, n_test: int,
-          wall_s: float, path: Path) -> str:
-    from lsn_ros.engine import describe
+def _checkpoint_meta(task: str, ck, path: Path) -> dict:
+    """What every model card states about the checkpoint itself (model, classes,
+    binning, sensor)."""
     b = ck.binning
-    meta = {
+    return {
         'task': task, 'file': path.name, 'model': ck.model.config['name'],
         'model_kwargs': {k: v for k, v in ck.model.config['kwargs'].items()
                          if not isinstance(v, list)},
@@ -86,6 +86,15 @@ def _card(task: str, spec: dict, ck, acc: float, n_train: int, n_test: int,
                     'n_polarities': b.n_polarities},
         'sensor': {'layout': ck.layout.name, 'fingers': ck.layout.fingers,
                    'taxels': ck.layout.n_locations},
+    }
+
+
+def _card(task: str, spec: dict, ck, acc: float, n_train: int, n_test: int,
+          wall_s: float, path: Path) -> str:
+    from lsn_ros.engine import describe
+    b = ck.binning
+    meta = {
+        **_checkpoint_meta(task, ck, path),
         'data': {'generator': 'lsn_ros.data.synth', 'train_seed': spec['train_seed'],
                  'test_seed': spec['test_seed'], 'train_samples': n_train,
                  'test_samples': n_test},
@@ -561,15 +570,7 @@ def _slip_card(info: dict, ck, path: Path) -> str:
     b = ck.binning
     d = info['data']
     meta = {
-        'task': 'slip', 'file': path.name, 'model': ck.model.config['name'],
-        'model_kwargs': {k: v for k, v in ck.model.config['kwargs'].items()
-                         if not isinstance(v, list)},
-        'parameters': pick['parameters'], 'classes': list(ck.classes),
-        'binning': {'bin_duration_s': b.bin_duration_s, 'threshold': b.threshold,
-                    'n_bins': ck.model.n_steps, 'n_taxels': b.n_taxels,
-                    'n_polarities': b.n_polarities},
-        'sensor': {'layout': ck.layout.name, 'fingers': ck.layout.fingers,
-                   'taxels': ck.layout.n_locations},
+        **_checkpoint_meta('slip', ck, path), 'parameters': pick['parameters'],
         'data': d,
         'training': {'epochs': pick['epochs'], 'best_val_epoch': pick['best_val_epoch'],
                      'recipe': pick['recipe'], 'seed': 0, 'val_frac': info['val_frac'],
@@ -762,16 +763,7 @@ def _slip_stream_card(info: dict, ck, path: Path) -> str:
     kinds = {'slip': list(synth.SLIP_KINDS), 'stable': list(synth.STABLE_KINDS),
              'speeds': list(synth.SPEEDS), 'grasps': list(synth.GRASPS)}
     meta = {
-        'task': 'slip', 'file': path.name, 'model': ck.model.config['name'],
-        'model_kwargs': {k: v for k, v in ck.model.config['kwargs'].items()
-                         if not isinstance(v, list)},
-        'parameters': sum(p.numel() for p in ck.model.parameters()),
-        'classes': list(ck.classes),
-        'binning': {'bin_duration_s': b.bin_duration_s, 'threshold': b.threshold,
-                    'n_bins': ck.model.n_steps, 'n_taxels': b.n_taxels,
-                    'n_polarities': b.n_polarities},
-        'sensor': {'layout': ck.layout.name, 'fingers': ck.layout.fingers,
-                   'taxels': ck.layout.n_locations},
+        **_checkpoint_meta('slip', ck, path),
         'data': {'generator': 'lsn_ros.data.synth (slip)', 'train_seed': sp['train_seed'],
                  'test_seed': sp['test_seed'], **d, 'windows': w, 'kinds': kinds},
         'training': {'epochs': info['epochs'], 'recipe': sp['recipe'], 'seed': sp['seed'],
