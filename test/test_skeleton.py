@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import shutil
+import signal
 import subprocess
 import sys
 
@@ -135,11 +136,20 @@ def _installed_nodes_start(prefix: Path, share: Path, env: dict, tmp_path: Path)
                    '-p', 'wait_subscribers:=0', '-p', 'start_delay_s:=0.0',
                    '-p', 'linger_s:=0.1'],
     }
+    # a node that hangs is killed with SIGABRT: faulthandler then prints every thread's
+    # stack, so the failure says where it hung
+    env['PYTHONFAULTHANDLER'] = '1'
     procs = {exe: subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                    stderr=subprocess.STDOUT, text=True)
              for exe, cmd in runs.items()}
     for exe, p in procs.items():
-        out, _ = p.communicate(timeout=120)
+        try:
+            out, _ = p.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGABRT)
+            out, _ = p.communicate(timeout=30)
+            pytest.fail(f'{exe} did not stop within 120 s of exit_after_s:=1.0; its threads:\n'
+                        f'{out[-6000:]}')
         assert p.returncode == 0, f'{exe} did not start and stop cleanly:\n{out[-3000:]}'
         assert 'Traceback' not in out, out[-3000:]
         if exe != 'replay':
