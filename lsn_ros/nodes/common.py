@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, fields
+import faulthandler
 import sys
 import threading
 import time
@@ -919,6 +920,11 @@ def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        exit_after = float(getattr(node, 'values', {}).get('exit_after_s', 0) or 0)
+        if exit_after > 0:
+            # a timed run (tests, demo, scripts) that does not stop 30 s after its time
+            # prints every thread's stack and exits, instead of hanging its caller
+            faulthandler.dump_traceback_later(exit_after + 30.0, exit=True)
         try:
             if hasattr(node, 'done'):
                 spin_until_done(executor, node.done)
@@ -935,3 +941,4 @@ def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
                 node.shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
