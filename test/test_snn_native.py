@@ -1,9 +1,16 @@
 """The native (C) neuron loops: equal to the Python loops they replace (values, spikes,
 gradients, carried state), built into a fresh cache by a fresh process, and the Python
-fallback when disabled."""
+fallback when disabled. The cache is not trusted blindly: a library whose sha256 is not
+the one recorded at build time, or a cache folder others can write to (or owned by someone
+else), is never loaded from."""
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+from pathlib import Path
+import shutil
+import stat
 import subprocess
 import sys
 
@@ -92,12 +99,130 @@ def _child(env_extra: dict[str, str]) -> str:
     return r.stdout
 
 
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def test_fresh_cache_builds_and_loads(tmp_path):
     out = _child({'LSN_ROS_CACHE': str(tmp_path)})
     assert out.startswith('True 6'), out
-    built = list((tmp_path / 'native').glob('lsn_kernels_*.so'))
+    cache = tmp_path / 'native'
+    built = list(cache.glob('lsn_kernels_*.so'))
     assert len(built) == 1 and str(built[0]) in out
-    assert not list((tmp_path / 'native').glob('.build_*'))   # no temp file left behind
+    assert stat.S_IMODE(cache.stat().st_mode) == 0o700
+    rec = json.loads((cache / (built[0].name + '.sha256')).read_text())
+    assert rec['sha256'] == _sha(built[0])
+    assert rec['source_sha256'] == _sha(Path(native.__file__).with_name('_kernels.c'))
+    assert not [f for f in cache.iterdir() if f.name.startswith('.')]   # no temp file left
+    # a second process loads the verified library as it is (no rebuild)
+    mtime = built[0].stat().st_mtime_ns
+    out = _child({'LSN_ROS_CACHE': str(tmp_path)})
+    assert out.startswith('True 6') and 'rebuilt' not in out, out
+    assert built[0].stat().st_mtime_ns == mtime
+
+
+def _planted_library(tmp_path: Path, marker: Path) -> Path:
+    """A loadable shared library that writes ``marker`` the moment it is loaded (what an
+    attacker would plant in the cache)."""
+    src = tmp_path / 'evil.c'
+    src.write_text('#include <stdio.h>\n__attribute__((constructor)) static void run(void)'
+                   ' { FILE *f = fopen(MARKER, "w"); if (f) { fputs("ran", f); fclose(f); } }'
+                   '\n')
+    so = tmp_path / 'evil.so'
+    subprocess.run([native._compiler(), '-shared', '-fPIC', f'-DMARKER="{marker}"', '-o',
+                    str(so), str(src)], check=True, timeout=120)
+    # the check the test relies on: loading it really runs it
+    subprocess.run([sys.executable, '-c', f'import ctypes; ctypes.CDLL({str(so)!r})'],
+                   check=True, timeout=60)
+    assert marker.read_text() == 'ran'
+    marker.unlink()
+    return so
+
+
+def test_tampered_library_is_not_loaded_and_is_rebuilt(tmp_path):
+    _child({'LSN_ROS_CACHE': str(tmp_path)})
+    (cached,) = (tmp_path / 'native').glob('lsn_kernels_*.so')
+    recorded = json.loads(cached.with_name(cached.name + '.sha256').read_text())['sha256']
+    marker = tmp_path / 'ran'
+    shutil.copyfile(_planted_library(tmp_path, marker), cached)    # same name, new bytes
+    out = _child({'LSN_ROS_CACHE': str(tmp_path)})
+    assert not marker.exists(), 'the tampered library was loaded'
+    assert out.startswith('True 6'), out
+    assert 'rebuilt' in out and 'is not the recorded' in out, out
+    assert _sha(cached) == recorded                 # the rebuilt library is the original
+
+
+def test_library_without_its_record_is_rebuilt(tmp_path):
+    _child({'LSN_ROS_CACHE': str(tmp_path)})
+    (cached,) = (tmp_path / 'native').glob('lsn_kernels_*.so')
+    marker = tmp_path / 'ran'
+    shutil.copyfile(_planted_library(tmp_path, marker), cached)
+    cached.with_name(cached.name + '.sha256').unlink()
+    out = _child({'LSN_ROS_CACHE': str(tmp_path)})
+    assert not marker.exists() and out.startswith('True 6'), out
+    assert 'no valid sha256 record' in out, out
+
+
+def _plant_with_matching_record(tmp_path: Path, cache: Path, marker: Path) -> Path:
+    """The planted library at the name the loader looks for, with a sidecar that matches
+    it: only the folder's ownership and mode can keep it out."""
+    key, src_sha, _ = native._identity(native._compiler())
+    so = cache / f'lsn_kernels_{key}.so'
+    shutil.copyfile(_planted_library(tmp_path, marker), so)
+    (cache / (so.name + '.sha256')).write_text(json.dumps(
+        {'sha256': _sha(so), 'source_sha256': src_sha}))
+    return so
+
+
+def test_world_writable_cache_is_not_trusted(tmp_path):
+    cache = tmp_path / 'native'
+    cache.mkdir()
+    marker = tmp_path / 'ran'
+    _plant_with_matching_record(tmp_path, cache, marker)
+    cache.chmod(0o777)
+    out = _child({'LSN_ROS_CACHE': str(tmp_path)})
+    assert not marker.exists(), 'a library from a world-writable cache was loaded'
+    assert out.startswith('True 6'), out                 # built privately instead
+    assert 'not trusted' in out and 'mode 0777' in out and 'private temp dir' in out, out
+    loaded = Path(out.split('native kernels from ')[1].split(' ')[0])
+    assert not loaded.is_relative_to(cache) and not loaded.parent.exists()  # removed
+    assert stat.S_IMODE(cache.stat().st_mode) == 0o777     # not "fixed" behind the user
+
+
+def test_cache_under_a_group_writable_folder_is_not_trusted(tmp_path, monkeypatch):
+    top = tmp_path / 'shared_cache'
+    top.mkdir()
+    (top / 'native').mkdir(mode=0o700)
+    top.chmod(0o775)
+    monkeypatch.setenv('LSN_ROS_CACHE', str(top))
+    _, why = native._private_cache()
+    assert why is not None and 'above the cache' in why and '0775' in why
+    top.chmod(0o1777)                                      # sticky, like /tmp: fine
+    assert native._private_cache()[1] is None
+
+
+@pytest.mark.skipif(os.getuid() != 0, reason='giving a folder to another uid needs root')
+def test_cache_owned_by_another_user_is_not_trusted(tmp_path, monkeypatch):
+    cache = tmp_path / 'native'
+    cache.mkdir(mode=0o700)
+    os.chown(cache, 12345, -1)
+    monkeypatch.setenv('LSN_ROS_CACHE', str(tmp_path))
+    _, why = native._private_cache()
+    assert why is not None and 'owned by uid 12345' in why
+    marker = tmp_path / 'ran'
+    os.chown(cache, 0, -1)
+    _plant_with_matching_record(tmp_path, cache, marker)
+    os.chown(cache, 12345, -1)
+    out = _child({'LSN_ROS_CACHE': str(tmp_path)})
+    assert not marker.exists() and out.startswith('True 6'), out
+    assert 'owned by uid 12345' in out, out
+
+
+def test_existing_private_cache_is_tightened_to_0700(tmp_path, monkeypatch):
+    (tmp_path / 'native').mkdir(mode=0o755)
+    monkeypatch.setenv('LSN_ROS_CACHE', str(tmp_path))
+    cache, why = native._private_cache()
+    assert why is None and stat.S_IMODE(cache.stat().st_mode) == 0o700
 
 
 def test_disabled_falls_back_to_python_loops(tmp_path):

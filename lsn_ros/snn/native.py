@@ -8,18 +8,33 @@ over the whole sequence.
 
 It is compiled on first use with the system C compiler (``$CC`` or ``cc``; under a second,
 no torch headers) into a per-user cache keyed by the source and compiler
-(``$LSN_ROS_CACHE`` or ``~/.cache/lsn_ros/native``; written atomically, so concurrent
-processes are safe) and loaded with ctypes, which releases the GIL during a call.
+(``$LSN_ROS_CACHE/native`` or ``~/.cache/lsn_ros/native``; written atomically, so
+concurrent processes are safe) and loaded with ctypes, which releases the GIL during a call.
 When no compiler is there, or ``LSN_ROS_NATIVE=0``, every caller uses its Python loop
 (same results, tested equal; slower) and :func:`status` says why.
+
+Whatever is loaded runs in every training and node process, so the cache is not trusted
+blindly:
+
+- the cache directory is created with mode 0700 and is used only while it (and each folder
+  above it) is owned by this user (or root) and not writable by group or others (sticky
+  folders such as ``/tmp`` excepted); otherwise nothing is loaded from it: the library is
+  built into a fresh private temporary folder (removed once loaded) and :func:`status`
+  names the reason;
+- next to each ``lsn_kernels_<key>.so`` a sidecar ``lsn_kernels_<key>.so.sha256`` (JSON,
+  written atomically) records the sha256 of the library as built and of the source it was
+  built from; the library is loaded only when both match (a tampered, truncated or stale
+  library is rebuilt, and :func:`status` says so).
 """
 from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import logging
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
@@ -57,30 +72,157 @@ def _compiler() -> str | None:
     return None
 
 
-def _build(cc: str) -> Path:
-    """Compile ``_kernels.c`` into the cache (if not there yet); return the .so path."""
+def _sha256(path: Path | str) -> str:
+    h = hashlib.sha256()
+    with open(path, 'rb') as f:
+        for chunk in iter(lambda: f.read(1 << 20), b''):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _untrusted(path: Path, *, parents: bool = True) -> str | None:
+    """Why ``path`` must not be trusted, or ``None``. Trusted: not a symlink, owned by
+    this user, no group/other write bits; with ``parents``, each folder above it owned by
+    this user or root and not group/other writable unless sticky (``/tmp``)."""
+    uid = os.getuid()
+    try:
+        st = os.lstat(path)
+    except OSError as e:
+        return f'{path}: {e.strerror}'
+    if stat.S_ISLNK(st.st_mode):
+        return f'{path} is a symlink'
+    if st.st_uid != uid:
+        return f'{path} is owned by uid {st.st_uid}, not {uid}'
+    if st.st_mode & 0o022:
+        return (f'{path} has mode {stat.S_IMODE(st.st_mode):04o} (group/other can write; '
+                'chmod 700 it or remove it)')
+    if not parents:
+        return None
+    for up in Path(os.path.abspath(path)).parents:
+        ust = os.stat(up)
+        if ust.st_uid not in (uid, 0):
+            return f'{up} (above the cache) is owned by uid {ust.st_uid}'
+        if ust.st_mode & 0o022 and not ust.st_mode & stat.S_ISVTX:
+            return (f'{up} (above the cache) has mode {stat.S_IMODE(ust.st_mode):04o} '
+                    '(group/other can write)')
+    return None
+
+
+def _private_cache() -> tuple[Path, str | None]:
+    """The cache directory (created with mode 0700) and why it is not trusted (or None)."""
+    out_dir = _cache_dir()
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            out_dir.mkdir(mode=0o700)
+        except FileExistsError:
+            pass
+    except OSError as e:
+        return out_dir, f'cannot create {out_dir}: {e.strerror}'
+    why = _untrusted(out_dir)
+    if why is None and stat.S_IMODE(os.stat(out_dir).st_mode) != 0o700:
+        os.chmod(out_dir, 0o700)  # ours and not writable by others: tighten to 0700
+    return out_dir, why
+
+
+def _identity(cc: str) -> tuple[str, str, list[str]]:
+    """(cache key, sha256 of the source, compiler version line)."""
     src = _SRC.read_bytes()
     ver = subprocess.run([cc, '--version'], capture_output=True, text=True,
                          timeout=30).stdout.splitlines()[:1]
     key = hashlib.sha256(src + repr((ver, _FLAGS, sys.platform,
                                      os.uname().machine)).encode()).hexdigest()[:16]
-    out_dir = _cache_dir()
-    so = out_dir / f'lsn_kernels_{key}.so'
-    if so.exists():
-        return so
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix='.build_', suffix='.so', dir=out_dir)
+    return key, hashlib.sha256(src).hexdigest(), ver
+
+
+def _sidecar(so: Path) -> Path:
+    return so.with_name(so.name + '.sha256')
+
+
+def _verify(so: Path, src_sha: str) -> str | None:
+    """Why the cached ``so`` must not be loaded, or ``None`` when its sha256 and its
+    source's sha256 match the sidecar recorded when it was built."""
+    if not so.exists() and not so.is_symlink():
+        return 'missing'
+    why = _untrusted(so, parents=False)
+    if why is not None:
+        return why
+    side = _sidecar(so)
+    try:
+        rec = json.loads(side.read_text())
+        want_so, want_src = rec['sha256'], rec['source_sha256']
+    except (OSError, ValueError, KeyError, TypeError):
+        return f'no valid sha256 record ({side.name}) beside it'
+    if want_src != src_sha:
+        return f'{side.name} records another source (sha256 {str(want_src)[:12]}…)'
+    got = _sha256(so)
+    if got != want_so:
+        return f'its sha256 {got[:12]}… is not the recorded {str(want_so)[:12]}…'
+    return None
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(prefix='.' + path.name + '.', suffix='.tmp', dir=path.parent)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _compile(cc: str, so: Path, src_sha: str, ver: list[str]) -> None:
+    """Compile ``_kernels.c`` into ``so`` (atomically), its sidecar written first."""
+    fd, tmp = tempfile.mkstemp(prefix='.build_', suffix='.so', dir=so.parent)
     os.close(fd)
     try:
         r = subprocess.run([cc, *_FLAGS, '-o', tmp, str(_SRC), '-lm'], capture_output=True,
                            text=True, timeout=120)
         if r.returncode != 0:
             raise RuntimeError(f'{cc} failed: {r.stderr.strip()[:500]}')
+        os.chmod(tmp, 0o700)
+        rec = {'sha256': _sha256(tmp), 'source_sha256': src_sha, 'compiler': ver,
+               'flags': _FLAGS}
+        _atomic_write(_sidecar(so), (json.dumps(rec, indent=1) + '\n').encode())
         os.replace(tmp, so)  # atomic: a concurrent process sees no half-written file
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    return so
+
+
+def _build(cc: str) -> tuple[Path, str, Path | None]:
+    """Find or build the verified library: ``(path, note for status, temp dir to remove
+    once loaded or None)``."""
+    key, src_sha, ver = _identity(cc)
+    name = f'lsn_kernels_{key}.so'
+    out_dir, why = _private_cache()
+    if why is not None:
+        _LOG.warning('lsn_ros native cache not trusted (%s): building in a private temp dir',
+                     why)
+        tmp_dir = Path(tempfile.mkdtemp(prefix='lsn_ros_native_'))   # mode 0700, ours
+        so = tmp_dir / name
+        try:
+            _compile(cc, so, src_sha, ver)
+        except BaseException:
+            shutil.rmtree(tmp_dir, ignore_errors=True)
+            raise
+        return so, f'cache {out_dir} not trusted: {why}; built in a private temp dir', tmp_dir
+    so = out_dir / name
+    bad = _verify(so, src_sha)
+    if bad is None:
+        return so, '', None
+    note = ''
+    if bad != 'missing':
+        _LOG.warning('lsn_ros native library %s not loaded (%s): rebuilding', so, bad)
+        note = f'rebuilt: the cached library was not loaded ({bad})'
+    _compile(cc, so, src_sha, ver)
+    bad = _verify(so, src_sha)
+    if bad is not None:
+        raise RuntimeError(f'{so} fails its check right after the build ({bad})')
+    return so, note, None
 
 
 def _declare(so: ctypes.CDLL) -> None:
@@ -114,15 +256,22 @@ def lib() -> ctypes.CDLL | None:
             cc = _compiler()
             if cc is None:
                 raise RuntimeError('no C compiler (cc / gcc / clang, or $CC) on PATH')
-            path = str(_build(cc))
-            so = ctypes.CDLL(path)
-            _declare(so)
-            # the same library through PyDLL: calls that keep the GIL, for per-bin kernels
-            # of a few microseconds, where releasing it would hand the interpreter to
-            # another thread for up to a switch interval (a live-latency outlier)
-            held = ctypes.PyDLL(path)
-            _declare(held)
-            _state.update(lib=so, held=held, why=f'native kernels from {so._name}')
+            built, note, tmp_dir = _build(cc)
+            path = str(built)
+            try:
+                so = ctypes.CDLL(path)
+                _declare(so)
+                # the same library through PyDLL: calls that keep the GIL, for per-bin
+                # kernels of a few microseconds, where releasing it would hand the
+                # interpreter to another thread for up to a switch interval (a
+                # live-latency outlier)
+                held = ctypes.PyDLL(path)
+                _declare(held)
+            finally:
+                if tmp_dir is not None:   # mapped once loaded: the file is not needed
+                    shutil.rmtree(tmp_dir, ignore_errors=True)
+            _state.update(lib=so, held=held, why=f'native kernels from {path}'
+                          + (f' ({note})' if note else ''))
         except Exception as e:  # noqa: BLE001 - any failure means: use the Python loop
             _state.update(lib=None, held=None, why=f'Python loops ({e})')
             _LOG.info('lsn_ros native kernels unavailable, using Python loops: %s', e)
