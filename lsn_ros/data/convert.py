@@ -39,7 +39,7 @@ import numpy as np
 from msg_adapters.events import EVENT_DTYPE, make_events
 
 from . import bags
-from .layout import neutouch
+from .layout import LAYOUT_HELP, LayoutError, neutouch, resolve_layout, SensorLayout
 
 __all__ = ['SELECTIONS', 'ACES_UNUSED_CELLS', 'cells_to_taxels', 'tensor_to_events',
            'convert_tactilesgnet', 'read_aces_events', 'read_startend', 'convert_aces',
@@ -108,7 +108,8 @@ def _sgnet_files(folder: Path) -> list[tuple[int, int, Path]]:
 def convert_tactilesgnet(src: Path | str, out: Path | str, *, storage: str = 'mcap',
                          bin_duration_s: float = 0.02, limit: int | None = None,
                          channel_order: str = 'index', packet_ns: int = 100_000_000,
-                         class_names: Sequence[str] | None = None) -> list[Path]:
+                         class_names: Sequence[str] | None = None,
+                         layout: SensorLayout | None = None) -> list[Path]:
     """TactileSGNet ``.npy`` folders → one bag per split folder (``train``, ``test``; or
     ``all`` when ``src`` holds the files directly).
 
@@ -117,6 +118,8 @@ def convert_tactilesgnet(src: Path | str, out: Path | str, *, storage: str = 'mc
         out: output folder (created); bags ``out/<split>``.
         limit: convert at most this many samples per split (first by sample index).
         channel_order: ``'index'`` (channel c → polarity c) or ``'on-first'``.
+        layout: the sensor the arrays come from (default NeuTouch, 1 finger): arrays
+            must have its L taxels; stored in the bags' metadata.
 
     Returns:
         The bag paths.
@@ -129,7 +132,7 @@ def convert_tactilesgnet(src: Path | str, out: Path | str, *, storage: str = 'mc
         raise ValueError(f"channel_order must be 'index' or 'on-first', got {channel_order!r}")
     bin_ns = int(round(bin_duration_s * 1e9))
     out.mkdir(parents=True, exist_ok=True)
-    layout = neutouch(1)
+    layout = layout or neutouch(1)
     written = []
     for split, folder in folders:
         files = _sgnet_files(folder)
@@ -144,8 +147,10 @@ def convert_tactilesgnet(src: Path | str, out: Path | str, *, storage: str = 'mc
                                  packet_ns=packet_ns) as w:
             for i, k, f in files:
                 x = np.load(f)
-                if x.ndim != 3 or x.shape[:2] != (39, 2):
-                    raise ConvertError(f'{f}: expected (39, 2, T), got {x.shape}')
+                if x.ndim != 3 or x.shape[:2] != (layout.n_locations, 2):
+                    raise ConvertError(f'{f}: expected ({layout.n_locations}, 2, T) for '
+                                       f'layout {layout.name!r}, got {x.shape}; pass '
+                                       '--layout for the sensor the arrays come from')
                 label = _label_name(k, class_names)
                 w.write_label(t, label)
                 w.write_events(tensor_to_events(x, t, bin_ns, pol))
@@ -233,7 +238,7 @@ def read_startend(path: Path | str) -> tuple[float, ...]:
 def convert_aces(tactile_dir: Path | str, trajectory_dir: Path | str, out: Path | str, *,
                  selection: str = 'grasp_lift_hold', storage: str = 'mcap',
                  names: Sequence[str] | None = None, packet_ns: int = 10_000_000,
-                 label_of=None) -> list[Path]:
+                 label_of=None, layout: SensorLayout | None = None) -> list[Path]:
     """ACES recordings → one bag per recording (``out/<name>``).
 
     Args:
@@ -253,7 +258,7 @@ def convert_aces(tactile_dir: Path | str, trajectory_dir: Path | str, out: Path 
     if not names:
         raise ConvertError(f'{tactile_dir}: no .tact files')
     label_of = label_of or (lambda n: re.sub(r'_\d+$', '', n))
-    layout = neutouch(2)
+    layout = _neutouch2_like(layout, 'ACES cells 1-80')
     written = []
     for name in names:
         ev, n_unused, raw_t = read_aces_events(tactile_dir / f'{name}.tact',
@@ -279,6 +284,18 @@ def convert_aces(tactile_dir: Path | str, trajectory_dir: Path | str, out: Path 
                                                    'manifest', end), f'{name}.tact')])
         written.append(path)
     return written
+
+
+def _neutouch2_like(layout: SensorLayout | None, what: str) -> SensorLayout:
+    """``layout`` (default NeuTouch, 2 fingers) for sources whose taxels are NeuTouch's 2 x
+    39 (other coordinates or frame ids are fine); anything else is refused."""
+    if layout is None:
+        return neutouch(2)
+    if layout.n_locations != 78 or layout.fingers != 2:
+        raise ConvertError(f'{what} map onto NeuTouch\'s 2 x 39 taxels; layout '
+                           f'{layout.summary()} does not fit (use --layout neutouch2 or a '
+                           'layout of 78 taxels on 2 fingers)')
+    return layout
 
 
 # ---------------------------------------------------------------------- tact.pt
@@ -309,7 +326,7 @@ def read_split_files(folder: Path | str, prefix: str = '80_20') -> list[dict[str
 def convert_tactpt(tact: Path | str, out: Path | str, *, splits_dir: Path | str | None = None,
                    bin_duration_s: float = 0.02, storage: str = 'mcap',
                    class_names: Sequence[str] | None = None,
-                   packet_ns: int = 100_000_000) -> Path:
+                   packet_ns: int = 100_000_000, layout: SensorLayout | None = None) -> Path:
     """``tact.pt`` (N, 78, 2, T) + split files → one bag ``out/tact`` (+ ``splits.yaml``).
 
     Sample i's window is the i-th window of the bag (index order); its label comes from
@@ -325,6 +342,7 @@ def convert_tactpt(tact: Path | str, out: Path | str, *, splits_dir: Path | str 
         x = x.reshape(x.shape[0], 78, 2, x.shape[-1])
     if x.ndim != 4 or x.shape[1:3] != (78, 2):
         raise ConvertError(f'{tact}: expected (N, 78, 2, T), got {x.shape}')
+    layout = _neutouch2_like(layout, 'tact.pt (N, 78, 2, T)')
     rounds = read_split_files(splits_dir)
     if not rounds:
         raise ConvertError(f'{splits_dir}: no train_80_20_<k>.txt / test_80_20_<k>.txt')
@@ -349,7 +367,7 @@ def convert_tactpt(tact: Path | str, out: Path | str, *, splits_dir: Path | str 
     t = T_BASE_NS
     windows = []
     starts = np.zeros(x.shape[0], np.int64)
-    with bags.EventBagWriter(path, storage=storage, layout=neutouch(2),
+    with bags.EventBagWriter(path, storage=storage, layout=layout,
                              packet_ns=packet_ns) as w:
         for i in range(x.shape[0]):
             starts[i] = t
@@ -392,12 +410,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument('--bin-duration', type=float, default=0.02)
     for p in sub.choices.values():
         p.add_argument('--storage', choices=bags.STORAGES, default='mcap')
+        p.add_argument('--layout', default=None, metavar='NAME|YAML',
+                       help=LAYOUT_HELP + '; stored in the bags (default: neutouch for '
+                       'tactilesgnet, neutouch2 for aces / tactpt)')
 
 
 def run(args: argparse.Namespace) -> int:
     import shutil
     tmp = None
     try:
+        layout = resolve_layout(getattr(args, 'layout', None))
         if args.source == 'tactilesgnet':
             src = Path(args.src)
             if src.suffix == '.zip':
@@ -410,14 +432,16 @@ def run(args: argparse.Namespace) -> int:
                 src = inner[0] if len(inner) == 1 else Path(tmp)
             paths = convert_tactilesgnet(src, args.out, storage=args.storage,
                                          bin_duration_s=args.bin_duration, limit=args.limit,
-                                         channel_order=args.channel_order)
+                                         channel_order=args.channel_order, layout=layout)
         elif args.source == 'aces':
             paths = convert_aces(args.tactile_dir, args.trajectory_dir, args.out,
-                                 selection=args.selection, storage=args.storage)
+                                 selection=args.selection, storage=args.storage,
+                                 layout=layout)
         else:
             paths = [convert_tactpt(args.tact, args.out, splits_dir=args.splits_dir,
-                                    bin_duration_s=args.bin_duration, storage=args.storage)]
-    except (ConvertError, bags.BagError, FileNotFoundError) as exc:
+                                    bin_duration_s=args.bin_duration, storage=args.storage,
+                                    layout=layout)]
+    except (ConvertError, LayoutError, bags.BagError, FileNotFoundError) as exc:
         print(f'lsn-ros convert: {exc}', file=sys.stderr)
         return 1
     finally:

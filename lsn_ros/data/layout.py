@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import json
+from pathlib import Path
+import re
 from typing import Any
 
 import numpy as np
@@ -57,10 +59,14 @@ class SensorLayout:
     """Positions of the L locations of a tactile sensor.
 
     Attributes:
-        name: layout name, e.g. ``'neutouch-2f'``; compared by checkpoints.
-        coords: (L, 2) float64 taxel x/y (units given by ``units``), finger-major rows.
+        name: layout name, e.g. ``'neutouch-2f'`` (informational: layouts are compared by
+            taxel count, fingers and coordinates, :func:`layout_mismatch`).
+        coords: (L, 2) float64 taxel x/y (units given by ``units``), finger-major rows;
+            ``None`` for a sensor described by its taxel count only (FC models serve it;
+            graph models, whose spatial graph is built from the coordinates, refuse it).
         fingers: number of fingers / pads F.
-        taxels_per_finger: taxels per pad; ``F * taxels_per_finger == L``.
+        taxels_per_finger: taxels per pad; ``F * taxels_per_finger == L`` (required when
+            ``coords`` is None).
         units: unit of ``coords`` (informational).
         source: where the coordinates come from (citation, file).
         frame_ids: optional ``header.frame_id`` per finger, so an event packet's frame
@@ -68,7 +74,7 @@ class SensorLayout:
     """
 
     name: str
-    coords: np.ndarray
+    coords: np.ndarray | None
     fingers: int = 1
     taxels_per_finger: int = 0
     units: str = 'mm'
@@ -76,20 +82,29 @@ class SensorLayout:
     frame_ids: tuple[str, ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
-        coords = np.asarray(self.coords, dtype=np.float64)
-        if coords.ndim != 2 or coords.shape[1] != 2:
-            raise LayoutError(f'layout {self.name!r}: coords must be (L, 2), got '
-                              f'{coords.shape}')
-        if not np.all(np.isfinite(coords)):
-            raise LayoutError(f'layout {self.name!r}: coords contain NaN/inf')
-        coords.setflags(write=False)
-        object.__setattr__(self, 'coords', coords)
-        tpf = self.taxels_per_finger or coords.shape[0] // max(self.fingers, 1)
+        if self.coords is None:
+            if int(self.taxels_per_finger) < 1 or int(self.fingers) < 1:
+                raise LayoutError(f'layout {self.name!r} without coordinates needs '
+                                  f'fingers >= 1 and taxels_per_finger >= 1, got '
+                                  f'{self.fingers} and {self.taxels_per_finger}')
+            n = int(self.fingers) * int(self.taxels_per_finger)
+        else:
+            coords = np.asarray(self.coords, dtype=np.float64)
+            if coords.ndim != 2 or coords.shape[1] != 2:
+                raise LayoutError(f'layout {self.name!r}: coords must be (L, 2), got '
+                                  f'{coords.shape}')
+            if not np.all(np.isfinite(coords)):
+                raise LayoutError(f'layout {self.name!r}: coords contain NaN/inf')
+            coords.setflags(write=False)
+            object.__setattr__(self, 'coords', coords)
+            n = coords.shape[0]
+        tpf = self.taxels_per_finger or n // max(self.fingers, 1)
         object.__setattr__(self, 'taxels_per_finger', int(tpf))
-        if self.fingers < 1 or self.fingers * tpf != coords.shape[0]:
+        object.__setattr__(self, 'fingers', int(self.fingers))
+        if self.fingers < 1 or self.fingers * tpf != n:
             raise LayoutError(
                 f'layout {self.name!r}: fingers ({self.fingers}) x taxels_per_finger '
-                f'({tpf}) != L ({coords.shape[0]})')
+                f'({tpf}) != L ({n})')
         object.__setattr__(self, 'frame_ids', tuple(self.frame_ids))
         if self.frame_ids and len(self.frame_ids) != self.fingers:
             raise LayoutError(f'layout {self.name!r}: {len(self.frame_ids)} frame_ids for '
@@ -98,7 +113,20 @@ class SensorLayout:
     @property
     def n_locations(self) -> int:
         """L, the number of locations (all fingers)."""
+        if self.coords is None:
+            return self.fingers * self.taxels_per_finger
         return int(self.coords.shape[0])
+
+    @property
+    def has_coords(self) -> bool:
+        """Whether taxel coordinates are known (graph models need them)."""
+        return self.coords is not None
+
+    def summary(self) -> str:
+        """One phrase: ``'neutouch-2f' (78 taxels, 2 fingers x 39, coordinates)``."""
+        return (f'{self.name!r} ({self.n_locations} taxels, {self.fingers} finger'
+                f'{"s" if self.fingers != 1 else ""} x {self.taxels_per_finger}, '
+                f'{"coordinates" if self.has_coords else "no coordinates"})')
 
     def location(self, finger: int, taxel: np.ndarray | int) -> np.ndarray | int:
         """Finger-major location index ``finger * taxels_per_finger + taxel``."""
@@ -122,22 +150,52 @@ class SensorLayout:
                               f' frames {list(self.frame_ids)}') from None
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able description (``from_dict`` inverts it exactly)."""
-        return {'name': self.name, 'coords': self.coords.tolist(), 'fingers': self.fingers,
-                'taxels_per_finger': self.taxels_per_finger, 'units': self.units,
-                'source': self.source, 'frame_ids': list(self.frame_ids)}
+        """JSON-able description (``from_dict`` inverts it exactly). A layout without
+        coordinates has no ``coords`` key but ``n_locations``."""
+        d: dict[str, Any] = {'name': self.name}
+        if self.coords is not None:
+            d['coords'] = self.coords.tolist()
+        else:
+            d['n_locations'] = self.n_locations
+        d.update({'fingers': self.fingers, 'taxels_per_finger': self.taxels_per_finger,
+                  'units': self.units, 'source': self.source,
+                  'frame_ids': list(self.frame_ids)})
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> 'SensorLayout':
-        """Inverse of :meth:`to_dict`; missing optional keys take their defaults."""
+        """Inverse of :meth:`to_dict`; missing optional keys take their defaults.
+
+        Raises:
+            LayoutError: not a dict, a required key missing or a value of the wrong kind.
+        """
+        if not isinstance(d, dict):
+            raise LayoutError(f'layout description must be a mapping, got '
+                              f'{type(d).__name__}')
         try:
-            return cls(name=str(d['name']), coords=np.asarray(d['coords'], np.float64),
-                       fingers=int(d.get('fingers', 1)),
-                       taxels_per_finger=int(d.get('taxels_per_finger', 0)),
+            coords = d.get('coords')
+            tpf = int(d.get('taxels_per_finger') or 0)
+            fingers = int(d.get('fingers', 1))
+            if coords is None:
+                if 'n_locations' not in d:
+                    raise KeyError('coords')
+                n = int(d['n_locations'])
+                tpf = tpf or n // max(fingers, 1)
+                if fingers * tpf != n:
+                    raise LayoutError(f'layout {d.get("name")!r}: fingers ({fingers}) x '
+                                      f'taxels_per_finger ({tpf}) != n_locations ({n})')
+            return cls(name=str(d['name']),
+                       coords=None if coords is None else np.asarray(coords, np.float64),
+                       fingers=fingers, taxels_per_finger=tpf,
                        units=str(d.get('units', 'mm')), source=str(d.get('source', '')),
-                       frame_ids=tuple(d.get('frame_ids', ())))
+                       frame_ids=tuple(str(f) for f in (d.get('frame_ids') or ())))
         except KeyError as exc:
             raise LayoutError(f'layout description lacks {exc.args[0]!r}') from None
+        except LayoutError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise LayoutError(f'layout description {d.get("name")!r} is malformed '
+                              f'({exc})') from None
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict())
@@ -149,15 +207,17 @@ class SensorLayout:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SensorLayout):
             return NotImplemented
+        if (self.coords is None) != (other.coords is None):
+            return False
+        same_xy = self.coords is None or (self.coords.shape == other.coords.shape and
+                                          bool(np.array_equal(self.coords, other.coords)))
         return (self.name == other.name and self.fingers == other.fingers
-                and self.taxels_per_finger == other.taxels_per_finger
-                and self.coords.shape == other.coords.shape
-                and bool(np.array_equal(self.coords, other.coords))
+                and self.taxels_per_finger == other.taxels_per_finger and same_xy
                 and self.frame_ids == other.frame_ids)
 
     def __hash__(self) -> int:
         return hash((self.name, self.fingers, self.taxels_per_finger,
-                     self.coords.tobytes()))
+                     b'' if self.coords is None else self.coords.tobytes()))
 
 
 def neutouch(fingers: int = 1, finger_spacing: float = 20.0) -> SensorLayout:
@@ -189,3 +249,290 @@ def grid(rows: int, cols: int, pitch: float = 1.0, name: str | None = None) -> S
     coords = np.stack([xx.ravel() * pitch, yy.ravel() * pitch], axis=1).astype(np.float64)
     return SensorLayout(name=name or f'grid-{rows}x{cols}', coords=coords, fingers=1,
                         taxels_per_finger=rows * cols, units='pitch', source='regular grid')
+
+
+# --------------------------------------------------------------------------- by name / file
+#: frame id whose packets carry global location indices (``lsn_ros.data.bags.GLOBAL_FRAME``);
+#: a finger may not be called so
+RESERVED_FRAME = 'tactile'
+
+#: built-in layouts, by the name ``--layout`` / the nodes' ``layout`` parameter take
+BUILTIN_LAYOUTS: dict[str, str] = {
+    'neutouch': 'NeuTouch, 1 finger, 39 taxels (Ev-Objects / TactileSGNet)',
+    'neutouch2': 'NeuTouch, 2 fingers, 78 taxels (VT-SNN)',
+    'grid-<R>x<C>': 'a rectangular R x C array, 1 pad, unit pitch',
+}
+_ALIASES = {'neutouch': 1, 'neutouch-1f': 1, 'neutouch1': 1,
+            'neutouch2': 2, 'neutouch-2f': 2}
+_GRID_RE = re.compile(r'grid-(\d+)x(\d+)$')
+
+#: the keys of a layout YAML file (and of ``SensorLayout.to_dict()``, so a dumped layout
+#: loads back)
+YAML_KEYS = ('name', 'taxels', 'fingers', 'taxels_per_finger', 'coordinates', 'units',
+             'frame_ids', 'source', 'coords', 'n_locations')
+
+#: one line for ``--help`` of every command that takes ``--layout``
+LAYOUT_HELP = ('sensor layout: a built-in name (neutouch = 39 taxels, neutouch2 = 2 x 39, '
+               'grid-<R>x<C>) or a YAML file (taxels, fingers, coordinates [[x, y] mm per '
+               'taxel], frame_ids; docs/interfaces.md "Sensor layouts")')
+
+
+def layout_names() -> list[str]:
+    """The built-in layout names (``grid-<R>x<C>`` is a pattern)."""
+    return list(BUILTIN_LAYOUTS)
+
+
+def builtin_layout(name: str) -> SensorLayout | None:
+    """The built-in layout called ``name`` (None if there is none)."""
+    key = name.strip().lower()
+    if key in _ALIASES:
+        return neutouch(_ALIASES[key])
+    m = _GRID_RE.match(key)
+    if m and int(m.group(1)) > 0 and int(m.group(2)) > 0:
+        return grid(int(m.group(1)), int(m.group(2)))
+    return None
+
+
+def resolve_layout(spec: str | Path | SensorLayout | None) -> SensorLayout | None:
+    """The layout named by ``--layout`` or a node's ``layout`` parameter.
+
+    Args:
+        spec: a built-in name (:data:`BUILTIN_LAYOUTS`), a YAML/JSON file (see
+            :func:`load_layout_file`), a :class:`SensorLayout`, or ``None`` / ``''``.
+
+    Returns:
+        The layout, or None for an empty spec (= take the layout from elsewhere: the
+        bags, the checkpoint).
+
+    Raises:
+        LayoutError: an unknown name, a missing file, or a file that is not a valid
+            layout (one line naming the file and what is wrong).
+    """
+    if spec is None or isinstance(spec, SensorLayout):
+        return spec
+    text = str(spec).strip()
+    if not text:
+        return None
+    lay = builtin_layout(text)
+    if lay is not None:
+        return lay
+    path = Path(text).expanduser()
+    if path.is_file():
+        return load_layout_file(path)
+    if path.suffix.lower() in ('.yaml', '.yml', '.json') or '/' in text:
+        raise LayoutError(f'layout file {text} not found')
+    raise LayoutError(f'unknown layout {text!r}: give a built-in name '
+                      f'({", ".join(layout_names())}) or a YAML file')
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
+    """Validate a layout document (the parsed YAML) and build the layout.
+
+    The document::
+
+        name: skin-108          # optional (default: the file name)
+        taxels: 108             # L, all fingers (or taxels_per_finger)
+        fingers: 2              # optional, default 1; taxels split evenly, finger-major
+        units: mm               # optional
+        coordinates:            # optional: one [x, y] per taxel, finger-major
+          - [0.0, 0.0]
+          - ...
+        frame_ids: [left, right]  # optional: header.frame_id of each finger's packets
+                                  # (default finger0, finger1, ...)
+
+    Args:
+        doc: the parsed document.
+        where: what to name in messages (the file).
+
+    Raises:
+        LayoutError: one line ``<where>: <what is wrong>`` for the first problem found.
+    """
+    def bad(what: str) -> LayoutError:
+        return LayoutError(f'{where}: {what}')
+
+    if not isinstance(doc, dict):
+        raise bad(f'a layout is a mapping (taxels: ..., fingers: ..., coordinates: ...), '
+                  f'got {type(doc).__name__}')
+    unknown = [str(k) for k in doc if k not in YAML_KEYS]
+    if unknown:
+        raise bad(f'unknown key {unknown[0]!r} (known: {", ".join(YAML_KEYS[:8])})')
+    name = doc.get('name', Path(where).stem)
+    if not isinstance(name, str) or not name.strip():
+        raise bad(f'name must be a non-empty string, got {name!r}')
+    fingers = doc.get('fingers', 1)
+    if not _is_int(fingers) or fingers < 1:
+        raise bad(f'fingers must be a whole number >= 1, got {fingers!r}')
+    if 'coordinates' in doc and 'coords' in doc:
+        raise bad("give either 'coordinates' or 'coords', not both")
+    xy = doc.get('coordinates', doc.get('coords'))
+    for key in ('taxels', 'n_locations', 'taxels_per_finger'):
+        v = doc.get(key)
+        if v is not None and (not _is_int(v) or v < 1):
+            raise bad(f'{key} must be a whole number >= 1, got {v!r}')
+    total = doc.get('taxels', doc.get('n_locations'))
+    if doc.get('taxels') is not None and doc.get('n_locations') is not None \
+            and doc['taxels'] != doc['n_locations']:
+        raise bad(f"taxels ({doc['taxels']}) and n_locations ({doc['n_locations']}) differ")
+    per = doc.get('taxels_per_finger')
+    if per is not None:
+        if total is not None and per * fingers != total:
+            raise bad(f'taxels ({total}) is not fingers ({fingers}) x taxels_per_finger '
+                      f'({per})')
+        total = per * fingers
+    if xy is not None:
+        if not isinstance(xy, (list, tuple)) or not xy:
+            raise bad('coordinates must be a list of [x, y] pairs, one per taxel')
+        for i, row in enumerate(xy):
+            if not isinstance(row, (list, tuple)) or len(row) != 2 \
+                    or not all(_is_num(v) for v in row):
+                raise bad(f'coordinates[{i}] must be [x, y] (two numbers), got {row!r}')
+            if not all(np.isfinite(float(v)) for v in row):
+                raise bad(f'coordinates[{i}] is not finite: {row!r}')
+        if total is None:
+            total = len(xy)
+        elif len(xy) != total:
+            raise bad(f'coordinates has {len(xy)} rows; the layout has {total} taxels '
+                      f'({fingers} finger(s)): give one [x, y] per taxel, finger-major')
+    if total is None:
+        raise bad('taxels (the number of taxels, all fingers) is required')
+    if total % fingers:
+        raise bad(f'taxels ({total}) is not a multiple of fingers ({fingers})')
+    per = total // fingers
+    coords = None
+    if xy is not None:
+        coords = np.asarray(xy, dtype=np.float64)
+        for f in range(fingers):
+            pad = coords[f * per:(f + 1) * per]
+            _, first, counts = np.unique(pad, axis=0, return_index=True, return_counts=True)
+            if np.any(counts > 1):
+                j = int(first[np.argmax(counts > 1)])
+                k = int(np.flatnonzero(np.all(pad == pad[j], axis=1))[1])
+                raise bad(f'taxels {f * per + j} and {f * per + k} (finger {f}) share the '
+                          f'position {pad[j].tolist()}: every taxel of a pad needs its own')
+    frames = doc.get('frame_ids')
+    if frames is None:
+        frames = [f'finger{f}' for f in range(fingers)]
+    if not isinstance(frames, (list, tuple)) or \
+            not all(isinstance(f, str) and f.strip() for f in frames):
+        raise bad(f'frame_ids must be a list of non-empty strings, got {frames!r}')
+    if len(frames) != fingers:
+        raise bad(f'{len(frames)} frame_ids for {fingers} finger(s): give one per finger')
+    if len(set(frames)) != len(frames):
+        raise bad(f'frame_ids {list(frames)} repeat a name')
+    if RESERVED_FRAME in frames:
+        raise bad(f'frame id {RESERVED_FRAME!r} is reserved for packets of global '
+                  'locations; name the fingers otherwise')
+    for key in ('units', 'source'):
+        if key in doc and not isinstance(doc[key], str):
+            raise bad(f'{key} must be a string, got {doc[key]!r}')
+    return SensorLayout(name=name.strip(), coords=coords, fingers=int(fingers),
+                        taxels_per_finger=int(per), units=doc.get('units', 'mm'),
+                        source=doc.get('source', where), frame_ids=tuple(frames))
+
+
+def load_layout_file(path: str | Path) -> SensorLayout:
+    """A layout from a YAML (or JSON) file (format: :func:`layout_from_yaml_dict`).
+
+    Raises:
+        LayoutError: the file is missing, unreadable, not YAML, or not a valid layout;
+            one line naming the file.
+    """
+    import yaml
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise LayoutError(f'layout file {path} not found') from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LayoutError(f'layout file {path} is unreadable ({exc})') from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        at = f' at line {mark.line + 1}' if mark is not None else ''
+        why = getattr(exc, 'problem', None) or type(exc).__name__
+        raise LayoutError(f'{path}: not valid YAML{at} ({why})') from None
+    lay = layout_from_yaml_dict(doc, str(path))
+    return lay
+
+
+def layout_to_yaml(layout: SensorLayout) -> str:
+    """The YAML text of ``layout`` in the file format (loads back equal)."""
+    import yaml
+    doc: dict[str, Any] = {'name': layout.name, 'taxels': layout.n_locations,
+                           'fingers': layout.fingers, 'units': layout.units}
+    if layout.coords is not None:
+        doc['coordinates'] = layout.coords.tolist()
+    if layout.frame_ids:
+        doc['frame_ids'] = list(layout.frame_ids)
+    if layout.source:
+        doc['source'] = layout.source
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+
+
+# --------------------------------------------------------------------------- comparing
+def as_layout(obj: Any) -> SensorLayout | None:
+    """A :class:`SensorLayout` from a layout or its dict (a checkpoint's ``layout``)."""
+    if obj is None or isinstance(obj, SensorLayout):
+        return obj
+    return SensorLayout.from_dict(obj)
+
+
+def layout_mismatch(have: Any, want: Any, atol: float = 1e-6) -> str | None:
+    """How layout ``want`` differs from ``have`` in what a model depends on, or None.
+
+    Compared: the taxel count, the fingers (pads) and, when both have them, the taxel
+    coordinates. Not compared: the name, units, source and frame ids (the wiring of the
+    packets, not of the model).
+    """
+    a, b = as_layout(have), as_layout(want)
+    if a is None or b is None:
+        return None
+    if a.n_locations != b.n_locations:
+        return f'{b.n_locations} taxels instead of {a.n_locations}'
+    if a.fingers != b.fingers:
+        return f'{b.fingers} finger(s) instead of {a.fingers}'
+    if a.coords is not None and b.coords is not None:
+        d = np.abs(a.coords - b.coords).max(axis=1)
+        if np.any(d > atol):
+            i = int(np.argmax(d > atol))
+            return (f'other taxel coordinates (taxel {i}: {b.coords[i].tolist()} instead '
+                    f'of {a.coords[i].tolist()})')
+    return None
+
+
+def check_same_layout(have: Any, want: Any, *, have_what: str, want_what: str,
+                      advice: str = '') -> None:
+    """Raise one-line :class:`LayoutError` if ``want`` differs from ``have``.
+
+    Args:
+        have, want: layouts (or their dicts); nothing is checked when either is None.
+        have_what, want_what: what each is, e.g. ``"checkpoint m.pt's layout"``,
+            ``'--layout skin.yaml'``.
+        advice: what to do, appended after ``': '``.
+    """
+    why = layout_mismatch(have, want)
+    if why is None:
+        return
+    a, b = as_layout(have), as_layout(want)
+    raise LayoutError(f'{want_what} {b.summary()} differs from {have_what} {a.summary()}: '
+                      f'{why}' + (f'; {advice}' if advice else ''))
+
+
+def require_coords(layout: Any, model: str) -> None:
+    """Raise one-line :class:`LayoutError` if a graph model meets a layout without
+    coordinates (its spatial graph, the MST per pad, is built from them)."""
+    lay = as_layout(layout)
+    if lay is not None and lay.coords is None:
+        raise LayoutError(f'model {model!r} builds its spatial graph from the taxel '
+                          f'coordinates, and layout {lay.summary()} has none: add '
+                          "'coordinates:' (one [x, y] per taxel) to the layout file, or "
+                          'train a model without a graph (e.g. hybrid_srm_fc)')

@@ -36,6 +36,9 @@ class GraphError(ValueError):
 
 # --------------------------------------------------------------------------- spatial
 def _as_coords(coords: Any) -> np.ndarray:
+    if coords is None:
+        raise GraphError('no taxel coordinates: the spatial graph (an MST per pad) is '
+                         "built from them; describe the sensor's coordinates in its layout")
     c = np.asarray(coords, dtype=np.float64)
     if c.ndim != 2 or c.shape[1] != 2 or c.shape[0] < 1:
         raise GraphError(f'coords must be (L, 2) taxel x/y, got shape {c.shape}')

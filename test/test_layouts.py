@@ -1,0 +1,205 @@
+"""Sensor layouts beyond NeuTouch (issue 13 item 3): built-in names and YAML layout files,
+validated with one line naming the file; layouts without coordinates; the layout carried
+from the bags into the checkpoint and compared by ``--layout`` / the nodes' ``layout``."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lsn_ros.data.layout import (check_same_layout, layout_from_yaml_dict,
+                                 layout_mismatch, layout_names, layout_to_yaml,
+                                 LayoutError, load_layout_file, neutouch, require_coords,
+                                 resolve_layout, SensorLayout)
+
+L108, F108 = 108, 2
+
+
+def skin_coords(fingers: int = F108, per: int = L108 // F108) -> np.ndarray:
+    """A 9 x 6 taxel grid per pad, 2 mm pitch, centred; pad f shifted by 30 mm along x."""
+    yy, xx = np.mgrid[0:9, 0:6]
+    pad = np.stack([xx.ravel() * 2.0 - 5.0, yy.ravel() * 2.0 - 8.0], axis=1)[:per]
+    return np.concatenate([pad + [30.0 * f, 0.0] for f in range(fingers)])
+
+
+def write_yaml(path: Path, doc: dict) -> Path:
+    import yaml
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def skin_doc(**over) -> dict:
+    doc = {'name': 'skin-108', 'taxels': L108, 'fingers': F108, 'units': 'mm',
+           'coordinates': skin_coords().tolist(), 'frame_ids': ['left_pad', 'right_pad']}
+    doc.update(over)
+    return {k: v for k, v in doc.items() if v is not None}
+
+
+# ------------------------------------------------------------------ names and files
+@pytest.mark.parametrize('name,L,fingers', [('neutouch', 39, 1), ('neutouch2', 78, 2),
+                                            ('neutouch-1f', 39, 1), ('neutouch-2f', 78, 2),
+                                            ('grid-4x5', 20, 1)])
+def test_builtin_names_resolve_to_the_layouts_checkpoints_store(name, L, fingers):
+    lay = resolve_layout(name)
+    assert (lay.n_locations, lay.fingers) == (L, fingers)
+    if name.startswith('neutouch'):
+        assert lay == neutouch(fingers)   # same name and coordinates as the shipped models
+    assert 'neutouch' in layout_names() and 'neutouch2' in layout_names()
+
+
+def test_a_yaml_layout_loads_with_its_coordinates_frames_and_pads(tmp_path):
+    lay = load_layout_file(write_yaml(tmp_path / 'skin.yaml', skin_doc()))
+    assert lay.n_locations == 108 and lay.fingers == 2 and lay.taxels_per_finger == 54
+    np.testing.assert_array_equal(lay.coords, skin_coords())
+    assert lay.frame_ids == ('left_pad', 'right_pad') and lay.finger_of_frame('right_pad') == 1
+    # the YAML writer and the checkpoint dict both load back equal
+    (tmp_path / 'again.yaml').write_text(layout_to_yaml(lay))
+    assert load_layout_file(tmp_path / 'again.yaml') == lay
+    assert SensorLayout.from_dict(lay.to_dict()) == lay
+    assert resolve_layout(str(tmp_path / 'skin.yaml')) == lay
+
+
+def test_a_layout_without_coordinates_has_a_count_and_round_trips(tmp_path):
+    lay = load_layout_file(write_yaml(tmp_path / 'bare.yaml',
+                                      {'taxels': 108, 'fingers': 2}))
+    assert lay.coords is None and not lay.has_coords and lay.n_locations == 108
+    assert lay.name == 'bare' and lay.frame_ids == ('finger0', 'finger1')
+    d = lay.to_dict()
+    assert 'coords' not in d and d['n_locations'] == 108
+    assert SensorLayout.from_dict(d) == lay
+    with pytest.raises(LayoutError, match="'hybrid_lif_gnn' builds its spatial graph.*"
+                                          "add 'coordinates:'"):
+        require_coords(lay, 'hybrid_lif_gnn')
+    require_coords(neutouch(2), 'hybrid_lif_gnn')   # coordinates: fine
+
+
+BAD_DOCS = [
+    ({'taxel': 108}, "unknown key 'taxel'"),
+    ({'fingers': 2}, 'taxels .* is required'),
+    (skin_doc(taxels=107), 'coordinates has 108 rows; the layout has 107 taxels'),
+    (skin_doc(taxels=108, fingers=5, frame_ids=None), r'taxels \(108\) is not a multiple '
+                                                      r'of fingers \(5\)'),
+    (skin_doc(fingers=0), 'fingers must be a whole number >= 1'),
+    (skin_doc(taxels='108'), 'taxels must be a whole number'),
+    (skin_doc(taxels=True), 'taxels must be a whole number'),
+    (skin_doc(coordinates=[[0.0, 0.0]] * 107 + [[1.0]]), r'coordinates\[107\] must be '
+                                                          r'\[x, y\]'),
+    (skin_doc(coordinates=[[0.0, float('nan')]] + skin_coords()[1:].tolist()),
+     r'coordinates\[0\] is not finite'),
+    (skin_doc(coordinates=[[0.0, 0.0]] * 108), 'taxels 0 and 1 .finger 0. share the '
+                                               'position'),
+    (skin_doc(frame_ids=['left']), '1 frame_ids for 2 finger'),
+    (skin_doc(frame_ids=['a', 'a']), 'repeat a name'),
+    (skin_doc(frame_ids=['tactile', 'b']), "'tactile' is reserved"),
+    (skin_doc(taxels_per_finger=50), r'taxels \(108\) is not fingers \(2\) x '
+                                     r'taxels_per_finger \(50\)'),
+    ([1, 2, 3], 'a layout is a mapping'),
+]
+
+
+@pytest.mark.parametrize('doc,why', BAD_DOCS, ids=[w[:24] for _, w in BAD_DOCS])
+def test_every_bad_layout_file_is_refused_with_one_line_naming_it(tmp_path, doc, why):
+    path = write_yaml(tmp_path / 'bad.yaml', doc)
+    with pytest.raises(LayoutError, match=why) as ei:
+        resolve_layout(str(path))
+    msg = str(ei.value)
+    assert msg.startswith(f'{path}: ') and '\n' not in msg
+
+
+def test_unreadable_and_unknown_layouts_are_one_line(tmp_path):
+    (tmp_path / 'broken.yaml').write_text('taxels: [1, 2\nfingers: 2\n')
+    with pytest.raises(LayoutError, match=r'broken.yaml: not valid YAML at line \d'):
+        resolve_layout(str(tmp_path / 'broken.yaml'))
+    with pytest.raises(LayoutError, match=r'layout file .*missing.yaml not found'):
+        resolve_layout(str(tmp_path / 'missing.yaml'))
+    with pytest.raises(LayoutError, match="unknown layout 'neutuch': give a built-in "
+                                          'name .*neutouch, neutouch2'):
+        resolve_layout('neutuch')
+    assert resolve_layout('') is None and resolve_layout(None) is None
+
+
+def test_checkpoint_dicts_that_are_not_layouts_are_layout_errors():
+    for bad in ('neutouch', {'name': 'x', 'coords': 'abc'}, {'name': 'x'},
+                {'name': 'x', 'n_locations': 10, 'fingers': 3}):
+        with pytest.raises(LayoutError):
+            SensorLayout.from_dict(bad)
+
+
+# ------------------------------------------------------------------ comparing
+def test_layouts_differ_by_count_fingers_or_coordinates_not_by_name_or_frames(tmp_path):
+    skin = layout_from_yaml_dict(skin_doc(), 'skin.yaml')
+    assert layout_mismatch(neutouch(2), skin) == '108 taxels instead of 78'
+    assert layout_mismatch(neutouch(1), neutouch(2)) == '78 taxels instead of 39'
+    renamed = layout_from_yaml_dict(skin_doc(name='other', frame_ids=['a', 'b']), 'o.yaml')
+    assert layout_mismatch(skin, renamed) is None
+    moved = skin_coords()
+    moved[5] += 0.5
+    assert 'taxel 5' in layout_mismatch(skin, layout_from_yaml_dict(
+        skin_doc(coordinates=moved.tolist()), 'm.yaml'))
+    one_pad = layout_from_yaml_dict(skin_doc(fingers=1, frame_ids=None), 'p.yaml')
+    assert layout_mismatch(skin, one_pad) == '1 finger(s) instead of 2'
+    bare = SensorLayout('bare', None, fingers=2, taxels_per_finger=54)
+    assert layout_mismatch(skin, bare) is None   # same sensor, coordinates not given
+    with pytest.raises(LayoutError) as ei:
+        check_same_layout(neutouch(2).to_dict(), skin, have_what="checkpoint m.pt's layout",
+                          want_what='--layout skin.yaml', advice='drop --layout')
+    msg = str(ei.value)
+    assert msg == ("--layout skin.yaml 'skin-108' (108 taxels, 2 fingers x 54, coordinates) "
+                   "differs from checkpoint m.pt's layout 'neutouch-2f' (78 taxels, 2 "
+                   'fingers x 39, coordinates): 108 taxels instead of 78; drop --layout')
+
+
+# ------------------------------------------------------------------ graphs
+def test_graph_models_build_their_mst_per_pad_from_the_layout(tmp_path):
+    from lsn_ros.snn.graphs import GraphError, spatial_graph
+    skin = layout_from_yaml_dict(skin_doc(), 'skin.yaml')
+    ei = spatial_graph(skin.coords, skin.taxels_per_finger)
+    assert ei.shape == (2, 2 * (108 - 2))               # one tree per pad, both directions
+    assert bool(((ei[0] < 54) == (ei[1] < 54)).all())   # no edge between the pads
+    # a 2 mm grid: every tree edge joins grid neighbours (2 mm apart)
+    d = np.linalg.norm(skin.coords[ei[0]] - skin.coords[ei[1]], axis=1)
+    np.testing.assert_allclose(d, 2.0)
+    with pytest.raises(GraphError, match='no taxel coordinates'):
+        spatial_graph(None, 54)
+
+
+# ------------------------------------------------------------------ convert
+def test_convert_takes_a_layout_and_checks_the_arrays_against_it(tmp_path, capsys):
+    from lsn_ros import cli
+    from lsn_ros.data import bags
+    src = tmp_path / 'release'
+    src.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(2):
+        np.save(src / f'sample_{i}_label_{i}.npy',
+                (rng.random((108, 2, 10)) < 0.2).astype(np.uint8))
+    yaml_path = write_yaml(tmp_path / 'skin.yaml', skin_doc())
+    # the default layout (NeuTouch, 39 taxels) does not fit 108-taxel arrays: one line
+    rc = cli.main(['convert', 'tactilesgnet', str(src), str(tmp_path / 'b0')])
+    err = capsys.readouterr().err
+    assert rc != 0 and 'expected (39, 2, T)' in err and '--layout' in err
+    assert len(err.strip().splitlines()) == 1
+    rc = cli.main(['convert', 'tactilesgnet', str(src), str(tmp_path / 'b1'),
+                   '--layout', str(yaml_path)])
+    assert rc == 0, capsys.readouterr().err
+    bag = tmp_path / 'b1' / 'all'
+    assert bags.read_layout(bag) == load_layout_file(yaml_path)
+    ev = bags.read_events(bag, layout=bags.read_layout(bag))
+    assert int(ev['taxel'].max()) >= 54 and int(ev['taxel'].max()) < 108
+    # a bad layout file: one line naming it, nothing written
+    bad = write_yaml(tmp_path / 'bad.yaml', {'taxels': 108, 'fingers': 5})
+    rc = cli.main(['convert', 'tactilesgnet', str(src), str(tmp_path / 'b2'),
+                   '--layout', str(bad)])
+    err = capsys.readouterr().err
+    assert rc != 0 and f'{bad}: taxels (108) is not a multiple of fingers (5)' in err
+    assert not (tmp_path / 'b2').exists()
+
+
+def test_convert_aces_refuses_a_layout_that_is_not_2x39(tmp_path):
+    from lsn_ros.data.convert import convert_aces, ConvertError
+    (tmp_path / 'tact').mkdir()
+    (tmp_path / 'tact' / 'a_01.tact').write_text('1 1 0.5\n')
+    with pytest.raises(ConvertError, match="NeuTouch's 2 x 39 taxels; layout 'skin-108'"):
+        convert_aces(tmp_path / 'tact', tmp_path, tmp_path / 'out',
+                     layout=layout_from_yaml_dict(skin_doc(), 'skin.yaml'))
