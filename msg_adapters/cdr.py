@@ -6,9 +6,11 @@ parses the CDR (XCDR1, little-endian, as rosbag2 stores it) with ``struct`` and 
 light object with the PointCloud2 attribute names, whose ``data`` is a zero-copy numpy
 view of the buffer — so :func:`msg_adapters.pointcloud.pointcloud2_to_events` decodes it
 like any other message; :func:`pointcloud2_to_cdr` writes an event packet's CDR directly
-(byte-identical to rosbags' ``serialize_cdr``, tested). Anything unexpected raises :class:`CdrError`; callers then fall
-back to the full deserialiser (rosbags), so the fast path never changes results (tested
-against rosbags on many packets).
+(byte-identical to rosbags' ``serialize_cdr``, tested). Anything unexpected raises
+:class:`CdrError`; callers then fall back to the full deserialiser (rosbags), so the fast
+path never changes results (tested against rosbags on many packets). It refuses what
+rosbags refuses: a string without its NUL terminator, more than 3 bytes (padding) after
+the last field (both tested against rosbags on the same bytes).
 """
 from __future__ import annotations
 
@@ -35,6 +37,8 @@ def _string(buf: memoryview, pos: int) -> tuple[str, int]:
     pos += 4
     if n == 0 or pos + n > len(buf):
         raise CdrError('bad string length')
+    if buf[pos + n - 1] != 0:   # rosbags (check_string) refuses this too
+        raise CdrError(f'missing string terminator at offset {pos + n - 1}')
     s = bytes(buf[pos:pos + n - 1]).decode()
     return s, pos + n
 
@@ -93,6 +97,9 @@ def pointcloud2_from_cdr(raw: Any) -> SimpleNamespace:
             raise CdrError('truncated data')
         data = np.frombuffer(buf, dtype=np.uint8, count=nd, offset=pos)
         is_dense = bool(buf[pos + nd])
+        # rosbags allows at most 3 bytes (padding) after the last field, as here
+        if len(buf) - (pos + nd + 1) > 3:
+            raise CdrError(f'{len(buf) - (pos + nd + 1)} bytes after the message')
     except (struct.error, IndexError, UnicodeDecodeError) as exc:
         raise CdrError(f'truncated or malformed PointCloud2 CDR ({exc})') from exc
     header = SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nsec), frame_id=frame_id)

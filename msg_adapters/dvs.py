@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import RangeError, SizeError
+from .errors import RangeError, SizeError, TimeError
 from .events import EVENT_DTYPE
 from .pointcloud import stamp_to_ns
 
@@ -58,7 +58,8 @@ def eventarray_to_events(msg: Any, location_map: np.ndarray) -> tuple[np.ndarray
         the number of events whose pixel maps to −1.
 
     Raises:
-        RangeError: a pixel outside the map; SizeError: map smaller than the sensor.
+        RangeError: a pixel outside the map; SizeError: map smaller than the sensor;
+        TimeError: a negative event time (``bad_time``).
     """
     location_map = np.asarray(location_map)
     h, w = int(msg.height), int(msg.width)
@@ -71,6 +72,9 @@ def eventarray_to_events(msg: Any, location_map: np.ndarray) -> tuple[np.ndarray
     y = np.fromiter((e.y for e in evs), dtype=np.int64, count=n)
     t = np.fromiter((stamp_to_ns(e.ts) for e in evs), dtype=np.int64, count=n)
     p = np.fromiter((bool(e.polarity) for e in evs), dtype=np.uint8, count=n)
+    if n and t.min() < 0:
+        raise TimeError(f'{int((t < 0).sum())} of {n} event times are negative (min '
+                        f'{int(t.min())} ns)', 'bad_time')
     if n and (x.max() >= location_map.shape[1] or y.max() >= location_map.shape[0]):
         raise RangeError(f'pixel outside the location map {location_map.shape}',
                          'taxel_out_of_range')

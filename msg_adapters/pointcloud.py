@@ -147,16 +147,21 @@ def pointcloud2_to_events(msg: Any, *, n_taxels: int | None = None,
     Raises:
         FieldError, SizeError: see :func:`pointcloud2_view`.
         NonFiniteError: NaN/inf float64 times (``non_finite``).
-        TimeError: negative offsets or absolute times, or FLOAT64 offsets whose absolute
+        TimeError: negative offsets or absolute times, ``header.stamp.nanosec`` outside
+            ``[0, 1e9)``, or FLOAT64 offsets whose absolute
             time would pass :data:`MAX_TIME_NS` (e.g. ``1e10`` s; ``bad_time``), decreasing
             times (``non_monotonic``).
-        RangeError: taxel ``>= n_taxels`` (``taxel_out_of_range``), polarity not 0/1
+        RangeError: taxel ``>= n_taxels`` or (wider integer fields) past the uint16
+            location index (``taxel_out_of_range``), polarity not 0/1
             (``bad_polarity``).
     """
     view, encoding = pointcloud2_view(msg)
     n = view.shape[0]
     if n == 0:
         return empty_events()
+    if not 0 <= int(msg.header.stamp.nanosec) < 1_000_000_000:
+        raise TimeError(f'header.stamp.nanosec {int(msg.header.stamp.nanosec)} is outside '
+                        '[0, 1e9)', 'bad_time')
     stamp = stamp_to_ns(msg.header.stamp)
     if stamp < 0:
         raise TimeError(f'header.stamp is negative ({stamp} ns)', 'bad_time')
@@ -182,6 +187,10 @@ def pointcloud2_to_events(msg: Any, *, n_taxels: int | None = None,
     if taxel.dtype.kind == 'i' and np.any(taxel < 0):
         raise RangeError(f'negative taxel index (min {int(taxel.min())})',
                          'taxel_out_of_range')
+    if taxel.dtype.itemsize > 2 and int(taxel.max()) > 0xFFFF:
+        # a UINT32 taxel 65539 would become 3 in the uint16 event array
+        raise RangeError(f'taxel {int(taxel.max())} does not fit the uint16 location index '
+                         f'(frame {msg.header.frame_id!r})', 'taxel_out_of_range')
     if n_taxels is not None:
         tmax = int(taxel.max())
         if tmax >= n_taxels:

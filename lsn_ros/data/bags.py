@@ -20,6 +20,13 @@ The convention (README "Bags") that ``ros2 bag record`` users can follow:
   label) and per-episode metadata from ``custom_data['lsn_ros.episodes']`` (JSON).
 - **Layout** (optional): bags written here store the sensor layout as JSON in the
   metadata's ``custom_data['lsn_ros.layout']`` (readers fall back to NeuTouch).
+- **Content digest**: bags written here store, in ``custom_data['lsn_ros.digest']``
+  (JSON), per topic the message count and the sum mod 2^256 of sha256(time, CDR bytes)
+  over its messages, and a sha256 of the other custom_data; full reads
+  (:func:`read_events`, :func:`read_labels`, :func:`read_layout`) verify it, so a flipped
+  byte in a message, a time or the layout is refused (``BagError``: "content digest
+  mismatch"). Bags recorded elsewhere have none; for them only decode checks apply (and
+  the mcap chunk CRCs that ``ros2 bag record`` writes, which rosbags verifies).
 - **Fallback: a manifest** (YAML), for bags recorded without a label topic::
 
       samples:
@@ -32,7 +39,11 @@ The convention (README "Bags") that ``ros2 bag record`` users can follow:
 Reading never loses data silently: unreadable bags (corrupt, truncated), messages that
 do not deserialise, unknown message types on the event topic and bad packets raise
 :class:`BagError` naming the bag, topic and time — or, with ``on_error='skip'``, are
-listed in a report (a list of ``BagIssue``) the caller prints.
+listed in a report (a list of ``BagIssue``; skipped packets counted per reason, one
+entry per bag, topic and reason) the caller prints. Packets are decoded by the live
+nodes' rule (:func:`event_decoder`: per-finger frames checked against the taxels per
+finger, ``tactile`` against all locations, other frames ``unknown_frame`` on a
+multi-finger sensor), so live == offline.
 
 Bags written here are *live-replayable*: each packet's bag timestamp equals its header
 stamp, so :func:`iter_event_packets` / :func:`iter_raw_messages` yield them in time
@@ -42,6 +53,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import hashlib
+import json
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
@@ -60,12 +72,15 @@ __all__ = ['EVENT_TOPIC', 'LABEL_TOPIC', 'POINTCLOUD2', 'STRING', 'BagError', 'B
            'iter_raw_messages', 'read_events', 'read_labels', 'read_windows', 'read_layout',
            'read_manifest', 'LAYOUT_KEY', 'GLOBAL_FRAME', 'read_custom_data',
            'write_manifest', 'bag_hash', 'is_bag', 'find_bags', 'STORAGES', 'Window',
-           'Episode', 'read_episodes', 'EPISODES_KEY']
+           'Episode', 'read_episodes', 'EPISODES_KEY', 'DIGEST_KEY', 'event_decoder',
+           'read_digest']
 
 LAYOUT_KEY = 'lsn_ros.layout'
 #: custom_data key of optional per-episode metadata (JSON list of dicts with ``start_ns``
 #: and e.g. ``kind``, ``speed``, ``grasp``; written by ``lsn_ros.data.synth``)
 EPISODES_KEY = 'lsn_ros.episodes'
+#: custom_data key of the content digest (module docstring)
+DIGEST_KEY = 'lsn_ros.digest'
 GLOBAL_FRAME = 'tactile'
 EVENT_TOPIC = '/tactile/events'
 LABEL_TOPIC = '/tactile/label'
@@ -81,15 +96,29 @@ class BagError(ValueError):
 
 @dataclass(frozen=True)
 class BagIssue:
-    """One skipped item, for skip-with-report."""
+    """One skipped item (or ``count`` skipped packets of one ``reason``), for
+    skip-with-report. ``value``: for ``taxel_out_of_range``, the largest taxel seen."""
 
     bag: str
     what: str
     t_ns: int | None = None
+    reason: str | None = None
+    count: int = 1
+    value: int | None = None
 
     def __str__(self) -> str:
         at = '' if self.t_ns is None else f' at t={self.t_ns} ns ({self.t_ns / 1e9:.6f} s)'
-        return f'{self.bag}{at}: {self.what}'
+        return f'{self.bag}{at}: {_without_path(self.what, self.bag)}'
+
+
+def _without_path(text: str, bag: Any) -> str:
+    """``text`` with the bag's own path left out (the caller names the bag once)."""
+    b = str(bag)
+    if not b or b == '*':
+        return text
+    while text.startswith(b + ': '):
+        text = text[len(b) + 2:]
+    return text.replace(b + '/', '').replace(b, 'the bag')
 
 
 @dataclass(frozen=True)
@@ -149,18 +178,39 @@ def is_bag(path: Path | str) -> bool:
     return (Path(path) / 'metadata.yaml').is_file()
 
 
+_STORAGE_SUFFIXES = ('.mcap', '.db3')
+
+
 def find_bags(paths: Path | str | Iterable[Path | str]) -> list[Path]:
-    """Bag directories among ``paths`` (a bag, or a folder searched recursively)."""
+    """Bag directories among ``paths`` (a bag, or a folder searched recursively).
+
+    Raises:
+        BagError: a path that is neither a bag nor a folder holding bags, or a folder with
+            storage files (``.mcap`` / ``.db3``) but no ``metadata.yaml`` (a bag that lost
+            it) — never skipped silently.
+    """
     if isinstance(paths, (str, Path)):
         paths = [paths]
     out: list[Path] = []
     for p in map(Path, paths):
         if is_bag(p):
             out.append(p)
-        elif p.is_dir():
-            out.extend(sorted(q.parent for q in p.rglob('metadata.yaml')))
-        else:
+            continue
+        if not p.is_dir():
             raise BagError(f'{p}: not a rosbag2 bag (no metadata.yaml) nor a folder of bags')
+        found = sorted(q.parent for q in p.rglob('metadata.yaml'))
+        bag_dirs = set(found)
+        for f in sorted(p.rglob('*')):
+            if f.suffix in _STORAGE_SUFFIXES and f.is_file() and not any(
+                    d == f.parent or d in f.parents for d in bag_dirs):
+                raise BagError(f'{f.parent}: holds {f.name} but no metadata.yaml, so it is '
+                               'not a readable bag; restore its metadata.yaml (ros2 bag '
+                               'reindex) or leave the folder out of --bags')
+        if not found:
+            raise BagError(f'{p}: no metadata.yaml in it or below, so it is neither a '
+                           'rosbag2 bag nor a folder of bags; pass bag folders (each with '
+                           'its metadata.yaml)')
+        out.extend(found)
     return out
 
 
@@ -215,10 +265,14 @@ class EventBagWriter:
                 and layout.frame_ids else GLOBAL_FRAME
         self.layout, self.frame_id = layout, frame_id
         self._writer = Writer(self.path, version=9, storage_plugin=_storage_plugin(storage))
+        self._custom: dict[str, str] = {}
         if layout is not None:
-            self._writer.set_custom_data(LAYOUT_KEY, layout.to_json())
+            self._custom[LAYOUT_KEY] = layout.to_json()
         for k, v in (custom_data or {}).items():
-            self._writer.set_custom_data(str(k), str(v))
+            self._custom[str(k)] = str(v)
+        for k, v in self._custom.items():
+            self._writer.set_custom_data(k, v)
+        self._sums: dict[str, list[int]] = {}   # topic -> [messages, digest sum]
         self._writer.open()
         self._ev_conn = self._writer.add_connection(topic, POINTCLOUD2, typestore=self.ts)
         self._lab_conn = None
@@ -233,8 +287,15 @@ class EventBagWriter:
 
     def close(self) -> None:
         if self._writer is not None:
+            self._writer.set_custom_data(DIGEST_KEY, _digest_doc(self._sums, self._custom))
             self._writer.close()
             self._writer = None
+
+    def _write(self, conn: Any, t_ns: int, raw: bytes) -> None:
+        self._writer.write(conn, t_ns, raw)
+        acc = self._sums.setdefault(conn.topic, [0, 0])
+        acc[0] += 1
+        acc[1] = (acc[1] + _msg_hash(t_ns, raw)) % _MOD
 
     def write_label(self, start_ns: int, label: str) -> None:
         """A label message at bag time ``start_ns`` (a grasp window starts there; an
@@ -243,7 +304,7 @@ class EventBagWriter:
             self._lab_conn = self._writer.add_connection(self.label_topic, STRING,
                                                          typestore=self.ts)
         msg = self.types.String(data=str(label))
-        self._writer.write(self._lab_conn, int(start_ns), self.ts.serialize_cdr(msg, STRING))
+        self._write(self._lab_conn, int(start_ns), self.ts.serialize_cdr(msg, STRING))
 
     def write_packet(self, events: np.ndarray, frame_id: str, stamp_ns: int | None = None,
                      t_ns: int | None = None) -> None:
@@ -252,7 +313,7 @@ class EventBagWriter:
             stamp_ns = int(events['t'][0]) if events.shape[0] else 0
         raw = pointcloud2_to_cdr(events, frame_id=frame_id, stamp_ns=stamp_ns,
                                  time_encoding=self.time_encoding)
-        self._writer.write(self._ev_conn, int(stamp_ns) if t_ns is None else int(t_ns), raw)
+        self._write(self._ev_conn, int(stamp_ns) if t_ns is None else int(t_ns), raw)
         self.n_packets += 1
         self.n_events += int(events.shape[0])
 
@@ -290,6 +351,56 @@ class EventBagWriter:
             self.write_packet(chunk, fid)
 
 
+_MOD = 1 << 256
+
+
+def _msg_hash(t_ns: int, raw: Any) -> int:
+    h = hashlib.sha256(int(t_ns).to_bytes(8, 'little', signed=True))
+    h.update(raw)
+    return int.from_bytes(h.digest(), 'little')
+
+
+def _custom_hash(custom: dict[str, str]) -> str:
+    doc = {k: v for k, v in custom.items() if k != DIGEST_KEY}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def _digest_doc(sums: dict[str, list[int]], custom: dict[str, str]) -> str:
+    return json.dumps({'algorithm': 'sum of sha256(t_ns int64 LE + cdr) mod 2^256',
+                       'topics': {t: {'messages': n, 'sum': f'{v:064x}'}
+                                  for t, (n, v) in sorted(sums.items())},
+                       'custom_data_sha256': _custom_hash(custom)}, sort_keys=True)
+
+
+def read_digest(path: Path | str) -> dict | None:
+    """The content digest a bag written here stores (None for other bags).
+
+    Raises:
+        BagError: the digest is not readable (the metadata was damaged).
+    """
+    path = Path(path)
+    custom = read_custom_data(path)
+    text = custom.get(DIGEST_KEY)
+    if text is None:
+        return None
+    try:
+        doc = json.loads(text)
+        topics = {str(t): (int(d['messages']), int(d['sum'], 16))
+                  for t, d in doc['topics'].items()}
+        return {'topics': topics, 'custom_data_sha256': str(doc['custom_data_sha256'])}
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise BagError(f'{path}: unreadable custom_data {DIGEST_KEY!r} ({exc}); the '
+                       'metadata.yaml is damaged: restore the bag from a good copy') from exc
+
+
+def _check_custom_digest(path: Path, custom: dict[str, str]) -> None:
+    digest = read_digest(path)
+    if digest is not None and digest['custom_data_sha256'] != _custom_hash(custom):
+        raise BagError(f'{path}: content digest mismatch in metadata.yaml custom_data (the '
+                       'layout or other lsn_ros metadata changed after the bag was '
+                       'written): restore the bag from a good copy or re-convert it')
+
+
 def write_event_bag(path: Path | str, events: np.ndarray, *, storage: str = 'mcap',
                     labels: Sequence[tuple[int, str]] = (), **kw: Any) -> Path:
     """Write events (and optional ``(start_ns, label)`` windows) into a new bag.
@@ -309,8 +420,9 @@ def _open_reader(path: Path):
         r = Reader(path)
         r.open()
     except Exception as exc:  # rosbags raises ReaderError and storage-specific errors
-        raise BagError(f'{path}: cannot open bag ({type(exc).__name__}: {exc}); is it '
-                       'corrupt or truncated?') from exc
+        raise BagError(f'{path}: cannot open bag ({type(exc).__name__}: '
+                       f'{_without_path(str(exc), path)}); is it corrupt or truncated?'
+                       ) from exc
     return r
 
 
@@ -324,15 +436,22 @@ def _bag_topics(path: Path) -> dict[str, str]:
 
 
 def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
-                      start_ns: int | None = None, stop_ns: int | None = None
-                      ) -> Iterator[tuple[str, str, int, bytes]]:
+                      start_ns: int | None = None, stop_ns: int | None = None, *,
+                      verify: bool = False) -> Iterator[tuple[str, str, int, bytes]]:
     """``(topic, msgtype, t_ns, cdr_bytes)`` in bag time order (for replaying raw CDR,
     e.g. ``publisher.publish(cdr_bytes)`` in rclpy).
 
+    Args:
+        verify: on a full read (no start/stop), check each read topic against the bag's
+            content digest (if it has one) once the last message is read.
+
     Raises:
-        BagError: the bag cannot be opened or read (names bag and last good time).
+        BagError: the bag cannot be opened or read (names bag and last good time), or
+            (``verify``) its messages differ from those written.
     """
     path = Path(path)
+    digest = read_digest(path) if verify and start_ns is None and stop_ns is None else None
+    sums: dict[str, list[int]] = {}
     r = _open_reader(path)
     last = None
     try:
@@ -340,28 +459,94 @@ def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
         try:
             for conn, t, raw in r.messages(connections=conns, start=start_ns, stop=stop_ns):
                 last = t
+                if digest is not None:
+                    acc = sums.setdefault(conn.topic, [0, 0])
+                    acc[0] += 1
+                    acc[1] = (acc[1] + _msg_hash(t, raw)) % _MOD
                 yield conn.topic, conn.msgtype, t, raw
         except BagError:
             raise
         except Exception as exc:
             at = 'before the first message' if last is None else f'after t={last} ns'
-            raise BagError(f'{path}: read failed {at} ({type(exc).__name__}: {exc}); '
-                           'the bag is corrupt or truncated') from exc
+            raise BagError(f'{path}: read failed {at} ({type(exc).__name__}: '
+                           f'{_without_path(str(exc), path)}); the bag is corrupt or '
+                           'truncated') from exc
+        if digest is not None:
+            for topic in sorted({c.topic for c in conns} | ({*topics} if topics else set())):
+                want = digest['topics'].get(topic, (0, 0))
+                got = tuple(sums.get(topic, (0, 0)))
+                if got != want:
+                    what = (f'{got[0]} messages, {want[0]} written' if got[0] != want[0]
+                            else 'a message or its time differs from the one written')
+                    raise BagError(f'{path}: content digest mismatch on {topic} ({what}): '
+                                   'the bag changed after it was written (bit rot, a bad '
+                                   'copy, an edit); restore it from a good copy or '
+                                   're-convert it')
     finally:
         r.close()
 
 
-def _frame_offsets(layout: SensorLayout | None) -> dict[str, int]:
-    if layout is None or not layout.frame_ids:
-        return {}
-    return {fid: f * layout.taxels_per_finger for f, fid in enumerate(layout.frame_ids)}
+def event_decoder(layout: SensorLayout | None, finger_frames: Sequence[str] | None = None):
+    """PointCloud2 -> events in the layout's global locations: the live nodes' rule
+    (``lsn_ros.nodes.common.make_event_decoder``), so live == offline.
+
+    Args:
+        layout: the sensor layout; None: taxels as they are on the wire (only checked to
+            fit the uint16 location index).
+        finger_frames: a multi-finger sensor's frame id per finger (default the layout's
+            ``frame_ids``): such packets carry per-finger taxels (``< taxels_per_finger``),
+            moved to ``finger * taxels_per_finger + taxel``; frame ``"tactile"`` carries
+            global locations (``< n_locations``); any other frame is refused
+            (``unknown_frame``). A 1-finger sensor takes any frame id.
+
+    Returns:
+        ``decode(msg) -> (E,) EVENT_DTYPE``, raising ``AdapterError`` (with ``reason``).
+    """
+    if layout is None:
+        return lambda msg: pointcloud2_to_events(msg)
+    n_loc = int(layout.n_locations)
+    fingers = int(getattr(layout, 'fingers', 1) or 1)
+    per = int(getattr(layout, 'taxels_per_finger', n_loc) or n_loc)
+    if fingers == 1:
+        return lambda msg: pointcloud2_to_events(msg, n_taxels=n_loc)
+    frames = list(finger_frames if finger_frames is not None
+                  else getattr(layout, 'frame_ids', ()) or ())
+    if len(frames) != fingers or len(set(frames)) != fingers or GLOBAL_FRAME in frames:
+        raise ValueError(f'finger_frames must name {fingers} distinct frames (one per '
+                         f'finger, not {GLOBAL_FRAME!r}), got {frames}')
+    offsets = {fid: f * per for f, fid in enumerate(frames)}
+
+    def decode(msg: Any) -> np.ndarray:
+        fid = msg.header.frame_id
+        off = offsets.get(fid)
+        if off is None:
+            if fid == GLOBAL_FRAME:
+                return pointcloud2_to_events(msg, n_taxels=n_loc)
+            raise AdapterError(f'frame_id {fid!r} is none of finger_frames {frames} '
+                               f'nor {GLOBAL_FRAME!r}', 'unknown_frame')
+        ev = pointcloud2_to_events(msg, n_taxels=per)
+        if off:
+            ev['taxel'] += off
+        return ev
+    return decode
+
+
+def _wire_taxel_max(msg: Any) -> int | None:
+    """The largest taxel of a packet as on the wire (None when it cannot be read)."""
+    from msg_adapters.pointcloud import pointcloud2_view
+    try:
+        view, _ = pointcloud2_view(msg)
+        return int(view['taxel'].max()) if view.shape[0] else None
+    except Exception:  # noqa: BLE001 - only for the report
+        return None
 
 
 def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
                        layout: SensorLayout | None = None, start_ns: int | None = None,
                        stop_ns: int | None = None, on_error: str = 'raise',
                        report: list | None = None,
-                       location_map: np.ndarray | None = None) -> Iterator[Packet]:
+                       location_map: np.ndarray | None = None,
+                       verify: bool = False) -> Iterator[Packet]:
     """Event packets of one topic in bag-time order (the replay node's iterator).
 
     Offline, a ``dvs_msgs/msg/EventArray`` topic (an event camera used as a tactile
@@ -371,63 +556,67 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
     Args:
         path: bag directory.
         topic: event topic.
-        layout: maps ``frame_id`` → finger offset (see module docstring); None: taxels
-            are taken as they are.
+        layout: the sensor; packets are decoded by :func:`event_decoder` (the live rule;
+            out-of-range taxels, bad polarities, unknown frames are bad packets). None:
+            taxels are taken as they are.
         start_ns, stop_ns: bag-time range (stop exclusive).
-        on_error: ``'raise'`` or ``'skip'`` (bad packets appended to ``report``).
-        report: list receiving :class:`BagIssue` s when skipping (None: each issue is
-            a warning).
+        on_error: ``'raise'`` or ``'skip'`` (bad packets counted per reason: one
+            :class:`BagIssue` per reason with ``count``, the first time and message,
+            and for ``taxel_out_of_range`` the largest taxel seen, appended to ``report``
+            once the topic is read).
+        report: list receiving the :class:`BagIssue` s when skipping (None: each issue
+            is a warning).
         location_map: for EventArray topics.
+        verify: check the content digest (see :func:`iter_raw_messages`).
 
     Raises:
         BagError: topic missing or of another type, bad packet (``on_error='raise'``),
-            unreadable bag.
+            unreadable bag, digest mismatch.
     """
     if on_error not in ('raise', 'skip'):
         raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
     path = Path(path)
     topics = _bag_topics(path)
     if topic not in topics:
-        raise BagError(f'{path}: no topic {topic!r} (topics: {sorted(topics)})')
+        raise BagError(f'{path}: no topic {topic!r} (topics: {sorted(topics)}); pass the '
+                       'event topic the bag was recorded under (--topic)')
     if topics[topic] == DVS_EVENTARRAY:
         yield from _iter_dvs_packets(path, topic, location_map, start_ns, stop_ns, on_error,
-                                     report)
+                                     report, verify)
         return
     if topics[topic] != POINTCLOUD2:
         raise BagError(f'{path}: topic {topic!r} has type {topics[topic]!r}; expected '
                        f'{POINTCLOUD2} event packets (README "Bags")')
     if report is None:
         report = _WarnList()
-    offsets = _frame_offsets(layout)
+    decode = event_decoder(layout)
     ts = _typestore()
-    n_loc = layout.n_locations if layout is not None else None
-    for _, _, t, raw in iter_raw_messages(path, [topic], start_ns, stop_ns):
+    bad: dict[str, list] = {}   # reason -> [count, first t, first message, max taxel]
+    for _, _, t, raw in iter_raw_messages(path, [topic], start_ns, stop_ns, verify=verify):
+        msg = None
         try:
             try:
                 msg = pointcloud2_from_cdr(raw)       # fast path (same results)
             except CdrError:
                 msg = ts.deserialize_cdr(memoryview(raw), POINTCLOUD2)
-            ev = pointcloud2_to_events(msg)
-            fid = msg.header.frame_id
-            off = offsets.get(fid, 0)
-            if off:
-                ev['taxel'] += off
-            if n_loc is not None and ev.shape[0]:
-                lim = (layout.taxels_per_finger + off) if fid in offsets else n_loc
-                if int(ev['taxel'].max()) >= lim:
-                    raise AdapterError(f'taxel {int(ev["taxel"].max()) - off} out of range '
-                                       f'for frame {fid!r} of layout {layout.name!r}',
-                                       'taxel_out_of_range')
+            ev = decode(msg)
             stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         except Exception as exc:
-            what = (f'bad packet on {topic} ({getattr(exc, "reason", type(exc).__name__)}: '
-                    f'{exc})')
+            reason = getattr(exc, 'reason', type(exc).__name__)
             if on_error == 'raise':
-                raise BagError(str(BagIssue(str(path), what, t))) from exc
-            if report is not None:
-                report.append(BagIssue(str(path), what, t))
+                raise BagError(str(BagIssue(str(path), f'bad packet on {topic} ({reason}: '
+                                            f'{exc})', t))) from exc
+            value = _wire_taxel_max(msg) if reason == 'taxel_out_of_range' else None
+            b = bad.setdefault(reason, [0, t, str(exc), value])
+            b[0] += 1
+            if value is not None and (b[3] is None or value > b[3]):
+                b[3] = value
             continue
-        yield Packet(t, stamp, fid, ev, topic)
+        yield Packet(t, stamp, msg.header.frame_id, ev, topic)
+    for reason, (n, t0, first, value) in bad.items():
+        top = '' if value is None else f'; largest taxel {value}'
+        report.append(BagIssue(str(path), f'{n} packet(s) on {topic} skipped ({reason}{top}); '
+                               f'first: {first}', t0, reason=reason, count=n, value=value))
 
 
 class _WarnList(list):
@@ -439,7 +628,8 @@ class _WarnList(list):
         super().append(issue)
 
 
-def _iter_dvs_packets(path, topic, location_map, start_ns, stop_ns, on_error, report):
+def _iter_dvs_packets(path, topic, location_map, start_ns, stop_ns, on_error, report,
+                      verify=False):
     from msg_adapters.dvs import eventarray_to_events, register_dvs_types
     if location_map is None:
         raise BagError(f'{path}: topic {topic!r} is {DVS_EVENTARRAY}; pass location_map '
@@ -451,13 +641,15 @@ def _iter_dvs_packets(path, topic, location_map, start_ns, stop_ns, on_error, re
         from rosbags.typesys import get_typestore, Stores
         _DVS_TYPESTORE = register_dvs_types(get_typestore(Stores.ROS2_JAZZY))
     unmapped = 0
-    for _, _, t, raw in iter_raw_messages(path, [topic], start_ns, stop_ns):
+    for _, _, t, raw in iter_raw_messages(path, [topic], start_ns, stop_ns, verify=verify):
         try:
             msg = _DVS_TYPESTORE.deserialize_cdr(memoryview(raw), DVS_EVENTARRAY)
             ev, n_un = eventarray_to_events(msg, location_map)
             stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         except Exception as exc:
-            issue = BagIssue(str(path), f'bad EventArray on {topic} ({exc})', t)
+            reason = getattr(exc, 'reason', type(exc).__name__)
+            issue = BagIssue(str(path), f'bad EventArray on {topic} ({reason}: {exc})', t,
+                             reason=reason)
             if on_error == 'raise':
                 raise BagError(str(issue)) from exc
             report.append(issue)
@@ -476,10 +668,11 @@ def read_events(path: Path | str, *, topic: str = EVENT_TOPIC,
                 layout: SensorLayout | None = None, on_error: str = 'raise',
                 report: list | None = None,
                 location_map: np.ndarray | None = None) -> np.ndarray:
-    """All events of a topic, sorted by time (stable: ties keep bag order)."""
+    """All events of a topic, sorted by time (stable: ties keep bag order); the content
+    digest is verified (``BagError`` on mismatch: the whole bag is suspect)."""
     parts = [p.events for p in iter_event_packets(path, topic=topic, layout=layout,
                                                   on_error=on_error, report=report,
-                                                  location_map=location_map)]
+                                                  location_map=location_map, verify=True)]
     if not parts:
         return empty_events()
     ev = np.concatenate(parts)
@@ -501,9 +694,24 @@ def read_custom_data(path: Path | str) -> dict[str, str]:
 
 
 def read_layout(path: Path | str) -> SensorLayout | None:
-    """The layout stored in a bag's ``custom_data`` (None when absent)."""
-    text = read_custom_data(path).get(LAYOUT_KEY)
-    return None if not text else SensorLayout.from_json(text)
+    """The layout stored in a bag's ``custom_data`` (None when absent); the custom_data
+    digest is verified.
+
+    Raises:
+        BagError: the stored layout is not a readable layout JSON, or the digest differs.
+    """
+    path = Path(path)
+    custom = read_custom_data(path)
+    _check_custom_digest(path, custom)
+    text = custom.get(LAYOUT_KEY)
+    if not text:
+        return None
+    try:
+        return SensorLayout.from_json(text)
+    except Exception as exc:  # JSONDecodeError, KeyError, TypeError, ValueError
+        raise BagError(f'{path}: custom_data {LAYOUT_KEY!r} is not a sensor layout '
+                       f'({type(exc).__name__}: {exc}); fix or remove it in metadata.yaml, '
+                       'or pass the layout explicitly') from exc
 
 
 def _bag_end_ns(path: Path) -> int | None:
@@ -533,11 +741,16 @@ def _bag_end_ns(path: Path) -> int | None:
     return end + 1
 
 
-def read_windows(path: Path | str, *, label_topic: str = LABEL_TOPIC) -> list[Window]:
+def read_windows(path: Path | str, *, label_topic: str = LABEL_TOPIC,
+                 bag_end_ns: int | None = None) -> list[Window]:
     """Labelled windows of a bag by the label-topic convention, with ``end_ns`` (end
-    marker, else the next label, else one past the bag's last message)."""
+    marker, else the next label, else one past the bag's last message, or
+    ``bag_end_ns`` when given, e.g. one past the last event read)."""
     marks = read_labels(path, label_topic=label_topic, with_markers=True)
-    bag_end = _bag_end_ns(Path(path))
+    if not marks:
+        return []
+    bag_end = _bag_end_ns(Path(path)) if bag_end_ns is None else max(
+        int(bag_end_ns), marks[-1].start_ns + 1)
     out = []
     for i, w in enumerate(marks):
         if not w.label:
@@ -616,7 +829,7 @@ def read_labels(path: Path | str, *, label_topic: str = LABEL_TOPIC,
                        f'{topics[label_topic]!r}; expected {STRING}')
     ts = _typestore()
     out = []
-    for _, _, t, raw in iter_raw_messages(path, [label_topic]):
+    for _, _, t, raw in iter_raw_messages(path, [label_topic], verify=True):
         try:
             label = ts.deserialize_cdr(memoryview(raw), STRING).data
         except Exception as exc:

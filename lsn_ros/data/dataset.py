@@ -6,10 +6,13 @@ Each labelled window (README "Bags": label topic, or a YAML manifest) becomes on
 made of every bag's content hash (sha256 of its files), the binning config, the topics,
 the manifest windows and the layout; change any of them and the cache is rebuilt.
 
-Problems never vanish silently: a bag that cannot be read, a window without events, a
-label outside ``classes`` are either refused (``on_error='raise'``: ``BagError`` naming
-bag and time) or skipped and listed in ``.report`` and a warning
-(``on_error='skip'``, the default).
+Problems never vanish silently: a bag that cannot be read (or whose content digest
+differs), a window without events, a window longer than ``max_window_s``, a label
+outside ``classes`` are either refused (``on_error='raise'``: ``BagError`` naming bag and
+time) or skipped and listed in ``.report`` and a warning (``on_error='skip'``, the
+default); bad packets are counted per reason. Packets with taxels beyond the layout are
+refused whatever ``on_error`` says (the sensor is not the layout; training on what is
+left would be a silently reduced set) unless ``skip_out_of_range=True``.
 """
 from __future__ import annotations
 
@@ -25,14 +28,24 @@ import numpy as np
 import torch
 
 from .bags import (BagError, BagIssue, EVENT_TOPIC, find_bags, bag_hash, LABEL_TOPIC,
-                   read_events, read_layout, read_manifest, read_windows, Window)
+                   read_events, read_labels, read_layout, read_manifest, read_windows,
+                   Window)
 from .binning import bin_events, BinningConfig
 from .layout import neutouch, SensorLayout
 
-__all__ = ['BagDataset', 'stratified_splits', 'onset_windows', 'CACHE_VERSION']
+__all__ = ['BagDataset', 'stratified_splits', 'onset_windows', 'CACHE_VERSION',
+           'MAX_WINDOW_S']
 
 log = logging.getLogger(__name__)
-CACHE_VERSION = 1
+CACHE_VERSION = 2
+#: default ``max_window_s``: NeuTouch grasps last ~5 s (Objects-v0 T = 250 x 20 ms), ACES
+#: selections up to 8.5 s; 60 s bounds a window without an end to ~60 MB at 1 ms bins
+MAX_WINDOW_S = 60.0
+
+
+def _s(t_ns: Any) -> str:
+    """A time in seconds, readable both near 0 (since boot) and near 1.8e9 (epoch)."""
+    return f'{int(t_ns) / 1e9:.3f}'
 
 
 class BagDataset(torch.utils.data.Dataset):
@@ -54,6 +67,12 @@ class BagDataset(torch.utils.data.Dataset):
         on_error: ``'skip'`` (report) or ``'raise'``.
         location_map: (H, W) pixel → location for ``dvs_msgs/EventArray`` topics (pass
             ``layout`` too, e.g. ``layout.grid(rows, cols)``).
+        max_window_s: with ``n_bins`` None, a window longer than this (e.g. one ending at
+            a stray packet a day later, for want of an end marker) is an issue (skipped
+            and reported, or ``BagError``); None: unbounded. With ``n_bins`` set, windows
+            are ``n_bins`` long.
+        skip_out_of_range: train on the rest when packets carry taxels beyond the
+            layout (they are counted in the report); default False refuses such a bag.
 
     Attributes:
         classes: list[str]; labels: (S,) int64 numpy; layout; binning (the effective
@@ -67,10 +86,16 @@ class BagDataset(torch.utils.data.Dataset):
                  manifest: str | Path | None = None, cache_dir: str | Path | None = None,
                  layout: SensorLayout | None = None, classes: Sequence[str] | None = None,
                  window_offset_s: float = 0.0, on_error: str = 'skip',
-                 location_map: np.ndarray | None = None):
+                 location_map: np.ndarray | None = None,
+                 max_window_s: float | None = MAX_WINDOW_S,
+                 skip_out_of_range: bool = False):
         if on_error not in ('raise', 'skip'):
             raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
         self.on_error = on_error
+        if max_window_s is not None and not max_window_s > 0:
+            raise ValueError(f'max_window_s must be > 0 or None, got {max_window_s}')
+        self.max_window_s = max_window_s
+        self.skip_out_of_range = bool(skip_out_of_range)
         self.location_map = None if location_map is None else np.asarray(location_map)
         self.topic, self.label_topic = topic, label_topic
         if isinstance(bags, (str, Path)):
@@ -91,9 +116,13 @@ class BagDataset(torch.utils.data.Dataset):
             raise BagError(f'no bags found in {bags or manifest}')
         self.report: list[BagIssue] = []
         self.sources = [{'path': str(p), 'sha256': bag_hash(p)} for p in bag_paths]
-        if layout is None:
-            layout = read_layout(bag_paths[0]) if (bag_paths[0] / 'metadata.yaml').is_file() \
-                else None
+        if layout is None and (bag_paths[0] / 'metadata.yaml').is_file():
+            try:
+                layout = read_layout(bag_paths[0])
+            except BagError:
+                if on_error == 'raise':
+                    raise
+                layout = None   # the bag itself is reported (and skipped) by _build
         self._layout_given = layout
         key_doc = {'version': CACHE_VERSION, 'bags': [s['sha256'] for s in self.sources],
                    'binning': cfg.to_dict(), 'topic': topic, 'label_topic': label_topic,
@@ -101,7 +130,8 @@ class BagDataset(torch.utils.data.Dataset):
                                 for w in manifest_windows],
                    'layout': None if layout is None else layout.to_dict(),
                    'classes': None if classes is None else list(classes),
-                   'window_offset_s': window_offset_s,
+                   'window_offset_s': window_offset_s, 'max_window_s': max_window_s,
+                   'skip_out_of_range': self.skip_out_of_range,
                    'location_map': None if location_map is None else hashlib.sha256(
                        np.ascontiguousarray(location_map, np.int64).tobytes()).hexdigest()}
         self.cache_key = hashlib.sha256(json.dumps(key_doc, sort_keys=True,
@@ -129,11 +159,24 @@ class BagDataset(torch.utils.data.Dataset):
             warnings.warn(msg, stacklevel=2)
 
     # ----------------------------------------------------------------------------
-    def _issue(self, bag: Any, what: str, t_ns: int | None = None) -> None:
-        issue = BagIssue(str(bag), what, t_ns)
+    def _issue(self, bag: Any, what: str | BagIssue, t_ns: int | None = None) -> None:
+        issue = what if isinstance(what, BagIssue) else BagIssue(str(bag), what, t_ns)
         if self.on_error == 'raise':
             raise BagError(str(issue))
         self.report.append(issue)
+
+    def _check_out_of_range(self, bag: Path, issues: list[BagIssue], layout) -> None:
+        """Refuse a bag whose packets carry taxels beyond the layout (unless opted in)."""
+        oor = [i for i in issues if i.reason == 'taxel_out_of_range']
+        if not oor or self.skip_out_of_range:
+            return
+        n = sum(i.count for i in oor)
+        top = max((i.value for i in oor if i.value is not None), default=None)
+        per = (f', {layout.taxels_per_finger} per finger' if layout.fingers > 1 else '')
+        raise BagError(f'{bag}: {n} packet(s) carry taxels beyond layout {layout.name!r} '
+                       f'({layout.n_locations} locations{per}; largest taxel seen '
+                       f'{top}): pass the sensor\'s layout (--layout NAME|FILE.yaml), or '
+                       '--skip-out-of-range to use the rest knowingly')
 
     def _build(self, bag_paths, manifest_windows, cfg, layout, classes, offset_s) -> None:
         by_bag: dict[str, list[Window]] = {}
@@ -142,27 +185,38 @@ class BagDataset(torch.utils.data.Dataset):
         events_of: dict[str, np.ndarray] = {}
         windows: list[Window] = []
         off_ns = int(round(offset_s * 1e9))
+        self._bag_end: dict[str, int | None] = {}
+        read_as = layout or neutouch(2)
         for p in bag_paths:
             key = str(Path(p).resolve())
             try:
-                ws = by_bag.get(key) or read_windows(p, label_topic=self.label_topic)
-                if not ws:
+                ws = by_bag.get(key)
+                read_layout(p)   # custom_data readable and (digest) unchanged
+                if not ws and not read_labels(p, label_topic=self.label_topic):
                     self._issue(p, f'no labelled windows (no {self.label_topic} messages '
-                                'and no manifest entry); see README "Bags"')
+                                'and no manifest entry); pass --label-topic if the bag was '
+                                'recorded under another name, see README "Bags"')
                     continue
                 bag_report: list[BagIssue] = []
-                ev = read_events(p, topic=self.topic, layout=layout or neutouch(2),
+                ev = read_events(p, topic=self.topic, layout=read_as,
                                  on_error=self.on_error, report=bag_report,
                                  location_map=self.location_map)
+                self._check_out_of_range(Path(p), bag_report, read_as)
+                if not ws:   # windows end at most one past the last event/label read
+                    ws = read_windows(p, label_topic=self.label_topic, bag_end_ns=int(
+                        ev['t'][-1]) + 1 if ev.shape[0] else None)
                 for issue in bag_report:
-                    self._issue(issue.bag, issue.what, issue.t_ns)
+                    self._issue(issue.bag, issue)
             except BagError as exc:
                 if self.on_error == 'raise':
                     raise
                 self.report.append(BagIssue(str(p), str(exc)))
                 continue
             events_of[key] = ev
+            self._bag_end[key] = int(ev['t'][-1]) + 1 if ev.shape[0] else None
             windows += [dataclasses.replace(w, start_ns=w.start_ns + off_ns) for w in ws]
+        windows = self._bounded(windows, cfg)
+        windows = self._clock_check(windows, events_of)
         if not windows:
             raise BagError('no usable windows in ' + ', '.join(map(str, bag_paths)) +
                            (': ' + '; '.join(map(str, self.report[:5])) if self.report else ''))
@@ -200,8 +254,10 @@ class BagDataset(torch.utils.data.Dataset):
                 stop = min(stop, w.end_ns)
             lo, hi = np.searchsorted(ev['t'], [w.start_ns, stop], side='left')
             if hi <= lo:
-                self._issue(w.bag, f'window {w.label!r} [{w.start_ns}, {stop}) ns has no '
-                            f'events on {self.topic}', w.start_ns)
+                span = (f'the bag\'s events span [{_s(ev["t"][0])}, {_s(ev["t"][-1])}] s'
+                        if ev.shape[0] else 'the bag has no events')
+                self._issue(w.bag, f'window {w.label!r} [{_s(w.start_ns)}, {_s(stop)}) s has '
+                            f'no events on {self.topic} ({span})', w.start_ns)
                 continue
             try:
                 x = bin_events(ev[lo:hi], eff, w.start_ns)
@@ -218,6 +274,50 @@ class BagDataset(torch.utils.data.Dataset):
         self.windows = kept
         self.layout = layout
         self.binning = eff
+
+    def _bounded(self, windows: list[Window], cfg: BinningConfig) -> list[Window]:
+        """Windows longer than ``max_window_s`` (only when their end sets T) are issues."""
+        if cfg.n_bins is not None or self.max_window_s is None:
+            return windows
+        lim = int(round(self.max_window_s * 1e9))
+        out = []
+        for w in windows:
+            if w.end_ns is not None and w.end_ns - w.start_ns > lim:
+                key = str(Path(w.bag).resolve())
+                why = (' (it ends at the bag\'s last event: no end marker after it)'
+                       if w.end_ns == self._bag_end.get(key) else '')
+                self._issue(w.bag, f'window {w.label!r} lasts {(w.end_ns - w.start_ns) / 1e9:g}'
+                            f' s{why}, longer than max_window_s = {self.max_window_s:g} s: '
+                            'add an end marker (empty label at release), set n_bins, or '
+                            'raise --max-window-s', w.start_ns)
+                continue
+            out.append(w)
+        return out
+
+    def _clock_check(self, windows: list[Window], events_of: dict) -> list[Window]:
+        """A bag whose windows all lie outside its events' time span: one issue naming
+        both ranges (labels and events in different clocks), not one per window."""
+        out = []
+        by_bag: dict[str, list[Window]] = {}
+        for w in windows:
+            by_bag.setdefault(str(Path(w.bag).resolve()), []).append(w)
+        for key, ws in by_bag.items():
+            ev = events_of.get(key)
+            if ev is not None and ev.shape[0]:
+                t0, t1 = int(ev['t'][0]), int(ev['t'][-1])
+                ends = [w.end_ns if w.end_ns is not None else w.start_ns for w in ws]
+                if all(e < t0 or w.start_ns > t1 for w, e in zip(ws, ends)):
+                    lo, hi = min(w.start_ns for w in ws), max(ends)
+                    self._issue(ws[0].bag, f'no window overlaps the events: labels at '
+                                f'[{_s(lo)}, {_s(hi)}] s, events on {self.topic} at '
+                                f'[{_s(t0)}, {_s(t1)}] s; the label (bag) time and the '
+                                'events\' header stamps are in different clocks (a driver '
+                                'stamping since boot?): stamp the events in the recording '
+                                'clock, or give the windows in the events\' clock with a '
+                                'manifest (README "Bags")')
+                    continue
+            out += ws
+        return out
 
     def _save_cache(self, path: Path) -> None:
         tmp = path.with_suffix('.tmp')
