@@ -202,3 +202,158 @@ def test_two_fingers_78_locations_per_finger_graph_and_order():
     x = (torch.rand(2, 78, C, 8) < 0.3).float()
     out = m(x)
     assert out.scores.shape == (2, K) and out.extra['o2'].shape == (78, 2, K)
+
+
+# --------------------------------------------------------------------------- finger layout
+def _two_finger_layout():
+    from lsn_ros.data.layout import neutouch
+    return neutouch(2)
+
+
+def _build_two(name='hybrid_lif_gnn', T2=8, **kw):
+    lay = _two_finger_layout()
+    torch.manual_seed(0)
+    return build_model(name, n_locations=78, n_channels=C, n_steps=T2, n_classes=K,
+                       coords=lay.coords.tolist(), taxels_per_finger=lay.taxels_per_finger,
+                       **kw)
+
+
+def test_stacked_finger_layout_is_the_reference_cat_with_one_mst_over_a_pad():
+    from lsn_ros.data.layout import neutouch
+    from lsn_ros.snn.graphs import GraphError, spatial_graph, stacked_pad_coords
+    from lsn_ros.snn.lif_gnn import stack_fingers
+    m = _build_two(finger_layout='stacked')
+    # stacking = the reference's torch.cat((x[:, :39], x[:, 39:]), dim=-2), windows and bins
+    x = (torch.rand(3, 78, C, 8, generator=torch.Generator().manual_seed(2)) < 0.3).float()
+    ref = torch.cat((x[:, :39], x[:, 39:]), dim=-2)
+    assert torch.equal(stack_fingers(x, 2), ref) and ref.shape == (3, 39, 4, 8)
+    assert torch.equal(stack_fingers(x[..., 5], 2), ref[..., 5])
+    # graph: one undirected MST over the 39 coordinates of one pad (either pad: congruent)
+    one = spatial_graph(neutouch(1).coords)
+    assert one.shape == (2, 76)
+    assert torch.equal(m.s_conv.edge_index, one)
+    edges = lambda ei: set(map(tuple, ei.t().tolist()))  # noqa: E731
+    assert edges(spatial_graph(neutouch(2).coords[39:])) == edges(one)  # pad 1: same tree
+    assert m.s_conv.n_nodes == 39 and m.s_conv.in_channels == 4
+    assert m.t_conv.in_channels == 4 and m.s_fc1.in_features == 39 * 64
+    assert m.order.tolist() == list(range(39))
+    out = m(x)
+    assert out.scores.shape == (3, K) and out.extra['o2'].shape == (39, 3, K)
+    assert out.extra['o1'].shape == (8, 3, K)
+    assert out.spikes['spatial.conv'].shape == (8, 3, 39 * 64)
+    # the input contract is unchanged: (N, 78, 2, T); the one-finger layout is refused
+    with pytest.raises(ValueError, match='expected x of shape'):
+        m(torch.zeros(1, 39, 4, 8))
+    # pads that are not translated copies of pad 0 cannot share one MST
+    bent = neutouch(2).coords.copy()
+    bent[40] += [0.5, 0.0]
+    with pytest.raises(GraphError, match='pad 1'):
+        stacked_pad_coords(bent, 39)
+    with pytest.raises(ValueError, match='pad 1'):
+        build_model('hybrid_lif_gnn', n_locations=78, n_channels=C, n_steps=8, n_classes=K,
+                    coords=bent.tolist(), taxels_per_finger=39, finger_layout='stacked')
+    with pytest.raises(ValueError, match='finger_layout'):
+        _build_two(finger_layout='fingers')
+
+
+def test_stacked_differs_from_nodes_and_one_finger_stacked_is_nodes():
+    x = (torch.rand(2, 78, C, 8, generator=torch.Generator().manual_seed(3)) < 0.3).float()
+    nodes, stacked = _build_two(), _build_two(finger_layout='stacked')
+    assert nodes.s_fc1.in_features == 78 * 64 and stacked.s_fc1.in_features == 39 * 64
+    with pytest.raises(RuntimeError):  # a stacked state dict does not fit a nodes model
+        nodes.load_state_dict(stacked.state_dict())
+    # with one finger there is nothing to stack: same graph, same parameters, same outputs
+    a = _build('hybrid_lif_gnn')
+    b = _build('hybrid_lif_gnn', finger_layout='stacked')
+    b.load_state_dict(a.state_dict())
+    x1, _ = _batch(n=2)
+    with torch.no_grad():
+        assert torch.equal(a(x1).scores, b(x1).scores)
+    assert torch.equal(a.s_conv.edge_index, b.s_conv.edge_index)
+
+
+@pytest.mark.parametrize('name', ['hybrid_lif_gnn', 'tactile_sgnet', 'temporal_sgnn',
+                                  'recurrent_gnn'])
+def test_stacked_equals_the_literal_reference_loop_and_streams_exactly(name):
+    # the benchmark's naive twin stacks with the reference's torch.cat and loops per step
+    from lsn_ros.bench.models import _check_equal
+    m = _build_two(name, finger_layout='stacked', location_order='whorl')
+    with torch.no_grad():
+        for p in m.parameters():
+            p.mul_(3.0)
+    x = (torch.rand(2, 78, C, 8, generator=torch.Generator().manual_seed(4)) < 0.3).float()
+    assert _check_equal(m, x) == 'equal (float64)'
+    m = m.double()
+    x = x.double()
+    with torch.no_grad():
+        full = m(x)
+    if 'temporal.fc3' in full.spikes:
+        assert full.spikes['temporal.fc3'].sum() > 0, 'livelier weights: the LLIF layers spike'
+    ts = m.timestep_scores(x, method='recompute')
+    st = m.streamer(batch_size=2)
+    key = 'time_weighted' if 'time_weighted' in ts else 'hybrid'
+    for t in range(8):
+        r = st.step(x[..., t])
+        assert torch.allclose(r.scores, ts[key][t], atol=1e-9), t
+    assert torch.allclose(ts['hybrid'][-1], full.scores)
+
+
+def test_stacked_layout_synops_count_39_nodes_of_4_features():
+    from lsn_ros.snn.energy import synops_table
+    m = _build_two(finger_layout='stacked')
+    rows = {r['layer']: r for r in synops_table(m, torch.zeros(1, 78, C, 8))}
+    assert rows['spatial.conv']['M'] == 39 * 64 and rows['temporal.conv']['steps'] == 39
+    assert rows['spatial.fc1']['C'] == 39 * 64
+    # conv fan-in = C_in (4 stacked features) x mean K-hop receptive field
+    assert rows['spatial.conv']['C'] == pytest.approx(
+        4 * float((m.s_conv.hops != 0).sum()) / 39)
+
+
+def test_two_finger_stacked_train_checkpoint_reload_and_live_decision(tmp_path):
+    """Product path with the option: synthetic two-finger bags -> `lsn-ros train
+    --model-arg finger_layout=stacked` -> checkpoint (config keeps the layout) -> reload ->
+    the live ClassifierEngine's decisions equal the offline timestep-wise ones."""
+    import numpy as np
+    from lsn_ros import engine as eng
+    from lsn_ros.checkpoint import load_checkpoint, read_raw
+    from lsn_ros.cli import main
+    from lsn_ros.data import synth
+    from lsn_ros.data.binning import bin_events
+    from msg_adapters.events import make_events
+    bags = synth.make('objects', tmp_path, seed=0, per_class=6, n_classes=3, order_pairs=0,
+                      name='train')
+    ck = tmp_path / 'stacked.pt'
+    assert main(['train', '--bags', str(bags), '--task', 'objects', '--model',
+                 'hybrid_lif_gnn', '--bin-duration', '0.2', '--n-bins', '12', '--epochs', '2',
+                 '--lr', '3e-3', '--seed', '0', '--no-progress', '--out', str(ck),
+                 '--model-arg', 'finger_layout=stacked']) == 0
+    raw = read_raw(ck)
+    assert raw['model']['kwargs']['finger_layout'] == 'stacked'
+    assert len(raw['layout']['coords']) == 78  # the sensor is still 2 x 39 taxels
+    c = load_checkpoint(ck)
+    m = c.model
+    assert m.n_fingers == 2 and m.s_conv.n_nodes == 39 and m.t_conv.in_channels == 4
+    assert torch.equal(m.s_fc1.weight, raw['state_dict']['s_fc1.weight'])
+    # the live engine: random packets of a 78-taxel stream vs offline binning + Alg. 2
+    cfg = c.binning
+    t0, n = 1_000_000_000, 3000
+    rng = np.random.default_rng(5)
+    # 13 bins of events: the 12th bin is decided once the stream has passed its end
+    ev = make_events(t0 + np.sort(rng.integers(0, 13 * cfg.bin_ns, n)),
+                     rng.integers(0, 78, n), rng.integers(0, 2, n))
+    x = torch.from_numpy(bin_events(ev, cfg, t0))[None].float()
+    assert x.shape == (1, 78, 2, 12)
+    with torch.no_grad():
+        for p in m.parameters():  # livelier weights: decisions that are not all zero
+            p.mul_(3.0)
+    offline = m.timestep_scores(x)['time_weighted'][:, 0]
+    assert offline[-1].abs().sum() > 0
+    ce = eng.ClassifierEngine(m, c.classes, cfg, publish_every=1)
+    ce.start(t0)
+    got = []
+    for pk in np.array_split(ev, 7):
+        got += ce.push(pk)
+    assert [d.n_bins for d in got] == list(range(1, 13)) and got[-1].final
+    np.testing.assert_allclose(np.stack([d.scores for d in got]), offline.numpy(),
+                               rtol=1e-5, atol=1e-6)
+    assert got[-1].label == c.classes[int(offline[-1].argmax())]

@@ -121,6 +121,45 @@ def spatial_graph(coords: Any, taxels_per_finger: int | None = None) -> Tensor:
     return torch.tensor([src, dst], dtype=torch.long).reshape(2, -1)
 
 
+#: finger layouts of the graph models: ``'nodes'`` = every taxel of every finger is a graph
+#: node (L = F·P nodes, C features, one MST per pad); ``'stacked'`` = the reference code's
+#: layout (TactileLSN ``HybridLIFGNN``: ``torch.cat((x[:, :39], x[:, 39:]), dim=-1)``):
+#: the F fingers' taxel ``p`` is one node with F·C features, P nodes, one MST.
+FINGER_LAYOUTS = ('nodes', 'stacked')
+
+
+def stacked_pad_coords(coords: Any, taxels_per_finger: int | None = None,
+                       atol: float = 1e-6) -> np.ndarray:
+    """The ``(P, 2)`` node coordinates of the ``'stacked'`` finger layout: pad 0's taxels.
+
+    Stacking the fingers' taxel ``p`` into one node is only meaningful when every pad has
+    the same arrangement: each pad must equal pad 0 up to a translation (NeuTouch's second
+    pad is pad 0 shifted along x), so the one MST over pad 0 is every pad's MST.
+
+    Args:
+        coords: ``(L, 2)`` taxel coordinates, finger-major.
+        taxels_per_finger: P (default: all L in one pad).
+        atol: tolerance of the congruence check (coordinate units).
+
+    Raises:
+        GraphError: L not a multiple of P, or a pad that is not a translated pad 0.
+    """
+    c = _as_coords(coords)
+    n = c.shape[0]
+    per = n if taxels_per_finger in (None, 0) else int(taxels_per_finger)
+    if n % per:
+        raise GraphError(f'L={n} locations is not a multiple of taxels_per_finger={per}')
+    pads = c.reshape(n // per, per, 2)
+    rel = pads - pads.mean(1, keepdims=True)
+    for f in range(1, pads.shape[0]):
+        if not np.allclose(rel[f], rel[0], atol=atol, rtol=0):
+            raise GraphError(
+                f"finger_layout='stacked' needs every pad to be pad 0 translated; pad {f} "
+                f'differs by up to {float(np.abs(rel[f] - rel[0]).max()):.3g} (use '
+                "finger_layout='nodes' for this sensor)")
+    return pads[0].copy()
+
+
 # --------------------------------------------------------------------------- temporal
 def temporal_graph(n_steps: int, kind: str = 'sparse') -> Tensor:
     """The tactile temporal graph ``G_t(n)`` over T time nodes (the same for every taxel).

@@ -13,6 +13,13 @@ Temporal spiking GNN (LLIF over locations, eq. 14)::
     temporal graph -> LLIF over l -> FC(T·64 -> 128) -> LLIF -> FC(128 -> 256) -> LLIF
     -> FC(256 -> K) -> LLIF -> O2 (L, N, K);  O2' = mean_l O2  (eq. 16)
 
+Finger layout (``finger_layout``) for multi-finger data (L = F·P taxels): ``'nodes'``
+(default) makes every taxel of every finger a graph node (L nodes × C channels, one MST
+per pad, LLIF over all L); ``'stacked'`` is the reference code's layout (TactileLSN
+``HybridLIFGNN``: ``torch.cat((x[:, :39], x[:, 39:]), dim=-1)``): finger f's taxel p and
+the others' taxel p are one node with F·C features (P nodes, one MST over a pad, LLIF over
+P). The input stays ``(N, L, C, T)`` either way; the model stacks inside.
+
 Fusion ``O' = mean(O1', O2')`` or element-wise ``max``; loss = MSE to the one-hot label
 (eq. 19, mean-reduced as ``nn.MSELoss`` in the reference code); time-weighted output
 ``O'_tw(t) = O1'(t)(1 - t/(ζT)) + O2'(t) t/(ζT)`` (eq. 21, ζ = 2 by default).
@@ -42,7 +49,8 @@ import torch.nn.functional as F
 
 from . import losses
 from .base import ModelOutput, Streamer, SynLayer, TactileModel
-from .graphs import location_order, spatial_graph, temporal_graph
+from .graphs import (FINGER_LAYOUTS, location_order, spatial_graph, stacked_pad_coords,
+                     temporal_graph)
 from .neurons import (ACTIVATIONS, LIFParameters, RecurrentParameters, lif_seq, lif_step,
                       recurrent_seq, recurrent_step)
 from .registry import register
@@ -74,7 +82,20 @@ _DEFAULTS: dict[str, Any] = {
     'zeta': 2.0,                # eq. 21
     'u_th': 0.5, 'decay': 0.2, 'surrogate_a': 0.5,  # LIF (STBP)
     'activation': 'spike',      # 'spike' | 'linear' | 'elu' | 'leaky_relu'
+    'finger_layout': 'nodes',   # 'nodes' (F·P nodes x C) | 'stacked' (P nodes x F·C)
 }
+
+
+def stack_fingers(x: Tensor, fingers: int) -> Tensor:
+    """The ``'stacked'`` finger layout: ``x (N, F·P, C, ...) -> (N, P, F·C, ...)``.
+
+    Channel ``f·C + c`` of node ``p`` is channel ``c`` of finger ``f``'s taxel ``p``, the
+    reference's ``torch.cat((x[:, :P], x[:, P:]), dim=2)``. Works on windows
+    ``(N, L, C, T)`` and on single bins ``(N, L, C)``; the identity for one finger.
+    """
+    if fingers == 1:
+        return x
+    return x.unflatten(1, (fingers, x.shape[1] // fingers)).transpose(1, 2).flatten(2, 3)
 
 
 class LIFGNN(TactileModel):
@@ -92,6 +113,8 @@ class LIFGNN(TactileModel):
         zeta: ζ of the time-weighted output (eq. 21).
         u_th, decay, surrogate_a: LIF parameters (eqs. 13, 14; STBP surrogate width).
         activation: ``'spike'`` or, for the recurrent GNN, an activation name.
+        finger_layout: ``'nodes'`` (L nodes × C features) or ``'stacked'`` (P nodes ×
+            F·C features, the reference code's two-finger layout; needs congruent pads).
     """
 
     BRANCHES: ClassVar[tuple[str, ...]] = ('spatial', 'temporal')
@@ -120,13 +143,19 @@ class LIFGNN(TactileModel):
                          n_classes=n_classes, **hp)
         self._validate(hp)
         self.hp = hp
-        L, C, T, K = n_locations, n_channels, n_steps, n_classes
+        T, K = n_steps, n_classes
+        # graph nodes / node features (the finger layout): L, C or P, F·C
+        per = hp['taxels_per_finger'] or (39 if n_locations % 39 == 0 else n_locations)
+        self.n_fingers = n_locations // per if hp['finger_layout'] == 'stacked' else 1
+        L, C = n_locations // self.n_fingers, n_channels * self.n_fingers
+        self.graph_nodes, self.graph_channels = L, C
         Fc, (H1, H2) = int(hp['conv_channels']), hp['hidden']
         self.lif = LIFParameters(float(hp['u_th']), float(hp['decay']),
                                  float(hp['surrogate_a']))
         self.rec = RecurrentParameters(float(hp['decay']), hp['activation'])
         self.spiking = hp['activation'] == 'spike'
-        order = location_order(hp['location_order'], L, hp['taxels_per_finger'],
+        order = location_order(hp['location_order'], L,
+                               per if self.n_fingers > 1 else hp['taxels_per_finger'],
                                int(hp['order_seed']))
         self.register_buffer('order', torch.tensor(order, dtype=torch.long), persistent=False)
         if 'spatial' in self.BRANCHES:
@@ -136,7 +165,10 @@ class LIFGNN(TactileModel):
                         f'{self.name}: the spatial TAGConv branch needs coords, the (L, 2) '
                         'taxel coordinates, e.g. coords=layout.coords.tolist(), '
                         'taxels_per_finger=layout.taxels_per_finger')
-                ei = spatial_graph(hp['coords'], hp['taxels_per_finger'])
+                if self.n_fingers > 1:  # one MST over a pad (all pads congruent)
+                    ei = spatial_graph(stacked_pad_coords(hp['coords'], per))
+                else:
+                    ei = spatial_graph(hp['coords'], hp['taxels_per_finger'])
                 self.s_conv = DenseTAGConv(C, Fc, ei, L, k=int(hp['k_hops']))
             else:
                 self.s_fc0 = nn.Linear(L * C, L * Fc)
@@ -169,6 +201,13 @@ class LIFGNN(TactileModel):
             raise ValueError(f"zeta must be > 0, got {hp['zeta']}")
         if len(hp['hidden']) != 2:
             raise ValueError(f"hidden must be [FC1, FC2], got {hp['hidden']}")
+        if hp['finger_layout'] not in FINGER_LAYOUTS:
+            raise ValueError(f'finger_layout must be one of {list(FINGER_LAYOUTS)}, got '
+                             f"{hp['finger_layout']!r}")
+        per = hp['taxels_per_finger']
+        if hp['finger_layout'] == 'stacked' and per and L % int(per):
+            raise ValueError(f'finger_layout=stacked: L={L} is not a multiple of '
+                             f'taxels_per_finger={per}')
 
     # ------------------------------------------------------------------ neurons
     def act_seq(self, i: Tensor, order: Tensor | None = None) -> Tensor:
@@ -184,14 +223,22 @@ class LIFGNN(TactileModel):
         return recurrent_step(i, state, self.rec)
 
     # ------------------------------------------------------------------ branches
+    def graph_input(self, x: Tensor) -> Tensor:
+        """The input in the graph layout: ``(N, L, C, ...) -> (N, L_g, C_g, ...)``, the
+        identity for ``finger_layout='nodes'``, :func:`stack_fingers` for ``'stacked'``
+        (``L_g = P``, ``C_g = F·C``)."""
+        return stack_fingers(x, self.n_fingers)
+
     def spatial_input(self, x_t: Tensor) -> Tensor:
-        """First-layer current of the spatial branch, ``x_t (..., L, C) -> (..., L·64)``."""
+        """First-layer current of the spatial branch, ``x_t (..., L_g, C_g) -> (..., L_g·64)``
+        (graph layout, :meth:`graph_input`)."""
         if self.SPATIAL_INPUT == 'tagconv':
             return self.s_conv(x_t).flatten(-2)
         return self.s_fc0(x_t.flatten(-2))
 
     def spatial_branch(self, x: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
-        """``x (N, L, C, T)`` -> ``O1 (T, N, K)`` and the layer spikes (each ``(T, N, F)``)."""
+        """``x (N, L_g, C_g, T)`` (graph layout) -> ``O1 (T, N, K)`` and the layer spikes
+        (each ``(T, N, F)``)."""
         xt = x.permute(3, 0, 1, 2)  # (T, N, L, C): all steps through one linear map
         z0 = self.act_seq(self.spatial_input(xt))
         z1 = self.act_seq(self.s_fc1(self._drop(z0)))
@@ -201,8 +248,8 @@ class LIFGNN(TactileModel):
         return z3, {first: z0, 'spatial.fc1': z1, 'spatial.fc2': z2, 'spatial.fc3': z3}
 
     def temporal_branch(self, x: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
-        """``x (N, L, C, T)`` -> ``O2 (L, N, K)`` and layer spikes (``(L, N, T, 64)``,
-        then ``(L, N, F)``), LLIF over L in the location order."""
+        """``x (N, L_g, C_g, T)`` (graph layout) -> ``O2 (L_g, N, K)`` and layer spikes
+        (``(L_g, N, T, 64)``, then ``(L_g, N, F)``), LLIF over L_g in the location order."""
         xl = x.permute(1, 0, 3, 2)  # (L, N, T, C): L temporal graphs, all at once
         z0 = self.act_seq(self.t_conv(xl), self.order)
         z1 = self.act_seq(self.t_fc1(self._drop(z0.flatten(2))), self.order)
@@ -230,8 +277,10 @@ class LIFGNN(TactileModel):
     def forward(self, x: Tensor) -> ModelOutput:
         """``x (N, L, C, T)`` -> :class:`ModelOutput` with ``scores (N, K)`` = O',
         ``branches`` O1' / O2' (eqs. 15, 16), ``extra['o1'] (T, N, K)`` /
-        ``extra['o2'] (L, N, K)`` the output spike trains, ``spikes`` per layer."""
+        ``extra['o2'] (L_g, N, K)`` the output spike trains (``L_g`` = L, or P for the
+        stacked finger layout), ``spikes`` per layer."""
         self.check_input(x)
+        x = self.graph_input(x)
         branches: dict[str, Tensor] = {}
         spikes: dict[str, Tensor] = {}
         extra: dict[str, Tensor] = {}
@@ -301,6 +350,7 @@ class LIFGNN(TactileModel):
             return {k: torch.stack(v) for k, v in res_s.items()}
         if method != 'recompute':
             raise ValueError(f"method must be 'stream' or 'recompute', got {method!r}")
+        x = self.graph_input(x)
         T, n = self.n_steps, x.shape[0]
         chunk = max(1, 16 // n)  # zero-padded windows batched together
         cols: dict[str, list[Tensor]] = {}
@@ -335,7 +385,7 @@ class LIFGNN(TactileModel):
     def synops_layers(self) -> list[SynLayer]:
         """Synaptic layers (see :class:`~lsn_ros.snn.base.SynLayer`). A TAGConv neuron
         integrates ``C_in · mean_u Σ_k nnz(Â^k[u, :])`` inputs (its K-hop receptive field)."""
-        L, C, T, K = self.n_locations, self.n_channels, self.n_steps, self.n_classes
+        L, C, T, K = self.graph_nodes, self.graph_channels, self.n_steps, self.n_classes
         Fc, (H1, H2) = int(self.hp['conv_channels']), self.hp['hidden']
         sp = self.spiking
         out: list[SynLayer] = []
@@ -389,7 +439,7 @@ class LIFGNNStreamer(Streamer):
         m = self.model
         p = next(m.parameters())
         dev, dt = p.device, p.dtype
-        n, L, C, T = self.batch_size, m.n_locations, m.n_channels, m.n_steps
+        n, L, C, T = self.batch_size, m.graph_nodes, m.graph_channels, m.n_steps
         self.t = 0
         if 'spatial' in m.BRANCHES:
             self._sstate: list[Any] = [None] * 4
@@ -434,6 +484,7 @@ class LIFGNNStreamer(Streamer):
         if self.t >= m.n_steps:
             raise ValueError(f'window full ({self.t} bins): call reset() for a new window')
         t = self.t
+        frame = m.graph_input(frame)  # (N, L_g, C_g)
         frame = frame.to(self._o1_sum.dtype if 'spatial' in m.BRANCHES else self._h.dtype)
         if 'spatial' in m.BRANCHES:
             st = self._sstate
