@@ -84,6 +84,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '2 x windows x T)')
     parser.add_argument('--stride', type=int, default=10,
                         help='slip decision every STRIDE bins (SlipEngine default 10)')
+    parser.add_argument('--no-pyg', action='store_true',
+                        help='skip the side-by-side training step against PyTorch Geometric')
+    parser.add_argument('--pyg-only', action='store_true',
+                        help='only the PyTorch Geometric side-by-side table')
+    parser.add_argument('--pyg-reps', type=int, default=20,
+                        help='timed training steps per variant of the PyG table (p50 / p99 '
+                             'over these; the literal per-step reference: --naive-reps)')
+    parser.add_argument('--short', action='store_true',
+                        help='quick mode (tests): only the PyG table, T=12, 3 reps, no '
+                             'literal per-step reference, no slip table')
     parser.add_argument('--seed', type=int, default=0)
 
 
@@ -117,8 +127,14 @@ class NaiveLIFGNN:
         hp = model.hp
         self.graph_lib = 'torch_geometric'
         self.s_conv = self.t_conv = None
+        # the stacked finger layout: F fingers' taxel p = one node, one MST over a pad
+        self.fingers = getattr(model, 'n_fingers', 1)
         if 'spatial' in model.BRANCHES and model.SPATIAL_INPUT == 'tagconv':
-            self.s_ei = spatial_graph(hp['coords'], hp['taxels_per_finger'])
+            if self.fingers > 1:
+                per = model.n_locations // self.fingers
+                self.s_ei = spatial_graph(hp['coords'][:per])
+            else:
+                self.s_ei = spatial_graph(hp['coords'], hp['taxels_per_finger'])
             self.s_conv = _pyg_tagconv(model.s_conv)
         if 'temporal' in model.BRANCHES:
             self.t_ei = temporal_graph(model.n_steps, hp['temporal_graph'])
@@ -163,6 +179,9 @@ class NaiveLIFGNN:
 
     def __call__(self, x: Tensor) -> dict[str, Tensor]:
         m = self.m
+        if self.fingers > 1:  # the reference: torch.cat((x[:, :39], x[:, 39:]), dim=-2)
+            per = x.shape[1] // self.fingers
+            x = torch.cat([x[:, f * per:(f + 1) * per] for f in range(self.fingers)], dim=2)
         n, L, C, T = x.shape
         z = lambda *s: torch.zeros(n, *s, dtype=x.dtype)  # noqa: E731
         br: dict[str, Tensor] = {}
@@ -221,6 +240,135 @@ def naive_for(model: Any, rebuild_graphs: bool = False
         return None
     fwd = res if callable(res) else res[0]
     return fwd, model, getattr(mod, 'NOTE', 'naive_srm')
+
+
+# --------------------------------------------------------------------------- PyG side by side
+class PygTAGConv(torch.nn.Module):
+    """Drop-in for a :class:`~lsn_ros.snn.tagconv.DenseTAGConv`: torch_geometric's
+    ``TAGConv`` (the reference code's layer, same weights) on the disjoint union of the
+    graphs of every leading index, as a PyG ``Batch`` would hand it: ``x (..., V, F_in)``
+    -> ``(..., V, F_out)``. ``gcn_norm`` runs on every call (PyG's default
+    ``cached=False``, as in the reference)."""
+
+    def __init__(self, dense: Any):
+        super().__init__()
+        conv = _pyg_tagconv(dense)
+        if conv is None:
+            raise ModuleNotFoundError('torch_geometric is not installed')
+        self.conv = conv
+        self.n_nodes, self.in_channels = dense.n_nodes, dense.in_channels
+        self.register_buffer('edge_index', dense.edge_index.clone(), persistent=False)
+        self._batched: dict[int, Tensor] = {}
+
+    def forward(self, x: Tensor) -> Tensor:
+        lead, v = x.shape[:-2], self.n_nodes
+        b = x[..., 0, 0].numel()
+        ei = self._batched.get(b)
+        if ei is None:  # the Batch's edge index: graph g's nodes at g·V .. g·V + V - 1
+            off = torch.arange(b, device=x.device)[None, :, None] * v
+            ei = (self.edge_index[:, None, :] + off).reshape(2, -1)
+            self._batched[b] = ei
+        out = self.conv(x.reshape(b * v, self.in_channels), ei)
+        return out.reshape(*lead, v, -1)
+
+
+def pyg_variant(model: Any) -> Any:
+    """A copy of LIF-GNN ``model`` whose TAGConv layers are torch_geometric's
+    (:class:`PygTAGConv`, same weights); everything else (FC layers, neurons, loss) is the
+    same code. Raises ModuleNotFoundError without torch_geometric."""
+    twin = copy.deepcopy(model)
+    for name in ('s_conv', 't_conv'):
+        if hasattr(twin, name):
+            setattr(twin, name, PygTAGConv(getattr(model, name)))
+    return twin
+
+
+def _step_times(step: Callable[[], None], reps: int, warmup: int = 1) -> list[float]:
+    for _ in range(warmup):
+        step()
+    ts = []
+    for _ in range(max(1, reps)):
+        t0 = CLOCK()
+        step()
+        ts.append(CLOCK() - t0)
+    return ts
+
+
+def pyg_side_by_side(args: argparse.Namespace, name: str = 'hybrid_lif_gnn',
+                     literal: bool = True) -> list[dict[str, Any]]:
+    """One training step (Adam, forward + MSE loss + backward, batch ``args.batch``) of
+    ``name`` three ways on the same input: lsn_ros (DenseTAGConv), the same model with
+    torch_geometric's TAGConv, and (``literal``) the reference code's per-step loop with
+    PyG's TAGConv (:class:`NaiveLIFGNN`). Before timing, each variant's float64 output
+    is asserted equal to ours.
+
+    Returns:
+        rows ``{'variant', 'n', 'p50_s', 'p99_s', 'ratio'}`` (ratio = p50 / p50 of ours).
+    """
+    import numpy as np
+    model = _build(name, args)
+    g = torch.Generator().manual_seed(args.seed)
+    n, L, T = args.batch, args.locations, args.steps
+    x = (torch.rand(n, L, 2, T, generator=g) < args.rate).float()
+    y = torch.randint(0, args.classes, (n,), generator=g)
+    pyg = pyg_variant(model)
+    with torch.no_grad():  # equal outputs before any timing
+        a, b = copy.deepcopy(model).double(), pyg_variant(model).double()
+        if not torch.allclose(a(x[:2].double()).scores, b(x[:2].double()).scores,
+                              atol=1e-9, rtol=1e-9):
+            raise AssertionError(f'{name}: the PyG-TAGConv variant differs from lsn_ros')
+    if literal:
+        _check_equal(model, x[:2])
+    bf16 = args.precision == 'bf16'
+    variants: list[tuple[str, Callable[[], None], int]] = []
+    for label, m in ((f'lsn_ros {name} (DenseTAGConv)', model),
+                     ('same model, torch_geometric TAGConv', pyg)):
+        m.train()
+        variants.append((label, _train_step(m, m, lambda o, m=m: m.loss(o, y),
+                                            list(m.parameters()), x, bf16=bf16), args.pyg_reps))
+    if literal:
+        nv = NaiveLIFGNN(model)
+        target = torch.nn.functional.one_hot(y, args.classes).float()
+        variants.append(('reference per-step loop, torch_geometric TAGConv',
+                         _train_step(model, nv, lambda o: torch.nn.functional.mse_loss(
+                             o['scores'], target), nv.parameters(), x), args.naive_reps))
+    rows = []
+    for label, step, reps in variants:
+        ts = np.asarray(_step_times(step, reps))
+        rows.append({'variant': label, 'n': len(ts), 'p50_s': float(np.percentile(ts, 50)),
+                     'p99_s': float(np.percentile(ts, 99))})
+    for r in rows:
+        r['ratio'] = r['p50_s'] / rows[0]['p50_s']
+    return rows
+
+
+def pyg_table(args: argparse.Namespace) -> int:
+    """Print the side-by-side training-step table against PyTorch Geometric."""
+    try:
+        import torch_geometric  # noqa: F401
+    except ImportError:
+        print('PyG side by side: skipped (torch_geometric is not installed)')
+        return 0
+    literal = not (args.short or args.no_naive)
+    print(f'training step vs PyTorch Geometric {torch_geometric.__version__}: '
+          f'hybrid_lif_gnn, batch {args.batch}, L={args.locations}, C=2, T={args.steps}, '
+          f'K={args.classes}, input rate {args.rate}, {args.precision} '
+          f'(the literal loop: fp32); {torch.get_num_threads()} threads; clock: '
+          f'{"process CPU time" if args.clock == "cpu" else "wall time"}')
+    rows = pyg_side_by_side(args, literal=literal)
+    head = (f'{"variant":<52} {"n":>3} {"p50 ms/step":>12} {"p99 ms/step":>12} '
+            f'{"x ours (p50)":>12}')
+    print(head)
+    print('-' * len(head))
+    for r in rows:
+        print(f'{r["variant"]:<52} {r["n"]:>3} {r["p50_s"] * 1e3:>12.1f} '
+              f'{r["p99_s"] * 1e3:>12.1f} {r["ratio"]:>11.2f}x', flush=True)
+    print('one Adam step: forward + MSE loss + backward; outputs of every variant checked '
+          'equal to ours in float64 first; PyG variant = the same model with its TAGConv '
+          'layers replaced by torch_geometric.nn.TAGConv on a batched disjoint graph '
+          '(gcn_norm per call); literal loop = the reference code structure (Python loop '
+          'over T and L, one PyG TAGConv call per step)')
+    return 0
 
 
 # --------------------------------------------------------------------------- timing
@@ -360,8 +508,12 @@ def run(args: argparse.Namespace) -> int:
     from lsn_ros.snn import native
     if args.no_native:
         native.usable = lambda *t: False  # this process only: every fast path's Python loop
+    if args.short:
+        args.steps, args.pyg_reps, args.pyg_only = min(args.steps, 12), 3, True
     if args.slip_only:
         return slip_table(args)
+    if args.pyg_only:
+        return pyg_table(args)
     print(f'lsn-ros bench models: batch {args.batch}, T={args.steps}, L={args.locations}, '
           f'K={args.classes}, input rate {args.rate}; torch {torch.__version__}, '
           f'{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}')
@@ -403,6 +555,9 @@ def run(args: argparse.Namespace) -> int:
     print('train: Adam step on a batch (forward + loss + backward); infer: one sample, no '
           'grad; bin ms: incremental streamer, one sample, mean over the first / last 25 '
           'bins of a window (flat = per-bin cost does not grow with T)')
+    if not args.no_pyg:
+        print()
+        pyg_table(args)
     if not args.no_slip:
         print()
         slip_table(args)
