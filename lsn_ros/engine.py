@@ -19,7 +19,7 @@ plain classes; a node callback is ``adapter -> engine.push -> adapter -> publish
 """
 from __future__ import annotations
 
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass, field
 import threading
 import time
@@ -250,6 +250,8 @@ class ClassifierEngine:
         self.bin_ns = int(round(binning.bin_duration_s * 1e9))
         self._binner = StreamBinner(binning, lag_ns=int(lag_ns))
         self._streamer = model.streamer(1)
+        #: decisions refused, by reason (``non_finite_scores``: NaN/Inf scores)
+        self.invalid: Counter[str] = Counter()
         self.active = False
         self.n_bins = 0
         self.t0_ns = 0
@@ -357,6 +359,12 @@ class ClassifierEngine:
             if final or (emit_all and self.n_bins % self.publish_every == 0) or \
                     (not emit_all and i == k - 1):
                 scores = res.scores[0].detach().cpu().numpy().astype(np.float32)
+                if not np.isfinite(scores).all():
+                    # NaN/Inf scores name no class (argmax would say class 0): refused,
+                    # counted, and no earlier running decision stands in as the final
+                    self.invalid['non_finite_scores'] += 1
+                    self._last = None
+                    continue
                 idx = int(scores.argmax())
                 dec = ClassDecision(scores, idx, self.classes[idx], self.n_bins,
                                     self.t0_ns + self.n_bins * self.bin_ns, final)
@@ -527,6 +535,8 @@ class SlipEngine:
         self.bin_ns = int(round(binning.bin_duration_s * 1e9))
         self.gap_reset_ns = int(gap_reset_s * 1e9)
         self._binner = StreamBinner(binning, lag_ns=int(lag_ns))
+        #: decisions refused, by reason (``non_finite_scores``: NaN/Inf scores)
+        self.invalid: Counter[str] = Counter()
         kw = model.config['kwargs']
         self._buf = torch.zeros(1, kw['n_locations'], kw['n_channels'], 2 * self.window)
         if decision == 'stream':
@@ -639,12 +649,22 @@ class SlipEngine:
             return []
         return self._feed(self._binner.advance_to(int(t_ns)))
 
+    def _finite(self, scores: np.ndarray) -> bool:
+        """False (and counted) for NaN/Inf scores: no probability, no policy update."""
+        if np.isfinite(scores).all():
+            return True
+        self.invalid['non_finite_scores'] += 1
+        return False
+
     @torch.no_grad()
-    def _decide(self) -> SlipDecision:
+    def _decide(self) -> SlipDecision | None:
         w = self._buf[..., self._fill - self.window:self._fill]
         out = self.model(w.contiguous())
         res = self.model.running_output(out, self.window)
-        p = slip_probability(res.scores[0].detach().cpu().numpy(), self.slip_index)
+        scores = res.scores[0].detach().cpu().numpy()
+        if not self._finite(scores):
+            return None
+        p = slip_probability(scores, self.slip_index)
         changed = self.policy.update(p)
         return SlipDecision(p, self.policy.alarm, changed, self._t_end)
 
@@ -680,7 +700,9 @@ class SlipEngine:
             i += take
             self._t_end = self._t0 + self.n_bins * self.bin_ns
             if self.n_bins >= w and (self.n_bins - w) % self.stride == 0:
-                out.append(self._decide())
+                dec = self._decide()
+                if dec is not None:
+                    out.append(dec)
         return out
 
 
@@ -712,9 +734,8 @@ class SlipEngine:
                 if self._age[j] == w:
                     st.reset()
                     self._age[j] = 0
-            if decide:
-                p = slip_probability(best_res.scores[0].detach().cpu().numpy(),
-                                     self.slip_index)
+            if decide and self._finite(scores := best_res.scores[0].detach().cpu().numpy()):
+                p = slip_probability(scores, self.slip_index)
                 changed = self.policy.update(p)
                 out.append(SlipDecision(p, self.policy.alarm, changed, self._t_end))
         return out
