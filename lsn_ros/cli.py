@@ -15,6 +15,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'convert': ('lsn_ros.data.convert', 'convert tactile datasets (TactileSGNet .npy, '
                 'VT-SNN ACES / tact.pt) into rosbag2 bags'),
     'synth': ('lsn_ros.data.synth', 'write bags from the synthetic NeuTouch-like sensor'),
+    'data': ('lsn_ros.data.fetch', 'fetch public datasets (ev-objects) into the data cache, '
+             'sha256 checked; say where they are'),
     'train': ('lsn_ros.train', 'train a model from bags into a self-describing checkpoint'),
     'crossval': ('lsn_ros.crossval', 'k-round stratified 80/20 cross-validation'),
     'eval': ('lsn_ros.evaluate', 'evaluate a checkpoint on bags (accuracy, confusion, '

@@ -19,8 +19,24 @@ os.environ['LSN_ROS_FORCE_NEW_DOMAIN'] = '1'
 DOMAIN_ID = rosenv.isolate_this_process()
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
-SHARED = ROOT.parent / 'shared'
-EV_OBJECTS_ZIP = SHARED / 'data' / 'Ev-Objects.zip'
+
+def ev_objects_zip() -> Path:
+    """The verified Ev-Objects.zip (lsn_ros.data.fetch.find: $LSN_ROS_DATA, ../shared/data,
+    the fetch cache). Missing: the test is skipped with the fetch command, or fails under
+    CI=true (CI must run the data tests). A wrong file always fails."""
+    from lsn_ros.data import fetch
+    try:
+        found = fetch.find('ev-objects')
+    except fetch.FetchError as exc:
+        pytest.fail(str(exc))
+    if found is None:
+        where = ', '.join(str(c.parent) for c in fetch.candidates('ev-objects'))
+        msg = (f'Ev-Objects.zip (NeuTouch Objects-v0) not in {where}: run `'
+               f"{fetch.fetch_command('ev-objects')}` (or set LSN_ROS_DATA to its folder)")
+        if os.environ.get('CI', '').strip().lower() in ('true', '1', 'yes'):
+            pytest.fail(f'{msg} [CI=true: the data tests must run]')
+        pytest.skip(msg)
+    return found
 
 
 @pytest.fixture(scope='session')
@@ -32,11 +48,10 @@ def domain_id() -> int:
 def ev_objects_dir(tmp_path_factory) -> Path:
     """The real NeuTouch Objects-v0 release, unzipped once per session (never copied
     into the repository)."""
-    if not EV_OBJECTS_ZIP.is_file():
-        pytest.fail(f'{EV_OBJECTS_ZIP} missing: the shared dataset must sit beside the repo')
+    src = ev_objects_zip()
     import zipfile
     out = tmp_path_factory.mktemp('ev_objects')
-    with zipfile.ZipFile(EV_OBJECTS_ZIP) as zf:
+    with zipfile.ZipFile(src) as zf:
         zf.extractall(out)
     root = out / 'Ev-Objects'
     return root if root.is_dir() else out
