@@ -47,8 +47,9 @@
     inline_max_behind_s: 0.005
     # multi-finger sensors: the header.frame_id of each finger's packets (per-finger
     # taxels), in finger order; packets of any other frame than these and "tactile"
-    # (global locations) are invalid (unknown_frame). A 1-finger sensor ignores
-    # frame ids (read-only: set at start)
+    # (global locations) are invalid (unknown_frame). Left at this default, the
+    # layout's frame_ids are used (NeuTouch: finger0, finger1). A 1-finger sensor
+    # ignores frame ids (read-only: set at start)
     finger_frames: ['finger0', 'finger1']
     # bounded input queue: packets waiting for the engine; when full the oldest is
     # dropped and counted (range [1, 1e+06]; read-only: set at start)
@@ -81,6 +82,12 @@
     # layout. A checkpoint that does not fit refuses to start (range [0, 2]; read-
     # only: set at start)
     sensor_fingers: 0
+    # configured sensor layout: a built-in name (neutouch, neutouch2, grid-<R>x<C>)
+    # or a layout YAML file (taxels, fingers, coordinates, frame_ids); empty = the
+    # checkpoint's layout. One that differs from the checkpoint's (taxels, fingers,
+    # coordinates) refuses to start; its frame_ids name the fingers' packets (read-
+    # only: set at start)
+    layout: ''
     # expected bin duration (s); 0 = the checkpoint's (range [0, 10]; read-only: set
     # at start)
     bin_duration_s: 0.0

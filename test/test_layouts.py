@@ -203,3 +203,41 @@ def test_convert_aces_refuses_a_layout_that_is_not_2x39(tmp_path):
     with pytest.raises(ConvertError, match="NeuTouch's 2 x 39 taxels; layout 'skin-108'"):
         convert_aces(tmp_path / 'tact', tmp_path, tmp_path / 'out',
                      layout=layout_from_yaml_dict(skin_doc(), 'skin.yaml'))
+
+
+# ------------------------------------------------------------------ node parameter
+@pytest.mark.ros
+def test_node_layout_parameter_refuses_a_layout_other_than_the_checkpoints(domain_id,
+                                                                             tmp_path):
+    """``layout`` (read-only, '' = the checkpoint's): a built-in name or a YAML file; one
+    that differs from the checkpoint's, or is invalid, exits 2 with one line (all cases
+    start in parallel); the checkpoint's own layout starts and exits cleanly."""
+    import subprocess
+
+    from lsn_ros import rosenv
+    from lsn_ros.nodes.probe import node_command
+    skin = write_yaml(tmp_path / 'skin.yaml', skin_doc())
+    bad = write_yaml(tmp_path / 'bad.yaml', skin_doc(frame_ids=['only_one']))
+    cases = {   # node, layout, what the one line says (None: starts, exit 0)
+        'one_finger': ('classifier', 'neutouch', '39 taxels instead of 78'),
+        'skin_108': ('slip_detector', str(skin), '108 taxels instead of 78'),
+        'bad_file': ('classifier', str(bad), f'{bad}: 1 frame_ids for 2 finger(s)'),
+        'unknown': ('slip_detector', 'neutuch', "unknown layout 'neutuch'"),
+        'same': ('classifier', 'neutouch2', None),
+    }
+    env = rosenv.loopback_env(domain_id)
+    procs = {c: subprocess.Popen(node_command(node, '-p', f'layout:={lay}',
+                                              '-p', 'exit_after_s:=0.5'),
+                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True) for c, (node, lay, _) in cases.items()}
+    for case, p in procs.items():
+        node, _, what = cases[case]
+        out, err = p.communicate(timeout=120)
+        assert 'Traceback' not in out + err, (case, err)
+        if what is None:
+            assert p.returncode == 0, (case, err[-2000:])
+            continue
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert p.returncode == 2 and len(lines) == 1, (case, p.returncode, err)
+        assert lines[0].startswith(f'{node}: cannot start: ') and what in lines[0], \
+            (case, lines[0])

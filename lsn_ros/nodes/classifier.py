@@ -83,6 +83,7 @@ class ClassifierNode(EventNode):
                                      task='objects')
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
+        layout = self.sensor_layout(ck.layout, path)
         import torch
         torch.set_num_threads(self.values['num_threads'])
         self.classes = list(ck.classes)
@@ -110,7 +111,7 @@ class ClassifierNode(EventNode):
             self.control_sync_s = float(self.values['grasp_sync_s'])
             self.create_subscription(Bool, 'grasp_active', self._on_grasp, qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.start_io(ck.layout)
+        self.start_io(layout)
         self.track_input()
         self.get_logger().info(
             f'{self.model_name} from {path}: {len(self.classes)} classes, '

@@ -124,7 +124,8 @@ COMMON_PARAMS: tuple[Param, ...] = (
     Param('finger_frames', ['finger0', 'finger1'], 'multi-finger sensors: the '
           'header.frame_id of each finger\'s packets (per-finger taxels), in finger order; '
           'packets of any other frame than these and "tactile" (global locations) are '
-          'invalid (unknown_frame). A 1-finger sensor ignores frame ids',
+          'invalid (unknown_frame). Left at this default, the layout\'s frame_ids are '
+          'used (NeuTouch: finger0, finger1). A 1-finger sensor ignores frame ids',
           read_only=True),
     Param('max_queue_packets', 2000, 'bounded input queue: packets waiting for the '
           'engine; when full the oldest is dropped and counted', read_only=True,
@@ -158,6 +159,11 @@ def sensor_params(task_file: str, what: str) -> tuple[Param, ...]:
         Param('sensor_fingers', 0, 'configured sensor: 1 finger (39 taxels) or 2 (78); '
               '0 = take the checkpoint\'s layout. A checkpoint that does not fit refuses '
               'to start', read_only=True, lo=0, hi=2),
+        Param('layout', '', 'configured sensor layout: a built-in name (neutouch, '
+              'neutouch2, grid-<R>x<C>) or a layout YAML file (taxels, fingers, '
+              'coordinates, frame_ids); empty = the checkpoint\'s layout. One that differs '
+              'from the checkpoint\'s (taxels, fingers, coordinates) refuses to start; its '
+              'frame_ids name the fingers\' packets', read_only=True),
         Param('bin_duration_s', 0.0, 'expected bin duration (s); 0 = the checkpoint\'s',
               read_only=True, lo=0.0, hi=10.0),
         Param('lag_s', -1.0, 'how late (s) a packet may arrive after its bin ended '
@@ -252,6 +258,28 @@ class EventNode(Node):
                                                  lambda: self.done.set_result(True))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+    def sensor_layout(self, ck_layout: Any, path: str) -> Any:
+        """The sensor layout to serve: the ``layout`` parameter's, or, when it is empty,
+        the checkpoint's.
+
+        Raises:
+            StartupError: the parameter names no valid layout, or one that differs from
+                the checkpoint's in taxels, fingers or coordinates (one line).
+        """
+        from lsn_ros.data.layout import check_same_layout, LayoutError, resolve_layout
+        spec = str(self.values.get('layout', '') or '')
+        try:
+            want = resolve_layout(spec)
+            if want is None:
+                return ck_layout
+            check_same_layout(ck_layout, want, have_what=f"checkpoint {path}'s layout",
+                              want_what=f'layout:={spec}',
+                              advice="set layout:='' to serve the checkpoint's layout, or "
+                                     'load a checkpoint trained for this sensor')
+        except LayoutError as exc:
+            raise StartupError(str(exc)) from exc
+        return want
+
     # ---- to be called by subclasses once their engine exists
     def start_io(self, layout: Any) -> None:
         """Create the input subscription, diagnostics and the worker thread.
@@ -300,7 +328,11 @@ class EventNode(Node):
                     'event_callbacks': SubscriptionEventCallbacks(
                         incompatible_qos=self._on_incompatible_qos)}
         if self.values['input_type'] == 'events':
-            self._decode = make_event_decoder(layout, self.values['finger_frames'])
+            frames = list(self.values['finger_frames'])
+            if frames == list(self._param_specs['finger_frames'].default) and \
+                    getattr(layout, 'frame_ids', ()):
+                frames = list(layout.frame_ids)   # a custom layout names its fingers
+            self._decode = make_event_decoder(layout, frames)
             self._input_sub = self.create_subscription(
                 PointCloud2, 'tactile/events', self._on_packet, qos, **sub_opts)
         else:

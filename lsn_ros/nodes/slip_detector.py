@@ -98,6 +98,7 @@ class SlipDetectorNode(EventNode):
                                      bin_duration_s=self.config.bin_duration_s, task='slip')
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
+        layout = self.sensor_layout(ck.layout, path)
         if self.config.window_bins and self.config.window_bins != ck.model.n_steps:
             raise StartupError(
                 f'checkpoint {path} was trained on windows of {ck.model.n_steps} bins, '
@@ -125,7 +126,7 @@ class SlipDetectorNode(EventNode):
         self.pub_prob = self.make_publisher(Float32, '~/slip_probability', output_qos(10))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._heartbeat = self.create_timer(self.config.heartbeat_s, self._beat)
-        self.start_io(ck.layout)
+        self.start_io(layout)
         self.track_input()
         self._publish_alarm(False)
         self.get_logger().info(
