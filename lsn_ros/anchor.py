@@ -101,7 +101,7 @@ def fit_anchor(train: Any, *, n_classes: int | None = None, val_frac: float = 0.
         train: a ``TensorSet`` (``x (S, L, C, T)``, ``y (S,)``) — the training part only.
         n_classes: K (default ``len(train.classes)`` or ``max(y) + 1``).
         val_frac: stratified validation fraction carved from ``train``
-            (:func:`lsn_ros.crossval.carve_validation`, seeded by ``seed``).
+            (:func:`lsn_ros.datasets.carve_validation`, seeded by ``seed``).
         seed: seeds the carve (and sklearn's ``random_state``, unused by L-BFGS).
         grid: ``{'n_chunks': [...], 'C': [...], 'log': [...]}`` (default
             :data:`DEFAULT_GRID`); a grid of one point skips nothing but the choice.
@@ -112,7 +112,7 @@ def fit_anchor(train: Any, *, n_classes: int | None = None, val_frac: float = 0.
         :class:`AnchorFit` record. Ties in validation accuracy go to the lower validation
         log-loss.
     """
-    from .crossval import carve_validation
+    from .datasets import carve_validation
     t0 = time.perf_counter()
     g = {**DEFAULT_GRID, **(grid or {})}
     x, y = train.x, train.y.numpy()

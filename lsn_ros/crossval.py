@@ -34,8 +34,6 @@ import argparse
 import json
 import os
 from pathlib import Path
-import platform
-import re
 import sys
 import time
 from typing import Any, Sequence
@@ -43,163 +41,21 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from .train import (TensorSet, add_recipe_flags, as_tensor_set, build_for, dataset_meta, fit,
-                    open_bags, parse_model_args, predict_tensor_set, recipe_flags,
-                    resolve_device, resolve_recipe, versions)
+from .datasets import (as_tensor_set, binning_for, build_for, carve_validation, dataset_meta,
+                       load_tactilesgnet, open_bags, per_class_subset, restrict_classes,
+                       stratified_splits)
+from .distributed import resolve_device
+from .provenance import machine, provenance, versions
+from .recipe import add_recipe_flags, recipe_flags, resolve_recipe
+from .train import fit, import_plugins, parse_model_args, predict_tensor_set
 
 #: keys every crossval JSON has (the contract of issue 5; make_results reads them)
 REQUIRED_KEYS = ('model', 'accuracy_mean', 'accuracy_std', 'accuracy_per_split',
                  'best_epoch_accuracy_mean', 'epochs', 'wall_time_s')
 
 
-def stratified_splits(labels: np.ndarray, n_splits: int = 5, test_frac: float = 0.2,
-                      seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Stratified train/test splits; the data room's implementation when present."""
-    try:
-        from .data.dataset import stratified_splits as data_splits
-    except ImportError:
-        data_splits = None
-    if data_splits is not None:
-        return [(np.asarray(a), np.asarray(b))
-                for a, b in data_splits(labels, n_splits=n_splits, test_frac=test_frac,
-                                        seed=seed)]
-    labels = np.asarray(labels)
-    out = []
-    for k in range(n_splits):
-        rng = np.random.default_rng([seed, k])
-        tr, te = [], []
-        for c in np.unique(labels):
-            idx = rng.permutation(np.flatnonzero(labels == c))
-            n_te = max(1, int(round(test_frac * len(idx))))
-            te.extend(idx[:n_te])
-            tr.extend(idx[n_te:])
-        out.append((np.sort(np.array(tr)), np.sort(np.array(te))))
-    return out
-
-
-def carve_validation(labels: np.ndarray, frac: float, seed: int
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Split *training* indices ``0..len(labels)-1`` into (train, validation), stratified:
-    ``round(frac · n_c)`` samples of each class c (at least 1 when the class has ≥ 2)."""
-    if not 0.0 < frac < 1.0:
-        raise ValueError(f'validation fraction must be in (0, 1), got {frac}')
-    labels = np.asarray(labels)
-    rng = np.random.default_rng([int(seed), 7919])
-    tr, va = [], []
-    for c in np.unique(labels):
-        idx = rng.permutation(np.flatnonzero(labels == c))
-        n_va = int(round(frac * len(idx)))
-        if len(idx) >= 2:
-            n_va = min(max(n_va, 1), len(idx) - 1)
-        else:
-            n_va = 0
-        va.extend(idx[:n_va])
-        tr.extend(idx[n_va:])
-    return np.sort(np.array(tr, dtype=np.int64)), np.sort(np.array(va, dtype=np.int64))
-
-
-_TSG_NAME = re.compile(r'sample_(\d+)_label_(\d+)\.npy$')
-
-
-def load_tactilesgnet(folder: str | os.PathLike) -> TensorSet:
-    """A TactileSGNet release folder (``sample_<i>_label_<k>.npy``, (L, C, T) 0/1 arrays,
-    in ``folder`` and/or its ``train/``, ``test/``) as one pooled :class:`TensorSet`.
-
-    Metadata: classes ``'00'..'K-1'`` (zero-padded label ids, as ``lsn-ros convert``
-    names them; the release has no names), NeuTouch
-    layout, binning 20 ms / threshold 0 (one event per active cell, see interfaces.md).
-    """
-    folder = Path(folder)
-
-    def index(f: Path) -> int:
-        m = _TSG_NAME.search(f.name)
-        return int(m.group(1)) if m else -1
-    # the order lsn-ros convert writes bags in (train/, then test/, by sample index), so
-    # a crossval over the folder and one over the converted bags draw the same splits
-    subs = [folder / d for d in ('train', 'test') if (folder / d).is_dir()] or [folder]
-    files = [f for d in subs for f in sorted(d.glob('sample_*_label_*.npy'), key=index)]
-    if not files:
-        raise FileNotFoundError(f'no sample_<i>_label_<k>.npy files under {folder}')
-    xs, ys, names = [], [], []
-    for f in files:
-        m = _TSG_NAME.search(f.name)
-        if m is None:
-            continue
-        a = np.load(f)
-        if a.ndim != 3:
-            raise ValueError(f'{f}: expected an (L, C, T) array, got shape {a.shape}')
-        xs.append(torch.from_numpy((a > 0).astype(np.uint8)))
-        ys.append(int(m.group(2)))
-        names.append(str(f.relative_to(folder)))
-    shapes = {tuple(x.shape) for x in xs}
-    if len(shapes) != 1:
-        raise ValueError(f'{folder}: samples of different shapes {sorted(shapes)}')
-    L, C, T = shapes.pop()
-    n_cls = max(ys) + 1
-    layout = binning = None
-    try:
-        from .data.layout import neutouch
-        layout = neutouch(fingers=max(1, L // 39))
-    except (ImportError, TypeError, ValueError):
-        pass
-    try:
-        from .data.binning import BinningConfig
-        binning = BinningConfig(bin_duration_s=0.02, threshold=0, n_bins=T, n_taxels=L,
-                                n_polarities=C)
-    except ImportError:
-        binning = {'bin_duration_s': 0.02, 'threshold': 0, 'n_bins': T, 'n_taxels': L,
-                   'n_polarities': C}
-    # class names as lsn-ros convert writes them into bags ('00', '01', ...), so a model
-    # trained from the folder and one trained from the converted bags agree
-    return TensorSet(torch.stack(xs), torch.tensor(ys), classes=[f'{k:02d}' for k in
-                                                                 range(n_cls)],
-                     layout=layout, binning=binning,
-                     sources={'tactilesgnet_folder': str(folder), 'n_files': len(files)})
-
-
-def restrict_classes(ds: TensorSet, class_ids: Sequence[int]) -> TensorSet:
-    """The samples of ``class_ids`` only, relabelled ``0..len(class_ids)-1`` in the order
-    given (class names kept), e.g. a harder half of Objects-v0's classes.
-
-    Raises:
-        ValueError: on an unknown, repeated or empty class list.
-    """
-    ids = [int(c) for c in class_ids]
-    n_cls = len(ds.classes) if ds.classes is not None else int(ds.y.max()) + 1
-    if not ids or len(set(ids)) != len(ids) or min(ids) < 0 or max(ids) >= n_cls:
-        raise ValueError(f'class subset must be distinct ids in 0..{n_cls - 1}, got {ids}')
-    remap = torch.full((n_cls,), -1, dtype=torch.long)
-    remap[torch.tensor(ids)] = torch.arange(len(ids))
-    keep = torch.nonzero(remap[ds.y] >= 0).flatten()
-    names = [ds.classes[i] for i in ids] if ds.classes is not None else None
-    sources = {'parent': ds.sources, 'class_subset': ids}
-    return TensorSet(ds.x[keep], remap[ds.y[keep]], classes=names, layout=ds.layout,
-                     binning=ds.binning, sources=sources)
-
-
-def per_class_subset(labels: np.ndarray, n: int, seed: int) -> np.ndarray:
-    """Indices of ``n`` samples per class (all of a class that has fewer), a seeded
-    permutation per class; sorted."""
-    if n < 1:
-        raise ValueError(f'train-per-class must be >= 1, got {n}')
-    labels = np.asarray(labels)
-    rng = np.random.default_rng([int(seed), 104729])
-    out = [rng.permutation(np.flatnonzero(labels == c))[:n] for c in np.unique(labels)]
-    return np.sort(np.concatenate(out)).astype(np.int64)
-
-
 def _std(v: Sequence[float]) -> float:
     return float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
-
-
-def machine() -> dict[str, Any]:
-    try:
-        load = list(os.getloadavg())
-    except OSError:  # pragma: no cover
-        load = None
-    return {'host': platform.node(), 'cpu_count': os.cpu_count(),
-            'torch_threads': torch.get_num_threads(), 'processor': platform.processor(),
-            'loadavg_at_end': load, 'cuda': torch.cuda.is_available()}
 
 
 def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
@@ -303,7 +159,6 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
                    extra: dict[str, Any]) -> None:
         """The last round's model as a self-describing checkpoint (``--save-ckpt``)."""
         from .checkpoint import save_checkpoint
-        from .train import provenance
         save_checkpoint(save_ckpt, model=net, classes=meta['classes'],
                         binning=meta['binning'], layout=meta['layout'],
                         provenance=provenance(
@@ -491,7 +346,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .train import import_plugins
     if args.threads:
         torch.set_num_threads(args.threads)
     import_plugins(args.plugin)
@@ -513,7 +367,6 @@ def run(args: argparse.Namespace) -> int:
         if args.tactilesgnet:
             ds = load_tactilesgnet(args.tactilesgnet)
         else:
-            from .train import binning_for
             ds = open_bags(args.bags, task=args.task, topic=args.topic,
                            cache_dir=args.cache_dir,
                            binning=binning_for(args.task, bin_duration_s=args.bin_duration,

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from .snn.base import TactileModel
-from .train import TensorSet, as_tensor_set
+from .datasets import TensorSet, as_tensor_set
 
 
 def remap_labels(ds: TensorSet, ckpt_classes: Sequence[str], path: str = 'checkpoint'
@@ -237,7 +237,7 @@ def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | 
         ``(Checkpoint, TensorSet)`` with labels in the checkpoint's class order.
     """
     from .checkpoint import check_compatible, load_checkpoint, read_raw
-    from .train import open_bags
+    from .datasets import open_bags
     raw = read_raw(ckpt)
     from .checkpoint import _binning_from_dict
     ds = open_bags(bags, binning=_binning_from_dict(raw['binning']), topic=topic,
@@ -524,7 +524,7 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
     from .checkpoint import CheckpointError, CheckpointMismatch, load_checkpoint
     try:
         if args.tactilesgnet:
-            from .crossval import load_tactilesgnet
+            from .datasets import load_tactilesgnet
             data = load_tactilesgnet(args.tactilesgnet)
             ck = load_checkpoint(args.ckpt, layout=data.layout, binning=data.binning,
                                  map_location=device)
@@ -545,7 +545,7 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
 
 
 def run(args: argparse.Namespace) -> int:
-    from .train import resolve_device
+    from .distributed import resolve_device
     args.device = resolve_device(args.device)
     opened = open_for_cli(args, 'lsn-ros eval', device=args.device)
     if isinstance(opened, int):

@@ -41,277 +41,25 @@ from __future__ import annotations
 import argparse
 import copy
 from dataclasses import dataclass, field
-import hashlib
 import math
 import os
 from pathlib import Path
-import platform
 import sys
 import time
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Sequence
 
-import numpy as np
 import torch
 from torch import Tensor
 import torch.distributed as dist
 
+from .datasets import (TASK_DEFAULTS, TensorSet, as_tensor_set, binning_for, build_for,
+                       carve_validation, dataset_meta, load_tactilesgnet, open_bags)
+from .distributed import DistInfo, dist_info, init_distributed, resolve_device
+from .provenance import bag_hash, provenance
+from .recipe import (PRECISIONS, Swapped, add_recipe_flags, augment, apply_train_options,
+                     ema_update, make_optimizer, make_scheduler, recipe_flags,
+                     resolve_recipe)
 from .snn.base import TactileModel
-
-#: keys a recipe may hold (anything else is rejected, so typos fail loudly)
-RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
-               'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas',
-               'precision', 'spike_drop', 'time_shift', 'dropout', 'label_smoothing',
-               'ema', 'loss_scale', 'patience')
-
-#: recipe key -> (model attribute, default, allowed values or range) of the training-time
-#: model options :func:`apply_train_options` sets
-TRAIN_OPTIONS: dict[str, tuple[str, Any, Any]] = {
-    'dropout': ('hidden_dropout', 0.0, (0.0, 1.0)),
-    'label_smoothing': ('label_smoothing', 0.0, (0.0, 1.0)),
-    'loss_scale': ('loss_scale', 'paper', ('paper', 'slayer')),
-}
-#: ``loss_scale`` values
-LOSS_SCALES = TRAIN_OPTIONS['loss_scale'][2]
-
-#: ``precision`` recipe values: ``fp32`` (default), or ``bf16`` = mixed precision
-#: (``torch.autocast``: the linear maps in bfloat16, membrane potentials, losses and the
-#: fp32 master weights in float32; used for the forward/backward passes of training only)
-PRECISIONS = ('fp32', 'bf16')
-
-#: per-task binning defaults (NeuTouch preprocessing published with VT-SNN: the object
-#: windows bin with threshold 1; ``slip_detection/preprocess_slip_data.py`` uses 0, i.e. a
-#: channel fires on any event in its 1 ms bin); slip windows are T = 150 bins from each
-#: label (a slip window starts at the slip onset, README "Bags"), however long the episode
-TASK_DEFAULTS: dict[str, dict[str, Any]] = {
-    'objects': {'bin_duration_s': 0.02, 'threshold': 1},
-    'slip': {'bin_duration_s': 0.001, 'threshold': 0, 'n_bins': 150},
-}
-
-#: datasets up to this many bytes (as uint8 0/1) are held in memory as one tensor
-MATERIALIZE_LIMIT_BYTES = 4 << 30
-
-
-# --------------------------------------------------------------------------- data
-class TensorSet(torch.utils.data.Dataset):
-    """A dataset held as tensors: ``x (S, L, C, T)`` (uint8 0/1 or float) and ``y (S,)``.
-
-    Carries the metadata of the dataset it came from (``classes``, ``layout``,
-    ``binning``, ``sources``) so a :func:`fit` / checkpoint can describe itself.
-    """
-
-    def __init__(self, x: Tensor, y: Tensor, *, classes: Sequence[str] | None = None,
-                 layout: Any = None, binning: Any = None, sources: Any = None):
-        if x.dim() != 4 or y.dim() != 1 or len(x) != len(y):
-            raise ValueError(f'TensorSet: expected x (S, L, C, T) and y (S,), got '
-                             f'{tuple(x.shape)} and {tuple(y.shape)}')
-        self.x, self.y = x, y.long()
-        self.classes = list(classes) if classes is not None else None
-        self.layout, self.binning, self.sources = layout, binning, sources
-
-    def __len__(self) -> int:
-        return len(self.y)
-
-    def __getitem__(self, i: int) -> tuple[Tensor, int]:
-        return self.x[i].float(), int(self.y[i])
-
-    @property
-    def labels(self) -> np.ndarray:
-        return self.y.numpy()
-
-    def subset(self, idx: Sequence[int] | np.ndarray | Tensor) -> 'TensorSet':
-        idx = torch.as_tensor(np.asarray(idx), dtype=torch.long)
-        return TensorSet(self.x[idx], self.y[idx], classes=self.classes, layout=self.layout,
-                         binning=self.binning, sources=self.sources)
-
-
-def as_tensor_set(ds: torch.utils.data.Dataset) -> TensorSet:
-    """Materialise any ``(x (L, C, T), y)`` dataset once (bins each sample once).
-
-    0/1 spike tensors are stored as uint8 (4× less memory); anything else as float32.
-    """
-    if isinstance(ds, TensorSet):
-        return ds
-    meta = {k: getattr(ds, k, None) for k in ('classes', 'layout', 'binning', 'sources')}
-    x, y = getattr(ds, 'x', None), getattr(ds, 'y', None)
-    if isinstance(x, Tensor) and isinstance(y, Tensor) and x.dim() == 4 and len(x) == len(y):
-        return TensorSet(x, y, **meta)  # e.g. BagDataset: already binned tensors
-    n = len(ds)
-    if n == 0:
-        raise ValueError('empty dataset: no samples to train or evaluate on')
-    x0, _ = ds[0]
-    x0 = torch.as_tensor(x0)
-    if x0.dim() != 3:
-        raise ValueError(f'dataset samples must be x of shape (L, C, T), got '
-                         f'{tuple(x0.shape)}')
-    if n * x0.numel() > MATERIALIZE_LIMIT_BYTES:
-        raise ValueError(f'dataset of {n} samples × {tuple(x0.shape)} is too large to '
-                         'hold in memory; train on fewer bags or shorter windows')
-    xs, ys = [], []
-    binary = True
-    for i in range(n):
-        x, y = ds[i]
-        x = torch.as_tensor(x, dtype=torch.float32)
-        if binary and not bool(((x == 0) | (x == 1)).all()):
-            binary = False
-        xs.append(x)
-        ys.append(int(y))
-    x = torch.stack(xs)
-    x = x.to(torch.uint8) if binary else x
-    if meta['classes'] is None and hasattr(ds, 'dataset'):  # torch Subset
-        meta = {k: getattr(ds.dataset, k, None) for k in meta}
-    return TensorSet(x, torch.tensor(ys), **meta)
-
-
-# --------------------------------------------------------------------------- recipe
-def resolve_recipe(model: TactileModel | type[TactileModel],
-                   overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The model's ``TRAIN_DEFAULTS`` with ``overrides`` (``None`` values ignored)."""
-    recipe = dict(TactileModel.TRAIN_DEFAULTS)
-    recipe.update(getattr(model, 'TRAIN_DEFAULTS', {}) or {})
-    for k, v in (overrides or {}).items():
-        if v is not None:
-            recipe[k] = v
-    unknown = sorted(set(recipe) - set(RECIPE_KEYS))
-    if unknown:
-        raise ValueError(f'unknown training recipe keys {unknown}; known: {RECIPE_KEYS}')
-    return recipe
-
-
-def make_optimizer(params: Iterable[torch.nn.Parameter],
-                   recipe: dict[str, Any]) -> torch.optim.Optimizer:
-    """Optimizer from a recipe (``adam`` with ``amsgrad``, ``rmsprop`` with L2, ...)."""
-    name = str(recipe.get('optimizer', 'adam')).lower()
-    lr, wd = float(recipe['lr']), float(recipe.get('weight_decay', 0.0) or 0.0)
-    extra = {}
-    if recipe.get('eps') is not None:
-        extra['eps'] = float(recipe['eps'])
-    if name in ('adam', 'adamw'):
-        if recipe.get('betas') is not None:
-            extra['betas'] = tuple(recipe['betas'])
-        cls = torch.optim.Adam if name == 'adam' else torch.optim.AdamW
-        return cls(params, lr=lr, weight_decay=wd, amsgrad=bool(recipe.get('amsgrad')),
-                   **extra)
-    if name == 'rmsprop':
-        if recipe.get('alpha') is not None:
-            extra['alpha'] = float(recipe['alpha'])
-        return torch.optim.RMSprop(params, lr=lr, weight_decay=wd,
-                                   momentum=float(recipe.get('momentum') or 0.0), **extra)
-    if name == 'sgd':
-        return torch.optim.SGD(params, lr=lr, weight_decay=wd,
-                               momentum=float(recipe.get('momentum') or 0.0))
-    raise ValueError(f'unknown optimizer {name!r}; use adam, adamw, rmsprop or sgd')
-
-
-def make_scheduler(opt: torch.optim.Optimizer,
-                   recipe: dict[str, Any]) -> torch.optim.lr_scheduler.LRScheduler:
-    """StepLR (×``lr_gamma`` every ``lr_step`` epochs), or constant if ``lr_step`` is 0."""
-    step = int(recipe.get('lr_step') or 0)
-    if step <= 0:
-        return torch.optim.lr_scheduler.LambdaLR(opt, lambda e: 1.0)
-    return torch.optim.lr_scheduler.StepLR(opt, step_size=step,
-                                           gamma=float(recipe.get('lr_gamma', 0.1)))
-
-
-def apply_train_options(model: TactileModel, recipe: dict[str, Any]) -> None:
-    """Set the recipe's training-time model options (:data:`TRAIN_OPTIONS`) on ``model``.
-
-    Raises:
-        ValueError: a value out of range, or a non-default option the model does not have
-            (e.g. ``label_smoothing`` on an SRM model).
-    """
-    for key, (attr, default, allowed) in TRAIN_OPTIONS.items():
-        v = recipe.get(key)
-        v = default if v is None else v
-        if isinstance(default, float):
-            v = float(v)
-            lo, hi = allowed
-            if not lo <= v < hi:
-                raise ValueError(f'{key} must be in [{lo}, {hi}), got {v}')
-        elif v not in allowed:
-            raise ValueError(f'{key} must be one of {allowed}, got {v!r}')
-        if hasattr(model, attr):
-            setattr(model, attr, v)
-        elif v != default:
-            raise ValueError(f'{model.name}: the model has no {key} option (recipe {key}='
-                             f'{v!r}); leave it at {default!r}')
-
-
-@torch.no_grad()
-def _ema_update(ema: dict[str, Tensor], model: torch.nn.Module, decay: float) -> None:
-    for k, v in model.state_dict().items():
-        if v.dtype.is_floating_point:
-            ema[k].mul_(decay).add_(v.detach(), alpha=1.0 - decay)
-        else:
-            ema[k].copy_(v)
-
-
-class _Swapped:
-    """``with _Swapped(model, state):`` the model holds ``state`` inside, its own weights
-    after (for evaluating the EMA weights; ``state`` None = no-op)."""
-
-    def __init__(self, model: torch.nn.Module, state: dict[str, Tensor] | None):
-        self.model, self.state, self.live = model, state, None
-
-    def __enter__(self) -> None:
-        if self.state is not None:
-            self.live = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
-            self.model.load_state_dict(self.state)
-
-    def __exit__(self, *exc: Any) -> None:
-        if self.live is not None:
-            self.model.load_state_dict(self.live)
-
-
-# --------------------------------------------------------------------------- distributed
-@dataclass
-class DistInfo:
-    """This process's place in a (possibly single-process) run."""
-
-    rank: int = 0
-    world: int = 1
-    local_rank: int = 0
-
-    @property
-    def enabled(self) -> bool:
-        return self.world > 1
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-
-def dist_info() -> DistInfo:
-    """Read torchrun's environment (``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``)."""
-    if dist.is_available() and dist.is_initialized():
-        return DistInfo(dist.get_rank(), dist.get_world_size(),
-                        int(os.environ.get('LOCAL_RANK', dist.get_rank())))
-    return DistInfo(int(os.environ.get('RANK', 0)), int(os.environ.get('WORLD_SIZE', 1)),
-                    int(os.environ.get('LOCAL_RANK', 0)))
-
-
-def init_distributed(device: str) -> DistInfo:
-    """Join the torchrun process group (gloo on CPU, nccl on CUDA) if there is one."""
-    info = dist_info()
-    if info.world > 1 and not dist.is_initialized():
-        backend = 'nccl' if str(device).startswith('cuda') else 'gloo'
-        dist.init_process_group(backend=backend)
-        info = dist_info()
-    return info
-
-
-def resolve_device(device: str | None, info: DistInfo | None = None) -> torch.device:
-    """``'auto'``/``None``: CUDA when available (one GPU per local rank), else CPU."""
-    info = info or dist_info()
-    if device in (None, 'auto'):
-        device = 'cuda' if torch.cuda.is_available() else 'cpu'
-    if device == 'cuda' and info.enabled:
-        device = f'cuda:{info.local_rank % max(1, torch.cuda.device_count())}'
-    dev = torch.device(device)
-    if dev.type == 'cuda':
-        if not torch.cuda.is_available():
-            raise ValueError('--device cuda requested but no CUDA device is available')
-        torch.cuda.set_device(dev)
-    return dev
 
 
 # --------------------------------------------------------------------------- loop
@@ -365,36 +113,6 @@ def _epoch_permutation(n: int, seed: int, epoch: int) -> Tensor:
     run draws exactly the orders an uninterrupted run would."""
     g = torch.Generator().manual_seed((int(seed) * 1_000_003 + int(epoch)) % (2 ** 63))
     return torch.randperm(n, generator=g)
-
-
-@torch.no_grad()
-def augment(x: Tensor, *, spike_drop: float = 0.0, time_shift: int = 0,
-            generator: torch.Generator | None = None) -> Tensor:
-    """Training-time augmentation of a batch of spike tensors ``x (N, L, C, T)``.
-
-    * ``spike_drop`` p: every input spike is deleted with probability p (a sensor that
-      misses events);
-    * ``time_shift`` s: each sample is shifted along time by a uniform integer in
-      ``[-s, s]`` bins, zero-filled (the grasp starts a little earlier or later in its
-      window).
-
-    Both are off at 0 (the published recipes use none) and never applied to evaluation.
-    """
-    if time_shift:
-        s = int(time_shift)
-        n, T = x.shape[0], x.shape[-1]
-        shifts = torch.randint(-s, s + 1, (n,), generator=generator)
-        out = torch.zeros_like(x)
-        for k, d in enumerate(shifts.tolist()):
-            if d >= 0:
-                out[k, ..., d:] = x[k, ..., :T - d]
-            else:
-                out[k, ..., :T + d] = x[k, ..., -d:]
-        x = out
-    if spike_drop:
-        keep = torch.rand(x.shape, generator=generator, device='cpu') >= float(spike_drop)
-        x = x * keep.to(device=x.device, dtype=x.dtype)
-    return x
 
 
 @torch.no_grad()
@@ -620,7 +338,7 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
                 torch.nn.utils.clip_grad_norm_(model.parameters(), float(rec['grad_clip']))
             opt.step()
             if ema is not None:
-                _ema_update(ema, model, ema_decay)
+                ema_update(ema, model, ema_decay)
             if weight > 0:
                 loss_sum += loss.detach().double().cpu() * (1 if sum_loss else len(mine))
                 correct += (out.scores.detach().argmax(-1) == y).sum().double().cpu()
@@ -638,7 +356,7 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
             'lr': float(opt.param_groups[0]['lr'])}
         sched.step()
         if va is not None:
-            with _Swapped(model, ema):
+            with Swapped(model, ema):
                 c, n = predict_tensor_set(model, va, batch_size=eval_batch_size, device=dev,
                                           info=info)
             row['val_acc'] = c / max(n, 1)
@@ -650,7 +368,7 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
                 best_state = {k: v.detach().cpu().clone() for k, v in
                               (ema if ema is not None else model.state_dict()).items()}
         if te is not None:
-            with _Swapped(model, ema):
+            with Swapped(model, ema):
                 c, n = predict_tensor_set(model, te, batch_size=eval_batch_size, device=dev,
                                           info=info)
             row['test_acc'] = c / max(n, 1)
@@ -689,148 +407,6 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
         model.load_state_dict(ema)
     model.eval()
     return hist
-
-
-# --------------------------------------------------------------------------- provenance
-def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, 'rb') as fh:
-        for block in iter(lambda: fh.read(chunk), b''):
-            h.update(block)
-    return h.hexdigest()
-
-
-def bag_hash(path: str | os.PathLike) -> str:
-    """sha256 of a bag (a rosbag2 folder: over its files' names and contents)."""
-    p = Path(path)
-    if p.is_file():
-        return file_sha256(p)
-    h = hashlib.sha256()
-    for f in sorted(q for q in p.rglob('*') if q.is_file()):
-        h.update(str(f.relative_to(p)).encode())
-        h.update(file_sha256(f).encode())
-    return h.hexdigest()
-
-
-def versions() -> dict[str, str]:
-    from . import __version__
-    out = {'lsn_ros': str(__version__), 'torch': str(torch.__version__),
-           'numpy': str(np.__version__),
-           'python': platform.python_version()}
-    try:
-        import rosbags
-        out['rosbags'] = str(getattr(rosbags, '__version__', 'unknown'))
-    except ImportError:  # pragma: no cover
-        pass
-    return out
-
-
-def provenance(*, sources: Any, seed: int, recipe: dict[str, Any], history: History | None,
-               extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The ``provenance`` block of a checkpoint."""
-    out: dict[str, Any] = {
-        'sources': sources, 'seed': seed, 'recipe': recipe, 'versions': versions(),
-        'created_utc': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
-        'command': ' '.join(sys.argv), 'host': platform.node(),
-        'world_size': dist_info().world,
-    }
-    if history is not None:
-        out['metrics'] = {k: history.last(k) for k in ('loss', 'train_acc', 'val_acc')
-                          if history.last(k) is not None}
-        out['history'] = history.epochs
-        out['epochs_trained'] = len(history.epochs)
-        out['best_val_epoch'] = history.best_val_epoch
-        out['selected'] = history.selected
-        out['wall_time_s'] = history.wall_time_s
-    out.update(extra or {})
-    return out
-
-
-# --------------------------------------------------------------------------- bags
-def binning_for(task: str, *, bin_duration_s: float | None = None,
-                threshold: int | None = None, n_bins: int | None = None,
-                n_taxels: int | None = None) -> Any:
-    """A ``BinningConfig`` with the task's defaults (objects 20 ms, slip 1 ms)."""
-    from .data.binning import BinningConfig
-    if task not in TASK_DEFAULTS:
-        raise ValueError(f'unknown task {task!r}; use {" or ".join(TASK_DEFAULTS)}')
-    d = dict(TASK_DEFAULTS[task])
-    if bin_duration_s is not None:
-        d['bin_duration_s'] = bin_duration_s
-    if threshold is not None:
-        d['threshold'] = threshold
-    if n_bins is not None:
-        d['n_bins'] = n_bins
-    if n_taxels is not None:
-        d['n_taxels'] = n_taxels
-    return BinningConfig(**d)
-
-
-def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
-              binning: Any = None, topic: str | None = None,
-              cache_dir: str | os.PathLike | None = None) -> Any:
-    """``BagDataset`` over ``bags`` with the task's binning (or ``binning``)."""
-    from .data.dataset import BagDataset
-    if not bags:
-        raise ValueError('no bags given (--bags BAG...)')
-    for b in bags:
-        if not Path(b).exists():
-            raise FileNotFoundError(f'bag {b} not found')
-    cfg = binning if binning is not None else binning_for(task)
-    kw: dict[str, Any] = {}
-    if topic:
-        kw['topic'] = topic
-    if cache_dir:
-        kw['cache_dir'] = cache_dir
-    return BagDataset([str(b) for b in bags], cfg, **kw)
-
-
-def dataset_meta(ds: Any) -> dict[str, Any]:
-    """``classes``, ``layout``, ``binning``, ``sources`` of a dataset (with fallbacks)."""
-    out = {k: getattr(ds, k, None) for k in ('classes', 'layout', 'binning', 'sources')}
-    if out['classes'] is None:
-        raise ValueError('the dataset has no .classes; name the classes')
-    return out
-
-
-def layout_kwargs(layout: Any) -> dict[str, Any]:
-    """Model kwargs a sensor layout provides: ``coords`` (L, 2) and ``taxels_per_finger``
-    (the spatial graph and the per-pad location order need them)."""
-    if layout is None:
-        return {}
-    d = layout.to_dict() if hasattr(layout, 'to_dict') else dict(layout)
-    out: dict[str, Any] = {}
-    if d.get('coords') is not None:
-        out['coords'] = np.asarray(d['coords'], dtype=np.float64).tolist()
-    if d.get('taxels_per_finger'):
-        out['taxels_per_finger'] = int(d['taxels_per_finger'])
-    return out
-
-
-def build_for(name: str, ds: Any, model_kwargs: dict[str, Any] | None = None,
-              seed: int = 0) -> TactileModel:
-    """Build registry model ``name`` sized for dataset ``ds`` (L, C, T, K), seeded.
-
-    The dataset's layout supplies ``coords`` / ``taxels_per_finger`` to models that take
-    them (models that do not are built without them).
-    """
-    from .snn.registry import build_model
-    x0, _ = ds[0]
-    L, C, T = tuple(torch.as_tensor(x0).shape)
-    sizes = dict(n_locations=L, n_channels=C, n_steps=T, n_classes=len(ds.classes))
-    user = dict(model_kwargs or {})
-    geo = {k: v for k, v in layout_kwargs(getattr(ds, 'layout', None)).items()
-           if k not in user}
-    if geo and len(geo.get('coords', [None] * L)) != L:
-        geo = {}
-    torch.manual_seed(seed)
-    try:
-        return build_model(name, **{**geo, **user, **sizes})
-    except TypeError:
-        if not geo:
-            raise
-    torch.manual_seed(seed)
-    return build_model(name, **{**user, **sizes})
 
 
 def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str | os.PathLike,
@@ -889,7 +465,6 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
     full = as_tensor_set(ds)
     train_set, val_set = full, None
     if val_frac > 0:
-        from .crossval import carve_validation
         tr_idx, va_idx = carve_validation(full.labels, val_frac, seed)
         train_set, val_set = full.subset(tr_idx), full.subset(va_idx)
     net = build_for(model, full, model_kwargs, seed)
@@ -990,38 +565,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='import MODULE first (registers your own @register models)')
 
 
-def add_recipe_flags(p: argparse.ArgumentParser) -> None:
-    """``--precision``, ``--spike-drop``, ``--time-shift`` (``lsn-ros train`` and
-    ``crossval``); :func:`recipe_flags` reads them back as recipe overrides."""
-    p.add_argument('--precision', default=None, choices=list(PRECISIONS),
-                   help="training passes in fp32 or bf16 mixed precision (default: the "
-                        "model's recipe)")
-    p.add_argument('--spike-drop', type=float, default=None, metavar='P',
-                   help='augmentation: delete each training input spike with probability P')
-    p.add_argument('--time-shift', type=int, default=None, metavar='BINS',
-                   help='augmentation: shift each training sample by up to ±BINS bins')
-    p.add_argument('--dropout', type=float, default=None, metavar='P',
-                   help='dropout P on hidden spikes during training (LIF-GNN, SRM models)')
-    p.add_argument('--label-smoothing', type=float, default=None, metavar='EPS',
-                   help='MSE targets (1-EPS)*one_hot + EPS/K (LIF-GNN models)')
-    p.add_argument('--ema', type=float, default=None, metavar='DECAY',
-                   help='evaluate / keep an exponential moving average of the weights')
-    p.add_argument('--loss-scale', default=None, choices=list(LOSS_SCALES),
-                   help="SRM models: 'paper' (eq. 17/18, batch mean) or 'slayer' "
-                        '(numSpikes: PSP-weighted, batch sum)')
-    p.add_argument('--patience', type=int, default=None, metavar='E',
-                   help='with validation selection: stop after E epochs without a better '
-                        'validation accuracy')
-
-
-def recipe_flags(args: argparse.Namespace) -> dict[str, Any]:
-    """The recipe overrides of :func:`add_recipe_flags` (``None`` = the model's)."""
-    return {'precision': args.precision, 'spike_drop': args.spike_drop,
-            'time_shift': args.time_shift, 'dropout': args.dropout,
-            'label_smoothing': args.label_smoothing, 'ema': args.ema,
-            'loss_scale': args.loss_scale, 'patience': args.patience}
-
-
 def parse_model_args(items: Sequence[str]) -> dict[str, Any]:
     import json
     out: dict[str, Any] = {}
@@ -1056,7 +599,6 @@ def run(args: argparse.Namespace) -> int:
     try:
         dataset = None
         if args.tactilesgnet:
-            from .crossval import load_tactilesgnet
             dataset = load_tactilesgnet(args.tactilesgnet)
         out = train_from_bags(
             args.bags or [], dataset=dataset, model=args.model, out=args.out, task=args.task,

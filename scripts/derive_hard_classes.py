@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from lsn_ros.anchor import _features, _fit, _standardise, fit_anchor
-from lsn_ros.crossval import carve_validation, load_tactilesgnet, stratified_splits
+from lsn_ros.datasets import carve_validation, load_tactilesgnet, stratified_splits
 
 
 def main() -> None:

@@ -124,7 +124,7 @@ def _card(task: str, spec: dict, ck, acc: float, n_train: int, n_test: int,
 
 def train_task(task: str, out_dir: Path, work: Path, *, epochs: int | None = None,
                progress: bool = True) -> dict:
-    from lsn_ros import train
+    from lsn_ros import datasets, train
     from lsn_ros.checkpoint import load_checkpoint
     from lsn_ros.data import synth
     spec = dict(TASKS[task])
@@ -142,8 +142,8 @@ def train_task(task: str, out_dir: Path, work: Path, *, epochs: int | None = Non
                           recipe=spec['recipe'], device='cpu', progress=progress)
     wall = time.time() - t0
     ck = load_checkpoint(out)
-    test_ds = train.open_bags([te], task=task, binning=binning)
-    train_ds = train.open_bags([tr], task=task, binning=binning)
+    test_ds = datasets.open_bags([te], task=task, binning=binning)
+    train_ds = datasets.open_bags([tr], task=task, binning=binning)
     acc = train.accuracy(ck.model, test_ds)
     card = out_dir / f'{task}.md'
     card.write_text(_card(task, spec, ck, acc, len(train_ds), len(test_ds), wall, out))
@@ -237,24 +237,24 @@ def train_slip(out_dir: Path, work: Path, *, epochs: int | None = None,
     """Train the slip candidates and references, pick and write ``slip.pt`` + card."""
     import shutil
     import numpy as np
-    from lsn_ros import train
+    from lsn_ros import datasets, train
     from lsn_ros.bench.models import slip_stream_cost
     from lsn_ros.checkpoint import load_checkpoint
-    from lsn_ros.crossval import carve_validation
+    from lsn_ros.datasets import carve_validation
     from lsn_ros.data import synth
     spec = SLIP
     ntr = per_class or spec['train_per_class']
     nte = per_class or spec['test_per_class']
-    binning = train.binning_for('slip')
+    binning = datasets.binning_for('slip')
     t0 = time.time()
     tr_bag = synth.make('slip', work, seed=spec['train_seed'], per_class=ntr,
                         name='slip_train')
     te_bag = synth.make('slip', work, seed=spec['test_seed'], per_class=nte,
                         name='slip_test')
     print(f'slip data: {time.time() - t0:.0f} s', flush=True)
-    tr_ds = train.open_bags([tr_bag], task='slip', binning=binning)
-    te_ds = train.open_bags([te_bag], task='slip', binning=binning)
-    full, test = train.as_tensor_set(tr_ds), train.as_tensor_set(te_ds)
+    tr_ds = datasets.open_bags([tr_bag], task='slip', binning=binning)
+    te_ds = datasets.open_bags([te_bag], task='slip', binning=binning)
+    full, test = datasets.as_tensor_set(tr_ds), datasets.as_tensor_set(te_ds)
     classes = list(full.classes)
     a, b = carve_validation(full.labels, spec['val_frac'], spec['seed'])
     tr_part, va_part = full.subset(a), full.subset(b)
@@ -363,7 +363,7 @@ def onset_window_set(episodes, binning, classes: list[str], *, n_bins: int, seed
     """A ``TensorSet`` of :func:`~lsn_ros.data.dataset.onset_windows` over ``episodes``:
     before the event ``stable``; after it the episode's label (slip: ``d >= d_min``)."""
     import numpy as np
-    from lsn_ros import train
+    from lsn_ros import datasets
     from lsn_ros.data.dataset import onset_windows
     rng = np.random.default_rng(seed)
     xs, ys = [], []
@@ -376,9 +376,9 @@ def onset_window_set(episodes, binning, classes: list[str], *, n_bins: int, seed
                                      d_min=d_min if slip else 0, d_early=d_early)
         xs.append(xw)
         ys.append(np.where(after & slip, si, st))
-    return train.TensorSet(torch.from_numpy(np.concatenate(xs)),
-                           torch.from_numpy(np.concatenate(ys)), classes=classes,
-                           binning=binning)
+    return datasets.TensorSet(torch.from_numpy(np.concatenate(xs)),
+                              torch.from_numpy(np.concatenate(ys)), classes=classes,
+                              binning=binning)
 
 
 def _stream_eval(ckpt: Path, bag: Path, policy: dict) -> dict:
@@ -419,10 +419,10 @@ def train_slip_stream(out_dir: Path, work: Path, *, epochs: int | None = None,
     import dataclasses
     import shutil
     import numpy as np
-    from lsn_ros import train
+    from lsn_ros import datasets, train
     from lsn_ros.bench.models import slip_stream_cost
     from lsn_ros.checkpoint import load_checkpoint
-    from lsn_ros.crossval import carve_validation
+    from lsn_ros.datasets import carve_validation
     from lsn_ros.data import bags as bagmod, synth
     from lsn_ros.data.layout import neutouch
     spec = SLIP_STREAM
@@ -430,7 +430,7 @@ def train_slip_stream(out_dir: Path, work: Path, *, epochs: int | None = None,
     nte = per_class or spec['test_per_class']
     sspec = synth.SlipSpec(per_class=ntr)
     layout = neutouch(2)
-    binning = dataclasses.replace(train.binning_for('slip'), n_taxels=layout.n_locations)
+    binning = dataclasses.replace(datasets.binning_for('slip'), n_taxels=layout.n_locations)
     classes = ['slip', 'stable']
     t0 = time.time()
     eps = synth.generate_slip(sspec, spec['train_seed'])
@@ -485,8 +485,8 @@ def train_slip_stream(out_dir: Path, work: Path, *, epochs: int | None = None,
         print(f"slip held-out {n}: {', '.join(f'{k} {_brief(v)}' for k, v in held[n].items())}",
               flush=True)
     # window level: onset windows of validation, the episode windows of the held-out bag
-    te_ds = train.open_bags([te_bag], task='slip', binning=binning)
-    test = train.as_tensor_set(te_ds)
+    te_ds = datasets.open_bags([te_bag], task='slip', binning=binning)
+    test = datasets.as_tensor_set(te_ds)
     te_kinds = _window_kinds(te_ds, te_bag)
     win = {}
     for n, p in cands.items():

@@ -1,7 +1,7 @@
 """Validation-only recipe comparison (issue 12 item 3): never touches a test split.
 
 Round 0 of the 5-round stratified 80/20 protocol (seed 0) gives a training part; it is
-carved 80/20 (stratified, :func:`lsn_ros.crossval.carve_validation`, seed 0) into a
+carved 80/20 (stratified, :func:`lsn_ros.datasets.carve_validation`, seed 0) into a
 fitting part and a validation part. The model is trained on the fitting part with the
 recipe overrides given, and the validation accuracy is logged every epoch. The test part
 of round 0 is never loaded into the run.
@@ -24,9 +24,11 @@ import time
 
 import torch
 
-from lsn_ros.crossval import (carve_validation, load_tactilesgnet, machine,
+from lsn_ros.datasets import (build_for, carve_validation, load_tactilesgnet,
                               restrict_classes, stratified_splits)
-from lsn_ros.train import add_recipe_flags, build_for, fit, recipe_flags, versions
+from lsn_ros.provenance import machine, versions
+from lsn_ros.recipe import add_recipe_flags, recipe_flags
+from lsn_ros.train import fit
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,10 +15,9 @@ sys.path.insert(0, str(HERE))
 from train_tiny_model import make_tensor_set  # noqa: E402
 
 from lsn_ros.anchor import fit_anchor  # noqa: E402
-from lsn_ros.crossval import (REQUIRED_KEYS, per_class_subset,  # noqa: E402
-                              restrict_classes)
+from lsn_ros.crossval import REQUIRED_KEYS  # noqa: E402
+from lsn_ros.datasets import TensorSet, per_class_subset, restrict_classes  # noqa: E402
 from lsn_ros.snn.registry import build_model  # noqa: E402
-from lsn_ros.train import TensorSet  # noqa: E402
 
 
 def _timing_set(n_per_class=16, L=4, C=2, T=20, seed=0) -> TensorSet:
@@ -88,7 +87,7 @@ def test_anchor_crossval_json_schema_and_checkpoint(tmp_path, capsys):
     assert c.model.config['name'] == 'anchor'
     assert c.model.config['kwargs']['n_chunks'] == rep['chosen_per_split'][-1]['n_chunks']
     te = c.provenance['test_indices']
-    from lsn_ros.crossval import load_tactilesgnet
+    from lsn_ros.datasets import load_tactilesgnet
     full = load_tactilesgnet(folder)
     acc = (c.model.predict(full.x[te].float()) == full.y[te]).float().mean()
     assert acc.item() == pytest.approx(rep['accuracy_per_split'][-1])

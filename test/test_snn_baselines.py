@@ -8,7 +8,7 @@ import torch
 
 from lsn_ros.snn.baselines import VTSNN_GRID, grid_matrix
 from lsn_ros.snn.registry import build_model, model_from_config
-from lsn_ros.train import make_optimizer
+from lsn_ros.recipe import make_optimizer
 
 K = 3
 CASES = (('gru_mlp', 39, 20, {}), ('cnn3d', 39, 24, {}), ('cnn3d', 78, 24, {}),

@@ -7,7 +7,7 @@ import torch
 from lsn_ros.snn import graphs, losses
 from lsn_ros.snn.registry import build_model, model_from_config
 from lsn_ros.snn.srm_fc import time_weight
-from lsn_ros.train import make_optimizer
+from lsn_ros.recipe import make_optimizer
 
 NAMES = ('hybrid_srm_fc', 'tactile_snn', 'location_tactile_snn')
 L, C, K = 39, 2, 3

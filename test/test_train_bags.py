@@ -61,14 +61,14 @@ def test_train_checkpoint_eval_round_trip(synth_bags, tmp_path, capsys):
 
 
 def test_logreg_from_bags_learns(synth_bags, tmp_path):
-    from lsn_ros import train
+    from lsn_ros import datasets, train
     from lsn_ros.checkpoint import load_checkpoint
     tr, te = synth_bags
-    cfg = train.binning_for('objects', bin_duration_s=BIN_S, n_bins=N_BINS)
+    cfg = datasets.binning_for('objects', bin_duration_s=BIN_S, n_bins=N_BINS)
     ck = train.train_from_bags([tr], model='logreg', out=tmp_path / 'lr.pt', epochs=15,
                                seed=0, binning=cfg)
     c = load_checkpoint(ck)
-    acc = train.accuracy(c.model, train.open_bags([te], binning=c.binning))
+    acc = train.accuracy(c.model, datasets.open_bags([te], binning=c.binning))
     assert acc >= 0.75  # 3 classes: chance is 0.33
 
 
@@ -77,8 +77,8 @@ def test_eval_refuses_checkpoint_from_another_sensor(synth_bags, ev_objects_dir,
     """A 78-taxel synthetic-sensor model on real 39-taxel Objects-v0 bags: refused."""
     from lsn_ros.data.convert import convert_tactilesgnet
     tr, _ = synth_bags
-    from lsn_ros import train
-    cfg = train.binning_for('objects', bin_duration_s=BIN_S, n_bins=N_BINS)
+    from lsn_ros import datasets, train
+    cfg = datasets.binning_for('objects', bin_duration_s=BIN_S, n_bins=N_BINS)
     ck = train.train_from_bags([tr], model='logreg', out=tmp_path / 'lr.pt', epochs=1,
                                binning=cfg)
     real = convert_tactilesgnet(ev_objects_dir, tmp_path / 'real', limit=4)

@@ -205,7 +205,8 @@ def test_crossval_json_schema(tmp_path, capsys):
 
 
 def test_crossval_select_val_carves_from_training_part(tmp_path):
-    from lsn_ros.crossval import carve_validation, crossval
+    from lsn_ros.crossval import crossval
+    from lsn_ros.datasets import carve_validation
     ds = make_tensor_set(n_per_class=10)
     rep = crossval(ds, 'test_tiny', splits=2, epochs=2, select='val', val_frac=0.25)
     for r in rep['rounds']:
@@ -317,7 +318,7 @@ def test_bf16_precision_trains_with_float32_master_weights():
 
 
 def test_augment_drops_and_shifts_spikes():
-    from lsn_ros.train import augment
+    from lsn_ros.recipe import augment
     g = torch.Generator().manual_seed(0)
     x = torch.zeros(4, 3, 2, 20)
     x[..., 5] = 1.0
@@ -405,7 +406,7 @@ def test_levers_resume_through_checkpoint_equals_uninterrupted(tmp_path, name):
     """Dropout + EMA (+ label smoothing / SLAYER loss scale) on: stop after 1 epoch, save
     through a real .state file, resume in a fresh model: identical history and weights;
     the options are in the checkpoint's provenance and the levers change the run."""
-    from lsn_ros.train import provenance
+    from lsn_ros.provenance import provenance
     ds = make_tensor_set()
     rec = LEVERS[name]
     full = _hybrid(name)

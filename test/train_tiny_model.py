@@ -51,7 +51,7 @@ else:
 
 def make_tensor_set(n_per_class=12, n_classes=3, L=6, C=2, T=10, seed=0):
     """Separable 0/1 spike data: class k fires mostly on taxels k, k+3, ..."""
-    from lsn_ros.train import TensorSet
+    from lsn_ros.datasets import TensorSet
     g = torch.Generator().manual_seed(seed)
     xs, ys = [], []
     for k in range(n_classes):

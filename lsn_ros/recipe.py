@@ -1,0 +1,203 @@
+"""The training recipe, apart from the epoch loop (:func:`lsn_ros.train.fit`).
+
+A recipe is the model's ``TRAIN_DEFAULTS`` with overrides (:func:`resolve_recipe`, keys
+:data:`RECIPE_KEYS`, documented in :mod:`lsn_ros.train`): the optimiser
+(:func:`make_optimizer`), the learning-rate schedule (:func:`make_scheduler`), the
+training-time model options (:func:`apply_train_options`: dropout, label smoothing, loss
+scale), precision (:data:`PRECISIONS`), augmentation (:func:`augment`), the weight EMA
+(:func:`ema_update`, :class:`Swapped`) and the CLI flags shared by ``lsn-ros train`` and
+``crossval`` (:func:`add_recipe_flags`, :func:`recipe_flags`).
+
+Imports only torch and :mod:`lsn_ros.snn`.
+"""
+from __future__ import annotations
+
+import argparse
+from typing import Any, Iterable
+
+import torch
+from torch import Tensor
+
+from .snn.base import TactileModel
+
+#: keys a recipe may hold (anything else is rejected, so typos fail loudly)
+RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
+               'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas',
+               'precision', 'spike_drop', 'time_shift', 'dropout', 'label_smoothing',
+               'ema', 'loss_scale', 'patience')
+
+#: recipe key -> (model attribute, default, allowed values or range) of the training-time
+#: model options :func:`apply_train_options` sets
+TRAIN_OPTIONS: dict[str, tuple[str, Any, Any]] = {
+    'dropout': ('hidden_dropout', 0.0, (0.0, 1.0)),
+    'label_smoothing': ('label_smoothing', 0.0, (0.0, 1.0)),
+    'loss_scale': ('loss_scale', 'paper', ('paper', 'slayer')),
+}
+#: ``loss_scale`` values
+LOSS_SCALES = TRAIN_OPTIONS['loss_scale'][2]
+
+#: ``precision`` recipe values: ``fp32`` (default), or ``bf16`` = mixed precision
+#: (``torch.autocast``: the linear maps in bfloat16, membrane potentials, losses and the
+#: fp32 master weights in float32; used for the forward/backward passes of training only)
+PRECISIONS = ('fp32', 'bf16')
+
+
+def resolve_recipe(model: TactileModel | type[TactileModel],
+                   overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The model's ``TRAIN_DEFAULTS`` with ``overrides`` (``None`` values ignored)."""
+    recipe = dict(TactileModel.TRAIN_DEFAULTS)
+    recipe.update(getattr(model, 'TRAIN_DEFAULTS', {}) or {})
+    for k, v in (overrides or {}).items():
+        if v is not None:
+            recipe[k] = v
+    unknown = sorted(set(recipe) - set(RECIPE_KEYS))
+    if unknown:
+        raise ValueError(f'unknown training recipe keys {unknown}; known: {RECIPE_KEYS}')
+    return recipe
+
+
+def make_optimizer(params: Iterable[torch.nn.Parameter],
+                   recipe: dict[str, Any]) -> torch.optim.Optimizer:
+    """Optimizer from a recipe (``adam`` with ``amsgrad``, ``rmsprop`` with L2, ...)."""
+    name = str(recipe.get('optimizer', 'adam')).lower()
+    lr, wd = float(recipe['lr']), float(recipe.get('weight_decay', 0.0) or 0.0)
+    extra = {}
+    if recipe.get('eps') is not None:
+        extra['eps'] = float(recipe['eps'])
+    if name in ('adam', 'adamw'):
+        if recipe.get('betas') is not None:
+            extra['betas'] = tuple(recipe['betas'])
+        cls = torch.optim.Adam if name == 'adam' else torch.optim.AdamW
+        return cls(params, lr=lr, weight_decay=wd, amsgrad=bool(recipe.get('amsgrad')),
+                   **extra)
+    if name == 'rmsprop':
+        if recipe.get('alpha') is not None:
+            extra['alpha'] = float(recipe['alpha'])
+        return torch.optim.RMSprop(params, lr=lr, weight_decay=wd,
+                                   momentum=float(recipe.get('momentum') or 0.0), **extra)
+    if name == 'sgd':
+        return torch.optim.SGD(params, lr=lr, weight_decay=wd,
+                               momentum=float(recipe.get('momentum') or 0.0))
+    raise ValueError(f'unknown optimizer {name!r}; use adam, adamw, rmsprop or sgd')
+
+
+def make_scheduler(opt: torch.optim.Optimizer,
+                   recipe: dict[str, Any]) -> torch.optim.lr_scheduler.LRScheduler:
+    """StepLR (×``lr_gamma`` every ``lr_step`` epochs), or constant if ``lr_step`` is 0."""
+    step = int(recipe.get('lr_step') or 0)
+    if step <= 0:
+        return torch.optim.lr_scheduler.LambdaLR(opt, lambda e: 1.0)
+    return torch.optim.lr_scheduler.StepLR(opt, step_size=step,
+                                           gamma=float(recipe.get('lr_gamma', 0.1)))
+
+
+def apply_train_options(model: TactileModel, recipe: dict[str, Any]) -> None:
+    """Set the recipe's training-time model options (:data:`TRAIN_OPTIONS`) on ``model``.
+
+    Raises:
+        ValueError: a value out of range, or a non-default option the model does not have
+            (e.g. ``label_smoothing`` on an SRM model).
+    """
+    for key, (attr, default, allowed) in TRAIN_OPTIONS.items():
+        v = recipe.get(key)
+        v = default if v is None else v
+        if isinstance(default, float):
+            v = float(v)
+            lo, hi = allowed
+            if not lo <= v < hi:
+                raise ValueError(f'{key} must be in [{lo}, {hi}), got {v}')
+        elif v not in allowed:
+            raise ValueError(f'{key} must be one of {allowed}, got {v!r}')
+        if hasattr(model, attr):
+            setattr(model, attr, v)
+        elif v != default:
+            raise ValueError(f'{model.name}: the model has no {key} option (recipe {key}='
+                             f'{v!r}); leave it at {default!r}')
+
+
+@torch.no_grad()
+def ema_update(ema: dict[str, Tensor], model: torch.nn.Module, decay: float) -> None:
+    for k, v in model.state_dict().items():
+        if v.dtype.is_floating_point:
+            ema[k].mul_(decay).add_(v.detach(), alpha=1.0 - decay)
+        else:
+            ema[k].copy_(v)
+
+
+class Swapped:
+    """``with Swapped(model, state):`` the model holds ``state`` inside, its own weights
+    after (for evaluating the EMA weights; ``state`` None = no-op)."""
+
+    def __init__(self, model: torch.nn.Module, state: dict[str, Tensor] | None):
+        self.model, self.state, self.live = model, state, None
+
+    def __enter__(self) -> None:
+        if self.state is not None:
+            self.live = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+            self.model.load_state_dict(self.state)
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.live is not None:
+            self.model.load_state_dict(self.live)
+
+
+@torch.no_grad()
+def augment(x: Tensor, *, spike_drop: float = 0.0, time_shift: int = 0,
+            generator: torch.Generator | None = None) -> Tensor:
+    """Training-time augmentation of a batch of spike tensors ``x (N, L, C, T)``.
+
+    * ``spike_drop`` p: every input spike is deleted with probability p (a sensor that
+      misses events);
+    * ``time_shift`` s: each sample is shifted along time by a uniform integer in
+      ``[-s, s]`` bins, zero-filled (the grasp starts a little earlier or later in its
+      window).
+
+    Both are off at 0 (the published recipes use none) and never applied to evaluation.
+    """
+    if time_shift:
+        s = int(time_shift)
+        n, T = x.shape[0], x.shape[-1]
+        shifts = torch.randint(-s, s + 1, (n,), generator=generator)
+        out = torch.zeros_like(x)
+        for k, d in enumerate(shifts.tolist()):
+            if d >= 0:
+                out[k, ..., d:] = x[k, ..., :T - d]
+            else:
+                out[k, ..., :T + d] = x[k, ..., -d:]
+        x = out
+    if spike_drop:
+        keep = torch.rand(x.shape, generator=generator, device='cpu') >= float(spike_drop)
+        x = x * keep.to(device=x.device, dtype=x.dtype)
+    return x
+
+
+def add_recipe_flags(p: argparse.ArgumentParser) -> None:
+    """``--precision``, ``--spike-drop``, ``--time-shift`` (``lsn-ros train`` and
+    ``crossval``); :func:`recipe_flags` reads them back as recipe overrides."""
+    p.add_argument('--precision', default=None, choices=list(PRECISIONS),
+                   help="training passes in fp32 or bf16 mixed precision (default: the "
+                        "model's recipe)")
+    p.add_argument('--spike-drop', type=float, default=None, metavar='P',
+                   help='augmentation: delete each training input spike with probability P')
+    p.add_argument('--time-shift', type=int, default=None, metavar='BINS',
+                   help='augmentation: shift each training sample by up to ±BINS bins')
+    p.add_argument('--dropout', type=float, default=None, metavar='P',
+                   help='dropout P on hidden spikes during training (LIF-GNN, SRM models)')
+    p.add_argument('--label-smoothing', type=float, default=None, metavar='EPS',
+                   help='MSE targets (1-EPS)*one_hot + EPS/K (LIF-GNN models)')
+    p.add_argument('--ema', type=float, default=None, metavar='DECAY',
+                   help='evaluate / keep an exponential moving average of the weights')
+    p.add_argument('--loss-scale', default=None, choices=list(LOSS_SCALES),
+                   help="SRM models: 'paper' (eq. 17/18, batch mean) or 'slayer' "
+                        '(numSpikes: PSP-weighted, batch sum)')
+    p.add_argument('--patience', type=int, default=None, metavar='E',
+                   help='with validation selection: stop after E epochs without a better '
+                        'validation accuracy')
+
+
+def recipe_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The recipe overrides of :func:`add_recipe_flags` (``None`` = the model's)."""
+    return {'precision': args.precision, 'spike_drop': args.spike_drop,
+            'time_shift': args.time_shift, 'dropout': args.dropout,
+            'label_smoothing': args.label_smoothing, 'ema': args.ema,
+            'loss_scale': args.loss_scale, 'patience': args.patience}

@@ -1,0 +1,238 @@
+"""The rooms of the code base (README "Layout"), checked on the source with ``ast``.
+
+Every ``import`` counts, also those inside functions or ``try`` blocks: a function-level
+import still ties two modules together, it only hides the circle until the call.
+
+* no import circle among the ``lsn_ros`` and ``msg_adapters`` modules (issue 13 item 5:
+  ``train``, ``crossval`` and ``evaluate`` import no module that imports them back);
+* ``msg_adapters`` imports neither rclpy nor ``lsn_ros``;
+* ``lsn_ros.snn`` imports nothing of ``lsn_ros`` outside ``lsn_ros.snn`` (no data, nodes,
+  training) and no rclpy;
+* ``lsn_ros.data`` imports nothing of ``lsn_ros`` outside ``lsn_ros.data``;
+* only ``lsn_ros.nodes`` imports rclpy;
+* the training helpers (``datasets``, ``recipe``, ``provenance``) import none of the
+  stages that use them (``train``, ``crossval``, ``evaluate``) nor the nodes.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ('lsn_ros', 'msg_adapters')
+STAGES = ('lsn_ros.train', 'lsn_ros.crossval', 'lsn_ros.evaluate')
+HELPERS = ('lsn_ros.datasets', 'lsn_ros.recipe', 'lsn_ros.provenance')
+
+
+def module_files(root: Path, packages: tuple[str, ...] = PACKAGES) -> dict[str, Path]:
+    """``{'lsn_ros.data.bags': path, 'lsn_ros.data': .../__init__.py, ...}``."""
+    out = {}
+    for pkg in packages:
+        for f in sorted((root / pkg).rglob('*.py')):
+            parts = list(f.relative_to(root).with_suffix('').parts)
+            if parts[-1] == '__init__':
+                parts = parts[:-1]
+            out['.'.join(parts)] = f
+    return out
+
+
+def imports_of(name: str, path: Path, known: set[str]) -> tuple[set[str], set[str]]:
+    """(``known`` modules, top-level names of other packages) that module ``name`` imports
+    anywhere in its source. ``from pkg import sub`` counts as an import of ``pkg.sub`` when
+    that is a module (not of ``pkg``'s ``__init__``, which Python runs first anyway)."""
+    is_pkg = path.name == '__init__.py'
+    inner: set[str] = set()
+    outer: set[str] = set()
+
+    def add(mod: str) -> None:
+        if mod.split('.')[0] in PACKAGES or mod in known:
+            inner.add(mod)
+        else:
+            outer.add(mod.split('.')[0])
+
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                add(a.name)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = name.split('.') if is_pkg else name.split('.')[:-1]
+                base = base[:len(base) - (node.level - 1)]
+                mod = '.'.join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ''
+            subs = [f'{mod}.{a.name}' for a in node.names if f'{mod}.{a.name}' in known]
+            for s in subs:
+                add(s)
+            if len(subs) < len(node.names):
+                add(mod)
+    return {m for m in inner if m in known}, outer
+
+
+def import_graph(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES
+                 ) -> tuple[dict[str, set[str]], dict[str, set[str]]]:
+    """(module -> modules of ours it imports, module -> other top-level packages)."""
+    files = module_files(root, packages)
+    known = set(files)
+    graph, outer = {}, {}
+    for name, f in files.items():
+        graph[name], outer[name] = imports_of(name, f, known)
+        graph[name].discard(name)
+    return graph, outer
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles: strongly connected components of more than one module (Tarjan),
+    each as a sorted list."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def reaches(graph: dict[str, set[str]], src: str) -> set[str]:
+    seen, todo = set(), [src]
+    while todo:
+        for w in graph.get(todo.pop(), ()):
+            if w not in seen:
+                seen.add(w)
+                todo.append(w)
+    return seen
+
+
+def path_between(graph: dict[str, set[str]], src: str, dst: str) -> list[str]:
+    """One import chain src -> ... -> dst (breadth first), for the failure message."""
+    prev, frontier = {src: None}, [src]
+    while frontier:
+        nxt = []
+        for v in frontier:
+            for w in sorted(graph.get(v, ())):
+                if w not in prev:
+                    prev[w] = v
+                    nxt.append(w)
+        frontier = nxt
+    if dst not in prev:
+        return []
+    chain = [dst]
+    while prev[chain[-1]] is not None:
+        chain.append(prev[chain[-1]])
+    return chain[::-1]
+
+
+GRAPH, OUTER = import_graph()
+
+
+def _in(mod: str, room: str) -> bool:
+    return mod == room or mod.startswith(room + '.')
+
+
+def test_the_graph_sees_the_modules_and_their_imports():
+    # the rules below pass vacuously if the parse finds nothing: pin a few known edges
+    assert {'lsn_ros.train', 'lsn_ros.crossval', 'lsn_ros.evaluate', 'lsn_ros.snn.srm',
+            'lsn_ros.nodes.common', 'msg_adapters.pointcloud'} <= set(GRAPH)
+    assert 'lsn_ros.snn.native' in GRAPH['lsn_ros.snn.srm']  # from . import native
+    assert 'rclpy' in OUTER['lsn_ros.nodes.common']
+    assert 'lsn_ros.checkpoint' in GRAPH['lsn_ros.train']  # imported inside a function
+
+
+def test_no_import_circle():
+    found = cycles(GRAPH)
+    assert not found, 'import circles (each a set of modules that import each other, ' \
+        'directly or through a chain): ' + '; '.join(' <-> '.join(c) for c in found)
+
+
+@pytest.mark.parametrize('stage', STAGES)
+def test_training_stages_import_nothing_that_imports_them_back(stage):
+    back = sorted(m for m in reaches(GRAPH, stage) - {stage} if stage in reaches(GRAPH, m))
+    assert not back, f'{stage} imports {back}, which import {stage} back: ' + '; '.join(
+        ' -> '.join(path_between(GRAPH, stage, m) + path_between(GRAPH, m, stage)[1:])
+        for m in back)
+
+
+@pytest.mark.parametrize('helper', HELPERS)
+def test_training_helpers_import_no_stage_and_no_node(helper):
+    if helper not in GRAPH:
+        pytest.fail(f'{helper} is missing: the dataset helpers, the recipe and the '
+                    'provenance each have one module (issue 13 item 5)')
+    bad = sorted(m for m in reaches(GRAPH, helper)
+                 if m in STAGES or _in(m, 'lsn_ros.nodes'))
+    assert not bad, f'{helper} imports {bad} (directly or through a chain)'
+    assert 'rclpy' not in OUTER[helper]
+
+
+def _room_violations(room: str, allowed: tuple[str, ...], banned_outer: tuple[str, ...]
+                     ) -> list[str]:
+    out = []
+    for mod in sorted(m for m in GRAPH if _in(m, room)):
+        for dep in sorted(GRAPH[mod]):
+            if not any(_in(dep, a) for a in allowed):
+                out.append(f'{mod} imports {dep}')
+        for dep in sorted(OUTER[mod] & set(banned_outer)):
+            out.append(f'{mod} imports {dep}')
+    return out
+
+
+def test_msg_adapters_import_no_rclpy_and_no_lsn_ros():
+    bad = _room_violations('msg_adapters', ('msg_adapters',), ('rclpy', 'lsn_ros'))
+    assert not bad, bad
+
+
+def test_snn_imports_only_snn_and_no_rclpy():
+    bad = _room_violations('lsn_ros.snn', ('lsn_ros.snn',), ('rclpy',))
+    assert not bad, bad
+
+
+def test_data_imports_only_data_and_msg_adapters():
+    bad = _room_violations('lsn_ros.data', ('lsn_ros.data', 'msg_adapters'), ('rclpy',))
+    assert not bad, bad
+
+
+def test_only_nodes_import_rclpy():
+    bad = sorted(m for m, ext in OUTER.items() if 'rclpy' in ext and not _in(m, 'lsn_ros.nodes'))
+    assert not bad, f'rclpy imported outside lsn_ros.nodes: {bad}'
+
+
+def test_circle_finder_sees_a_function_level_circle(tmp_path):
+    """The checker itself: a circle closed only by an import inside a function is found."""
+    pkg = tmp_path / 'lsn_ros'
+    (pkg / 'sub').mkdir(parents=True)
+    (pkg / '__init__.py').write_text('')
+    (pkg / 'sub' / '__init__.py').write_text('')
+    (pkg / 'a.py').write_text('from .sub import b\n')
+    (pkg / 'sub' / 'b.py').write_text('def f():\n    from .. import c\n')
+    (pkg / 'c.py').write_text('import lsn_ros.a\n')
+    (pkg / 'd.py').write_text('from lsn_ros.sub import b\n')
+    graph, _ = import_graph(tmp_path, ('lsn_ros',))
+    assert cycles(graph) == [['lsn_ros.a', 'lsn_ros.c', 'lsn_ros.sub.b']]
+    assert path_between(graph, 'lsn_ros.a', 'lsn_ros.c') == [
+        'lsn_ros.a', 'lsn_ros.sub.b', 'lsn_ros.c']
+    assert 'lsn_ros.d' not in reaches(graph, 'lsn_ros.a')
