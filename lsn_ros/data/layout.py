@@ -54,6 +54,11 @@ class LayoutError(ValueError):
     """A layout description is inconsistent (wrong shape, counts that do not add up)."""
 
 
+class LayoutMismatch(LayoutError):
+    """Two layouts that must be the same sensor differ (a checkpoint's and ``--layout``,
+    a bag's stored one and the one it is read with); the CLIs refuse it (exit 3)."""
+
+
 @dataclass(frozen=True)
 class SensorLayout:
     """Positions of the L locations of a tactile sensor.
@@ -511,7 +516,7 @@ def layout_mismatch(have: Any, want: Any, atol: float = 1e-6) -> str | None:
 
 def check_same_layout(have: Any, want: Any, *, have_what: str, want_what: str,
                       advice: str = '') -> None:
-    """Raise one-line :class:`LayoutError` if ``want`` differs from ``have``.
+    """Raise one-line :class:`LayoutMismatch` if ``want`` differs from ``have``.
 
     Args:
         have, want: layouts (or their dicts); nothing is checked when either is None.
@@ -523,8 +528,31 @@ def check_same_layout(have: Any, want: Any, *, have_what: str, want_what: str,
     if why is None:
         return
     a, b = as_layout(have), as_layout(want)
-    raise LayoutError(f'{want_what} {b.summary()} differs from {have_what} {a.summary()}: '
-                      f'{why}' + (f'; {advice}' if advice else ''))
+    raise LayoutMismatch(f'{want_what} {b.summary()} differs from {have_what} '
+                         f'{a.summary()}: {why}' + (f'; {advice}' if advice else ''))
+
+
+def check_bag_layout(bag: Any, stored: Any, layout: Any, *, layout_what: str) -> None:
+    """Raise one-line :class:`LayoutMismatch` if a bag that stores its sensor layout is
+    read with another one: other taxels, fingers or coordinates, or (several fingers)
+    other frame ids, which would put a finger's packets on the wrong locations.
+
+    Args:
+        bag: the bag (named in the message).
+        stored: the layout in the bag's metadata (None: nothing to check).
+        layout: the layout it is to be read with.
+        layout_what: what ``layout`` is, e.g. ``'--layout skin.yaml'``.
+    """
+    a, b = as_layout(stored), as_layout(layout)
+    if a is None or b is None:
+        return
+    check_same_layout(a, b, have_what=f'the layout stored in bag {bag}',
+                      want_what=layout_what,
+                      advice='read the bag with the layout it was recorded with')
+    if b.fingers > 1 and a.frame_ids and tuple(a.frame_ids) != tuple(b.frame_ids):
+        raise LayoutMismatch(f'bag {bag} names its fingers\' packets {list(a.frame_ids)}, '
+                             f'{layout_what} {b.name!r} names them {list(b.frame_ids)}: give '
+                             "a layout with the bag's frame_ids")
 
 
 def require_coords(layout: Any, model: str) -> None:
