@@ -203,11 +203,16 @@ def test_missing_dataset_skips_with_the_fetch_command_or_fails_under_ci(tmp_path
         conftest.ev_objects_zip()
 
 
-def test_recorded_hash_is_the_real_release(tmp_path):
+@pytest.fixture
+def real_zip() -> Path:
+    import conftest
+    return conftest.ev_objects_zip()      # skips (CI: fails) naming the fetch command
+
+
+def test_recorded_hash_is_the_real_release(real_zip, tmp_path):
     """The recorded size and sha256 are those of the real Ev-Objects.zip (wherever the
     suite finds it), fetched through a file:// URL like a download."""
-    import conftest
-    real = conftest.ev_objects_zip()
+    real = real_zip
     got = fetch.fetch('ev-objects', url=real.as_uri(), dest=tmp_path)
     assert got == tmp_path / 'Ev-Objects.zip' and got.stat().st_size == real.stat().st_size
     with zipfile.ZipFile(got) as zf:
