@@ -306,6 +306,12 @@ class EventBagWriter:
         msg = self.types.String(data=str(label))
         self._write(self._lab_conn, int(start_ns), self.ts.serialize_cdr(msg, STRING))
 
+    def write_raw(self, t_ns: int, raw: bytes) -> None:
+        """Write CDR bytes on the event topic as they are (e.g. a packet another driver
+        serialised); counted in the content digest like every message."""
+        self._write(self._ev_conn, int(t_ns), bytes(raw))
+        self.n_packets += 1
+
     def write_packet(self, events: np.ndarray, frame_id: str, stamp_ns: int | None = None,
                      t_ns: int | None = None) -> None:
         """Write one packet as is (events sorted, taxels as they go on the wire)."""

@@ -201,7 +201,6 @@ class BagDataset(torch.utils.data.Dataset):
                 ev = read_events(p, topic=self.topic, layout=read_as,
                                  on_error=self.on_error, report=bag_report,
                                  location_map=self.location_map)
-                self._check_out_of_range(Path(p), bag_report, read_as)
                 if not ws:   # windows end at most one past the last event/label read
                     ws = read_windows(p, label_topic=self.label_topic, bag_end_ns=int(
                         ev['t'][-1]) + 1 if ev.shape[0] else None)
@@ -212,14 +211,17 @@ class BagDataset(torch.utils.data.Dataset):
                     raise
                 self.report.append(BagIssue(str(p), str(exc)))
                 continue
+            # outside the skip above: a reduced set is refused unless opted in
+            self._check_out_of_range(Path(p), bag_report, read_as)
             events_of[key] = ev
             self._bag_end[key] = int(ev['t'][-1]) + 1 if ev.shape[0] else None
             windows += [dataclasses.replace(w, start_ns=w.start_ns + off_ns) for w in ws]
         windows = self._bounded(windows, cfg)
         windows = self._clock_check(windows, events_of)
         if not windows:
-            raise BagError('no usable windows in ' + ', '.join(map(str, bag_paths)) +
-                           (': ' + '; '.join(map(str, self.report[:5])) if self.report else ''))
+            raise BagError('no usable windows: ' + ('; '.join(map(str, self.report[:5]))
+                                                    if self.report else
+                                                    ', '.join(map(str, bag_paths))))
         # layout: given > stored > inferred from the largest location
         if layout is None:
             top = max((int(e['taxel'].max()) for e in events_of.values() if e.shape[0]),
@@ -307,7 +309,7 @@ class BagDataset(torch.utils.data.Dataset):
                 t0, t1 = int(ev['t'][0]), int(ev['t'][-1])
                 ends = [w.end_ns if w.end_ns is not None else w.start_ns for w in ws]
                 if all(e < t0 or w.start_ns > t1 for w, e in zip(ws, ends)):
-                    lo, hi = min(w.start_ns for w in ws), max(ends)
+                    lo, hi = min(w.start_ns for w in ws), max(w.start_ns for w in ws)
                     self._issue(ws[0].bag, f'no window overlaps the events: labels at '
                                 f'[{_s(lo)}, {_s(hi)}] s, events on {self.topic} at '
                                 f'[{_s(t0)}, {_s(t1)}] s; the label (bag) time and the '
