@@ -334,6 +334,14 @@ def test_two_finger_stacked_train_checkpoint_reload_and_live_decision(tmp_path):
     m = c.model
     assert m.n_fingers == 2 and m.s_conv.n_nodes == 39 and m.t_conv.in_channels == 4
     assert torch.equal(m.s_fc1.weight, raw['state_dict']['s_fc1.weight'])
+    # crossval passes the option through to every round's model and its checkpoint
+    rep_path, ck2 = tmp_path / 'cv.json', tmp_path / 'cv.pt'
+    assert main(['crossval', '--bags', str(bags), '--model', 'hybrid_lif_gnn',
+                 '--bin-duration', '0.2', '--n-bins', '12', '--epochs', '1', '--splits', '2',
+                 '--rounds', '0', '--model-arg', 'finger_layout=stacked', '--json',
+                 str(rep_path), '--save-ckpt', str(ck2)]) == 0
+    assert json.loads(rep_path.read_text())['model_kwargs'] == {'finger_layout': 'stacked'}
+    assert read_raw(ck2)['model']['kwargs']['finger_layout'] == 'stacked'
     # the live engine: random packets of a 78-taxel stream vs offline binning + Alg. 2
     cfg = c.binning
     t0, n = 1_000_000_000, 3000

@@ -94,6 +94,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--short', action='store_true',
                         help='quick mode (tests): only the PyG table, T=12, 3 reps, no '
                              'literal per-step reference, no slip table')
+    parser.add_argument('--json', default=None, metavar='OUT',
+                        help='also write the PyG table (rows, settings, load average) here')
     parser.add_argument('--seed', type=int, default=0)
 
 
@@ -314,8 +316,9 @@ def pyg_side_by_side(args: argparse.Namespace, name: str = 'hybrid_lif_gnn',
     pyg = pyg_variant(model)
     with torch.no_grad():  # equal outputs before any timing
         a, b = copy.deepcopy(model).double(), pyg_variant(model).double()
-        if not torch.allclose(a(x[:2].double()).scores, b(x[:2].double()).scores,
-                              atol=1e-9, rtol=1e-9):
+        oa, ob = a(x[:2].double()), b(x[:2].double())
+        if not (torch.allclose(oa.scores, ob.scores, atol=1e-9, rtol=1e-9) and all(
+                torch.equal(oa.spikes[k], ob.spikes[k]) for k in oa.spikes)):
             raise AssertionError(f'{name}: the PyG-TAGConv variant differs from lsn_ros')
     if literal:
         _check_equal(model, x[:2])
@@ -368,6 +371,21 @@ def pyg_table(args: argparse.Namespace) -> int:
           'layers replaced by torch_geometric.nn.TAGConv on a batched disjoint graph '
           '(gcn_norm per call); literal loop = the reference code structure (Python loop '
           'over T and L, one PyG TAGConv call per step)')
+    if getattr(args, 'json', None):
+        import json
+        import os
+        from pathlib import Path
+        settings = {k: getattr(args, k) for k in ('batch', 'locations', 'steps', 'classes',
+                                                   'rate', 'precision', 'threads', 'clock',
+                                                   'pyg_reps', 'naive_reps', 'seed')}
+        rec = {'kind': 'bench models: training step vs PyTorch Geometric',
+               'model': 'hybrid_lif_gnn', 'settings': settings, 'rows': rows,
+               'torch': torch.__version__, 'torch_geometric': torch_geometric.__version__,
+               'cpu': platform.processor() or platform.machine(),
+               'cpu_count': os.cpu_count(), 'load_average_end': list(os.getloadavg()),
+               'time_utc': time.strftime('%Y-%m-%d %H:%M', time.gmtime())}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(rec, indent=1))
     return 0
 
 
