@@ -272,8 +272,7 @@ def test_stacked_differs_from_nodes_and_one_finger_stacked_is_nodes():
     assert torch.equal(a.s_conv.edge_index, b.s_conv.edge_index)
 
 
-@pytest.mark.parametrize('name', ['hybrid_lif_gnn', 'tactile_sgnet', 'temporal_sgnn',
-                                  'recurrent_gnn'])
+@pytest.mark.parametrize('name', MODELS)
 def test_stacked_equals_the_literal_reference_loop_and_streams_exactly(name):
     # the benchmark's naive twin stacks with the reference's torch.cat and loops per step
     from lsn_ros.bench.models import _check_equal
