@@ -114,11 +114,13 @@ def test_fresh_cache_builds_and_loads(tmp_path):
     assert rec['sha256'] == _sha(built[0])
     assert rec['source_sha256'] == _sha(Path(native.__file__).with_name('_kernels.c'))
     assert not [f for f in cache.iterdir() if f.name.startswith('.')]   # no temp file left
-    # a second process loads the verified library as it is (no rebuild)
-    mtime = built[0].stat().st_mtime_ns
-    out = _child({'LSN_ROS_CACHE': str(tmp_path)})
-    assert out.startswith('True 6') and 'rebuilt' not in out, out
-    assert built[0].stat().st_mtime_ns == mtime
+
+def test_verified_library_is_reused_as_it_is(tmp_path, monkeypatch):
+    monkeypatch.setenv('LSN_ROS_CACHE', str(tmp_path))
+    so, note, _ = native._build(native._compiler())
+    mtime = so.stat().st_mtime_ns
+    again, note, tmp_dir = native._build(native._compiler())
+    assert (again, note, tmp_dir) == (so, '', None) and so.stat().st_mtime_ns == mtime
 
 
 def _planted_library(tmp_path: Path, marker: Path) -> Path:
@@ -139,9 +141,9 @@ def _planted_library(tmp_path: Path, marker: Path) -> Path:
     return so
 
 
-def test_tampered_library_is_not_loaded_and_is_rebuilt(tmp_path):
-    _child({'LSN_ROS_CACHE': str(tmp_path)})
-    (cached,) = (tmp_path / 'native').glob('lsn_kernels_*.so')
+def test_tampered_library_is_not_loaded_and_is_rebuilt(tmp_path, monkeypatch):
+    monkeypatch.setenv('LSN_ROS_CACHE', str(tmp_path))
+    cached, _, _ = native._build(native._compiler())      # the cache as a build leaves it
     recorded = json.loads(cached.with_name(cached.name + '.sha256').read_text())['sha256']
     marker = tmp_path / 'ran'
     shutil.copyfile(_planted_library(tmp_path, marker), cached)    # same name, new bytes
@@ -152,15 +154,29 @@ def test_tampered_library_is_not_loaded_and_is_rebuilt(tmp_path):
     assert _sha(cached) == recorded                 # the rebuilt library is the original
 
 
-def test_library_without_its_record_is_rebuilt(tmp_path):
-    _child({'LSN_ROS_CACHE': str(tmp_path)})
-    (cached,) = (tmp_path / 'native').glob('lsn_kernels_*.so')
-    marker = tmp_path / 'ran'
-    shutil.copyfile(_planted_library(tmp_path, marker), cached)
-    cached.with_name(cached.name + '.sha256').unlink()
-    out = _child({'LSN_ROS_CACHE': str(tmp_path)})
-    assert not marker.exists() and out.startswith('True 6'), out
-    assert 'no valid sha256 record' in out, out
+@pytest.mark.parametrize('record', ['missing', 'garbage', 'other source'])
+def test_library_without_a_valid_record_is_rebuilt(tmp_path, monkeypatch, record):
+    """In-process (_build finds or builds, loads nothing): a library whose sidecar is
+    missing, unreadable or names another source is rebuilt, and the new one verifies."""
+    monkeypatch.setenv('LSN_ROS_CACHE', str(tmp_path))
+    cc = native._compiler()
+    so, note, tmp_dir = native._build(cc)
+    assert note == '' and tmp_dir is None and so.parent == tmp_path / 'native'
+    side = so.with_name(so.name + '.sha256')
+    good = side.read_text()
+    so.write_bytes(b'\x7fELF not the kernels')
+    if record == 'missing':
+        side.unlink()
+    elif record == 'garbage':
+        side.write_text('{"sha256": ')
+    else:
+        side.write_text(json.dumps({**json.loads(good), 'sha256': _sha(so),
+                                    'source_sha256': '0' * 64}))
+    again, note, _ = native._build(cc)
+    assert again == so and note.startswith('rebuilt'), note
+    assert ('records another source' in note) == (record == 'other source'), note
+    assert side.read_text() == good and native._verify(so, json.loads(good)[
+        'source_sha256']) is None
 
 
 def _plant_with_matching_record(tmp_path: Path, cache: Path, marker: Path) -> Path:
