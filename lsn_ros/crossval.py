@@ -307,6 +307,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help='merge reports of runs over disjoint --rounds into --json')
     p.add_argument('--task', choices=['objects', 'slip'], default='objects')
     p.add_argument('--topic', default=None)
+    from .data.layout import LAYOUT_HELP
+    p.add_argument('--layout', default=None, metavar='NAME|YAML',
+                   help=LAYOUT_HELP + ' (default: the layout stored in the bags)')
     p.add_argument('--bin-duration', type=float, default=None, metavar='S')
     p.add_argument('--threshold', type=int, default=None,
                    help='events per bin a channel must exceed (0 for converted 0/1 data)')
@@ -364,11 +367,13 @@ def run(args: argparse.Namespace) -> int:
         print('lsn-ros crossval: error: --model is required', file=sys.stderr)
         return 2
     try:
+        from .data.layout import resolve_layout
+        layout = resolve_layout(args.layout)
         if args.tactilesgnet:
-            ds = load_tactilesgnet(args.tactilesgnet)
+            ds = load_tactilesgnet(args.tactilesgnet, layout=layout)
         else:
             ds = open_bags(args.bags, task=args.task, topic=args.topic,
-                           cache_dir=args.cache_dir,
+                           cache_dir=args.cache_dir, layout=layout,
                            binning=binning_for(args.task, bin_duration_s=args.bin_duration,
                                                threshold=args.threshold, n_bins=args.n_bins))
         if args.class_subset:

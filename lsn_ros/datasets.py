@@ -129,8 +129,14 @@ def binning_for(task: str, *, bin_duration_s: float | None = None,
 
 def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
               binning: Any = None, topic: str | None = None,
-              cache_dir: str | os.PathLike | None = None) -> Any:
-    """``BagDataset`` over ``bags`` with the task's binning (or ``binning``)."""
+              cache_dir: str | os.PathLike | None = None, layout: Any = None,
+              layout_what: str = '--layout') -> Any:
+    """``BagDataset`` over ``bags`` with the task's binning (or ``binning``).
+
+    ``layout`` (a ``SensorLayout``; default: the one stored in the bags, else NeuTouch by
+    the largest taxel) is the sensor the bags are read with; a bag that stores another
+    one is refused (``LayoutMismatch`` naming the bag and ``layout_what``).
+    """
     from .data.dataset import BagDataset
     if not bags:
         raise ValueError('no bags given (--bags BAG...)')
@@ -143,7 +149,20 @@ def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
         kw['topic'] = topic
     if cache_dir:
         kw['cache_dir'] = cache_dir
+    if layout is not None:
+        _check_bag_layouts(bags, layout, layout_what)
+        kw['layout'] = layout
     return BagDataset([str(b) for b in bags], cfg, **kw)
+
+
+def _check_bag_layouts(bags: Sequence[str | os.PathLike], layout: Any, what: str) -> None:
+    """Every bag that stores its sensor layout stores ``layout``'s (frame ids included)."""
+    from .data.bags import find_bags, read_layout
+    from .data.layout import check_bag_layout
+    dirs = [b for b in bags if not str(b).endswith(('.yaml', '.yml'))]
+    for p in (find_bags(dirs) if dirs else []):
+        if (Path(p) / 'metadata.yaml').is_file():
+            check_bag_layout(p, read_layout(p), layout, layout_what=what)
 
 
 def dataset_meta(ds: Any) -> dict[str, Any]:
@@ -190,6 +209,13 @@ def build_for(name: str, ds: Any, model_kwargs: dict[str, Any] | None = None,
     except TypeError:
         if not geo:
             raise
+    except ValueError as exc:   # a graph model meeting a layout without coordinates
+        layout = getattr(ds, 'layout', None)
+        if 'coords' in user or 'coords' not in str(exc) or layout is None:
+            raise
+        from .data.layout import require_coords
+        require_coords(layout, name)
+        raise
     torch.manual_seed(seed)
     return build_model(name, **{**user, **sizes})
 
@@ -243,13 +269,14 @@ def carve_validation(labels: np.ndarray, frac: float, seed: int
 _TSG_NAME = re.compile(r'sample_(\d+)_label_(\d+)\.npy$')
 
 
-def load_tactilesgnet(folder: str | os.PathLike) -> TensorSet:
+def load_tactilesgnet(folder: str | os.PathLike, layout: Any = None) -> TensorSet:
     """A TactileSGNet release folder (``sample_<i>_label_<k>.npy``, (L, C, T) 0/1 arrays,
     in ``folder`` and/or its ``train/``, ``test/``) as one pooled :class:`TensorSet`.
 
     Metadata: classes ``'00'..'K-1'`` (zero-padded label ids, as ``lsn-ros convert``
-    names them; the release has no names), NeuTouch
-    layout, binning 20 ms / threshold 0 (one event per active cell, see interfaces.md).
+    names them; the release has no names), ``layout`` (default NeuTouch; the arrays must
+    have its L taxels), binning 20 ms / threshold 0 (one event per active cell, see
+    interfaces.md).
     """
     folder = Path(folder)
 
@@ -278,10 +305,15 @@ def load_tactilesgnet(folder: str | os.PathLike) -> TensorSet:
         raise ValueError(f'{folder}: samples of different shapes {sorted(shapes)}')
     L, C, T = shapes.pop()
     n_cls = max(ys) + 1
-    layout = binning = None
+    binning = None
+    if layout is not None and layout.n_locations != L:
+        from .data.layout import LayoutError
+        raise LayoutError(f'{folder}: the arrays have {L} taxels, layout '
+                          f'{layout.summary()} has {layout.n_locations}; pass the '
+                          "--layout of the sensor the arrays come from")
     try:
         from .data.layout import neutouch
-        layout = neutouch(fingers=max(1, L // 39))
+        layout = layout or neutouch(fingers=max(1, L // 39))
     except (ImportError, TypeError, ValueError):
         pass
     try:

@@ -230,18 +230,36 @@ def save_plots(res: dict[str, Any], folder: str | os.PathLike, *, prefix: str = 
 
 
 def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | None = None,
-                  cache_dir: str | None = None, device: str = 'cpu') -> tuple[Any, TensorSet]:
-    """Load ``ckpt`` and bin ``bags`` with its binning; check layout and classes.
+                  cache_dir: str | None = None, device: str = 'cpu',
+                  layout: Any = None) -> tuple[Any, TensorSet]:
+    """Load ``ckpt`` and bin ``bags`` with its binning and layout; check layout and classes.
+
+    Args:
+        layout: the sensor's ``SensorLayout`` (``--layout``); it must be the checkpoint's
+            (taxels, fingers, coordinates; its frame ids may name the bags' fingers
+            differently). Default: the checkpoint's layout reads the bags.
 
     Returns:
         ``(Checkpoint, TensorSet)`` with labels in the checkpoint's class order.
+
+    Raises:
+        lsn_ros.data.layout.LayoutMismatch: ``layout``, or a bag's stored layout, is not
+            the checkpoint's.
     """
     from .checkpoint import check_compatible, load_checkpoint, read_raw
+    from .data.layout import as_layout, check_same_layout
     from .datasets import open_bags
     raw = read_raw(ckpt)
     from .checkpoint import _binning_from_dict
+    trained = as_layout(raw['layout'])
+    if layout is not None:
+        check_same_layout(trained, layout, have_what=f"checkpoint {ckpt}'s layout",
+                          want_what='--layout', advice="evaluate with the checkpoint's "
+                          'layout (leave out --layout) or train a model for this sensor')
     ds = open_bags(bags, binning=_binning_from_dict(raw['binning']), topic=topic,
-                   cache_dir=cache_dir)
+                   cache_dir=cache_dir, layout=layout if layout is not None else trained,
+                   layout_what='--layout' if layout is not None
+                   else f"checkpoint {ckpt}'s layout")
     check_compatible(raw, ckpt, layout=getattr(ds, 'layout', None),
                      binning=getattr(ds, 'binning', None))
     ck = load_checkpoint(ckpt, map_location=device)
@@ -484,6 +502,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument('--bags', nargs='+', metavar='BAG')
     src.add_argument('--tactilesgnet', metavar='DIR', help='a TactileSGNet release folder')
     p.add_argument('--topic', default=None)
+    from .data.layout import LAYOUT_HELP
+    p.add_argument('--layout', default=None, metavar='NAME|YAML',
+                   help=LAYOUT_HELP + "; must be the checkpoint's (default: the "
+                   "checkpoint's layout reads the bags)")
     p.add_argument('--json', default=None, metavar='OUT', help='write the results here')
     p.add_argument('--plots', default=None, metavar='DIR',
                    help='write timesteps.png and confusion.png here')
@@ -521,21 +543,27 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
 
     ``remap`` re-indexes a TactileSGNet folder's labels to the checkpoint's classes
     (bags are always matched by class name in :func:`load_for_bags`)."""
-    from .checkpoint import CheckpointError, CheckpointMismatch, load_checkpoint
+    from .checkpoint import CheckpointError, CheckpointMismatch, load_checkpoint, read_raw
+    from .data.layout import check_same_layout, LayoutMismatch, resolve_layout
     try:
+        layout = resolve_layout(getattr(args, 'layout', None))
         if args.tactilesgnet:
             from .datasets import load_tactilesgnet
-            data = load_tactilesgnet(args.tactilesgnet)
+            if layout is not None:
+                check_same_layout(read_raw(args.ckpt)['layout'], layout,
+                                  have_what=f"checkpoint {args.ckpt}'s layout",
+                                  want_what='--layout', advice="leave out --layout")
+            data = load_tactilesgnet(args.tactilesgnet, layout=layout)
             ck = load_checkpoint(args.ckpt, layout=data.layout, binning=data.binning,
                                  map_location=device)
             if remap:
                 data = remap_labels(data, ck.classes, str(args.ckpt))
         else:
             ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
-                                     cache_dir=args.cache_dir, device=device)
+                                     cache_dir=args.cache_dir, device=device, layout=layout)
         if args.heldout:
             data = heldout_subset(data, ck.provenance, str(args.ckpt))
-    except CheckpointMismatch as exc:
+    except (CheckpointMismatch, LayoutMismatch) as exc:
         print(f'{prog}: refused: {exc}', file=sys.stderr)
         return 3
     except (CheckpointError, ValueError, FileNotFoundError) as exc:

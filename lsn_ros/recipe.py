@@ -5,14 +5,16 @@ A recipe is the model's ``TRAIN_DEFAULTS`` with overrides (:func:`resolve_recipe
 (:func:`make_optimizer`), the learning-rate schedule (:func:`make_scheduler`), the
 training-time model options (:func:`apply_train_options`: dropout, label smoothing, loss
 scale), precision (:data:`PRECISIONS`), augmentation (:func:`augment`), the weight EMA
-(:func:`ema_update`, :class:`Swapped`) and the CLI flags shared by ``lsn-ros train`` and
-``crossval`` (:func:`add_recipe_flags`, :func:`recipe_flags`).
+(:func:`ema_update`, :class:`Swapped`), the loop's checked settings (:func:`loop_options`,
+:func:`autocast`) and the CLI flags shared by ``lsn-ros train`` and ``crossval``
+(:func:`add_recipe_flags`, :func:`recipe_flags`).
 
 Imports only torch and :mod:`lsn_ros.snn`.
 """
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 from typing import Any, Iterable
 
 import torch
@@ -89,6 +91,59 @@ def make_scheduler(opt: torch.optim.Optimizer,
         return torch.optim.lr_scheduler.LambdaLR(opt, lambda e: 1.0)
     return torch.optim.lr_scheduler.StepLR(opt, step_size=step,
                                            gamma=float(recipe.get('lr_gamma', 0.1)))
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """The recipe values the epoch loop reads, checked once (:func:`loop_options`)."""
+
+    epochs: int
+    batch_size: int
+    precision: str
+    spike_drop: float
+    time_shift: int
+    ema: float
+    patience: int
+
+    @property
+    def augment(self) -> dict[str, Any]:
+        """:func:`augment` keyword arguments (both 0 = no augmentation)."""
+        return {'spike_drop': self.spike_drop, 'time_shift': self.time_shift}
+
+
+def loop_options(recipe: dict[str, Any], select: str = 'final') -> LoopOptions:
+    """Check and read a resolved recipe's loop settings: epochs, batch size, precision,
+    augmentation, EMA decay and early-stopping patience.
+
+    Raises:
+        ValueError: a value out of range, an unknown precision, or ``patience`` without
+            ``select='val'``.
+    """
+    n_epochs, bs = int(recipe['epochs']), int(recipe['batch_size'])
+    if bs < 1 or n_epochs < 0:
+        raise ValueError(f'batch_size must be ≥ 1 and epochs ≥ 0, got {bs}, {n_epochs}')
+    precision = str(recipe.get('precision') or 'fp32')
+    if precision not in PRECISIONS:
+        raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
+    aug = {'spike_drop': float(recipe.get('spike_drop') or 0.0),
+           'time_shift': int(recipe.get('time_shift') or 0)}
+    if not 0.0 <= aug['spike_drop'] < 1.0 or aug['time_shift'] < 0:
+        raise ValueError(f'spike_drop must be in [0, 1) and time_shift ≥ 0, got {aug}')
+    ema_decay = float(recipe.get('ema') or 0.0)
+    patience = int(recipe.get('patience') or 0)
+    if not 0.0 <= ema_decay < 1.0 or patience < 0:
+        raise ValueError(f'ema must be in [0, 1) and patience >= 0, got {ema_decay}, '
+                         f'{patience}')
+    if patience and select != 'val':
+        raise ValueError("patience (early stopping) needs select='val' and a val_ds")
+    return LoopOptions(epochs=n_epochs, batch_size=bs, precision=precision,
+                       spike_drop=aug['spike_drop'], time_shift=aug['time_shift'],
+                       ema=ema_decay, patience=patience)
+
+
+def autocast(device: torch.device, precision: str) -> torch.autocast:
+    """The training passes' precision context: bf16 autocast, or a no-op for fp32."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == 'bf16')
 
 
 def apply_train_options(model: TactileModel, recipe: dict[str, Any]) -> None:

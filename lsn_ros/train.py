@@ -56,9 +56,9 @@ from .datasets import (TASK_DEFAULTS, TensorSet, as_tensor_set, binning_for, bui
                        carve_validation, dataset_meta, load_tactilesgnet, open_bags)
 from .distributed import DistInfo, dist_info, init_distributed, resolve_device
 from .provenance import bag_hash, provenance
-from .recipe import (PRECISIONS, Swapped, add_recipe_flags, augment, apply_train_options,
-                     ema_update, make_optimizer, make_scheduler, recipe_flags,
-                     resolve_recipe)
+from .recipe import (LoopOptions, Swapped, add_recipe_flags, apply_train_options, augment,
+                     autocast, ema_update, loop_options, make_optimizer, make_scheduler,
+                     recipe_flags, resolve_recipe)
 from .snn.base import TactileModel
 
 
@@ -223,190 +223,254 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
     overrides.update({k: v for k, v in (('epochs', epochs), ('batch_size', batch_size),
                                         ('lr', lr)) if v is not None})
     rec = resolve_recipe(model, overrides)
-    n_epochs, bs = int(rec['epochs']), int(rec['batch_size'])
-    if bs < 1 or n_epochs < 0:
-        raise ValueError(f'batch_size must be ≥ 1 and epochs ≥ 0, got {bs}, {n_epochs}')
-    precision = str(rec.get('precision') or 'fp32')
-    if precision not in PRECISIONS:
-        raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
-    aug = {'spike_drop': float(rec.get('spike_drop') or 0.0),
-           'time_shift': int(rec.get('time_shift') or 0)}
-    if not 0.0 <= aug['spike_drop'] < 1.0 or aug['time_shift'] < 0:
-        raise ValueError(f'spike_drop must be in [0, 1) and time_shift ≥ 0, got {aug}')
-    ema_decay = float(rec.get('ema') or 0.0)
-    patience = int(rec.get('patience') or 0)
-    if not 0.0 <= ema_decay < 1.0 or patience < 0:
-        raise ValueError(f'ema must be in [0, 1) and patience >= 0, got {ema_decay}, '
-                         f'{patience}')
-    if patience and select != 'val':
-        raise ValueError("patience (early stopping) needs select='val' and a val_ds")
+    loop = _Loop(opts=loop_options(rec, select), recipe=rec, seed=seed, select=select,
+                 device=dev, info=info, eval_batch_size=eval_batch_size)
     apply_train_options(_unwrap(model), rec)
-    sum_loss = getattr(_unwrap(model), 'loss_reduction', 'mean') == 'sum'
     if deterministic and dev.type == 'cpu':
         torch.use_deterministic_algorithms(True, warn_only=True)
-
     tr = as_tensor_set(train_ds)
     va = as_tensor_set(val_ds) if val_ds is not None else None
     te = as_tensor_set(test_ds) if test_ds is not None else None
     model.check_input(tr.x[:1].float())
 
-    torch.manual_seed(seed)
-    model.to(dev).train()
-    opt = make_optimizer([p for p in model.parameters() if p.requires_grad], rec)
-    sched = make_scheduler(opt, rec)
-    hist = History(recipe=rec, seed=seed, selected=select)
-    best_state: dict[str, Tensor] | None = None
-    best_val = -1.0
-    start_epoch = 0
-    improved = (-1.0, 0)  # (best val_acc, its first epoch): strict improvements, patience
-    ema: dict[str, Tensor] | None = None
-    if ema_decay:
-        ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    state = _new_state(model, loop)
     if resume is not None:
-        if resume.get('model_config') != _unwrap(model).config:
-            raise ValueError('resume state belongs to another model configuration '
-                             f"({resume.get('model_config', {}).get('name')!r}); start a "
-                             'new run or resume with the same --model and options')
-        if resume.get('recipe') != rec or resume.get('seed') != seed:
-            raise ValueError('resume state was made with another recipe/seed '
-                             f"({resume.get('recipe')}, seed {resume.get('seed')}); resume "
-                             'with the same options as the interrupted run')
-        model.load_state_dict(resume['model'])
-        opt.load_state_dict(resume['optimizer'])
-        sched.load_state_dict(resume['scheduler'])
-        _set_rng_state(resume['rng'])
-        start_epoch = int(resume['epoch'])
-        hist.epochs = list(resume['history'])
-        hist.best_val_epoch = resume.get('best_val_epoch')
-        hist.wall_time_s = float(resume.get('wall_time_s', 0.0))
-        best_state = resume.get('best_state')
-        best_val = float(resume.get('best_val', -1.0))
-        if ema is not None:
-            ema = {k: v.to(dev) for k, v in resume['ema'].items()}
-        improved = tuple(resume.get('improved', improved))
-
-    net: torch.nn.Module = model
-    if info.enabled:
-        from torch.nn.parallel import DistributedDataParallel as DDP
-        if dev.type == 'cpu':
-            torch.set_num_threads(max(1, (os.cpu_count() or 1) // max(1, int(
-                os.environ.get('LOCAL_WORLD_SIZE', info.world)))))
-        net = DDP(model, device_ids=[dev.index] if dev.type == 'cuda' else None,
-                  find_unused_parameters=_probe_unused(model, tr, dev))
-
-    bar = None
-    if progress and info.main:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=(n_epochs - start_epoch) * math.ceil(len(tr) / bs),
-                   desc=f'train {_unwrap(model).name}', unit='batch', dynamic_ncols=True,
-                   mininterval=1.0, file=sys.stderr)
-    run_epochs = 0
-    for epoch in range(start_epoch, n_epochs):
-        if stop_after is not None and run_epochs >= stop_after:
+        _restore(state, resume, loop)
+    state.net = _parallel(model, tr, loop)
+    bar = _progress_bar(state, loop, len(tr)) if progress and info.main else None
+    for n_done, epoch in enumerate(range(state.start_epoch, loop.opts.epochs)):
+        if stop_after is not None and n_done >= stop_after:
             break
-        t0 = time.perf_counter()
-        model.train()
-        perm = _epoch_permutation(len(tr), seed, epoch)
-        loss_sum = torch.zeros((), dtype=torch.float64)
-        correct = torch.zeros((), dtype=torch.float64)
-        seen = 0
-        for s in range(0, len(perm), bs):
-            gb = perm[s:s + bs]
-            mine = gb[info.rank::info.world]
-            # batch-mean losses: each rank's share of the global batch; batch-sum losses
-            # (SLAYER): DDP's gradient average undone by the world size
-            weight = float(info.world) if sum_loss else len(mine) * info.world / len(gb)
-            if len(mine) == 0:  # fewer samples than ranks in this batch: join with 0 weight
-                mine, weight = gb[:1], 0.0
-            x = tr.x[mine].to(device=dev, dtype=torch.float32)
-            if aug['spike_drop'] or aug['time_shift']:
-                # a pure function of (seed, epoch, batch): resumed runs draw the same
-                g = torch.Generator().manual_seed(
-                    (int(seed) * 1_000_003 + epoch * 10_007 + s + 7 * info.rank) % (2 ** 63))
-                x = augment(x, **aug, generator=g)
-            y = tr.y[mine].to(dev)
-            with torch.autocast(dev.type, dtype=torch.bfloat16,
-                                enabled=precision == 'bf16'):
-                out = net(x)
-                loss = _unwrap(model).loss(out, y).float()
-            if not torch.isfinite(loss):
-                raise FloatingPointError(f'epoch {epoch + 1}: loss became {loss.item()}; '
-                                         'lower --lr or check the input binning')
-            opt.zero_grad(set_to_none=True)
-            (loss * weight).backward()
-            if rec.get('grad_clip'):
-                torch.nn.utils.clip_grad_norm_(model.parameters(), float(rec['grad_clip']))
-            opt.step()
-            if ema is not None:
-                ema_update(ema, model, ema_decay)
-            if weight > 0:
-                loss_sum += loss.detach().double().cpu() * (1 if sum_loss else len(mine))
-                correct += (out.scores.detach().argmax(-1) == y).sum().double().cpu()
-                seen += len(mine)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(epoch=epoch + 1, loss=f'{loss.item():.4f}',
-                                acc=f'{float(correct) / max(seen, 1):.3f}', refresh=False)
-        stats = torch.stack([loss_sum, correct, torch.tensor(float(seen), dtype=torch.float64)])
-        if info.enabled:
-            dist.all_reduce(stats)
-        row: dict[str, Any] = {
-            'epoch': epoch + 1, 'loss': float(stats[0] / max(stats[2], 1)),
-            'train_acc': float(stats[1] / max(stats[2], 1)),
-            'lr': float(opt.param_groups[0]['lr'])}
-        sched.step()
-        if va is not None:
-            with Swapped(model, ema):
-                c, n = predict_tensor_set(model, va, batch_size=eval_batch_size, device=dev,
-                                          info=info)
-            row['val_acc'] = c / max(n, 1)
-            if row['val_acc'] > improved[0]:
-                improved = (row['val_acc'], epoch + 1)
-            if select == 'val' and row['val_acc'] >= best_val:
-                best_val = row['val_acc']
-                hist.best_val_epoch = epoch + 1
-                best_state = {k: v.detach().cpu().clone() for k, v in
-                              (ema if ema is not None else model.state_dict()).items()}
-        if te is not None:
-            with Swapped(model, ema):
-                c, n = predict_tensor_set(model, te, batch_size=eval_batch_size, device=dev,
-                                          info=info)
-            row['test_acc'] = c / max(n, 1)
-        row['time_s'] = time.perf_counter() - t0
-        hist.wall_time_s += row['time_s']
-        hist.epochs.append(row)
-        run_epochs += 1
-        hist._state = {
-            'model_config': _unwrap(model).config, 'recipe': rec, 'seed': seed,
-            'epoch': epoch + 1,
-            'model': {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-            'optimizer': opt.state_dict(), 'scheduler': sched.state_dict(),
-            'rng': _rng_state(), 'history': list(hist.epochs),
-            'best_val_epoch': hist.best_val_epoch, 'best_val': best_val,
-            'best_state': best_state, 'wall_time_s': hist.wall_time_s, 'select': select,
-            'ema': ({k: v.detach().cpu().clone() for k, v in ema.items()}
-                    if ema is not None else None), 'improved': list(improved)}
-        stop = bool(patience) and va is not None and epoch + 1 - improved[1] >= patience
-        if stop:
-            row['early_stop'] = True
-        if bar is not None:
-            msg = ' '.join(f'{k}={v:.4f}' for k, v in row.items()
-                           if k.endswith('acc') or k == 'loss')
-            bar.write(f'epoch {epoch + 1}/{n_epochs} {msg}', file=sys.stderr)
+        stop = _one_epoch(state, loop, epoch, tr, va, te, bar)
         if on_epoch_end is not None:
-            on_epoch_end(hist)
+            on_epoch_end(state.hist)
         if stop:
             break
     if bar is not None:
         bar.close()
-    hist.completed = len(hist.epochs) >= n_epochs or bool(
+    _finish(state, loop)
+    return state.hist
+
+
+@dataclass(frozen=True)
+class _Loop:
+    """What stays fixed during one :func:`fit` call."""
+
+    opts: LoopOptions
+    recipe: dict[str, Any]
+    seed: int
+    select: str
+    device: torch.device
+    info: DistInfo
+    eval_batch_size: int
+
+
+@dataclass
+class _FitState:
+    """What changes during one :func:`fit` call; a resume state restores all of it."""
+
+    model: TactileModel
+    opt: torch.optim.Optimizer
+    sched: Any
+    hist: History
+    net: torch.nn.Module | None = None  # the model, or its DDP wrapper
+    ema: dict[str, Tensor] | None = None
+    best_state: dict[str, Tensor] | None = None
+    best_val: float = -1.0
+    start_epoch: int = 0
+    improved: tuple[float, int] = (-1.0, 0)  # (best val_acc, its first epoch): patience
+
+
+def _new_state(model: TactileModel, loop: _Loop) -> _FitState:
+    """Seed, move the model to its device, build the optimiser, schedule and EMA copy."""
+    torch.manual_seed(loop.seed)
+    model.to(loop.device).train()
+    opt = make_optimizer([p for p in model.parameters() if p.requires_grad], loop.recipe)
+    state = _FitState(model=model, opt=opt, sched=make_scheduler(opt, loop.recipe),
+               hist=History(recipe=loop.recipe, seed=loop.seed, selected=loop.select))
+    if loop.opts.ema:
+        state.ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    return state
+
+
+def _restore(state: _FitState, resume: dict[str, Any], loop: _Loop) -> None:
+    """Continue an interrupted run from its ``History.train_state()``."""
+    if resume.get('model_config') != _unwrap(state.model).config:
+        raise ValueError('resume state belongs to another model configuration '
+                         f"({resume.get('model_config', {}).get('name')!r}); start a "
+                         'new run or resume with the same --model and options')
+    if resume.get('recipe') != loop.recipe or resume.get('seed') != loop.seed:
+        raise ValueError('resume state was made with another recipe/seed '
+                         f"({resume.get('recipe')}, seed {resume.get('seed')}); resume "
+                         'with the same options as the interrupted run')
+    state.model.load_state_dict(resume['model'])
+    state.opt.load_state_dict(resume['optimizer'])
+    state.sched.load_state_dict(resume['scheduler'])
+    _set_rng_state(resume['rng'])
+    state.start_epoch = int(resume['epoch'])
+    state.hist.epochs = list(resume['history'])
+    state.hist.best_val_epoch = resume.get('best_val_epoch')
+    state.hist.wall_time_s = float(resume.get('wall_time_s', 0.0))
+    state.best_state = resume.get('best_state')
+    state.best_val = float(resume.get('best_val', -1.0))
+    if state.ema is not None:
+        state.ema = {k: v.to(loop.device) for k, v in resume['ema'].items()}
+    state.improved = tuple(resume.get('improved', state.improved))
+
+
+def _train_state(state: _FitState, loop: _Loop, epoch: int) -> dict[str, Any]:
+    """The resume state after ``epoch`` finished epochs (``History.train_state()``)."""
+    def cpu(sd: dict[str, Tensor]) -> dict[str, Tensor]:
+        return {k: v.detach().cpu().clone() for k, v in sd.items()}
+    return {
+        'model_config': _unwrap(state.model).config, 'recipe': loop.recipe, 'seed': loop.seed,
+        'epoch': epoch, 'model': cpu(state.model.state_dict()),
+        'optimizer': state.opt.state_dict(), 'scheduler': state.sched.state_dict(),
+        'rng': _rng_state(), 'history': list(state.hist.epochs),
+        'best_val_epoch': state.hist.best_val_epoch, 'best_val': state.best_val,
+        'best_state': state.best_state, 'wall_time_s': state.hist.wall_time_s,
+        'select': loop.select, 'ema': cpu(state.ema) if state.ema is not None else None,
+        'improved': list(state.improved)}
+
+
+def _parallel(model: TactileModel, tr: TensorSet, loop: _Loop) -> torch.nn.Module:
+    """The model, wrapped in DDP under torchrun (CPU threads shared among local ranks)."""
+    info, dev = loop.info, loop.device
+    if not info.enabled:
+        return model
+    from torch.nn.parallel import DistributedDataParallel as DDP
+    if dev.type == 'cpu':
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // max(1, int(
+            os.environ.get('LOCAL_WORLD_SIZE', info.world)))))
+    return DDP(model, device_ids=[dev.index] if dev.type == 'cuda' else None,
+               find_unused_parameters=_probe_unused(model, tr, dev))
+
+
+def _progress_bar(state: _FitState, loop: _Loop, n_samples: int) -> Any:
+    from tqdm.auto import tqdm
+    n_batches = math.ceil(n_samples / loop.opts.batch_size)
+    return tqdm(total=(loop.opts.epochs - state.start_epoch) * n_batches,
+                desc=f'train {_unwrap(state.model).name}', unit='batch', dynamic_ncols=True,
+                mininterval=1.0, file=sys.stderr)
+
+
+def _one_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet, va: TensorSet | None,
+               te: TensorSet | None, bar: Any) -> bool:
+    """Train epoch ``epoch`` (0-based), step the schedule, validate / select, log the row
+    and the resume state. Returns True when early stopping ends the run."""
+    t0 = time.perf_counter()
+    row = _train_epoch(state, loop, epoch, tr, bar)
+    state.sched.step()
+    _validate(state, loop, epoch, row, va, te)
+    row['time_s'] = time.perf_counter() - t0
+    state.hist.wall_time_s += row['time_s']
+    state.hist.epochs.append(row)
+    state.hist._state = _train_state(state, loop, epoch + 1)
+    patience = loop.opts.patience
+    stop = bool(patience) and va is not None and epoch + 1 - state.improved[1] >= patience
+    if stop:
+        row['early_stop'] = True
+    if bar is not None:
+        msg = ' '.join(f'{k}={v:.4f}' for k, v in row.items()
+                       if k.endswith('acc') or k == 'loss')
+        bar.write(f'epoch {epoch + 1}/{loop.opts.epochs} {msg}', file=sys.stderr)
+    return stop
+
+
+def _train_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet,
+                 bar: Any) -> dict[str, Any]:
+    """One pass over the shuffled training set; the row ``epoch, loss, train_acc, lr``."""
+    model, info, dev, opts = state.model, loop.info, loop.device, loop.opts
+    sum_loss = getattr(_unwrap(model), 'loss_reduction', 'mean') == 'sum'
+    model.train()
+    perm = _epoch_permutation(len(tr), loop.seed, epoch)
+    loss_sum = torch.zeros((), dtype=torch.float64)
+    correct = torch.zeros((), dtype=torch.float64)
+    seen = 0
+    for s in range(0, len(perm), opts.batch_size):
+        gb = perm[s:s + opts.batch_size]
+        mine = gb[info.rank::info.world]
+        # batch-mean losses: each rank's share of the global batch; batch-sum losses
+        # (SLAYER): DDP's gradient average undone by the world size
+        weight = float(info.world) if sum_loss else len(mine) * info.world / len(gb)
+        if len(mine) == 0:  # fewer samples than ranks in this batch: join with 0 weight
+            mine, weight = gb[:1], 0.0
+        x = tr.x[mine].to(device=dev, dtype=torch.float32)
+        if opts.spike_drop or opts.time_shift:
+            # a pure function of (seed, epoch, batch): resumed runs draw the same
+            g = torch.Generator().manual_seed(
+                (int(loop.seed) * 1_000_003 + epoch * 10_007 + s + 7 * info.rank) % (2 ** 63))
+            x = augment(x, **opts.augment, generator=g)
+        y = tr.y[mine].to(dev)
+        out, loss = _train_step(state, loop, epoch, x, y, weight)
+        if weight > 0:
+            loss_sum += loss.detach().double().cpu() * (1 if sum_loss else len(mine))
+            correct += (out.scores.detach().argmax(-1) == y).sum().double().cpu()
+            seen += len(mine)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(epoch=epoch + 1, loss=f'{loss.item():.4f}',
+                            acc=f'{float(correct) / max(seen, 1):.3f}', refresh=False)
+    stats = torch.stack([loss_sum, correct, torch.tensor(float(seen), dtype=torch.float64)])
+    if info.enabled:
+        dist.all_reduce(stats)
+    return {'epoch': epoch + 1, 'loss': float(stats[0] / max(stats[2], 1)),
+            'train_acc': float(stats[1] / max(stats[2], 1)),
+            'lr': float(state.opt.param_groups[0]['lr'])}
+
+
+def _train_step(state: _FitState, loop: _Loop, epoch: int, x: Tensor, y: Tensor,
+                weight: float) -> tuple[Any, Tensor]:
+    """Forward, backward (loss × this rank's ``weight``), clip, optimiser step, EMA."""
+    with autocast(loop.device, loop.opts.precision):
+        out = state.net(x)
+        loss = _unwrap(state.model).loss(out, y).float()
+    if not torch.isfinite(loss):
+        raise FloatingPointError(f'epoch {epoch + 1}: loss became {loss.item()}; '
+                                 'lower --lr or check the input binning')
+    state.opt.zero_grad(set_to_none=True)
+    (loss * weight).backward()
+    if loop.recipe.get('grad_clip'):
+        torch.nn.utils.clip_grad_norm_(state.model.parameters(), float(loop.recipe['grad_clip']))
+    state.opt.step()
+    if state.ema is not None:
+        ema_update(state.ema, state.model, loop.opts.ema)
+    return out, loss
+
+
+def _validate(state: _FitState, loop: _Loop, epoch: int, row: dict[str, Any],
+              va: TensorSet | None, te: TensorSet | None) -> None:
+    """Validation / test accuracy of the (EMA) weights into ``row``; with ``select='val'``
+    keep the weights of the best validation epoch (latest among ties)."""
+    def acc(ds: TensorSet) -> float:
+        with Swapped(state.model, state.ema):
+            c, n = predict_tensor_set(state.model, ds, batch_size=loop.eval_batch_size,
+                                      device=loop.device, info=loop.info)
+        return c / max(n, 1)
+    if va is not None:
+        row['val_acc'] = acc(va)
+        if row['val_acc'] > state.improved[0]:
+            state.improved = (row['val_acc'], epoch + 1)
+        if loop.select == 'val' and row['val_acc'] >= state.best_val:
+            state.best_val = row['val_acc']
+            state.hist.best_val_epoch = epoch + 1
+            weights = state.ema if state.ema is not None else state.model.state_dict()
+            state.best_state = {k: v.detach().cpu().clone() for k, v in weights.items()}
+    if te is not None:
+        row['test_acc'] = acc(te)
+
+
+def _finish(state: _FitState, loop: _Loop) -> None:
+    """Mark the history complete (all epochs, or an early stop) and load the kept weights:
+    the best validation epoch's (``select='val'``), else the EMA, else the last."""
+    hist, model = state.hist, state.model
+    hist.completed = len(hist.epochs) >= loop.opts.epochs or bool(
         hist.epochs and hist.epochs[-1].get('early_stop'))
-    if hist.completed and select == 'val' and best_state is not None:
-        model.load_state_dict(best_state)
-    elif hist.completed and ema is not None:
-        model.load_state_dict(ema)
+    if hist.completed and loop.select == 'val' and state.best_state is not None:
+        model.load_state_dict(state.best_state)
+    elif hist.completed and state.ema is not None:
+        model.load_state_dict(state.ema)
     model.eval()
-    return hist
 
 
 def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str | os.PathLike,
@@ -417,7 +481,7 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
                     val_frac: float = 0.0, device: str | None = 'cpu',
                     progress: bool = False, resume: bool = False,
                     stop_after: int | None = None, cache_dir: str | None = None,
-                    dataset: Any = None) -> Path:
+                    dataset: Any = None, layout: Any = None) -> Path:
     """Train registry model ``model`` on ``bags`` and write checkpoint ``out``.
 
     A resumable state (``<out>.state``: the checkpoint plus optimizer / scheduler / RNG /
@@ -443,6 +507,8 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
         stop_after: train at most this many epochs in this call (then resume later).
         cache_dir: binning cache of the dataset.
         dataset: an already opened dataset to use instead of ``bags`` (tests, converters).
+        layout: the sensor's ``SensorLayout`` (``--layout``; default: the bags' stored
+            one); stored in the checkpoint, graph models build their graph from it.
 
     Returns:
         ``out`` (written by rank 0; other ranks return it too once training is done).
@@ -458,7 +524,8 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
         # rank 0 bins (and fills the cache) first; the others then read the same tensors
         if info.enabled and not info.main:
             dist.barrier()
-        ds = open_bags(bags, task=task, binning=binning, topic=topic, cache_dir=cache_dir)
+        ds = open_bags(bags, task=task, binning=binning, topic=topic, cache_dir=cache_dir,
+                       layout=layout)
         if info.enabled and info.main:
             dist.barrier()
     meta = dataset_meta(ds)
@@ -534,6 +601,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
                    help='model hyper-parameter (value parsed as JSON if possible); repeat')
     p.add_argument('--topic', default=None, help='event topic in the bags')
+    from .data.layout import LAYOUT_HELP
+    p.add_argument('--layout', default=None, metavar='NAME|YAML',
+                   help=LAYOUT_HELP + ' (default: the layout stored in the bags)')
     p.add_argument('--bin-duration', type=float, default=None, metavar='S',
                    help='bin duration in seconds (default: task default)')
     p.add_argument('--threshold', type=int, default=None,
@@ -597,9 +667,11 @@ def run(args: argparse.Namespace) -> int:
         binning = binning_for(args.task, bin_duration_s=args.bin_duration,
                               threshold=args.threshold, n_bins=args.n_bins)
     try:
+        from .data.layout import resolve_layout
+        layout = resolve_layout(args.layout)
         dataset = None
         if args.tactilesgnet:
-            dataset = load_tactilesgnet(args.tactilesgnet)
+            dataset = load_tactilesgnet(args.tactilesgnet, layout=layout)
         out = train_from_bags(
             args.bags or [], dataset=dataset, model=args.model, out=args.out, task=args.task,
             binning=binning,
@@ -607,7 +679,7 @@ def run(args: argparse.Namespace) -> int:
             epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, recipe=recipe,
             val_frac=args.val_frac, device=args.device,
             progress=not args.no_progress, resume=args.resume, stop_after=args.stop_after,
-            cache_dir=args.cache_dir)
+            cache_dir=args.cache_dir, layout=layout)
     except (ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros train: error: {exc}', file=sys.stderr)
         return 2
