@@ -94,6 +94,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--short', action='store_true',
                         help='quick mode (tests): only the PyG table, T=12, 3 reps, no '
                              'literal per-step reference, no slip table')
+    parser.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
+                        help='hyper-parameter of the LIF-GNN models, as for lsn-ros train '
+                             '(e.g. finger_layout=stacked with --locations 78)')
     parser.add_argument('--json', default=None, metavar='OUT',
                         help='also write the PyG table (rows, settings, load average) here')
     parser.add_argument('--seed', type=int, default=0)
@@ -356,6 +359,7 @@ def pyg_table(args: argparse.Namespace) -> int:
     print(f'training step vs PyTorch Geometric {torch_geometric.__version__}: '
           f'hybrid_lif_gnn, batch {args.batch}, L={args.locations}, C=2, T={args.steps}, '
           f'K={args.classes}, input rate {args.rate}, {args.precision} '
+          + (f'[{", ".join(args.model_arg)}] ' if getattr(args, 'model_arg', None) else '') +
           f'(the literal loop: fp32); {torch.get_num_threads()} threads; clock: '
           f'{"process CPU time" if args.clock == "cpu" else "wall time"}')
     rows = pyg_side_by_side(args, literal=literal)
@@ -377,7 +381,8 @@ def pyg_table(args: argparse.Namespace) -> int:
         from pathlib import Path
         settings = {k: getattr(args, k) for k in ('batch', 'locations', 'steps', 'classes',
                                                    'rate', 'precision', 'threads', 'clock',
-                                                   'pyg_reps', 'naive_reps', 'seed')}
+                                                   'pyg_reps', 'naive_reps', 'seed',
+                                                   'model_arg')}
         rec = {'kind': 'bench models: training step vs PyTorch Geometric',
                'model': 'hybrid_lif_gnn', 'settings': settings, 'rows': rows,
                'torch': torch.__version__, 'torch_geometric': torch_geometric.__version__,
@@ -455,6 +460,9 @@ def _build(name: str, args: argparse.Namespace) -> Any:
         from lsn_ros.data.layout import neutouch
         lay = neutouch(args.locations // 39)
         kw.update(coords=lay.coords.tolist(), taxels_per_finger=lay.taxels_per_finger)
+        if getattr(args, 'model_arg', None):
+            from lsn_ros.train import parse_model_args
+            kw.update(parse_model_args(args.model_arg))
     torch.manual_seed(args.seed)
     return build_model(name, **kw)
 
