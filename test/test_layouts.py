@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from lsn_ros.data.layout import (check_same_layout, layout_from_yaml_dict,
                                  layout_mismatch, layout_names, layout_to_yaml,
@@ -241,3 +242,220 @@ def test_node_layout_parameter_refuses_a_layout_other_than_the_checkpoints(domai
         assert p.returncode == 2 and len(lines) == 1, (case, p.returncode, err)
         assert lines[0].startswith(f'{node}: cannot start: ') and what in lines[0], \
             (case, lines[0])
+
+
+# ------------------------------------------------------------------ end to end: 108 taxels
+T_E2E, BIN_E2E = 50, 0.04       # 2 s windows of 40 ms bins
+
+
+@pytest.fixture(scope='module')
+def skin_bags(tmp_path_factory):
+    """A synthetic 108-taxel, 2-pad sensor: its YAML layout, a bag that stores the layout
+    (per-pad packets, frames left_pad / right_pad) and a bag that does not (global
+    locations on frame 'tactile', as a foreign recorder would write it)."""
+    from lsn_ros.data import bags, synth
+    root = tmp_path_factory.mktemp('skin108')
+    yaml_path = write_yaml(root / 'skin.yaml', skin_doc())
+    bare_yaml = write_yaml(root / 'skin_bare.yaml', skin_doc(coordinates=None,
+                                                             name='skin-bare'))
+    skin = load_layout_file(yaml_path)
+    spec = synth.ObjectsSpec(n_classes=3, n_order_pairs=0, per_class=4,
+                             bin_duration_s=BIN_E2E, n_bins=T_E2E)
+    grasps = synth.generate_objects(spec, seed=1, layout=skin)
+    window_ns = T_E2E * spec.bin_ns
+    stored = synth.write_bag(root / 'stored', grasps, window_ns=window_ns, layout=skin)
+    bare = root / 'bare'
+    with bags.EventBagWriter(bare, layout=None) as w:   # no layout in the metadata
+        t = synth.T_BASE_NS
+        for g in grasps:
+            w.write_label(t, g.label)
+            w.write_label(t + window_ns, '')
+            ev = g.events.copy()
+            ev['t'] += t
+            w.write_events(ev)
+            t += window_ns + synth.S // 2
+    assert bags.read_layout(bare) is None and bags.read_layout(stored) == skin
+    top = max(int(bags.read_events(stored, layout=skin)['taxel'].max()),
+              int(bags.read_events(bare, layout=skin)['taxel'].max()))
+    assert 100 <= top < 108, 'the synthetic grasps reach the last taxels'
+    return {'root': root, 'yaml': yaml_path, 'bare_yaml': bare_yaml, 'skin': skin,
+            'stored': stored, 'bare': bare, 'n': len(grasps)}
+
+
+@pytest.fixture(scope='module')
+def skin_gnn(skin_bags):
+    """A tiny Hybrid_LIF_GNN trained (1 epoch) by ``lsn-ros train --layout skin.yaml`` on
+    the bag that stores no layout."""
+    from lsn_ros import cli
+    out = skin_bags['root'] / 'gnn.pt'
+    rc = cli.main([str(a) for a in _train_argv(skin_bags, 'hybrid_lif_gnn', 'bare',
+                                               skin_bags['yaml'], out, '--model-arg',
+                                               'conv_channels=4', '--model-arg',
+                                               'hidden=[16,8]')])
+    assert rc == 0
+    return out
+
+
+def _train_argv(skin_bags, model, bag, layout, out, *extra):
+    argv = ['train', '--bags', skin_bags[bag], '--model', model, '--out', out,
+            '--epochs', 1, '--batch-size', 4, '--bin-duration', BIN_E2E, '--n-bins', T_E2E,
+            '--threshold', 0, '--no-progress', '--threads', 1, *extra]
+    return argv + (['--layout', layout] if layout is not None else [])
+
+
+def _cli(argv, capsys):
+    from lsn_ros import cli
+    rc = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def _train(skin_bags, capsys, model, bag, layout, out, *extra):
+    return _cli(_train_argv(skin_bags, model, bag, layout, out, *extra), capsys)
+
+
+def test_108_taxels_train_and_eval_a_graph_model_with_a_layout_file(skin_bags, skin_gnn,
+                                                                     capsys, tmp_path):
+    from lsn_ros.checkpoint import load_checkpoint, read_raw
+    from lsn_ros.data.dataset import BagDataset
+    from lsn_ros.datasets import binning_for
+    from lsn_ros.snn.graphs import spatial_graph
+    skin = skin_bags['skin']
+    # the bare bag read with the layout: every packet decodes, nothing is skipped
+    ds = BagDataset([skin_bags['bare']], binning_for('objects', bin_duration_s=BIN_E2E,
+                                                     n_bins=T_E2E, threshold=0),
+                    layout=skin)
+    assert ds.report == [] and len(ds) == skin_bags['n'] and ds.x.shape[1] == 108
+    # graph model from the bag without a stored layout: --layout gave the sensor
+    gnn = skin_gnn
+    raw = read_raw(gnn)
+    assert SensorLayout.from_dict(raw['layout']) == skin
+    kw = raw['model']['kwargs']
+    assert kw['n_locations'] == 108 and kw['taxels_per_finger'] == 54
+    np.testing.assert_allclose(kw['coords'], skin.coords)
+    ck = load_checkpoint(gnn)   # the model's graph is the MST per pad of these coordinates
+    assert ck.model.s_conv.n_nodes == 108
+    assert torch.equal(ck.model.s_conv.edge_index, spatial_graph(skin.coords, 54))
+    ck.model.check_input(torch.zeros(1, 108, 2, T_E2E))
+    # a --layout other than the bag's stored one: refused, the bag named
+    rc, out, err = _train(skin_bags, capsys, 'hybrid_srm_fc', 'stored', 'neutouch2',
+                          tmp_path / 'no.pt')
+    assert rc != 0 and len(err.strip().splitlines()) == 1
+    assert f"the layout stored in bag {skin_bags['stored']}" in err and '78 taxels' in err
+    # eval: the checkpoint's layout reads the bare bag; a differing --layout is refused
+    for bag in ('bare', 'stored'):
+        _eval_all(skin_bags, capsys, gnn, bag, tmp_path)
+    rc, out, err = _cli(['eval', '--ckpt', gnn, '--bags', skin_bags['bare'],
+                         '--layout', skin_bags['yaml'], '--no-timesteps', '--no-stream'],
+                        capsys)
+    assert rc == 0, err
+    rc, out, err = _cli(['eval', '--ckpt', gnn, '--bags', skin_bags['bare'],
+                         '--layout', 'neutouch2', '--no-timesteps', '--no-stream'], capsys)
+    lines = err.strip().splitlines()
+    assert rc == 3 and len(lines) == 1 and 'Traceback' not in err, err
+    assert lines[0].startswith('lsn-ros eval: refused: --layout') and \
+        f"differs from checkpoint {gnn}'s layout 'skin-108' (108 taxels" in lines[0]
+
+
+def _eval_all(skin_bags, capsys, ckpt, bag, tmp_path):
+    """``lsn-ros eval`` of ``ckpt`` on ``bag``: exit 0 and every window evaluated."""
+    import json
+    rc, out, err = _cli(['eval', '--ckpt', ckpt, '--bags', skin_bags[bag], '--json',
+                         tmp_path / 'ev.json', '--no-timesteps', '--no-stream'], capsys)
+    assert rc == 0, (ckpt, bag, err)
+    res = json.loads((tmp_path / 'ev.json').read_text())
+    assert res['n_samples'] == skin_bags['n'], (ckpt, bag, res['n_samples'])
+
+
+def test_108_taxels_without_coordinates_train_an_fc_model_and_refuse_a_graph(skin_bags,
+                                                                            capsys,
+                                                                            tmp_path):
+    from lsn_ros.checkpoint import read_raw
+    rc, out, err = _train(skin_bags, capsys, 'hybrid_lif_gnn', 'stored',
+                          skin_bags['bare_yaml'], tmp_path / 'no.pt')
+    assert rc == 2 and not (tmp_path / 'no.pt').exists()
+    assert len(err.strip().splitlines()) == 1 and 'Traceback' not in err, err
+    assert "model 'hybrid_lif_gnn' builds its spatial graph from the taxel coordinates, " \
+        "and layout 'skin-bare' (108 taxels, 2 fingers x 54, no coordinates) has none" in err
+    fc = tmp_path / 'fc.pt'
+    rc, out, err = _train(skin_bags, capsys, 'hybrid_srm_fc', 'stored',
+                          skin_bags['bare_yaml'], fc, '--model-arg', 'hidden=8')
+    assert rc == 0, err
+    raw = read_raw(fc)
+    assert 'coords' not in raw['layout'] and raw['layout']['n_locations'] == 108
+    assert raw['model']['kwargs']['n_locations'] == 108
+    _eval_all(skin_bags, capsys, fc, 'bare', tmp_path)
+
+
+@pytest.mark.ros
+def test_108_taxels_classifier_node_serves_the_checkpoint_over_dds(skin_bags, skin_gnn,
+                                                                   rclpy_context):
+    """The classifier node with that checkpoint and ``layout:=skin.yaml`` takes the
+    stored bag's per-pad packets (frames left_pad / right_pad, raw CDR over Fast DDS):
+    every packet and event is taken, none is invalid, the model sees 108 locations and
+    the grasp windows end in decisions of the checkpoint's classes."""
+    import threading
+    import time
+
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import String
+
+    from lsn_ros.data import bags
+    from lsn_ros.nodes.classifier import ClassifierNode
+    node = ClassifierNode(context=rclpy_context, parameter_overrides=[
+        Parameter('checkpoint', value=str(skin_gnn)),
+        Parameter('layout', value=str(skin_bags['yaml'])),
+        Parameter('grasp_mode', value='auto'), Parameter('auto_idle_s', value=0.2),
+        Parameter('publish_every', value=10), Parameter('input_reliable', value=True),
+        Parameter('input_depth', value=5000), Parameter('max_queue_packets', value=20000)])
+    driver = __import__('rclpy').create_node('skin_driver', context=rclpy_context)
+    ex = MultiThreadedExecutor(num_threads=2, context=rclpy_context)
+    ex.add_node(node)
+    ex.add_node(driver)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set() and rclpy_context.ok():
+            ex.spin_once(timeout_sec=0.05)
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    try:
+        assert node.n_taxels == 108 and node.engine.model.n_locations == 108
+        finals = []
+        driver.create_subscription(String, '/classifier/final_class',
+                                   lambda m: finals.append(m.data), 10)
+        pub = driver.create_publisher(PointCloud2, 'tactile/events', QoSProfile(
+            depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+        deadline = time.monotonic() + 20
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        # the first three grasps (windows + gaps) of the bag, as recorded
+        stop_ns = bags.read_windows(skin_bags['stored'])[3].start_ns
+        frames, n_ev, n_pk = set(), 0, 0
+        for pk in bags.iter_event_packets(skin_bags['stored'], layout=skin_bags['skin'],
+                                          stop_ns=stop_ns):
+            frames.add(pk.frame_id)
+            n_ev += len(pk.events)
+        for _, _, _, raw in bags.iter_raw_messages(skin_bags['stored'], [bags.EVENT_TOPIC],
+                                                   stop_ns=stop_ns):
+            pub.publish(raw)          # the recorded CDR bytes, as a replay would
+            n_pk += 1
+            if n_pk % 50 == 0:
+                time.sleep(0.005)
+        assert frames == {'left_pad', 'right_pad'}
+        deadline = time.monotonic() + 60
+        while (node.packets < n_pk or len(finals) < 2) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert node.packets == n_pk and node.events_total == n_ev, (node.packets, n_pk)
+        assert not node.invalid, dict(node.invalid)
+        assert len(finals) >= 2 and set(finals) <= set(node.classes), finals
+    finally:
+        stop.set()
+        th.join(2.0)
+        node.shutdown()
+        ex.shutdown(timeout_sec=0.1)
+        node.destroy_node()
+        driver.destroy_node()

@@ -302,3 +302,13 @@ def test_srm_fc_scan_native_equals_the_fused_location_scan(n):
     with pytest.raises(ValueError, match='inconsistent'):
         native.srm_fc_scan(i1, order.int(), net.fc2.weight.detach(), scratch, got,
                            *_consts(p), float(p.theta))
+
+
+def test_cache_path_that_is_a_file_or_symlink_is_not_trusted(tmp_path, monkeypatch):
+    monkeypatch.setenv('LSN_ROS_CACHE', str(tmp_path))
+    (tmp_path / 'native').write_text('')
+    assert 'not a directory' in native._private_cache()[1]
+    (tmp_path / 'native').unlink()
+    (tmp_path / 'elsewhere').mkdir(mode=0o700)
+    (tmp_path / 'native').symlink_to(tmp_path / 'elsewhere')
+    assert 'is a symlink' in native._private_cache()[1]

@@ -120,6 +120,8 @@ def _private_cache() -> tuple[Path, str | None]:
     except OSError as e:
         return out_dir, f'cannot create {out_dir}: {e.strerror}'
     why = _untrusted(out_dir)
+    if why is None and not out_dir.is_dir():
+        why = f'{out_dir} is not a directory'
     if why is None and stat.S_IMODE(os.stat(out_dir).st_mode) != 0o700:
         os.chmod(out_dir, 0o700)  # ours and not writable by others: tighten to 0700
     return out_dir, why
