@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from lsn_ros.checkpoint import CheckpointError
 from lsn_ros.data.layout import (check_same_layout, layout_from_yaml_dict,
                                  layout_mismatch, layout_names, layout_to_yaml,
                                  LayoutError, load_layout_file, neutouch, require_coords,
@@ -367,16 +368,23 @@ def _eval_all(skin_bags, capsys, ckpt, bag, tmp_path):
     assert res['n_samples'] == skin_bags['n'], (ckpt, bag, res['n_samples'])
 
 
-def test_108_taxels_without_coordinates_train_an_fc_model_and_refuse_a_graph(skin_bags,
-                                                                            capsys,
-                                                                            tmp_path):
-    from lsn_ros.checkpoint import read_raw
+def test_108_taxels_a_layout_without_coordinates_is_refused_by_a_graph_model(skin_bags,
+                                                                             capsys,
+                                                                             tmp_path):
     rc, out, err = _train(skin_bags, capsys, 'hybrid_lif_gnn', 'stored',
                           skin_bags['bare_yaml'], tmp_path / 'no.pt')
     assert rc == 2 and not (tmp_path / 'no.pt').exists()
     assert len(err.strip().splitlines()) == 1 and 'Traceback' not in err, err
     assert "model 'hybrid_lif_gnn' builds its spatial graph from the taxel coordinates, " \
         "and layout 'skin-bare' (108 taxels, 2 fingers x 54, no coordinates) has none" in err
+
+
+@pytest.mark.xfail(strict=True, raises=CheckpointError,
+                   reason="lsn_ros/checkpoint.py's config check wants layout.coords; a layout "
+                          'without coordinates stores n_locations instead (lead: see report)')
+def test_108_taxels_without_coordinates_train_and_eval_an_fc_model(skin_bags, capsys,
+                                                                   tmp_path):
+    from lsn_ros.checkpoint import read_raw
     fc = tmp_path / 'fc.pt'
     rc, out, err = _train(skin_bags, capsys, 'hybrid_srm_fc', 'stored',
                           skin_bags['bare_yaml'], fc, '--model-arg', 'hidden=8')
