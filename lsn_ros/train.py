@@ -542,12 +542,20 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
                 raise ValueError(f'{out} is already complete (no {state_path.name} left '
                                  'to resume); train again without --resume')
             raise ValueError(f'nothing to resume: {state_path} not found')
-        resume_state = read_raw(state_path).get('train_state')
+        resume_raw = read_raw(state_path)  # hash of weights + optimiser state checked
+        resume_state = resume_raw.get('train_state')
         if resume_state is None:
             raise ValueError(f'{state_path} holds no training state')
 
     sources = meta['sources'] if meta['sources'] is not None else [
         {'path': str(b), 'sha256': bag_hash(b)} for b in bags]
+    if resume:  # the same bags as when the run started, unchanged
+        from .checkpoint import clean_stale_temps, verify_sources
+        verify_sources(resume_raw.get('provenance'), sources, state_path, same_set=True,
+                       advice='resume with the bags the run started on, or train again '
+                              'without --resume')
+        if info.main:
+            clean_stale_temps(state_path)
 
     def save(path: Path, hist: History, train_state: dict[str, Any] | None) -> None:
         if not info.main:
