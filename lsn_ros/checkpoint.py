@@ -282,10 +282,12 @@ def _process_start_time() -> float:
     try:
         with open('/proc/self/stat') as fh:
             ticks = int(fh.read().rsplit(')', 1)[1].split()[19])  # field 22: starttime
-        with open('/proc/stat') as fh:
-            btime = next(int(ln.split()[1]) for ln in fh if ln.startswith('btime '))
-        return min(_IMPORTED_AT, btime + ticks / os.sysconf('SC_CLK_TCK'))
-    except (OSError, ValueError, IndexError, StopIteration):
+        with open('/proc/uptime') as fh:
+            uptime = float(fh.read().split()[0])
+        # both on the boot clock (``btime`` + ticks drifts from the wall clock by seconds)
+        age = uptime - ticks / os.sysconf('SC_CLK_TCK')
+        return min(_IMPORTED_AT, time.time() - max(age, 0.0))
+    except (OSError, ValueError, IndexError):
         return _IMPORTED_AT
 
 
@@ -684,7 +686,7 @@ def _short(h: str) -> str:
 
 def verify_sources(provenance: dict[str, Any] | None, current: Sequence[dict[str, Any]] | None,
                    path: str | os.PathLike, *, same_set: bool = False,
-                   escape: str = '') -> None:
+                   advice: str = 'restore the bag or retrain', escape: str = '') -> None:
     """Check that the bags a checkpoint was trained on did not change since.
 
     ``current`` are the ``[{path, sha256}]`` of the bags opened now (``BagDataset.sources``).
@@ -697,7 +699,8 @@ def verify_sources(provenance: dict[str, Any] | None, current: Sequence[dict[str
       same count, same order, same hashes.
 
     Args:
-        escape: appended to the message (e.g. the CLI flag that skips this check).
+        advice: what to do, said after the bag that changed.
+        escape: appended in parentheses (e.g. the CLI flag that skips this check).
 
     Raises:
         BagChanged: one line naming the bag that changed and the checkpoint.
@@ -728,8 +731,8 @@ def verify_sources(provenance: dict[str, Any] | None, current: Sequence[dict[str
         if match is not None and match['sha256'] != c['sha256']:
             raise BagChanged(
                 f"{c['path']}: bag changed since {path} was made from it (sha256 "
-                f"{_short(match['sha256'])}... then, {_short(c['sha256'])}... now): restore "
-                f'the bag or retrain{tail}')
+                f"{_short(match['sha256'])}... then, {_short(c['sha256'])}... now): "
+                f'{advice}{tail}')
 
 
 # --------------------------------------------------------------------------- reseal
