@@ -512,6 +512,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--heldout', action='store_true',
                    help="evaluate only on the crossval round's test split stored in the "
                         'checkpoint (lsn-ros crossval --save-ckpt; same bags, same order)')
+    p.add_argument('--no-verify-bags', action='store_true',
+                   help='do not compare the bags with the sha256 the checkpoint recorded for '
+                        'bags of the same path/name at training (another bag of that name)')
     p.add_argument('--no-timesteps', action='store_true',
                    help='skip timestep-wise inference (T forward passes)')
     p.add_argument('--timestep-stride', type=int, default=1, metavar='K',
@@ -561,6 +564,11 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
         else:
             ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
                                      cache_dir=args.cache_dir, device=device, layout=layout)
+        if not getattr(args, 'no_verify_bags', False):  # bags changed since training?
+            from .checkpoint import verify_sources
+            verify_sources(ck.provenance, getattr(data, 'sources', None), args.ckpt,
+                           same_set=bool(args.heldout),
+                           escape='--no-verify-bags skips this check')
         if args.heldout:
             data = heldout_subset(data, ck.provenance, str(args.ckpt))
     except (CheckpointMismatch, LayoutMismatch) as exc:
