@@ -41,9 +41,9 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from .datasets import (as_tensor_set, binning_for, build_for, carve_validation, dataset_meta,
-                       load_tactilesgnet, open_bags, per_class_subset, restrict_classes,
-                       stratified_splits)
+from .datasets import (add_bag_flags, as_tensor_set, bag_flags, binning_for, build_for,
+                       carve_validation, dataset_meta, load_tactilesgnet, open_bags,
+                       per_class_subset, restrict_classes, stratified_splits)
 from .distributed import resolve_device
 from .provenance import machine, provenance, versions
 from .recipe import add_recipe_flags, recipe_flags, resolve_recipe
@@ -307,6 +307,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help='merge reports of runs over disjoint --rounds into --json')
     p.add_argument('--task', choices=['objects', 'slip'], default='objects')
     p.add_argument('--topic', default=None)
+    add_bag_flags(p)
     from .data.layout import LAYOUT_HELP
     p.add_argument('--layout', default=None, metavar='NAME|YAML',
                    help=LAYOUT_HELP + ' (default: the layout stored in the bags)')
@@ -373,7 +374,7 @@ def run(args: argparse.Namespace) -> int:
             ds = load_tactilesgnet(args.tactilesgnet, layout=layout)
         else:
             ds = open_bags(args.bags, task=args.task, topic=args.topic,
-                           cache_dir=args.cache_dir, layout=layout,
+                           cache_dir=args.cache_dir, **bag_flags(args), layout=layout,
                            binning=binning_for(args.task, bin_duration_s=args.bin_duration,
                                                threshold=args.threshold, n_bins=args.n_bins))
         if args.class_subset:

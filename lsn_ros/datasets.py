@@ -130,8 +130,13 @@ def binning_for(task: str, *, bin_duration_s: float | None = None,
 def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
               binning: Any = None, topic: str | None = None,
               cache_dir: str | os.PathLike | None = None, layout: Any = None,
-              layout_what: str = '--layout') -> Any:
+              layout_what: str = '--layout', label_topic: str | None = None,
+              max_window_s: float | None = None, skip_out_of_range: bool = False) -> Any:
     """``BagDataset`` over ``bags`` with the task's binning (or ``binning``).
+
+    ``label_topic`` (default ``/tactile/label``), ``max_window_s`` (None: the dataset's
+    default bound, ``inf``: unbounded) and ``skip_out_of_range`` go to ``BagDataset``
+    (:func:`add_bag_flags` makes them CLI flags).
 
     ``layout`` (a ``SensorLayout``; default: the one stored in the bags, else NeuTouch by
     the largest taxel) is the sensor the bags are read with; a bag that stores another
@@ -149,10 +154,38 @@ def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
         kw['topic'] = topic
     if cache_dir:
         kw['cache_dir'] = cache_dir
+    if label_topic:
+        kw['label_topic'] = label_topic
+    if max_window_s is not None:
+        kw['max_window_s'] = None if max_window_s == float('inf') else max_window_s
+    if skip_out_of_range:
+        kw['skip_out_of_range'] = True
     if layout is not None:
         _check_bag_layouts(bags, layout, layout_what)
         kw['layout'] = layout
     return BagDataset([str(b) for b in bags], cfg, **kw)
+
+
+def add_bag_flags(p: Any) -> None:
+    """``--label-topic``, ``--max-window-s``, ``--skip-out-of-range`` (train, eval,
+    crossval); :func:`bag_flags` reads them back as :func:`open_bags` keywords."""
+    p.add_argument('--label-topic', default=None, metavar='TOPIC',
+                   help='label topic in the bags (default /tactile/label; e.g. '
+                        '/left/tactile/label for bags recorded under a namespace)')
+    p.add_argument('--max-window-s', type=float, default=None, metavar='S',
+                   help='without --n-bins, a window longer than this (no end marker: it '
+                        'ends at the next label or the bag\'s last event) is skipped and '
+                        'reported (default 60; inf: unbounded)')
+    p.add_argument('--skip-out-of-range', action='store_true',
+                   help='use bags whose packets carry taxels beyond the layout, without '
+                        'those packets (counted in the report); default: refuse such a bag')
+
+
+def bag_flags(args: Any) -> dict[str, Any]:
+    """The :func:`add_bag_flags` values as :func:`open_bags` keywords."""
+    return {'label_topic': getattr(args, 'label_topic', None),
+            'max_window_s': getattr(args, 'max_window_s', None),
+            'skip_out_of_range': bool(getattr(args, 'skip_out_of_range', False))}
 
 
 def _check_bag_layouts(bags: Sequence[str | os.PathLike], layout: Any, what: str) -> None:

@@ -53,7 +53,8 @@ from torch import Tensor
 import torch.distributed as dist
 
 from .datasets import (TASK_DEFAULTS, TensorSet, as_tensor_set, binning_for, build_for,
-                       carve_validation, dataset_meta, load_tactilesgnet, open_bags)
+                       bag_flags, carve_validation, dataset_meta, load_tactilesgnet,
+                       open_bags)
 from .distributed import DistInfo, dist_info, init_distributed, resolve_device
 from .provenance import bag_hash, provenance
 from .recipe import (LoopOptions, Swapped, add_recipe_flags, apply_train_options, augment,
@@ -481,7 +482,8 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
                     val_frac: float = 0.0, device: str | None = 'cpu',
                     progress: bool = False, resume: bool = False,
                     stop_after: int | None = None, cache_dir: str | None = None,
-                    dataset: Any = None, layout: Any = None) -> Path:
+                    dataset: Any = None, layout: Any = None,
+                    bag_options: dict[str, Any] | None = None) -> Path:
     """Train registry model ``model`` on ``bags`` and write checkpoint ``out``.
 
     A resumable state (``<out>.state``: the checkpoint plus optimizer / scheduler / RNG /
@@ -509,6 +511,8 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
         dataset: an already opened dataset to use instead of ``bags`` (tests, converters).
         layout: the sensor's ``SensorLayout`` (``--layout``; default: the bags' stored
             one); stored in the checkpoint, graph models build their graph from it.
+        bag_options: more ``open_bags`` keywords (``label_topic``, ``max_window_s``,
+            ``skip_out_of_range``; ``lsn_ros.datasets.bag_flags``).
 
     Returns:
         ``out`` (written by rank 0; other ranks return it too once training is done).
@@ -525,7 +529,7 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
         if info.enabled and not info.main:
             dist.barrier()
         ds = open_bags(bags, task=task, binning=binning, topic=topic, cache_dir=cache_dir,
-                       layout=layout)
+                       layout=layout, **(bag_options or {}))
         if info.enabled and info.main:
             dist.barrier()
     meta = dataset_meta(ds)
@@ -609,6 +613,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
                    help='model hyper-parameter (value parsed as JSON if possible); repeat')
     p.add_argument('--topic', default=None, help='event topic in the bags')
+    from .datasets import add_bag_flags
+    add_bag_flags(p)
     from .data.layout import LAYOUT_HELP
     p.add_argument('--layout', default=None, metavar='NAME|YAML',
                    help=LAYOUT_HELP + ' (default: the layout stored in the bags)')
@@ -687,7 +693,7 @@ def run(args: argparse.Namespace) -> int:
             epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, recipe=recipe,
             val_frac=args.val_frac, device=args.device,
             progress=not args.no_progress, resume=args.resume, stop_after=args.stop_after,
-            cache_dir=args.cache_dir, layout=layout)
+            cache_dir=args.cache_dir, layout=layout, bag_options=bag_flags(args))
     except (ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros train: error: {exc}', file=sys.stderr)
         return 2

@@ -389,3 +389,66 @@ def test_random_byte_flips_detected_or_harmless(tmp_path, storage):
         shutil.rmtree(dst)
     print(f'{storage}: 40 byte flips -> {counts}')
     assert counts['refused'] + counts['reported'] > 0
+
+
+# ------------------------------------------------------------------ the CLI
+def _train(bag_args, out, *extra):
+    from lsn_ros.cli import main
+    return main(['train', '--bags', *map(str, bag_args), '--model', 'logreg',
+                 '--bin-duration', '0.02', '--threshold', '0', '--n-bins', '25',
+                 '--epochs', '1', '--no-progress', '--out', str(out), *extra])
+
+
+def _one_error_line(err, cmd='train'):
+    lines = [ln for ln in err.splitlines() if ln.startswith(f'lsn-ros {cmd}: error: ')]
+    assert len(lines) == 1 and 'Traceback' not in err, err
+    return lines[0]
+
+
+def test_cli_refuses_folder_without_metadata_and_foreign_sensor(tmp_path, capsys):
+    good = _good_bag(tmp_path / 'good')
+    lost = tmp_path / 'lost'
+    shutil.copytree(good, lost)
+    (lost / 'metadata.yaml').unlink()
+    ck = tmp_path / 'm.pt'
+    assert _train([good, lost], ck) == 2 and not ck.exists()
+    line = _one_error_line(capsys.readouterr().err)
+    assert f'{lost}: holds good.mcap but no metadata.yaml' in line
+    # a 108-taxel sensor read as NeuTouch: refused naming bag, largest taxel, layout, fix
+    rng = np.random.default_rng(6)
+    ev, marks = _session(rng, ['a', 'b', 'a', 'b'], L=108)
+    big = bags.write_event_bag(tmp_path / 'big', ev, labels=marks, packet_ns=5_000_000)
+    assert _train([big], ck) == 2 and not ck.exists()
+    line = _one_error_line(capsys.readouterr().err)
+    assert str(big) in line and 'largest taxel seen 107' in line and '78 locations' in line \
+        and '--layout' in line
+    # opted in: trained on the rest, the skipped packets counted in the warning/report
+    with pytest.warns(UserWarning, match=r'packet\(s\) on /tactile/events skipped '
+                                         r'\(taxel_out_of_range; largest taxel 107\)'):
+        assert _train([big], ck, '--skip-out-of-range') == 0
+    assert ck.exists()
+
+
+def test_cli_label_topic_and_max_window(tmp_path, capsys):
+    ev, marks = _session(np.random.default_rng(7), ['a', 'b', 'a', 'b'])
+    p = bags.write_event_bag(tmp_path / 'ns', ev, labels=marks, layout=neutouch(2),
+                             topic='/left/tactile/events', label_topic='/left/tactile/label')
+    ck = tmp_path / 'm.pt'
+    assert _train([p], ck, '--topic', '/left/tactile/events') == 2
+    assert '--label-topic' in _one_error_line(capsys.readouterr().err)
+    assert _train([p], ck, '--topic', '/left/tactile/events',
+                  '--label-topic', '/left/tactile/label') == 0 and ck.exists()
+    from lsn_ros.cli import main
+    assert main(['eval', '--ckpt', str(ck), '--bags', str(p), '--topic', '/left/tactile/events',
+                 '--label-topic', '/left/tactile/label', '--no-timesteps']) == 0
+    assert 'accuracy' in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(['crossval', '--help'])
+    assert '--label-topic' in capsys.readouterr().out
+    # --max-window-s reaches the dataset (n_bins unset: the windows are 1 s, the last 0.5 s)
+    with pytest.warns(UserWarning, match='longer than max_window_s = 0.75 s'):
+        rc = main(['train', '--bags', str(p), '--topic', '/left/tactile/events',
+                   '--label-topic', '/left/tactile/label', '--model', 'logreg',
+                   '--bin-duration', '0.02', '--threshold', '0', '--max-window-s', '0.75',
+                   '--epochs', '1', '--no-progress', '--out', str(tmp_path / 'w.pt')])
+    assert rc == 0

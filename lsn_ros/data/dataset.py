@@ -94,6 +94,8 @@ class BagDataset(torch.utils.data.Dataset):
         self.on_error = on_error
         if max_window_s is not None and not max_window_s > 0:
             raise ValueError(f'max_window_s must be > 0 or None, got {max_window_s}')
+        if max_window_s == float('inf'):
+            max_window_s = None
         self.max_window_s = max_window_s
         self.skip_out_of_range = bool(skip_out_of_range)
         self.location_map = None if location_map is None else np.asarray(location_map)
