@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from .snn.base import TactileModel
-from .datasets import TensorSet, as_tensor_set
+from .datasets import TensorSet, as_tensor_set, bag_flags
 
 
 def remap_labels(ds: TensorSet, ckpt_classes: Sequence[str], path: str = 'checkpoint'
@@ -231,13 +231,16 @@ def save_plots(res: dict[str, Any], folder: str | os.PathLike, *, prefix: str = 
 
 def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | None = None,
                   cache_dir: str | None = None, device: str = 'cpu',
-                  layout: Any = None) -> tuple[Any, TensorSet]:
+                  layout: Any = None, bag_options: dict[str, Any] | None = None
+                  ) -> tuple[Any, TensorSet]:
     """Load ``ckpt`` and bin ``bags`` with its binning and layout; check layout and classes.
 
     Args:
         layout: the sensor's ``SensorLayout`` (``--layout``); it must be the checkpoint's
             (taxels, fingers, coordinates; its frame ids may name the bags' fingers
             differently). Default: the checkpoint's layout reads the bags.
+        bag_options: more ``open_bags`` keywords (``lsn_ros.datasets.bag_flags``:
+            ``label_topic``, ``max_window_s``, ``skip_out_of_range``).
 
     Returns:
         ``(Checkpoint, TensorSet)`` with labels in the checkpoint's class order.
@@ -259,7 +262,7 @@ def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | 
     ds = open_bags(bags, binning=_binning_from_dict(raw['binning']), topic=topic,
                    cache_dir=cache_dir, layout=layout if layout is not None else trained,
                    layout_what='--layout' if layout is not None
-                   else f"checkpoint {ckpt}'s layout")
+                   else f"checkpoint {ckpt}'s layout", **(bag_options or {}))
     check_compatible(raw, ckpt, layout=getattr(ds, 'layout', None),
                      binning=getattr(ds, 'binning', None))
     ck = load_checkpoint(ckpt, map_location=device)
@@ -502,6 +505,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument('--bags', nargs='+', metavar='BAG')
     src.add_argument('--tactilesgnet', metavar='DIR', help='a TactileSGNet release folder')
     p.add_argument('--topic', default=None)
+    from .datasets import add_bag_flags
+    add_bag_flags(p)
     from .data.layout import LAYOUT_HELP
     p.add_argument('--layout', default=None, metavar='NAME|YAML',
                    help=LAYOUT_HELP + "; must be the checkpoint's (default: the "
@@ -563,7 +568,8 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
                 data = remap_labels(data, ck.classes, str(args.ckpt))
         else:
             ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
-                                     cache_dir=args.cache_dir, device=device, layout=layout)
+                                     cache_dir=args.cache_dir, device=device, layout=layout,
+                                     bag_options=bag_flags(args))
         if not getattr(args, 'no_verify_bags', False):  # bags changed since training?
             from .checkpoint import verify_sources
             verify_sources(ck.provenance, getattr(data, 'sources', None), args.ckpt,
