@@ -467,3 +467,37 @@ def test_108_taxels_classifier_node_serves_the_checkpoint_over_dds(skin_bags, sk
         ex.shutdown(timeout_sec=0.1)
         node.destroy_node()
         driver.destroy_node()
+
+
+@pytest.mark.parametrize('cmd', [['train'], ['eval'], ['crossval'],
+                                 ['convert', 'tactilesgnet']])
+def test_every_offline_command_takes_layout_and_lists_the_builtin_names(cmd, capsys):
+    from lsn_ros import cli
+    with pytest.raises(SystemExit) as ei:
+        cli.main([*cmd, '--help'])
+    assert ei.value.code == 0
+    out = ' '.join(capsys.readouterr().out.split())
+    assert '--layout NAME|YAML' in out
+    assert 'neutouch = 39 taxels, neutouch2 = 2 x 39, grid-<R>x<C>' in out
+
+
+def test_crossval_reads_a_bare_bag_with_layout_and_a_folder_that_does_not_fit_is_refused(
+        skin_bags, capsys, tmp_path):
+    import json
+    rc, out, err = _cli(['crossval', '--bags', skin_bags['bare'], '--layout',
+                         skin_bags['yaml'], '--model', 'logreg', '--splits', 2,
+                         '--test-frac', 0.25, '--epochs', 1, '--bin-duration', BIN_E2E,
+                         '--n-bins', T_E2E, '--threshold', 0, '--threads', 1,
+                         '--json', tmp_path / 'cv.json'], capsys)
+    assert rc == 0, err
+    rep = json.loads((tmp_path / 'cv.json').read_text())
+    assert rep['completed_splits'] == 2
+    # a TactileSGNet folder of 108-taxel arrays read as NeuTouch: one line, the folder
+    src = tmp_path / 'release'
+    src.mkdir()
+    for i in range(2):
+        np.save(src / f'sample_{i}_label_{i}.npy', np.zeros((108, 2, 5), np.uint8))
+    rc, out, err = _cli(['crossval', '--tactilesgnet', src, '--layout', 'neutouch',
+                         '--model', 'logreg', '--json', tmp_path / 'x.json'], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert f'{src}: the arrays have 108 taxels, layout' in err and '--layout' in err
