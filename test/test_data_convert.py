@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 import re
+import shutil
 
 import numpy as np
 import pytest
 import yaml
 
-from lsn_ros.data import convert
+from lsn_ros.data import bags, convert
 from lsn_ros.data.binning import BinningConfig
 from lsn_ros.data.dataset import BagDataset
 
@@ -123,6 +124,43 @@ def test_aces_cell_mapping_and_bad_input(tmp_path):
     f.write_text('1 3 10 500\n0 49 10 600\n')     # 4-column sec nsec form
     ev, unused = convert.read_aces_events(f)
     assert ev['t'].tolist() == [10_000_000_500] and unused == 1
+
+
+def test_aces_negative_times_refused_naming_the_line(aces_dirs, tmp_path, capsys):
+    f = tmp_path / 'x.tact'
+    f.write_text('1 3 0.5\n0 4 -0.25\n')
+    with pytest.raises(convert.ConvertError, match=r'x.tact:2: timestamp -0.25 is negative'):
+        convert.read_aces_events(f)
+    f.write_text('1 3 0 5\n1 4 -1 0\n')
+    with pytest.raises(convert.ConvertError, match=r'x.tact:2: timestamp -1.0 0.0 is negative'):
+        convert.read_aces_events(f)
+    # the CLI: one line, exit 2, nothing half-written for that recording
+    tdir, jdir, recs = aces_dirs
+    bad_dir = tmp_path / 'tact_bad'
+    shutil.copytree(tdir, bad_dir)
+    name = sorted(recs)[0]
+    lines = (bad_dir / f'{name}.tact').read_text().splitlines()
+    lines[7] = '1 3 -0.001'
+    (bad_dir / f'{name}.tact').write_text('\n'.join(lines) + '\n')
+    from lsn_ros.cli import main
+    assert main(['convert', 'aces', str(bad_dir), str(jdir), str(tmp_path / 'o')]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f'lsn-ros convert: error: {bad_dir / name}.tact:8: timestamp -0.001 is '
+                   'negative or not finite; event times must be >= 0 s']
+    assert not (tmp_path / 'o' / name).exists()
+
+
+def test_convert_topics_for_namespaced_bags(aces_dirs, tmp_path):
+    tdir, jdir, recs = aces_dirs
+    from lsn_ros.cli import main
+    assert main(['convert', 'aces', str(tdir), str(jdir), str(tmp_path / 'o'), '--topic',
+                 '/left/tactile/events', '--label-topic', '/left/tactile/label']) == 0
+    bag = tmp_path / 'o' / sorted(recs)[0]
+    assert bags._bag_topics(bag) == {'/left/tactile/events': bags.POINTCLOUD2,
+                                     '/left/tactile/label': bags.STRING}
+    ds = BagDataset([bag], BinningConfig.for_window(6.5, 0.02, threshold=1),
+                    topic='/left/tactile/events', label_topic='/left/tactile/label')
+    assert len(ds) == 1 and not ds.report
 
 
 # ---------------------------------------------------------------------- tact.pt

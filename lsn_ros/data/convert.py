@@ -22,7 +22,10 @@ Sources:
   polarity ``1 - c``; binning the bag returns the tensor with its channel axis flipped
   into lsn_ros order (0 = OFF, 1 = ON). The splits are written to ``splits.yaml``.
 
-Every converter writes windows with gaps between samples, labels as class names
+Every converter takes ``topics`` (``{'topic': ..., 'label_topic': ...}``, CLI ``--topic`` /
+``--label-topic``: e.g. a namespace ``/left/tactile/events``) and writes windows with
+gaps between samples, each closed by its end (end marker or manifest ``end_ns``, so
+the windows are bounded without ``max_window_s``), labels as class names
 (``'00'`` … zero-padded indices unless names are given), the layout in the bag metadata,
 and a manifest (``<bag>.manifest.yaml``) naming each window's source file.
 """
@@ -36,6 +39,7 @@ from typing import Sequence
 
 import numpy as np
 
+from msg_adapters.errors import AdapterError
 from msg_adapters.events import EVENT_DTYPE, make_events
 
 from . import bags
@@ -109,7 +113,8 @@ def convert_tactilesgnet(src: Path | str, out: Path | str, *, storage: str = 'mc
                          bin_duration_s: float = 0.02, limit: int | None = None,
                          channel_order: str = 'index', packet_ns: int = 100_000_000,
                          class_names: Sequence[str] | None = None,
-                         layout: SensorLayout | None = None) -> list[Path]:
+                         layout: SensorLayout | None = None,
+                         topics: dict[str, str] | None = None) -> list[Path]:
     """TactileSGNet ``.npy`` folders → one bag per split folder (``train``, ``test``; or
     ``all`` when ``src`` holds the files directly).
 
@@ -144,7 +149,7 @@ def convert_tactilesgnet(src: Path | str, out: Path | str, *, storage: str = 'mc
         windows = []
         t = T_BASE_NS
         with bags.EventBagWriter(path, storage=storage, layout=layout,
-                                 packet_ns=packet_ns) as w:
+                                 packet_ns=packet_ns, **(topics or {})) as w:
             for i, k, f in files:
                 x = np.load(f)
                 if x.ndim != 3 or x.shape[:2] != (layout.n_locations, 2):
@@ -192,7 +197,8 @@ def read_aces_events(path: Path | str, *, with_raw_times: bool = False):
         the (E,) ns times of all lines in file order.
 
     Raises:
-        ConvertError: malformed lines, cells outside 1–80, polarity not 0/1.
+        ConvertError: malformed lines, cells outside 1–80, polarity not 0/1, negative
+            or non-finite times (file and line named).
     """
     path = Path(path)
     try:
@@ -210,6 +216,10 @@ def read_aces_events(path: Path | str, *, with_raw_times: bool = False):
     else:
         raise ConvertError(f'{path}: {arr.shape[1]} columns; expected 3 (polarity cell '
                            't_s) or 4 (polarity cell sec nsec)')
+    if np.any(t_ns < 0) or not np.all(np.isfinite(arr[:, 2:])):
+        i = int(np.flatnonzero((t_ns < 0) | ~np.isfinite(arr[:, 2:]).all(axis=1))[0])
+        raise ConvertError(f'{path}:{i + 1}: timestamp {" ".join(map(str, arr[i, 2:]))} is '
+                           'negative or not finite; event times must be >= 0 s')
     pol, cell = arr[:, 0], arr[:, 1]
     if not np.all(np.isin(pol, (0, 1))):
         i = int(np.flatnonzero(~np.isin(pol, (0, 1)))[0])
@@ -238,7 +248,8 @@ def read_startend(path: Path | str) -> tuple[float, ...]:
 def convert_aces(tactile_dir: Path | str, trajectory_dir: Path | str, out: Path | str, *,
                  selection: str = 'grasp_lift_hold', storage: str = 'mcap',
                  names: Sequence[str] | None = None, packet_ns: int = 10_000_000,
-                 label_of=None, layout: SensorLayout | None = None) -> list[Path]:
+                 label_of=None, layout: SensorLayout | None = None,
+                 topics: dict[str, str] | None = None) -> list[Path]:
     """ACES recordings → one bag per recording (``out/<name>``).
 
     Args:
@@ -273,7 +284,7 @@ def convert_aces(tactile_dir: Path | str, trajectory_dir: Path | str, out: Path 
         end = start + int(round(length * 1e9))
         path = out / name
         with bags.EventBagWriter(path, storage=storage, layout=layout,
-                                 packet_ns=packet_ns) as w:
+                                 packet_ns=packet_ns, **(topics or {})) as w:
             w.write_label(start, label_of(name))
             w.write_label(end, '')
             w.write_events(ev)
@@ -326,7 +337,8 @@ def read_split_files(folder: Path | str, prefix: str = '80_20') -> list[dict[str
 def convert_tactpt(tact: Path | str, out: Path | str, *, splits_dir: Path | str | None = None,
                    bin_duration_s: float = 0.02, storage: str = 'mcap',
                    class_names: Sequence[str] | None = None,
-                   packet_ns: int = 100_000_000, layout: SensorLayout | None = None) -> Path:
+                   packet_ns: int = 100_000_000, layout: SensorLayout | None = None,
+                   topics: dict[str, str] | None = None) -> Path:
     """``tact.pt`` (N, 78, 2, T) + split files → one bag ``out/tact`` (+ ``splits.yaml``).
 
     Sample i's window is the i-th window of the bag (index order); its label comes from
@@ -368,7 +380,7 @@ def convert_tactpt(tact: Path | str, out: Path | str, *, splits_dir: Path | str 
     windows = []
     starts = np.zeros(x.shape[0], np.int64)
     with bags.EventBagWriter(path, storage=storage, layout=layout,
-                             packet_ns=packet_ns) as w:
+                             packet_ns=packet_ns, **(topics or {})) as w:
         for i in range(x.shape[0]):
             starts[i] = t
             if label[i] >= 0:
@@ -410,6 +422,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument('--bin-duration', type=float, default=0.02)
     for p in sub.choices.values():
         p.add_argument('--storage', choices=bags.STORAGES, default='mcap')
+        p.add_argument('--topic', default=bags.EVENT_TOPIC,
+                       help=f'event topic written (default {bags.EVENT_TOPIC})')
+        p.add_argument('--label-topic', default=bags.LABEL_TOPIC,
+                       help=f'label topic written (default {bags.LABEL_TOPIC})')
         p.add_argument('--layout', default=None, metavar='NAME|YAML',
                        help=LAYOUT_HELP + '; stored in the bags (default: neutouch for '
                        'tactilesgnet, neutouch2 for aces / tactpt)')
@@ -420,6 +436,8 @@ def run(args: argparse.Namespace) -> int:
     tmp = None
     try:
         layout = resolve_layout(getattr(args, 'layout', None))
+        topics = {'topic': getattr(args, 'topic', bags.EVENT_TOPIC),
+                  'label_topic': getattr(args, 'label_topic', bags.LABEL_TOPIC)}
         if args.source == 'tactilesgnet':
             src = Path(args.src)
             if src.suffix == '.zip':
@@ -432,18 +450,20 @@ def run(args: argparse.Namespace) -> int:
                 src = inner[0] if len(inner) == 1 else Path(tmp)
             paths = convert_tactilesgnet(src, args.out, storage=args.storage,
                                          bin_duration_s=args.bin_duration, limit=args.limit,
-                                         channel_order=args.channel_order, layout=layout)
+                                         channel_order=args.channel_order, layout=layout,
+                                         topics=topics)
         elif args.source == 'aces':
             paths = convert_aces(args.tactile_dir, args.trajectory_dir, args.out,
                                  selection=args.selection, storage=args.storage,
-                                 layout=layout)
+                                 layout=layout, topics=topics)
         else:
             paths = [convert_tactpt(args.tact, args.out, splits_dir=args.splits_dir,
                                     bin_duration_s=args.bin_duration, storage=args.storage,
-                                    layout=layout)]
-    except (ConvertError, LayoutError, bags.BagError, FileNotFoundError) as exc:
-        print(f'lsn-ros convert: {exc}', file=sys.stderr)
-        return 1
+                                    layout=layout, topics=topics)]
+    except (ConvertError, LayoutError, bags.BagError, AdapterError,
+            FileNotFoundError) as exc:
+        print(f'lsn-ros convert: error: {exc}', file=sys.stderr)
+        return 2
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
