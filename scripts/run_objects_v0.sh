@@ -18,7 +18,10 @@ mkdir -p "$W" "$ROOT/docs/results"
 EPOCHS_LIF=${EPOCHS_LIF:-50}   # = the default recipe
 EPOCHS_SRM=${EPOCHS_SRM:-500}
 EPOCHS_SHORT=${EPOCHS_SHORT:-15}  # TactileSGNet-MLP, temporal spiking GNN rows
-[ -d "$W/Ev-Objects" ] || unzip -q "$ROOT/../shared/data/Ev-Objects.zip" -d "$W"
+if [ ! -d "$W/Ev-Objects" ]; then  # ../shared/data, $LSN_ROS_DATA or the fetch cache
+  ZIP=$(lsn-ros data path ev-objects 2>/dev/null) || ZIP=$(lsn-ros data fetch ev-objects)
+  unzip -q "$ZIP" -d "$W"
+fi
 [ -d "$W/bags/train" ] || lsn-ros convert tactilesgnet "$W/Ev-Objects" "$W/bags"
 BAGS=("$W/bags/train" "$W/bags/test")
 cv() {  # model epochs json [extra args]

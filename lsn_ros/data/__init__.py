@@ -6,6 +6,7 @@
 - :mod:`.dataset` — ``BagDataset`` (cached binned windows) and stratified splits.
 - :mod:`.convert` — ``lsn-ros convert``: TactileSGNet, VT-SNN ACES, tact.pt → bags.
 - :mod:`.synth` — ``lsn-ros synth``: the synthetic NeuTouch-like sensor.
+- :mod:`.fetch` — ``lsn-ros data``: public datasets fetched (sha256-checked) and found.
 
 No rclpy here; message conversion lives in ``msg_adapters``.
 """
