@@ -665,6 +665,8 @@ def _recorded_sources(provenance: dict[str, Any] | None) -> list[dict[str, str]]
     """The ``[{path, sha256}]`` bags a checkpoint's provenance records (other forms, e.g.
     a TactileSGNet folder, record no bags: ``[]``)."""
     src = (provenance or {}).get('sources')
+    if isinstance(src, dict) and isinstance(src.get('parent'), list):  # a class subset
+        src = src['parent']
     if not isinstance(src, list):
         return []
     return [s for s in src if isinstance(s, dict) and isinstance(s.get('path'), str)
