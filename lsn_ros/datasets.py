@@ -130,8 +130,9 @@ def binning_for(task: str, *, bin_duration_s: float | None = None,
 def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
               binning: Any = None, topic: str | None = None,
               cache_dir: str | os.PathLike | None = None, layout: Any = None,
-              layout_what: str = '--layout', label_topic: str | None = None,
-              max_window_s: float | None = None, skip_out_of_range: bool = False) -> Any:
+              layout_what: str = '--layout', layout_advice: str | None = None,
+              label_topic: str | None = None, max_window_s: float | None = None,
+              skip_out_of_range: bool = False) -> Any:
     """``BagDataset`` over ``bags`` with the task's binning (or ``binning``).
 
     ``label_topic`` (default ``/tactile/label``), ``max_window_s`` (None: the dataset's
@@ -140,7 +141,8 @@ def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
 
     ``layout`` (a ``SensorLayout``; default: the one stored in the bags, else NeuTouch by
     the largest taxel) is the sensor the bags are read with; a bag that stores another
-    one is refused (``LayoutMismatch`` naming the bag and ``layout_what``).
+    one is refused (``LayoutMismatch`` naming the bag and ``layout_what``, then
+    ``layout_advice``).
     """
     from .data.dataset import BagDataset
     if not bags:
@@ -161,7 +163,7 @@ def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
     if skip_out_of_range:
         kw['skip_out_of_range'] = True
     if layout is not None:
-        _check_bag_layouts(bags, layout, layout_what)
+        _check_bag_layouts(bags, layout, layout_what, layout_advice)
         kw['layout'] = layout
     return BagDataset([str(b) for b in bags], cfg, **kw)
 
@@ -188,14 +190,16 @@ def bag_flags(args: Any) -> dict[str, Any]:
             'skip_out_of_range': bool(getattr(args, 'skip_out_of_range', False))}
 
 
-def _check_bag_layouts(bags: Sequence[str | os.PathLike], layout: Any, what: str) -> None:
+def _check_bag_layouts(bags: Sequence[str | os.PathLike], layout: Any, what: str,
+                       advice: str | None = None) -> None:
     """Every bag that stores its sensor layout stores ``layout``'s (frame ids included)."""
     from .data.bags import find_bags, read_layout
     from .data.layout import check_bag_layout
     dirs = [b for b in bags if not str(b).endswith(('.yaml', '.yml'))]
     for p in (find_bags(dirs) if dirs else []):
         if (Path(p) / 'metadata.yaml').is_file():
-            check_bag_layout(p, read_layout(p), layout, layout_what=what)
+            check_bag_layout(p, read_layout(p), layout, layout_what=what,
+                             **({'advice': advice} if advice else {}))
 
 
 def dataset_meta(ds: Any) -> dict[str, Any]:

@@ -262,7 +262,10 @@ def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | 
     ds = open_bags(bags, binning=_binning_from_dict(raw['binning']), topic=topic,
                    cache_dir=cache_dir, layout=layout if layout is not None else trained,
                    layout_what='--layout' if layout is not None
-                   else f"checkpoint {ckpt}'s layout", **(bag_options or {}))
+                   else f"checkpoint {ckpt}'s layout",
+                   layout_advice="evaluate on bags of the checkpoint's sensor, or train a "
+                   'model for this one (lsn-ros train --bags BAG... --layout ...)',
+                   **(bag_options or {}))
     check_compatible(raw, ckpt, layout=getattr(ds, 'layout', None),
                      binning=getattr(ds, 'binning', None))
     ck = load_checkpoint(ckpt, map_location=device)

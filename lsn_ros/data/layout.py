@@ -532,7 +532,9 @@ def check_same_layout(have: Any, want: Any, *, have_what: str, want_what: str,
                          f'{a.summary()}: {why}' + (f'; {advice}' if advice else ''))
 
 
-def check_bag_layout(bag: Any, stored: Any, layout: Any, *, layout_what: str) -> None:
+def check_bag_layout(bag: Any, stored: Any, layout: Any, *, layout_what: str,
+                     advice: str = 'read the bag with the layout it was recorded with'
+                     ) -> None:
     """Raise one-line :class:`LayoutMismatch` if a bag that stores its sensor layout is
     read with another one: other taxels, fingers or coordinates, or (several fingers)
     other frame ids, which would put a finger's packets on the wrong locations.
@@ -542,13 +544,13 @@ def check_bag_layout(bag: Any, stored: Any, layout: Any, *, layout_what: str) ->
         stored: the layout in the bag's metadata (None: nothing to check).
         layout: the layout it is to be read with.
         layout_what: what ``layout`` is, e.g. ``'--layout skin.yaml'``.
+        advice: what to do, appended to the message.
     """
     a, b = as_layout(stored), as_layout(layout)
     if a is None or b is None:
         return
     check_same_layout(a, b, have_what=f'the layout stored in bag {bag}',
-                      want_what=layout_what,
-                      advice='read the bag with the layout it was recorded with')
+                      want_what=layout_what, advice=advice)
     if b.fingers > 1 and a.frame_ids and tuple(a.frame_ids) != tuple(b.frame_ids):
         raise LayoutMismatch(f'bag {bag} names its fingers\' packets {list(a.frame_ids)}, '
                              f'{layout_what} {b.name!r} names them {list(b.frame_ids)}: give '
