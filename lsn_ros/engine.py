@@ -808,7 +808,9 @@ def load_for_sensor(path: str, *, fingers: int = 0, bin_duration_s: float = 0.0,
     Raises:
         lsn_ros.checkpoint.CheckpointMismatch: the checkpoint does not fit the sensor, the
             binning or the task (the message says what differs).
-        lsn_ros.checkpoint.CheckpointError: unreadable or malformed file.
+        lsn_ros.checkpoint.CheckpointError: unreadable, damaged (weights that do not
+            match their stored hash), NaN/Inf weights, or a malformed config block; one
+            line naming the file and the field (the nodes exit 2 with it).
         FileNotFoundError: no such file.
     """
     from lsn_ros import checkpoint as ckpt_mod
