@@ -517,7 +517,7 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
     Returns:
         ``out`` (written by rank 0; other ranks return it too once training is done).
     """
-    from .checkpoint import read_raw, save_checkpoint
+    from .checkpoint import save_checkpoint
     if device in (None, 'auto'):
         device = 'cuda' if torch.cuda.is_available() else 'cpu'
     info = init_distributed(device)
@@ -539,17 +539,8 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
         tr_idx, va_idx = carve_validation(full.labels, val_frac, seed)
         train_set, val_set = full.subset(tr_idx), full.subset(va_idx)
     net = build_for(model, full, model_kwargs, seed)
-    resume_state = None
-    if resume:
-        if not state_path.is_file():
-            if out.is_file():
-                raise ValueError(f'{out} is already complete (no {state_path.name} left '
-                                 'to resume); train again without --resume')
-            raise ValueError(f'nothing to resume: {state_path} not found')
-        resume_raw = read_raw(state_path)  # hash of weights + optimiser state checked
-        resume_state = resume_raw.get('train_state')
-        if resume_state is None:
-            raise ValueError(f'{state_path} holds no training state')
+    resume_raw = _read_resume(out, state_path) if resume else None
+    resume_state = resume_raw['train_state'] if resume_raw is not None else None
 
     sources = meta['sources'] if meta['sources'] is not None else [
         {'path': str(b), 'sha256': bag_hash(b)} for b in bags]
@@ -572,16 +563,8 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
                         train_state=train_state)
 
     if getattr(net, 'CLOSED_FORM', False):  # the linear anchor: L-BFGS, no epoch loop
-        from .anchor import fit_anchor
-        net, af = fit_anchor(full, n_classes=len(meta['classes']),
-                             val_frac=val_frac or 0.2, seed=seed)
-        if info.main:
-            save_checkpoint(out, model=net, classes=meta['classes'], binning=meta['binning'],
-                            layout=meta['layout'],
-                            provenance=provenance(sources=sources, seed=seed,
-                                                  recipe={'fit': 'closed-form L-BFGS'},
-                                                  history=None,
-                                                  extra={'task': task, 'anchor': af.to_dict()}))
+        _fit_closed_form(full, meta, out, sources=sources, seed=seed, val_frac=val_frac,
+                         task=task, main=info.main)
         return out
     hist = fit(net, train_set, val_ds=val_set, epochs=epochs, batch_size=batch_size, lr=lr,
                recipe=recipe, seed=seed, device=device,
@@ -595,6 +578,36 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
     if info.enabled:
         dist.barrier()
     return out
+
+
+def _read_resume(out: Path, state_path: Path) -> dict[str, Any]:
+    """The raw ``<out>.state`` of an interrupted run (hashes checked by ``read_raw``)."""
+    from .checkpoint import read_raw
+    if not state_path.is_file():
+        if out.is_file():
+            raise ValueError(f'{out} is already complete (no {state_path.name} left '
+                             'to resume); train again without --resume')
+        raise ValueError(f'nothing to resume: {state_path} not found')
+    raw = read_raw(state_path)  # hash of weights + optimiser state checked
+    if raw.get('train_state') is None:
+        raise ValueError(f'{state_path} holds no training state')
+    return raw
+
+
+def _fit_closed_form(full: TensorSet, meta: dict[str, Any], out: Path, *, sources: Any,
+                     seed: int, val_frac: float, task: str, main: bool) -> None:
+    """The linear anchor (:func:`lsn_ros.anchor.fit_anchor`, no epochs) into ``out``."""
+    from .anchor import fit_anchor
+    from .checkpoint import save_checkpoint
+    net, af = fit_anchor(full, n_classes=len(meta['classes']),
+                         val_frac=val_frac or 0.2, seed=seed)
+    if main:
+        save_checkpoint(out, model=net, classes=meta['classes'], binning=meta['binning'],
+                        layout=meta['layout'],
+                        provenance=provenance(sources=sources, seed=seed,
+                                              recipe={'fit': 'closed-form L-BFGS'},
+                                              history=None,
+                                              extra={'task': task, 'anchor': af.to_dict()}))
 
 
 # --------------------------------------------------------------------------- CLI
