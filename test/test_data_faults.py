@@ -15,7 +15,7 @@ from lsn_ros.data.dataset import BagDataset
 from lsn_ros.data.layout import neutouch
 from msg_adapters.cdr import CdrError, pointcloud2_from_cdr, pointcloud2_to_cdr
 from msg_adapters.errors import AdapterError, RangeError, TimeError
-from msg_adapters.events import EVENT_DTYPE, make_events
+from msg_adapters.events import make_events
 from msg_adapters.pointcloud import pointcloud2_to_events
 
 S = 1_000_000_000
@@ -338,6 +338,57 @@ def test_since_boot_event_clock_names_both_ranges(tmp_path):
     with pytest.warns(UserWarning, match='different clocks'):
         ds = BagDataset([bad, good], CFG)
     assert len(ds) == 3 and len(ds.report) == 1 and ds.report[0].bag == str(bad)
+
+
+# ------------------------------------------- checks that need no digest (recorded bags)
+def _drop_digest(bag):
+    import yaml
+    doc = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    info = doc['rosbag2_bagfile_information']
+    del info['custom_data'][bags.DIGEST_KEY]
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(doc))
+    return info
+
+
+@pytest.mark.parametrize('storage', bags.STORAGES)
+def test_message_count_checked_against_metadata(tmp_path, storage):
+    import yaml
+    p = _good_bag(tmp_path / 'b', storage=storage)
+    n = len(list(bags.iter_raw_messages(p, [bags.EVENT_TOPIC])))
+    _drop_digest(p)
+    doc = yaml.safe_load((p / 'metadata.yaml').read_text())
+    for t in doc['rosbag2_bagfile_information']['topics_with_message_count']:
+        if t['topic_metadata']['name'] == bags.EVENT_TOPIC:
+            t['message_count'] += 1      # one packet the storage no longer holds
+    (p / 'metadata.yaml').write_text(yaml.safe_dump(doc))
+    with pytest.raises(bags.BagError, match=rf'{n} messages read on /tactile/events, '
+                                            rf'metadata.yaml counts {n + 1}'):
+        bags.read_events(p)
+    good = _good_bag(tmp_path / 'g', seed=2, storage=storage)
+    with pytest.warns(UserWarning, match='metadata.yaml counts'):
+        ds = BagDataset([p, good], CFG)
+    assert len(ds) == 3 and {w.bag for w in ds.windows} == {str(good)}
+
+
+def test_absurd_packet_stamp_skipped_and_counted(tmp_path):
+    ev, marks = _session(np.random.default_rng(8), ['a', 'b'])
+    p = tmp_path / 'b'
+    odd = make_events([T0 + S // 4 + 5 - 65_536 * S], [7], [1])
+    with bags.EventBagWriter(p, layout=neutouch(2), frame_id='tactile') as w:
+        for t, lab in marks:
+            w.write_label(t, lab)
+        w.write_events(ev)
+        # a stamp 65536 s early (bit 16 of header.stamp.sec flipped) at its bag time
+        w.write_packet(odd, 'tactile', t_ns=T0 + S // 4 + 5)
+    with pytest.warns(UserWarning, match=r'1 packet\(s\) on /tactile/events skipped '
+                                         r'\(stamp_skew\).*\+65536\.000 s off'):
+        ds = BagDataset([p], CFG)
+    assert len(ds) == 2 and [i.reason for i in ds.report] == ['stamp_skew']
+    lo, hi = np.searchsorted(ev['t'], [marks[0][0], marks[0][0] + S // 2])
+    np.testing.assert_array_equal(ds.x[0].numpy(), bin_events(ev[lo:hi], ds.binning,
+                                                               marks[0][0]))
+    with pytest.raises(bags.BagError, match='stamp_skew'):
+        BagDataset([p], CFG, on_error='raise')
 
 
 # --------------------------------------------------------------- byte flips

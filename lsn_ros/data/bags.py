@@ -448,16 +448,19 @@ def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
     e.g. ``publisher.publish(cdr_bytes)`` in rclpy).
 
     Args:
-        verify: on a full read (no start/stop), check each read topic against the bag's
-            content digest (if it has one) once the last message is read.
+        verify: on a full read (no start/stop), once the last message is read, check each
+            read topic's message count against ``metadata.yaml`` and its messages against
+            the bag's content digest (if it has one).
 
     Raises:
         BagError: the bag cannot be opened or read (names bag and last good time), or
-            (``verify``) its messages differ from those written.
+            (``verify``) its messages differ from those written / counted.
     """
     path = Path(path)
-    digest = read_digest(path) if verify and start_ns is None and stop_ns is None else None
+    full = verify and start_ns is None and stop_ns is None
+    digest = read_digest(path) if full else None
     sums: dict[str, list[int]] = {}
+    seen: dict[str, int] = {}
     r = _open_reader(path)
     last = None
     try:
@@ -465,6 +468,8 @@ def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
         try:
             for conn, t, raw in r.messages(connections=conns, start=start_ns, stop=stop_ns):
                 last = t
+                if full:
+                    seen[conn.topic] = seen.get(conn.topic, 0) + 1
                 if digest is not None:
                     acc = sums.setdefault(conn.topic, [0, 0])
                     acc[0] += 1
@@ -477,6 +482,16 @@ def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
             raise BagError(f'{path}: read failed {at} ({type(exc).__name__}: '
                            f'{_without_path(str(exc), path)}); the bag is corrupt or '
                            'truncated') from exc
+        if full:
+            counted: dict[str, int] = {}
+            for c in conns:
+                counted[c.topic] = counted.get(c.topic, 0) + int(c.msgcount)
+            for topic, n in sorted(counted.items()):
+                if seen.get(topic, 0) != n:
+                    raise BagError(f'{path}: {seen.get(topic, 0)} messages read on {topic}, '
+                                   f'metadata.yaml counts {n}: the storage file lost or '
+                                   'gained messages (damage) or the metadata is stale; '
+                                   'restore the bag from a good copy (or ros2 bag reindex)')
         if digest is not None:
             for topic in sorted({c.topic for c in conns} | ({*topics} if topics else set())):
                 want = digest['topics'].get(topic, (0, 0))
@@ -676,9 +691,13 @@ def read_events(path: Path | str, *, topic: str = EVENT_TOPIC,
                 location_map: np.ndarray | None = None) -> np.ndarray:
     """All events of a topic, sorted by time (stable: ties keep bag order); the content
     digest is verified (``BagError`` on mismatch: the whole bag is suspect)."""
-    parts = [p.events for p in iter_event_packets(path, topic=topic, layout=layout,
-                                                  on_error=on_error, report=report,
-                                                  location_map=location_map, verify=True)]
+    if report is None and on_error == 'skip':
+        report = _WarnList()
+    packets = list(iter_event_packets(path, topic=topic, layout=layout, on_error=on_error,
+                                      report=report, location_map=location_map,
+                                      verify=True))
+    packets = _stamp_outliers(Path(path), topic, packets, on_error, report)
+    parts = [p.events for p in packets]
     if not parts:
         return empty_events()
     ev = np.concatenate(parts)
@@ -686,6 +705,37 @@ def read_events(path: Path | str, *, topic: str = EVENT_TOPIC,
     if ev.shape[0] > 1 and np.any(t[1:] < t[:-1]):
         ev = ev[np.argsort(t, kind='stable')]
     return ev
+
+
+#: a packet whose header stamp sits further than this from where its bag time puts it
+#: (relative to the bag's median bag-time - stamp offset) has an absurd stamp
+STAMP_SKEW_NS = 5_000_000_000
+
+
+def _stamp_outliers(path: Path, topic: str, packets: list[Packet], on_error: str,
+                    report: list | None) -> list[Packet]:
+    """Drop (count) packets whose ``bag time - header.stamp`` is more than
+    :data:`STAMP_SKEW_NS` from the bag's median: a damaged stamp (or a clock jump). A
+    constant offset (a driver stamping since boot) is no outlier."""
+    if len(packets) < 3:
+        return packets
+    d = np.array([p.t_ns - p.stamp_ns for p in packets], np.int64)
+    med = int(np.median(d))
+    bad = np.abs(d - med) > STAMP_SKEW_NS
+    if not bad.any():
+        return packets
+    i = int(np.flatnonzero(bad)[0])
+    what = (f'{int(bad.sum())} packet(s) on {topic} skipped (stamp_skew): header.stamp '
+            f'{(packets[i].t_ns - d[i]) / 1e9:.6f} s is {(d[i] - med) / 1e9:+.3f} s off '
+            f'where its bag time puts it (the median bag time - stamp of the topic\'s '
+            f'{len(packets)} packets is {med / 1e9:.6f} s): a damaged stamp or a clock '
+            'jump')
+    issue = BagIssue(str(path), what, packets[i].t_ns, reason='stamp_skew',
+                     count=int(bad.sum()))
+    if on_error == 'raise':
+        raise BagError(str(issue))
+    report.append(issue)
+    return [p for p, b in zip(packets, bad) if not b]
 
 
 def read_custom_data(path: Path | str) -> dict[str, str]:
