@@ -211,9 +211,9 @@ def tensor_digest(obj: dict[str, Any]) -> tuple[str, int]:
         if obj.get(part) is None:
             continue
         for key, t in _walk_tensors(obj[part], part):
-            t = t.detach().cpu().contiguous().reshape(-1)
             h.update(f'{key}\0{t.dtype}\0{tuple(t.shape)}\0'.encode())
-            h.update(memoryview(t.view(torch.uint8).numpy()))
+            flat = t.detach().cpu().contiguous().reshape(-1)
+            h.update(memoryview(flat.view(torch.uint8).numpy()))
             n += 1
     return h.hexdigest(), n
 

@@ -161,6 +161,24 @@ def test_a_stripped_hash_is_refused_and_a_legacy_file_warns_once(trained_ckpt, t
     assert ckpt_mod.tensor_digest(new)[0] == ckpt_mod.tensor_digest(raw)[0]
 
 
+def test_digest_covers_key_dtype_shape_and_bytes_not_strides():
+    x = torch.arange(12, dtype=torch.float32).reshape(3, 4)
+
+    def d(sd, ts=None):
+        return ckpt_mod.tensor_digest({'state_dict': sd, 'train_state': ts})[0]
+    base = d({'w': x})
+    variants = [d({'w': x.reshape(4, 3)}),                 # same bytes, other shape
+                d({'w': x.reshape(12)}),
+                d({'w': x.to(torch.int32)}),               # other dtype
+                d({'v': x}),                               # other key
+                d({'w': x}, {'optimizer': {'m': torch.zeros(1)}}),  # train_state counted
+                d({'w': x.clone().index_put_((torch.tensor([0]), torch.tensor([0])),
+                                             torch.tensor(1e-7))})]  # one value
+    assert len({base, *variants}) == len(variants) + 1
+    assert d({'w': x.t().contiguous().t()}) == base  # strides/storage do not matter
+    assert d({'w': x[:, :2]}) == d({'w': x[:, :2].clone()})
+
+
 @pytest.mark.parametrize('name', ['objects.pt', 'slip.pt'])
 def test_shipped_models_carry_a_verified_hash(name):
     raw = read_raw(MODELS / name)
