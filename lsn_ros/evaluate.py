@@ -428,7 +428,8 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
                          off_threshold: float = 0.4, debounce: int = 2,
                          decision: str = 'stream', lag_s: float = -1.0,
                          gap_reset_s: float = 0.2, slip_class: str = '',
-                         topic: str | None = None) -> dict[str, Any]:
+                         topic: str | None = None,
+                         label_topic: str | None = None) -> dict[str, Any]:
     """Replay each slip bag (its episodes: :func:`lsn_ros.data.bags.read_episodes`)
     through the streaming :class:`~lsn_ros.engine.SlipEngine` the slip_detector node
     uses (defaults = the node's parameters) and judge the alarms from the true onsets
@@ -449,7 +450,8 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
     n_dec = 0
     offset = 0  # bags are judged together: shift each bag after the previous one
     for p in paths:
-        eps = bagmod.read_episodes(p)
+        eps = bagmod.read_episodes(p, **({'label_topic': label_topic} if label_topic
+                                         else {}))
         if not eps:
             continue
         rises, ready, n = replay_slip_stream(e, p, layout=ck.layout, topic=topic)
@@ -618,7 +620,7 @@ def run(args: argparse.Namespace) -> int:
                 ck, args.bags, stride=args.stride, on_threshold=args.on_threshold,
                 off_threshold=args.off_threshold, debounce=args.debounce,
                 decision=args.decision, lag_s=args.lag_s, gap_reset_s=args.quiet_reset_s,
-                topic=args.topic)
+                topic=args.topic, label_topic=getattr(args, 'label_topic', None))
         except ValueError as exc:
             print(f'lsn-ros eval: slip stream: {exc}', file=sys.stderr)
             return 2
