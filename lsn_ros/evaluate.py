@@ -250,7 +250,7 @@ def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | 
             the checkpoint's.
     """
     from .checkpoint import check_compatible, load_checkpoint, read_raw
-    from .data.layout import as_layout, check_same_layout
+    from .data.layout import as_layout, check_same_layout, served_layout
     from .datasets import open_bags
     raw = read_raw(ckpt)
     from .checkpoint import _binning_from_dict
@@ -259,6 +259,7 @@ def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | 
         check_same_layout(trained, layout, have_what=f"checkpoint {ckpt}'s layout",
                           want_what='--layout', advice="evaluate with the checkpoint's "
                           'layout (leave out --layout) or train a model for this sensor')
+        layout = served_layout(trained, layout)   # its coordinates, --layout's frame ids
     ds = open_bags(bags, binning=_binning_from_dict(raw['binning']), topic=topic,
                    cache_dir=cache_dir, layout=layout if layout is not None else trained,
                    layout_what='--layout' if layout is not None

@@ -152,6 +152,27 @@ def test_layouts_differ_by_count_fingers_or_coordinates_not_by_name_or_frames(tm
                    'fingers x 39, coordinates): 108 taxels instead of 78; drop --layout')
 
 
+def test_a_bag_is_read_only_with_its_own_layout_and_frames_and_served_with_the_trained():
+    from lsn_ros.data.layout import check_bag_layout, LayoutMismatch, served_layout
+    skin = layout_from_yaml_dict(skin_doc(), 'skin.yaml')
+    rewired = layout_from_yaml_dict(skin_doc(frame_ids=['a', 'b']), 'rewired.yaml')
+    check_bag_layout('bag0', skin, skin, layout_what='--layout')   # the same: fine
+    check_bag_layout('bag0', None, skin, layout_what='--layout')   # nothing stored
+    with pytest.raises(LayoutMismatch, match=r"bag bag0 names its fingers' packets "
+                                             r"\['left_pad', 'right_pad'\], --layout "
+                                             r"'skin-108' names them \['a', 'b'\]"):
+        check_bag_layout('bag0', skin, rewired, layout_what='--layout')
+    with pytest.raises(LayoutMismatch, match='the layout stored in bag bag0.*108 taxels '
+                                             'instead of 78.*do this'):
+        check_bag_layout('bag0', neutouch(2), skin, layout_what='--layout',
+                         advice='do this')
+    # serving: the trained coordinates, the given wiring
+    bare = SensorLayout('bare', None, fingers=2, taxels_per_finger=54, frame_ids=('a', 'b'))
+    served = served_layout(skin, bare)
+    assert served.frame_ids == ('a', 'b') and np.array_equal(served.coords, skin.coords)
+    assert served_layout(skin, None) is skin and served_layout(None, bare) is bare
+
+
 # ------------------------------------------------------------------ graphs
 def test_graph_models_build_their_mst_per_pad_from_the_layout(tmp_path):
     from lsn_ros.snn.graphs import GraphError, spatial_graph

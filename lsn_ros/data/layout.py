@@ -532,6 +532,19 @@ def check_same_layout(have: Any, want: Any, *, have_what: str, want_what: str,
                          f'{a.summary()}: {why}' + (f'; {advice}' if advice else ''))
 
 
+def served_layout(trained: Any, given: Any) -> SensorLayout | None:
+    """The layout a model is served with: the one it was trained with (its coordinates),
+    named by ``given``'s frame ids when ``given`` has them. Check the two first
+    (:func:`check_same_layout`): ``given`` may change the wiring, not the sensor."""
+    a, b = as_layout(trained), as_layout(given)
+    if a is None or b is None:
+        return a if b is None else b
+    if not b.frame_ids or b.frame_ids == a.frame_ids:
+        return a
+    from dataclasses import replace
+    return replace(a, frame_ids=tuple(b.frame_ids))
+
+
 def check_bag_layout(bag: Any, stored: Any, layout: Any, *, layout_what: str,
                      advice: str = 'read the bag with the layout it was recorded with'
                      ) -> None:

@@ -266,7 +266,8 @@ class EventNode(Node):
             StartupError: the parameter names no valid layout, or one that differs from
                 the checkpoint's in taxels, fingers or coordinates (one line).
         """
-        from lsn_ros.data.layout import check_same_layout, LayoutError, resolve_layout
+        from lsn_ros.data.layout import (check_same_layout, LayoutError, resolve_layout,
+                                         served_layout)
         spec = str(self.values.get('layout', '') or '')
         try:
             want = resolve_layout(spec)
@@ -278,7 +279,7 @@ class EventNode(Node):
                                      'load a checkpoint trained for this sensor')
         except LayoutError as exc:
             raise StartupError(str(exc)) from exc
-        return want
+        return served_layout(ck_layout, want)
 
     # ---- to be called by subclasses once their engine exists
     def start_io(self, layout: Any) -> None:
