@@ -70,9 +70,10 @@ def test_pyg_variant_equals_ours_forward_and_backward(name, fingers, kw):
         assert torch.allclose(dense.lin.bias.grad, ref.bias.grad, atol=1e-10), c
 
 
-def test_bench_models_short_prints_the_pyg_row_with_a_finite_ratio(capsys):
+def test_bench_models_short_prints_the_pyg_row_with_a_finite_ratio(capsys, tmp_path):
+    import json
     from lsn_ros.cli import main
-    assert main(['bench', 'models', '--short']) == 0
+    assert main(['bench', 'models', '--short', '--json', str(tmp_path / 'pyg.json')]) == 0
     out = capsys.readouterr().out
     assert 'training step vs PyTorch Geometric' in out
     rows = {}
@@ -86,3 +87,7 @@ def test_bench_models_short_prints_the_pyg_row_with_a_finite_ratio(capsys):
     n, p50, p99, ratio = pyg
     assert n == 3 and 0 < p50 <= p99 and math.isfinite(ratio) and ratio > 0
     assert 'slip streaming' not in out  # quick mode: the PyG table only
+    rec = json.loads((tmp_path / 'pyg.json').read_text())
+    assert [r['variant'] for r in rec['rows']] == list(rows)
+    assert rec['rows'][1]['ratio'] == pytest.approx(ratio, abs=0.01)
+    assert rec['settings']['steps'] == 12 and rec['settings']['batch'] == 8
