@@ -41,7 +41,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from .datasets import (add_bag_flags, as_tensor_set, bag_flags, binning_for, build_for,
+from .datasets import (TensorSet, add_bag_flags, as_tensor_set, bag_flags, binning_for, build_for,
                        carve_validation, dataset_meta, load_tactilesgnet, open_bags,
                        per_class_subset, restrict_classes, stratified_splits)
 from .distributed import resolve_device
@@ -101,11 +101,45 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
     closed = bool(getattr(probe, 'CLOSED_FORM', False))
     rec = resolve_recipe(probe, {**(recipe or {}), 'epochs': 0 if closed else epochs})
     del probe
+    report = _new_report(model, full, meta, rec, closed=closed, splits=splits,
+                         test_frac=test_frac, seed=seed, select=select, val_frac=val_frac,
+                         model_kwargs=model_kwargs, device=device, dataset_name=dataset_name,
+                         train_per_class=train_per_class, anchor_val_frac=anchor_val_frac)
     if closed:
         grid = dict(anchor_grid or {})
         for k in ('n_chunks', 'log'):  # a --model-arg pins that axis of the grid
             if k in (model_kwargs or {}):
                 grid[k] = [(model_kwargs or {})[k]]
+    for r in todo:
+        tr_idx, te_idx = split_list[r]
+        t0 = time.perf_counter()
+        tr, te = full.subset(tr_idx), full.subset(te_idx)
+        if train_per_class:
+            tr = tr.subset(per_class_subset(tr.labels, train_per_class, seed + r))
+        if closed:
+            net, hist, extra, msg = _anchor_round(report, r, tr, te, seed=seed, grid=grid,
+                                                  val_frac=anchor_val_frac, t0=t0)
+        else:
+            net, hist, extra, msg = _epoch_round(
+                report, r, tr, te, full, model=model, model_kwargs=model_kwargs, recipe=rec,
+                seed=seed, select=select, val_frac=val_frac, device=device,
+                progress=progress, log=log, t0=t0)
+        _emit(report, t_start, json_out)
+        if log is not None:
+            print(f'[crossval {model}] {msg}', file=log, flush=True)
+        if save_ckpt is not None and r == todo[-1]:
+            _save_round(save_ckpt, net, meta, seed=seed, r=r, te_idx=te_idx, recipe=rec,
+                        hist=hist, extra=extra)
+    _emit(report, t_start, json_out)
+    return report
+
+
+def _new_report(model: str, full: TensorSet, meta: dict[str, Any], rec: dict[str, Any], *,
+                closed: bool, splits: int, test_frac: float, seed: int, select: str,
+                val_frac: float, model_kwargs: dict[str, Any] | None, device: str,
+                dataset_name: str | None, train_per_class: int | None,
+                anchor_val_frac: float) -> dict[str, Any]:
+    """The report before the first round: the protocol, the recipe, empty per-split lists."""
     report: dict[str, Any] = {
         'model': model, 'dataset': dataset_name or _name_of(meta['sources']),
         'n_samples': len(full), 'n_classes': len(meta['classes']),
@@ -137,109 +171,113 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
             'epochs: best_epoch_accuracy_* = accuracy_*)')
         report.update(select='val', val_frac=anchor_val_frac, fit='closed-form L-BFGS',
                       chosen_per_split=[], fit_time_s_per_split=[])
-
-    def emit() -> None:
-        acc = report['accuracy_per_split']
-        best = report['best_epoch_accuracy_per_split']
-        report.update(
-            accuracy_mean=float(np.mean(acc)) if acc else None,
-            accuracy_std=_std(acc) if acc else None,
-            best_epoch_accuracy_mean=float(np.mean(best)) if best else None,
-            best_epoch_accuracy_std=_std(best) if best else None,
-            std_ddof=1, completed_splits=len(acc),
-            wall_time_s=time.perf_counter() - t_start, machine=machine())
-        if json_out is not None:
-            p = Path(json_out)
-            p.parent.mkdir(parents=True, exist_ok=True)
-            tmp = p.with_name(p.name + '.tmp')
-            tmp.write_text(json.dumps(report, indent=1))
-            os.replace(tmp, p)
-
-    def save_round(net: Any, r: int, te_idx: Any, rec: Any, hist: Any,
-                   extra: dict[str, Any]) -> None:
-        """The last round's model as a self-describing checkpoint (``--save-ckpt``)."""
-        from .checkpoint import save_checkpoint
-        save_checkpoint(save_ckpt, model=net, classes=meta['classes'],
-                        binning=meta['binning'], layout=meta['layout'],
-                        provenance=provenance(
-                            sources=meta['sources'], seed=seed + r, recipe=rec,
-                            history=hist,
-                            extra={'crossval_round': r, **extra,
-                                   'test_indices': [int(i) for i in te_idx],
-                                   'crossval_split_seed': seed}))
-
-    for r in todo:
-        tr_idx, te_idx = split_list[r]
-        t0 = time.perf_counter()
-        tr, te = full.subset(tr_idx), full.subset(te_idx)
-        if train_per_class:
-            tr = tr.subset(per_class_subset(tr.labels, train_per_class, seed + r))
-        va = None
-        if closed:
-            from .anchor import fit_anchor
-            net, af = fit_anchor(tr, n_classes=len(meta['classes']), val_frac=anchor_val_frac,
-                                 seed=seed + r, grid=grid,
-                                 threads=torch.get_num_threads())
-            c, n = predict_tensor_set(net, te, device='cpu')
-            acc = c / n
-            for key in ('accuracy_per_split', 'best_epoch_accuracy_per_split',
-                        'final_epoch_test_accuracy_per_split'):
-                report[key].append(acc)
-            report['best_epoch_per_split'].append(0)
-            report['split_wall_time_s'].append(time.perf_counter() - t0)
-            report['chosen_per_split'].append(af.chosen)
-            report['fit_time_s_per_split'].append(af.fit_time_s)
-            report['rounds'].append({'round': r, 'n_train': len(tr), 'n_test': len(te),
-                                     'n_val': af.n_val, 'selected_epoch': None,
-                                     'anchor': af.to_dict()})
-            report['histories'].append([])
-            emit()
-            if log is not None:
-                print(f'[crossval {model}] round {r + 1}/{splits}: test acc {acc:.4f} '
-                      f'(chosen {af.chosen}, val {af.val_accuracy:.4f}, fit '
-                      f'{af.fit_time_s:.1f} s)', file=log, flush=True)
-            if save_ckpt is not None and r == todo[-1]:
-                save_round(net, r, te_idx, rec, None, {'anchor': af.to_dict()})
-            continue
-        if select == 'val':
-            a, b = carve_validation(tr.labels, val_frac, seed + r)
-            tr, va = tr.subset(a), tr.subset(b)
-        net = build_for(model, full, model_kwargs, seed + r)
-        def epoch_log(h: Any, r: int = r) -> None:
-            if log is not None:
-                e = h.epochs[-1]
-                print(f'[crossval {model}] round {r + 1} epoch {e["epoch"]}: loss '
-                      f'{e["loss"]:.4f} train {e["train_acc"]:.3f}'
-                      + (f' val {e["val_acc"]:.3f}' if 'val_acc' in e else '')
-                      + f' (test logged {e["test_acc"]:.3f}) {e["time_s"]:.0f} s',
-                      file=log, flush=True)
-        hist = fit(net, tr, val_ds=va, test_ds=te, recipe=rec, seed=seed + r, device=device,
-                   select=select, progress=progress, on_epoch_end=epoch_log)
-        c, n = predict_tensor_set(net, te, device=resolve_device(device))
-        acc = c / n
-        test_curve = [e['test_acc'] for e in hist.epochs]
-        best_i = int(np.argmax(test_curve)) if test_curve else -1
-        report['accuracy_per_split'].append(acc)
-        report['best_epoch_accuracy_per_split'].append(
-            float(test_curve[best_i]) if test_curve else acc)
-        report['best_epoch_per_split'].append(best_i + 1)
-        report['final_epoch_test_accuracy_per_split'].append(
-            float(test_curve[-1]) if test_curve else acc)
-        report['split_wall_time_s'].append(time.perf_counter() - t0)
-        report['rounds'].append({'round': r, 'n_train': len(tr), 'n_test': len(te),
-                                 'n_val': len(va) if va is not None else 0,
-                                 'selected_epoch': hist.best_val_epoch if select == 'val'
-                                 else len(hist.epochs)})
-        report['histories'].append(hist.epochs)
-        emit()
-        if log is not None:
-            print(f'[crossval {model}] round {r + 1}/{splits}: test acc {acc:.4f} '
-                  f'(best epoch {best_i + 1}: {report["best_epoch_accuracy_per_split"][-1]:.4f})'
-                  f' in {report["split_wall_time_s"][-1]:.0f} s', file=log, flush=True)
-        if save_ckpt is not None and r == todo[-1]:
-            save_round(net, r, te_idx, rec, hist, {'n_samples': len(full)})
-    emit()
     return report
+
+
+def _emit(report: dict[str, Any], t_start: float,
+          json_out: str | os.PathLike | None) -> None:
+    """Update the summary numbers and rewrite ``json_out`` (atomically) if given."""
+    acc = report['accuracy_per_split']
+    best = report['best_epoch_accuracy_per_split']
+    report.update(
+        accuracy_mean=float(np.mean(acc)) if acc else None,
+        accuracy_std=_std(acc) if acc else None,
+        best_epoch_accuracy_mean=float(np.mean(best)) if best else None,
+        best_epoch_accuracy_std=_std(best) if best else None,
+        std_ddof=1, completed_splits=len(acc),
+        wall_time_s=time.perf_counter() - t_start, machine=machine())
+    if json_out is not None:
+        p = Path(json_out)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + '.tmp')
+        tmp.write_text(json.dumps(report, indent=1))
+        os.replace(tmp, p)
+
+
+def _anchor_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet, *,
+                  seed: int, grid: dict[str, Sequence[Any]], val_frac: float,
+                  t0: float) -> tuple[Any, None, dict[str, Any], str]:
+    """Round ``r`` of the closed-form anchor: fit (grid on a carved validation split),
+    test, append to ``report``. Returns ``(model, None, checkpoint extra, log line)``."""
+    from .anchor import fit_anchor
+    net, af = fit_anchor(tr, n_classes=report['n_classes'], val_frac=val_frac,
+                         seed=seed + r, grid=grid, threads=torch.get_num_threads())
+    c, n = predict_tensor_set(net, te, device='cpu')
+    acc = c / n
+    for key in ('accuracy_per_split', 'best_epoch_accuracy_per_split',
+                'final_epoch_test_accuracy_per_split'):
+        report[key].append(acc)
+    report['best_epoch_per_split'].append(0)
+    report['split_wall_time_s'].append(time.perf_counter() - t0)
+    report['chosen_per_split'].append(af.chosen)
+    report['fit_time_s_per_split'].append(af.fit_time_s)
+    report['rounds'].append({'round': r, 'n_train': len(tr), 'n_test': len(te),
+                             'n_val': af.n_val, 'selected_epoch': None,
+                             'anchor': af.to_dict()})
+    report['histories'].append([])
+    msg = (f'round {r + 1}/{report["splits"]}: test acc {acc:.4f} (chosen {af.chosen}, '
+           f'val {af.val_accuracy:.4f}, fit {af.fit_time_s:.1f} s)')
+    return net, None, {'anchor': af.to_dict()}, msg
+
+
+def _epoch_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet,
+                 full: TensorSet, *, model: str, model_kwargs: dict[str, Any] | None,
+                 recipe: dict[str, Any], seed: int, select: str, val_frac: float,
+                 device: str, progress: bool, log: Any, t0: float
+                 ) -> tuple[Any, Any, dict[str, Any], str]:
+    """Round ``r`` trained from scratch with :func:`lsn_ros.train.fit` (test accuracy
+    logged per epoch, never used to select), appended to ``report``. Returns ``(model,
+    History, checkpoint extra, log line)``."""
+    va = None
+    if select == 'val':
+        a, b = carve_validation(tr.labels, val_frac, seed + r)
+        tr, va = tr.subset(a), tr.subset(b)
+    net = build_for(model, full, model_kwargs, seed + r)
+
+    def epoch_log(h: Any) -> None:
+        if log is not None:
+            e = h.epochs[-1]
+            print(f'[crossval {model}] round {r + 1} epoch {e["epoch"]}: loss '
+                  f'{e["loss"]:.4f} train {e["train_acc"]:.3f}'
+                  + (f' val {e["val_acc"]:.3f}' if 'val_acc' in e else '')
+                  + f' (test logged {e["test_acc"]:.3f}) {e["time_s"]:.0f} s',
+                  file=log, flush=True)
+    hist = fit(net, tr, val_ds=va, test_ds=te, recipe=recipe, seed=seed + r, device=device,
+               select=select, progress=progress, on_epoch_end=epoch_log)
+    c, n = predict_tensor_set(net, te, device=resolve_device(device))
+    acc = c / n
+    test_curve = [e['test_acc'] for e in hist.epochs]
+    best_i = int(np.argmax(test_curve)) if test_curve else -1
+    report['accuracy_per_split'].append(acc)
+    report['best_epoch_accuracy_per_split'].append(
+        float(test_curve[best_i]) if test_curve else acc)
+    report['best_epoch_per_split'].append(best_i + 1)
+    report['final_epoch_test_accuracy_per_split'].append(
+        float(test_curve[-1]) if test_curve else acc)
+    report['split_wall_time_s'].append(time.perf_counter() - t0)
+    report['rounds'].append({'round': r, 'n_train': len(tr), 'n_test': len(te),
+                             'n_val': len(va) if va is not None else 0,
+                             'selected_epoch': hist.best_val_epoch if select == 'val'
+                             else len(hist.epochs)})
+    report['histories'].append(hist.epochs)
+    msg = (f'round {r + 1}/{report["splits"]}: test acc {acc:.4f} (best epoch {best_i + 1}: '
+           f'{report["best_epoch_accuracy_per_split"][-1]:.4f}) in '
+           f'{report["split_wall_time_s"][-1]:.0f} s')
+    return net, hist, {'n_samples': len(full)}, msg
+
+
+def _save_round(path: str | os.PathLike, net: Any, meta: dict[str, Any], *, seed: int, r: int,
+                te_idx: Any, recipe: Any, hist: Any, extra: dict[str, Any]) -> None:
+    """The last round's model as a self-describing checkpoint (``--save-ckpt``)."""
+    from .checkpoint import save_checkpoint
+    save_checkpoint(path, model=net, classes=meta['classes'],
+                    binning=meta['binning'], layout=meta['layout'],
+                    provenance=provenance(
+                        sources=meta['sources'], seed=seed + r, recipe=recipe,
+                        history=hist,
+                        extra={'crossval_round': r, **extra,
+                               'test_indices': [int(i) for i in te_idx],
+                               'crossval_split_seed': seed}))
 
 
 def merge_reports(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:
