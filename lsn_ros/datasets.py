@@ -42,7 +42,8 @@ class TensorSet(torch.utils.data.Dataset):
     """A dataset held as tensors: ``x (S, L, C, T)`` (uint8 0/1 or float) and ``y (S,)``.
 
     Carries the metadata of the dataset it came from (``classes``, ``layout``,
-    ``binning``, ``sources``) so a :func:`fit` / checkpoint can describe itself.
+    ``binning``, ``sources``) so a :func:`lsn_ros.train.fit` / checkpoint can describe
+    itself.
     """
 
     def __init__(self, x: Tensor, y: Tensor, *, classes: Sequence[str] | None = None,

@@ -19,7 +19,9 @@ Recipes (``TRAIN_DEFAULTS`` keys): ``optimizer`` (``adam`` | ``adamw`` | ``rmspr
 ``batch_size``, ``epochs``, ``lr_step`` / ``lr_gamma`` (StepLR: ×gamma every step epochs;
 ``lr_step`` 0 = constant), ``grad_clip`` (max grad norm, 0 = none), ``precision``
 (``fp32`` | ``bf16`` mixed precision for the training passes; evaluation stays fp32),
-``spike_drop`` / ``time_shift`` (training-time augmentation, see :func:`augment`; 0 = off).
+``spike_drop`` / ``time_shift`` (training-time augmentation, :func:`lsn_ros.recipe.augment`;
+0 = off). The recipe code lives in :mod:`lsn_ros.recipe`, the dataset helpers in
+:mod:`lsn_ros.datasets`; this module holds the epoch loop and ``lsn-ros train``.
 
 Generalisation levers (issue 12; all off by default, each ``lsn-ros train`` / ``crossval``
 flag of the same name): ``dropout`` p on the hidden spikes (models with a
