@@ -348,6 +348,13 @@ def test_108_taxels_train_and_eval_a_graph_model_with_a_layout_file(skin_bags, s
                                                      n_bins=T_E2E, threshold=0),
                     layout=skin)
     assert ds.report == [] and len(ds) == skin_bags['n'] and ds.x.shape[1] == 108
+    # without --layout the bag without a stored layout is read as NeuTouch (2 x 39 by its
+    # largest taxel) and refused in one line that names the way out
+    rc, out, err = _train(skin_bags, capsys, 'hybrid_srm_fc', 'bare', None,
+                          tmp_path / 'no.pt')
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert str(skin_bags['bare']) in err and '--layout' in err
+    assert not (tmp_path / 'no.pt').exists()
     # graph model from the bag without a stored layout: --layout gave the sensor
     gnn = skin_gnn
     raw = read_raw(gnn)
