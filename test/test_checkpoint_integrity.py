@@ -296,7 +296,7 @@ def test_eval_and_node_refuse_each_damaged_checkpoint_with_one_line(edited_ckpts
         path = edited_ckpts[case]
         procs[('eval', case)] = [sys.executable, '-m', 'lsn_ros.cli', 'eval', '--ckpt',
                                  str(path), '--bags', str(tiny_bag)]
-    for case in ('kwargs_null', 'layout_string', 'nan_weights'):
+    for case in ('kwargs_null', 'nan_weights'):  # every case in-process above
         path = edited_ckpts[case]
         procs[('classifier', case)] = node_command('classifier', '-p', f'checkpoint:={path}')
     running = {k: subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
