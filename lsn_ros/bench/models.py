@@ -541,7 +541,9 @@ def run(args: argparse.Namespace) -> int:
     if args.pyg_only:
         return pyg_table(args)
     print(f'lsn-ros bench models: batch {args.batch}, T={args.steps}, L={args.locations}, '
-          f'K={args.classes}, input rate {args.rate}; torch {torch.__version__}, '
+          f'K={args.classes}, input rate {args.rate}'
+          + (f' [{", ".join(args.model_arg)}]' if args.model_arg else '') +
+          f'; torch {torch.__version__}, '
           f'{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}')
     print(f'reps: fast {args.reps}, naive {args.naive_reps} (median); clock: '
           f'{"process CPU time" if args.clock == "cpu" else "wall time"}; fast training '
