@@ -558,15 +558,17 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
     ``remap`` re-indexes a TactileSGNet folder's labels to the checkpoint's classes
     (bags are always matched by class name in :func:`load_for_bags`)."""
     from .checkpoint import CheckpointError, CheckpointMismatch, load_checkpoint, read_raw
-    from .data.layout import check_same_layout, LayoutMismatch, resolve_layout
+    from .data.layout import check_same_layout, LayoutMismatch, resolve_layout, served_layout
     try:
         layout = resolve_layout(getattr(args, 'layout', None))
         if args.tactilesgnet:
             from .datasets import load_tactilesgnet
             if layout is not None:
-                check_same_layout(read_raw(args.ckpt)['layout'], layout,
+                trained = read_raw(args.ckpt)['layout']
+                check_same_layout(trained, layout,
                                   have_what=f"checkpoint {args.ckpt}'s layout",
                                   want_what='--layout', advice="leave out --layout")
+                layout = served_layout(trained, layout)
             data = load_tactilesgnet(args.tactilesgnet, layout=layout)
             ck = load_checkpoint(args.ckpt, layout=data.layout, binning=data.binning,
                                  map_location=device)

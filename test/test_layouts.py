@@ -529,3 +529,14 @@ def test_crossval_reads_a_bare_bag_with_layout_and_a_folder_that_does_not_fit_is
                          '--model', 'logreg', '--json', tmp_path / 'x.json'], capsys)
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert f'{src}: the arrays have 108 taxels, layout' in err and '--layout' in err
+    # the folder read with the sensor's layout trains; eval takes --layout without
+    # coordinates for the same sensor (served with the trained coordinates), not another
+    rc, out, err = _cli(['train', '--tactilesgnet', src, '--layout', skin_bags['yaml'],
+                         '--model', 'logreg', '--epochs', 1, '--no-progress',
+                         '--out', tmp_path / 'lr.pt'], capsys)
+    assert rc == 0, err
+    for lay, want in ((skin_bags['bare_yaml'], 0), ('neutouch2', 3)):
+        rc, out, err = _cli(['eval', '--ckpt', tmp_path / 'lr.pt', '--tactilesgnet', src,
+                             '--layout', lay, '--no-timesteps'], capsys)
+        assert rc == want, (lay, err)
+    assert "lsn-ros eval: refused: --layout 'neutouch-2f' (78 taxels" in err
