@@ -118,7 +118,9 @@ def _without_path(text: str, bag: Any) -> str:
         return text
     while text.startswith(b + ': '):
         text = text[len(b) + 2:]
-    return text.replace(b + '/', '').replace(b, 'the bag')
+    import re
+    return re.sub(re.escape(b) + r'(/|(?![\w-]|\.\w))', lambda m: '' if m.group(1) else 'the bag',
+                  text)
 
 
 @dataclass(frozen=True)
