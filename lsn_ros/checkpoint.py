@@ -258,17 +258,22 @@ def verify_integrity(raw: dict[str, Any], path: str | os.PathLike) -> bool:
     return True
 
 
-def check_finite(raw: dict[str, Any], path: str | os.PathLike) -> None:
-    """Raise :class:`CheckpointError` if a weight of ``state_dict`` is NaN or infinite."""
+def _non_finite(state_dict: dict[str, Any]) -> str:
+    """``'1 in 'fc.weight', ...'`` for the NaN/Inf values of ``state_dict`` ('' if none)."""
     bad = []
-    for key, t in _walk_tensors(raw['state_dict'], 'state_dict'):
+    for key, t in _walk_tensors(state_dict, 'state_dict'):
         if t.is_floating_point() or t.is_complex():
             n = int((~torch.isfinite(t)).sum())
             if n:
                 bad.append((key.split('/', 1)[1], n))
-    if bad:
-        what = ', '.join(f'{n} in {k!r}' for k, n in bad[:3]) + \
-            (f' and {len(bad) - 3} more tensors' if len(bad) > 3 else '')
+    return ', '.join(f'{n} in {k!r}' for k, n in bad[:3]) + \
+        (f' and {len(bad) - 3} more tensors' if len(bad) > 3 else '')
+
+
+def check_finite(raw: dict[str, Any], path: str | os.PathLike) -> None:
+    """Raise :class:`CheckpointError` if a weight of ``state_dict`` is NaN or infinite."""
+    what = _non_finite(raw['state_dict'])
+    if what:
         raise CheckpointError(f'{path}: weights hold NaN/Inf values ({what}): the training '
                               'diverged or the file was edited; retrain or restore it')
 
@@ -379,6 +384,7 @@ def save_checkpoint(path: str | os.PathLike, *, model: TactileModel, classes: li
 
     Raises:
         ValueError: if ``classes`` does not have ``model.n_classes`` entries.
+        CheckpointError: NaN/Inf weights (nothing is written).
     """
     classes = [str(c) for c in classes]
     if len(classes) != model.n_classes:
@@ -387,6 +393,10 @@ def save_checkpoint(path: str | os.PathLike, *, model: TactileModel, classes: li
     if location_order is None:
         location_order = model_location_order(model)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    bad = _non_finite(state)
+    if bad:  # it could never be loaded: say so now, not when it is served
+        raise CheckpointError(f'{path}: not saved: weights hold NaN/Inf values ({bad}): the '
+                              'training diverged; lower --lr or check the input binning')
     obj = {
         'format_version': FORMAT_VERSION,
         'model': _plain(model.config),

@@ -188,13 +188,24 @@ def test_shipped_models_carry_a_verified_hash(name):
 
 # --------------------------------------------------------------------------- NaN / config
 def _nan_ckpt(tmp_path: Path, value: float = float('nan')) -> Path:
-    """The shipped objects model with one non-finite weight, saved normally (the hash
-    matches: only the finite check can refuse it)."""
+    """The shipped objects model with one non-finite weight and a hash that matches it
+    (as another tool would write it): only the finite check can refuse it."""
+    raw = torch.load(MODELS / 'objects.pt', map_location='cpu', weights_only=True)
+    next(iter(raw['state_dict'].values())).view(-1)[3] = value
+    raw['integrity'] = ckpt_mod.integrity_block(raw)
+    return _resave_raw(raw, tmp_path / 'nan.pt')
+
+
+def test_save_refuses_non_finite_weights_and_writes_nothing(tmp_path):
     ck = load_checkpoint(MODELS / 'objects.pt')
     with torch.no_grad():
-        next(iter(ck.model.parameters())).view(-1)[3] = value
-    return save_checkpoint(tmp_path / 'nan.pt', model=ck.model, classes=ck.classes,
-                           binning=ck.binning, layout=ck.layout, provenance=ck.provenance)
+        next(iter(ck.model.parameters())).view(-1)[0] = float('nan')
+    dst = tmp_path / 'diverged.pt'
+    with pytest.raises(CheckpointError, match=r"diverged\.pt: not saved: weights hold "
+                                              r"NaN/Inf values \(1 in 'tsrm\.fc1\.weight'\)"):
+        save_checkpoint(dst, model=ck.model, classes=ck.classes, binning=ck.binning,
+                        layout=ck.layout)
+    assert not list(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize('value', [float('nan'), float('inf'), float('-inf')])
