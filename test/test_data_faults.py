@@ -169,6 +169,9 @@ def test_offline_taxels_checked_like_live_and_counted(tmp_path):
     assert set(by) == {'taxel_out_of_range', 'bad_polarity'}
     assert by['taxel_out_of_range'].count == 2 and by['taxel_out_of_range'].value == 65539
     assert by['bad_polarity'].count == 1
+    with pytest.raises(bags.BagError, match=r"b at t=1700000000250000000 ns .*"
+                                            r"taxel_out_of_range.*\(--layout\)"):
+        BagDataset([p], CFG, on_error='raise')
     assert '2 packet(s) on /tactile/events skipped (taxel_out_of_range; largest taxel ' \
            '65539)' in str(by['taxel_out_of_range'])
     # the adapter itself never narrows a wide taxel silently, even without a layout

@@ -627,8 +627,10 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
         except Exception as exc:
             reason = getattr(exc, 'reason', type(exc).__name__)
             if on_error == 'raise':
+                hint = ("; is the layout the sensor's? (--layout)"
+                        if reason == 'taxel_out_of_range' else '')
                 raise BagError(str(BagIssue(str(path), f'bad packet on {topic} ({reason}: '
-                                            f'{exc})', t))) from exc
+                                            f'{exc}){hint}', t))) from exc
             value = _wire_taxel_max(msg) if reason == 'taxel_out_of_range' else None
             b = bad.setdefault(reason, [0, t, str(exc), value])
             b[0] += 1
