@@ -448,8 +448,9 @@ def validate_config(raw: dict[str, Any], path: str | os.PathLike) -> None:
         raise bad('model.name', f'is {_kind(name)}, expected a registry name')
     try:
         cls = model_class(name)
-    except ValueError as exc:
-        raise bad('model.name', f'names no known model ({exc})') from None
+    except ValueError as exc:  # hand-edited, or a plugin model whose module is not imported
+        raise CheckpointError(f"{path}: checkpoint field 'model.name': {exc}: import the "
+                              'module that registers it, or restore the file') from None
     if not isinstance(kw, dict):
         raise bad('model.kwargs', f'is {_kind(kw)}, expected a mapping of constructor '
                                   'arguments')

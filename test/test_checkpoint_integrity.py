@@ -288,6 +288,16 @@ def test_edited_config_is_refused_at_load_and_node_start_up(edited_ckpts, case):
         assert msg.endswith('restore the file or retrain')
 
 
+def test_an_unregistered_model_name_says_to_import_its_module(tmp_path):
+    raw = torch.load(MODELS / 'objects.pt', map_location='cpu', weights_only=True)
+    raw['model']['name'] = 'my_plugin_net'
+    path = _resave_raw(raw, tmp_path / 'plugin.pt')
+    with pytest.raises(CheckpointError, match=r"^.*plugin\.pt: checkpoint field 'model\.name': "
+                                              r"unknown model 'my_plugin_net'; known: .*"
+                                              r'import the module that registers it'):
+        load_checkpoint(path)
+
+
 @pytest.fixture(scope='module')
 def tiny_bag(tmp_path_factory) -> Path:
     from lsn_ros.data import synth
