@@ -27,7 +27,7 @@ hash (dtype, shape and bytes of every tensor, in a fixed order) differs from the
 at save time, (b) NaN/Inf weights, (c) a config block of the wrong shape (``model`` not a
 mapping, ``kwargs`` null, an unknown constructor argument, ``classes`` not a list of names,
 ``binning``/``layout`` not a mapping, ...). Files of format 1 (no hash) still load, with
-one warning line; ``python -m lsn_ros.checkpoint reseal FILE`` re-saves them with a hash.
+one warning line; ``lsn-ros checkpoint reseal FILE`` re-saves them with a hash.
 """
 from __future__ import annotations
 
@@ -245,8 +245,8 @@ def verify_integrity(raw: dict[str, Any], path: str | os.PathLike) -> bool:
             return False
         _WARNED_LEGACY.add(key)
         log.warning('%s: saved without a content hash (format_version %s): damage to its '
-                    'weights cannot be detected; re-save it with `python -m '
-                    'lsn_ros.checkpoint reseal %s`', path, raw['format_version'], path)
+                    'weights cannot be detected; re-save it with `lsn-ros checkpoint '
+                    'reseal %s`', path, raw['format_version'], path)
         return False
     if not isinstance(block, dict) or not isinstance(block.get('tensors_sha256'), str):
         raise CheckpointError(f'{path}: the content hash of its weights is missing or '
@@ -781,17 +781,19 @@ def reseal(path: str | os.PathLike, out: str | os.PathLike | None = None) -> Pat
     return dst
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m lsn_ros.checkpoint {verify,reseal} FILE...``: check files (one line
-    each) or re-save them with a content hash."""
-    import argparse
+def add_arguments(p: Any) -> None:
+    """``lsn-ros checkpoint {verify,reseal} FILE...``."""
+    p.add_argument('action', choices=('verify', 'reseal'),
+                   help='verify: every load check (content hash, config block, finite '
+                        'weights), one line per file; reseal: re-save (format 1 -> 2) with '
+                        'the content hash, same weights and metadata')
+    p.add_argument('files', nargs='+', metavar='CKPT')
+
+
+def run(args: Any, prog: str = 'lsn-ros checkpoint') -> int:
+    """Exit 0 if every file passed, 2 otherwise (one ``error:`` line per bad file)."""
     import sys
-    p = argparse.ArgumentParser(prog='python -m lsn_ros.checkpoint', description=main.__doc__)
-    p.add_argument('action', choices=('verify', 'reseal'))
-    p.add_argument('files', nargs='+')
-    args = p.parse_args(argv)
-    logging.basicConfig(format='%(message)s')
-    rc = 0
+    rc = 0  # warnings (a format-1 file) reach stderr through logging's last-resort handler
     for f in args.files:
         try:
             if args.action == 'reseal':
@@ -803,9 +805,17 @@ def main(argv: list[str] | None = None) -> int:
                 n = raw['integrity']['n_tensors'] if raw['integrity_verified'] else 'no'
                 print(f'{f}: ok ({n} hashed tensors)')
         except (CheckpointError, CheckpointMismatch) as exc:
-            print(f'lsn_ros.checkpoint {args.action}: error: {exc}', file=sys.stderr)
+            print(f'{prog} {args.action}: error: {exc}', file=sys.stderr)
             rc = 2
     return rc
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m lsn_ros.checkpoint {verify,reseal} FILE...`` (= ``lsn-ros checkpoint``)."""
+    import argparse
+    p = argparse.ArgumentParser(prog='python -m lsn_ros.checkpoint')
+    add_arguments(p)
+    return run(p.parse_args(argv), prog='python -m lsn_ros.checkpoint')
 
 
 if __name__ == '__main__':  # pragma: no cover

@@ -22,6 +22,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'eval': ('lsn_ros.evaluate', 'evaluate a checkpoint on bags (accuracy, confusion, '
              'timestep-wise accuracy)'),
     'energy': ('lsn_ros.energy', 'SynOps / energy table from measured spike rates'),
+    'checkpoint': ('lsn_ros.checkpoint', 'verify checkpoints (content hash, config, finite '
+                   'weights) or reseal old ones with a content hash'),
     'bench': ('lsn_ros.bench', 'benchmarks: models, binning, live, soak'),
     'demo': ('lsn_ros.demo', 'live demo: replay + classifier + slip_detector'),
     'run': ('lsn_ros.nodes.run', 'run a node without the ros2 CLI: '

@@ -136,7 +136,7 @@ def test_an_edited_optimiser_tensor_is_refused_when_resuming(trained_ckpt, tmp_p
 
 
 def test_a_stripped_hash_is_refused_and_a_legacy_file_warns_once(trained_ckpt, tmp_path,
-                                                                   caplog):
+                                                                   caplog, capsys):
     raw = torch.load(trained_ckpt, weights_only=True)
     del raw['integrity']
     stripped = _resave_raw(raw, tmp_path / 'stripped.pt')
@@ -150,9 +150,18 @@ def test_a_stripped_hash_is_refused_and_a_legacy_file_warns_once(trained_ckpt, t
         load_checkpoint(legacy)
     lines = [r.getMessage() for r in caplog.records if 'content hash' in r.getMessage()]
     assert len(lines) == 1 and lines[0].startswith(f'{legacy}: saved without a content hash')
-    assert 'reseal' in lines[0] and ck.meta['integrity_verified'] is False
+    assert lines[0].endswith(f'`lsn-ros checkpoint reseal {legacy}`')
+    assert ck.meta['integrity_verified'] is False
+    from lsn_ros.cli import main
+    capsys.readouterr()
+    assert main(['checkpoint', 'verify', str(legacy), str(stripped)]) == 2
+    out, err = capsys.readouterr()
+    assert out == f'{legacy}: ok (no hashed tensors)\n'
+    assert err == (f'lsn-ros checkpoint verify: error: {stripped}: the content hash of its '
+                   'weights is missing or malformed (damaged or edited): retrain or restore '
+                   'it\n')
     # reseal: the normal save path, same tensors and config, now hashed
-    ckpt_mod.reseal(legacy)
+    assert main(['checkpoint', 'reseal', str(legacy)]) == 0
     new = read_raw(legacy)
     assert new['integrity_verified'] and new['format_version'] == ckpt_mod.FORMAT_VERSION
     for key in ('model', 'classes', 'binning', 'layout', 'provenance'):
