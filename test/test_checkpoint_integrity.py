@@ -582,3 +582,26 @@ def test_resume_refuses_changed_bags_and_goes_on_with_the_original_ones(tmp_path
     assert main(cmd + ['--resume']) == 0
     assert ck.is_file() and not state.exists() and not stale.exists()
     assert read_raw(ck)['provenance']['epochs_trained'] == 3
+
+
+def test_heldout_eval_needs_the_crossval_bags_in_their_order(tmp_path, capsys):
+    """--heldout indexes the round's test split into the bags' samples: the same bags in
+    another order would silently test on training samples; refused, the right order runs."""
+    from lsn_ros.cli import main
+    from lsn_ros.data import synth
+    bags = [synth.make('objects', tmp_path / 'bags', seed=s, per_class=3, n_classes=2,
+                       order_pairs=0, n_bins=20, name=f'part{s}') for s in (0, 1)]
+    ck = tmp_path / 'round.pt'
+    assert main(['crossval', '--bags', *map(str, bags), '--model', 'logreg', '--n-bins', '20',
+                 '--splits', '1', '--epochs', '1', '--device', 'cpu',
+                 '--json', str(tmp_path / 'cv.json'), '--save-ckpt', str(ck)]) == 0
+    saved = sorted(tmp_path.glob('round*.pt'))
+    assert saved, list(tmp_path.iterdir())
+    ev = ['eval', '--ckpt', str(saved[0]), '--heldout', '--no-timesteps', '--bags']
+    capsys.readouterr()
+    assert main(ev + [str(bags[1]), str(bags[0])]) == 2
+    line = _one_err_line(capsys)
+    assert line == (f'lsn-ros eval: error: {saved[0]}: the same bags in another order: pass '
+                    'them in the recorded order (part0 part1) (--no-verify-bags skips this '
+                    'check)')
+    assert main(ev + [str(bags[0]), str(bags[1])]) == 0
