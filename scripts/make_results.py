@@ -408,6 +408,82 @@ def run_notes(res: Path) -> list[str]:
     return lines
 
 
+#: the hand-written explanation of the finger-layout option (numbers: the synth2f rows of
+#: the validation table above, generated from docs/results/validation/synth2f_*.json)
+FINGER_LAYOUT_TEXT = (
+    'Objects-v0 has one finger (39 taxels), so the layout only matters for two-finger '
+    'data. The reference code (TactileLSN `HybridLIFGNN`) stacks the two fingers: '
+    '`torch.cat((x[:, :39], x[:, 39:]), dim=-1)` gives 39 nodes × 4 features (both '
+    "fingers' polarities of taxel p) and one MST over a pad. Today's default `nodes` has "
+    '78 nodes × 2 features and one MST per pad. `stacked` is an option (`--model-arg '
+    'finger_layout=stacked`); the default stays `nodes`. The synthetic-2f rows above come'
+    ' from `scripts/validate_finger_layout.py`: 200 synthetic two-finger grasps (10 '
+    'classes, seed 0, T = 200 bins of 20 ms) written as a bag, read through `BagDataset`,'
+    ' and carved 80/20 into fit / validation. There is no test split, and only one seed '
+    'was run. The two layouts tie within one or two validation samples (65.0 / 67.5 % '
+    'final; 72.5 % best for both), and both memorise the fit part (train 97–99 %). The '
+    'wall times differ mainly because of machine load: the `nodes` run overlapped a load '
+    'average of up to 20 on the 2 CPU cores. A quiet-machine comparison of the training '
+    'step is in the next section (stacked 1.9× cheaper per step). Judging this on the '
+    'real two-finger dataset is still to do.')
+
+
+def finger_layout_section() -> list[str]:
+    return ['### Finger layout on two-finger data (`finger_layout`)', '', FINGER_LAYOUT_TEXT,
+            '']
+
+
+#: (JSON name, how the setting row reads) of the PyG side-by-side runs
+PYG_RUNS = (('bench_pyg_fp32', 'Objects-v0 shape (L = 39, T = 250, K = 36), fp32'),
+            ('bench_pyg_bf16', 'same, bf16 (ours and PyG variant)'),
+            ('bench_pyg_2f_nodes', 'two fingers (L = 78, T = 250, K = 20), `nodes`, fp32'),
+            ('bench_pyg_2f_stacked', 'two fingers, `stacked` (39 × 4), fp32'))
+PYG_INTRO = (
+    '`lsn-ros bench models --pyg-only --clock cpu --pyg-reps 20 --naive-reps 3 '
+    '[--precision bf16] [--locations 78 --classes 20 --model-arg finger_layout=...] '
+    '--json ...` (JSON in `docs/results/bench_pyg_*.json`). Each run is one Adam training'
+    ' step of Hybrid_LIF_GNN (forward + MSE loss + backward), batch 8, random 0/1 input '
+    "at rate 0.05, one thread, process CPU time. Before timing, every variant's outputs "
+    'are checked equal to ours in float64. The rows are:\n'
+    '\n'
+    '- ours;\n'
+    '- the same model with both TAGConv layers replaced by `torch_geometric.nn.TAGConv` '
+    '(2.8.1) on a batched disjoint graph;\n'
+    "- the reference code's structure: a Python loop over T and L with one PyG TAGConv "
+    'call per step (always fp32).\n'
+    '\n'
+    'All runs: 16 Dec 2026 10:07–10:10 UTC on the shared 2-core CPU, load average 5.6–7.6'
+    " from other sessions' jobs. CPU time is robust to that load, but not immune to it. n"
+    ' = 20 steps per variant (3 for the literal loop), so p99 is close to the maximum.')
+PYG_TAIL = (
+    "The dense TAGConv is only 1.1–1.7× faster than PyG's, so the graph convolution is "
+    "not where the time goes. Against the reference's per-step loop we are 4.4–4.9× "
+    'faster, far from the ≥ 20× goal (**missed**). This session did not profile where the'
+    ' rest of the step goes; the issue names the dense FC1 products on mostly-zero spikes'
+    ' as the suspect.')
+
+
+def pyg_section(res: Path) -> list[str]:
+    """The training-step table against PyTorch Geometric (docs/results/bench_pyg_*.json)."""
+    rows = []
+    for name, label in PYG_RUNS:
+        d = _load(res / f'{name}.json')
+        if d is None:
+            continue
+        cells = [label]
+        for r in d['rows']:
+            ms = f"{r['p50_s'] * 1e3:.1f} / {r['p99_s'] * 1e3:.1f}"
+            cells.append(ms if r['ratio'] == 1.0 else f"{ms} ({r['ratio']:.2f}×)")
+        rows.append('| ' + ' | '.join(cells) + ' |')
+    if not rows:
+        return []
+    return ['## Training speed side by side with PyTorch Geometric (issue 12 item 4)', '',
+            PYG_INTRO, '',
+            '| setting | ours p50 / p99 ms | PyG TAGConv p50 / p99 ms (× ours) | '
+            'reference per-step loop p50 / p99 ms (× ours) |', '|---|---|---|---|',
+            *rows, '', PYG_TAIL, '']
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--results', default=str(ROOT / 'docs' / 'results'))
@@ -444,6 +520,8 @@ def main(argv: list[str] | None = None) -> int:
         *notes, '',
         '## Validation evidence for the recipes (issue 12)', '',
         *validation_section(res),
+        *finger_layout_section(),
+        *pyg_section(res),
         '## Timestep-wise inference (Alg. 1/2, eqs. 20/21)', '',
         *timestep_plot(res, plots),
         '## Energy (SynOps, paper Tables 4 and 6)', '',
