@@ -152,6 +152,203 @@ def train_task(task: str, out_dir: Path, work: Path, *, epochs: int | None = Non
     return {'task': task, 'accuracy': acc, 'path': str(out), 'wall_s': wall}
 
 
+# --------------------------------------------------------------------------- objects
+#: the objects task picked on validation (issue 12): each candidate hybrid is trained on
+#: the training seed's bag with a stratified validation split carved from it; the best
+#: validation epoch's weights are kept, the candidate with the best validation accuracy
+#: (among those whose per-bin live step costs under ``max_step_ms`` at p50) is shipped.
+#: The held-out seed is only evaluated, once, after the pick; the linear anchor
+#: (``lsn_ros.anchor``, chunks / log / C picked on the same validation split) is reported
+#: beside the candidates on the same splits.
+OBJECTS_SELECT: dict = {
+    'train_seed': 1, 'test_seed': 2, 'train_per_class': 40, 'test_per_class': 10,
+    'val_frac': 0.2, 'seed': 0, 'max_step_ms': 2.0,
+    # candidates: the paper's Hybrid_SRM_FC recipe and two of issue 12's generalisation
+    # levers on it (Hybrid_LIF_GNN on 78 nodes: 2.35 M parameters and a per-bin step over
+    # 2 ms at p50 - not a live default on this sensor)
+    'candidates': {
+        'hybrid_srm_fc': {'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32},
+                          'epochs': 60, 'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
+        'hybrid_srm_fc + dropout 0.2': {
+            'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
+            'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'dropout': 0.2}},
+        'hybrid_srm_fc + spike drop 0.1, shift 5': {
+            'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
+            'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'spike_drop': 0.1,
+                       'time_shift': 5}},
+        'hybrid_srm_fc + dropout 0.2, spike drop 0.1, shift 5': {
+            'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
+            'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'dropout': 0.2, 'spike_drop': 0.1,
+                       'time_shift': 5}},
+    },
+}
+
+
+def _step_cost_ms(model, reps: int = 200) -> list[float]:
+    """p50 / p99 ms of one live per-bin streamer step (batch 1, zero frames)."""
+    import numpy as np
+    L, C = model.n_locations, model.n_channels
+    st = model.streamer(1)
+    frame = torch.zeros(1, L, C)
+    ts = []
+    with torch.no_grad():
+        for _ in range(reps):
+            t = time.perf_counter()
+            st.step(frame)
+            ts.append((time.perf_counter() - t) * 1e3)
+    return [round(float(np.percentile(ts, q)), 4) for q in (50, 99)]
+
+
+def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None,
+                         per_class: int | None = None, models: list[str] | None = None,
+                         progress: bool = True, keep_dir: Path | None = None) -> dict:
+    """Train the objects candidates, pick on validation, write ``objects.pt`` + card."""
+    import shutil
+    from lsn_ros import train
+    from lsn_ros.checkpoint import load_checkpoint
+    from lsn_ros.data import synth
+    ds_mod = _datasets()
+    spec = OBJECTS_SELECT
+    ntr = per_class or spec['train_per_class']
+    nte = spec['test_per_class'] if per_class is None else max(2, per_class // 4)
+    binning = synth.binning_for('objects')
+    tr_bag = synth.make('objects', work, seed=spec['train_seed'], per_class=ntr,
+                        name='objects_train')
+    te_bag = synth.make('objects', work, seed=spec['test_seed'], per_class=nte,
+                        name='objects_test')
+    tr_ds = ds_mod.open_bags([tr_bag], task='objects', binning=binning)
+    te_ds = ds_mod.open_bags([te_bag], task='objects', binning=binning)
+    full, test = ds_mod.as_tensor_set(tr_ds), ds_mod.as_tensor_set(te_ds)
+    classes = list(full.classes)
+    a, b = ds_mod.carve_validation(full.labels, spec['val_frac'], spec['seed'])
+    tr_part, va_part = full.subset(a), full.subset(b)
+    rows: dict[str, dict] = {}
+    for i, (name, cfg) in enumerate(spec['candidates'].items()):
+        if models and name not in models and cfg['model'] not in models:
+            continue
+        ep = epochs or cfg['epochs']
+        out = work / f'objects_{i}.pt'
+        t1 = time.time()
+        train.train_from_bags([tr_bag], model=cfg['model'], out=out, task='objects',
+                              binning=binning, model_kwargs=cfg['model_kwargs'],
+                              seed=spec['seed'], epochs=ep, recipe=cfg['recipe'] or None,
+                              val_frac=spec['val_frac'], device='cpu', progress=progress,
+                              dataset=tr_ds)
+        wall = time.time() - t1
+        ck = load_checkpoint(out)
+        acc = {k: float((_predict(ck.model, d.x) == d.labels).mean())
+               for k, d in (('train', tr_part), ('val', va_part), ('heldout', test))}
+        rows[name] = {'model': name, 'registry_name': cfg['model'], 'epochs': ep,
+                      'best_val_epoch': ck.provenance.get('best_val_epoch'),
+                      'model_kwargs': cfg['model_kwargs'], 'recipe': cfg['recipe'],
+                      'parameters': sum(p.numel() for p in ck.model.parameters()),
+                      'train_accuracy': acc['train'], 'val_accuracy': acc['val'],
+                      'heldout_accuracy': acc['heldout'],
+                      'step_ms': _step_cost_ms(ck.model), 'train_wall_s': round(wall, 1),
+                      'path': str(out)}
+        print(f"objects {name}: train {acc['train'] * 100:.1f} %, val "
+              f"{acc['val'] * 100:.1f} % (epoch {rows[name]['best_val_epoch']}), "
+              f"step p50 {rows[name]['step_ms'][0]:.3f} ms, {wall:.0f} s", flush=True)
+    from lsn_ros.anchor import fit_anchor
+    # the same validation split (same carve, same seed) picks the anchor's configuration;
+    # it is then refitted on training + validation, as `lsn-ros crossval --model anchor`
+    lin, fit = fit_anchor(full, n_classes=len(classes), val_frac=spec['val_frac'],
+                          seed=spec['seed'])
+    anchor = {'model': 'anchor', 'chosen': fit.chosen, 'val_accuracy': fit.val_accuracy,
+              'train_accuracy': float((_predict(lin, tr_part.x) == tr_part.labels).mean()),
+              'heldout_accuracy': float((_predict(lin, test.x) == test.labels).mean())}
+    live = [r for r in rows.values() if r['step_ms'][0] < spec['max_step_ms']] or \
+        list(rows.values())
+    pick = max(live, key=lambda r: (r['val_accuracy'], -r['step_ms'][0]))
+    dst = out_dir / 'objects.pt'
+    shutil.copyfile(pick['path'], dst)
+    info = {'rows': rows, 'anchor': anchor, 'pick': pick['model'],
+            'max_step_ms': spec['max_step_ms'], 'val_frac': spec['val_frac'],
+            'data': {'generator': 'lsn_ros.data.synth', 'train_seed': spec['train_seed'],
+                     'test_seed': spec['test_seed'], 'train_per_class': ntr,
+                     'test_per_class': nte, 'train_windows': len(tr_part),
+                     'val_windows': len(va_part), 'test_windows': len(test)},
+            'threads': torch.get_num_threads(),
+            'load_average': [round(v, 2) for v in os.getloadavg()]}
+    (out_dir / 'objects.md').write_text(_objects_card(info, load_checkpoint(dst), dst))
+    if keep_dir is not None:
+        keep_dir.mkdir(parents=True, exist_ok=True)
+        (keep_dir / 'objects_summary.json').write_text(json.dumps(info, indent=2,
+                                                                  default=str))
+    print(f"objects: shipped {pick['model']} -> {dst}; anchor held-out "
+          f"{anchor['heldout_accuracy'] * 100:.1f} %", flush=True)
+    return info
+
+
+def _datasets():
+    """The module with the dataset helpers (open_bags, as_tensor_set, carve_validation)."""
+    try:
+        from lsn_ros import datasets
+        return datasets
+    except ImportError:  # before the training rooms were split
+        from lsn_ros import crossval, train
+
+        class _Both:
+            open_bags, as_tensor_set = train.open_bags, train.as_tensor_set
+            carve_validation = crossval.carve_validation
+        return _Both
+
+
+def _objects_card(info: dict, ck, path: Path) -> str:
+    from lsn_ros.engine import describe
+    b, d, pick = ck.binning, info['data'], info['rows'][info['pick']]
+    meta = {
+        **_checkpoint_meta('objects', ck, path),
+        'data': {'generator': d['generator'], 'train_seed': d['train_seed'],
+                 'test_seed': d['test_seed'], 'train_samples': d['train_windows'],
+                 'val_samples': d['val_windows'], 'test_samples': d['test_windows']},
+        'training': {'epochs': pick['epochs'], 'best_val_epoch': pick['best_val_epoch'],
+                     'recipe': pick['recipe'], 'seed': 0, 'selected_on': 'validation',
+                     'wall_time_s': pick['train_wall_s'], 'threads': info['threads']},
+        'heldout_synthetic_accuracy': round(pick['heldout_accuracy'], 4),
+        'anchor_heldout_accuracy': round(info['anchor']['heldout_accuracy'], 4),
+        'size_bytes': path.stat().st_size,
+    }
+    rows = ['| model | params | train | validation (picks) | held-out | live step p50 / p99 |',
+            '|---|---|---|---|---|---|']
+    for r in info['rows'].values():
+        mark = ' **(shipped)**' if r['model'] == info['pick'] else ''
+        rows.append(f"| `{r['model']}`{mark} | {r['parameters']} | "
+                    f"{r['train_accuracy'] * 100:.1f} % | {r['val_accuracy'] * 100:.1f} % "
+                    f"(epoch {r['best_val_epoch']} of {r['epochs']}) | "
+                    f"{r['heldout_accuracy'] * 100:.1f} % | {r['step_ms'][0]:.3f} / "
+                    f"{r['step_ms'][1]:.3f} ms |")
+    an = info['anchor']
+    rows.append(f"| `anchor` (linear; {an['chosen']}) | - | {an['train_accuracy'] * 100:.1f} % "
+                f"| {an['val_accuracy'] * 100:.1f} % | {an['heldout_accuracy'] * 100:.1f} % "
+                f"| - |")
+    text = ['---', json.dumps(meta, indent=2), '---', '',
+            f'# Default objects model: `{path.name}`', '',
+            '- **Task**: grasped-object recognition on the synthetic NeuTouch-like sensor '
+            f'({ck.layout.fingers} fingers, {ck.layout.n_locations} taxels, 2 polarities).',
+            f'- **Model**: `{ck.model.config["name"]}` — {describe(ck.model)}.',
+            f'- **Classes** ({len(ck.classes)}): {", ".join(ck.classes)}.',
+            f'- **Binning**: {b.bin_duration_s * 1e3:g} ms bins × T = {ck.model.n_steps} '
+            f'(window {b.bin_duration_s * ck.model.n_steps:g} s), a channel fires when its '
+            f'event count in a bin exceeds {b.threshold}.',
+            f"- **How it was picked**: every candidate trained on {d['train_windows']} "
+            f"windows of sample seed {d['train_seed']}; a stratified validation split of "
+            f"{d['val_windows']} windows carved from the same seed picks each candidate's "
+            f"epoch and then the shipped model (best validation accuracy among those whose "
+            f"live per-bin step costs under {info['max_step_ms']:g} ms at p50). The "
+            f"held-out seed {d['test_seed']} ({d['test_windows']} windows) was evaluated "
+            f"once, after the pick. The linear anchor (`lsn_ros.anchor`, its chunks / log "
+            f"/ C picked on the same validation split) is shown beside them.", '',
+            *rows, '',
+            f"Machine: {info['threads']} torch thread(s), load average "
+            f"{info['load_average']} while training (a shared machine: step costs are "
+            'indicative; `lsn-ros bench live` measures the node).', '',
+            '- **Not** a model of real NeuTouch data: train your own with '
+            '`lsn-ros train --bags ...` on recorded bags (README).',
+            '- Regenerate: `python scripts/train_default_models.py --tasks objects`.', '']
+    return '\n'.join(text)
+
+
 # --------------------------------------------------------------------------- slip
 def _window_kinds(ds, bag: Path) -> list[str]:
     """Per window of ``ds``: ``'hold'`` (the quiet grasp before an episode's event) or the
@@ -871,6 +1068,12 @@ def main(argv: list[str] | None = None) -> int:
                    choices=['objects', 'slip'])
     p.add_argument('--epochs-objects', type=int, default=None)
     p.add_argument('--epochs-slip', type=int, default=None)
+    p.add_argument('--objects-per-class', type=int, default=None,
+                   help='objects grasps per class in the training bag (held-out: 1/4)')
+    p.add_argument('--objects-models', nargs='*', default=None,
+                   help='train only these objects candidates')
+    p.add_argument('--objects-simple', action='store_true',
+                   help='the previous objects path: one hybrid_srm_fc, final weights')
     p.add_argument('--slip-per-class', type=int, default=None,
                    help='slip episodes per class in the training and held-out bags')
     p.add_argument('--slip-windows', default='stream', choices=('stream', 'episode'),
@@ -924,8 +1127,14 @@ def main(argv: list[str] | None = None) -> int:
                            progress=not args.no_progress,
                            keep_dir=Path(args.keep) if args.keep else None)
                 continue
-            train_task(task, out_dir, Path(work), epochs=args.epochs_objects,
-                       progress=not args.no_progress)
+            if args.objects_simple:
+                train_task(task, out_dir, Path(work), epochs=args.epochs_objects,
+                           progress=not args.no_progress)
+                continue
+            train_objects_select(out_dir, Path(work), epochs=args.epochs_objects,
+                                 per_class=args.objects_per_class,
+                                 models=args.objects_models, progress=not args.no_progress,
+                                 keep_dir=Path(args.keep) if args.keep else None)
     total = sum(f.stat().st_size for f in out_dir.iterdir() if f.is_file())
     print(f'{out_dir}: {total / 1e6:.2f} MB in total')
     return 0
