@@ -204,10 +204,9 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
                          progress: bool = True, keep_dir: Path | None = None) -> dict:
     """Train the objects candidates, pick on validation, write ``objects.pt`` + card."""
     import shutil
-    from lsn_ros import train
+    from lsn_ros import datasets as ds_mod, train
     from lsn_ros.checkpoint import load_checkpoint
     from lsn_ros.data import synth
-    ds_mod = _datasets()
     spec = OBJECTS_SELECT
     ntr = per_class or spec['train_per_class']
     nte = spec['test_per_class'] if per_class is None else max(2, per_class // 4)
@@ -278,20 +277,6 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
     print(f"objects: shipped {pick['model']} -> {dst}; anchor held-out "
           f"{anchor['heldout_accuracy'] * 100:.1f} %", flush=True)
     return info
-
-
-def _datasets():
-    """The module with the dataset helpers (open_bags, as_tensor_set, carve_validation)."""
-    try:
-        from lsn_ros import datasets
-        return datasets
-    except ImportError:  # before the training rooms were split
-        from lsn_ros import crossval, train
-
-        class _Both:
-            open_bags, as_tensor_set = train.open_bags, train.as_tensor_set
-            carve_validation = crossval.carve_validation
-        return _Both
 
 
 def _objects_card(info: dict, ck, path: Path) -> str:
