@@ -495,7 +495,9 @@ def validate_config(raw: dict[str, Any], path: str | os.PathLike) -> None:
             raise bad('layout', f'is {_kind(lay)}, expected a mapping (name, coords, '
                                 'fingers, ...)')
         coords = lay.get('coords')
-        if not isinstance(coords, list) or not coords or not all(
+        if coords is None and _is_int(lay.get('n_locations')) and lay['n_locations'] > 0:
+            pass  # a layout without coordinates (FC models): its taxel count only
+        elif not isinstance(coords, list) or not coords or not all(
                 isinstance(c, (list, tuple)) and len(c) in (2, 3) and all(map(_is_real, c))
                 for c in coords):
             raise bad('layout.coords', 'is not a list of taxel coordinates [x, y]')
@@ -552,10 +554,16 @@ def read_raw(path: str | os.PathLike) -> dict[str, Any]:
     return obj
 
 
+def _n_taxels(d: dict[str, Any]) -> int:
+    """Taxels of a stored layout: its coordinates, or ``n_locations`` without them."""
+    coords = d.get('coords')
+    return len(coords) if coords is not None else int(d.get('n_locations') or 0)
+
+
 def _layout_summary(d: dict[str, Any] | None) -> str:
     if not d:
         return 'none'
-    n = len(d.get('coords', [])) or d.get('n_locations')
+    n = _n_taxels(d)
     return f"{n} taxels ({d.get('name', '?')}, {d.get('fingers', '?')} finger(s))"
 
 
@@ -572,7 +580,7 @@ def check_compatible(raw: dict[str, Any], path: str | os.PathLike, *, layout: An
     if layout is not None:
         want = _as_dict(layout)
         have = raw['layout'] or {}
-        n_want, n_have = len(want.get('coords', [])), len(have.get('coords', []))
+        n_want, n_have = _n_taxels(want), _n_taxels(have)
         if n_want != n_have:
             diffs.append(('taxels (sensor layout)', _layout_summary(have),
                           _layout_summary(want)))

@@ -79,13 +79,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--ckpt', required=True)
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument('--bags', nargs='+', metavar='BAG', help='bags to measure rates on')
-    src.add_argument('--tactilesgnet', metavar='DIR', help='a TactileSGNet release folder')
-    p.add_argument('--topic', default=None)
-    p.add_argument('--heldout', action='store_true',
-                   help="measure on the crossval round's test split stored in the checkpoint")
+    from .evaluate import add_source_arguments
+    add_source_arguments(p)  # the checkpoint and the bags to measure spike rates on
     p.add_argument('--max-samples', type=int, default=None, help='use at most N samples')
     p.add_argument('--batch-size', type=int, default=32)
     p.add_argument('--json', default=None, metavar='OUT')

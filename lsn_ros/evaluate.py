@@ -505,7 +505,11 @@ def format_slip_stream(res: dict[str, Any]) -> list[str]:
         out.append(line(k or '?', r))
     return out
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
+
+def add_source_arguments(p: argparse.ArgumentParser) -> None:
+    """What a command that reads a checkpoint and bags takes (eval, energy): ``--ckpt``,
+    ``--bags`` | ``--tactilesgnet``, ``--topic``, the bag flags, ``--layout``,
+    ``--heldout``, ``--no-verify-bags``; :func:`open_for_cli` reads them."""
     p.add_argument('--ckpt', required=True, help='checkpoint (lsn-ros train --out)')
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument('--bags', nargs='+', metavar='BAG')
@@ -517,15 +521,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--layout', default=None, metavar='NAME|YAML',
                    help=LAYOUT_HELP + "; must be the checkpoint's (default: the "
                    "checkpoint's layout reads the bags)")
-    p.add_argument('--json', default=None, metavar='OUT', help='write the results here')
-    p.add_argument('--plots', default=None, metavar='DIR',
-                   help='write timesteps.png and confusion.png here')
     p.add_argument('--heldout', action='store_true',
-                   help="evaluate only on the crossval round's test split stored in the "
+                   help="use only the crossval round's test split stored in the "
                         'checkpoint (lsn-ros crossval --save-ckpt; same bags, same order)')
     p.add_argument('--no-verify-bags', action='store_true',
                    help='do not compare the bags with the sha256 the checkpoint recorded for '
                         'bags of the same path/name at training (another bag of that name)')
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_source_arguments(p)
+    p.add_argument('--json', default=None, metavar='OUT', help='write the results here')
+    p.add_argument('--plots', default=None, metavar='DIR',
+                   help='write timesteps.png and confusion.png here')
     p.add_argument('--no-timesteps', action='store_true',
                    help='skip timestep-wise inference (T forward passes)')
     p.add_argument('--timestep-stride', type=int, default=1, metavar='K',

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-from pathlib import Path
 import platform
 import sys
 import time
@@ -14,25 +13,17 @@ from typing import Any
 import numpy as np
 import torch
 
+from .data.bags import bag_hash  # noqa: F401 - the one bag hash (cache keys, provenance)
 from .distributed import dist_info
+
+__all__ = ['file_sha256', 'bag_hash', 'versions', 'provenance', 'machine']
+
 
 def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
     h = hashlib.sha256()
     with open(path, 'rb') as fh:
         for block in iter(lambda: fh.read(chunk), b''):
             h.update(block)
-    return h.hexdigest()
-
-
-def bag_hash(path: str | os.PathLike) -> str:
-    """sha256 of a bag (a rosbag2 folder: over its files' names and contents)."""
-    p = Path(path)
-    if p.is_file():
-        return file_sha256(p)
-    h = hashlib.sha256()
-    for f in sorted(q for q in p.rglob('*') if q.is_file()):
-        h.update(str(f.relative_to(p)).encode())
-        h.update(file_sha256(f).encode())
     return h.hexdigest()
 
 

@@ -6,7 +6,8 @@ interface (``docs/interfaces.md``); the message says what was wrong and what to 
 Codes: ``missing_field``, ``bad_datatype``, ``size_mismatch``, ``taxel_out_of_range``,
 ``bad_polarity``, ``bad_time`` (negative or unrepresentable time), ``non_monotonic``
 (event times going backwards within a packet), ``non_finite`` (NaN/inf), ``bad_shape``,
-``unknown_type``.
+``unknown_type``, ``unknown_frame`` (a multi-finger packet whose frame id names no finger
+nor ``tactile``), ``stamp_skew`` (offline: a header stamp far from the bag's recording time).
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ __all__ = ['AdapterError', 'FieldError', 'SizeError', 'RangeError', 'TimeError',
 
 REASONS = ('missing_field', 'bad_datatype', 'size_mismatch', 'taxel_out_of_range',
            'bad_polarity', 'bad_time', 'non_monotonic', 'non_finite', 'bad_shape',
-           'unknown_type')
+           'unknown_type', 'unknown_frame', 'stamp_skew')
 
 
 class AdapterError(ValueError):

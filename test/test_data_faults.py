@@ -179,8 +179,11 @@ def test_offline_taxels_checked_like_live_and_counted(tmp_path):
         pointcloud2_to_events(pointcloud2_from_cdr(bad[0][0]))
 
 
-def test_offline_decoder_is_the_live_decoder():
-    """bags.event_decoder == nodes.common.make_event_decoder on good and bad packets."""
+def test_the_one_decoder_rule_live_and_offline():
+    """The live nodes decode with the offline reader's function (one rule), and the rule
+    maps each packet kind as the README says: per-finger taxels moved by finger, global
+    ``tactile`` locations range-checked, wide or out-of-range taxels and unknown frames
+    refused with their reason."""
     from lsn_ros.nodes.common import make_event_decoder
     cases = [_pc2_raw([0, 38], frame_id='finger0', stamp_ns=T0),
              _pc2_raw([0, 38], frame_id='finger1', stamp_ns=T0),
@@ -191,20 +194,23 @@ def test_offline_decoder_is_the_live_decoder():
              _pc2_raw([65539], frame_id='tactile', stamp_ns=T0, taxel_datatype=6),
              _pc2_raw([1], frame_id='palm', stamp_ns=T0),
              _pc2_raw([1], frame_id='finger0', stamp_ns=T0, polarity=[3])]
+    out = 'taxel_out_of_range'
+    expected = {
+        'neutouch-1f': [[0, 38], [0, 38], out, out, out, out, out, [1], 'bad_polarity'],
+        'neutouch-2f': [[0, 38], [39, 77], out, out, [77], out, out, 'unknown_frame',
+                        'bad_polarity'],
+    }
     ts = _ts()
     for layout in (neutouch(1), neutouch(2)):
-        live, off = make_event_decoder(layout), bags.event_decoder(layout)
-        for raw in cases:
-            msg = ts.deserialize_cdr(raw, PC2)
+        for name, dec in (('live', make_event_decoder(layout)),
+                          ('offline', bags.event_decoder(layout))):
             got = []
-            for dec in (live, off):
+            for raw in cases:
                 try:
-                    got.append(dec(msg).tolist())
+                    got.append(dec(ts.deserialize_cdr(raw, PC2))['taxel'].tolist())
                 except AdapterError as exc:
                     got.append(exc.reason)
-            assert got[0] == got[1], (layout.name, msg.header.frame_id)
-    assert bags.event_decoder(neutouch(2))(ts.deserialize_cdr(cases[1], PC2))['taxel'] \
-        .tolist() == [39, 77]
+            assert got == expected[layout.name], (name, layout.name)
 
 
 # ------------------------------------------------------------------ bad custom_data

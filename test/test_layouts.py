@@ -407,9 +407,6 @@ def test_108_taxels_a_layout_without_coordinates_is_refused_by_a_graph_model(ski
         "and layout 'skin-bare' (108 taxels, 2 fingers x 54, no coordinates) has none" in err
 
 
-@pytest.mark.xfail(strict=True, raises=CheckpointError,
-                   reason="lsn_ros/checkpoint.py's config check wants layout.coords; a layout "
-                          'without coordinates stores n_locations instead (lead: see report)')
 def test_108_taxels_without_coordinates_train_and_eval_an_fc_model(skin_bags, capsys,
                                                                    tmp_path):
     from lsn_ros.checkpoint import read_raw

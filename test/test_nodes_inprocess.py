@@ -94,6 +94,14 @@ def test_frames_become_events_windows_open_and_reset_closes_them(frames_classifi
     pub.publish(short)
     assert _wait(lambda: node.invalid['non_finite'] == 1 and
                  node.invalid['size_mismatch'] == 1, 20.0), dict(node.invalid)
+    # decisions the engine refuses (NaN/Inf scores, test_checkpoint_integrity.py drives
+    # the engines into it) are node faults: counted in /diagnostics, the period WARNs
+    node.health()  # start a fresh diagnostics period
+    with node._engine_lock:
+        node.engine.invalid['non_finite_scores'] += 1
+    assert node.health_counters()['decisions_refused.non_finite_scores'] == 1
+    level, message, _ = node.health()
+    assert level == 1 and '1 decisions_refused.non_finite_scores' in message, message
 
 
 def test_spin_until_done_keeps_no_callback_per_executed_callback(rclpy_context):

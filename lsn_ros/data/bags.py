@@ -217,10 +217,14 @@ def find_bags(paths: Path | str | Iterable[Path | str]) -> list[Path]:
 
 
 def bag_hash(path: Path | str) -> str:
-    """sha256 over a bag's files (names and bytes), for cache keys and provenance."""
+    """sha256 over a bag's files (names and bytes), for cache keys and provenance. A bag
+    given as one file (``.mcap`` / ``.db3``) is hashed as a folder holding that file."""
     h = hashlib.sha256()
     root = Path(path)
-    for f in sorted(p for p in root.rglob('*') if p.is_file()):
+    files = [root] if root.is_file() else sorted(p for p in root.rglob('*') if p.is_file())
+    if root.is_file():
+        root = root.parent
+    for f in files:
         h.update(str(f.relative_to(root)).encode())
         with open(f, 'rb') as fh:
             for chunk in iter(lambda: fh.read(1 << 20), b''):

@@ -733,6 +733,9 @@ class EventNode(Node):
             v = getattr(self, name, None)
             if isinstance(v, (int, np.integer)):
                 c[name] = int(v)
+        # decisions the engine refused (NaN/Inf scores: no class, no alarm change)
+        for k, v in getattr(getattr(self, 'engine', None), 'invalid', {}).items():
+            c[f'decisions_refused.{k}'] = int(v)
         extra = getattr(self, 'input_counters', None)
         if isinstance(extra, dict):
             c.update({str(k): int(v) for k, v in extra.items()
@@ -833,55 +836,18 @@ class EventNode(Node):
             self._worker.join(timeout=2.0)
 
 
-#: frame id of packets whose taxels are global location indices (lsn_ros.data.bags)
-GLOBAL_FRAME = 'tactile'
-
-
 def make_event_decoder(layout: Any, finger_frames: Sequence[str] | None = None
                        ) -> Callable[[Any], np.ndarray]:
-    """PointCloud2 -> events in the layout's global locations (same rule as
-    :func:`lsn_ros.data.bags.iter_event_packets`, so live == offline).
+    """PointCloud2 -> events in the layout's global locations: the offline reader's rule
+    (:func:`lsn_ros.data.bags.event_decoder`, one function for both), so live == offline.
 
-    Args:
-        layout: the sensor layout.
-        finger_frames: a multi-finger sensor's frame id per finger (default the layout's
-            ``frame_ids``, ``finger0``, ``finger1``): such packets carry per-finger taxels,
-            moved to ``finger * taxels_per_finger + taxel``; packets of frame
-            ``"tactile"`` carry global locations; any other frame is ``unknown_frame``.
-            A 1-finger sensor takes any frame id (it names the one sensor).
-
-    Raises (from the returned function):
-        msg_adapters.errors.AdapterError: a malformed packet or (multi-finger) an unknown
-            frame id (its ``reason`` is counted).
-        ValueError (here): ``finger_frames`` does not name one frame per finger.
+    Multi-finger packets of a frame in ``finger_frames`` (default the layout's
+    ``frame_ids``) carry per-finger taxels, moved to ``finger * taxels_per_finger +
+    taxel``; frame ``"tactile"`` carries global locations; any other frame is
+    ``unknown_frame``. A 1-finger sensor takes any frame id.
     """
-    from msg_adapters.errors import AdapterError
-    from msg_adapters.pointcloud import pointcloud2_to_events
-    n_loc = int(layout.n_locations)
-    fingers = int(getattr(layout, 'fingers', 1) or 1)
-    per = int(getattr(layout, 'taxels_per_finger', n_loc) or n_loc)
-    if fingers == 1:
-        return lambda msg: pointcloud2_to_events(msg, n_taxels=n_loc)
-    frames = list(finger_frames if finger_frames is not None
-                  else getattr(layout, 'frame_ids', ()) or ())
-    if len(frames) != fingers or len(set(frames)) != fingers or GLOBAL_FRAME in frames:
-        raise ValueError(f'finger_frames must name {fingers} distinct frames (one per '
-                         f'finger, not {GLOBAL_FRAME!r}), got {frames}')
-    offsets = {fid: f * per for f, fid in enumerate(frames)}
-
-    def decode(msg: Any) -> np.ndarray:
-        fid = msg.header.frame_id
-        off = offsets.get(fid)
-        if off is None:
-            if fid == GLOBAL_FRAME:
-                return pointcloud2_to_events(msg, n_taxels=n_loc)
-            raise AdapterError(f'frame_id {fid!r} is none of finger_frames {frames} '
-                               f'nor {GLOBAL_FRAME!r}', 'unknown_frame')
-        ev = pointcloud2_to_events(msg, n_taxels=per)
-        if off:
-            ev['taxel'] += off
-        return ev
-    return decode
+    from lsn_ros.data.bags import event_decoder
+    return event_decoder(layout, finger_frames)
 
 
 def _stamp_ns(msg: Any) -> int | None:
