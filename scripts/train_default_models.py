@@ -152,6 +152,23 @@ def train_task(task: str, out_dir: Path, work: Path, *, epochs: int | None = Non
     return {'task': task, 'accuracy': acc, 'path': str(out), 'wall_s': wall}
 
 
+def make_portable(path: Path) -> None:
+    """Rewrite a shipped checkpoint's provenance without this machine's temporary paths:
+    its training bags are named by what generated them (``synthetic/<bag name>``; the
+    sha256 stays), the command by the script's name. Weights, config and hash unchanged
+    otherwise (re-saved through ``save_checkpoint``)."""
+    import re
+    from lsn_ros.checkpoint import load_checkpoint, save_checkpoint
+    ck = load_checkpoint(path)
+    prov = dict(ck.provenance)
+    prov['sources'] = [{**src, 'path': f"synthetic/{Path(src['path']).name}"}
+                       for src in prov.get('sources') or []]
+    prov['command'] = re.sub(r'(?:/tmp|/root|/home)/\S*', '<tmp>', prov.get('command', ''))
+    prov.pop('host', None)
+    save_checkpoint(path, model=ck.model, classes=ck.classes, binning=ck.binning,
+                    layout=ck.layout, location_order=ck.location_order, provenance=prov)
+
+
 # --------------------------------------------------------------------------- objects
 #: the objects task picked on validation (issue 12): each candidate hybrid is trained on
 #: the training seed's bag with a stratified validation split carved from it; the best
@@ -261,6 +278,7 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
     pick = max(live, key=lambda r: (r['val_accuracy'], -r['step_ms'][0]))
     dst = out_dir / 'objects.pt'
     shutil.copyfile(pick['path'], dst)
+    make_portable(dst)
     info = {'rows': rows, 'anchor': anchor, 'pick': pick['model'],
             'max_step_ms': spec['max_step_ms'], 'val_frac': spec['val_frac'],
             'data': {'generator': 'lsn_ros.data.synth', 'train_seed': spec['train_seed'],
@@ -325,6 +343,10 @@ def _objects_card(info: dict, ck, path: Path) -> str:
             f"once, after the pick. The linear anchor (`lsn_ros.anchor`, its chunks / log "
             f"/ C picked on the same validation split) is shown beside them.", '',
             *rows, '',
+            f"The shipped model fits its training windows to {pick['train_accuracy'] * 100:.0f} % "
+            f"and is {(an['heldout_accuracy'] - pick['heldout_accuracy']) * 100:.0f} points "
+            'below the linear anchor on the held-out seed: on this synthetic sensor the '
+            'hybrids do not yet reach the anchor (issue 12).', '',
             f"Machine: {info['threads']} torch thread(s), load average "
             f"{info['load_average']} while training (a shared machine: step costs are "
             'indicative; `lsn-ros bench live` measures the node).', '',
@@ -483,6 +505,7 @@ def train_slip(out_dir: Path, work: Path, *, epochs: int | None = None,
     pick = max(live, key=lambda r: (r['val_accuracy'], -r['cost_ms']['decision'][0]))
     dst = out_dir / 'slip.pt'
     shutil.copyfile(pick['path'], dst)
+    make_portable(dst)
     info = {'rows': rows, 'baseline': base, 'pick': pick['model'],
             'max_decision_ms': max_decision_ms, 'rate': rate,
             'data': {'generator': 'lsn_ros.data.synth (slip)', 'train_seed':
@@ -685,6 +708,7 @@ def train_slip_stream(out_dir: Path, work: Path, *, epochs: int | None = None,
     new = pick == 'onset-windows (new)'
     if new:
         shutil.copyfile(cands[pick], dst)
+        make_portable(dst)
     info = {'pick': pick, 'policy': policy, 'validation': val, 'heldout': held,
             'windows': win, 'baseline': base,
             'cost_ms': {k: [round(v, 4) for v in cost[k]]
