@@ -203,6 +203,7 @@ def test_convert_takes_a_layout_and_checks_the_arrays_against_it(tmp_path, capsy
     err = capsys.readouterr().err
     assert rc != 0 and 'expected (39, 2, T)' in err and '--layout' in err
     assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / 'b0' / 'all').exists(), 'a failed convert left a partial bag'
     rc = cli.main(['convert', 'tactilesgnet', str(src), str(tmp_path / 'b1'),
                    '--layout', str(yaml_path)])
     assert rc == 0, capsys.readouterr().err

@@ -288,8 +288,13 @@ class EventBagWriter:
     def __enter__(self) -> 'EventBagWriter':
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
         self.close()
+        if exc_type is not None:
+            # a write that failed half-way leaves no partial bag that would read as a
+            # complete one (the path did not exist before: __init__ refuses that)
+            import shutil
+            shutil.rmtree(self.path, ignore_errors=True)
 
     def close(self) -> None:
         if self._writer is not None:
