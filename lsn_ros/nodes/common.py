@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, fields
 import faulthandler
+import os
 import sys
 import threading
 import time
@@ -895,7 +896,8 @@ def spin_until_done(executor: Any, future: Future, poll_s: float = 0.1) -> None:
         executor.spin_once(timeout_sec=poll_s)
 
 
-def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+def main_for(factory: Callable[[], Node], args: list[str] | None = None, *,
+             hard_exit: bool = True) -> int:
     """``rclpy.init`` → build the node → spin → clean shutdown (no traceback on Ctrl-C).
 
     A start-up failure that is a configuration problem (checkpoint missing, unreadable,
@@ -903,7 +905,25 @@ def main_for(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     or ROS argument) prints ONE line ``<node>: cannot start: <what differs>`` to stderr
     and returns 2, without a traceback. Anything else raised while building the node is
     a bug and keeps its traceback (exit 1).
+
+    With ``hard_exit`` (the node executables), once the node is destroyed and rclpy shut
+    down the process ends with ``os._exit(code)`` after flushing stdout/stderr: nothing
+    is left to do, and interpreter teardown (a daemon thread frozen inside a torch or
+    DDS call, DDS destructors at exit) can then never keep a stopped node's process
+    alive. ``hard_exit=False`` returns the code instead (in-process use).
     """
+    code = _run_node(factory, args)
+    if hard_exit:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+    return code
+
+
+def _run_node(factory: Callable[[], Node], args: list[str] | None) -> int:
     prog = (sys.argv[0] if sys.argv else 'node').rsplit('/', 1)[-1]
     try:
         rclpy.init(args=args)
