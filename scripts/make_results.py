@@ -242,9 +242,9 @@ def validation_section(res: Path) -> list[str]:
         datasets = {r['dataset'] for r in runs if r['model'] == model}
         chosen = all(wins) and {r['dataset'] for r in rs} == datasets and len(datasets) > 1
         lines.append(f'- {model} `{tag}` vs baseline — ' + '; '.join(verdicts) + '. ' +
-                     ('Better on every dataset by the rule: a candidate default, to be '
-                      'confirmed by the full 5-round protocol before it replaces the '
-                      'recipe.' if chosen else 'Not enough evidence: default unchanged.'))
+                     ('Better on every dataset by the rule: it became the default recipe '
+                      '(the 5-round rows above run it; chosen on validation, not on them).'
+                      if chosen else 'Not enough evidence: default unchanged.'))
     lines.append('')
     return lines
 

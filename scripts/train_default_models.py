@@ -45,10 +45,14 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+#: Hybrid_SRM_FC's default recipe augments (spike drop, time shift; issue 12): the shipped
+#: models' recipes say explicitly whether they augment, so they train as they were trained
+NO_AUG = {'spike_drop': 0.0, 'time_shift': 0}
+
 TASKS = {
     'objects': {'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32},
                 'train_seed': 1, 'test_seed': 2, 'train_per_class': 16, 'test_per_class': 6,
-                'epochs': 12, 'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
+                'epochs': 12, 'recipe': {'lr': 1e-2, 'weight_decay': 0.0, **NO_AUG}},
 }
 
 #: the slip task: candidates (the shipped model is one of them), references trained and
@@ -61,7 +65,7 @@ SLIP: dict = {
     'val_frac': 0.2, 'seed': 0, 'stride': 10,
     'candidates': {
         'hybrid_srm_fc': {'model_kwargs': {**SRM_SLIP, 'psi': 2.0}, 'epochs': 60,
-                          'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
+                          'recipe': {'lr': 1e-2, 'weight_decay': 0.0, **NO_AUG}},
         'hybrid_lif_gnn': {'model_kwargs': {}, 'epochs': 12, 'recipe': {}},
     },
     'references': {
@@ -185,10 +189,10 @@ OBJECTS_SELECT: dict = {
     # 2 ms at p50 - not a live default on this sensor)
     'candidates': {
         'hybrid_srm_fc': {'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32},
-                          'epochs': 60, 'recipe': {'lr': 1e-2, 'weight_decay': 0.0}},
+                          'epochs': 60, 'recipe': {'lr': 1e-2, 'weight_decay': 0.0, **NO_AUG}},
         'hybrid_srm_fc + dropout 0.2': {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
-            'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'dropout': 0.2}},
+            'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'dropout': 0.2, **NO_AUG}},
         'hybrid_srm_fc + spike drop 0.1, shift 5': {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
             'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'spike_drop': 0.1,
@@ -541,7 +545,7 @@ SLIP_STREAM: dict = {
     'train_seed': 1, 'test_seed': 2, 'train_per_class': 600, 'test_per_class': 50,
     'val_frac': 0.1, 'seed': 0, 'model': 'hybrid_srm_fc',
     'model_kwargs': {**SRM_SLIP, 'psi': 2.0}, 'epochs': 15,
-    'recipe': {'lr': 1e-2, 'weight_decay': 0.0},
+    'recipe': {'lr': 1e-2, 'weight_decay': 0.0, **NO_AUG},
     # per episode: windows ending before the event; after it, d >= d_min bins (slip label
     # in slip episodes; stable episodes from d = 0), half of them within d_early bins
     'windows': {'n_before': 1, 'n_after': 4, 'd_min': 8, 'd_early': 40},

@@ -418,7 +418,16 @@ class SRMFCStreamer(Streamer):
 
 @register('hybrid_srm_fc')
 class HybridSRMFC(SRMFCBase):
-    """Hybrid_SRM_FC (Fig. 2): TSRM FC SNN over time ‖ LSRM FC SNN over locations."""
+    """Hybrid_SRM_FC (Fig. 2): TSRM FC SNN over time ‖ LSRM FC SNN over locations.
+
+    Default recipe: the reference's (``SRM_TRAIN_DEFAULTS``) plus input augmentation,
+    spike drop 0.1 and a time shift of up to ±5 bins, chosen on validation splits of two
+    datasets (issue 12; docs/results.md "Validation evidence"). The reference's recipe:
+    ``--spike-drop 0 --time-shift 0``.
+    """
+
+    TRAIN_DEFAULTS: ClassVar[dict[str, Any]] = {**SRM_TRAIN_DEFAULTS, 'spike_drop': 0.1,
+                                                'time_shift': 5}
 
     USE_TIME = True
     USE_LOCATION = True
