@@ -135,9 +135,11 @@ def _wait_diag(g, node: str, pred, timeout: float = 20.0) -> dict[str, str]:
 
 def _replay(g, bag: Path, ns: str, rate: float, grasp: bool = False) -> int:
     from lsn_ros.nodes.probe import start_node
+    # both nodes of the graph subscribe to the events: wait for both (a loaded machine
+    # discovers the second one late, and a volatile publisher's packets do not wait)
     with open(g['logdir'] / f'replay_{ns}.log', 'w') as log:
         p = start_node('replay', '-r', f'__node:=replay_{ns}', '-p', f'bag:={bag}',
-                       '-p', f'rate:={rate}', '-p', 'wait_subscribers:=1',
+                       '-p', f'rate:={rate}', '-p', 'wait_subscribers:=2',
                        '-p', f'wait_grasp_subscribers:={int(grasp)}',
                        '-p', 'start_delay_s:=0.5', '-p', 'linger_s:=10.0',
                        '-r', f'tactile/events:={NS}/tactile/events',
