@@ -184,20 +184,25 @@ def make_portable(path: Path) -> None:
 OBJECTS_SELECT: dict = {
     'train_seed': 1, 'test_seed': 2, 'train_per_class': 40, 'test_per_class': 10,
     'val_frac': 0.2, 'seed': 0, 'max_step_ms': 2.0,
-    # candidates: the paper's Hybrid_SRM_FC recipe and two of issue 12's generalisation
-    # levers on it (Hybrid_LIF_GNN on 78 nodes: 2.35 M parameters and a per-bin step over
-    # 2 ms at p50 - not a live default on this sensor)
+    # candidates: Hybrid_SRM_FC's default recipe (the reference's RMSProp lr 1e-3, L2 0.5,
+    # 500 epochs, plus the augmentation chosen on real-data validation) and a fast recipe
+    # (lr 1e-2, no L2, 60 epochs) with issue 12's levers on it (Hybrid_LIF_GNN on 78 nodes:
+    # 2.35 M parameters and a per-bin step over 2 ms at p50 - not a live default here)
     'candidates': {
-        'hybrid_srm_fc': {'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32},
-                          'epochs': 60, 'recipe': {'lr': 1e-2, 'weight_decay': 0.0, **NO_AUG}},
-        'hybrid_srm_fc + dropout 0.2': {
+        'hybrid_srm_fc, default recipe': {
+            'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 500,
+            'recipe': {}},
+        'hybrid_srm_fc, fast': {
+            'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
+            'recipe': {'lr': 1e-2, 'weight_decay': 0.0, **NO_AUG}},
+        'hybrid_srm_fc, fast + dropout 0.2': {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
             'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'dropout': 0.2, **NO_AUG}},
-        'hybrid_srm_fc + spike drop 0.1, shift 5': {
+        'hybrid_srm_fc, fast + spike drop 0.1, shift 5': {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
             'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'spike_drop': 0.1,
                        'time_shift': 5}},
-        'hybrid_srm_fc + dropout 0.2, spike drop 0.1, shift 5': {
+        'hybrid_srm_fc, fast + dropout 0.2, spike drop 0.1, shift 5': {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
             'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'dropout': 0.2, 'spike_drop': 0.1,
                        'time_shift': 5}},
@@ -260,7 +265,8 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
                for k, d in (('train', tr_part), ('val', va_part), ('heldout', test))}
         rows[name] = {'model': name, 'registry_name': cfg['model'], 'epochs': ep,
                       'best_val_epoch': ck.provenance.get('best_val_epoch'),
-                      'model_kwargs': cfg['model_kwargs'], 'recipe': cfg['recipe'],
+                      'model_kwargs': cfg['model_kwargs'],
+                      'recipe': ck.provenance.get('recipe') or cfg['recipe'],
                       'parameters': sum(p.numel() for p in ck.model.parameters()),
                       'train_accuracy': acc['train'], 'val_accuracy': acc['val'],
                       'heldout_accuracy': acc['heldout'],
