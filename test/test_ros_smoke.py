@@ -208,7 +208,10 @@ def test_replay_publishes_bag_time_on_clock(rclpy_context, domain_id, replay_bag
         last = max(events[-1][0], max(end for _, end, _ in windows))
         assert clocks, 'no /clock message'
         assert clocks == sorted(clocks)
-        assert clocks[0] == T0_NS and clocks[-1] == last
+        # starts at the bag's start: the first samples are best effort, so one lost while
+        # the subscription is still being matched moves it by at most a clock period
+        assert T0_NS <= clocks[0] <= T0_NS + 10_000_000, clocks[:3]
+        assert clocks[-1] == last
         # 0.2 s of bag time at one clock per 10 ms (best effort on loopback: allow a few)
         assert len(clocks) >= 15, clocks
         assert node.get_clock().now().nanoseconds == last  # the node's time is bag time
