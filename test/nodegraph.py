@@ -1,9 +1,10 @@
-"""Node processes for the live-graph tests: started on this session's domain, awaited
-until each publishes /diagnostics, and stopped with a clean Ctrl-C checked (exit code 0,
-no traceback in its log)."""
+"""Nodes for the live-graph tests: node processes started on this session's domain,
+awaited until each publishes /diagnostics, and stopped with a clean Ctrl-C checked (exit
+code 0, no traceback in its log); and in-process nodes spun by an executor thread."""
 from __future__ import annotations
 
 from contextlib import contextmanager
+import threading
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
@@ -42,3 +43,33 @@ def running_nodes(specs: Mapping[str, Sequence[str]], env: dict[str, str], logdi
         text = logs[n].read_text()
         assert rc == 0, f'{n} exited {rc} on SIGINT:\n{text[-2000:]}'
         assert 'Traceback' not in text, text[-2000:]
+
+
+@contextmanager
+def spinning(context: Any, *nodes: Any, threads: int = 2) -> Iterator[Any]:
+    """Spin in-process ``nodes`` (lsn_ros nodes and plain driver nodes) on a
+    ``MultiThreadedExecutor`` in a background thread; on exit stop the thread, stop the
+    lsn_ros nodes' workers (``shutdown()``), shut the executor down and destroy every
+    node. Yields the executor."""
+    from rclpy.executors import MultiThreadedExecutor
+    ex = MultiThreadedExecutor(num_threads=threads, context=context)
+    for n in nodes:
+        ex.add_node(n)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set() and context.ok():
+            ex.spin_once(timeout_sec=0.05)
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    try:
+        yield ex
+    finally:
+        stop.set()
+        th.join(2.0)
+        for n in nodes:
+            if hasattr(n, 'shutdown'):
+                n.shutdown()
+        ex.shutdown(timeout_sec=0.1)
+        for n in nodes:
+            n.destroy_node()

@@ -14,6 +14,7 @@ from lsn_ros.data.layout import (check_same_layout, layout_from_yaml_dict,
                                  layout_mismatch, layout_names, layout_to_yaml,
                                  LayoutError, load_layout_file, neutouch, require_coords,
                                  resolve_layout, SensorLayout)
+from nodegraph import spinning  # noqa: I100 - test helper beside this file
 
 L108, F108 = 108, 2
 
@@ -428,10 +429,8 @@ def test_108_taxels_classifier_node_serves_the_checkpoint_over_dds(skin_bags, sk
     stored bag's per-pad packets (frames left_pad / right_pad, raw CDR over Fast DDS):
     every packet and event is taken, none is invalid, the model sees 108 locations and
     the grasp windows end in decisions of the checkpoint's classes."""
-    import threading
     import time
 
-    from rclpy.executors import MultiThreadedExecutor
     from rclpy.parameter import Parameter
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import PointCloud2
@@ -446,17 +445,7 @@ def test_108_taxels_classifier_node_serves_the_checkpoint_over_dds(skin_bags, sk
         Parameter('publish_every', value=10), Parameter('input_reliable', value=True),
         Parameter('input_depth', value=5000), Parameter('max_queue_packets', value=20000)])
     driver = __import__('rclpy').create_node('skin_driver', context=rclpy_context)
-    ex = MultiThreadedExecutor(num_threads=2, context=rclpy_context)
-    ex.add_node(node)
-    ex.add_node(driver)
-    stop = threading.Event()
-
-    def spin():
-        while not stop.is_set() and rclpy_context.ok():
-            ex.spin_once(timeout_sec=0.05)
-    th = threading.Thread(target=spin, daemon=True)
-    th.start()
-    try:
+    with spinning(rclpy_context, node, driver):
         assert node.n_taxels == 108 and node.engine.model.n_locations == 108
         finals = []
         driver.create_subscription(String, '/classifier/final_class',
@@ -486,13 +475,6 @@ def test_108_taxels_classifier_node_serves_the_checkpoint_over_dds(skin_bags, sk
         assert node.packets == n_pk and node.events_total == n_ev, (node.packets, n_pk)
         assert not node.invalid, dict(node.invalid)
         assert len(finals) >= 2 and set(finals) <= set(node.classes), finals
-    finally:
-        stop.set()
-        th.join(2.0)
-        node.shutdown()
-        ex.shutdown(timeout_sec=0.1)
-        node.destroy_node()
-        driver.destroy_node()
 
 
 @pytest.mark.parametrize('cmd', [['train'], ['eval'], ['crossval'],

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from lsn_ros import rosenv
-from nodegraph import running_nodes  # noqa: I100 - test helper beside this file
+from nodegraph import running_nodes, spinning  # noqa: I100 - test helper beside this file
 
 pytestmark = pytest.mark.ros
 
@@ -348,10 +348,7 @@ def test_inline_fast_path_and_queued_path_decide_the_same(rclpy_context, slip_ck
     (inline_decisions, the default), one through the queue and worker thread: the same
     packets over DDS give the same decisions, equal to a clean run's; the stage timings
     appear in /diagnostics' keys."""
-    import threading
-
     import rclpy
-    from rclpy.executors import MultiThreadedExecutor
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import PointCloud2
     from std_msgs.msg import Float32
@@ -372,17 +369,7 @@ def test_inline_fast_path_and_queued_path_decide_the_same(rclpy_context, slip_ck
                                    output_qos(1000))
         pubs[ns] = driver.create_publisher(PointCloud2, f'/{ns}/tactile/events',
                                            output_qos(1000))
-    ex = MultiThreadedExecutor(num_threads=3, context=rclpy_context)
-    for n in (*nodes.values(), driver):
-        ex.add_node(n)
-    stop = threading.Event()
-
-    def spin():
-        while not stop.is_set() and rclpy_context.ok():
-            ex.spin_once(timeout_sec=0.05)
-    th = threading.Thread(target=spin, daemon=True)
-    th.start()
-    try:
+    with spinning(rclpy_context, *nodes.values(), driver, threads=3):
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not all(
                 p.get_subscription_count() >= 1 for p in pubs.values()):
@@ -405,14 +392,6 @@ def test_inline_fast_path_and_queued_path_decide_the_same(rclpy_context, slip_ck
         for stage in ('dds', 'executor', 'queue', 'decode', 'guard', 'engine', 'publish'):
             assert float(keys[f'stage.{stage}_p99_ms']) >= 0.0, stage
         assert float(keys['stage.engine_p50_ms']) > 0.0
-    finally:
-        stop.set()
-        th.join(2.0)
-        for n in nodes.values():
-            n.shutdown()
-        ex.shutdown(timeout_sec=0.1)
-        for n in (*nodes.values(), driver):
-            n.destroy_node()
 
 
 def test_a_queued_batch_with_empty_packets_closes_the_same_bins(rclpy_context, slip_ck):

@@ -3,18 +3,18 @@ domain, real Fast DDS between two nodes): dense Float32MultiArray frames through
 send-on-delta, auto grasp windows and the ~/reset service."""
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
 import pytest
+
+from nodegraph import spinning  # noqa: I100 - test helper beside this file
 
 pytestmark = pytest.mark.ros
 
 
 @pytest.fixture
 def frames_classifier(rclpy_context):
-    from rclpy.executors import MultiThreadedExecutor
     from rclpy.parameter import Parameter
 
     from lsn_ros.nodes.classifier import ClassifierNode
@@ -23,25 +23,8 @@ def frames_classifier(rclpy_context):
         Parameter('grasp_mode', value='auto'), Parameter('auto_min_events', value=3),
         Parameter('auto_idle_s', value=5.0), Parameter('publish_every', value=1)])
     driver = __import__('rclpy').create_node('frames_driver', context=rclpy_context)
-    ex = MultiThreadedExecutor(num_threads=2, context=rclpy_context)
-    ex.add_node(node)
-    ex.add_node(driver)
-    stop = threading.Event()
-
-    def spin():
-        while not stop.is_set() and rclpy_context.ok():
-            ex.spin_once(timeout_sec=0.05)
-    th = threading.Thread(target=spin, daemon=True)
-    th.start()
-    try:
+    with spinning(rclpy_context, node, driver):
         yield node, driver
-    finally:
-        stop.set()
-        th.join(2.0)
-        node.shutdown()
-        ex.shutdown(timeout_sec=0.1)
-        node.destroy_node()
-        driver.destroy_node()
 
 
 def _wait(pred, timeout):
