@@ -19,18 +19,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 import sys
 import tempfile
-import time
 
 import torch
 
 from lsn_ros.data import synth
 from lsn_ros.datasets import as_tensor_set, build_for, carve_validation, open_bags
-from lsn_ros.provenance import machine, versions
-from lsn_ros.train import fit
+from validate_recipe import fit_on_validation  # noqa: I100 - the script beside this one
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,37 +61,18 @@ def main(argv: list[str] | None = None) -> int:
         tag = 'base' if layout == 'nodes' else layout
         net = build_for('hybrid_lif_gnn', ds, {'finger_layout': layout}, a.seed)
         recipe = {'epochs': a.epochs, 'precision': a.precision}
-        t0 = time.perf_counter()
-
-        def log(h, tag=tag):
-            e = h.epochs[-1]
-            print(f'[{tag}] epoch {e["epoch"]}: loss {e["loss"]:.4f} train '
-                  f'{e["train_acc"]:.3f} val {e["val_acc"]:.3f} {e["time_s"]:.0f} s',
-                  file=sys.stderr, flush=True)
-        hist = fit(net, fit_set, val_ds=val_set, recipe=recipe, seed=a.seed,
-                   select='final', on_epoch_end=log)
-        val = [e['val_acc'] for e in hist.epochs]
         res = {
             'kind': 'validation-only', 'dataset': 'synthetic-2f', 'dataset_detail': dataset,
             'class_subset': None, 'model': 'hybrid_lif_gnn', 'tag': tag,
-            'overrides': {'finger_layout': layout, **recipe}, 'recipe': hist.recipe,
+            'overrides': {'finger_layout': layout, **recipe},
             'protocol': (f'synthetic two-finger grasps (seed {a.seed}) carved '
                          f'{1 - a.val_frac:.0%}/{a.val_frac:.0%} into fit / validation; no '
                          'test split exists'),
-            'n_fit': len(fit_set), 'n_val': len(val_set), 'epochs': len(hist.epochs),
-            'val_acc_final': val[-1], 'val_acc_best': max(val),
-            'val_acc_best_epoch': val.index(max(val)) + 1,
-            'val_acc_last5_mean': sum(val[-5:]) / len(val[-5:]),
-            'train_acc_final': hist.epochs[-1]['train_acc'],
-            'val_curve': val, 'train_curve': [e['train_acc'] for e in hist.epochs],
-            'loss_curve': [e['loss'] for e in hist.epochs],
-            'n_parameters': sum(p.numel() for p in net.parameters()),
-            'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
-            'machine': machine(), 'versions': versions(),
-        }
+            **fit_on_validation(net, fit_set, val_set, recipe, a.seed, tag)}
         p = out_dir / f'synth2f_hybrid_lif_gnn_{tag}.json'
         p.write_text(json.dumps(res, indent=1))
-        print(f'{dataset} {layout}: val final {val[-1]:.4f} best {max(val):.4f} (epoch '
+        print(f'{dataset} {layout}: val final {res["val_acc_final"]:.4f} best '
+              f'{res["val_acc_best"]:.4f} (epoch '
               f'{res["val_acc_best_epoch"]}), train {res["train_acc_final"]:.3f}; '
               f'{res["wall_time_s"]:.0f} s -> {p.name}', flush=True)
     return 0

@@ -31,6 +31,34 @@ from lsn_ros.recipe import add_recipe_flags, recipe_flags
 from lsn_ros.train import fit
 
 
+def fit_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, seed: int,
+                      tag: str) -> dict:
+    """Train ``net`` on ``fit_set`` with ``recipe`` (final weights), logging the validation
+    accuracy every epoch; return the record's training fields (recipe, sizes, curves, the
+    final / best / last-5 validation accuracies, wall time, machine, versions)."""
+    t0 = time.perf_counter()
+
+    def log(h):
+        e = h.epochs[-1]
+        print(f'[{tag}] epoch {e["epoch"]}: loss {e["loss"]:.4f} train {e["train_acc"]:.3f}'
+              f' val {e["val_acc"]:.3f} {e["time_s"]:.0f} s', file=sys.stderr, flush=True)
+    hist = fit(net, fit_set, val_ds=val_set, recipe=recipe, seed=seed, select='final',
+               on_epoch_end=log)
+    val = [e['val_acc'] for e in hist.epochs]
+    return {
+        'recipe': hist.recipe, 'n_fit': len(fit_set), 'n_val': len(val_set),
+        'epochs': len(hist.epochs), 'val_acc_final': val[-1], 'val_acc_best': max(val),
+        'val_acc_best_epoch': val.index(max(val)) + 1,
+        'val_acc_last5_mean': sum(val[-5:]) / len(val[-5:]),
+        'train_acc_final': hist.epochs[-1]['train_acc'],
+        'val_curve': val, 'train_curve': [e['train_acc'] for e in hist.epochs],
+        'loss_curve': [e['loss'] for e in hist.epochs],
+        'n_parameters': sum(q.numel() for q in net.parameters()),
+        'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
+        'machine': machine(), 'versions': versions(),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--tactilesgnet', required=True, metavar='DIR')
@@ -60,35 +88,17 @@ def main(argv: list[str] | None = None) -> int:
               **recipe_flags(a)}
     recipe = {k: v for k, v in recipe.items() if v is not None}
     net = build_for(a.model, train, None, a.seed)
-    t0 = time.perf_counter()
-
-    def log(h):
-        e = h.epochs[-1]
-        print(f'[{a.tag}] epoch {e["epoch"]}: loss {e["loss"]:.4f} train {e["train_acc"]:.3f}'
-              f' val {e["val_acc"]:.3f} {e["time_s"]:.0f} s', file=sys.stderr, flush=True)
-    hist = fit(net, fit_set, val_ds=val_set, recipe=recipe, seed=a.seed, select='final',
-               on_epoch_end=log)
-    val = [e['val_acc'] for e in hist.epochs]
-    out = {
-        'kind': 'validation-only', 'dataset': a.dataset, 'class_subset': a.class_subset,
-        'model': a.model, 'tag': a.tag, 'overrides': recipe, 'recipe': hist.recipe,
-        'protocol': (f'round 0 training part of the 5-round stratified 80/20 split (seed '
-                     f'{a.seed}), carved {1 - a.val_frac:.0%}/{a.val_frac:.0%} into fit / '
-                     'validation; the test part is never used'),
-        'n_fit': len(fit_set), 'n_val': len(val_set), 'epochs': len(hist.epochs),
-        'val_acc_final': val[-1], 'val_acc_best': max(val),
-        'val_acc_best_epoch': val.index(max(val)) + 1,
-        'val_acc_last5_mean': sum(val[-5:]) / len(val[-5:]),
-        'train_acc_final': hist.epochs[-1]['train_acc'],
-        'val_curve': val, 'train_curve': [e['train_acc'] for e in hist.epochs],
-        'loss_curve': [e['loss'] for e in hist.epochs],
-        'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
-        'machine': machine(), 'versions': versions(),
-    }
+    out = {'kind': 'validation-only', 'dataset': a.dataset, 'class_subset': a.class_subset,
+           'model': a.model, 'tag': a.tag, 'overrides': recipe,
+           'protocol': (f'round 0 training part of the 5-round stratified 80/20 split (seed '
+                        f'{a.seed}), carved {1 - a.val_frac:.0%}/{a.val_frac:.0%} into fit / '
+                        'validation; the test part is never used'),
+           **fit_on_validation(net, fit_set, val_set, recipe, a.seed, a.tag)}
     p = Path(a.json)
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(json.dumps(out, indent=1))
-    print(f'{a.dataset} {a.model} {a.tag}: val final {val[-1]:.4f} best {max(val):.4f} '
+    print(f'{a.dataset} {a.model} {a.tag}: val final {out["val_acc_final"]:.4f} best '
+          f'{out["val_acc_best"]:.4f} '
           f'(epoch {out["val_acc_best_epoch"]}), train {out["train_acc_final"]:.3f}; '
           f'{out["wall_time_s"]:.0f} s -> {p}')
     return 0
