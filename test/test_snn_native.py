@@ -312,3 +312,79 @@ def test_cache_path_that_is_a_file_or_symlink_is_not_trusted(tmp_path, monkeypat
     (tmp_path / 'elsewhere').mkdir(mode=0o700)
     (tmp_path / 'native').symlink_to(tmp_path / 'elsewhere')
     assert 'is a symlink' in native._private_cache()[1]
+
+
+@pytest.fixture
+def casts_around(monkeypatch):
+    """Make lif_seq take its previous native path: the float32 kernel with the bf16
+    casts and the permuted copies of the order around it (bitwise the same operations)."""
+    def old():
+        monkeypatch.setattr(native, 'lifx_tag', lambda *a: None)
+    return old
+
+
+@pytest.mark.parametrize('spikes', [None, torch.bfloat16])
+@pytest.mark.parametrize('with_state', [False, True])
+def test_lif_bf16_currents_equal_the_casts_around_the_float32_kernel(spikes, with_state,
+                                                                     casts_around):
+    """Under bf16 autocast the currents arrive in bf16: the kernel reads them as they are,
+    visits the order in place and writes the gradient in bf16. That must be bitwise what
+    casting to float32, permuting, running the float32 kernel, permuting back and casting
+    gives (values, spikes, last state, every gradient)."""
+    torch.manual_seed(3)
+    p = LIFParameters(u_th=0.5, decay=0.3, a=0.4)
+    x = (torch.rand(6, 5, 7) * 0.9).bfloat16()
+    w = torch.randn(6, 5, 7)
+    state = None
+    if with_state:
+        state = (torch.rand(6, 7), (torch.rand(6, 7) < 0.5).float())
+
+    def run():
+        xx = x.clone().requires_grad_(True)
+        st = None if state is None else LIFState(*(t.clone().requires_grad_(True)
+                                                   for t in state))
+        z, last = lif_seq(xx, p, st, dim=1, order=[2, 0, 3, 1, 4], spikes_dtype=spikes)
+        ((z.float() * w).sum() + (last.v * 0.7).sum()).backward()
+        return z.detach(), last, [xx.grad] + ([] if st is None else [st.v.grad, st.z.grad])
+    z_n, last_n, g_n = run()
+    casts_around()
+    z_p, last_p, g_p = run()
+    assert z_n.dtype == z_p.dtype == (spikes or torch.float32)
+    assert torch.equal(z_n, z_p) and 0 < z_n.float().mean() < 1
+    assert torch.equal(last_n.v, last_p.v) and torch.equal(last_n.z, last_p.z)
+    assert g_n[0].dtype == torch.bfloat16
+    for a, b in zip(g_n, g_p):
+        assert a.abs().sum() > 0 and torch.equal(a, b)
+
+
+def test_hybrid_lif_gnn_bf16_training_step_is_bitwise_the_cast_path(casts_around):
+    """A whole bf16 autocast training step of Hybrid_LIF_GNN (both branches, the LLIF
+    order, the hidden spikes in bf16): scores, spikes and every gradient bitwise those of
+    the path with the casts and permuted copies."""
+    from lsn_ros.data.layout import neutouch
+    from lsn_ros.snn.registry import build_model
+    lay = neutouch()
+    torch.manual_seed(0)
+    m = build_model('hybrid_lif_gnn', n_locations=39, n_channels=2, n_steps=20,
+                    n_classes=5, coords=lay.coords.tolist(), taxels_per_finger=39)
+    x = (torch.rand(3, 39, 2, 20) < 0.3).float()
+    y = torch.tensor([0, 3, 4])
+
+    def grads():
+        m.zero_grad(set_to_none=True)
+        with torch.autocast('cpu', dtype=torch.bfloat16):
+            out = m(x)
+            loss = m.loss(out, y).float()
+        loss.backward()
+        return out, {k: p.grad.clone() for k, p in m.named_parameters()}
+    out_n, g_n = grads()
+    assert out_n.spikes['spatial.fc1'].dtype == torch.bfloat16     # no cast pass
+    assert out_n.scores.dtype == torch.float32
+    casts_around()
+    out_p, g_p = grads()
+    assert torch.equal(out_n.scores, out_p.scores)
+    assert all(torch.equal(out_n.spikes[k].float(), out_p.spikes[k].float())
+               for k in out_n.spikes)
+    for k in g_n:
+        assert torch.equal(g_n[k], g_p[k]), k
+    assert sum(g.abs().sum() for g in g_n.values()) > 0

@@ -138,4 +138,82 @@ void lsn_srm_fc_scan_##SUF(const T *i1, const int64_t *order, const T *w2, T *sc
 LSN_KERNELS(float, f32, fabsf)
 LSN_KERNELS(double, f64, fabs)
 
-int lsn_kernels_version(void) { return 2; }
+/* bfloat16 as torch stores it (the high half of a float32); to bf16 by round to nearest
+ * even, as c10::BFloat16 does for every non-NaN value. */
+typedef uint16_t lsn_bf16;
+static inline float lsn_from_bf16(lsn_bf16 b) {
+    union { uint32_t u; float f; } c;
+    c.u = (uint32_t)b << 16;
+    return c.f;
+}
+static inline lsn_bf16 lsn_to_bf16(float f) {
+    union { uint32_t u; float f; } c;
+    c.f = f;
+    if (f != f) return (lsn_bf16)0x7FC0;
+    return (lsn_bf16)((c.u + (((c.u >> 16) & 1u) + 0x7FFFu)) >> 16);
+}
+#define LSN_ID(x) (x)
+
+/* LIF over n positions visited in `order` (NULL: 0..n-1), inputs and outputs at their own
+ * positions (no permuted copies), membrane in T, input i in TI, spikes o in TZ (16-bit
+ * i / o under bf16 autocast: the currents arrive in bf16 and the spikes, 0 / 1, feed a bf16
+ * matmul, so neither needs a cast pass). Per step the operations of lsn_lif_fwd:
+ * v = i + (decay v_prev) (1 - o_prev); o = 1 - [v < u_th]; o_prev is recomputed from v_prev
+ * the same way (o0 before the first step). */
+#define LSN_LIFX(T, TI, TZ, TAG, LOADI, TOZ, LOADZ, STOREI, FABS)                         \
+void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *order,      \
+                        T *v, TZ *o, int64_t n, int64_t w, T decay, T u_th) {             \
+    const T *vp = v0;                                                                     \
+    for (int64_t k = 0; k < n; ++k) {                                                     \
+        const int64_t p = order ? order[k] : k;                                           \
+        const TI *ik = i + p * w;                                                         \
+        T *vk = v + p * w;                                                                \
+        TZ *ok = o + p * w;                                                               \
+        for (int64_t j = 0; j < w; ++j) {                                                 \
+            T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j];                              \
+            T x = LOADI(ik[j]) + (decay * vp[j]) * ((T)1 - op);                           \
+            vk[j] = x;                                                                    \
+            ok[j] = TOZ(x < u_th ? (T)0 : (T)1);                                          \
+        }                                                                                 \
+        vp = vk;                                                                          \
+    }                                                                                     \
+}                                                                                         \
+/* Its BPTT (the operations of lsn_lif_bwd, o recomputed from v) in reverse visiting      \
+ * order: g = gz s (+ gv) + decay ((1 - o) - v s) g_next, s = [|v - u_th| < a]; g_next     \
+ * is carried in T (`carry`, w values), gi written in TI; gfirst = g of the first visited  \
+ * step, in T (the initial state's gradient). gz, gv may be NULL (zero). */               \
+void lsn_lifx_bwd_##TAG(const T *v, const TZ *gz, const T *gv, const int64_t *order,      \
+                        TI *gi, T *gfirst, T *carry, int64_t n, int64_t w, T decay,       \
+                        T u_th, T a) {                                                    \
+    for (int64_t k = n - 1; k >= 0; --k) {                                                \
+        const int64_t p = order ? order[k] : k;                                           \
+        const T *vk = v + p * w;                                                          \
+        const TZ *gzk = gz ? gz + p * w : NULL;                                           \
+        const T *gvk = gv ? gv + p * w : NULL;                                            \
+        TI *gk = gi + p * w;                                                              \
+        T *g = k ? carry : gfirst;                                                        \
+        for (int64_t j = 0; j < w; ++j) {                                                 \
+            T s = FABS(vk[j] - u_th) < a ? (T)1 : (T)0;                                   \
+            T acc = (gzk ? LOADZ(gzk[j]) : (T)0) * s;                                     \
+            if (gvk) acc += gvk[j];                                                       \
+            T x;                                                                          \
+            if (k == n - 1) {                                                             \
+                x = acc;                                                                  \
+            } else {                                                                      \
+                T ok = vk[j] < u_th ? (T)0 : (T)1;                                        \
+                T coef = (-(vk[j] * s) + ((T)1 - ok)) * decay;                            \
+                x = acc + coef * carry[j];                                                \
+            }                                                                             \
+            g[j] = x;                                                                     \
+            gk[j] = STOREI(x);                                                            \
+        }                                                                                 \
+    }                                                                                     \
+}
+
+LSN_LIFX(double, double, double, f64, LSN_ID, LSN_ID, LSN_ID, LSN_ID, fabs)
+LSN_LIFX(float, float, float, f32, LSN_ID, LSN_ID, LSN_ID, LSN_ID, fabsf)
+LSN_LIFX(float, lsn_bf16, lsn_bf16, b16b16, lsn_from_bf16, lsn_to_bf16, lsn_from_bf16,
+         lsn_to_bf16, fabsf)
+LSN_LIFX(float, lsn_bf16, float, b16f32, lsn_from_bf16, LSN_ID, LSN_ID, lsn_to_bf16, fabsf)
+
+int lsn_kernels_version(void) { return 3; }

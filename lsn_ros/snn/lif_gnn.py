@@ -210,10 +210,16 @@ class LIFGNN(TactileModel):
                              f'taxels_per_finger={per}')
 
     # ------------------------------------------------------------------ neurons
-    def act_seq(self, i: Tensor, order: Tensor | None = None) -> Tensor:
-        """Neuron layer over dim 0 (time for TLIF, location in ``order`` for LLIF)."""
+    def act_seq(self, i: Tensor, order: Tensor | None = None, hidden: bool = False
+                ) -> Tensor:
+        """Neuron layer over dim 0 (time for TLIF, location in ``order`` for LLIF).
+
+        ``hidden``: the spikes feed another FC layer, so under bf16 autocast they are
+        returned in bf16 (the 0 / 1 the matmul would cast them to); the output layer's
+        spikes stay float32 (their means are the scores)."""
         if self.spiking:
-            return lif_seq(i, self.lif, order=order)[0]
+            zdt = torch.bfloat16 if hidden and i.dtype == torch.bfloat16 else None
+            return lif_seq(i, self.lif, order=order, spikes_dtype=zdt)[0]
         return recurrent_seq(i, self.rec, order=order)
 
     def act_step(self, i: Tensor, state: Any) -> tuple[Tensor, Any]:
@@ -240,9 +246,9 @@ class LIFGNN(TactileModel):
         """``x (N, L_g, C_g, T)`` (graph layout) -> ``O1 (T, N, K)`` and the layer spikes
         (each ``(T, N, F)``)."""
         xt = x.permute(3, 0, 1, 2)  # (T, N, L, C): all steps through one linear map
-        z0 = self.act_seq(self.spatial_input(xt))
-        z1 = self.act_seq(self.s_fc1(self._drop(z0)))
-        z2 = self.act_seq(self.s_fc2(self._drop(z1)))
+        z0 = self.act_seq(self.spatial_input(xt), hidden=True)
+        z1 = self.act_seq(self.s_fc1(self._drop(z0)), hidden=True)
+        z2 = self.act_seq(self.s_fc2(self._drop(z1)), hidden=True)
         z3 = self.act_seq(self.s_fc3(self._drop(z2)))
         first = 'spatial.conv' if self.SPATIAL_INPUT == 'tagconv' else 'spatial.fc0'
         return z3, {first: z0, 'spatial.fc1': z1, 'spatial.fc2': z2, 'spatial.fc3': z3}
@@ -251,9 +257,9 @@ class LIFGNN(TactileModel):
         """``x (N, L_g, C_g, T)`` (graph layout) -> ``O2 (L_g, N, K)`` and layer spikes
         (``(L_g, N, T, 64)``, then ``(L_g, N, F)``), LLIF over L_g in the location order."""
         xl = x.permute(1, 0, 3, 2)  # (L, N, T, C): L temporal graphs, all at once
-        z0 = self.act_seq(self.t_conv(xl), self.order)
-        z1 = self.act_seq(self.t_fc1(self._drop(z0.flatten(2))), self.order)
-        z2 = self.act_seq(self.t_fc2(self._drop(z1)), self.order)
+        z0 = self.act_seq(self.t_conv(xl), self.order, hidden=True)
+        z1 = self.act_seq(self.t_fc1(self._drop(z0.flatten(2))), self.order, hidden=True)
+        z2 = self.act_seq(self.t_fc2(self._drop(z1)), self.order, hidden=True)
         z3 = self.act_seq(self.t_fc3(self._drop(z2)), self.order)
         return z3, {'temporal.conv': z0, 'temporal.fc1': z1, 'temporal.fc2': z2,
                     'temporal.fc3': z3}

@@ -45,8 +45,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-__all__ = ['lib', 'available', 'status', 'lif_forward', 'lif_backward', 'srm_fire',
-           'srm_step', 'srm_fc_scan']
+__all__ = ['lib', 'available', 'status', 'lif_forward', 'lif_backward', 'lifx_tag',
+           'lifx_forward', 'lifx_backward', 'srm_fire', 'srm_step', 'srm_fc_scan']
 
 _SRC = Path(__file__).with_name('_kernels.c')
 _FLAGS = ['-O3', '-ffp-contract=off', '-fno-fast-math', '-shared', '-fPIC']
@@ -241,6 +241,12 @@ def _declare(so: ctypes.CDLL) -> None:
         f = getattr(so, f'lsn_srm_fc_scan_{suf}')
         f.argtypes, f.restype = [p, p, p, p, p, i64, i64, i64, i64, real, real, real, real,
                                  real], None
+    for tag, real in (('f64', ctypes.c_double), ('f32', ctypes.c_float),
+                      ('b16b16', ctypes.c_float), ('b16f32', ctypes.c_float)):
+        f = getattr(so, f'lsn_lifx_fwd_{tag}')
+        f.argtypes, f.restype = [p, p, p, p, p, p, i64, i64, real, real], None
+        f = getattr(so, f'lsn_lifx_bwd_{tag}')
+        f.argtypes, f.restype = [p, p, p, p, p, p, p, i64, i64, real, real, real], None
 
 
 def lib() -> ctypes.CDLL | None:
@@ -330,6 +336,54 @@ def lif_backward(v_seq: Tensor, z_seq: Tensor, gz_seq: Tensor, gv_seq: Tensor | 
     getattr(lib(), f'lsn_lif_bwd_{suf}')(
         _ptr(v_seq), _ptr(z_seq), _ptr(gz_seq), _ptr(gv_seq), _ptr(gi), n,
         v_seq.numel() // max(n, 1), real(decay), real(u_th), real(a))
+
+
+#: (input dtype, spike dtype) -> kernel tag of the ordered, mixed-precision LIF kernels
+_LIFX = {(torch.float64, torch.float64): ('f64', ctypes.c_double),
+         (torch.float32, torch.float32): ('f32', ctypes.c_float),
+         (torch.bfloat16, torch.bfloat16): ('b16b16', ctypes.c_float),
+         (torch.bfloat16, torch.float32): ('b16f32', ctypes.c_float)}
+
+
+def lifx_tag(i_dtype: torch.dtype, z_dtype: torch.dtype) -> str | None:
+    """The ``lsn_lifx`` kernel for input currents in ``i_dtype`` and spikes in ``z_dtype``
+    (the membrane is float64 for float64 input, else float32), or ``None``."""
+    hit = _LIFX.get((i_dtype, z_dtype))
+    return hit[0] if hit else None
+
+
+def _order_ptr(order: Tensor | None, n: int) -> int | None:
+    if order is None:
+        return None
+    if order.dtype != torch.int64 or order.numel() != n or order.device.type != 'cpu':
+        raise ValueError('order must be a CPU int64 tensor of one index per position')
+    return _ptr(order)
+
+
+def lifx_forward(i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None, v_seq: Tensor,
+                 z_seq: Tensor, decay: float, u_th: float) -> None:
+    """LIF over dim 0 of ``i_seq (n, ...)`` visited in ``order`` (``None``: natural),
+    every position read and written in place: potentials into ``v_seq`` (membrane dtype),
+    spikes into ``z_seq`` (see ``lsn_lifx_fwd`` in ``_kernels.c``)."""
+    tag, real = _LIFX[(i_seq.dtype, z_seq.dtype)]
+    n = i_seq.shape[0]
+    getattr(lib(), f'lsn_lifx_fwd_{tag}')(
+        _ptr(i_seq), _ptr(v0), _ptr(z0), _order_ptr(order, n), _ptr(v_seq), _ptr(z_seq), n,
+        i_seq.numel() // max(n, 1), real(decay), real(u_th))
+
+
+def lifx_backward(v_seq: Tensor, gz_seq: Tensor | None, gv_seq: Tensor | None,
+                  order: Tensor | None, gi: Tensor, g_first: Tensor, z_dtype: torch.dtype,
+                  decay: float, u_th: float, a: float) -> None:
+    """BPTT of :func:`lifx_forward`: ``gi`` = dL/di in the input's dtype, ``g_first`` the
+    membrane-dtype gradient at the first visited step (see ``lsn_lifx_bwd``)."""
+    tag, real = _LIFX[(gi.dtype, z_dtype)]
+    n = v_seq.shape[0]
+    w = v_seq.numel() // max(n, 1)
+    carry = torch.empty(w, dtype=v_seq.dtype)
+    getattr(lib(), f'lsn_lifx_bwd_{tag}')(
+        _ptr(v_seq), _ptr(gz_seq), _ptr(gv_seq), _order_ptr(order, n), _ptr(gi),
+        _ptr(g_first), _ptr(carry), n, w, real(decay), real(u_th), real(a))
 
 
 def srm_fire(psp: Tensor, hr: Tensor, gr: Tensor, u_seq: Tensor, fired: Tensor,

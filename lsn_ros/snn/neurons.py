@@ -286,9 +286,50 @@ class _LIFSeq(torch.autograd.Function):
         return gi
 
 
+class _LIFSeqX(torch.autograd.Function):
+    """The fused LIF sequence on the native ``lsn_lifx`` kernels: the same operations as
+    :class:`_LIFSeq` (bitwise equal, tested), with the visiting order and the precision
+    casts inside the kernel instead of around it:
+
+    - positions are visited in ``order`` but read and written in place, so the LLIF
+      branch needs no permuted copy of its input or output (forward and backward);
+    - 16-bit input currents (bf16 autocast) are read as they are, their gradient written
+      in bf16 (round to nearest even, as the cast's backward does), with the membrane and
+      the BPTT carry in float32; spikes may be written in bf16 (0 / 1 are exact) for a
+      layer that feeds a bf16 matmul. Each saves a pass over the layer's tensor.
+    """
+
+    @staticmethod
+    def forward(ctx, i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None,
+                decay: float, u_th: float, a: float, z_dtype: torch.dtype
+                ):  # noqa: D102
+        v_seq = torch.empty(i_seq.shape, dtype=v0.dtype)
+        z_seq = torch.empty(i_seq.shape, dtype=z_dtype)
+        native.lifx_forward(i_seq, v0, z0, order, v_seq, z_seq, decay, u_th)
+        ctx.set_materialize_grads(False)
+        ctx.save_for_backward(v_seq, v0, z0)
+        ctx.order = order
+        ctx.consts = (decay, u_th, a, z_dtype, i_seq.dtype)
+        return z_seq, v_seq
+
+    @staticmethod
+    def backward(ctx, gz_seq: Tensor | None, gv_seq: Tensor | None):  # noqa: D102
+        v_seq, v0, z0 = ctx.saved_tensors
+        decay, u_th, a, z_dtype, i_dtype = ctx.consts
+        gi = torch.empty(v_seq.shape, dtype=i_dtype)
+        g_first = torch.empty(v_seq.shape[1:], dtype=v_seq.dtype)
+        native.lifx_backward(
+            v_seq, None if gz_seq is None else gz_seq.to(z_dtype).contiguous(),
+            None if gv_seq is None else gv_seq.to(v_seq.dtype).contiguous(), ctx.order, gi,
+            g_first, z_dtype, decay, u_th, a)
+        # the initial state enters the first visited step as decay * v0 * (1 - z0)
+        return (gi, decay * (1.0 - z0) * g_first, -decay * v0 * g_first, None, None, None,
+                None, None)
+
+
 def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState | None = None,
-            *, dim: int = 0, order: Sequence[int] | Tensor | None = None, fused: bool = True
-            ) -> tuple[Tensor, LIFState]:
+            *, dim: int = 0, order: Sequence[int] | Tensor | None = None, fused: bool = True,
+            spikes_dtype: torch.dtype | None = None) -> tuple[Tensor, LIFState]:
     """Multi-step LIF along ``dim`` (time: TLIF eq. 13; location in ``order``: LLIF eq. 14).
 
     Equal to ``scan(lif_step, i_seq, p, state, dim=dim, order=order)`` (tested); the fused
@@ -301,14 +342,41 @@ def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState |
         dim: the scan axis.
         order: visiting order (0-based permutation) or ``None`` (natural order).
         fused: use the fused autograd function.
+        spikes_dtype: dtype of the returned spikes (default: the membrane's, float32 for
+            16-bit input); ``torch.bfloat16`` for a layer whose spikes feed a bf16
+            matmul under autocast (the same 0 / 1 values, without a cast pass).
 
     Returns:
         ``(z_seq, state)``: spikes shaped like ``i_seq`` and the state after the last
-        visited position.
+        visited position (in the membrane dtype).
     """
     if not fused:
-        return scan(lif_step, i_seq, p, state, dim=dim, order=order)
-    x = _membrane_dtype(i_seq).movedim(dim, 0)
+        z_seq, last = scan(lif_step, i_seq, p, state, dim=dim, order=order)
+        return (z_seq if spikes_dtype is None else z_seq.to(spikes_dtype)), last
+    x = i_seq.movedim(dim, 0)
+    n = x.shape[0]
+    mem = torch.float32 if x.dtype in (torch.bfloat16, torch.float16) else x.dtype
+    zdt = spikes_dtype or mem
+    tag = native.lifx_tag(x.dtype, zdt)
+    if tag is not None and n > 0 and x.device.type == 'cpu':
+        if state is None:
+            v0 = torch.zeros(x.shape[1:], dtype=mem)
+            z0 = torch.zeros(x.shape[1:], dtype=mem)
+        else:
+            v0, z0 = state.v.to(mem).contiguous(), state.z.to(mem).contiguous()
+    if tag is not None and n > 0 and x.device.type == 'cpu' and native.usable(v0, z0):
+        idx = check_order(order, n)
+        z_seq, v_seq = _LIFSeqX.apply(x.contiguous(), v0, z0, idx, float(p.decay),
+                                      float(p.u_th), float(p.a), zdt)
+        k = n - 1 if idx is None else int(idx[-1])
+        return z_seq.movedim(0, dim), LIFState(v_seq[k], z_seq[k].to(mem))
+    z_seq, last = _lif_seq_torch(_membrane_dtype(x), p, state, order)
+    return (z_seq if spikes_dtype is None else z_seq.to(spikes_dtype)).movedim(0, dim), last
+
+
+def _lif_seq_torch(x: Tensor, p: LIFParameters, state: LIFState | None,
+                   order: Sequence[int] | Tensor | None) -> tuple[Tensor, LIFState]:
+    """:func:`lif_seq` over dim 0 with :class:`_LIFSeq` (permuted copies around it)."""
     idx = check_order(order, x.shape[0])
     if idx is not None:
         x = x.index_select(0, idx)
@@ -323,7 +391,7 @@ def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState |
     if idx is not None:
         inv = torch.argsort(idx)
         z_seq = z_seq.index_select(0, inv)
-    return z_seq.movedim(0, dim), last
+    return z_seq, last
 
 
 class LIF(torch.nn.Module):
