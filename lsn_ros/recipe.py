@@ -58,6 +58,17 @@ def resolve_recipe(model: TactileModel | type[TactileModel],
     return recipe
 
 
+def _fusable(params: list[torch.nn.Parameter]) -> bool:
+    """True when torch's fused Adam kernel can update every parameter (floating point, on
+    CPU or CUDA, all on one device). One kernel per step instead of ~10 ``foreach`` passes
+    over the weights: Adam's step is 3.6x cheaper on Hybrid_LIF_GNN (17 -> 4.7 ms of a
+    ~190 ms training step, one CPU thread); the update equals the ``foreach`` one to
+    rounding (~3e-8 after 20 steps)."""
+    devs = {p.device for p in params}
+    return (len(devs) == 1 and next(iter(devs)).type in ('cpu', 'cuda')
+            and all(p.dtype.is_floating_point for p in params))
+
+
 def make_optimizer(params: Iterable[torch.nn.Parameter],
                    recipe: dict[str, Any]) -> torch.optim.Optimizer:
     """Optimizer from a recipe (``adam`` with ``amsgrad``, ``rmsprop`` with L2, ...)."""
@@ -70,8 +81,9 @@ def make_optimizer(params: Iterable[torch.nn.Parameter],
         if recipe.get('betas') is not None:
             extra['betas'] = tuple(recipe['betas'])
         cls = torch.optim.Adam if name == 'adam' else torch.optim.AdamW
+        params = list(params)
         return cls(params, lr=lr, weight_decay=wd, amsgrad=bool(recipe.get('amsgrad')),
-                   **extra)
+                   fused=_fusable(params) or None, **extra)
     if name == 'rmsprop':
         if recipe.get('alpha') is not None:
             extra['alpha'] = float(recipe['alpha'])

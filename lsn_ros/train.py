@@ -172,6 +172,42 @@ def _probe_unused(model: TactileModel, ds: TensorSet, device: torch.device) -> b
     return any(p.requires_grad and p.grad is None for p in probe.parameters())
 
 
+_MALLOC_TUNED: list[bool] = []
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc keep the memory a training step frees, for the next step (once per
+    process; Linux / glibc only; ``LSN_ROS_KEEP_MEMORY=0`` leaves malloc as it is).
+
+    A CPU training step allocates and frees tensors of 10-30 MB (a layer's currents,
+    potentials and spikes over all steps). glibc serves those with fresh ``mmap`` pages
+    and trims them back, so every step pays ~15 k page faults; with the mmap threshold at
+    32 MB (glibc's ceiling) and no trimming, they are reused: Hybrid_LIF_GNN's bf16 step
+    measured 76-83 ms vs 92-97 ms (2-core CPU, batch 8, T = 250). The process keeps its
+    peak heap until it exits, which a training process reaches every step anyway.
+
+    Returns:
+        True when the settings were applied (now or earlier in this process).
+    """
+    if _MALLOC_TUNED:
+        return _MALLOC_TUNED[0]
+    ok = False
+    if (sys.platform.startswith('linux') and os.environ.get('LSN_ROS_KEEP_MEMORY', '1')
+            .strip().lower() not in ('0', 'false', 'no', 'off')):
+        import ctypes
+        import platform
+        if platform.libc_ver()[0] == 'glibc':
+            try:
+                libc = ctypes.CDLL('libc.so.6')
+                m_trim_threshold, m_mmap_threshold = -1, -3
+                ok = bool(libc.mallopt(m_mmap_threshold, 32 << 20)) and \
+                    bool(libc.mallopt(m_trim_threshold, 1 << 30))
+            except (OSError, AttributeError):
+                ok = False
+    _MALLOC_TUNED.append(ok)
+    return ok
+
+
 def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
         val_ds: torch.utils.data.Dataset | None = None,
         test_ds: torch.utils.data.Dataset | None = None,
@@ -231,6 +267,8 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
     apply_train_options(_unwrap(model), rec)
     if deterministic and dev.type == 'cpu':
         torch.use_deterministic_algorithms(True, warn_only=True)
+    if dev.type == 'cpu':
+        keep_freed_memory()
     tr = as_tensor_set(train_ds)
     va = as_tensor_set(val_ds) if val_ds is not None else None
     te = as_tensor_set(test_ds) if test_ds is not None else None

@@ -99,6 +99,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '(e.g. finger_layout=stacked with --locations 78)')
     parser.add_argument('--json', default=None, metavar='OUT',
                         help='also write the PyG table (rows, settings, load average) here')
+    parser.add_argument('--breakdown', type=int, default=0, metavar='N',
+                        help='with the PyG table: where our training step goes, the N '
+                             'costliest torch ops (by input shapes) over --pyg-reps '
+                             'profiled steps (torch.profiler, self CPU time)')
     parser.add_argument('--seed', type=int, default=0)
 
 
@@ -311,6 +315,8 @@ def pyg_side_by_side(args: argparse.Namespace, name: str = 'hybrid_lif_gnn',
         rows ``{'variant', 'n', 'p50_s', 'p99_s', 'ratio'}`` (ratio = p50 / p50 of ours).
     """
     import numpy as np
+    from lsn_ros.train import keep_freed_memory
+    keep_freed_memory()   # as lsn-ros train does (every variant runs under it)
     model = _build(name, args)
     g = torch.Generator().manual_seed(args.seed)
     n, L, T = args.batch, args.locations, args.steps
@@ -337,7 +343,8 @@ def pyg_side_by_side(args: argparse.Namespace, name: str = 'hybrid_lif_gnn',
         target = torch.nn.functional.one_hot(y, args.classes).float()
         variants.append(('reference per-step loop, torch_geometric TAGConv',
                          _train_step(model, nv, lambda o: torch.nn.functional.mse_loss(
-                             o['scores'], target), nv.parameters(), x), args.naive_reps))
+                             o['scores'], target), nv.parameters(), x, ours=False),
+                         args.naive_reps))
     rows = []
     for label, step, reps in variants:
         ts = np.asarray(_step_times(step, reps))
@@ -345,7 +352,34 @@ def pyg_side_by_side(args: argparse.Namespace, name: str = 'hybrid_lif_gnn',
                      'p99_s': float(np.percentile(ts, 99))})
     for r in rows:
         r['ratio'] = r['p50_s'] / rows[0]['p50_s']
+    if getattr(args, 'breakdown', 0):
+        rows[0]['breakdown'] = step_breakdown(variants[0][1], args.pyg_reps, args.breakdown)
     return rows
+
+
+def step_breakdown(step: Callable[[], None], reps: int, top: int) -> list[dict[str, Any]]:
+    """Where a training step goes: the ``top`` costliest torch ops of ``reps`` profiled
+    steps (torch.profiler, grouped by op and input shapes, self CPU time), each
+    ``{'op', 'shapes', 'calls_per_step', 'ms_per_step', 'share'}`` (share of the profiled
+    self CPU time); a last row ``'(all other ops)'``."""
+    from torch.profiler import ProfilerActivity, profile
+    step()
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        for _ in range(max(1, reps)):
+            step()
+    evs = [e for e in prof.key_averages(group_by_input_shape=True)
+           if e.self_cpu_time_total > 0]
+    total = sum(e.self_cpu_time_total for e in evs) or 1.0
+    evs.sort(key=lambda e: -e.self_cpu_time_total)
+    n = max(1, reps)
+    out = [{'op': e.key, 'shapes': [list(s) for s in e.input_shapes if s],
+            'calls_per_step': e.count / n,
+            'ms_per_step': e.self_cpu_time_total / 1e3 / n,
+            'share': e.self_cpu_time_total / total} for e in evs[:top]]
+    rest = sum(e.self_cpu_time_total for e in evs[top:])
+    out.append({'op': '(all other ops)', 'shapes': [], 'calls_per_step': None,
+                'ms_per_step': rest / 1e3 / n, 'share': rest / total})
+    return out
 
 
 def pyg_table(args: argparse.Namespace) -> int:
@@ -370,6 +404,9 @@ def pyg_table(args: argparse.Namespace) -> int:
     for r in rows:
         print(f'{r["variant"]:<52} {r["n"]:>3} {r["p50_s"] * 1e3:>12.1f} '
               f'{r["p99_s"] * 1e3:>12.1f} {r["ratio"]:>11.2f}x', flush=True)
+    for b in rows[0].get('breakdown', []):
+        print(f'  {b["share"] * 100:5.1f} % {b["ms_per_step"]:7.2f} ms/step  {b["op"]:<28} '
+              f'{" x ".join(str(tuple(s)) for s in b["shapes"][:3])}')
     print('one Adam step: forward + MSE loss + backward; outputs of every variant checked '
           'equal to ours in float64 first; PyG variant = the same model with its TAGConv '
           'layers replaced by torch_geometric.nn.TAGConv on a batched disjoint graph '
@@ -382,7 +419,7 @@ def pyg_table(args: argparse.Namespace) -> int:
         settings = {k: getattr(args, k) for k in ('batch', 'locations', 'steps', 'classes',
                                                    'rate', 'precision', 'threads', 'clock',
                                                    'pyg_reps', 'naive_reps', 'seed',
-                                                   'model_arg')}
+                                                   'model_arg', 'breakdown')}
         rec = {'kind': 'bench models: training step vs PyTorch Geometric',
                'model': 'hybrid_lif_gnn', 'settings': settings, 'rows': rows,
                'torch': torch.__version__, 'torch_geometric': torch_geometric.__version__,
@@ -410,8 +447,15 @@ def _median_time(fn: Callable[[], Any], reps: int, warmup: int = 1) -> float:
 
 
 def _train_step(model: Any, fwd: Callable[[Tensor], Any], loss_of: Callable[[Any], Tensor],
-                params: list[Tensor], x: Tensor, bf16: bool = False) -> Callable[[], None]:
-    opt = torch.optim.Adam(params, lr=1e-4, amsgrad=True)
+                params: list[Tensor], x: Tensor, bf16: bool = False,
+                ours: bool = True) -> Callable[[], None]:
+    """One Adam (amsgrad) step: lsn_ros's optimizer (:func:`lsn_ros.recipe.make_optimizer`,
+    fused where torch has it) for ``ours``, torch's default one (the reference code's
+    ``optim.Adam``) otherwise."""
+    from lsn_ros.recipe import make_optimizer
+    params = list(params)
+    opt = (make_optimizer(params, {'optimizer': 'adam', 'lr': 1e-4, 'amsgrad': True})
+           if ours else torch.optim.Adam(params, lr=1e-4, amsgrad=True))
 
     def step() -> None:
         opt.zero_grad(set_to_none=True)
@@ -511,7 +555,7 @@ def bench_one(name: str, args: argparse.Namespace) -> dict[str, Any]:
                 return torch.nn.functional.mse_loss(o['scores'], target)
             return model.loss(o, y)
         params = list(owner.parameters())
-        nstep = _train_step(model, fwd, nloss, params, x)
+        nstep = _train_step(model, fwd, nloss, params, x, ours=False)
         row['naive_train_s'] = _median_time(nstep, args.naive_reps, warmup=0)
         with torch.no_grad():
             row['naive_infer_s'] = _median_time(lambda: fwd(x1), args.naive_reps, warmup=1)
