@@ -52,6 +52,10 @@ SECOND_LABEL = 'Objects-v0-hard18 (second dataset: 18 hardest classes)'
 ANCHOR_MARGIN = {'hybrid_lif_gnn': 0.03, 'hybrid_srm_fc': 0.02}
 #: wall-time goal of the 5-split Hybrid_LIF_GNN protocol (issue 5), seconds
 WALL_GOAL_S = 3600
+#: issue 12's speed goals: a training step >= 20x the reference code's, and the 5-round
+#: default Hybrid_LIF_GNN protocol within 15 min
+STEP_GOAL = 20.0
+PROTOCOL_GOAL_S = 900
 
 #: goals of issue 5 (honest protocol, Objects-v0)
 GOALS = {'hybrid_lif_gnn': 0.96, 'hybrid_srm_fc': 0.94}
@@ -166,6 +170,26 @@ def anchor_goals(res: Path) -> list[str]:
                    f'**{"met" if ok else "not met"}** — '
                    f'{_pct(rep["accuracy_mean"], rep["accuracy_std"])} % vs the anchor\'s '
                    f'{_pct(anc["accuracy_mean"], anc["accuracy_std"])} %.')
+    for name, _ in PYG_RUNS[:2]:
+        d = _load(res / f'{name}.json')
+        ref = [r for r in (d or {}).get('rows', []) if r['variant'].startswith('reference')]
+        if ref:
+            x = ref[0]['ratio']
+            out.append(f'- a Hybrid_LIF_GNN training step ≥ {STEP_GOAL:.0f}× the reference '
+                       f'code\'s ({d["settings"]["precision"]}, batch 8, Objects-v0 '
+                       'shape): '
+                       f'**{"met" if x >= STEP_GOAL else "not met"}** — {x:.1f}× '
+                       f'({ref[0]["p50_s"] * 1e3:.0f} vs {d["rows"][0]["p50_s"] * 1e3:.0f} ms '
+                       'per step at p50, "Training speed" below).')
+    rep = _load(res / 'crossval_hybrid_lif_gnn.json')
+    if rep and rep.get('accuracy_per_split'):
+        w = rep['wall_time_s']
+        ok = w <= PROTOCOL_GOAL_S and rep['completed_splits'] == 5
+        prec = (rep.get('recipe') or {}).get('precision') or 'fp32'
+        out.append(f'- the 5-round default Hybrid_LIF_GNN protocol ≤ {PROTOCOL_GOAL_S // 60} '
+                   f'min on the 2-core CPU: **{"met" if ok else "not met"}** — '
+                   f'{w / 60:.1f} min wall ({rep.get("parallel_parts", 1)} processes, '
+                   f'{prec}).')
     return out
 
 
@@ -440,7 +464,8 @@ PYG_RUNS = (('bench_pyg_fp32', 'Objects-v0 shape (L = 39, T = 250, K = 36), fp32
             ('bench_pyg_2f_stacked', 'two fingers, `stacked` (39 × 4), fp32'))
 PYG_INTRO = (
     '`lsn-ros bench models --pyg-only --clock cpu --pyg-reps 20 --naive-reps 3 '
-    '[--precision bf16] [--locations 78 --classes 20 --model-arg finger_layout=...] '
+    '[--precision bf16 --breakdown 12] [--locations 78 --classes 20 --model-arg '
+    'finger_layout=...] '
     '--json ...` (JSON in `docs/results/bench_pyg_*.json`). Each run is one Adam training'
     ' step of Hybrid_LIF_GNN (forward + MSE loss + backward), batch 8, random 0/1 input '
     "at rate 0.05, one thread, process CPU time. Before timing, every variant's outputs "
@@ -450,17 +475,36 @@ PYG_INTRO = (
     '- the same model with both TAGConv layers replaced by `torch_geometric.nn.TAGConv` '
     '(2.8.1) on a batched disjoint graph;\n'
     "- the reference code's structure: a Python loop over T and L with one PyG TAGConv "
-    'call per step (always fp32).\n'
-    '\n'
-    'All runs: 16 Dec 2026 10:07–10:10 UTC on the shared 2-core CPU, load average 5.6–7.6'
-    " from other sessions' jobs. CPU time is robust to that load, but not immune to it. n"
-    ' = 20 steps per variant (3 for the literal loop), so p99 is close to the maximum.')
+    'call per step (always fp32), with torch\'s default Adam (ours: lsn_ros\'s optimizer, '
+    'fused Adam).')
 PYG_TAIL = (
-    "The dense TAGConv is only 1.1–1.7× faster than PyG's, so the graph convolution is "
-    "not where the time goes. Against the reference's per-step loop we are 4.4–4.9× "
-    'faster, far from the ≥ 20× goal (**missed**). This session did not profile where the'
-    ' rest of the step goes; the issue names the dense FC1 products on mostly-zero spikes'
-    ' as the suspect.')
+    "The dense TAGConv is only 1.1–1.7× faster than PyG's: the graph convolution is not "
+    'where the time goes. Where it goes is in the breakdown below (`--breakdown 12`, '
+    'torch.profiler self CPU time of the profiled steps, so its total is a little above '
+    'the timed p50). The big items each stream a tensor of ~5 M values per layer through '
+    'memory (T·N·L·64 for the spatial conv layer, L·N·T·64 for the temporal one): the LIF '
+    'recurrences forward and backward, the FC1 products and the conv weight gradients. '
+    'Since the last report, the LIF kernels read bf16 currents and visit the LLIF order in'
+    ' place (no cast or permuted copies), the optimizer is fused, and glibc keeps freed '
+    'step memory (no page faults per step).\n'
+    '\n'
+    'The issue suspected the dense FC1 products on mostly-zero spikes (2–7 % ones on '
+    'Objects-v0). A CSR kernel that skips the zeros was measured on this CPU and '
+    'rejected. At those densities its forward was 1.3× faster than MKL on the spatial FC1'
+    ' (2000 × 2496 → 128) and 1.5× slower on the temporal FC1 (312 × 16000 → 128): the '
+    'weight rows it gathers are memory-bound, while MKL\'s dense GEMM runs at ~64 GMAC/s. '
+    'The input gradient stays dense either way, because the surrogate is non-zero at '
+    '40–60 % of the entries.')
+
+
+def _breakdown_rows(d: dict[str, Any]) -> list[str]:
+    rows = []
+    for b in d['rows'][0].get('breakdown', []):
+        shapes = ' × '.join('(' + ', '.join(str(v) for v in sh) + ')' for sh in b['shapes'][:3])
+        calls = '' if b['calls_per_step'] is None else f"{b['calls_per_step']:g}"
+        rows.append(f"| `{b['op']}` | {shapes} | {calls} | {b['ms_per_step']:.1f} | "
+                    f"{100 * b['share']:.1f} |")
+    return rows
 
 
 def pyg_section(res: Path) -> list[str]:
@@ -477,11 +521,25 @@ def pyg_section(res: Path) -> list[str]:
         rows.append('| ' + ' | '.join(cells) + ' |')
     if not rows:
         return []
-    return ['## Training speed side by side with PyTorch Geometric (issue 12 item 4)', '',
-            PYG_INTRO, '',
-            '| setting | ours p50 / p99 ms | PyG TAGConv p50 / p99 ms (× ours) | '
-            'reference per-step loop p50 / p99 ms (× ours) |', '|---|---|---|---|',
-            *rows, '', PYG_TAIL, '']
+    runs = [d for d in (_load(res / f'{n}.json') for n, _ in PYG_RUNS) if d]
+    when = sorted(d['time_utc'] for d in runs)
+    loads = [d['load_average_end'][0] for d in runs]
+    reps = runs[0]['settings']
+    out = ['## Training speed side by side with PyTorch Geometric (issue 12 item 4)', '',
+           PYG_INTRO, '',
+           f'Runs: {when[0]} – {when[-1]} UTC on the 2-core CPU, 1-min load average at their '
+           f'ends {min(loads):.1f}–{max(loads):.1f}. n = {reps["pyg_reps"]} steps per variant '
+           f'({reps["naive_reps"]} for the literal loop), so p99 is close to the maximum.', '',
+           '| setting | ours p50 / p99 ms | PyG TAGConv p50 / p99 ms (× ours) | '
+           'reference per-step loop p50 / p99 ms (× ours) |', '|---|---|---|---|',
+           *rows, '', PYG_TAIL, '']
+    for name, label in PYG_RUNS[:2]:
+        d = _load(res / f'{name}.json')
+        if d and d['rows'][0].get('breakdown'):
+            out += [f'Where our step goes — {label}:', '',
+                    '| op | input shapes | calls / step | ms / step | share % |',
+                    '|---|---|---|---|---|', *_breakdown_rows(d), '']
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -91,3 +91,22 @@ def test_bench_models_short_prints_the_pyg_row_with_a_finite_ratio(capsys, tmp_p
     assert [r['variant'] for r in rec['rows']] == list(rows)
     assert rec['rows'][1]['ratio'] == pytest.approx(ratio, abs=0.01)
     assert rec['settings']['steps'] == 12 and rec['settings']['batch'] == 8
+
+
+def test_bench_models_breakdown_names_where_our_step_goes(tmp_path):
+    """--breakdown N: the N costliest ops of our step (profiled), then the rest; the
+    shares add up to the whole profile and the LIF kernels and the FC products are in it."""
+    import json
+    from lsn_ros.cli import main
+    out = tmp_path / 'pyg.json'
+    assert main(['bench', 'models', '--short', '--breakdown', '8', '--json', str(out)]) == 0
+    rec = json.loads(out.read_text())
+    b = rec['rows'][0]['breakdown']
+    assert len(b) == 9 and b[-1]['op'] == '(all other ops)'
+    assert sum(r['share'] for r in b) == pytest.approx(1.0, abs=1e-6)
+    assert all(r['ms_per_step'] >= 0 for r in b)
+    assert [r['ms_per_step'] for r in b[:-1]] == sorted((r['ms_per_step'] for r in b[:-1]),
+                                                        reverse=True)
+    ops = {r['op'] for r in b}
+    assert ops & {'aten::mm', 'aten::addmm'}
+    assert 'breakdown' not in rec['rows'][1] and rec['settings']['breakdown'] == 8
