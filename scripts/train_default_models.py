@@ -186,8 +186,8 @@ OBJECTS_SELECT: dict = {
     'val_frac': 0.2, 'seed': 0, 'max_step_ms': 2.0,
     # candidates: Hybrid_SRM_FC's default recipe (the reference's RMSProp lr 1e-3, L2 0.5,
     # 500 epochs, plus the augmentation chosen on real-data validation) and a fast recipe
-    # (lr 1e-2, no L2, 60 epochs) with issue 12's levers on it (Hybrid_LIF_GNN on 78 nodes:
-    # 2.35 M parameters and a per-bin step over 2 ms at p50 - not a live default here)
+    # (lr 1e-2, no L2, 60 epochs) with issue 12's levers on it; Hybrid_LIF_GNN's default
+    # recipe on both finger layouts
     'candidates': {
         'hybrid_srm_fc, default recipe': {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 500,
@@ -206,6 +206,20 @@ OBJECTS_SELECT: dict = {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 60,
             'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'dropout': 0.2, 'spike_drop': 0.1,
                        'time_shift': 5}},
+        'hybrid_srm_fc, fast, hidden 128': {
+            'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 128}, 'epochs': 60,
+            'recipe': {'lr': 1e-2, 'weight_decay': 0.0, **NO_AUG}},
+        # Hybrid_LIF_GNN with its full default recipe (Adam amsgrad lr 1e-3, 50 epochs);
+        # its per-bin live step is 1.0-1.7 ms at p50 (quiet machine), under max_step_ms
+        'hybrid_lif_gnn, default recipe': {
+            'model': 'hybrid_lif_gnn', 'model_kwargs': {}, 'epochs': 50, 'recipe': {}},
+        'hybrid_lif_gnn, default recipe, stacked fingers': {
+            'model': 'hybrid_lif_gnn', 'model_kwargs': {'finger_layout': 'stacked'},
+            'epochs': 50, 'recipe': {}},
+        'hybrid_lif_gnn, default recipe, stacked fingers, conv 32, FC 64/128': {
+            'model': 'hybrid_lif_gnn', 'model_kwargs': {
+                'finger_layout': 'stacked', 'conv_channels': 32, 'hidden': [64, 128]},
+            'epochs': 50, 'recipe': {}},
     },
 }
 
