@@ -100,11 +100,17 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
     probe = build_for(model, full, model_kwargs, seed)
     closed = bool(getattr(probe, 'CLOSED_FORM', False))
     rec = resolve_recipe(probe, {**(recipe or {}), 'epochs': 0 if closed else epochs})
-    del probe
     report = _new_report(model, full, meta, rec, closed=closed, splits=splits,
                          test_frac=test_frac, seed=seed, select=select, val_frac=val_frac,
                          model_kwargs=model_kwargs, device=device, dataset_name=dataset_name,
                          train_per_class=train_per_class, anchor_val_frac=anchor_val_frac)
+    # the hyper-parameters the rounds ran with, defaults resolved (what model_kwargs left
+    # out can change with a release: the table must say what it measured)
+    cfg = (getattr(probe, 'config', None) or {}).get('kwargs') or {}
+    report['model_config'] = {k: v for k, v in cfg.items() if k != 'coords'}
+    report['n_parameters'] = (sum(q.numel() for q in probe.parameters())
+                              if hasattr(probe, 'parameters') else None)
+    del probe
     if closed:
         grid = dict(anchor_grid or {})
         for k in ('n_chunks', 'log'):  # a --model-arg pins that axis of the grid

@@ -207,12 +207,16 @@ def validation_section(res: Path) -> list[str]:
              'fit / validation (`scripts/validate_recipe.py`; the test part is never '
              'loaded). One seed, one run per setting, run under `nice -n 10` on the shared '
              '2-core CPU, so a difference of one or two validation samples is noise. '
-             'Runs are short: ' + ', '.join(
-                 f'{r["model"]} {r["epochs"]} epochs on {r["dataset"]}' for r in
+             'Runs: ' + ', '.join(
+                 f'{r["model"]} {r["epochs"]} epochs on {r["dataset"]} '
+                 f'({(r.get("recipe") or {}).get("precision") or "fp32"})' for r in
                  {(r['model'], r['dataset'], r['epochs']): r for r in runs}.values()) +
              ' (recipes: ' + ', '.join(f'{m} {_recipe_epochs(m)}' for m in
                                        sorted({r['model'] for r in runs})) +
-             ' epochs, lr step at 40 never reached), all in bf16.', '',
+             ' epochs; the LIF-GNN lr step at 40 is reached only by the 50-epoch runs). A '
+             'lever is judged against the run of its `baseline` tag (default `base`, the '
+             'default recipe when it ran; the Hybrid_SRM_FC runs after its recipe gained '
+             'augmentation are judged against `aug`).', '',
              '| dataset | model | setting | epochs | val. acc. final % | best % (epoch) | '
              'mean of last 5 % | train acc. final % | wall |',
              '|---|---|---|---|---|---|---|---|---|']
@@ -242,7 +246,7 @@ def validation_section(res: Path) -> list[str]:
                  f'only if it beats the baseline by ≥ {MIN_GAIN_SAMPLES} validation samples in '
                  'both the final and the last-5 mean, on every dataset):')
     lines.append('')
-    bases = {(r['model'], r['dataset'], r['epochs']): r for r in runs if r['tag'] == 'base'}
+    tagged = {(r['model'], r['dataset'], r['epochs'], r['tag']): r for r in runs}
     by: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in runs:
         if r['tag'] != 'base':
@@ -250,7 +254,7 @@ def validation_section(res: Path) -> list[str]:
     for (model, tag), rs in sorted(by.items()):
         verdicts, wins = [], []
         for r in sorted(rs, key=lambda r: (r['dataset'], r['epochs'])):
-            b = bases.get((model, r['dataset'], r['epochs']))
+            b = tagged.get((model, r['dataset'], r['epochs'], r.get('baseline') or 'base'))
             where = f'{r["dataset"]}, {r["epochs"]} epochs'
             if b is None:
                 verdicts.append(f'{where}: no matching baseline')
@@ -265,7 +269,8 @@ def validation_section(res: Path) -> list[str]:
                             f'{100 * d_l5:+.2f} points')
         datasets = {r['dataset'] for r in runs if r['model'] == model}
         chosen = all(wins) and {r['dataset'] for r in rs} == datasets and len(datasets) > 1
-        lines.append(f'- {model} `{tag}` vs baseline — ' + '; '.join(verdicts) + '. ' +
+        base_tag = rs[0].get('baseline') or 'base'
+        lines.append(f'- {model} `{tag}` vs `{base_tag}` — ' + '; '.join(verdicts) + '. ' +
                      ('Better on every dataset by the rule: it became the default recipe '
                       '(the 5-round rows above run it; chosen on validation, not on them).'
                       if chosen else 'Not enough evidence: default unchanged.'))

@@ -28,7 +28,7 @@ from lsn_ros.datasets import (build_for, carve_validation, load_tactilesgnet,
                               restrict_classes, stratified_splits)
 from lsn_ros.provenance import machine, versions
 from lsn_ros.recipe import add_recipe_flags, recipe_flags
-from lsn_ros.train import fit
+from lsn_ros.train import fit, parse_model_args
 
 
 def fit_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, seed: int,
@@ -66,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--dataset', required=True, help='label, e.g. Objects-v0')
     ap.add_argument('--model', required=True)
     ap.add_argument('--tag', required=True, help='what this run varies, e.g. dropout0.2')
+    ap.add_argument('--baseline', default='base',
+                    help='tag of the run this one is judged against (same model, dataset '
+                         'and epochs; default base, the current default recipe)')
     ap.add_argument('--epochs', type=int, default=None)
     ap.add_argument('--lr', type=float, default=None)
     ap.add_argument('--weight-decay', type=float, default=None)
@@ -73,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--threads', type=int, default=1)
     ap.add_argument('--json', required=True)
+    ap.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
+                    help='model hyper-parameter, as for lsn-ros train (e.g. hidden=128)')
     add_recipe_flags(ap)
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
@@ -87,9 +92,11 @@ def main(argv: list[str] | None = None) -> int:
     recipe = {'epochs': a.epochs, 'lr': a.lr, 'weight_decay': a.weight_decay,
               **recipe_flags(a)}
     recipe = {k: v for k, v in recipe.items() if v is not None}
-    net = build_for(a.model, train, None, a.seed)
+    kwargs = parse_model_args(a.model_arg)
+    net = build_for(a.model, train, kwargs or None, a.seed)
     out = {'kind': 'validation-only', 'dataset': a.dataset, 'class_subset': a.class_subset,
-           'model': a.model, 'tag': a.tag, 'overrides': recipe,
+           'model': a.model, 'tag': a.tag, 'baseline': a.baseline, 'overrides': recipe,
+           'model_kwargs': kwargs,
            'protocol': (f'round 0 training part of the 5-round stratified 80/20 split (seed '
                         f'{a.seed}), carved {1 - a.val_frac:.0%}/{a.val_frac:.0%} into fit / '
                         'validation; the test part is never used'),

@@ -35,7 +35,7 @@ def test_forward_shapes_scores_are_spike_counts_and_config_round_trip(name):
         assert set(out.branches) == {'tsrm', 'lsrm'}
         assert torch.equal(out.scores, out.branches['tsrm'] + out.branches['lsrm'])
         assert out.extra['o1'].shape == (20, 6, K) and out.extra['o2'].shape == (L * C, 6, K)
-        assert out.spikes['lsrm.fc1'].shape == (L * C, 6, 32)
+        assert out.spikes['lsrm.fc1'].shape == (L * C, 6, m.DEFAULT_HIDDEN)
     m2 = model_from_config(m.config)
     m2.load_state_dict(m.state_dict())
     assert torch.equal(m2(x).scores, out.scores)

@@ -106,7 +106,8 @@ class SRMFCBase(TactileModel):
 
     Args:
         n_locations, n_channels, n_steps, n_classes: L, C, T, K (see TactileModel).
-        hidden: hidden layer size of each branch (32, Fig. 2).
+        hidden: hidden layer size of each branch (default ``DEFAULT_HIDDEN``: 32 as in
+            Fig. 2 and the reference code; 128 for ``hybrid_srm_fc``, chosen on validation).
         lam: λ of eq. 18 (hybrid only).
         target_true, target_false: desired spike counts of the true / other classes
             (``None``: VT-SNN's 150 / 5 scaled to the window the output is counted over,
@@ -122,6 +123,8 @@ class SRMFCBase(TactileModel):
 
     USE_TIME: ClassVar[bool] = True
     USE_LOCATION: ClassVar[bool] = True
+    #: ``hidden`` when the caller gives none (the reference's ``--hidden_size 32``)
+    DEFAULT_HIDDEN: ClassVar[int] = 32
     TRAIN_DEFAULTS: ClassVar[dict[str, Any]] = SRM_TRAIN_DEFAULTS
     #: training-time options set by the recipe (lsn_ros.train.fit: ``dropout``,
     #: ``loss_scale`` 'paper' = eq. 17/18 batch mean | 'slayer' = SLAYER numSpikes)
@@ -129,7 +132,8 @@ class SRMFCBase(TactileModel):
     loss_scale: str = 'paper'
 
     def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
-                 hidden: int = 32, lam: float = 1.0, target_true: float | None = None,
+                 hidden: int | None = None, lam: float = 1.0,
+                 target_true: float | None = None,
                  target_false: float | None = None, psi: float = 10.0,
                  location_order: str | list[int] | None = 'loop', order_seed: int = 0,
                  taxels_per_finger: int | None = None, theta: float = 10.0,
@@ -138,6 +142,7 @@ class SRMFCBase(TactileModel):
                  weight_scale: float = 10.0):
         if isinstance(location_order, tuple):
             location_order = list(location_order)
+        hidden = self.DEFAULT_HIDDEN if hidden is None else hidden
         super().__init__(n_locations=n_locations, n_channels=n_channels, n_steps=n_steps,
                          n_classes=n_classes, hidden=hidden, lam=lam,
                          target_true=target_true, target_false=target_false, psi=psi,
@@ -420,14 +425,18 @@ class SRMFCStreamer(Streamer):
 class HybridSRMFC(SRMFCBase):
     """Hybrid_SRM_FC (Fig. 2): TSRM FC SNN over time ‖ LSRM FC SNN over locations.
 
-    Default recipe: the reference's (``SRM_TRAIN_DEFAULTS``) plus input augmentation,
-    spike drop 0.1 and a time shift of up to ±5 bins, chosen on validation splits of two
-    datasets (issue 12; docs/results.md "Validation evidence"). The reference's recipe:
-    ``--spike-drop 0 --time-shift 0``.
+    Defaults chosen on validation splits of two datasets (issue 12; docs/results.md
+    "Validation evidence"): the reference's recipe (``SRM_TRAIN_DEFAULTS``) plus input
+    augmentation, spike drop 0.1 and a time shift of up to ±5 bins; hidden layers of 128
+    instead of the reference's 32 (with the augmentation on: final validation accuracy +2
+    samples of 108 on Objects-v0 and +3 of 54 on its hard-18 half, last-5-epoch mean +3.2
+    and +3). The reference's model and recipe: ``--model-arg hidden=32 --spike-drop 0
+    --time-shift 0``.
     """
 
     TRAIN_DEFAULTS: ClassVar[dict[str, Any]] = {**SRM_TRAIN_DEFAULTS, 'spike_drop': 0.1,
                                                 'time_shift': 5}
+    DEFAULT_HIDDEN: ClassVar[int] = 128
 
     USE_TIME = True
     USE_LOCATION = True
