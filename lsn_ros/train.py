@@ -279,14 +279,24 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
         _restore(state, resume, loop)
     state.net = _parallel(model, tr, loop)
     bar = _progress_bar(state, loop, len(tr)) if progress and info.main else None
-    for n_done, epoch in enumerate(range(state.start_epoch, loop.opts.epochs)):
-        if stop_after is not None and n_done >= stop_after:
-            break
-        stop = _one_epoch(state, loop, epoch, tr, va, te, bar)
-        if on_epoch_end is not None:
-            on_epoch_end(state.hist)
-        if stop:
-            break
+    # denormal floats (below 1.2e-38) flushed to zero while training on CPU: a trained SRM
+    # model's refractory states decay through the denormal range after every spike, and
+    # each such operation costs ~100 cycles: its training step measured 2.3x slower
+    # (10.3 vs 4.4 ms, Hybrid_SRM_FC hidden 32, batch 8). Values that small change
+    # nothing a threshold or a gradient step can see.
+    flushed = loop.device.type == 'cpu' and torch.set_flush_denormal(True)
+    try:
+        for n_done, epoch in enumerate(range(state.start_epoch, loop.opts.epochs)):
+            if stop_after is not None and n_done >= stop_after:
+                break
+            stop = _one_epoch(state, loop, epoch, tr, va, te, bar)
+            if on_epoch_end is not None:
+                on_epoch_end(state.hist)
+            if stop:
+                break
+    finally:
+        if flushed:
+            torch.set_flush_denormal(False)
     if bar is not None:
         bar.close()
     _finish(state, loop)

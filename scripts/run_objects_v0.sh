@@ -59,6 +59,21 @@ cv anchor 0 "$ROOT/docs/results/crossval_anchor.json" > "$W/cv_anchor.log" 2>&1
 nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 --cache-dir "$W/cache" \
   --name Objects-v0-hard18 --class-subset $HARD --model anchor --splits 5 --threads 1 \
   --json "$ROOT/docs/results/crossval_anchor_hard18.json" > "$W/cv_anchor_hard18.log" 2>&1
+# both hybrids with their defaults on the second dataset (rounds {0,1,2} || {3,4}, merged)
+for m in hybrid_lif_gnn hybrid_srm_fc; do
+  extra=(); [ "$m" = hybrid_lif_gnn ] && extra=(--precision bf16)
+  for part in "a 0 1 2" "b 3 4"; do
+    set -- $part
+    p=$1; shift
+    nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 \
+      --cache-dir "$W/cache" --name Objects-v0-hard18 --class-subset $HARD --model "$m" \
+      --splits 5 --threads 1 --rounds "$@" "${extra[@]}" --json "$W/cv_${m}_hard18_$p.json" \
+      > "$W/cv_${m}_hard18_$p.log" 2>&1 &
+  done
+  wait
+  lsn-ros crossval --merge "$W/cv_${m}_hard18_a.json" "$W/cv_${m}_hard18_b.json" \
+    --json "$ROOT/docs/results/crossval_${m}_hard18.json"
+done
 two cnn3d 200 cnn3d
 # the remaining comparison rows (run last, two processes at a time)
 cv tactile_sgnet_mlp "$EPOCHS_SHORT" "$ROOT/docs/results/crossval_tactile_sgnet_mlp.json" > /dev/null 2>&1 &
