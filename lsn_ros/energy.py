@@ -105,7 +105,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         safe = [{k: _json_safe(v) for k, v in r.items()} for r in rows]
+        cfg = {k: v for k, v in (ck.meta['model_config'].get('kwargs') or {}).items()
+               if k != 'coords'}
         Path(args.json).write_text(json.dumps({'model': name, 'checkpoint': str(args.ckpt),
+                                               'model_config': cfg,
                                                'n_samples': len(x), 'rows': safe},
                                               indent=1))
     return 0

@@ -97,6 +97,9 @@ def accuracy_table(res: Path) -> tuple[list[str], list[str]]:
                          f'{p0 if p0 else "—"} | {p1 if p1 else "—"} | {_second(res, row)} |')
             continue
         done, k = rep.get('completed_splits', len(rep['accuracy_per_split'])), rep['splits']
+        cfg = rep.get('model_config') or {}
+        if 'hidden' in cfg and row in ('hybrid_srm_fc', 'tactile_snn', 'location_tactile_snn'):
+            label = f'{label} (H = {cfg["hidden"]})'
         sel = rep.get('select', 'final')
         acc = _pct(rep['accuracy_mean'], rep['accuracy_std'])
         closed = bool(rep.get('fit'))
@@ -374,6 +377,9 @@ def energy_tables(res: Path) -> list[str]:
             continue
         keys = [k for k in ('layer', 'rate', 'F', 'synops', 'ann_ops', 'energy_pJ',
                             'ann_energy_pJ', 'ratio') if k in e['rows'][0]]
+        hidden = (e.get('model_config') or {}).get('hidden')
+        if row == 'hybrid_srm_fc' and hidden is not None:
+            label = f'{label} (H = {hidden}; the paper\'s Table 4 model has H = 32)'
         lines.append(f'**{label}** (measured spike rates on {e["n_samples"]} held-out samples; '
                      'per sample; F = mean presynaptic rate, F1 over time / F2 over '
                      'locations; ratio = ANN energy / SNN energy):')
@@ -496,7 +502,7 @@ PYG_TAIL = (
     'The issue suspected the dense FC1 products on mostly-zero spikes (2–7 % ones on '
     'Objects-v0). A CSR kernel that skips the zeros was measured on this CPU and '
     'rejected. At those densities its forward was 1.3× faster than MKL on the spatial FC1'
-    ' (2000 × 2496 → 128) and 1.5× slower on the temporal FC1 (312 × 16000 → 128): the '
+    ' (2000 × 2496 → 128) and 1.8–2.3× slower on the temporal FC1 (312 × 16000 → 128): the '
     'weight rows it gathers are memory-bound, while MKL\'s dense GEMM runs at ~64 GMAC/s. '
     'The input gradient stays dense either way, because the surrogate is non-zero at '
     '40–60 % of the entries.')

@@ -55,8 +55,10 @@ def test_train_checkpoint_eval_round_trip(synth_bags, tmp_path, capsys):
     assert (plots / 'confusion.png').stat().st_size > 1000
     en = tmp_path / 'energy.json'
     assert main(['energy', '--ckpt', str(ck), '--bags', str(te), '--json', str(en)]) == 0
-    rows = json.loads(en.read_text())['rows']
+    rec = json.loads(en.read_text())
+    rows = rec['rows']
     assert rows[-1]['layer'] == 'total' and rows[-1]['ratio'] > 1
+    assert rec['model_config']['hidden'] and 'coords' not in rec['model_config']
     assert 'SynOps' in capsys.readouterr().out
 
 
