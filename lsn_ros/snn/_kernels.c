@@ -12,45 +12,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define LSN_KERNELS(T, SUF, FABS)                                                        \
-/* LIF forward (eqs. 13/14): v[k] = i[k] + (decay * v[k-1]) * (1 - o[k-1]);            \
- * o[k] = H(v[k] - u_th) = 1 - [v[k] < u_th]. v0, o0: state before step 0. */           \
-void lsn_lif_fwd_##SUF(const T *i, const T *v0, const T *o0, T *v, T *o, int64_t n,     \
-                        int64_t w, T decay, T u_th) {                                   \
-    for (int64_t k = 0; k < n; ++k) {                                                   \
-        const T *vp = k ? v + (k - 1) * w : v0;                                         \
-        const T *op = k ? o + (k - 1) * w : o0;                                         \
-        const T *ik = i + k * w;                                                        \
-        T *vk = v + k * w, *ok = o + k * w;                                             \
-        for (int64_t j = 0; j < w; ++j) {                                               \
-            T x = ik[j] + (decay * vp[j]) * ((T)1 - op[j]);                             \
-            vk[j] = x;                                                                  \
-            ok[j] = x < u_th ? (T)0 : (T)1;                                             \
-        }                                                                               \
-    }                                                                                   \
-}                                                                                       \
-/* LIF BPTT: s = [|v - u_th| < a]; r = 1 - o;                                           \
- * g[k] = gz[k] s (+ gv[k]) + decay (r - v s) g[k+1]. gv may be NULL. */                \
-void lsn_lif_bwd_##SUF(const T *v, const T *o, const T *gz, const T *gv, T *gi,         \
-                        int64_t n, int64_t w, T decay, T u_th, T a) {                   \
-    for (int64_t k = n - 1; k >= 0; --k) {                                              \
-        const T *vk = v + k * w, *ok = o + k * w, *gzk = gz + k * w;                    \
-        const T *gvk = gv ? gv + k * w : NULL;                                          \
-        const T *gn = gi + (k + 1) * w;                                                 \
-        T *gk = gi + k * w;                                                             \
-        for (int64_t j = 0; j < w; ++j) {                                               \
-            T s = FABS(vk[j] - u_th) < a ? (T)1 : (T)0;                                 \
-            T acc = gzk[j] * s;                                                         \
-            if (gvk) acc += gvk[j];                                                     \
-            if (k == n - 1) {                                                           \
-                gk[j] = acc;                                                            \
-            } else {                                                                    \
-                T coef = (-(vk[j] * s) + ((T)1 - ok[j])) * decay;                       \
-                gk[j] = acc + coef * gn[j];                                             \
-            }                                                                           \
-        }                                                                               \
-    }                                                                                   \
-}                                                                                       \
+#define LSN_KERNELS(T, SUF)                                                              \
 /* SRM spike + refractory recurrence given the PSP of every step (srm._SRMFire):       \
  * gr = (gr + hr) a_r; u = psp[k] + c_r gr; o = [u >= theta]; hr = hr a_r + o.          \
  * hr, gr: in/out state (w,). */                                                        \
@@ -135,8 +97,8 @@ void lsn_srm_fc_scan_##SUF(const T *i1, const int64_t *order, const T *w2, T *sc
     }                                                                                   \
 }
 
-LSN_KERNELS(float, f32, fabsf)
-LSN_KERNELS(double, f64, fabs)
+LSN_KERNELS(float, f32)
+LSN_KERNELS(double, f64)
 
 /* bfloat16 as torch stores it (the high half of a float32); to bf16 by round to nearest
  * even, as c10::BFloat16 does for every non-NaN value. */
@@ -157,9 +119,9 @@ static inline lsn_bf16 lsn_to_bf16(float f) {
 /* LIF over n positions visited in `order` (NULL: 0..n-1), inputs and outputs at their own
  * positions (no permuted copies), membrane in T, input i in TI, spikes o in TZ (16-bit
  * i / o under bf16 autocast: the currents arrive in bf16 and the spikes, 0 / 1, feed a bf16
- * matmul, so neither needs a cast pass). Per step the operations of lsn_lif_fwd:
- * v = i + (decay v_prev) (1 - o_prev); o = 1 - [v < u_th]; o_prev is recomputed from v_prev
- * the same way (o0 before the first step). */
+ * matmul, so neither needs a cast pass). Eqs. 13/14 per step, the operations of the
+ * Python loop of neurons._LIFSeq: v = i + (decay v_prev) (1 - o_prev); o = 1 - [v < u_th];
+ * o_prev is recomputed from v_prev the same way (o0 before the first step). */
 #define LSN_LIFX(T, TI, TZ, TAG, LOADI, TOZ, LOADZ, STOREI, FABS)                         \
 void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *order,      \
                         T *v, TZ *o, int64_t n, int64_t w, T decay, T u_th) {             \
@@ -178,8 +140,8 @@ void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *or
         vp = vk;                                                                          \
     }                                                                                     \
 }                                                                                         \
-/* Its BPTT (the operations of lsn_lif_bwd, o recomputed from v) in reverse visiting      \
- * order: g = gz s (+ gv) + decay ((1 - o) - v s) g_next, s = [|v - u_th| < a]; g_next     \
+/* Its BPTT (neurons._LIFSeq._bptt, o recomputed from v) in reverse visiting order:     \
+ * g = gz s (+ gv) + decay ((1 - o) - v s) g_next, s = [|v - u_th| < a]; g_next          \
  * is carried in T (`carry`, w values), gi written in TI; gfirst = g of the first visited  \
  * step, in T (the initial state's gradient). gz, gv may be NULL (zero). */               \
 void lsn_lifx_bwd_##TAG(const T *v, const TZ *gz, const T *gv, const int64_t *order,      \
@@ -216,4 +178,4 @@ LSN_LIFX(float, lsn_bf16, lsn_bf16, b16b16, lsn_from_bf16, lsn_to_bf16, lsn_from
          lsn_to_bf16, fabsf)
 LSN_LIFX(float, lsn_bf16, float, b16f32, lsn_from_bf16, LSN_ID, LSN_ID, lsn_to_bf16, fabsf)
 
-int lsn_kernels_version(void) { return 3; }
+int lsn_kernels_version(void) { return 4; }

@@ -45,8 +45,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-__all__ = ['lib', 'available', 'status', 'lif_forward', 'lif_backward', 'lifx_tag',
-           'lifx_forward', 'lifx_backward', 'srm_fire', 'srm_step', 'srm_fc_scan']
+__all__ = ['lib', 'available', 'status', 'lifx_tag', 'lifx_forward', 'lifx_backward',
+           'srm_fire', 'srm_step', 'srm_fc_scan']
 
 _SRC = Path(__file__).with_name('_kernels.c')
 _FLAGS = ['-O3', '-ffp-contract=off', '-fno-fast-math', '-shared', '-fPIC']
@@ -230,10 +230,6 @@ def _build(cc: str) -> tuple[Path, str, Path | None]:
 def _declare(so: ctypes.CDLL) -> None:
     p, i64, u8 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p
     for suf, real in (('f32', ctypes.c_float), ('f64', ctypes.c_double)):
-        f = getattr(so, f'lsn_lif_fwd_{suf}')
-        f.argtypes, f.restype = [p, p, p, p, p, i64, i64, real, real], None
-        f = getattr(so, f'lsn_lif_bwd_{suf}')
-        f.argtypes, f.restype = [p, p, p, p, p, i64, i64, real, real, real], None
         f = getattr(so, f'lsn_srm_fire_{suf}')
         f.argtypes, f.restype = [p, p, p, p, u8, i64, i64, real, real, real], None
         f = getattr(so, f'lsn_srm_step_{suf}')
@@ -315,27 +311,6 @@ def _ptr(t: Tensor | None) -> int | None:
     if not t.is_contiguous():
         raise ValueError('native kernels need contiguous tensors')
     return t.data_ptr()
-
-
-def lif_forward(i_seq: Tensor, v0: Tensor, z0: Tensor, v_seq: Tensor, z_seq: Tensor,
-                decay: float, u_th: float) -> None:
-    """Fill potentials ``v_seq`` and spikes ``z_seq`` ``(n, ...)`` from the state
-    ``(v0, z0)`` before step 0 (see ``lsn_lif_fwd`` in ``_kernels.c``)."""
-    suf, real = _SUFFIX[i_seq.dtype]
-    n = i_seq.shape[0]
-    getattr(lib(), f'lsn_lif_fwd_{suf}')(
-        _ptr(i_seq), _ptr(v0), _ptr(z0), _ptr(v_seq), _ptr(z_seq), n,
-        i_seq.numel() // max(n, 1), real(decay), real(u_th))
-
-
-def lif_backward(v_seq: Tensor, z_seq: Tensor, gz_seq: Tensor, gv_seq: Tensor | None,
-                 gi: Tensor, decay: float, u_th: float, a: float) -> None:
-    """Fill ``gi`` = dL/di (see ``lsn_lif_bwd`` in ``_kernels.c``)."""
-    suf, real = _SUFFIX[v_seq.dtype]
-    n = v_seq.shape[0]
-    getattr(lib(), f'lsn_lif_bwd_{suf}')(
-        _ptr(v_seq), _ptr(z_seq), _ptr(gz_seq), _ptr(gv_seq), _ptr(gi), n,
-        v_seq.numel() // max(n, 1), real(decay), real(u_th), real(a))
 
 
 #: (input dtype, spike dtype) -> kernel tag of the ordered, mixed-precision LIF kernels

@@ -224,8 +224,8 @@ class _LIFSeq(torch.autograd.Function):
         v_seq = torch.empty_like(i_seq)
         if native.usable(i_seq, v0, z0):
             z_seq = torch.empty_like(i_seq)
-            native.lif_forward(i_seq, v0.contiguous(), z0.contiguous(), v_seq, z_seq,
-                               decay, u_th)
+            native.lifx_forward(i_seq, v0.contiguous(), z0.contiguous(), None, v_seq, z_seq,
+                                decay, u_th)
         else:
             r_seq = torch.empty_like(i_seq)  # reset factors 1 - o = [u < u_th]
             r = 1.0 - z0
@@ -251,9 +251,9 @@ class _LIFSeq(torch.autograd.Function):
             gz_seq = torch.zeros_like(v_seq)
         if native.usable(v_seq, gz_seq, *(() if gv_out is None else (gv_out,))):
             gi = torch.empty_like(v_seq)
-            native.lif_backward(v_seq, z_seq, gz_seq.contiguous(),
-                                None if gv_out is None else gv_out.contiguous(), gi,
-                                decay, u_th, a)
+            native.lifx_backward(v_seq, gz_seq.contiguous(),
+                                 None if gv_out is None else gv_out.contiguous(), None, gi,
+                                 torch.empty_like(v_seq[0]), v_seq.dtype, decay, u_th, a)
         else:
             # chunks of time keep the element-wise temporaries cache-sized
             per = max(1, (1 << 18) // max(1, v_seq[0].numel()))
@@ -265,7 +265,7 @@ class _LIFSeq(torch.autograd.Function):
     @staticmethod
     def _bptt(v_seq: Tensor, z_seq: Tensor, gz_seq: Tensor, gv_out: Tensor | None,
               decay: float, u_th: float, a: float, per: int) -> Tensor:
-        """dL/di of every step (the Python loop of ``lsn_lif_bwd``)."""
+        """dL/di of every step (the Python loop of ``lsn_lifx_bwd``)."""
         n = v_seq.shape[0]
         gi = torch.empty_like(v_seq)
         g_next = None
@@ -357,19 +357,18 @@ def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState |
     n = x.shape[0]
     mem = torch.float32 if x.dtype in (torch.bfloat16, torch.float16) else x.dtype
     zdt = spikes_dtype or mem
-    tag = native.lifx_tag(x.dtype, zdt)
-    if tag is not None and n > 0 and x.device.type == 'cpu':
+    if native.lifx_tag(x.dtype, zdt) is not None and n > 0 and x.device.type == 'cpu':
         if state is None:
             v0 = torch.zeros(x.shape[1:], dtype=mem)
             z0 = torch.zeros(x.shape[1:], dtype=mem)
         else:
             v0, z0 = state.v.to(mem).contiguous(), state.z.to(mem).contiguous()
-    if tag is not None and n > 0 and x.device.type == 'cpu' and native.usable(v0, z0):
-        idx = check_order(order, n)
-        z_seq, v_seq = _LIFSeqX.apply(x.contiguous(), v0, z0, idx, float(p.decay),
-                                      float(p.u_th), float(p.a), zdt)
-        k = n - 1 if idx is None else int(idx[-1])
-        return z_seq.movedim(0, dim), LIFState(v_seq[k], z_seq[k].to(mem))
+        if native.usable(v0, z0):
+            idx = check_order(order, n)
+            z_seq, v_seq = _LIFSeqX.apply(x.contiguous(), v0, z0, idx, float(p.decay),
+                                          float(p.u_th), float(p.a), zdt)
+            k = n - 1 if idx is None else int(idx[-1])
+            return z_seq.movedim(0, dim), LIFState(v_seq[k], z_seq[k].to(mem))
     z_seq, last = _lif_seq_torch(_membrane_dtype(x), p, state, order)
     return (z_seq if spikes_dtype is None else z_seq.to(spikes_dtype)).movedim(0, dim), last
 
