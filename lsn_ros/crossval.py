@@ -106,10 +106,9 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
                          train_per_class=train_per_class, anchor_val_frac=anchor_val_frac)
     # the hyper-parameters the rounds ran with, defaults resolved (what model_kwargs left
     # out can change with a release: the table must say what it measured)
-    cfg = (getattr(probe, 'config', None) or {}).get('kwargs') or {}
-    report['model_config'] = {k: v for k, v in cfg.items() if k != 'coords'}
-    report['n_parameters'] = (sum(q.numel() for q in probe.parameters())
-                              if hasattr(probe, 'parameters') else None)
+    report['model_config'] = {k: v for k, v in probe.config['kwargs'].items()
+                              if k != 'coords'}
+    report['n_parameters'] = sum(q.numel() for q in probe.parameters())
     del probe
     if closed:
         grid = dict(anchor_grid or {})

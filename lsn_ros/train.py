@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import copy
 from dataclasses import dataclass, field
+import functools
 import math
 import os
 from pathlib import Path
@@ -172,9 +173,7 @@ def _probe_unused(model: TactileModel, ds: TensorSet, device: torch.device) -> b
     return any(p.requires_grad and p.grad is None for p in probe.parameters())
 
 
-_MALLOC_TUNED: list[bool] = []
-
-
+@functools.cache
 def keep_freed_memory() -> bool:
     """Let glibc keep the memory a training step frees, for the next step (once per
     process; Linux / glibc only; ``LSN_ROS_KEEP_MEMORY=0`` leaves malloc as it is).
@@ -189,8 +188,6 @@ def keep_freed_memory() -> bool:
     Returns:
         True when the settings were applied (now or earlier in this process).
     """
-    if _MALLOC_TUNED:
-        return _MALLOC_TUNED[0]
     ok = False
     if (sys.platform.startswith('linux') and os.environ.get('LSN_ROS_KEEP_MEMORY', '1')
             .strip().lower() not in ('0', 'false', 'no', 'off')):
@@ -204,7 +201,6 @@ def keep_freed_memory() -> bool:
                     bool(libc.mallopt(m_trim_threshold, 1 << 30))
             except (OSError, AttributeError):
                 ok = False
-    _MALLOC_TUNED.append(ok)
     return ok
 
 

@@ -520,22 +520,19 @@ def _breakdown_rows(d: dict[str, Any]) -> list[str]:
 
 def pyg_section(res: Path) -> list[str]:
     """The training-step table against PyTorch Geometric (docs/results/bench_pyg_*.json)."""
+    runs = [(label, d) for name, label in PYG_RUNS if (d := _load(res / f'{name}.json'))]
+    if not runs:
+        return []
     rows = []
-    for name, label in PYG_RUNS:
-        d = _load(res / f'{name}.json')
-        if d is None:
-            continue
+    for label, d in runs:
         cells = [label]
         for r in d['rows']:
             ms = f"{r['p50_s'] * 1e3:.1f} / {r['p99_s'] * 1e3:.1f}"
             cells.append(ms if r['ratio'] == 1.0 else f"{ms} ({r['ratio']:.2f}×)")
         rows.append('| ' + ' | '.join(cells) + ' |')
-    if not rows:
-        return []
-    runs = [d for d in (_load(res / f'{n}.json') for n, _ in PYG_RUNS) if d]
-    when = sorted(d['time_utc'] for d in runs)
-    loads = [d['load_average_end'][0] for d in runs]
-    reps = runs[0]['settings']
+    when = sorted(d['time_utc'] for _, d in runs)
+    loads = [d['load_average_end'][0] for _, d in runs]
+    reps = runs[0][1]['settings']
     out = ['## Training speed side by side with PyTorch Geometric (issue 12 item 4)', '',
            PYG_INTRO, '',
            f'Runs: {when[0]} – {when[-1]} UTC on the 2-core CPU, 1-min load average at their '
@@ -544,9 +541,8 @@ def pyg_section(res: Path) -> list[str]:
            '| setting | ours p50 / p99 ms | PyG TAGConv p50 / p99 ms (× ours) | '
            'reference per-step loop p50 / p99 ms (× ours) |', '|---|---|---|---|',
            *rows, '', PYG_TAIL, '']
-    for name, label in PYG_RUNS[:2]:
-        d = _load(res / f'{name}.json')
-        if d and d['rows'][0].get('breakdown'):
+    for label, d in runs:
+        if d['rows'][0].get('breakdown'):
             out += [f'Where our step goes — {label}:', '',
                     '| op | input shapes | calls / step | ms / step | share % |',
                     '|---|---|---|---|---|', *_breakdown_rows(d), '']
