@@ -388,3 +388,70 @@ def test_hybrid_lif_gnn_bf16_training_step_is_bitwise_the_cast_path(casts_around
     for k in g_n:
         assert torch.equal(g_n[k], g_p[k]), k
     assert sum(g.abs().sum() for g in g_n.values()) > 0
+
+
+@pytest.mark.parametrize('bf16', [False, True])
+@pytest.mark.parametrize('with_state', [False, True])
+def test_lif_inference_keeps_no_history_and_equals_the_training_path(bf16, with_state):
+    """Without autograd, lif_seq keeps one row of potentials instead of the whole
+    sequence: the spikes and the last state must be bitwise those of the training path
+    (which keeps every potential for the BPTT), in the LLIF order and from a state."""
+    torch.manual_seed(4)
+    p = LIFParameters(u_th=0.5, decay=0.3, a=0.4)
+    x = torch.rand(6, 5, 7) * 0.9
+    x = x.bfloat16() if bf16 else x
+    state = None
+    if with_state:
+        state = LIFState(torch.rand(6, 7), (torch.rand(6, 7) < 0.5).float())
+    order = [2, 0, 3, 1, 4]
+    before = None if state is None else [t.clone() for t in state]
+    with torch.no_grad():
+        z_i, last_i = lif_seq(x, p, state, dim=1, order=order)
+    z_t, last_t = lif_seq(x.clone().requires_grad_(True), p, state, dim=1, order=order)
+    assert z_t.requires_grad and not z_i.requires_grad
+    assert torch.equal(z_i, z_t.detach()) and 0 < z_i.float().mean() < 1
+    assert torch.equal(last_i.v, last_t.v.detach()) and torch.equal(last_i.z, last_t.z.detach())
+    if state is not None:   # the caller's state is read, never written
+        assert all(torch.equal(a, b) for a, b in zip(before, state))
+
+
+_ARCH_CHILD = '''
+import json, sys, torch
+from lsn_ros.snn import native
+from lsn_ros.snn.neurons import LIFParameters, lif_seq
+torch.manual_seed(0)
+p = LIFParameters(u_th=0.5, decay=0.3, a=0.4)
+out = {}
+for name, x in (('f32', torch.rand(9, 4, 300) * 0.9),
+                ('bf16', (torch.rand(9, 4, 300) * 0.9).bfloat16())):
+    x = x.requires_grad_(True)
+    z, last = lif_seq(x, p, dim=0, order=[3, 1, 4, 0, 8, 5, 2, 7, 6],
+                      spikes_dtype=torch.bfloat16 if name == 'bf16' else None)
+    (z.float() * torch.linspace(-1, 1, 300)).sum().backward()
+    out[name] = [t.detach().float().flatten().tolist() for t in (z, last.v, x.grad)]
+json.dump({'status': native.status(), 'out': out}, open(sys.argv[1], 'w'))
+'''
+
+
+def test_cpu_tuned_build_is_bitwise_the_portable_build(tmp_path):
+    """The library is built with -march=native (vector units of this CPU) unless
+    LSN_ROS_NATIVE_ARCH=0; without contraction or reassociation both builds must give
+    bitwise the same spikes, potentials and gradients (float32 and the bf16 kernels)."""
+    res = {}
+    for arch in ('1', '0'):
+        cache, out = tmp_path / f'cache{arch}', tmp_path / f'out{arch}.json'
+        r = subprocess.run([sys.executable, '-c', _ARCH_CHILD, str(out)], text=True,
+                           capture_output=True, timeout=300,
+                           env={**os.environ, 'LSN_ROS_CACHE': str(cache),
+                                'LSN_ROS_NATIVE_ARCH': arch})
+        assert r.returncode == 0, r.stderr
+        res[arch] = json.loads(out.read_text())
+        assert str(cache) in res[arch]['status'], res[arch]['status']
+        (side,) = (cache / 'native').glob('*.sha256')
+        res[arch]['flags'] = json.loads(side.read_text())['flags']
+    assert '-march=native' not in res['0']['flags']
+    # the tuned flags are what was asked for, unless this compiler refused them
+    assert set(native._FLAGS) <= set(res['1']['flags'])
+    assert res['1']['out'] == res['0']['out']
+    z = res['0']['out']['bf16'][0]
+    assert 0 < sum(z) < len(z)

@@ -121,15 +121,17 @@ static inline lsn_bf16 lsn_to_bf16(float f) {
  * i / o under bf16 autocast: the currents arrive in bf16 and the spikes, 0 / 1, feed a bf16
  * matmul, so neither needs a cast pass). Eqs. 13/14 per step, the operations of the
  * Python loop of neurons._LIFSeq: v = i + (decay v_prev) (1 - o_prev); o = 1 - [v < u_th];
- * o_prev is recomputed from v_prev the same way (o0 before the first step). */
+ * o_prev is recomputed from v_prev the same way (o0 before the first step).
+ * vs: the stride of v between positions, w (every potential kept, for the BPTT) or 0 (v is
+ * one row updated in place, ending as the last visited step's: inference keeps no more). */
 #define LSN_LIFX(T, TI, TZ, TAG, LOADI, TOZ, LOADZ, STOREI, FABS)                         \
 void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *order,      \
-                        T *v, TZ *o, int64_t n, int64_t w, T decay, T u_th) {             \
+                        T *v, TZ *o, int64_t n, int64_t w, int64_t vs, T decay, T u_th) { \
     const T *vp = v0;                                                                     \
     for (int64_t k = 0; k < n; ++k) {                                                     \
         const int64_t p = order ? order[k] : k;                                           \
         const TI *ik = i + p * w;                                                         \
-        T *vk = v + p * w;                                                                \
+        T *vk = v + p * vs;                                                               \
         TZ *ok = o + p * w;                                                               \
         for (int64_t j = 0; j < w; ++j) {                                                 \
             T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j];                              \
@@ -178,4 +180,4 @@ LSN_LIFX(float, lsn_bf16, lsn_bf16, b16b16, lsn_from_bf16, lsn_to_bf16, lsn_from
          lsn_to_bf16, fabsf)
 LSN_LIFX(float, lsn_bf16, float, b16f32, lsn_from_bf16, LSN_ID, LSN_ID, lsn_to_bf16, fabsf)
 
-int lsn_kernels_version(void) { return 4; }
+int lsn_kernels_version(void) { return 5; }

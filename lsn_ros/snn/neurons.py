@@ -365,6 +365,16 @@ def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState |
             v0, z0 = state.v.to(mem).contiguous(), state.z.to(mem).contiguous()
         if native.usable(v0, z0):
             idx = check_order(order, n)
+            if not (torch.is_grad_enabled() and (x.requires_grad or v0.requires_grad
+                                                 or z0.requires_grad)):
+                # inference: the same kernel keeps one row of potentials (no history for
+                # a BPTT that will not run), a 4-byte store per value less
+                z_seq = torch.empty(x.shape, dtype=zdt)
+                v_last = torch.empty(x.shape[1:], dtype=mem)
+                native.lifx_forward(x.contiguous(), v0, z0, idx, v_last, z_seq,
+                                    float(p.decay), float(p.u_th))
+                k = n - 1 if idx is None else int(idx[-1])
+                return z_seq.movedim(0, dim), LIFState(v_last, z_seq[k].to(mem))
             z_seq, v_seq = _LIFSeqX.apply(x.contiguous(), v0, z0, idx, float(p.decay),
                                           float(p.u_th), float(p.a), zdt)
             k = n - 1 if idx is None else int(idx[-1])
