@@ -134,3 +134,25 @@ def test_dense_tagconv_on_temporal_graphs_equals_pyg(kind):
     ours = DenseTAGConv(2, 5, ei, 12).load_pyg(ref)
     x = torch.rand(12, 2).round()
     assert torch.allclose(ours(x), ref(x, ei), atol=1e-5)
+
+
+@pytest.mark.parametrize('bias', [True, False])
+def test_dense_tagconv_gradients_equal_torch_geometric(bias):
+    """The bias rides on a column of ones in the weight matmul (no separate broadcast or
+    column-sum pass): its gradient and the hop weights' must still be PyG's (float64)."""
+    from torch_geometric.nn import TAGConv
+    torch.manual_seed(2)
+    v = 9
+    ei = temporal_graph(v, 'sparse')
+    ref = TAGConv(2, 4, K=3, bias=bias).double()
+    ours = DenseTAGConv(2, 4, ei, v, bias=bias).double().load_pyg(ref)
+    x = torch.rand(3, v, 2, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(3, v, 4, dtype=torch.float64)
+    (ours(x) * w).sum().backward()
+    xr = x.detach().clone().requires_grad_(True)
+    (torch.stack([ref(xr[i], ei) for i in range(3)]) * w).sum().backward()
+    torch.testing.assert_close(x.grad, xr.grad, rtol=0, atol=1e-12)
+    want = torch.cat([lin.weight.grad for lin in ref.lins], dim=1)
+    torch.testing.assert_close(ours.lin.weight.grad, want, rtol=0, atol=1e-12)
+    if bias:
+        torch.testing.assert_close(ours.lin.bias.grad, ref.bias.grad, rtol=0, atol=1e-12)
