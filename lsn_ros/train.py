@@ -120,12 +120,14 @@ def _epoch_permutation(n: int, seed: int, epoch: int) -> Tensor:
 
 
 @torch.no_grad()
-def predict_tensor_set(model: TactileModel, ds: TensorSet, *, batch_size: int = 64,
+def predict_tensor_set(model: TactileModel, ds: TensorSet, *, batch_size: int | None = None,
                        device: torch.device | str = 'cpu',
                        info: DistInfo | None = None) -> tuple[int, int]:
-    """``(correct, total)`` of ``model`` on ``ds`` (sharded over ranks under DDP)."""
+    """``(correct, total)`` of ``model`` on ``ds`` (sharded over ranks under DDP), in
+    passes of ``batch_size`` samples (default: the model's ``EVAL_BATCH_SIZE``)."""
     info = info or DistInfo()
     core = _unwrap(model)
+    batch_size = batch_size or core.EVAL_BATCH_SIZE
     was_training = core.training
     core.eval()
     idx = torch.arange(len(ds))[info.rank::info.world]
@@ -142,7 +144,8 @@ def predict_tensor_set(model: TactileModel, ds: TensorSet, *, batch_size: int = 
     return int(counts[0]), int(counts[1])
 
 
-def accuracy(model: TactileModel, ds: torch.utils.data.Dataset, *, batch_size: int = 64,
+def accuracy(model: TactileModel, ds: torch.utils.data.Dataset, *,
+             batch_size: int | None = None,
              device: torch.device | str = 'cpu') -> float:
     """Fraction of ``ds`` that ``model`` classifies correctly."""
     c, n = predict_tensor_set(model, as_tensor_set(ds), batch_size=batch_size,
@@ -213,7 +216,7 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
         progress: bool = False, resume: dict[str, Any] | None = None,
         stop_after: int | None = None,
         on_epoch_end: Callable[[History], None] | None = None,
-        eval_batch_size: int = 64, deterministic: bool = True) -> History:
+        eval_batch_size: int | None = None, deterministic: bool = True) -> History:
     """Train ``model`` in place.
 
     Args:
@@ -238,7 +241,8 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
             interruption; ``History.completed`` is then False).
         on_epoch_end: called with the history after every epoch (e.g. to save a
             resumable checkpoint from ``history.train_state()``).
-        eval_batch_size: batch size for the accuracy passes.
+        eval_batch_size: batch size for the accuracy passes (default: the model's
+            ``EVAL_BATCH_SIZE``).
         deterministic: ``torch.use_deterministic_algorithms(True)`` on CPU.
 
     Returns:
@@ -309,7 +313,7 @@ class _Loop:
     select: str
     device: torch.device
     info: DistInfo
-    eval_batch_size: int
+    eval_batch_size: int | None
 
 
 @dataclass

@@ -524,3 +524,27 @@ def test_label_smoothing_targets_and_slayer_loss_scale():
     assert torch.allclose(ratio[0], ratio[0, 0, 0].expand_as(ratio[0]))
     assert ratio[-1].abs().max().item() == 0.0          # eps(0) = 0: the end-of-window fade
     assert (ratio[:-1].diff(dim=0) <= 1e-6).all()        # non-increasing towards the end
+
+
+def test_accuracy_passes_use_the_models_eval_batch_size(monkeypatch):
+    """Evaluation and the per-epoch logs run in passes of the model's EVAL_BATCH_SIZE
+    (8 for the LIF GNNs, whose per-sample tensors fall out of cache beyond it) unless a
+    batch size is given."""
+    from lsn_ros.snn.lif_gnn import LIFGNN
+    from lsn_ros.train import predict_tensor_set
+    assert LIFGNN.EVAL_BATCH_SIZE == 8
+    ds = make_tensor_set()
+    m = _model(0)
+    seen = []
+    fwd = type(m).forward
+    monkeypatch.setattr(type(m), 'forward', lambda self, x: (seen.append(len(x)),
+                                                            fwd(self, x))[1])
+    monkeypatch.setattr(type(m), 'EVAL_BATCH_SIZE', 5)
+    c, n = predict_tensor_set(m, ds)
+    assert n == len(ds) and seen == [5] * (len(ds) // 5) + [len(ds) % 5] * (len(ds) % 5 > 0)
+    seen.clear()
+    assert predict_tensor_set(m, ds, batch_size=64) == (c, n) and seen == [len(ds)]
+    seen.clear()
+    m.train()
+    fit(m, ds.subset(range(8)), test_ds=ds.subset(range(8, 19)), epochs=1, seed=0)
+    assert seen[-3:] == [5, 5, 1]    # the test log after the epoch's training batches

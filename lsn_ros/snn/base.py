@@ -148,6 +148,9 @@ class TactileModel(nn.Module):
         'optimizer': 'adam', 'lr': 1e-3, 'weight_decay': 0.0, 'batch_size': 8,
         'epochs': 100, 'lr_step': 40, 'lr_gamma': 0.1,
     }
+    #: samples per forward pass when only accuracy is needed (evaluation, the per-epoch
+    #: validation / test logs): a CPU-cache size, not a memory limit (see LIFGNN)
+    EVAL_BATCH_SIZE: ClassVar[int] = 64
 
     def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
                  **hparams: Any):
