@@ -455,3 +455,31 @@ def test_cpu_tuned_build_is_bitwise_the_portable_build(tmp_path):
     assert res['1']['out'] == res['0']['out']
     z = res['0']['out']['bf16'][0]
     assert 0 < sum(z) < len(z)
+
+
+@pytest.mark.parametrize('dtype', [torch.float32, torch.bfloat16])
+def test_lif_sequence_split_over_threads_is_bitwise_one_thread(dtype, monkeypatch):
+    """With torch threads > 1 a long LIF sequence's neurons are split into column ranges
+    run on a thread pool (the kernels release the GIL): spikes, potentials and every
+    gradient bitwise those of one thread, with the LLIF order and a state."""
+    torch.manual_seed(6)
+    monkeypatch.setattr(native, '_MIN_SPLIT', 64)    # split a small layer too
+    p = LIFParameters(u_th=0.5, decay=0.3, a=0.4)
+    x = (torch.rand(5, 3, 201) * 0.9).to(dtype)
+    st = LIFState(torch.rand(3, 201), (torch.rand(3, 201) < 0.5).float())
+    w = torch.linspace(-1, 1, 201)
+
+    def run(threads):
+        monkeypatch.setattr(torch, 'get_num_threads', lambda: threads)
+        xx = x.clone().requires_grad_(True)
+        s0 = LIFState(*(t.clone().requires_grad_(True) for t in st))
+        z, last = lif_seq(xx, p, s0, dim=0, order=[2, 0, 3, 1, 4])
+        ((z.float() * w).sum() + last.v.sum()).backward()
+        with torch.no_grad():
+            zi, li = lif_seq(x, p, st, dim=0, order=[2, 0, 3, 1, 4])
+        return [z.detach(), last.v.detach(), xx.grad, s0.v.grad, s0.z.grad, zi, li.v]
+    one = run(1)
+    three = run(3)
+    assert native._column_ranges(3 * 201) == [(0, 208), (208, 416), (416, 603)]
+    assert all(torch.equal(a, b) for a, b in zip(one, three))
+    assert 0 < one[0].float().mean() < 1 and one[2].abs().sum() > 0

@@ -122,17 +122,20 @@ static inline lsn_bf16 lsn_to_bf16(float f) {
  * matmul, so neither needs a cast pass). Eqs. 13/14 per step, the operations of the
  * Python loop of neurons._LIFSeq: v = i + (decay v_prev) (1 - o_prev); o = 1 - [v < u_th];
  * o_prev is recomputed from v_prev the same way (o0 before the first step).
- * vs: the stride of v between positions, w (every potential kept, for the BPTT) or 0 (v is
- * one row updated in place, ending as the last visited step's: inference keeps no more). */
+ * vs: the stride of v between positions, ld (every potential kept, for the BPTT) or 0 (v is
+ * one row updated in place, ending as the last visited step's: inference keeps no more).
+ * ld: the stride of i and o between positions; w <= ld neurons of each row are run, so
+ * threads can take disjoint column ranges of one sequence (the neurons are independent). */
 #define LSN_LIFX(T, TI, TZ, TAG, LOADI, TOZ, LOADZ, STOREI, FABS)                         \
 void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *order,      \
-                        T *v, TZ *o, int64_t n, int64_t w, int64_t vs, T decay, T u_th) { \
+                        T *v, TZ *o, int64_t n, int64_t w, int64_t ld, int64_t vs,        \
+                        T decay, T u_th) {                                                \
     const T *vp = v0;                                                                     \
     for (int64_t k = 0; k < n; ++k) {                                                     \
         const int64_t p = order ? order[k] : k;                                           \
-        const TI *ik = i + p * w;                                                         \
+        const TI *ik = i + p * ld;                                                        \
         T *vk = v + p * vs;                                                               \
-        TZ *ok = o + p * w;                                                               \
+        TZ *ok = o + p * ld;                                                              \
         for (int64_t j = 0; j < w; ++j) {                                                 \
             T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j];                              \
             T x = LOADI(ik[j]) + (decay * vp[j]) * ((T)1 - op);                           \
@@ -145,16 +148,17 @@ void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *or
 /* Its BPTT (neurons._LIFSeq._bptt, o recomputed from v) in reverse visiting order:     \
  * g = gz s (+ gv) + decay ((1 - o) - v s) g_next, s = [|v - u_th| < a]; g_next          \
  * is carried in T (`carry`, w values), gi written in TI; gfirst = g of the first visited  \
- * step, in T (the initial state's gradient). gz, gv may be NULL (zero). */               \
+ * step, in T (the initial state's gradient). gz, gv may be NULL (zero). ld: the row stride \
+ * of v, gz, gv and gi (w <= ld columns run). */               \
 void lsn_lifx_bwd_##TAG(const T *v, const TZ *gz, const T *gv, const int64_t *order,      \
-                        TI *gi, T *gfirst, T *carry, int64_t n, int64_t w, T decay,       \
-                        T u_th, T a) {                                                    \
+                        TI *gi, T *gfirst, T *carry, int64_t n, int64_t w, int64_t ld,    \
+                        T decay, T u_th, T a) {                                           \
     for (int64_t k = n - 1; k >= 0; --k) {                                                \
         const int64_t p = order ? order[k] : k;                                           \
-        const T *vk = v + p * w;                                                          \
-        const TZ *gzk = gz ? gz + p * w : NULL;                                           \
-        const T *gvk = gv ? gv + p * w : NULL;                                            \
-        TI *gk = gi + p * w;                                                              \
+        const T *vk = v + p * ld;                                                         \
+        const TZ *gzk = gz ? gz + p * ld : NULL;                                          \
+        const T *gvk = gv ? gv + p * ld : NULL;                                           \
+        TI *gk = gi + p * ld;                                                             \
         T *g = k ? carry : gfirst;                                                        \
         for (int64_t j = 0; j < w; ++j) {                                                 \
             T s = FABS(vk[j] - u_th) < a ? (T)1 : (T)0;                                   \
@@ -180,4 +184,4 @@ LSN_LIFX(float, lsn_bf16, lsn_bf16, b16b16, lsn_from_bf16, lsn_to_bf16, lsn_from
          lsn_to_bf16, fabsf)
 LSN_LIFX(float, lsn_bf16, float, b16f32, lsn_from_bf16, LSN_ID, LSN_ID, lsn_to_bf16, fabsf)
 
-int lsn_kernels_version(void) { return 5; }
+int lsn_kernels_version(void) { return 6; }

@@ -276,9 +276,9 @@ def _declare(so: ctypes.CDLL) -> None:
     for tag, real in (('f64', ctypes.c_double), ('f32', ctypes.c_float),
                       ('b16b16', ctypes.c_float), ('b16f32', ctypes.c_float)):
         f = getattr(so, f'lsn_lifx_fwd_{tag}')
-        f.argtypes, f.restype = [p, p, p, p, p, p, i64, i64, i64, real, real], None
+        f.argtypes, f.restype = [p, p, p, p, p, p, i64, i64, i64, i64, real, real], None
         f = getattr(so, f'lsn_lifx_bwd_{tag}')
-        f.argtypes, f.restype = [p, p, p, p, p, p, p, i64, i64, real, real, real], None
+        f.argtypes, f.restype = [p, p, p, p, p, p, p, i64, i64, i64, real, real, real], None
 
 
 def lib() -> ctypes.CDLL | None:
@@ -371,6 +371,52 @@ def _order_ptr(order: Tensor | None, n: int) -> int | None:
     return _ptr(order)
 
 
+#: neurons per position below which a LIF sequence runs on one thread (the split costs a
+#: few tens of microseconds)
+_MIN_SPLIT = 1 << 14
+_pool_lock = threading.Lock()
+_pool: dict[str, Any] = {'exec': None, 'size': 0}
+
+
+def _column_ranges(w: int) -> list[tuple[int, int]]:
+    """Disjoint column ranges of a ``w``-neuron sequence for ``torch.get_num_threads()``
+    threads (a multiple of 16 values each: no two threads write one cache line)."""
+    t = min(torch.get_num_threads(), w // _MIN_SPLIT)
+    if t <= 1:
+        return [(0, w)]
+    step = ((w + t - 1) // t + 15) // 16 * 16
+    return [(a, min(a + step, w)) for a in range(0, w, step)]
+
+
+def _columns(call: Any, w: int) -> None:
+    """``call(j0, j1)`` over :func:`_column_ranges` of ``w``, the ranges after the first on
+    a thread pool (the kernels release the GIL), the first on this thread."""
+    ranges = _column_ranges(w)
+    if len(ranges) == 1:
+        call(0, w)
+        return
+    with _pool_lock:
+        if _pool['size'] < len(ranges) - 1:
+            from concurrent.futures import ThreadPoolExecutor
+            if _pool['exec'] is not None:
+                _pool['exec'].shutdown(wait=False)
+            _pool.update(exec=ThreadPoolExecutor(len(ranges) - 1,
+                                                 thread_name_prefix='lsn_lif'),
+                         size=len(ranges) - 1)
+        ex = _pool['exec']
+    futs = [ex.submit(call, a, b) for a, b in ranges[1:]]
+    try:
+        call(*ranges[0])
+    finally:
+        for f in futs:
+            f.result()
+
+
+def _at(t: Tensor | None, j: int) -> int | None:
+    """Address of value ``j`` of contiguous ``t`` (``None`` stays ``None``)."""
+    return None if t is None else _ptr(t) + j * t.element_size()
+
+
 def lifx_forward(i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None, v_seq: Tensor,
                  z_seq: Tensor, decay: float, u_th: float) -> None:
     """LIF over dim 0 of ``i_seq (n, ...)`` visited in ``order`` (``None``: natural),
@@ -383,9 +429,12 @@ def lifx_forward(i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None, v_
     w = i_seq.numel() // max(n, 1)
     if v_seq.numel() not in (w, n * w):
         raise ValueError(f'v_seq has {v_seq.numel()} values: one position ({w}) or all')
-    getattr(lib(), f'lsn_lifx_fwd_{tag}')(
-        _ptr(i_seq), _ptr(v0), _ptr(z0), _order_ptr(order, n), _ptr(v_seq), _ptr(z_seq), n,
-        w, w if v_seq.numel() == n * w and n > 1 else 0, real(decay), real(u_th))
+    fn, op = getattr(lib(), f'lsn_lifx_fwd_{tag}'), _order_ptr(order, n)
+    vs = w if v_seq.numel() == n * w and n > 1 else 0
+    for t in (i_seq, v0, z0, v_seq, z_seq):
+        _ptr(t)   # contiguous, checked once
+    _columns(lambda a, b: fn(_at(i_seq, a), _at(v0, a), _at(z0, a), op, _at(v_seq, a),
+                             _at(z_seq, a), n, b - a, w, vs, real(decay), real(u_th)), w)
 
 
 def lifx_backward(v_seq: Tensor, gz_seq: Tensor | None, gv_seq: Tensor | None,
@@ -397,9 +446,12 @@ def lifx_backward(v_seq: Tensor, gz_seq: Tensor | None, gv_seq: Tensor | None,
     n = v_seq.shape[0]
     w = v_seq.numel() // max(n, 1)
     carry = torch.empty(w, dtype=v_seq.dtype)
-    getattr(lib(), f'lsn_lifx_bwd_{tag}')(
-        _ptr(v_seq), _ptr(gz_seq), _ptr(gv_seq), _order_ptr(order, n), _ptr(gi),
-        _ptr(g_first), _ptr(carry), n, w, real(decay), real(u_th), real(a))
+    fn, op = getattr(lib(), f'lsn_lifx_bwd_{tag}'), _order_ptr(order, n)
+    for t in (v_seq, gz_seq, gv_seq, gi, g_first):
+        _ptr(t)
+    _columns(lambda j0, j1: fn(_at(v_seq, j0), _at(gz_seq, j0), _at(gv_seq, j0), op,
+                               _at(gi, j0), _at(g_first, j0), _at(carry, j0), n, j1 - j0, w,
+                               real(decay), real(u_th), real(a)), w)
 
 
 def srm_fire(psp: Tensor, hr: Tensor, gr: Tensor, u_seq: Tensor, fired: Tensor,
