@@ -18,6 +18,12 @@ with ``lsn-ros convert``), or ``--tactilesgnet DIR`` for a TactileSGNet release 
 The JSON (``--json OUT``) is rewritten after every round, so a long run that is stopped
 still leaves the rounds it finished (``completed_splits``).
 
+``--jobs J`` runs the rounds in J worker processes (:func:`job_plan`): J streams of whole
+rounds, one core each, then the rounds left over (5 rounds on 2 jobs: one) side by side
+with the freed cores as torch threads, so no core idles while the last round trains. The
+parts are merged (:func:`merge_reports`) into the same report a serial run writes, with
+``parallel_plan`` saying which round ran where and with how many threads.
+
 The linear anchor (``--model anchor``, :mod:`lsn_ros.anchor`) runs through the same
 protocol: per round, its chunk count k, log-or-not and C are picked on a validation split
 carved from the round's training part (``--anchor-val-frac``, 0.2) and it is refitted on
@@ -329,6 +335,87 @@ def merge_reports(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def job_plan(rounds: Sequence[int], jobs: int, cpus: int) -> list[list[dict[str, Any]]]:
+    """Phases of ``--jobs``: each phase is parts run concurrently, each part
+    ``{'rounds': [...], 'threads': t}``. Phase 1: ``jobs`` streams over the first
+    ``len(rounds) // jobs * jobs`` rounds (round-robin), ``cpus // jobs`` threads each;
+    phase 2: the remaining rounds one per part, sharing all ``cpus``.
+
+    >>> job_plan([0, 1, 2, 3, 4], 2, 2)
+    [[{'rounds': [0, 2], 'threads': 1}, {'rounds': [1, 3], 'threads': 1}], [{'rounds': [4], 'threads': 2}]]
+    """
+    rounds, jobs, cpus = list(rounds), max(1, int(jobs)), max(1, int(cpus))
+    n_full = len(rounds) // jobs * jobs
+    phases = []
+    if n_full:
+        phases.append([{'rounds': rounds[j:n_full:jobs], 'threads': max(1, cpus // jobs)}
+                       for j in range(jobs)])
+    tail = rounds[n_full:]
+    if tail:
+        phases.append([{'rounds': [r], 'threads': max(1, cpus // len(tail))} for r in tail])
+    return phases
+
+
+def _job(ns: argparse.Namespace) -> None:
+    """One ``--jobs`` worker (a spawned process): this part's rounds as a plain run."""
+    rc = run(ns)
+    if rc:
+        raise SystemExit(rc)
+
+
+def _run_jobs(args: argparse.Namespace) -> int:
+    """``--jobs``: the plan's phases of worker processes, then one merged report."""
+    import multiprocessing as mp
+    rounds = list(range(args.splits)) if args.rounds is None else list(args.rounds)
+    if not rounds:
+        print('lsn-ros crossval: error: no rounds to run', file=sys.stderr)
+        return 2
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    phases = job_plan(rounds, args.jobs, cpus)
+    ctx = mp.get_context('spawn')
+    t0 = time.perf_counter()
+    parts: list[Path] = []
+    plan_rec = []
+    for ph, phase in enumerate(phases):
+        procs = []
+        for part in phase:
+            out = Path(f'{args.json}.part{len(parts)}.json')
+            parts.append(out)
+            plan_rec.append({**part, 'phase': ph + 1})
+            ns = argparse.Namespace(**{**vars(args), 'jobs': 1, 'rounds': part['rounds'],
+                                       'threads': part['threads'], 'json': str(out),
+                                       'save_ckpt': args.save_ckpt if rounds[-1] in
+                                       part['rounds'] else None})
+            proc = ctx.Process(target=_job, args=(ns,), name=f'crossval-part{len(parts)}')
+            proc.start()
+            procs.append((proc, part))
+        try:
+            for proc, _ in procs:
+                proc.join()
+        except BaseException:
+            for proc, _ in procs:
+                proc.terminate()
+            raise
+        failed = [part['rounds'] for proc, part in procs if proc.exitcode != 0]
+        if failed:
+            print(f'lsn-ros crossval: error: the worker(s) for rounds {failed} failed (see '
+                  f'above); the finished parts are in {args.json}.part*.json', file=sys.stderr)
+            return 2
+    rep = merge_reports([json.loads(p.read_text()) for p in parts])
+    rep.update(wall_time_s=time.perf_counter() - t0, parallel_plan=plan_rec, jobs=args.jobs)
+    Path(args.json).write_text(json.dumps(rep, indent=1))
+    for p in parts:
+        p.unlink()
+    print(f"{rep['model']}: accuracy {rep['accuracy_mean']:.4f} ± {rep['accuracy_std']:.4f} "
+          f"(honest, {rep['select']}); best-epoch-on-test (paper's optimistic protocol) "
+          f"{rep['best_epoch_accuracy_mean']:.4f}; {rep['wall_time_s']:.0f} s on "
+          f"{args.jobs} jobs -> {args.json}")
+    return 0
+
+
 def _name_of(sources: Any) -> str:
     if isinstance(sources, dict) and 'class_subset' in sources:
         return f"{_name_of(sources.get('parent'))} classes {sources['class_subset']}"
@@ -382,6 +469,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--device', default='auto',
                    help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
     p.add_argument('--threads', type=int, default=None)
+    p.add_argument('--jobs', type=int, default=1, metavar='J',
+                   help='run the rounds in J processes (J streams of rounds on a core each, '
+                        'then the leftover rounds with the freed cores as threads; one '
+                        'merged report)')
     p.add_argument('--json', required=True, metavar='OUT')
     p.add_argument('--save-ckpt', default=None, metavar='CKPT',
                    help="also save the last round's model (for eval / energy)")
@@ -410,6 +501,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.model:
         print('lsn-ros crossval: error: --model is required', file=sys.stderr)
         return 2
+    if getattr(args, 'jobs', 1) > 1:
+        return _run_jobs(args)
     try:
         from .data.layout import resolve_layout
         layout = resolve_layout(args.layout)

@@ -116,8 +116,7 @@ def accuracy_table(res: Path) -> tuple[list[str], list[str]]:
             splits += f' (recipe: {full})'
         wall = f'{rep["wall_time_s"] / 60:.1f} min'
         if rep.get('parallel_parts', 1) > 1:
-            wall += (f' ({rep["parallel_parts"]} processes in parallel; '
-                     f'{rep["wall_time_serial_s"] / 60:.0f} min summed)')
+            wall += f' ({_parallel(rep)}; {rep["wall_time_serial_s"] / 60:.0f} min summed)'
         lines.append(f'| {label} | {kind} | {acc} | '
                      f'{_pct(rep["best_epoch_accuracy_mean"], rep.get("best_epoch_accuracy_std"))}'
                      f' | {splits} | {wall} | {p0 if p0 else "—"} | '
@@ -191,9 +190,25 @@ def anchor_goals(res: Path) -> list[str]:
         prec = (rep.get('recipe') or {}).get('precision') or 'fp32'
         out.append(f'- the 5-round default Hybrid_LIF_GNN protocol ≤ {PROTOCOL_GOAL_S // 60} '
                    f'min on the 2-core CPU: **{"met" if ok else "not met"}** — '
-                   f'{w / 60:.1f} min wall ({rep.get("parallel_parts", 1)} processes, '
-                   f'{prec}).')
+                   f'{w / 60:.1f} min wall ({_parallel(rep)}, {prec}).')
     return out
+
+
+def _parallel(rep: dict) -> str:
+    """How a report's rounds ran: ``lsn-ros crossval --jobs`` (its plan's phases) or parts
+    merged by hand (``--merge``)."""
+    plan = rep.get('parallel_plan')
+    if not plan:
+        n = rep.get('parallel_parts', 1)
+        return f'{n} processes in parallel' if n > 1 else '1 process'
+    phases = []
+    for ph in sorted({p['phase'] for p in plan}):
+        parts = [p for p in plan if p['phase'] == ph]
+        rounds = ' ‖ '.join('{' + ','.join(str(r) for r in p['rounds']) + '}' for p in parts)
+        th = sorted({p['threads'] for p in parts})
+        phases.append(f'{rounds} on {"/".join(map(str, th))} thread'
+                      + ('s' if th != [1] else '') + ' each' * (len(parts) > 1))
+    return f'--jobs {rep.get("jobs", len(plan))}: ' + ', then '.join(phases)
 
 
 #: a lever replaces a default only if, on EVERY dataset, its final-epoch and last-5-epoch
@@ -305,8 +320,7 @@ def goals(res: Path) -> list[str]:
         verdict = ('met' if ok and not short else
                    f'met only for the shortened run ({rep["epochs"]} of the recipe\'s {full} '
                    'epochs)' if ok else 'not met')
-        par = (f', {rep["parallel_parts"]} processes in parallel, '
-               f'{rep["wall_time_serial_s"] / 60:.0f} min summed' if
+        par = (f', {_parallel(rep)}, {rep["wall_time_serial_s"] / 60:.0f} min summed' if
                rep.get('parallel_parts', 1) > 1 else '')
         prec = (rep.get('recipe') or {}).get('precision')
         if prec and prec != 'fp32':

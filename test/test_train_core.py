@@ -548,3 +548,34 @@ def test_accuracy_passes_use_the_models_eval_batch_size(monkeypatch):
     m.train()
     fit(m, ds.subset(range(8)), test_ds=ds.subset(range(8, 19)), epochs=1, seed=0)
     assert seen[-3:] == [5, 5, 1]    # the test log after the epoch's training batches
+
+
+def test_crossval_jobs_equals_the_serial_run(tmp_path, capsys):
+    """--jobs 2 (worker processes: streams of rounds, then the leftover round with the
+    freed cores as threads) writes the serial run's report, plus where each round ran."""
+    from lsn_ros.cli import main
+    from lsn_ros.checkpoint import read_raw
+    from lsn_ros.crossval import job_plan
+    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
+    base = ['crossval', '--tactilesgnet', str(folder), '--model', 'test_tiny', '--plugin',
+            'train_tiny_model', '--splits', '3', '--epochs', '2']
+    one, two, ck = tmp_path / 'one.json', tmp_path / 'two.json', tmp_path / 'last.pt'
+    assert main([*base, '--json', str(one)]) == 0
+    assert main([*base, '--json', str(two), '--jobs', '2', '--save-ckpt', str(ck)]) == 0
+    a, b = json.loads(one.read_text()), json.loads(two.read_text())
+    assert b['accuracy_per_split'] == a['accuracy_per_split']
+    assert b['best_epoch_accuracy_per_split'] == a['best_epoch_accuracy_per_split']
+    keep = ('epoch', 'loss', 'train_acc', 'test_acc')
+    assert [[{k: e[k] for k in keep} for e in h] for h in b['histories']] == [
+        [{k: e[k] for k in keep} for e in h] for h in a['histories']]
+    cpus = len(os.sched_getaffinity(0))
+    assert b['parallel_plan'] == [
+        {'rounds': [0], 'threads': max(1, cpus // 2), 'phase': 1},
+        {'rounds': [1], 'threads': max(1, cpus // 2), 'phase': 1},
+        {'rounds': [2], 'threads': cpus, 'phase': 2}]
+    assert read_raw(ck)['provenance']['crossval_round'] == 2
+    assert not list(tmp_path.glob('two.json.part*'))     # merged, then removed
+    assert '2 jobs' in capsys.readouterr().out
+    assert job_plan([0, 1, 2, 3, 4], 2, 2)[1] == [{'rounds': [4], 'threads': 2}]
+    assert job_plan([3, 4], 3, 2) == [[{'rounds': [3], 'threads': 1},
+                                       {'rounds': [4], 'threads': 1}]]
