@@ -114,3 +114,32 @@ def test_spin_until_done_keeps_no_callback_per_executed_callback(rclpy_context):
     finally:
         ex.shutdown(timeout_sec=0.1)
         node.destroy_node()
+
+
+def test_a_fault_counted_while_diagnostics_publish_warns_in_the_row_showing_it(
+        frames_classifier, monkeypatch):
+    """A QoS event or a drop can be counted by another callback while the diagnostics
+    timer builds its row. The row's level and its counters must come from one snapshot:
+    a row that shows a counter higher than the row before it is WARN."""
+    node, _ = frames_classifier
+    rows = []
+    monkeypatch.setattr(node._diag_pub, 'publish', lambda arr: rows.append(arr.status[0]))
+    reads = {'n': 0}
+    real = type(node).health_counters
+
+    def counters(self):
+        reads['n'] += 1   # the fault lands after the 2nd read: while the 1st row is built
+        c = real(self)
+        c['qos_incompatible'] = int(reads['n'] > 2)
+        return c
+    monkeypatch.setattr(type(node), 'health_counters', counters)
+    node.restart_health_period()
+    for _ in range(3):
+        node.publish_diagnostics()
+    seen = [int({kv.key: kv.value for kv in st.values}['qos_incompatible']) for st in rows]
+    levels = [int.from_bytes(st.level, 'little') if isinstance(st.level, bytes)
+              else int(st.level) for st in rows]
+    assert seen[-1] == 1, seen
+    for i, (v, lv) in enumerate(zip(seen, levels)):
+        if v > (seen[i - 1] if i else 0):
+            assert lv == 1, (seen, levels)

@@ -748,12 +748,14 @@ class EventNode(Node):
         make the status WARN; the counters stay cumulative."""
         self._health_prev = self.health_counters()
 
-    def health(self) -> tuple[int, str, dict[str, int]]:
+    def health(self, counters: dict[str, int] | None = None
+               ) -> tuple[int, str, dict[str, int]]:
         """``(level, message, faults of this period)`` for the period since the last call
         (or :meth:`restart_health_period`): WARN when input went stale while something
         is active, or a fault counter grew in the period; else OK. Only the
-        diagnostics timer should call it (it ends the period)."""
-        counters = self.health_counters()
+        diagnostics timer should call it (it ends the period). ``counters``: the
+        :meth:`health_counters` snapshot the caller also publishes (default: taken now)."""
+        counters = self.health_counters() if counters is None else counters
         prev = getattr(self, '_health_prev', {})
         self._health_prev = counters
         faults = {k: v - prev.get(k, 0) for k, v in counters.items() if v > prev.get(k, 0)}
@@ -790,14 +792,17 @@ class EventNode(Node):
         self._rate = self._events_window / dt
         self._events_window, self._window_t = 0, now
         p50, p99 = self.latency.percentiles_ms()
-        level, message, _ = self.health()
+        # one snapshot for the level and the published counters: a fault counted between
+        # two snapshots would show in this row's values under an OK level (and WARN only
+        # one period later)
+        counters = self.health_counters()
+        level, message, _ = self.health(counters)
         st = DiagnosticStatus()
         st.name = f'{self.get_name()}: tactile {self.task}'
         st.hardware_id = self.hardware_id()
         st.level = DiagnosticStatus.WARN if level else DiagnosticStatus.OK
         st.message = message
         age = self.input_age_s()
-        counters = self.health_counters()
         kv = [('model', self.model_name), ('checkpoint', self.checkpoint_path),
               ('input', self.input_state()),
               ('last_input_age_s', 'none' if age is None else f'{age:.3f}'),
@@ -806,10 +811,10 @@ class EventNode(Node):
               ('events_total', str(self.events_total)),
               ('packets_received', str(self.packets + len(self._queue) + self._queue.dropped)),
               ('packets_processed', str(self.packets)),
-              ('packets_dropped_queue_full', str(self._queue.dropped)),
+              ('packets_dropped_queue_full', str(counters['packets_dropped_queue_full'])),
               ('queue_depth', str(len(self._queue))),
               ('queue_high_water', str(self._queue.high_water)),
-              ('invalid_packets', str(sum(self.invalid.values())))]
+              ('invalid_packets', str(counters['invalid_packets']))]
         kv += [(k, str(v)) for k, v in counters.items()
                if k not in ('packets_dropped_queue_full', 'invalid_packets')]
         kv += self.input_diagnostic_values()
