@@ -288,7 +288,9 @@ def validation_section(res: Path) -> list[str]:
         datasets = {r['dataset'] for r in runs if r['model'] == model}
         chosen = all(wins) and {r['dataset'] for r in rs} == datasets and len(datasets) > 1
         base_tag = rs[0].get('baseline') or 'base'
-        lines.append(f'- {model} `{tag}` vs `{base_tag}` — ' + '; '.join(verdicts) + '. ' +
+        note = next((r['note'] for r in rs if r.get('note')), None)
+        lines.append(f'- {model} `{tag}` vs `{base_tag}` — ' + (f'({note}) ' if note else '')
+                     + '; '.join(verdicts) + '. ' +
                      ('Better on every dataset by the rule: it became the default recipe '
                       '(the 5-round rows above run it; chosen on validation, not on them).'
                       if chosen else 'Not enough evidence: default unchanged.'))
@@ -509,9 +511,25 @@ PYG_TAIL = (
     'the timed p50). The big items each stream a tensor of ~5 M values per layer through '
     'memory (T·N·L·64 for the spatial conv layer, L·N·T·64 for the temporal one): the LIF '
     'recurrences forward and backward, the FC1 products and the conv weight gradients. '
-    'Since the last report, the LIF kernels read bf16 currents and visit the LLIF order in'
-    ' place (no cast or permuted copies), the optimizer is fused, and glibc keeps freed '
-    'step memory (no page faults per step).\n'
+    'Earlier on 16 Dec the LIF kernels came to read bf16 currents and visit the LLIF order'
+    ' in place (no cast or permuted copies), the optimizer was fused, and glibc came to '
+    'keep freed step memory (no page faults per step). Since then (bf16 77.5 → 64 ms, fp32'
+    ' 172 → 123 ms on the Objects-v0 shape):\n'
+    '\n'
+    "- the C kernels are compiled for this CPU's vector units (`-march=native`, bitwise "
+    'the portable build, tested): the bf16 LIF backward went from 19 to 12 ms per step;\n'
+    '- the TAGConv bias is one more weight column on an input feature of ones, so one '
+    'matmul writes the conv output (no bias broadcast pass) and the weight-gradient matmul '
+    'gives the bias gradient (no column-sum pass): 71.6 → 68.7 ms at p50 of 58 interleaved'
+    ' steps each.\n'
+    '\n'
+    'The machine was noisy that hour. Back-to-back runs of the same code gave the '
+    'reference loop 12.0×, 13.0× and 13.2× our bf16 step (the table shows the middle '
+    'one) and 6.0×, 6.25×, 6.75× and 8.0× our fp32 step (the table: 6.25×; the literal '
+    'loop alone ranged 741–1249 ms). The two-finger `nodes` row (twice the tensors of the'
+    ' one-finger model) ranged 375–495 ms per step, with and without `-march=native`; it '
+    'is the least certain row. The fp32 breakdown is left out: in two runs its profiled '
+    'steps summed to ~4× the timed step (the profiler, not the step; we did not chase it).\n'
     '\n'
     'The issue suspected the dense FC1 products on mostly-zero spikes (2–7 % ones on '
     'Objects-v0). A CSR kernel that skips the zeros was measured on this CPU and '

@@ -8,8 +8,8 @@
 # (one lr step, at 40) in bf16 mixed precision; the SRM models run their full published 500
 # epochs, TactileSGNet its 50 and CNN-3D its 200; the other comparison rows ran shortened
 # (see docs/results.md "Runs").
-# Long runs go as two processes (rounds {0,1,2} and {3,4}) merged afterwards, one torch
-# thread each (on a 2-core box one thread per process is fastest).
+# Long runs use `crossval --jobs 2`: two worker processes of one torch thread each (on a
+# 2-core box one thread per process is fastest), then the fifth round on both cores.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$ROOT/scripts/setup_env.sh"
@@ -30,14 +30,11 @@ cv() {  # model epochs json [extra args]
     --cache-dir "$W/cache" --name Objects-v0 --model "$m" --splits 5 --epochs "$e" \
     --threads 1 --json "$j" "$@"
 }
-two() {  # model epochs name [extra args]: rounds {0,1,2} || {3,4} (saves round 4), merged
+two() {  # model epochs name [extra args]: `crossval --jobs 2` (rounds {0,2} || {1,3}, then
+  # round 4 on both cores; saves round 4)
   local m=$1 e=$2 n=$3; shift 3
-  cv "$m" "$e" "$W/cv_${n}_a.json" --rounds 0 1 2 "$@" > "$W/cv_${n}_a.log" 2>&1 &
-  cv "$m" "$e" "$W/cv_${n}_b.json" --rounds 3 4 --save-ckpt "$W/${n}_r4.pt" "$@" \
-    > "$W/cv_${n}_b.log" 2>&1 &
-  wait
-  lsn-ros crossval --merge "$W/cv_${n}_a.json" "$W/cv_${n}_b.json" \
-    --json "$ROOT/docs/results/crossval_${n}.json"
+  cv "$m" "$e" "$ROOT/docs/results/crossval_${n}.json" --jobs 2 --save-ckpt "$W/${n}_r4.pt" \
+    "$@" > "$W/cv_${n}.log" 2>&1
 }
 two hybrid_lif_gnn "$EPOCHS_LIF" hybrid_lif_gnn --precision bf16
 two hybrid_srm_fc "$EPOCHS_SRM" hybrid_srm_fc
@@ -62,17 +59,10 @@ nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 --cach
 # both hybrids with their defaults on the second dataset (rounds {0,1,2} || {3,4}, merged)
 for m in hybrid_lif_gnn hybrid_srm_fc; do
   extra=(); [ "$m" = hybrid_lif_gnn ] && extra=(--precision bf16)
-  for part in "a 0 1 2" "b 3 4"; do
-    set -- $part
-    p=$1; shift
-    nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 \
-      --cache-dir "$W/cache" --name Objects-v0-hard18 --class-subset $HARD --model "$m" \
-      --splits 5 --threads 1 --rounds "$@" "${extra[@]}" --json "$W/cv_${m}_hard18_$p.json" \
-      > "$W/cv_${m}_hard18_$p.log" 2>&1 &
-  done
-  wait
-  lsn-ros crossval --merge "$W/cv_${m}_hard18_a.json" "$W/cv_${m}_hard18_b.json" \
-    --json "$ROOT/docs/results/crossval_${m}_hard18.json"
+  nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 \
+    --cache-dir "$W/cache" --name Objects-v0-hard18 --class-subset $HARD --model "$m" \
+    --splits 5 --jobs 2 "${extra[@]}" --json "$ROOT/docs/results/crossval_${m}_hard18.json" \
+    > "$W/cv_${m}_hard18.log" 2>&1
 done
 two cnn3d 200 cnn3d
 # the remaining comparison rows (run last, two processes at a time)
