@@ -290,10 +290,10 @@ def validation_section(res: Path) -> list[str]:
         base_tag = rs[0].get('baseline') or 'base'
         note = next((r['note'] for r in rs if r.get('note')), None)
         lines.append(f'- {model} `{tag}` vs `{base_tag}` — ' + (f'({note}) ' if note else '')
-                     + '; '.join(verdicts) + '. ' +
-                     ('Better on every dataset by the rule: it became the default recipe '
-                      '(the 5-round rows above run it; chosen on validation, not on them).'
-                      if chosen else 'Not enough evidence: default unchanged.'))
+                     + '; '.join(verdicts) + '.' + ('' if note else ' ' + (
+                         'Better on every dataset by the rule: it became the default recipe '
+                         '(the 5-round rows above run it; chosen on validation, not on them).'
+                         if chosen else 'Not enough evidence: default unchanged.')))
     lines.append('')
     return lines
 
