@@ -73,6 +73,52 @@ def test_dataset_matches_direct_binning_and_caches(two_bags, tmp_path):
     assert not other.cache_hit and other[0][0].shape == (78, 2, 50)
 
 
+def test_two_builders_of_one_cache_at_once_both_succeed(two_bags, tmp_path, monkeypatch):
+    """crossval --jobs starts workers that may build the same cache at once: writer A is
+    held after writing its temp file until writer B has written and replaced the cache;
+    both must succeed (a shared temp name would be gone, or mixed, under A) and leave one
+    readable cache and no temp file."""
+    import threading
+    import torch
+    paths = [p for p, _, _ in two_bags]
+    cache = tmp_path / 'cache'
+    real = torch.save
+    calls, lock, b_done = [], threading.Lock(), threading.Event()
+
+    def save(obj, f, *a, **k):
+        with lock:
+            calls.append(1)
+            me = len(calls)
+        real(obj, f, *a, **k)
+        if me == 1:
+            assert b_done.wait(60), 'writer B never finished'
+    monkeypatch.setattr(torch, 'save', save)
+    errs, out = [], {}
+
+    def build(k):
+        try:
+            out[k] = BagDataset(paths, CFG, cache_dir=cache)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errs.append(exc)
+        finally:
+            if k == 'b':
+                b_done.set()
+    ta = threading.Thread(target=build, args=('a',))
+    ta.start()
+    while not calls and ta.is_alive():
+        threading.Event().wait(0.01)
+    tb = threading.Thread(target=build, args=('b',))
+    tb.start()
+    tb.join(60)
+    ta.join(60)
+    assert not errs, errs
+    assert len(calls) == 2 and not out['a'].cache_hit and not out['b'].cache_hit
+    monkeypatch.setattr(torch, 'save', real)
+    again = BagDataset(paths, CFG, cache_dir=cache)
+    assert again.cache_hit and bool((again.x == out['a'].x).all())
+    assert [f.name for f in cache.iterdir() if f.name.endswith('.tmp')] == []
+
+
 def test_cache_invalidated_when_bag_content_changes(tmp_path):
     rng = np.random.default_rng(1)
     ev, marks = _session(rng, ['a', 'b'])

@@ -20,7 +20,9 @@ import dataclasses
 import hashlib
 import json
 import logging
+import os
 from pathlib import Path
+import tempfile
 from typing import Any, Sequence
 import warnings
 
@@ -324,13 +326,21 @@ class BagDataset(torch.utils.data.Dataset):
         return out
 
     def _save_cache(self, path: Path) -> None:
-        tmp = path.with_suffix('.tmp')
-        torch.save({'x': self.x, 'y': self.y, 'classes': self.classes,
-                    'windows': [dataclasses.asdict(w) for w in self.windows],
-                    'report': [dataclasses.asdict(r) for r in self.report],
-                    'layout': self.layout.to_dict(), 'binning': self.binning.to_dict(),
-                    'key': self.cache_key}, tmp)
-        tmp.replace(path)
+        """Write the cache atomically through a temp file of this writer's own: processes
+        that build the same cache at once (``crossval --jobs``) each replace the file
+        with a complete copy; a shared temp name would interleave their bytes."""
+        fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
+        try:
+            with os.fdopen(fd, 'wb') as f:
+                torch.save({'x': self.x, 'y': self.y, 'classes': self.classes,
+                            'windows': [dataclasses.asdict(w) for w in self.windows],
+                            'report': [dataclasses.asdict(r) for r in self.report],
+                            'layout': self.layout.to_dict(),
+                            'binning': self.binning.to_dict(), 'key': self.cache_key}, f)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
 
     def _load_cache(self, path: Path) -> None:
         d = torch.load(path, weights_only=True)
