@@ -56,7 +56,7 @@ cv anchor 0 "$ROOT/docs/results/crossval_anchor.json" > "$W/cv_anchor.log" 2>&1
 nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 --cache-dir "$W/cache" \
   --name Objects-v0-hard18 --class-subset $HARD --model anchor --splits 5 --threads 1 \
   --json "$ROOT/docs/results/crossval_anchor_hard18.json" > "$W/cv_anchor_hard18.log" 2>&1
-# both hybrids with their defaults on the second dataset (rounds {0,1,2} || {3,4}, merged)
+# both hybrids with their defaults on the second dataset (`crossval --jobs 2`)
 for m in hybrid_lif_gnn hybrid_srm_fc; do
   extra=(); [ "$m" = hybrid_lif_gnn ] && extra=(--precision bf16)
   nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 \

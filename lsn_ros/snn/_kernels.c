@@ -148,8 +148,8 @@ void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *or
 /* Its BPTT (neurons._LIFSeq._bptt, o recomputed from v) in reverse visiting order:     \
  * g = gz s (+ gv) + decay ((1 - o) - v s) g_next, s = [|v - u_th| < a]; g_next          \
  * is carried in T (`carry`, w values), gi written in TI; gfirst = g of the first visited  \
- * step, in T (the initial state's gradient). gz, gv may be NULL (zero). ld: the row stride \
- * of v, gz, gv and gi (w <= ld columns run). */               \
+ * step, in T (the initial state's gradient). gz, gv may be NULL (zero). ld: the row    \
+ * stride of v, gz, gv and gi (w <= ld columns run). */                                   \
 void lsn_lifx_bwd_##TAG(const T *v, const TZ *gz, const T *gv, const int64_t *order,      \
                         TI *gi, T *gfirst, T *carry, int64_t n, int64_t w, int64_t ld,    \
                         T decay, T u_th, T a) {                                           \

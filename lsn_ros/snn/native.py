@@ -412,9 +412,15 @@ def _columns(call: Any, w: int) -> None:
             f.result()
 
 
-def _at(t: Tensor | None, j: int) -> int | None:
-    """Address of value ``j`` of contiguous ``t`` (``None`` stays ``None``)."""
-    return None if t is None else _ptr(t) + j * t.element_size()
+def _bases(*tensors: Tensor | None) -> list[tuple[int, int] | None]:
+    """``(address, value size)`` of each contiguous tensor (``None`` stays ``None``),
+    checked once before any thread runs a range."""
+    return [None if t is None else (_ptr(t), t.element_size()) for t in tensors]
+
+
+def _at(base: tuple[int, int] | None, j: int) -> int | None:
+    """Address of value ``j`` from a :func:`_bases` entry."""
+    return None if base is None else base[0] + j * base[1]
 
 
 def lifx_forward(i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None, v_seq: Tensor,
@@ -431,10 +437,9 @@ def lifx_forward(i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None, v_
         raise ValueError(f'v_seq has {v_seq.numel()} values: one position ({w}) or all')
     fn, op = getattr(lib(), f'lsn_lifx_fwd_{tag}'), _order_ptr(order, n)
     vs = w if v_seq.numel() == n * w and n > 1 else 0
-    for t in (i_seq, v0, z0, v_seq, z_seq):
-        _ptr(t)   # contiguous, checked once
-    _columns(lambda a, b: fn(_at(i_seq, a), _at(v0, a), _at(z0, a), op, _at(v_seq, a),
-                             _at(z_seq, a), n, b - a, w, vs, real(decay), real(u_th)), w)
+    bi, b0, bz0, bv, bz = _bases(i_seq, v0, z0, v_seq, z_seq)
+    _columns(lambda a, b: fn(_at(bi, a), _at(b0, a), _at(bz0, a), op, _at(bv, a),
+                             _at(bz, a), n, b - a, w, vs, real(decay), real(u_th)), w)
 
 
 def lifx_backward(v_seq: Tensor, gz_seq: Tensor | None, gv_seq: Tensor | None,
@@ -447,11 +452,10 @@ def lifx_backward(v_seq: Tensor, gz_seq: Tensor | None, gv_seq: Tensor | None,
     w = v_seq.numel() // max(n, 1)
     carry = torch.empty(w, dtype=v_seq.dtype)
     fn, op = getattr(lib(), f'lsn_lifx_bwd_{tag}'), _order_ptr(order, n)
-    for t in (v_seq, gz_seq, gv_seq, gi, g_first):
-        _ptr(t)
-    _columns(lambda j0, j1: fn(_at(v_seq, j0), _at(gz_seq, j0), _at(gv_seq, j0), op,
-                               _at(gi, j0), _at(g_first, j0), _at(carry, j0), n, j1 - j0, w,
-                               real(decay), real(u_th), real(a)), w)
+    bv, bgz, bgv, bgi, bgf, bc = _bases(v_seq, gz_seq, gv_seq, gi, g_first, carry)
+    _columns(lambda j0, j1: fn(_at(bv, j0), _at(bgz, j0), _at(bgv, j0), op, _at(bgi, j0),
+                               _at(bgf, j0), _at(bc, j0), n, j1 - j0, w, real(decay),
+                               real(u_th), real(a)), w)
 
 
 def srm_fire(psp: Tensor, hr: Tensor, gr: Tensor, u_seq: Tensor, fired: Tensor,

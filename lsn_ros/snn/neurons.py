@@ -365,6 +365,7 @@ def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState |
             v0, z0 = state.v.to(mem).contiguous(), state.z.to(mem).contiguous()
         if native.usable(v0, z0):
             idx = check_order(order, n)
+            k = n - 1 if idx is None else int(idx[-1])   # the last visited position
             if not (torch.is_grad_enabled() and (x.requires_grad or v0.requires_grad
                                                  or z0.requires_grad)):
                 # inference: the same kernel keeps one row of potentials (no history for
@@ -373,11 +374,9 @@ def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState |
                 v_last = torch.empty(x.shape[1:], dtype=mem)
                 native.lifx_forward(x.contiguous(), v0, z0, idx, v_last, z_seq,
                                     float(p.decay), float(p.u_th))
-                k = n - 1 if idx is None else int(idx[-1])
                 return z_seq.movedim(0, dim), LIFState(v_last, z_seq[k].to(mem))
             z_seq, v_seq = _LIFSeqX.apply(x.contiguous(), v0, z0, idx, float(p.decay),
                                           float(p.u_th), float(p.a), zdt)
-            k = n - 1 if idx is None else int(idx[-1])
             return z_seq.movedim(0, dim), LIFState(v_seq[k], z_seq[k].to(mem))
     z_seq, last = _lif_seq_torch(_membrane_dtype(x), p, state, order)
     return (z_seq if spikes_dtype is None else z_seq.to(spikes_dtype)).movedim(0, dim), last

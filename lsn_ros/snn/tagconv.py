@@ -95,8 +95,9 @@ class DenseTAGConv(nn.Module):
         (``[W | b] [h; 1]``): one matmul writes the output, with no broadcast pass of the
         bias before it, and the bias gradient comes out of the weight-gradient matmul, with
         no column-sum pass over the output gradient. These are two of the few passes over
-        a layer's ~5 M outputs (a training step 6 % faster); the sum is ``W h + b`` up to
-        rounding (float64: 1e-15, tested against torch_geometric)."""
+        a layer's ~5 M outputs (a Hybrid_LIF_GNN bf16 step 4 % faster); the sum is
+        ``W h + b`` up to rounding (its gradients equal torch_geometric's to 1e-12
+        in float64, tested)."""
         if x.shape[-2:] != (self.n_nodes, self.in_channels):
             raise ValueError(f'DenseTAGConv: expected x of shape (..., V={self.n_nodes}, '
                              f'F={self.in_channels}), got {tuple(x.shape)}')
