@@ -115,6 +115,16 @@ static inline lsn_bf16 lsn_to_bf16(float f) {
     return (lsn_bf16)((c.u + (((c.u >> 16) & 1u) + 0x7FFFu)) >> 16);
 }
 #define LSN_ID(x) (x)
+/* The LIF loops over neurons j touch value j of each row only, some rows in place (the
+ * one-row potential of a forward without history, the BPTT carry). Without this hint the
+ * compiler's runtime alias check sees those rows overlap and takes the scalar loop. */
+#if defined(__clang__)
+#define LSN_IVDEP _Pragma("clang loop vectorize(assume_safety)")
+#elif defined(__GNUC__)
+#define LSN_IVDEP _Pragma("GCC ivdep")
+#else
+#define LSN_IVDEP
+#endif
 
 /* LIF over n positions visited in `order` (NULL: 0..n-1), inputs and outputs at their own
  * positions (no permuted copies), membrane in T, input i in TI, spikes o in TZ (16-bit
@@ -136,7 +146,7 @@ void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *or
         const TI *ik = i + p * ld;                                                        \
         T *vk = v + p * vs;                                                               \
         TZ *ok = o + p * ld;                                                              \
-        for (int64_t j = 0; j < w; ++j) {                                                 \
+        LSN_IVDEP for (int64_t j = 0; j < w; ++j) {                                       \
             T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j];                              \
             T x = LOADI(ik[j]) + (decay * vp[j]) * ((T)1 - op);                           \
             vk[j] = x;                                                                    \
@@ -147,7 +157,7 @@ void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *or
 }                                                                                         \
 /* Its BPTT (neurons._LIFSeq._bptt, o recomputed from v) in reverse visiting order:     \
  * g = gz s (+ gv) + decay ((1 - o) - v s) g_next, s = [|v - u_th| < a]; g_next          \
- * is carried in T (`carry`, w values), gi written in TI; gfirst = g of the first visited  \
+ * is carried in T (`carry`, w values), gi written in TI; gfirst = g of the first visited \
  * step, in T (the initial state's gradient). gz, gv may be NULL (zero). ld: the row    \
  * stride of v, gz, gv and gi (w <= ld columns run). */                                   \
 void lsn_lifx_bwd_##TAG(const T *v, const TZ *gz, const T *gv, const int64_t *order,      \
@@ -160,7 +170,7 @@ void lsn_lifx_bwd_##TAG(const T *v, const TZ *gz, const T *gv, const int64_t *or
         const T *gvk = gv ? gv + p * ld : NULL;                                           \
         TI *gk = gi + p * ld;                                                             \
         T *g = k ? carry : gfirst;                                                        \
-        for (int64_t j = 0; j < w; ++j) {                                                 \
+        LSN_IVDEP for (int64_t j = 0; j < w; ++j) {                                       \
             T s = FABS(vk[j] - u_th) < a ? (T)1 : (T)0;                                   \
             T acc = (gzk ? LOADZ(gzk[j]) : (T)0) * s;                                     \
             if (gvk) acc += gvk[j];                                                       \
@@ -176,6 +186,84 @@ void lsn_lifx_bwd_##TAG(const T *v, const TZ *gz, const T *gv, const int64_t *or
             gk[j] = STOREI(x);                                                            \
         }                                                                                 \
     }                                                                                     \
+}                                                                                         \
+/* The forward of a training step that keeps few potentials (checkpointed BPTT):    \
+ * lsn_lifx_fwd with the potential of each visited step k with k % m == m - 1 (not the  \
+ * last) written to checkpoint row k / m of `ck` (row stride ld), every other step to the \
+ * one row v (in place; it ends as the last visited step's potential, the state). A       \
+ * 16-bit-current layer then writes 2-byte spikes and ~4 / m bytes of potentials a value \
+ * instead of 2 + 4. */                                                                   \
+void lsn_lifx_fwdc_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *order,     \
+                         T *v, T *ck, TZ *o, int64_t n, int64_t w, int64_t ld, int64_t m, \
+                         T decay, T u_th) {                                               \
+    const T *vp = v0;                                                                     \
+    for (int64_t k = 0; k < n; ++k) {                                                     \
+        const int64_t p = order ? order[k] : k;                                           \
+        const TI *ik = i + p * ld;                                                        \
+        T *vk = (k % m == m - 1 && k < n - 1) ? ck + (k / m) * ld : v;                    \
+        TZ *ok = o + p * ld;                                                              \
+        LSN_IVDEP for (int64_t j = 0; j < w; ++j) {                                       \
+            T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j];                              \
+            T x = LOADI(ik[j]) + (decay * vp[j]) * ((T)1 - op);                           \
+            vk[j] = x;                                                                    \
+            ok[j] = TOZ(x < u_th ? (T)0 : (T)1);                                          \
+        }                                                                                 \
+        vp = vk;                                                                          \
+    }                                                                                     \
+}                                                                                         \
+/* Its BPTT (that of lsn_lifx_bwd) from the currents and the checkpoints: for each        \
+ * block of bw <= B columns and each segment of m visited steps, last segment first, the  \
+ * segment's potentials are recomputed from its checkpoint (v0 / o0 before the first)     \
+ * into `scratch` with the forward's operations in its order (bitwise its v), then the    \
+ * segment runs the reverse sweep. scratch: (m + 1) B values (the last B: the carry),     \
+ * sized to stay in cache; i, gz and gi are each read or written once, in row chunks of   \
+ * B values. gvl: the gradient of the returned state's potential (the last visited step;  \
+ * NULL: zero). ld: the row stride of i, ck, gz and gi (w <= ld columns run). */          \
+void lsn_lifx_bwdc_##TAG(const TI *i, const T *v0, const T *o0, const T *ck,              \
+                         const TZ *gz,                                                    \
+                         const T *gvl, const int64_t *order, TI *gi, T *gfirst,           \
+                         T *scratch, int64_t n, int64_t w, int64_t ld, int64_t m,         \
+                         int64_t B, T decay, T u_th, T a) {                               \
+    T *carry = scratch + m * B;                                                           \
+    for (int64_t j0 = 0; j0 < w; j0 += B) {                                               \
+        const int64_t bw = w - j0 < B ? w - j0 : B;                                       \
+        for (int64_t k0 = (n - 1) / m * m; k0 >= 0; k0 -= m) {                            \
+            const int64_t k1 = k0 + m < n ? k0 + m : n;                                   \
+            const T *vp = k0 ? ck + (k0 / m - 1) * ld + j0 : v0 + j0;                     \
+            for (int64_t k = k0; k < k1; ++k) {                                           \
+                const TI *ik = i + (order ? order[k] : k) * ld + j0;                      \
+                T *vk = scratch + (k - k0) * bw;                                          \
+                LSN_IVDEP for (int64_t j = 0; j < bw; ++j) {                              \
+                    T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j0 + j];                 \
+                    vk[j] = LOADI(ik[j]) + (decay * vp[j]) * ((T)1 - op);                 \
+                }                                                                         \
+                vp = vk;                                                                  \
+            }                                                                             \
+            for (int64_t k = k1 - 1; k >= k0; --k) {                                      \
+                const int64_t p = order ? order[k] : k;                                   \
+                const T *vk = scratch + (k - k0) * bw;                                    \
+                const TZ *gzk = gz ? gz + p * ld + j0 : NULL;                             \
+                const T *gvk = (gvl && k == n - 1) ? gvl + j0 : NULL;                     \
+                TI *gk = gi + p * ld + j0;                                                \
+                T *g = k ? carry : gfirst + j0;                                           \
+                LSN_IVDEP for (int64_t j = 0; j < bw; ++j) {                              \
+                    T s = FABS(vk[j] - u_th) < a ? (T)1 : (T)0;                           \
+                    T acc = (gzk ? LOADZ(gzk[j]) : (T)0) * s;                             \
+                    if (gvk) acc += gvk[j];                                               \
+                    T x;                                                                  \
+                    if (k == n - 1) {                                                     \
+                        x = acc;                                                          \
+                    } else {                                                              \
+                        T ok = vk[j] < u_th ? (T)0 : (T)1;                                \
+                        T coef = (-(vk[j] * s) + ((T)1 - ok)) * decay;                    \
+                        x = acc + coef * carry[j];                                        \
+                    }                                                                     \
+                    g[j] = x;                                                             \
+                    gk[j] = STOREI(x);                                                    \
+                }                                                                         \
+            }                                                                             \
+        }                                                                                 \
+    }                                                                                     \
 }
 
 LSN_LIFX(double, double, double, f64, LSN_ID, LSN_ID, LSN_ID, LSN_ID, fabs)
@@ -184,4 +272,4 @@ LSN_LIFX(float, lsn_bf16, lsn_bf16, b16b16, lsn_from_bf16, lsn_to_bf16, lsn_from
          lsn_to_bf16, fabsf)
 LSN_LIFX(float, lsn_bf16, float, b16f32, lsn_from_bf16, LSN_ID, LSN_ID, lsn_to_bf16, fabsf)
 
-int lsn_kernels_version(void) { return 6; }
+int lsn_kernels_version(void) { return 7; }

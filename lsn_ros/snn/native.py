@@ -47,6 +47,7 @@ import torch
 from torch import Tensor
 
 __all__ = ['lib', 'available', 'status', 'lifx_tag', 'lifx_forward', 'lifx_backward',
+           'lifx_forward_ckpt', 'lifx_backward_ckpt', 'ckpt_interval',
            'srm_fire', 'srm_step', 'srm_fc_scan']
 
 _SRC = Path(__file__).with_name('_kernels.c')
@@ -279,6 +280,11 @@ def _declare(so: ctypes.CDLL) -> None:
         f.argtypes, f.restype = [p, p, p, p, p, p, i64, i64, i64, i64, real, real], None
         f = getattr(so, f'lsn_lifx_bwd_{tag}')
         f.argtypes, f.restype = [p, p, p, p, p, p, p, i64, i64, i64, real, real, real], None
+        f = getattr(so, f'lsn_lifx_fwdc_{tag}')
+        f.argtypes, f.restype = [p, p, p, p, p, p, p, i64, i64, i64, i64, real, real], None
+        f = getattr(so, f'lsn_lifx_bwdc_{tag}')
+        f.argtypes, f.restype = [p, p, p, p, p, p, p, p, p, p, i64, i64, i64, i64, i64, real,
+                                 real, real], None
 
 
 def lib() -> ctypes.CDLL | None:
@@ -455,6 +461,60 @@ def lifx_backward(v_seq: Tensor, gz_seq: Tensor | None, gv_seq: Tensor | None,
     bv, bgz, bgv, bgi, bgf, bc = _bases(v_seq, gz_seq, gv_seq, gi, g_first, carry)
     _columns(lambda j0, j1: fn(_at(bv, j0), _at(bgz, j0), _at(bgv, j0), op, _at(bgi, j0),
                                _at(bgf, j0), _at(bc, j0), n, j1 - j0, w, real(decay),
+                               real(u_th), real(a)), w)
+
+
+#: checkpointed BPTT (:func:`lifx_forward_ckpt`): columns per block and the potentials
+#: recomputed per block (steps x columns, 256 KB in float32, in a core's L2 cache)
+CKPT_COLUMNS = 4096
+_CKPT_VALUES = 1 << 16
+
+
+def ckpt_interval(n: int) -> int:
+    """Visited steps per checkpoint segment of an ``n``-step sequence."""
+    return max(1, min(n, _CKPT_VALUES // CKPT_COLUMNS - 1))
+
+
+def lifx_forward_ckpt(i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None,
+                      v_last: Tensor, ck: Tensor, z_seq: Tensor, m: int, decay: float,
+                      u_th: float) -> None:
+    """:func:`lifx_forward` for a checkpointed BPTT: spikes into ``z_seq``, the potential
+    of every ``m``-th visited step (not the last) into ``ck`` (``(n - 1) // m`` rows),
+    the last visited step's into ``v_last`` (see ``lsn_lifx_fwdc``)."""
+    tag, real = _LIFX[(i_seq.dtype, z_seq.dtype)]
+    n = i_seq.shape[0]
+    w = i_seq.numel() // max(n, 1)
+    if ck.numel() != (n - 1) // m * w or v_last.numel() != w:
+        raise ValueError(f'ck needs {(n - 1) // m} rows and v_last one of {w} values')
+    fn, op = getattr(lib(), f'lsn_lifx_fwdc_{tag}'), _order_ptr(order, n)
+    bi, b0, bz0, bv, bc, bz = _bases(i_seq, v0, z0, v_last, ck, z_seq)
+    _columns(lambda j0, j1: fn(_at(bi, j0), _at(b0, j0), _at(bz0, j0), op, _at(bv, j0),
+                               _at(bc, j0), _at(bz, j0), n, j1 - j0, w, m, real(decay),
+                               real(u_th)), w)
+
+
+def lifx_backward_ckpt(i_seq: Tensor, v0: Tensor, z0: Tensor, ck: Tensor,
+                       gz_seq: Tensor | None, gv_last: Tensor | None, order: Tensor | None,
+                       gi: Tensor, g_first: Tensor, m: int, z_dtype: torch.dtype,
+                       decay: float, u_th: float, a: float) -> None:
+    """BPTT of :func:`lifx_forward_ckpt` from its currents and checkpoints: the potentials
+    of each segment of ``m`` steps are recomputed in a cache-sized scratch, bitwise the
+    forward's (see ``lsn_lifx_bwdc``). ``gv_last``: gradient of the returned state's
+    potential (``None``: zero); ``gi``, ``g_first`` as in :func:`lifx_backward`."""
+    tag, real = _LIFX[(gi.dtype, z_dtype)]
+    n = i_seq.shape[0]
+    w = i_seq.numel() // max(n, 1)
+    ranges = _column_ranges(w)
+    block = CKPT_COLUMNS
+    scratch = torch.empty(len(ranges), (m + 1) * block, dtype=g_first.dtype)
+    slot = {r[0]: k for k, r in enumerate(ranges)}
+    fn, op = getattr(lib(), f'lsn_lifx_bwdc_{tag}'), _order_ptr(order, n)
+    bi, b0, bz0, bc, bgz, bgv, bgi, bgf = _bases(i_seq, v0, z0, ck, gz_seq, gv_last, gi,
+                                                 g_first)
+    base, row = _ptr(scratch), (m + 1) * block * scratch.element_size()
+    _columns(lambda j0, j1: fn(_at(bi, j0), _at(b0, j0), _at(bz0, j0), _at(bc, j0),
+                               _at(bgz, j0), _at(bgv, j0), op, _at(bgi, j0), _at(bgf, j0),
+                               base + slot[j0] * row, n, j1 - j0, w, m, block, real(decay),
                                real(u_th), real(a)), w)
 
 

@@ -296,32 +296,42 @@ class _LIFSeqX(torch.autograd.Function):
     - 16-bit input currents (bf16 autocast) are read as they are, their gradient written
       in bf16 (round to nearest even, as the cast's backward does), with the membrane and
       the BPTT carry in float32; spikes may be written in bf16 (0 / 1 are exact) for a
-      layer that feeds a bf16 matmul. Each saves a pass over the layer's tensor.
+      layer that feeds a bf16 matmul. Each saves a pass over the layer's tensor;
+    - the potentials are not kept: the forward keeps one row (the returned state) and
+      saves its input currents, and the backward recomputes the potentials block by block
+      in cache (bitwise the forward's) before each block's reverse sweep. Memory traffic
+      per value drops from 16 to 10 bytes under bf16 (8 + 8 to 4 + 6), and the layer
+      holds its 16-bit currents instead of 32-bit potentials until the backward.
+
+    Returns ``(z_seq, v_last)``: the spikes and the last visited step's potential.
     """
 
     @staticmethod
     def forward(ctx, i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None,
                 decay: float, u_th: float, a: float, z_dtype: torch.dtype
                 ):  # noqa: D102
-        v_seq = torch.empty(i_seq.shape, dtype=v0.dtype)
+        n = i_seq.shape[0]
+        m = native.ckpt_interval(n)
+        v_last = torch.empty(i_seq.shape[1:], dtype=v0.dtype)
+        ck = torch.empty(((n - 1) // m, *i_seq.shape[1:]), dtype=v0.dtype)
         z_seq = torch.empty(i_seq.shape, dtype=z_dtype)
-        native.lifx_forward(i_seq, v0, z0, order, v_seq, z_seq, decay, u_th)
+        native.lifx_forward_ckpt(i_seq, v0, z0, order, v_last, ck, z_seq, m, decay, u_th)
         ctx.set_materialize_grads(False)
-        ctx.save_for_backward(v_seq, v0, z0)
+        ctx.save_for_backward(i_seq, v0, z0, ck)
         ctx.order = order
-        ctx.consts = (decay, u_th, a, z_dtype, i_seq.dtype)
-        return z_seq, v_seq
+        ctx.consts = (m, decay, u_th, a, z_dtype)
+        return z_seq, v_last
 
     @staticmethod
-    def backward(ctx, gz_seq: Tensor | None, gv_seq: Tensor | None):  # noqa: D102
-        v_seq, v0, z0 = ctx.saved_tensors
-        decay, u_th, a, z_dtype, i_dtype = ctx.consts
-        gi = torch.empty(v_seq.shape, dtype=i_dtype)
-        g_first = torch.empty(v_seq.shape[1:], dtype=v_seq.dtype)
-        native.lifx_backward(
-            v_seq, None if gz_seq is None else gz_seq.to(z_dtype).contiguous(),
-            None if gv_seq is None else gv_seq.to(v_seq.dtype).contiguous(), ctx.order, gi,
-            g_first, z_dtype, decay, u_th, a)
+    def backward(ctx, gz_seq: Tensor | None, gv_last: Tensor | None):  # noqa: D102
+        i_seq, v0, z0, ck = ctx.saved_tensors
+        m, decay, u_th, a, z_dtype = ctx.consts
+        gi = torch.empty(i_seq.shape, dtype=i_seq.dtype)
+        g_first = torch.empty(i_seq.shape[1:], dtype=v0.dtype)
+        native.lifx_backward_ckpt(
+            i_seq, v0, z0, ck, None if gz_seq is None else gz_seq.to(z_dtype).contiguous(),
+            None if gv_last is None else gv_last.to(v0.dtype).contiguous(), ctx.order, gi,
+            g_first, m, z_dtype, decay, u_th, a)
         # the initial state enters the first visited step as decay * v0 * (1 - z0)
         return (gi, decay * (1.0 - z0) * g_first, -decay * v0 * g_first, None, None, None,
                 None, None)
@@ -366,18 +376,9 @@ def lif_seq(i_seq: Tensor, p: LIFParameters = LIFParameters(), state: LIFState |
         if native.usable(v0, z0):
             idx = check_order(order, n)
             k = n - 1 if idx is None else int(idx[-1])   # the last visited position
-            if not (torch.is_grad_enabled() and (x.requires_grad or v0.requires_grad
-                                                 or z0.requires_grad)):
-                # inference: the same kernel keeps one row of potentials (no history for
-                # a BPTT that will not run), a 4-byte store per value less
-                z_seq = torch.empty(x.shape, dtype=zdt)
-                v_last = torch.empty(x.shape[1:], dtype=mem)
-                native.lifx_forward(x.contiguous(), v0, z0, idx, v_last, z_seq,
-                                    float(p.decay), float(p.u_th))
-                return z_seq.movedim(0, dim), LIFState(v_last, z_seq[k].to(mem))
-            z_seq, v_seq = _LIFSeqX.apply(x.contiguous(), v0, z0, idx, float(p.decay),
-                                          float(p.u_th), float(p.a), zdt)
-            return z_seq.movedim(0, dim), LIFState(v_seq[k], z_seq[k].to(mem))
+            z_seq, v_last = _LIFSeqX.apply(x.contiguous(), v0, z0, idx, float(p.decay),
+                                           float(p.u_th), float(p.a), zdt)
+            return z_seq.movedim(0, dim), LIFState(v_last, z_seq[k].to(mem))
     z_seq, last = _lif_seq_torch(_membrane_dtype(x), p, state, order)
     return (z_seq if spikes_dtype is None else z_seq.to(spikes_dtype)).movedim(0, dim), last
 
