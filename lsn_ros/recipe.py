@@ -40,7 +40,8 @@ LOSS_SCALES = TRAIN_OPTIONS['loss_scale'][2]
 
 #: ``precision`` recipe values: ``fp32`` (default), or ``bf16`` = mixed precision
 #: (``torch.autocast``: the linear maps in bfloat16, membrane potentials, losses and the
-#: fp32 master weights in float32; used for the forward/backward passes of training only)
+#: fp32 master weights in float32; used for the forward/backward passes of training and
+#: the per-epoch test log, never for validation or the final evaluation)
 PRECISIONS = ('fp32', 'bf16')
 
 

@@ -18,7 +18,8 @@ Recipes (``TRAIN_DEFAULTS`` keys): ``optimizer`` (``adam`` | ``adamw`` | ``rmspr
 ``sgd``), ``lr``, ``weight_decay`` (the L2 term for RMSProp), ``amsgrad``, ``momentum``,
 ``batch_size``, ``epochs``, ``lr_step`` / ``lr_gamma`` (StepLR: ×gamma every step epochs;
 ``lr_step`` 0 = constant), ``grad_clip`` (max grad norm, 0 = none), ``precision``
-(``fp32`` | ``bf16`` mixed precision for the training passes; evaluation stays fp32),
+(``fp32`` | ``bf16`` mixed precision for the training passes and the per-epoch test log;
+validation and the final evaluation stay fp32),
 ``spike_drop`` / ``time_shift`` (training-time augmentation, :func:`lsn_ros.recipe.augment`;
 0 = off). The recipe code lives in :mod:`lsn_ros.recipe`, the dataset helpers in
 :mod:`lsn_ros.datasets`; this module holds the epoch loop and ``lsn-ros train``.
@@ -493,8 +494,8 @@ def _validate(state: _FitState, loop: _Loop, epoch: int, row: dict[str, Any],
               va: TensorSet | None, te: TensorSet | None) -> None:
     """Validation / test accuracy of the (EMA) weights into ``row``; with ``select='val'``
     keep the weights of the best validation epoch (latest among ties)."""
-    def acc(ds: TensorSet) -> float:
-        with Swapped(state.model, state.ema):
+    def acc(ds: TensorSet, precision: str = 'fp32') -> float:
+        with Swapped(state.model, state.ema), autocast(loop.device, precision):
             c, n = predict_tensor_set(state.model, ds, batch_size=loop.eval_batch_size,
                                       device=loop.device, info=loop.info)
         return c / max(n, 1)
@@ -508,7 +509,10 @@ def _validate(state: _FitState, loop: _Loop, epoch: int, row: dict[str, Any],
             weights = state.ema if state.ema is not None else state.model.state_dict()
             state.best_state = {k: v.detach().cpu().clone() for k, v in weights.items()}
     if te is not None:
-        row['test_acc'] = acc(te)
+        # only logged, never a decision: at the training passes' precision (a bf16 pass
+        # of Hybrid_LIF_GNN runs 2.5x faster than fp32 on a CPU with bf16 matmul units);
+        # validation, which picks weights, and the final evaluation stay fp32
+        row['test_acc'] = acc(te, loop.opts.precision)
 
 
 def _finish(state: _FitState, loop: _Loop) -> None:

@@ -317,6 +317,31 @@ def test_bf16_precision_trains_with_float32_master_weights():
         fit(_model(0), tr, recipe={'precision': 'fp8'})
 
 
+@pytest.mark.parametrize('precision', ['fp32', 'bf16'])
+def test_per_epoch_test_log_runs_at_the_training_precision_validation_in_fp32(
+        precision, monkeypatch):
+    """The per-epoch test accuracy is only logged, so it runs at the training precision
+    (bf16: the cheap pass); validation picks weights and stays fp32, like the final
+    evaluation."""
+    import lsn_ros.train as train_mod
+    ds = make_tensor_set()
+    tr, va, te = ds.subset(range(0, 36, 3)), ds.subset(range(1, 36, 3)), ds.subset(
+        range(2, 36, 3))
+    seen = []
+    real = train_mod.predict_tensor_set
+
+    def spy(model, s, **kw):
+        seen.append((len(s), torch.is_autocast_enabled('cpu')))
+        return real(model, s, **kw)
+    monkeypatch.setattr(train_mod, 'predict_tensor_set', spy)
+    h = fit(_model(0), tr, val_ds=va, test_ds=te, seed=1, select='val',
+            recipe={'precision': precision, 'epochs': 2})
+    assert len(h.epochs) == 2 and all('test_acc' in e and 'val_acc' in e for e in h.epochs)
+    # per epoch: validation (fp32), then the test log (autocast under bf16 only)
+    assert seen == [(len(va), False), (len(te), precision == 'bf16')] * 2
+    assert not torch.is_autocast_enabled('cpu')
+
+
 def test_augment_drops_and_shifts_spikes():
     from lsn_ros.recipe import augment
     g = torch.Generator().manual_seed(0)
