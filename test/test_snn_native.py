@@ -483,3 +483,38 @@ def test_lif_sequence_split_over_threads_is_bitwise_one_thread(dtype, monkeypatc
     assert native._column_ranges(3 * 201) == [(0, 208), (208, 416), (416, 603)]
     assert all(torch.equal(a, b) for a, b in zip(one, three))
     assert 0 < one[0].float().mean() < 1 and one[2].abs().sum() > 0
+
+
+@pytest.mark.parametrize('dtype', [torch.float32, torch.bfloat16])
+@pytest.mark.parametrize('values', [1 << 16, 4 * 32])      # m = 11 (one segment), m = 3
+def test_checkpointed_bptt_is_bitwise_the_stored_potential_bptt(dtype, values, casts_around,
+                                                              monkeypatch):
+    """Training keeps the potentials of every m-th visited step only and recomputes each
+    segment per column block in the backward: spikes, the last state and every gradient
+    (the state's included) must be bitwise those of the path that keeps all potentials,
+    across segment and column-block boundaries, in the LLIF order and from a state."""
+    monkeypatch.setattr(native, 'CKPT_COLUMNS', 32)     # 100 columns: blocks 32, 32, 32, 4
+    monkeypatch.setattr(native, '_CKPT_VALUES', values)
+    torch.manual_seed(8)
+    p = LIFParameters(u_th=0.5, decay=0.3, a=0.4)
+    n = 11
+    x = (torch.rand(4, n, 25) * 0.9).to(dtype)           # scan over dim 1: w = 4 * 25
+    st = LIFState(torch.rand(4, 25), (torch.rand(4, 25) < 0.5).float())
+    order = torch.randperm(n).tolist()
+    w = torch.randn(4, n, 25)
+
+    def run():
+        xx = x.clone().requires_grad_(True)
+        s = LIFState(*(t.clone().requires_grad_(True) for t in st))
+        z, last = lif_seq(xx, p, s, dim=1, order=order,
+                          spikes_dtype=torch.bfloat16 if dtype == torch.bfloat16 else None)
+        ((z.float() * w).sum() + (last.v * 0.7).sum()).backward()
+        return z.detach(), last.v.detach(), [xx.grad, s.v.grad, s.z.grad]
+    assert native.ckpt_interval(n) == (3 if values == 128 else n)
+    z_c, v_c, g_c = run()
+    casts_around()
+    z_s, v_s, g_s = run()
+    assert torch.equal(z_c, z_s) and 0 < z_c.float().mean() < 1
+    assert torch.equal(v_c, v_s)
+    for a, b in zip(g_c, g_s):
+        assert a.abs().sum() > 0 and torch.equal(a, b)
