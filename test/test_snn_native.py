@@ -392,10 +392,11 @@ def test_hybrid_lif_gnn_bf16_training_step_is_bitwise_the_cast_path(casts_around
 
 @pytest.mark.parametrize('bf16', [False, True])
 @pytest.mark.parametrize('with_state', [False, True])
-def test_lif_inference_keeps_no_history_and_equals_the_training_path(bf16, with_state):
-    """Without autograd, lif_seq keeps one row of potentials instead of the whole
-    sequence: the spikes and the last state must be bitwise those of the training path
-    (which keeps every potential for the BPTT), in the LLIF order and from a state."""
+def test_lif_inference_keeps_no_history_and_equals_the_training_path(bf16, with_state,
+                                                                   monkeypatch):
+    """Without autograd, lif_seq keeps one row of potentials and no checkpoint: the
+    spikes and the last state must be bitwise those of the training path (which keeps
+    checkpoints for the BPTT), in the LLIF order and from a state."""
     torch.manual_seed(4)
     p = LIFParameters(u_th=0.5, decay=0.3, a=0.4)
     x = torch.rand(6, 5, 7) * 0.9
@@ -405,9 +406,18 @@ def test_lif_inference_keeps_no_history_and_equals_the_training_path(bf16, with_
         state = LIFState(torch.rand(6, 7), (torch.rand(6, 7) < 0.5).float())
     order = [2, 0, 3, 1, 4]
     before = None if state is None else [t.clone() for t in state]
+    kept = []
+    real = native.lifx_forward_ckpt
+
+    def spy(i_seq, v0, z0, order, v_last, ck, *a):
+        kept.append(ck.numel())
+        return real(i_seq, v0, z0, order, v_last, ck, *a)
+    monkeypatch.setattr(native, 'lifx_forward_ckpt', spy)
     with torch.no_grad():
         z_i, last_i = lif_seq(x, p, state, dim=1, order=order)
+    monkeypatch.setattr(native, '_CKPT_VALUES', 4 * native.CKPT_COLUMNS)     # m = 3
     z_t, last_t = lif_seq(x.clone().requires_grad_(True), p, state, dim=1, order=order)
+    assert kept == [0, 6 * 7]        # inference: no checkpoint; training: step 3 of 5
     assert z_t.requires_grad and not z_i.requires_grad
     assert torch.equal(z_i, z_t.detach()) and 0 < z_i.float().mean() < 1
     assert torch.equal(last_i.v, last_t.v.detach()) and torch.equal(last_i.z, last_t.z.detach())

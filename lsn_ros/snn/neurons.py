@@ -297,11 +297,15 @@ class _LIFSeqX(torch.autograd.Function):
       in bf16 (round to nearest even, as the cast's backward does), with the membrane and
       the BPTT carry in float32; spikes may be written in bf16 (0 / 1 are exact) for a
       layer that feeds a bf16 matmul. Each saves a pass over the layer's tensor;
-    - the potentials are not kept: the forward keeps one row (the returned state) and
-      saves its input currents, and the backward recomputes the potentials block by block
-      in cache (bitwise the forward's) before each block's reverse sweep. Memory traffic
-      per value drops from 16 to 10 bytes under bf16 (8 + 8 to 4 + 6), and the layer
-      holds its 16-bit currents instead of 32-bit potentials until the backward.
+    - checkpointed BPTT: the forward keeps the potential of every ``m``-th visited step
+      (:func:`native.ckpt_interval`, 15 for long sequences) and saves its input currents;
+      the backward recomputes each segment of ``m`` steps, a column block at a time, in
+      an L2-sized scratch (bitwise the forward's potentials) before the segment's reverse
+      sweep. Under bf16 the forward moves 4 instead of 8 bytes per value (a conv layer's
+      LIF forward 4.1 -> 2.1 ms in a training step; the backward, which now recomputes,
+      takes as long as before), and the layer holds 16-bit currents instead of 32-bit
+      potentials until the backward. Without autograd no checkpoint is kept: one row of
+      potentials, the returned state.
 
     Returns ``(z_seq, v_last)``: the spikes and the last visited step's potential.
     """
@@ -311,7 +315,8 @@ class _LIFSeqX(torch.autograd.Function):
                 decay: float, u_th: float, a: float, z_dtype: torch.dtype
                 ):  # noqa: D102
         n = i_seq.shape[0]
-        m = native.ckpt_interval(n)
+        # without a backward to come (inference), no checkpoints: one row of potentials
+        m = native.ckpt_interval(n) if any(ctx.needs_input_grad[:3]) else max(n, 1)
         v_last = torch.empty(i_seq.shape[1:], dtype=v0.dtype)
         ck = torch.empty(((n - 1) // m, *i_seq.shape[1:]), dtype=v0.dtype)
         z_seq = torch.empty(i_seq.shape, dtype=z_dtype)
