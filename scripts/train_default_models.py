@@ -185,11 +185,14 @@ OBJECTS_SELECT: dict = {
     'train_seed': 1, 'test_seed': 2, 'train_per_class': 40, 'test_per_class': 10,
     'val_frac': 0.2, 'seed': 0, 'max_step_ms': 2.0,
     # candidates: Hybrid_SRM_FC's default recipe (the reference's RMSProp lr 1e-3, L2 0.5,
-    # 500 epochs, plus the augmentation chosen on real-data validation) and a fast recipe
-    # (lr 1e-2, no L2, 60 epochs) with issue 12's levers on it; Hybrid_LIF_GNN's default
-    # recipe on both finger layouts
+    # 500 epochs, plus the augmentation and the hidden width 128 chosen on real-data
+    # validation), the same with the previous default width 32, and a fast recipe (lr 1e-2,
+    # no L2, 60 epochs) with issue 12's levers on it; Hybrid_LIF_GNN's default recipe on
+    # both finger layouts
     'candidates': {
         'hybrid_srm_fc, default recipe': {
+            'model': 'hybrid_srm_fc', 'model_kwargs': {}, 'epochs': 500, 'recipe': {}},
+        'hybrid_srm_fc, default recipe, hidden 32 (the previous default)': {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 32}, 'epochs': 500,
             'recipe': {}},
         'hybrid_srm_fc, fast': {
@@ -209,6 +212,10 @@ OBJECTS_SELECT: dict = {
         'hybrid_srm_fc, fast, hidden 128': {
             'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 128}, 'epochs': 60,
             'recipe': {'lr': 1e-2, 'weight_decay': 0.0, **NO_AUG}},
+        'hybrid_srm_fc, fast, hidden 128 + spike drop 0.1, shift 5': {
+            'model': 'hybrid_srm_fc', 'model_kwargs': {'hidden': 128}, 'epochs': 60,
+            'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'spike_drop': 0.1,
+                       'time_shift': 5}},
         # Hybrid_LIF_GNN with its full default recipe (Adam amsgrad lr 1e-3, 50 epochs);
         # its per-bin live step is 1.0-1.7 ms at p50 (quiet machine), under max_step_ms
         'hybrid_lif_gnn, default recipe': {
@@ -241,8 +248,15 @@ def _step_cost_ms(model, reps: int = 200) -> list[float]:
 
 def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None,
                          per_class: int | None = None, models: list[str] | None = None,
-                         progress: bool = True, keep_dir: Path | None = None) -> dict:
-    """Train the objects candidates, pick on validation, write ``objects.pt`` + card."""
+                         progress: bool = True, keep_dir: Path | None = None,
+                         merge: Path | None = None) -> dict:
+    """Train the objects candidates, pick on validation, write ``objects.pt`` + card.
+
+    ``merge``: a kept ``objects_summary.json``; its rows for candidates not trained in
+    this call join the pick (same data, splits and seed), marked with the time they were
+    trained. A kept row can only be shipped if it is that run's shipped model, still in
+    ``out_dir/objects.pt`` (its checkpoint is not kept otherwise).
+    """
     import shutil
     from lsn_ros import datasets as ds_mod, train
     from lsn_ros.checkpoint import load_checkpoint
@@ -289,6 +303,16 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
         print(f"objects {name}: train {acc['train'] * 100:.1f} %, val "
               f"{acc['val'] * 100:.1f} % (epoch {rows[name]['best_val_epoch']}), "
               f"step p50 {rows[name]['step_ms'][0]:.3f} ms, {wall:.0f} s", flush=True)
+    kept = {}
+    if merge is not None:
+        prev = json.loads(Path(merge).read_text())
+        if prev['data'].get('train_windows') != len(tr_part) or \
+                prev['data'].get('train_seed') != spec['train_seed']:
+            raise SystemExit(f'{merge}: trained on other data; rerun every candidate')
+        when = prev.get('trained_at', 'an earlier run')
+        kept = {k: {**r, 'kept_from': r.get('kept_from', when)}
+                for k, r in prev['rows'].items() if k not in rows}
+        rows = {**kept, **rows}
     from lsn_ros.anchor import fit_anchor
     # the same validation split (same carve, same seed) picks the anchor's configuration;
     # it is then refitted on training + validation, as `lsn-ros crossval --model anchor`
@@ -301,8 +325,14 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
         list(rows.values())
     pick = max(live, key=lambda r: (r['val_accuracy'], -r['step_ms'][0]))
     dst = out_dir / 'objects.pt'
-    shutil.copyfile(pick['path'], dst)
-    make_portable(dst)
+    if pick['model'] in kept:
+        if pick['model'] != prev['pick'] or not dst.exists():
+            raise SystemExit(f"the pick {pick['model']!r} is a kept row whose checkpoint "
+                             'was not kept; rerun it (--objects-models)')
+        # the shipped file is that row's checkpoint: keep it as it is
+    else:
+        shutil.copyfile(pick['path'], dst)
+        make_portable(dst)
     info = {'rows': rows, 'anchor': anchor, 'pick': pick['model'],
             'max_step_ms': spec['max_step_ms'], 'val_frac': spec['val_frac'],
             'data': {'generator': 'lsn_ros.data.synth', 'train_seed': spec['train_seed'],
@@ -310,7 +340,8 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
                      'test_per_class': nte, 'train_windows': len(tr_part),
                      'val_windows': len(va_part), 'test_windows': len(test)},
             'threads': torch.get_num_threads(),
-            'load_average': [round(v, 2) for v in os.getloadavg()]}
+            'load_average': [round(v, 2) for v in os.getloadavg()],
+            'trained_at': time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}
     (out_dir / 'objects.md').write_text(_objects_card(info, load_checkpoint(dst), dst))
     if keep_dir is not None:
         keep_dir.mkdir(parents=True, exist_ok=True)
@@ -336,10 +367,12 @@ def _objects_card(info: dict, ck, path: Path) -> str:
         'anchor_heldout_accuracy': round(info['anchor']['heldout_accuracy'], 4),
         'size_bytes': path.stat().st_size,
     }
+    when = {r['kept_from'] for r in info['rows'].values() if r.get('kept_from')}
     rows = ['| model | params | train | validation (picks) | held-out | live step p50 / p99 |',
             '|---|---|---|---|---|---|']
     for r in info['rows'].values():
         mark = ' **(shipped)**' if r['model'] == info['pick'] else ''
+        mark += ' †' if r.get('kept_from') else ''
         rows.append(f"| `{r['model']}`{mark} | {r['parameters']} | "
                     f"{r['train_accuracy'] * 100:.1f} % | {r['val_accuracy'] * 100:.1f} % "
                     f"(epoch {r['best_val_epoch']} of {r['epochs']}) | "
@@ -367,6 +400,9 @@ def _objects_card(info: dict, ck, path: Path) -> str:
             f"once, after the pick. The linear anchor (`lsn_ros.anchor`, its chunks / log "
             f"/ C picked on the same validation split) is shown beside them.", '',
             *rows, '',
+            *([f"† trained in an earlier run of this script on the same data and splits "
+               f"({', '.join(sorted(when))}), kept in this table (`--objects-merge`).", '']
+              if when else []),
             f"The shipped model fits its training windows to {pick['train_accuracy'] * 100:.0f} % "
             f"and is {(an['heldout_accuracy'] - pick['heldout_accuracy']) * 100:.0f} points "
             'below the linear anchor on the held-out seed: on this synthetic sensor the '
@@ -1105,6 +1141,9 @@ def main(argv: list[str] | None = None) -> int:
                    help='objects grasps per class in the training bag (held-out: 1/4)')
     p.add_argument('--objects-models', nargs='*', default=None,
                    help='train only these objects candidates')
+    p.add_argument('--objects-merge', default=None, metavar='SUMMARY_JSON',
+                   help='with --objects-models: keep the other candidates\' rows from this '
+                        'kept objects_summary.json (same data and splits) in the pick')
     p.add_argument('--objects-simple', action='store_true',
                    help='the previous objects path: one hybrid_srm_fc, final weights')
     p.add_argument('--slip-per-class', type=int, default=None,
@@ -1167,7 +1206,9 @@ def main(argv: list[str] | None = None) -> int:
             train_objects_select(out_dir, Path(work), epochs=args.epochs_objects,
                                  per_class=args.objects_per_class,
                                  models=args.objects_models, progress=not args.no_progress,
-                                 keep_dir=Path(args.keep) if args.keep else None)
+                                 keep_dir=Path(args.keep) if args.keep else None,
+                                 merge=Path(args.objects_merge) if args.objects_merge
+                                 else None)
     total = sum(f.stat().st_size for f in out_dir.iterdir() if f.is_file())
     print(f'{out_dir}: {total / 1e6:.2f} MB in total')
     return 0
