@@ -471,9 +471,12 @@ def test_cpu_tuned_build_is_bitwise_the_portable_build(tmp_path):
 def test_lif_sequence_split_over_threads_is_bitwise_one_thread(dtype, monkeypatch):
     """With torch threads > 1 a long LIF sequence's neurons are split into column ranges
     run on a thread pool (the kernels release the GIL): spikes, potentials and every
-    gradient bitwise those of one thread, with the LLIF order and a state."""
+    gradient bitwise those of one thread, with the LLIF order and a state (and with
+    checkpoints every 2 steps and 32-column blocks inside each range)."""
     torch.manual_seed(6)
     monkeypatch.setattr(native, '_MIN_SPLIT', 64)    # split a small layer too
+    monkeypatch.setattr(native, 'CKPT_COLUMNS', 32)
+    monkeypatch.setattr(native, '_CKPT_VALUES', 3 * 32)  # m = 2
     p = LIFParameters(u_th=0.5, decay=0.3, a=0.4)
     x = (torch.rand(5, 3, 201) * 0.9).to(dtype)
     st = LIFState(torch.rand(3, 201), (torch.rand(3, 201) < 0.5).float())
