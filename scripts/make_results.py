@@ -614,7 +614,9 @@ def main(argv: list[str] | None = None) -> int:
         'that of the **final** model on the round\'s test split (mean ± sample std over '
         'rounds). The test split decides nothing. For comparison with the published tables, '
         "the best test accuracy over epochs (the paper's optimistic protocol, which selects on "
-        'the test set) is shown beside it, clearly labelled.', '',
+        'the test set) is shown beside it, clearly labelled. That per-epoch test log runs at '
+        'the training precision (bf16 for Hybrid_LIF_GNN; the final model is evaluated in '
+        'fp32).', '',
         *table, '',
         *anchor_notes(res), '',
         '**Goals of issue 5:**', '', *goals(res), '',
