@@ -128,102 +128,102 @@ static inline lsn_bf16 lsn_to_bf16(float f) {
 
 /* LIF over n positions visited in `order` (NULL: 0..n-1), inputs and outputs at their own
  * positions (no permuted copies), membrane in T, input i in TI, spikes o in TZ (16-bit
- * i / o under bf16 autocast: the currents arrive in bf16 and the spikes, 0 / 1, feed a bf16
- * matmul, so neither needs a cast pass). Eqs. 13/14 per step, the operations of the
- * Python loop of neurons._LIFSeq: v = i + (decay v_prev) (1 - o_prev); o = 1 - [v < u_th];
- * o_prev is recomputed from v_prev the same way (o0 before the first step).
- * vs: the stride of v between positions, ld (every potential kept, for the BPTT) or 0 (v is
- * one row updated in place, ending as the last visited step's: inference keeps no more).
- * ld: the stride of i and o between positions; w <= ld neurons of each row are run, so
- * threads can take disjoint column ranges of one sequence (the neurons are independent). */
+ * i / o under bf16 autocast: the currents arrive in bf16 and the spikes, 0 / 1, feed a
+ * bf16 matmul, so neither needs a cast pass). ld: the stride of every sequence between
+ * positions; w <= ld neurons of each row are run, so threads can take disjoint column
+ * ranges of one sequence (the neurons are independent). Each kernel below is made of the
+ * two steps lsn_lifx_step / lsn_lifx_bstep, so all of them do the same operations in the
+ * same order (the recomputed potentials of the checkpointed BPTT are the forward's). */
 #define LSN_LIFX(T, TI, TZ, TAG, LOADI, TOZ, LOADZ, STOREI, FABS)                         \
+/* One visited step on w neurons, eqs. 13/14 as the Python loop of neurons._LIFSeq does   \
+ * them: v = i + (decay v_prev) (1 - o_prev); o = 1 - [v < u_th]; o_prev is recomputed    \
+ * from v_prev the same way, or read from o0 at the first visited step (else NULL).       \
+ * o NULL: no spikes written (the BPTT's recompute). v may be vp (one row in place). */   \
+static inline void lsn_lifx_step_##TAG(const TI *i, const T *vp, const T *o0, T *v,       \
+                                       TZ *o, int64_t w, T decay, T u_th) {               \
+    LSN_IVDEP for (int64_t j = 0; j < w; ++j) {                                           \
+        T op = o0 ? o0[j] : (vp[j] < u_th ? (T)0 : (T)1);                                 \
+        T x = LOADI(i[j]) + (decay * vp[j]) * ((T)1 - op);                                \
+        v[j] = x;                                                                         \
+        if (o) o[j] = TOZ(x < u_th ? (T)0 : (T)1);                                        \
+    }                                                                                     \
+}                                                                                         \
+/* One visited step of its BPTT (neurons._LIFSeq._bptt, o recomputed from v):             \
+ * g = gz s (+ gv) + decay ((1 - o) - v s) g_next, s = [|v - u_th| < a]; gn = g_next,     \
+ * NULL at the last visited step; gz, gv may be NULL (zero); g may be gn (in place); gi   \
+ * gets g in TI. */                                                                       \
+static inline void lsn_lifx_bstep_##TAG(const T *v, const TZ *gz, const T *gv,            \
+                                        const T *gn, T *g, TI *gi, int64_t w, T decay,    \
+                                        T u_th, T a) {                                    \
+    LSN_IVDEP for (int64_t j = 0; j < w; ++j) {                                           \
+        T s = FABS(v[j] - u_th) < a ? (T)1 : (T)0;                                        \
+        T acc = (gz ? LOADZ(gz[j]) : (T)0) * s;                                           \
+        if (gv) acc += gv[j];                                                             \
+        T x;                                                                              \
+        if (!gn) {                                                                        \
+            x = acc;                                                                      \
+        } else {                                                                          \
+            T ok = v[j] < u_th ? (T)0 : (T)1;                                             \
+            T coef = (-(v[j] * s) + ((T)1 - ok)) * decay;                                 \
+            x = acc + coef * gn[j];                                                       \
+        }                                                                                 \
+        g[j] = x;                                                                         \
+        gi[j] = STOREI(x);                                                                \
+    }                                                                                     \
+}                                                                                         \
+/* The forward keeping every potential (for lsn_lifx_bwd), at its own position. */        \
 void lsn_lifx_fwd_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *order,      \
-                        T *v, TZ *o, int64_t n, int64_t w, int64_t ld, int64_t vs,        \
-                        T decay, T u_th) {                                                \
+                        T *v, TZ *o, int64_t n, int64_t w, int64_t ld, T decay, T u_th) { \
     const T *vp = v0;                                                                     \
     for (int64_t k = 0; k < n; ++k) {                                                     \
         const int64_t p = order ? order[k] : k;                                           \
-        const TI *ik = i + p * ld;                                                        \
-        T *vk = v + p * vs;                                                               \
-        TZ *ok = o + p * ld;                                                              \
-        LSN_IVDEP for (int64_t j = 0; j < w; ++j) {                                       \
-            T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j];                              \
-            T x = LOADI(ik[j]) + (decay * vp[j]) * ((T)1 - op);                           \
-            vk[j] = x;                                                                    \
-            ok[j] = TOZ(x < u_th ? (T)0 : (T)1);                                          \
-        }                                                                                 \
-        vp = vk;                                                                          \
+        lsn_lifx_step_##TAG(i + p * ld, vp, k ? NULL : o0, v + p * ld, o + p * ld, w,     \
+                            decay, u_th);                                                 \
+        vp = v + p * ld;                                                                  \
     }                                                                                     \
 }                                                                                         \
-/* Its BPTT (neurons._LIFSeq._bptt, o recomputed from v) in reverse visiting order:     \
- * g = gz s (+ gv) + decay ((1 - o) - v s) g_next, s = [|v - u_th| < a]; g_next          \
- * is carried in T (`carry`, w values), gi written in TI; gfirst = g of the first visited \
- * step, in T (the initial state's gradient). gz, gv may be NULL (zero). ld: the row    \
- * stride of v, gz, gv and gi (w <= ld columns run). */                                   \
+/* Its BPTT in reverse visiting order: g_next is carried in T (`carry`, w values);        \
+ * gfirst = g of the first visited step, in T (the initial state's gradient). gz, gv may  \
+ * be NULL (zero). */                                                                     \
 void lsn_lifx_bwd_##TAG(const T *v, const TZ *gz, const T *gv, const int64_t *order,      \
                         TI *gi, T *gfirst, T *carry, int64_t n, int64_t w, int64_t ld,    \
                         T decay, T u_th, T a) {                                           \
     for (int64_t k = n - 1; k >= 0; --k) {                                                \
         const int64_t p = order ? order[k] : k;                                           \
-        const T *vk = v + p * ld;                                                         \
-        const TZ *gzk = gz ? gz + p * ld : NULL;                                          \
-        const T *gvk = gv ? gv + p * ld : NULL;                                           \
-        TI *gk = gi + p * ld;                                                             \
-        T *g = k ? carry : gfirst;                                                        \
-        LSN_IVDEP for (int64_t j = 0; j < w; ++j) {                                       \
-            T s = FABS(vk[j] - u_th) < a ? (T)1 : (T)0;                                   \
-            T acc = (gzk ? LOADZ(gzk[j]) : (T)0) * s;                                     \
-            if (gvk) acc += gvk[j];                                                       \
-            T x;                                                                          \
-            if (k == n - 1) {                                                             \
-                x = acc;                                                                  \
-            } else {                                                                      \
-                T ok = vk[j] < u_th ? (T)0 : (T)1;                                        \
-                T coef = (-(vk[j] * s) + ((T)1 - ok)) * decay;                            \
-                x = acc + coef * carry[j];                                                \
-            }                                                                             \
-            g[j] = x;                                                                     \
-            gk[j] = STOREI(x);                                                            \
-        }                                                                                 \
+        lsn_lifx_bstep_##TAG(v + p * ld, gz ? gz + p * ld : NULL,                         \
+                             gv ? gv + p * ld : NULL, k == n - 1 ? NULL : carry,          \
+                             k ? carry : gfirst, gi + p * ld, w, decay, u_th, a);         \
     }                                                                                     \
 }                                                                                         \
-/* The forward of a training step that keeps few potentials (checkpointed BPTT):    \
- * lsn_lifx_fwd with the potential of each visited step k with k % m == m - 1 (not the  \
- * last) written to checkpoint row k / m of `ck` (row stride ld), every other step to the \
- * one row v (in place; it ends as the last visited step's potential, the state). A       \
- * 16-bit-current layer then writes 2-byte spikes and ~4 / m bytes of potentials a value \
- * instead of 2 + 4. */                                                                   \
+/* The forward of a training step that keeps few potentials (checkpointed BPTT): the      \
+ * potential of each visited step k with k % m == m - 1 (not the last) goes to checkpoint \
+ * row k / m of `ck`, every other step's to the one row v (in place; it ends as the last  \
+ * visited step's potential, the state). A 16-bit-current layer then writes 2-byte spikes \
+ * and ~4 / m bytes of potentials a value instead of 2 + 4. m >= n: no checkpoint         \
+ * (inference). */                                                                        \
 void lsn_lifx_fwdc_##TAG(const TI *i, const T *v0, const T *o0, const int64_t *order,     \
                          T *v, T *ck, TZ *o, int64_t n, int64_t w, int64_t ld, int64_t m, \
                          T decay, T u_th) {                                               \
     const T *vp = v0;                                                                     \
     for (int64_t k = 0; k < n; ++k) {                                                     \
         const int64_t p = order ? order[k] : k;                                           \
-        const TI *ik = i + p * ld;                                                        \
         T *vk = (k % m == m - 1 && k < n - 1) ? ck + (k / m) * ld : v;                    \
-        TZ *ok = o + p * ld;                                                              \
-        LSN_IVDEP for (int64_t j = 0; j < w; ++j) {                                       \
-            T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j];                              \
-            T x = LOADI(ik[j]) + (decay * vp[j]) * ((T)1 - op);                           \
-            vk[j] = x;                                                                    \
-            ok[j] = TOZ(x < u_th ? (T)0 : (T)1);                                          \
-        }                                                                                 \
+        lsn_lifx_step_##TAG(i + p * ld, vp, k ? NULL : o0, vk, o + p * ld, w, decay,      \
+                            u_th);                                                        \
         vp = vk;                                                                          \
     }                                                                                     \
 }                                                                                         \
-/* Its BPTT (that of lsn_lifx_bwd) from the currents and the checkpoints: for each        \
- * block of bw <= B columns and each segment of m visited steps, last segment first, the  \
- * segment's potentials are recomputed from its checkpoint (v0 / o0 before the first)     \
- * into `scratch` with the forward's operations in its order (bitwise its v), then the    \
+/* Its BPTT from the currents and the checkpoints: for each block of bw <= B columns and  \
+ * each segment of m visited steps, last segment first, the segment's potentials are      \
+ * recomputed from its checkpoint (v0 / o0 before the first) into `scratch`, then the     \
  * segment runs the reverse sweep. scratch: (m + 1) B values (the last B: the carry),     \
- * sized to stay in cache; i, gz and gi are each read or written once, in row chunks of   \
- * B values. gvl: the gradient of the returned state's potential (the last visited step;  \
- * NULL: zero). ld: the row stride of i, ck, gz and gi (w <= ld columns run). */          \
+ * sized to stay in cache; i, gz and gi are each read or written once, in row chunks of B \
+ * values. gvl: the gradient of the returned state's potential (the last visited step;    \
+ * NULL: zero). */                                                                        \
 void lsn_lifx_bwdc_##TAG(const TI *i, const T *v0, const T *o0, const T *ck,              \
-                         const TZ *gz,                                                    \
-                         const T *gvl, const int64_t *order, TI *gi, T *gfirst,           \
-                         T *scratch, int64_t n, int64_t w, int64_t ld, int64_t m,         \
-                         int64_t B, T decay, T u_th, T a) {                               \
+                         const TZ *gz, const T *gvl, const int64_t *order, TI *gi,        \
+                         T *gfirst, T *scratch, int64_t n, int64_t w, int64_t ld,         \
+                         int64_t m, int64_t B, T decay, T u_th, T a) {                    \
     T *carry = scratch + m * B;                                                           \
     for (int64_t j0 = 0; j0 < w; j0 += B) {                                               \
         const int64_t bw = w - j0 < B ? w - j0 : B;                                       \
@@ -231,36 +231,18 @@ void lsn_lifx_bwdc_##TAG(const TI *i, const T *v0, const T *o0, const T *ck,    
             const int64_t k1 = k0 + m < n ? k0 + m : n;                                   \
             const T *vp = k0 ? ck + (k0 / m - 1) * ld + j0 : v0 + j0;                     \
             for (int64_t k = k0; k < k1; ++k) {                                           \
-                const TI *ik = i + (order ? order[k] : k) * ld + j0;                      \
                 T *vk = scratch + (k - k0) * bw;                                          \
-                LSN_IVDEP for (int64_t j = 0; j < bw; ++j) {                              \
-                    T op = k ? (vp[j] < u_th ? (T)0 : (T)1) : o0[j0 + j];                 \
-                    vk[j] = LOADI(ik[j]) + (decay * vp[j]) * ((T)1 - op);                 \
-                }                                                                         \
+                lsn_lifx_step_##TAG(i + (order ? order[k] : k) * ld + j0, vp,             \
+                                    k ? NULL : o0 + j0, vk, NULL, bw, decay, u_th);       \
                 vp = vk;                                                                  \
             }                                                                             \
             for (int64_t k = k1 - 1; k >= k0; --k) {                                      \
                 const int64_t p = order ? order[k] : k;                                   \
-                const T *vk = scratch + (k - k0) * bw;                                    \
-                const TZ *gzk = gz ? gz + p * ld + j0 : NULL;                             \
-                const T *gvk = (gvl && k == n - 1) ? gvl + j0 : NULL;                     \
-                TI *gk = gi + p * ld + j0;                                                \
-                T *g = k ? carry : gfirst + j0;                                           \
-                LSN_IVDEP for (int64_t j = 0; j < bw; ++j) {                              \
-                    T s = FABS(vk[j] - u_th) < a ? (T)1 : (T)0;                           \
-                    T acc = (gzk ? LOADZ(gzk[j]) : (T)0) * s;                             \
-                    if (gvk) acc += gvk[j];                                               \
-                    T x;                                                                  \
-                    if (k == n - 1) {                                                     \
-                        x = acc;                                                          \
-                    } else {                                                              \
-                        T ok = vk[j] < u_th ? (T)0 : (T)1;                                \
-                        T coef = (-(vk[j] * s) + ((T)1 - ok)) * decay;                    \
-                        x = acc + coef * carry[j];                                        \
-                    }                                                                     \
-                    g[j] = x;                                                             \
-                    gk[j] = STOREI(x);                                                    \
-                }                                                                         \
+                lsn_lifx_bstep_##TAG(scratch + (k - k0) * bw,                             \
+                                     gz ? gz + p * ld + j0 : NULL,                        \
+                                     (gvl && k == n - 1) ? gvl + j0 : NULL,               \
+                                     k == n - 1 ? NULL : carry, k ? carry : gfirst + j0,  \
+                                     gi + p * ld + j0, bw, decay, u_th, a);               \
             }                                                                             \
         }                                                                                 \
     }                                                                                     \

@@ -277,7 +277,7 @@ def _declare(so: ctypes.CDLL) -> None:
     for tag, real in (('f64', ctypes.c_double), ('f32', ctypes.c_float),
                       ('b16b16', ctypes.c_float), ('b16f32', ctypes.c_float)):
         f = getattr(so, f'lsn_lifx_fwd_{tag}')
-        f.argtypes, f.restype = [p, p, p, p, p, p, i64, i64, i64, i64, real, real], None
+        f.argtypes, f.restype = [p, p, p, p, p, p, i64, i64, i64, real, real], None
         f = getattr(so, f'lsn_lifx_bwd_{tag}')
         f.argtypes, f.restype = [p, p, p, p, p, p, p, i64, i64, i64, real, real, real], None
         f = getattr(so, f'lsn_lifx_fwdc_{tag}')
@@ -432,20 +432,18 @@ def _at(base: tuple[int, int] | None, j: int) -> int | None:
 def lifx_forward(i_seq: Tensor, v0: Tensor, z0: Tensor, order: Tensor | None, v_seq: Tensor,
                  z_seq: Tensor, decay: float, u_th: float) -> None:
     """LIF over dim 0 of ``i_seq (n, ...)`` visited in ``order`` (``None``: natural),
-    every position read and written in place: potentials into ``v_seq`` (membrane dtype),
-    spikes into ``z_seq`` (see ``lsn_lifx_fwd`` in ``_kernels.c``). A ``v_seq`` of one
-    position's size keeps no history: it ends as the last visited step's potential (what
-    inference needs; no BPTT from it)."""
+    every position read and written in place: potentials into ``v_seq`` (membrane dtype,
+    every step kept for :func:`lifx_backward`), spikes into ``z_seq`` (see
+    ``lsn_lifx_fwd`` in ``_kernels.c``)."""
     tag, real = _LIFX[(i_seq.dtype, z_seq.dtype)]
     n = i_seq.shape[0]
     w = i_seq.numel() // max(n, 1)
-    if v_seq.numel() not in (w, n * w):
-        raise ValueError(f'v_seq has {v_seq.numel()} values: one position ({w}) or all')
+    if v_seq.numel() != n * w:
+        raise ValueError(f'v_seq has {v_seq.numel()} values, not one per input ({n * w})')
     fn, op = getattr(lib(), f'lsn_lifx_fwd_{tag}'), _order_ptr(order, n)
-    vs = w if v_seq.numel() == n * w and n > 1 else 0
     bi, b0, bz0, bv, bz = _bases(i_seq, v0, z0, v_seq, z_seq)
     _columns(lambda a, b: fn(_at(bi, a), _at(b0, a), _at(bz0, a), op, _at(bv, a),
-                             _at(bz, a), n, b - a, w, vs, real(decay), real(u_th)), w)
+                             _at(bz, a), n, b - a, w, real(decay), real(u_th)), w)
 
 
 def lifx_backward(v_seq: Tensor, gz_seq: Tensor | None, gv_seq: Tensor | None,
@@ -504,18 +502,16 @@ def lifx_backward_ckpt(i_seq: Tensor, v0: Tensor, z0: Tensor, ck: Tensor,
     tag, real = _LIFX[(gi.dtype, z_dtype)]
     n = i_seq.shape[0]
     w = i_seq.numel() // max(n, 1)
-    ranges = _column_ranges(w)
-    block = CKPT_COLUMNS
-    scratch = torch.empty(len(ranges), (m + 1) * block, dtype=g_first.dtype)
-    slot = {r[0]: k for k, r in enumerate(ranges)}
     fn, op = getattr(lib(), f'lsn_lifx_bwdc_{tag}'), _order_ptr(order, n)
     bi, b0, bz0, bc, bgz, bgv, bgi, bgf = _bases(i_seq, v0, z0, ck, gz_seq, gv_last, gi,
                                                  g_first)
-    base, row = _ptr(scratch), (m + 1) * block * scratch.element_size()
-    _columns(lambda j0, j1: fn(_at(bi, j0), _at(b0, j0), _at(bz0, j0), _at(bc, j0),
-                               _at(bgz, j0), _at(bgv, j0), op, _at(bgi, j0), _at(bgf, j0),
-                               base + slot[j0] * row, n, j1 - j0, w, m, block, real(decay),
-                               real(u_th), real(a)), w)
+
+    def part(j0: int, j1: int) -> None:   # each column range with a scratch of its own
+        scratch = torch.empty((m + 1) * CKPT_COLUMNS, dtype=g_first.dtype)
+        fn(_at(bi, j0), _at(b0, j0), _at(bz0, j0), _at(bc, j0), _at(bgz, j0),
+           _at(bgv, j0), op, _at(bgi, j0), _at(bgf, j0), _ptr(scratch), n, j1 - j0, w, m,
+           CKPT_COLUMNS, real(decay), real(u_th), real(a))
+    _columns(part, w)
 
 
 def srm_fire(psp: Tensor, hr: Tensor, gr: Tensor, u_seq: Tensor, fired: Tensor,
