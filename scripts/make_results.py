@@ -255,6 +255,19 @@ def validation_section(res: Path) -> list[str]:
                          f'{100 * a0["val_accuracy"]:.2f} | — | — | — | '
                          f'{a0["fit_time_s"] / 60:.1f} min |')
     lines.append('')
+    for r in runs:
+        if r.get('members'):
+            n = r['n_val']
+            own = ', '.join(f"seed {m['seed']} {round(m['val_acc_final'] * n)} / "
+                            f"{m['val_acc_last5_mean'] * n:.1f}" for m in r['members'])
+            lines.append(f"Ensemble `{r['tag']}` ({r['dataset']}, {r['model']}): the mean of "
+                         f"{len(r['members'])} members' scores, one per seed (own "
+                         'initialisation and shuffle order, same fitting part and recipe); '
+                         f"validation samples right, final / last-5 mean, of {n}: {own}; "
+                         f"the ensemble {round(r['val_acc_final'] * n)} / "
+                         f"{r['val_acc_last5_mean'] * n:.1f}. The members' spread is what "
+                         'one seed alone moves a single model.')
+            lines.append('')
     lines.append('The anchor rows are the same validation split (round 0, carve seed 0) as '
                  'seen by `fit_anchor` inside `crossval --model anchor`; its number is '
                  'that of the grid point chosen on this very split, so it is optimistic by '

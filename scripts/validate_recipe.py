@@ -12,6 +12,13 @@ of round 0 is never loaded into the run.
 
 The flags after the data ones are ``lsn-ros train``'s recipe flags (``--dropout``,
 ``--ema``, ``--label-smoothing``, ``--loss-scale``, ``--spike-drop``, ...).
+
+``--ensemble-seeds 0 1 ...`` judges a small ensemble instead: one model per seed (its own
+initialisation and shuffle order), each trained on the same fitting part with the same
+recipe; the ensemble's decision is the mean of the members' scores, and its validation
+curve (epoch e: the members' epoch-e weights together) is the record's curve. Each
+member's own curve is kept beside it (``members``), which also shows how far one seed
+moves a single model.
 """
 from __future__ import annotations
 
@@ -32,16 +39,19 @@ from lsn_ros.train import fit, parse_model_args
 
 
 def fit_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, seed: int,
-                      tag: str) -> dict:
+                      tag: str, on_epoch_end=None) -> dict:
     """Train ``net`` on ``fit_set`` with ``recipe`` (final weights), logging the validation
     accuracy every epoch; return the record's training fields (recipe, sizes, curves, the
-    final / best / last-5 validation accuracies, wall time, machine, versions)."""
+    final / best / last-5 validation accuracies, wall time, machine, versions).
+    ``on_epoch_end(history)`` is called after each epoch's log line."""
     t0 = time.perf_counter()
 
     def log(h):
         e = h.epochs[-1]
         print(f'[{tag}] epoch {e["epoch"]}: loss {e["loss"]:.4f} train {e["train_acc"]:.3f}'
               f' val {e["val_acc"]:.3f} {e["time_s"]:.0f} s', file=sys.stderr, flush=True)
+        if on_epoch_end is not None:
+            on_epoch_end(h)
     hist = fit(net, fit_set, val_ds=val_set, recipe=recipe, seed=seed, select='final',
                on_epoch_end=log)
     val = [e['val_acc'] for e in hist.epochs]
@@ -56,6 +66,46 @@ def fit_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, seed
         'n_parameters': sum(q.numel() for q in net.parameters()),
         'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
         'machine': machine(), 'versions': versions(),
+    }
+
+
+def ensemble_on_validation(build, fit_set, val_set, recipe: dict, seeds: list[int],
+                           tag: str) -> dict:
+    """Train one member per seed (``build(seed)`` builds it) on ``fit_set``; return the
+    record's training fields for the ensemble (mean of the members' scores, every epoch)
+    and each member's own fields under ``members``."""
+    t0 = time.perf_counter()
+    vx = val_set.x.float() if torch.is_tensor(val_set.x) else torch.as_tensor(val_set.x).float()
+    vy = torch.as_tensor(val_set.labels)
+    members, scores = [], []
+    for seed in seeds:
+        net, per_epoch = build(seed), []
+
+        def keep(h, net=net, per_epoch=per_epoch):
+            was = net.training
+            net.eval()
+            with torch.no_grad():
+                per_epoch.append(torch.cat([net(vx[i:i + 64]).scores.float()
+                                            for i in range(0, len(vx), 64)]))
+            net.train(was)
+        rec = fit_on_validation(net, fit_set, val_set, recipe, seed, f'{tag} seed {seed}',
+                                on_epoch_end=keep)
+        members.append({'seed': seed, **{k: rec[k] for k in (
+            'val_acc_final', 'val_acc_best', 'val_acc_best_epoch', 'val_acc_last5_mean',
+            'train_acc_final', 'val_curve', 'train_curve', 'wall_time_s')}})
+        scores.append(torch.stack(per_epoch))
+    mean = torch.stack(scores).mean(0)  # (epochs, n_val, K)
+    val = (mean.argmax(-1) == vy).double().mean(-1).tolist()
+    return {
+        **{k: v for k, v in rec.items() if k not in ('val_curve', 'train_curve')},
+        'ensemble_seeds': list(seeds), 'members': members,
+        'val_acc_final': val[-1], 'val_acc_best': max(val),
+        'val_acc_best_epoch': val.index(max(val)) + 1,
+        'val_acc_last5_mean': sum(val[-5:]) / len(val[-5:]),
+        'train_acc_final': sum(m['train_acc_final'] for m in members) / len(members),
+        'val_curve': val,
+        'n_parameters': rec['n_parameters'] * len(seeds),
+        'wall_time_s': time.perf_counter() - t0,
     }
 
 
@@ -76,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--threads', type=int, default=1)
     ap.add_argument('--json', required=True)
+    ap.add_argument('--ensemble-seeds', type=int, nargs='+', default=None, metavar='SEED',
+                    help='judge an ensemble of one model per seed (mean of their scores) '
+                         'instead of one model of --seed')
     ap.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
                     help='model hyper-parameter, as for lsn-ros train (e.g. hidden=128)')
     add_recipe_flags(ap)
@@ -93,14 +146,18 @@ def main(argv: list[str] | None = None) -> int:
               **recipe_flags(a)}
     recipe = {k: v for k, v in recipe.items() if v is not None}
     kwargs = parse_model_args(a.model_arg)
-    net = build_for(a.model, train, kwargs or None, a.seed)
     out = {'kind': 'validation-only', 'dataset': a.dataset, 'class_subset': a.class_subset,
            'model': a.model, 'tag': a.tag, 'baseline': a.baseline, 'overrides': recipe,
            'model_kwargs': kwargs,
            'protocol': (f'round 0 training part of the 5-round stratified 80/20 split (seed '
                         f'{a.seed}), carved {1 - a.val_frac:.0%}/{a.val_frac:.0%} into fit / '
                         'validation; the test part is never used'),
-           **fit_on_validation(net, fit_set, val_set, recipe, a.seed, a.tag)}
+           **(ensemble_on_validation(lambda seed: build_for(a.model, train, kwargs or None,
+                                                            seed),
+                                     fit_set, val_set, recipe, a.ensemble_seeds, a.tag)
+              if a.ensemble_seeds else
+              fit_on_validation(build_for(a.model, train, kwargs or None, a.seed), fit_set,
+                                val_set, recipe, a.seed, a.tag))}
     p = Path(a.json)
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(json.dumps(out, indent=1))
