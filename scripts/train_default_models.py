@@ -182,7 +182,7 @@ def make_portable(path: Path) -> None:
 #: (``lsn_ros.anchor``, chunks / log / C picked on the same validation split) is reported
 #: beside the candidates on the same splits.
 OBJECTS_SELECT: dict = {
-    'train_seed': 1, 'test_seed': 2, 'train_per_class': 40, 'test_per_class': 10,
+    'train_seed': 1, 'test_seed': 2, 'train_per_class': 100, 'test_per_class': 10,
     'val_frac': 0.2, 'seed': 0, 'max_step_ms': 2.0,
     # candidates: Hybrid_SRM_FC's default recipe (the reference's RMSProp lr 1e-3, L2 0.5,
     # 500 epochs, plus the augmentation and the hidden width 128 chosen on real-data
@@ -249,13 +249,18 @@ def _step_cost_ms(model, reps: int = 200) -> list[float]:
 def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None,
                          per_class: int | None = None, models: list[str] | None = None,
                          progress: bool = True, keep_dir: Path | None = None,
-                         merge: Path | None = None) -> dict:
+                         merge: list[Path] | None = None) -> dict:
     """Train the objects candidates, pick on validation, write ``objects.pt`` + card.
 
-    ``merge``: a kept ``objects_summary.json``; its rows for candidates not trained in
-    this call join the pick (same data, splits and seed), marked with the time they were
-    trained. A kept row can only be shipped if it is that run's shipped model, still in
-    ``out_dir/objects.pt`` (its checkpoint is not kept otherwise).
+    ``models``: train only these candidates (names or registry names); ``[]`` trains
+    none (with ``merge``: only pick among kept rows). ``keep_dir``: also keep every
+    trained candidate's checkpoint there (``objects_candidates/``) and the summary.
+    ``merge``: kept ``objects_summary.json`` files; their rows for candidates not trained
+    in this call join the pick (same data, splits and seed), marked with the time they
+    were trained. A kept row can be shipped when its kept checkpoint still exists (or it
+    is that run's shipped model, still in ``out_dir/objects.pt``). Parallel runs of
+    disjoint candidate sets, merged by a last run that trains none, give the table of one
+    run.
     """
     import shutil
     from lsn_ros import datasets as ds_mod, train
@@ -277,7 +282,7 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
     tr_part, va_part = full.subset(a), full.subset(b)
     rows: dict[str, dict] = {}
     for i, (name, cfg) in enumerate(spec['candidates'].items()):
-        if models and name not in models and cfg['model'] not in models:
+        if models is not None and name not in models and cfg['model'] not in models:
             continue
         ep = epochs or cfg['epochs']
         out = work / f'objects_{i}.pt'
@@ -288,6 +293,11 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
                               val_frac=spec['val_frac'], device='cpu', progress=progress,
                               dataset=tr_ds)
         wall = time.time() - t1
+        if keep_dir is not None:
+            kept_ck = keep_dir / 'objects_candidates' / f'objects_{i}.pt'
+            kept_ck.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(out, kept_ck)
+            out = kept_ck
         ck = load_checkpoint(out)
         acc = {k: float((_predict(ck.model, d.x) == d.labels).mean())
                for k, d in (('train', tr_part), ('val', va_part), ('heldout', test))}
@@ -303,16 +313,25 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
         print(f"objects {name}: train {acc['train'] * 100:.1f} %, val "
               f"{acc['val'] * 100:.1f} % (epoch {rows[name]['best_val_epoch']}), "
               f"step p50 {rows[name]['step_ms'][0]:.3f} ms, {wall:.0f} s", flush=True)
-    kept = {}
-    if merge is not None:
-        prev = json.loads(Path(merge).read_text())
-        if prev['data'].get('train_windows') != len(tr_part) or \
-                prev['data'].get('train_seed') != spec['train_seed']:
-            raise SystemExit(f'{merge}: trained on other data; rerun every candidate')
+    kept: dict[str, dict] = {}
+    prev_picks = set()
+    for summary in merge or []:
+        prev = json.loads(Path(summary).read_text())
+        if any(prev['data'].get(k) != v for k, v in (
+                ('train_windows', len(tr_part)), ('val_windows', len(va_part)),
+                ('test_windows', len(test)), ('train_seed', spec['train_seed']),
+                ('test_seed', spec['test_seed']))):
+            raise SystemExit(f'{summary}: trained on other data; rerun every candidate')
         when = prev.get('trained_at', 'an earlier run')
-        kept = {k: {**r, 'kept_from': r.get('kept_from', when)}
-                for k, r in prev['rows'].items() if k not in rows}
-        rows = {**kept, **rows}
+        prev_picks.add(prev['pick'])
+        kept.update({k: {**r, 'kept_from': r.get('kept_from', when)}
+                     for k, r in prev['rows'].items() if k not in rows and k not in kept})
+    order = list(spec['candidates'])
+    rows = dict(sorted({**kept, **rows}.items(),
+                       key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
+    if not rows:
+        raise SystemExit('no objects candidate trained or kept: name --objects-models, or '
+                         'give --objects-merge summaries')
     from lsn_ros.anchor import fit_anchor
     # the same validation split (same carve, same seed) picks the anchor's configuration;
     # it is then refitted on training + validation, as `lsn-ros crossval --model anchor`
@@ -325,8 +344,8 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
         list(rows.values())
     pick = max(live, key=lambda r: (r['val_accuracy'], -r['step_ms'][0]))
     dst = out_dir / 'objects.pt'
-    if pick['model'] in kept:
-        if pick['model'] != prev['pick'] or not dst.exists():
+    if pick['model'] in kept and not Path(pick['path']).is_file():
+        if pick['model'] not in prev_picks or not dst.exists():
             raise SystemExit(f"the pick {pick['model']!r} is a kept row whose checkpoint "
                              'was not kept; rerun it (--objects-models)')
         # the shipped file is that row's checkpoint: keep it as it is
@@ -350,6 +369,20 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
     print(f"objects: shipped {pick['model']} -> {dst}; anchor held-out "
           f"{anchor['heldout_accuracy'] * 100:.1f} %", flush=True)
     return info
+
+
+def _versus_anchor(pick: dict, anchor: dict) -> str:
+    """The card's sentence comparing the shipped model with the linear anchor on the
+    held-out seed (issue 12's goal: at least the anchor's accuracy)."""
+    gap = round((anchor['heldout_accuracy'] - pick['heldout_accuracy']) * 100, 1)
+    fit = f"The shipped model fits its training windows to {pick['train_accuracy'] * 100:.0f} %"
+    if gap > 0:
+        return (f'{fit} and is {gap:g} points below the linear anchor on the held-out seed: '
+                'on this synthetic sensor the hybrids do not yet reach the anchor (issue 12).')
+    return (f"{fit} and {'matches' if gap == 0 else 'beats'} the linear anchor on the "
+            f"held-out seed ({pick['heldout_accuracy'] * 100:.1f} vs "
+            f"{anchor['heldout_accuracy'] * 100:.1f} %; issue 12 asks for at least the "
+            'anchor).')
 
 
 def _objects_card(info: dict, ck, path: Path) -> str:
@@ -400,16 +433,14 @@ def _objects_card(info: dict, ck, path: Path) -> str:
             f"once, after the pick. The linear anchor (`lsn_ros.anchor`, its chunks / log "
             f"/ C picked on the same validation split) is shown beside them.", '',
             *rows, '',
-            *([f"† trained in an earlier run of this script on the same data and splits "
-               f"({', '.join(sorted(when))}), kept in this table (`--objects-merge`).", '']
+            *([f"† trained in another run of this script on the same data and splits "
+               f"({', '.join(sorted(when))}), merged into this table (`--objects-merge`).", '']
               if when else []),
-            f"The shipped model fits its training windows to {pick['train_accuracy'] * 100:.0f} % "
-            f"and is {(an['heldout_accuracy'] - pick['heldout_accuracy']) * 100:.0f} points "
-            'below the linear anchor on the held-out seed: on this synthetic sensor the '
-            'hybrids do not yet reach the anchor (issue 12).', '',
+            _versus_anchor(pick, an), '',
             f"Machine: {info['threads']} torch thread(s), load average "
-            f"{info['load_average']} while training (a shared machine: step costs are "
-            'indicative; `lsn-ros bench live` measures the node).', '',
+            f"{info['load_average']} at the end of the run that wrote this card (a shared "
+            'machine; the merged runs trained side by side, so step costs are indicative: '
+            '`lsn-ros bench live` measures the node).', '',
             '- **Not** a model of real NeuTouch data: train your own with '
             '`lsn-ros train --bags ...` on recorded bags (README).',
             '- Regenerate: `python scripts/train_default_models.py --tasks objects`.', '']
@@ -1141,9 +1172,10 @@ def main(argv: list[str] | None = None) -> int:
                    help='objects grasps per class in the training bag (held-out: 1/4)')
     p.add_argument('--objects-models', nargs='*', default=None,
                    help='train only these objects candidates')
-    p.add_argument('--objects-merge', default=None, metavar='SUMMARY_JSON',
-                   help='with --objects-models: keep the other candidates\' rows from this '
-                        'kept objects_summary.json (same data and splits) in the pick')
+    p.add_argument('--objects-merge', nargs='+', default=None, metavar='SUMMARY_JSON',
+                   help='keep the other candidates\' rows from these kept '
+                        'objects_summary.json files (same data and splits) in the pick; '
+                        'with an empty --objects-models, only merge and pick')
     p.add_argument('--objects-simple', action='store_true',
                    help='the previous objects path: one hybrid_srm_fc, final weights')
     p.add_argument('--slip-per-class', type=int, default=None,
@@ -1207,8 +1239,7 @@ def main(argv: list[str] | None = None) -> int:
                                  per_class=args.objects_per_class,
                                  models=args.objects_models, progress=not args.no_progress,
                                  keep_dir=Path(args.keep) if args.keep else None,
-                                 merge=Path(args.objects_merge) if args.objects_merge
-                                 else None)
+                                 merge=[Path(m) for m in args.objects_merge or []])
     total = sum(f.stat().st_size for f in out_dir.iterdir() if f.is_file())
     print(f'{out_dir}: {total / 1e6:.2f} MB in total')
     return 0
