@@ -326,6 +326,12 @@ def train_objects_select(out_dir: Path, work: Path, *, epochs: int | None = None
         prev_picks.add(prev['pick'])
         kept.update({k: {**r, 'kept_from': r.get('kept_from', when)}
                      for k, r in prev['rows'].items() if k not in rows and k not in kept})
+    for r in kept.values():
+        # live step costs of all rows measured in this one process (the merged runs may
+        # have trained side by side, sharing the cores): the tie-break compares like
+        # with like
+        if Path(r['path']).is_file():
+            r['step_ms'] = _step_cost_ms(load_checkpoint(r['path']).model)
     order = list(spec['candidates'])
     rows = dict(sorted({**kept, **rows}.items(),
                        key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
@@ -438,9 +444,9 @@ def _objects_card(info: dict, ck, path: Path) -> str:
               if when else []),
             _versus_anchor(pick, an), '',
             f"Machine: {info['threads']} torch thread(s), load average "
-            f"{info['load_average']} at the end of the run that wrote this card (a shared "
-            'machine; the merged runs trained side by side, so step costs are indicative: '
-            '`lsn-ros bench live` measures the node).', '',
+            f"{info['load_average']} at the end of the run that wrote this card, which "
+            'measured every live step cost above in one process (a shared machine: step '
+            'costs are indicative; `lsn-ros bench live` measures the node).', '',
             '- **Not** a model of real NeuTouch data: train your own with '
             '`lsn-ros train --bags ...` on recorded bags (README).',
             '- Regenerate: `python scripts/train_default_models.py --tasks objects`.', '']
