@@ -75,18 +75,18 @@ def ensemble_on_validation(build, fit_set, val_set, recipe: dict, seeds: list[in
     record's training fields for the ensemble (mean of the members' scores, every epoch)
     and each member's own fields under ``members``."""
     t0 = time.perf_counter()
-    vx = val_set.x.float() if torch.is_tensor(val_set.x) else torch.as_tensor(val_set.x).float()
-    vy = torch.as_tensor(val_set.labels)
+    vx, vy = val_set.x.float(), val_set.y
     members, scores = [], []
     for seed in seeds:
         net, per_epoch = build(seed), []
+        bs = net.EVAL_BATCH_SIZE   # the batches of fit's own validation pass
 
-        def keep(h, net=net, per_epoch=per_epoch):
+        def keep(h, net=net, per_epoch=per_epoch, bs=bs):
             was = net.training
             net.eval()
             with torch.no_grad():
-                per_epoch.append(torch.cat([net(vx[i:i + 64]).scores.float()
-                                            for i in range(0, len(vx), 64)]))
+                per_epoch.append(torch.cat([net(vx[i:i + bs]).scores.float()
+                                            for i in range(0, len(vx), bs)]))
             net.train(was)
         rec = fit_on_validation(net, fit_set, val_set, recipe, seed, f'{tag} seed {seed}',
                                 on_epoch_end=keep)
