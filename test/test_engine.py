@@ -61,6 +61,39 @@ def test_classifier_running_decisions_equal_offline_timestep_scores(srm_model):
     assert got[-1].t_ns == T0 + 16 * cfg.bin_ns
 
 
+def test_the_linear_anchor_runs_live_and_decides_as_offline():
+    """The fitted anchor (``fit_anchor``, as ``lsn-ros train --model anchor`` makes it) is
+    served by the classifier engine like the SNNs (generic streamer: the model on the
+    zero-padded window so far); its live decisions at every bin equal the offline
+    timestep scores, and the final one classifies the grasp."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from train_tiny_model import make_tensor_set
+    from lsn_ros.anchor import fit_anchor
+    ds = make_tensor_set(n_per_class=10, n_classes=3, L=6, T=16)
+    model, fit = fit_anchor(ds, grid={'n_chunks': (4,), 'C': (1.0,), 'log': (True,)})
+    assert fit.converged
+    cfg = BinningConfig(0.02, threshold=0, n_bins=16, n_taxels=6)
+    x = ds.x[ds.y == 2][:1].float()                                  # (1, L, C, T)
+    taxel, pol, b = torch.nonzero(x[0], as_tuple=True)             # one event per spike
+    ev = make_events(T0 + b.numpy().astype(np.int64) * cfg.bin_ns + cfg.bin_ns // 2,
+                     taxel.numpy(), pol.numpy())
+    assert torch.equal(torch.from_numpy(bin_events(ev, cfg, T0))[None].float(), x)
+    # one event after the window: the clock that closes its last bin
+    ev = np.concatenate([ev, make_events([T0 + 16 * cfg.bin_ns + 1], [0], [1])])
+    offline = model.timestep_scores(x)['hybrid'][:, 0]                      # (T, K)
+    ce = eng.ClassifierEngine(model, ds.classes, cfg, publish_every=1)
+    ce.start(T0)
+    got = []
+    for pk in _packets(ev, 5, seed=4):
+        got += ce.push(pk)
+    assert [d.n_bins for d in got] == list(range(1, 17)) and got[-1].final
+    np.testing.assert_allclose(np.stack([d.scores for d in got]), offline.numpy(),
+                               rtol=1e-5, atol=1e-5)
+    assert got[-1].label == ds.classes[2]
+
+
 def test_classifier_stop_gives_final_of_partial_window(srm_model):
     cfg = BinningConfig(0.02, threshold=0, n_bins=16, n_taxels=12)
     ev = _random_stream(5, cfg.bin_ns, 12, rate=6.0, seed=3)
