@@ -268,6 +268,21 @@ def validation_section(res: Path) -> list[str]:
                          f"{r['val_acc_last5_mean'] * n:.1f}. The members' spread is what "
                          'one seed alone moves a single model.')
             lines.append('')
+    for r in runs:
+        if r.get('select') == 'val':
+            n = r['n_val']
+            lines.append(f"Selection `{r['tag']}` ({r['dataset']}, {r['model']}): "
+                         '`crossval --select val` on the fitting part: trained on '
+                         f"{r['n_fit']} samples, the weights of the best of {r['epochs']} "
+                         f"epochs on an inner validation carve of {r['n_inner_val']} "
+                         f"(epoch {r['selected_epoch']}, latest among ties) kept; that "
+                         f"model scored {round(r['val_acc_final'] * n)} of {n} on the "
+                         'outer validation part, which decided nothing. Its final and '
+                         'last-5 columns are that one number, so the rule asks it to beat '
+                         "both the baseline's final model and the mean of its last 5 "
+                         'epochs; the best-epoch column is the outer log at the training '
+                         'precision.')
+            lines.append('')
     lines.append('The anchor rows are the same validation split (round 0, carve seed 0) as '
                  'seen by `fit_anchor` inside `crossval --model anchor`; its number is '
                  'that of the grid point chosen on this very split, so it is optimistic by '
@@ -288,7 +303,8 @@ def validation_section(res: Path) -> list[str]:
             b = tagged.get((model, r['dataset'], r['epochs'], r.get('baseline') or 'base'))
             where = f'{r["dataset"]}, {r["epochs"]} epochs'
             if b is None:
-                verdicts.append(f'{where}: no matching baseline')
+                verdicts.append(f'{where}: ' + ('a baseline only' if r.get('note') else
+                                                 'no matching baseline'))
                 wins.append(False)
                 continue
             step = 1.0 / r['n_val']

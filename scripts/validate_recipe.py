@@ -19,6 +19,17 @@ recipe; the ensemble's decision is the mean of the members' scores, and its vali
 curve (epoch e: the members' epoch-e weights together) is the record's curve. Each
 member's own curve is kept beside it (``members``), which also shows how far one seed
 moves a single model.
+
+``--select val`` judges model selection on a validation split as the default (what
+``lsn-ros crossval --select val`` does to a round's training part): the fitting part is
+carved again (``--inner-val-frac``, crossval's default 0.1, seed as above) into an inner
+fit / inner validation part; the model trains on the inner fit part and keeps the weights
+of its best inner-validation epoch. The outer validation part only judges: its accuracy of
+the selected model (fp32, one pass after training) is the record's ``val_acc_final`` and
+``val_acc_last5_mean`` alike (one selected model, no last epochs to average), so the rule
+asks it to beat both the baseline's final model and the mean of its last 5 epochs. The
+outer validation accuracy of every epoch is logged as ``val_curve`` (at the training
+precision: fit's test log), never used to select.
 """
 from __future__ import annotations
 
@@ -62,6 +73,41 @@ def fit_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, seed
         'val_acc_last5_mean': sum(val[-5:]) / len(val[-5:]),
         'train_acc_final': hist.epochs[-1]['train_acc'],
         'val_curve': val, 'train_curve': [e['train_acc'] for e in hist.epochs],
+        'loss_curve': [e['loss'] for e in hist.epochs],
+        'n_parameters': sum(q.numel() for q in net.parameters()),
+        'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
+        'machine': machine(), 'versions': versions(),
+    }
+
+
+def select_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, seed: int,
+                         inner_frac: float, tag: str) -> dict:
+    """``--select val``: carve ``fit_set`` into inner fit / inner validation, train with
+    ``select='val'`` on the inner part, judge the selected weights on ``val_set``."""
+    from lsn_ros.train import predict_tensor_set
+    t0 = time.perf_counter()
+    a, b = carve_validation(fit_set.labels, inner_frac, seed)
+    inner_fit, inner_val = fit_set.subset(a), fit_set.subset(b)
+
+    def log(h):
+        e = h.epochs[-1]
+        print(f'[{tag}] epoch {e["epoch"]}: loss {e["loss"]:.4f} train {e["train_acc"]:.3f}'
+              f' inner val {e["val_acc"]:.3f} (outer val logged {e["test_acc"]:.3f}) '
+              f'{e["time_s"]:.0f} s', file=sys.stderr, flush=True)
+    hist = fit(net, inner_fit, val_ds=inner_val, test_ds=val_set, recipe=recipe, seed=seed,
+               select='val', on_epoch_end=log)
+    c, n = predict_tensor_set(net, val_set)
+    acc = c / n
+    outer = [e['test_acc'] for e in hist.epochs]
+    return {
+        'recipe': hist.recipe, 'n_fit': len(inner_fit), 'n_inner_val': len(inner_val),
+        'n_val': len(val_set), 'epochs': len(hist.epochs), 'select': 'val',
+        'inner_val_frac': inner_frac, 'selected_epoch': hist.best_val_epoch,
+        'val_acc_final': acc, 'val_acc_last5_mean': acc,
+        'val_acc_best': max(outer), 'val_acc_best_epoch': outer.index(max(outer)) + 1,
+        'train_acc_final': hist.epochs[hist.best_val_epoch - 1]['train_acc'],
+        'val_curve': outer, 'inner_val_curve': [e['val_acc'] for e in hist.epochs],
+        'train_curve': [e['train_acc'] for e in hist.epochs],
         'loss_curve': [e['loss'] for e in hist.epochs],
         'n_parameters': sum(q.numel() for q in net.parameters()),
         'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
@@ -129,10 +175,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--ensemble-seeds', type=int, nargs='+', default=None, metavar='SEED',
                     help='judge an ensemble of one model per seed (mean of their scores) '
                          'instead of one model of --seed')
+    ap.add_argument('--select', choices=('final', 'val'), default='final',
+                    help='val: judge model selection on an inner validation split of the '
+                         'fitting part (crossval --select val) instead of the final model')
+    ap.add_argument('--inner-val-frac', type=float, default=0.1,
+                    help='with --select val: the inner validation fraction (crossval '
+                         '--val-frac default)')
     ap.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
                     help='model hyper-parameter, as for lsn-ros train (e.g. hidden=128)')
     add_recipe_flags(ap)
     a = ap.parse_args(argv)
+    if a.select == 'val' and a.ensemble_seeds:
+        ap.error('--select val and --ensemble-seeds are separate levers: give one')
     torch.set_num_threads(a.threads)
     ds = load_tactilesgnet(a.tactilesgnet)
     if a.class_subset:
@@ -156,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
                                                             seed),
                                      fit_set, val_set, recipe, a.ensemble_seeds, a.tag)
               if a.ensemble_seeds else
+              select_on_validation(build_for(a.model, train, kwargs or None, a.seed),
+                                   fit_set, val_set, recipe, a.seed, a.inner_val_frac, a.tag)
+              if a.select == 'val' else
               fit_on_validation(build_for(a.model, train, kwargs or None, a.seed), fit_set,
                                 val_set, recipe, a.seed, a.tag))}
     p = Path(a.json)
