@@ -223,8 +223,10 @@ def validation_section(res: Path) -> list[str]:
         return ['No validation runs recorded.', '']
     lines = ['Every run: round 0\'s training part of the 5-round split, carved 80/20 into '
              'fit / validation (`scripts/validate_recipe.py`; the test part is never '
-             'loaded). One seed, one run per setting, run under `nice -n 10` on the shared '
-             '2-core CPU, so a difference of one or two validation samples is noise. '
+             'loaded). One seed, one run per setting, run under `nice -n ' +
+             '/'.join(str(v) for v in sorted({r.get('nice', 0) for r in runs})) +
+             '` (each record keeps its value) on the shared 2-core CPU, so a difference of '
+             'one or two validation samples is noise. '
              'Runs: ' + ', '.join(
                  f'{r["model"]} {r["epochs"]} epochs on {r["dataset"]} '
                  f'({(r.get("recipe") or {}).get("precision") or "fp32"})' for r in
