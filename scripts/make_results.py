@@ -154,6 +154,34 @@ def anchor_notes(res: Path) -> list[str]:
     return out
 
 
+def seed_notes(res: Path) -> list[str]:
+    """A second split seed (``crossval --seed 1``: other splits, other initialisations)
+    for the rows that have one (``crossval_<row>_seed1.json``), beside the anchor's on the
+    same splits: a report, not a decision (no default was chosen on it)."""
+    anc = _load(res / 'crossval_anchor_seed1.json')
+    out = []
+    for row, label, *_ in ROWS:
+        if row == 'anchor':
+            continue
+        rep = _load(res / f'crossval_{row}_seed1.json')
+        if not rep or not rep.get('accuracy_per_split'):
+            continue
+        line = (f'- {label}, second split seed (`crossval --seed 1`: other rounds, other '
+                f'initialisations; a report, nothing was chosen on it): '
+                f'{_pct(rep["accuracy_mean"], rep["accuracy_std"])} % (per round ' +
+                ', '.join(f'{100 * a:.2f}' for a in rep['accuracy_per_split']) + ')')
+        if anc and anc.get('accuracy_per_split'):
+            d = [100 * (a - b) for a, b in zip(rep['accuracy_per_split'],
+                                               anc['accuracy_per_split'])]
+            pa = _pct(anc['accuracy_mean'], anc['accuracy_std'])
+            line += (f'; the anchor on the same rounds {pa} % (per round ' +
+                     ', '.join(f'{100 * a:.2f}' for a in anc['accuracy_per_split']) +
+                     f'), so {rep["model"]} − anchor per round ' +
+                     ', '.join(f'{x:+.2f}' for x in d) + ' points')
+        out.append(line + '.')
+    return out
+
+
 def anchor_goals(res: Path) -> list[str]:
     """Issue 12's goals against the anchor, on the second dataset."""
     out = []
@@ -649,7 +677,7 @@ def main(argv: list[str] | None = None) -> int:
         'the training precision (bf16 for Hybrid_LIF_GNN; the final model is evaluated in '
         'fp32).', '',
         *table, '',
-        *anchor_notes(res), '',
+        *anchor_notes(res), *seed_notes(res), '',
         '**Goals of issue 5:**', '', *goals(res), '',
         '**Goals of issue 12 (same defaults on a second dataset):**', '',
         *anchor_goals(res), '',

@@ -332,7 +332,9 @@ def test_a_flood_beyond_depth_and_queue_loses_nothing_without_a_counter(graph, s
     x = delta(d)
     assert x['packets_dropped_queue_full'] + x['packets_lost_before_node'] > 0, x
     assert x['packets_received'] == sent - x['packets_lost_before_node'], x
-    assert _n(d, 'invalid_packets') == _n(before, 'invalid_packets')
+    assert _n(d, 'invalid_packets') == _n(before, 'invalid_packets'), (
+        'invalid during the flood: ' + str({k: (before.get(k, '0'), v) for k, v in d.items()
+                                            if k.startswith(('invalid', 'clock_jump'))}))
     # the valid data after the flood decide exactly like a clean run
     time.sleep(0.5)
     msgs = slip.stream(300, seed=63)
