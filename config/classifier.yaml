@@ -26,11 +26,12 @@
     # packets_lost_before_node (range [1, 100000]; read-only: set at start)
     input_depth: 1000
     # a packet whose stream time (stamp + event offsets) lies more than this ahead
-    # of the stream (beyond the wall time since the last packet), or wholly behind
-    # it beyond the lag, is held: rejected as bad_stamp when the stream goes on, or,
-    # after clock_jump_packets consistent packets at the new time, the stream re-
-    # anchors there (clock_jumps, WARN) (range [0.001, 1e+06]; read-only: set at
-    # start)
+    # of the stream (beyond the wall time since the last packet and the usual span
+    # of the packets its publisher skipped just before it, by sequence numbers), or
+    # wholly behind it beyond the lag, is held: rejected as bad_stamp when the
+    # stream goes on, or, after clock_jump_packets consistent packets at the new
+    # time, the stream re-anchors there (clock_jumps, WARN) (range [0.001, 1e+06];
+    # read-only: set at start)
     max_stamp_jump_s: 1.0
     # consistent packets at a new stream time that confirm a sensor clock jump (see
     # max_stamp_jump_s) (range [1, 10000]; read-only: set at start)

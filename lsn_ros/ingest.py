@@ -34,7 +34,7 @@ first samples (seen: a 114-sample gap taken for a new publisher).
 """
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 import time
 from typing import Any, Callable
@@ -75,7 +75,8 @@ class StampGuard:
 
     Args:
         max_jump_ns: how far ahead of the stream's latest time a packet may reach (beyond
-            the wall time elapsed since the last accepted packet).
+            the wall time elapsed since the last accepted packet, and beyond the stream
+            time of the packets known to be skipped just before it: see :meth:`admit`).
         behind_ns: how far behind the stream's latest time a packet may lie entirely
             (the binner's lag plus one bin; partly late packets pass, their late events
             are the binner's ``late_events``).
@@ -87,7 +88,21 @@ class StampGuard:
 
     Counters: ``rejected`` (packets refused as ``bad_stamp``), ``clock_jumps``,
     ``last_jump_ns`` (size of the last confirmed jump, signed), :attr:`held`.
+
+    Skipped packets: input faster than real time (a replay or a burst after a stall) that
+    loses packets on the way (DDS history overwritten, the node's queue full) moves the
+    stream time on by the lost packets' span while little wall time passes. Without more,
+    the next packet looks like a jump ahead: it would be taken for a clock jump (a false
+    WARN) or, when a second gap follows within ``confirm_packets`` packets, rejected as a
+    bad stamp although it is good. The node knows from publication sequence numbers how
+    many packets of the publisher were skipped before each one (``skipped``); such a
+    packet may also reach ``2 · skipped`` times the stream's usual advance per packet (the
+    median of the last :attr:`STRIDES` advances) further. A far-future stamp stays held
+    unless the gap explains it.
     """
+
+    #: accepted packets whose stream-time advance gives the usual stride (median)
+    STRIDES = 16
 
     def __init__(self, max_jump_ns: int, behind_ns: int, confirm_packets: int = 5):
         if max_jump_ns <= 0 or behind_ns < 0 or confirm_packets < 1:
@@ -110,29 +125,43 @@ class StampGuard:
         self._run: list[Packet] = []
         self._run_high = 0
         self._run_rx = 0.0
+        self._strides: deque[int] = deque(maxlen=self.STRIDES)
 
     @property
     def held(self) -> int:
         """Packets held while a possible clock jump is being confirmed."""
         return len(self._run)
 
-    def _fits(self, p: Packet, high: int, last_rx: float) -> bool:
+    def _fits(self, p: Packet, high: int, last_rx: float, slack_ns: int = 0) -> bool:
         pause_ns = max(0, int((p.t_rx - last_rx) * 1e9))
-        return (p.t_last <= high + self.max_jump_ns + pause_ns
+        return (p.t_last <= high + self.max_jump_ns + pause_ns + slack_ns
                 and p.t_last >= high - self.behind_ns)
 
-    def admit(self, p: Packet) -> tuple[list[Packet], bool]:
-        """Check one packet; return ``(packets_to_process, re_anchored)``."""
+    def stride_ns(self) -> int:
+        """The stream's usual advance per accepted packet (median of the last
+        :attr:`STRIDES`; 0 before any)."""
+        if not self._strides:
+            return 0
+        return sorted(self._strides)[len(self._strides) // 2]
+
+    def admit(self, p: Packet, skipped: int = 0) -> tuple[list[Packet], bool]:
+        """Check one packet; return ``(packets_to_process, re_anchored)``.
+
+        ``skipped``: packets of its publisher known to be lost right before it (sequence
+        numbers); their span, at the usual stride, is not a jump."""
         if p.t_last - p.t_first > self.max_jump_ns:  # one packet spanning a "jump"
             self.rejected += 1
             return [], False
         if self.high_ns is None:
             self.high_ns, self._last_rx = p.t_last, p.t_rx
             return [p], False
-        if self._fits(p, self.high_ns, self._last_rx):
+        slack = 2 * int(skipped) * self.stride_ns() if skipped > 0 else 0
+        if self._fits(p, self.high_ns, self._last_rx, slack):
             if self._run:  # the stream went on where it was: the outliers were bad
                 self.rejected += len(self._run)
                 self._run = []
+            if not skipped and p.t_last > self.high_ns:
+                self._strides.append(p.t_last - self.high_ns)
             self.high_ns = max(self.high_ns, p.t_last)
             self._last_rx = p.t_rx
             return [p], False
@@ -228,8 +257,10 @@ class Intake:
         if self.guard.rejected != before:
             self.invalid['bad_stamp'] += self.guard.rejected - before
 
-    def take(self, msg: Any, t_rx: float) -> tuple[list[Packet], bool]:
-        """Decode and check one message; return ``(packets_to_process, re_anchored)``."""
+    def take(self, msg: Any, t_rx: float, skipped: int = 0) -> tuple[list[Packet], bool]:
+        """Decode and check one message; return ``(packets_to_process, re_anchored)``.
+        ``skipped``: packets of its publisher lost right before it (see
+        :meth:`StampGuard.admit`)."""
         t0 = time.perf_counter()
         self.guard_s = 0.0
         try:
@@ -248,7 +279,7 @@ class Intake:
         else:  # an empty stamp-less frame: nothing to place in time
             return [], False
         before = self.guard.rejected
-        out = self.guard.admit(Packet(events, stamp, t_rx, t_first, t_last))
+        out = self.guard.admit(Packet(events, stamp, t_rx, t_first, t_last), skipped)
         self._count_guard(before)
         self.guard_s = time.perf_counter() - t1
         return out

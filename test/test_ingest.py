@@ -41,6 +41,52 @@ def test_one_far_future_packet_is_rejected_and_never_re_anchors():
     assert g.high_ns == T0 + 11 * MS - 1, 'the stream time was never moved by the outlier'
 
 
+def _faster_than_real_time(gaps, skipped_known: bool, n: int = 6000, speed: float = 20.0):
+    """1 ms packets at ``speed`` x real time (a replay, a burst), the packets of each
+    (start, length) gap lost on the way; returns the guard and how many were passed on."""
+    g = _guard()
+    lost = {i for a, k in gaps for i in range(a, a + k)}
+    passed, skipped = 0, 0
+    for i in range(n):
+        if i in lost:
+            skipped += 1
+            continue
+        ready, _ = g.admit(_pkt(T0 + i * MS, i * 1e-3 / speed),
+                           skipped if skipped_known else 0)
+        passed += len(ready)
+        skipped = 0
+    return g, passed, n - len(lost)
+
+
+@pytest.mark.parametrize('gaps', [[(2000, 1500)], [(2000, 1500), (3503, 1500)]],
+                         ids=['one gap', 'two gaps 3 packets apart'])
+def test_packets_lost_on_the_way_of_a_fast_replay_are_no_clock_jump(gaps):
+    """A 1.5 s gap of lost packets in a 20x replay: told how many were skipped, the guard
+    passes every packet that arrived, with no clock jump (the gap is the lost packets'
+    span); not told, it takes the gap for a clock jump, and a second gap within
+    confirm_packets costs the packets between as bad stamps (what the nodes did before
+    they passed the sequence gaps on)."""
+    g, passed, arrived = _faster_than_real_time(gaps, skipped_known=True)
+    assert passed == arrived and g.rejected == 0 and g.clock_jumps == 0 and g.held == 0
+    assert g.stride_ns() == MS
+    g, passed, arrived = _faster_than_real_time(gaps, skipped_known=False)
+    assert g.clock_jumps == 1 and g.rejected == (3 if len(gaps) == 2 else 0)
+
+
+def test_a_far_future_stamp_after_a_gap_is_still_held_and_rejected():
+    """Skipped packets widen the check by their usual span only: 100 lost 1 ms packets do
+    not make a stamp an hour ahead acceptable, and a pause inflates no stride."""
+    g = _guard()
+    for k in range(10):
+        g.admit(_pkt(T0 + k * MS, k * 1e-3))
+    g.admit(_pkt(T0 + 10 * MS + 800 * MS, 0.9))       # a real pause of the sensor
+    assert g.stride_ns() == MS, 'the median of the advances ignores one pause'
+    ready, _ = g.admit(_pkt(T0 + 3600 * S, 0.901), skipped=100)
+    assert ready == [] and g.held == 1
+    ready, _ = g.admit(_pkt(T0 + 812 * MS, 0.902))
+    assert len(ready) == 1 and g.rejected == 1 and g.clock_jumps == 0
+
+
 @pytest.mark.parametrize('jump_ns', [-10 * S, +3600 * S])
 def test_a_run_of_consistent_packets_confirms_a_clock_jump_and_loses_none(jump_ns):
     g = _guard()

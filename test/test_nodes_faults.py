@@ -308,7 +308,8 @@ def test_a_clock_jump_back_re_anchors_and_the_detector_keeps_deciding(graph, sli
 def test_a_flood_beyond_depth_and_queue_loses_nothing_without_a_counter(graph, slip):
     """10000 packets as fast as the publisher can, into the default input (BEST_EFFORT,
     depth 1000, queue 2000): every packet sent is processed, dropped by the queue, or
-    counted lost before the node, exactly; then a clean stream decides like a clean run.
+    counted lost before the node, exactly; the gaps they leave in the stream time are no
+    clock jump; then a clean stream decides like a clean run.
     (A RELIABLE reader can instead hold the flood's tail in DDS for a long time, neither
     delivered nor provably lost: the default BEST_EFFORT input never does.)"""
     before = graph.diag('slip_detector')
@@ -332,6 +333,9 @@ def test_a_flood_beyond_depth_and_queue_loses_nothing_without_a_counter(graph, s
     x = delta(d)
     assert x['packets_dropped_queue_full'] + x['packets_lost_before_node'] > 0, x
     assert x['packets_received'] == sent - x['packets_lost_before_node'], x
+    # packets lost on the way (DDS, the full queue) are skipped by sequence number, not a
+    # jump of the sensor clock: none is taken for one, none refused as a bad stamp
+    assert _n(d, 'clock_jumps') == _n(before, 'clock_jumps'), x
     assert _n(d, 'invalid_packets') == _n(before, 'invalid_packets'), (
         'invalid during the flood: ' + str({k: (before.get(k, '0'), v) for k, v in d.items()
                                             if k.startswith(('invalid', 'clock_jump'))}))

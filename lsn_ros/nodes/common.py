@@ -106,7 +106,9 @@ COMMON_PARAMS: tuple[Param, ...] = (
           'counted as packets_lost_before_node', read_only=True, lo=1, hi=100000),
     Param('max_stamp_jump_s', 1.0, 'a packet whose stream time (stamp + event offsets) '
           'lies more than this ahead of the stream (beyond the wall time since the last '
-          'packet), or wholly behind it beyond the lag, is held: rejected as bad_stamp '
+          'packet and the usual span of the packets its publisher skipped just before it, '
+          'by sequence numbers), or wholly behind it beyond the lag, is held: rejected as '
+          'bad_stamp '
           'when the stream goes on, or, after clock_jump_packets consistent packets at '
           'the new time, the stream re-anchors there (clock_jumps, WARN)',
           read_only=True, lo=1e-3, hi=1e6),
@@ -301,6 +303,10 @@ class EventNode(Node):
         self._guard = StampGuard(int(self.values['max_stamp_jump_s'] * 1e9), behind_ns,
                                  self.values['clock_jump_packets'])
         self._seq = SequenceTracker()
+        # the same numbers seen where packets are decided: a gap there is every packet of
+        # the publisher skipped before this one (lost in DDS or dropped by a full queue),
+        # which the stamp check must not take for a jump (StampGuard.admit, skipped)
+        self._seq_taken = SequenceTracker()
         self.qos_incompatible = 0
         self._intake = Intake(lambda m: self._decode(m), self._guard, self.invalid)
         self.quiet_s = 0.0           # time the worker was awake and saw no input
@@ -379,7 +385,8 @@ class EventNode(Node):
         # rclpy 7.1.6 message info has no publisher GID: publishers are told apart by
         # their sequence numbers (lsn_ros.ingest.SequenceTracker); one key for the topic,
         # since one publisher may send several frames (fingers)
-        self._seq.observe('events', info.get('publication_sequence_number'))
+        seq = info.get('publication_sequence_number')
+        self._seq.observe('events', seq)
         behind = self._note_dds(info, time.time_ns())
         if self._inline and behind <= self._inline_max_behind and not len(self._queue) \
                 and not self._held_controls and self._engine_lock.acquire(blocking=False):
@@ -387,14 +394,14 @@ class EventNode(Node):
                 if not len(self._queue):  # nothing older waits: decide here, now
                     self.inline_packets += 1
                     try:
-                        self._process_packets([(t_rx, msg)])
+                        self._process_packets([(t_rx, msg, seq)])
                     except Exception as exc:  # noqa: BLE001 - log, count, keep serving
                         self.invalid['internal_error'] += 1
                         self.get_logger().error(f'engine error (skipped): {exc!r}')
                     return
             finally:
                 self._engine_lock.release()
-        self._queue.put((_PACKET, t_rx, msg, int(info.get('source_timestamp') or 0)))
+        self._queue.put((_PACKET, t_rx, msg, int(info.get('source_timestamp') or 0), seq))
         self._kick.set()
 
     def _note_dds(self, info: dict, now_ns: int) -> float:
@@ -540,8 +547,8 @@ class EventNode(Node):
                         self._release_controls([], None, time.perf_counter())
                         self.idle()
                         continue
-                    pending: list[tuple[float, Any]] = []
-                    for kind, t_rx, payload, src_ns in items:
+                    pending: list[tuple[float, Any, int | None]] = []
+                    for kind, t_rx, payload, src_ns, *seq in items:
                         if kind == _CONTROL:
                             if self.control_sync_s > 0 and (src_ns > 0 or
                                                             self._held_controls):
@@ -554,7 +561,7 @@ class EventNode(Node):
                         else:
                             if self._held_controls:
                                 pending = self._release_controls(pending, src_ns, 0.0)
-                            pending.append((t_rx, payload))
+                            pending.append((t_rx, payload, seq[0] if seq else None))
                     self._process_packets(pending)
                     self._release_controls([], None, time.perf_counter())
                 except Exception as exc:  # noqa: BLE001 - log, count, keep serving
@@ -565,7 +572,7 @@ class EventNode(Node):
             if len(self._queue):
                 self._kick.set()
 
-    def _process_packets(self, packets: list[tuple[float, Any]]) -> None:
+    def _process_packets(self, packets: list[tuple[Any, ...]]) -> None:
         """Decode and stamp-check packets (:class:`lsn_ros.ingest.Intake`: bad ones
         counted by reason, outliers held until the stream shows whether they are bad
         stamps or a clock jump) and hand runs of good ones to :meth:`process`. Packets
@@ -598,10 +605,13 @@ class EventNode(Node):
                 run.clear()
 
         t_start = time.perf_counter()
-        for t_rx, msg in packets:
+        for item in packets:  # (t_rx, msg[, publication sequence number])
+            t_rx, msg = item[0], item[1]
             self.packets += 1
             stages['queue'].add(max(t_start - t_rx, 0.0))
-            ready, jumped = self._intake.take(msg, t_rx)  # decode + stamp check
+            skipped = (self._seq_taken.observe('events', item[2])
+                       if len(item) > 2 and item[2] is not None else 0)
+            ready, jumped = self._intake.take(msg, t_rx, skipped)  # decode + stamp check
             stages['decode'].add(self._intake.decode_s)
             stages['guard'].add(self._intake.guard_s)
             if jumped:
