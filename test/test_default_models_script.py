@@ -3,14 +3,14 @@ runs and merged by a run that trains none give one table and ship the validation
 (its kept checkpoint), and summaries of other data are refused."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parent.parent
+from _scripts import load_script
+
 FAST = 'hybrid_srm_fc, fast'
 FAST_DROP = 'hybrid_srm_fc, fast + dropout 0.2'
 
@@ -26,11 +26,7 @@ def one_anchor_config(monkeypatch):
 
 @pytest.fixture(scope='module')
 def script():
-    spec = importlib.util.spec_from_file_location(
-        'train_default_models', ROOT / 'scripts' / 'train_default_models.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script('train_default_models')
 
 
 def _run(script, tmp: Path, tag: str, models, merge=None, per_class: int = 4) -> dict:

@@ -8,7 +8,6 @@ its syntax tree; the params files start the real nodes.
 from __future__ import annotations
 
 import ast
-import importlib.util
 import os
 from pathlib import Path
 import re
@@ -18,6 +17,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 import yaml
+
+from _scripts import load_script
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / 'config'
@@ -40,14 +41,7 @@ PIP_ONLY = {'rosbags': 'rosbags', 'threadpoolctl': 'threadpoolctl',
             'torch_geometric': 'torch-geometric'}
 
 
-def _load_script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / 'scripts' / f'{name}.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-make_config = _load_script('make_config')
+make_config = load_script('make_config')
 
 
 def _third_party_imports(files) -> dict[str, set[str]]:

@@ -2,26 +2,19 @@
 of the fitting part, judged once on the outer validation part (which decides nothing)."""
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 import torch
 
+from _scripts import load_script
 from test_train_core import _write_tsg
 from train_tiny_model import make_tensor_set
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope='module')
 def script():
-    spec = importlib.util.spec_from_file_location(
-        'validate_recipe', ROOT / 'scripts' / 'validate_recipe.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script('validate_recipe')
 
 
 def test_select_val_keeps_the_inner_pick_and_scores_it_on_the_outer_part(script, tmp_path):
