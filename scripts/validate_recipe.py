@@ -49,6 +49,19 @@ from lsn_ros.recipe import add_recipe_flags, recipe_flags
 from lsn_ros.train import fit, parse_model_args
 
 
+def _run_fields(net: torch.nn.Module, hist, t0: float) -> dict:
+    """The fields every record has, whatever it judges: recipe, epochs, training curves,
+    size of the model, wall time since ``t0``, priority, machine, versions."""
+    return {
+        'recipe': hist.recipe, 'epochs': len(hist.epochs),
+        'train_curve': [e['train_acc'] for e in hist.epochs],
+        'loss_curve': [e['loss'] for e in hist.epochs],
+        'n_parameters': sum(q.numel() for q in net.parameters()),
+        'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
+        'machine': machine(), 'versions': versions(),
+    }
+
+
 def fit_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, seed: int,
                       tag: str, on_epoch_end=None) -> dict:
     """Train ``net`` on ``fit_set`` with ``recipe`` (final weights), logging the validation
@@ -67,16 +80,11 @@ def fit_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, seed
                on_epoch_end=log)
     val = [e['val_acc'] for e in hist.epochs]
     return {
-        'recipe': hist.recipe, 'n_fit': len(fit_set), 'n_val': len(val_set),
-        'epochs': len(hist.epochs), 'val_acc_final': val[-1], 'val_acc_best': max(val),
+        **_run_fields(net, hist, t0), 'n_fit': len(fit_set), 'n_val': len(val_set),
+        'val_acc_final': val[-1], 'val_acc_best': max(val),
         'val_acc_best_epoch': val.index(max(val)) + 1,
         'val_acc_last5_mean': sum(val[-5:]) / len(val[-5:]),
-        'train_acc_final': hist.epochs[-1]['train_acc'],
-        'val_curve': val, 'train_curve': [e['train_acc'] for e in hist.epochs],
-        'loss_curve': [e['loss'] for e in hist.epochs],
-        'n_parameters': sum(q.numel() for q in net.parameters()),
-        'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
-        'machine': machine(), 'versions': versions(),
+        'train_acc_final': hist.epochs[-1]['train_acc'], 'val_curve': val,
     }
 
 
@@ -100,18 +108,13 @@ def select_on_validation(net: torch.nn.Module, fit_set, val_set, recipe: dict, s
     acc = c / n
     outer = [e['test_acc'] for e in hist.epochs]
     return {
-        'recipe': hist.recipe, 'n_fit': len(inner_fit), 'n_inner_val': len(inner_val),
-        'n_val': len(val_set), 'epochs': len(hist.epochs), 'select': 'val',
+        **_run_fields(net, hist, t0), 'n_fit': len(inner_fit),
+        'n_inner_val': len(inner_val), 'n_val': len(val_set), 'select': 'val',
         'inner_val_frac': inner_frac, 'selected_epoch': hist.best_val_epoch,
         'val_acc_final': acc, 'val_acc_last5_mean': acc,
         'val_acc_best': max(outer), 'val_acc_best_epoch': outer.index(max(outer)) + 1,
         'train_acc_final': hist.epochs[hist.best_val_epoch - 1]['train_acc'],
         'val_curve': outer, 'inner_val_curve': [e['val_acc'] for e in hist.epochs],
-        'train_curve': [e['train_acc'] for e in hist.epochs],
-        'loss_curve': [e['loss'] for e in hist.epochs],
-        'n_parameters': sum(q.numel() for q in net.parameters()),
-        'wall_time_s': time.perf_counter() - t0, 'nice': os.nice(0),
-        'machine': machine(), 'versions': versions(),
     }
 
 
