@@ -423,7 +423,7 @@ def test_a_queued_batch_with_empty_packets_closes_the_same_bins(rclpy_context, s
         try:
             t = time.perf_counter()
             for i in range(0, len(msgs), batch):
-                node._process_packets([(t, m) for m in msgs[i:i + batch]])
+                node._process_packets([(t, m, None) for m in msgs[i:i + batch]])
             counts.append(node.decisions)
         finally:
             node.shutdown()
@@ -463,12 +463,12 @@ def test_a_release_that_overtook_its_grasp_packets_waits_for_them(rclpy_context)
             node.enqueue_control(('grasp', True), src)
             t = time.perf_counter()
             for k, m in enumerate(msgs[:100]):
-                node._queue.put((_PACKET, t, m, src + 1 + k))
+                node._queue.put((_PACKET, t, m, src + 1 + k, None))
             node.enqueue_control(('grasp', False), src + 500)  # overtook 100 packets
             for k, m in enumerate(msgs[100:], start=100):
-                node._queue.put((_PACKET, t, m, src + 1 + k))
+                node._queue.put((_PACKET, t, m, src + 1 + k, None))
             # published after the release: it lets the release act, and is not in the window
-            node._queue.put((_PACKET, t, later, src + 600))
+            node._queue.put((_PACKET, t, later, src + 600, None))
             node._kick.set()
             deadline = time.monotonic() + 20
             while not got and time.monotonic() < deadline:

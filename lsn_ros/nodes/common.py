@@ -247,8 +247,9 @@ class EventNode(Node):
         self._window_t = time.monotonic()
         self._rate = 0.0
         self._stop = threading.Event()
-        # (kind, receipt perf_counter, payload, DDS source timestamp ns or 0)
-        self._queue: DropOldestQueue[tuple[str, float, Any, int]] = DropOldestQueue(
+        # (kind, receipt perf_counter, payload, DDS source timestamp ns or 0, publication
+        # sequence number of an event packet or None)
+        self._queue: DropOldestQueue[tuple[str, float, Any, int, int | None]] = DropOldestQueue(
             self.values['max_queue_packets'], droppable=lambda item: item[0] == _PACKET)
         self._held_controls: list[tuple[float, Any, int]] = []  # see enqueue_control
         self.model_name = '?'
@@ -356,7 +357,7 @@ class EventNode(Node):
             def on_frame(msg: Float32MultiArray, info: dict) -> None:
                 self._queue.put((_PACKET, time.perf_counter(),
                                  (msg, clock.now().nanoseconds),
-                                 int(info.get('source_timestamp') or 0)))
+                                 int(info.get('source_timestamp') or 0), None))
                 self._kick.set()
                 self._seq.observe('frames', info.get('publication_sequence_number'))
                 self._note_dds(info, time.time_ns())
@@ -492,7 +493,7 @@ class EventNode(Node):
                 ``grasp_active`` False that overtook the last packets of its grasp on
                 another topic no longer cuts the window short.
         """
-        self._queue.put((_CONTROL, time.perf_counter(), what, int(source_ns)))
+        self._queue.put((_CONTROL, time.perf_counter(), what, int(source_ns), None))
         self._kick.set()
 
     #: how long (s) a control with a source timestamp waits for the packets published
@@ -548,7 +549,7 @@ class EventNode(Node):
                         self.idle()
                         continue
                     pending: list[tuple[float, Any, int | None]] = []
-                    for kind, t_rx, payload, src_ns, *seq in items:
+                    for kind, t_rx, payload, src_ns, seq in items:
                         if kind == _CONTROL:
                             if self.control_sync_s > 0 and (src_ns > 0 or
                                                             self._held_controls):
@@ -561,7 +562,7 @@ class EventNode(Node):
                         else:
                             if self._held_controls:
                                 pending = self._release_controls(pending, src_ns, 0.0)
-                            pending.append((t_rx, payload, seq[0] if seq else None))
+                            pending.append((t_rx, payload, seq))
                     self._process_packets(pending)
                     self._release_controls([], None, time.perf_counter())
                 except Exception as exc:  # noqa: BLE001 - log, count, keep serving
@@ -572,7 +573,7 @@ class EventNode(Node):
             if len(self._queue):
                 self._kick.set()
 
-    def _process_packets(self, packets: list[tuple[Any, ...]]) -> None:
+    def _process_packets(self, packets: list[tuple[float, Any, int | None]]) -> None:
         """Decode and stamp-check packets (:class:`lsn_ros.ingest.Intake`: bad ones
         counted by reason, outliers held until the stream shows whether they are bad
         stamps or a clock jump) and hand runs of good ones to :meth:`process`. Packets
@@ -605,12 +606,10 @@ class EventNode(Node):
                 run.clear()
 
         t_start = time.perf_counter()
-        for item in packets:  # (t_rx, msg[, publication sequence number])
-            t_rx, msg = item[0], item[1]
+        for t_rx, msg, seq in packets:  # seq: publication sequence number (None: none)
             self.packets += 1
             stages['queue'].add(max(t_start - t_rx, 0.0))
-            skipped = (self._seq_taken.observe('events', item[2])
-                       if len(item) > 2 and item[2] is not None else 0)
+            skipped = self._seq_taken.observe('events', seq)  # 0 without a number
             ready, jumped = self._intake.take(msg, t_rx, skipped)  # decode + stamp check
             stages['decode'].add(self._intake.decode_s)
             stages['guard'].add(self._intake.guard_s)
