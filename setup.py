@@ -13,6 +13,9 @@ CLI_SCRIPTS = ['lsn-ros = lsn_ros.cli:main']
 NODE_SCRIPTS = [
     'classifier = lsn_ros.nodes.classifier:main',
     'slip_detector = lsn_ros.nodes.slip_detector:main',
+    'perception = lsn_ros.nodes.perception:main',
+    'managed_classifier = lsn_ros.nodes.managed:main_managed_classifier',
+    'managed_slip_detector = lsn_ros.nodes.managed:main_managed_slip_detector',
     'replay = lsn_ros.nodes.replay:main',
 ]
 # pip builds a wheel (PEP 517 `bdist_wheel`, PEP 660 `editable_wheel`, metadata via

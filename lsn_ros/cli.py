@@ -19,15 +19,21 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
              'sha256 checked; say where they are'),
     'train': ('lsn_ros.train', 'train a model from bags into a self-describing checkpoint'),
     'crossval': ('lsn_ros.crossval', 'k-round stratified 80/20 cross-validation'),
+    'compare': ('lsn_ros.compare', 'paired comparison of crossval records against a '
+                'baseline (the anchor) on the same rounds: differences, t and '
+                'bootstrap intervals'),
     'eval': ('lsn_ros.evaluate', 'evaluate a checkpoint on bags (accuracy, confusion, '
              'timestep-wise accuracy)'),
     'energy': ('lsn_ros.energy', 'SynOps / energy table from measured spike rates'),
     'checkpoint': ('lsn_ros.checkpoint', 'verify checkpoints (content hash, config, finite '
                    'weights) or reseal old ones with a content hash'),
+    'bag': ('lsn_ros.data.seal', 'verify lsn_ros bags (content digest, message counts) or '
+            'reseal one after a deliberate edit, saying what changed'),
     'bench': ('lsn_ros.bench', 'benchmarks: models, binning, live, soak'),
     'demo': ('lsn_ros.demo', 'live demo: replay + classifier + slip_detector'),
     'run': ('lsn_ros.nodes.run', 'run a node without the ros2 CLI: '
-            'lsn-ros run classifier|slip_detector|replay [--ros-args ...]'),
+            'lsn-ros run classifier|slip_detector|perception|managed_classifier|'
+            'managed_slip_detector|replay [--ros-args ...]'),
 }
 
 
@@ -62,8 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     pass_through = getattr(module, 'PASS_THROUGH', False)
     # A pass-through command (bench, run) hands everything after its first positional to
     # the next parser, so '-h' there must reach that parser, not this one.
+    from .cliconfig import DefaultsHelpFormatter, parse_with_config
     sub_parser = argparse.ArgumentParser(prog=f'lsn-ros {name}', description=help_,
-                                         add_help=not pass_through)
+                                         add_help=not pass_through,
+                                         formatter_class=DefaultsHelpFormatter)
     module.add_arguments(sub_parser)
     if pass_through:
         if not rest or rest[0] in ('-h', '--help'):
@@ -71,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0 if rest else 2
         args, extra = sub_parser.parse_known_args(rest[:1])
         args.extra = rest[1:]
+    elif getattr(module, 'CONFIG_FILE', False):  # --config FILE, --print-config
+        args = parse_with_config(sub_parser, rest)
     else:
         args = sub_parser.parse_args(rest)
     try:

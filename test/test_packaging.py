@@ -126,7 +126,9 @@ def test_setup_puts_only_lsn_ros_on_path_for_pip():
     for cmd in ('bdist_wheel', 'editable_wheel', 'dist_info'):
         assert got[cmd] == ['lsn-ros'], (cmd, got[cmd])
     for cmd in ('install', 'develop'):
-        assert got[cmd] == sorted(['lsn-ros', *make_config.NODES, 'replay']), (cmd, got[cmd])
+        assert got[cmd] == sorted(['lsn-ros', *make_config.NODES, 'replay', 'perception',
+                                   'managed_classifier', 'managed_slip_detector']), \
+            (cmd, got[cmd])
     from lsn_ros.nodes import run
     assert set(run.NODES) == _node_scripts(), 'lsn-ros run and setup.py name other nodes'
     cfg = (ROOT / 'setup.cfg').read_text()
@@ -138,7 +140,7 @@ def test_this_pip_install_has_no_node_executables_on_path():
     none of the generic node names."""
     bindir = Path(sys.executable).parent
     assert (bindir / 'lsn-ros').is_file()
-    for exe in ('classifier', 'slip_detector', 'replay'):
+    for exe in ('classifier', 'slip_detector', 'replay', 'perception', 'managed_classifier'):
         assert not (bindir / exe).exists(), f'{bindir / exe} is on PATH'
 
 

@@ -71,10 +71,24 @@ class ClassifierConfig:
 
 
 class ClassifierNode(EventNode):
+    """The classifier node: :meth:`~lsn_ros.nodes.common.EventNode.bring_up` at
+    construction (the managed variant runs the same steps per lifecycle transition)."""
+
     task = 'objects'
+    NODE_NAME = 'classifier'
+    PARAMS = PARAMS
 
     def __init__(self, **kwargs: Any):
-        super().__init__('classifier', PARAMS, **kwargs)
+        super().__init__(self.NODE_NAME, self.PARAMS, **kwargs)
+        self.bring_up()
+
+    def load_model(self) -> Any:
+        """Load and check the checkpoint and build the engine; return the sensor layout.
+
+        Raises:
+            StartupError: the checkpoint is missing, of the other task or does not fit
+                the configured sensor (one line).
+        """
         self.config = config_from(ClassifierConfig, self.values)
         path = eng.resolve_checkpoint(self.config.checkpoint, 'objects')
         try:
@@ -87,6 +101,7 @@ class ClassifierNode(EventNode):
         import torch
         torch.set_num_threads(self.values['num_threads'])
         self.classes = list(ck.classes)
+        self.binning = ck.binning
         self.engine = eng.ClassifierEngine(ck.model, self.classes, ck.binning,
                                            publish_every=self.config.publish_every,
                                            lag_ns=eng.default_lag_ns(ck.layout,
@@ -101,6 +116,10 @@ class ClassifierNode(EventNode):
         self._pending_start = False
         self._grasp = False
         self._last_rx = time.monotonic()
+        return layout
+
+    def create_outputs(self) -> None:
+        """Publishers, the ``grasp_active`` subscription (topic mode) and ``~/reset``."""
         qos = output_qos(10)
         self.pub_class = self.make_publisher(String, '~/object_class', qos)
         self.pub_scores = self.make_publisher(Float32MultiArray, '~/class_scores', qos)
@@ -111,11 +130,11 @@ class ClassifierNode(EventNode):
             self.control_sync_s = float(self.values['grasp_sync_s'])
             self.create_subscription(Bool, 'grasp_active', self._on_grasp, qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.start_io(layout)
-        self.track_input()
+
+    def announce(self) -> None:
         self.get_logger().info(
-            f'{self.model_name} from {path}: {len(self.classes)} classes, '
-            f'{ck.binning.bin_duration_s * 1e3:g} ms bins x {self.engine.n_steps}, '
+            f'{self.model_name} from {self.checkpoint_path}: {len(self.classes)} classes, '
+            f'{self.binning.bin_duration_s * 1e3:g} ms bins x {self.engine.n_steps}, '
             f'grasp_mode={self.config.grasp_mode}')
 
     # ---- executor callbacks

@@ -130,6 +130,12 @@ COMMON_PARAMS: tuple[Param, ...] = (
           'invalid (unknown_frame). Left at this default, the layout\'s frame_ids are '
           'used (NeuTouch: finger0, finger1). A 1-finger sensor ignores frame ids',
           read_only=True),
+    Param('global_frames', ['tactile'], 'multi-finger sensors: the header.frame_id(s) '
+          'whose packets carry global taxel indices 0..L-1 (all fingers in one packet, '
+          'e.g. a driver publishing in its TF frame tactile_sensor_link); the same as '
+          'lsn-ros train --global-frames. Left at this default, the layout\'s '
+          'global_frames are used (the checkpoint\'s, i.e. those it was trained with; '
+          'else tactile)', read_only=True),
     Param('max_queue_packets', 2000, 'bounded input queue: packets waiting for the '
           'engine; when full the oldest is dropped and counted', read_only=True,
           lo=1, hi=1000000),
@@ -285,9 +291,37 @@ class EventNode(Node):
             raise StartupError(str(exc)) from exc
         return served_layout(ck_layout, want)
 
+    # ---- construction-time steps (the managed variant runs them per transition)
+    def bring_up(self) -> None:
+        """Serve now: :meth:`load_model`, :meth:`create_outputs`, :meth:`start_io`,
+        :meth:`track_input`, :meth:`announce` (the plain nodes call it at construction).
+
+        Raises:
+            StartupError: the checkpoint or the sensor configuration is refused.
+        """
+        layout = self.load_model()
+        self.create_outputs()
+        self.start_io(layout)
+        self.track_input()
+        self.announce()
+
+    def load_model(self) -> Any:
+        """Subclasses: load and check the checkpoint, build ``self.engine``; return the
+        sensor layout. Raises :class:`StartupError` (one line) when it is refused."""
+        raise NotImplementedError  # pragma: no cover
+
+    def create_outputs(self) -> None:
+        """Subclasses: their publishers (:meth:`make_publisher`), services, timers and
+        control subscriptions."""
+
+    def announce(self) -> None:
+        """Subclasses: log what is served, publish an initial state."""
+
     # ---- to be called by subclasses once their engine exists
     def start_io(self, layout: Any) -> None:
-        """Create the input subscription, diagnostics and the worker thread.
+        """Create the input subscription, diagnostics and the worker thread
+        (:meth:`prepare_input`, :meth:`subscribe_input`, :meth:`start_diagnostics`,
+        :meth:`start_worker`).
 
         Args:
             layout: the sensor's :class:`~lsn_ros.data.layout.SensorLayout`: packets whose
@@ -295,9 +329,16 @@ class EventNode(Node):
                 (moved to ``finger * taxels_per_finger + taxel``, README "Bags"); other
                 frames carry global location indices.
         """
+        self.prepare_input(layout)
+        self.subscribe_input(layout)
+        self.start_diagnostics()
+        self.start_worker()
+
+    def prepare_input(self, layout: Any) -> None:
+        """The input path's state for ``self.engine``: stamp guard, sequence trackers,
+        intake, stage timers (no ROS entity)."""
         from lsn_ros.ingest import Intake, SequenceTracker, StampGuard
         self.n_taxels = int(layout.n_locations)
-        qos = input_qos(self.values['input_reliable'], self.values['input_depth'])
         engine = getattr(self, 'engine', None)
         binner = getattr(engine, '_binner', None)
         behind_ns = int(getattr(binner, 'lag_ns', 0)) + int(getattr(engine, 'bin_ns', 0))
@@ -333,6 +374,11 @@ class EventNode(Node):
                 finally:
                     self._engine_s += time.perf_counter() - t
             engine.push = timed_push
+
+    def subscribe_input(self, layout: Any) -> None:
+        """Create the input subscription (``tactile/events`` or ``tactile/frames``, by
+        ``input_type``) and its decoder; packets flow from here on."""
+        qos = input_qos(self.values['input_reliable'], self.values['input_depth'])
         sub_opts = {'qos_overriding_options': QoSOverridingOptions.with_default_policies(),
                     'event_callbacks': SubscriptionEventCallbacks(
                         incompatible_qos=self._on_incompatible_qos)}
@@ -341,7 +387,10 @@ class EventNode(Node):
             if frames == list(self._param_specs['finger_frames'].default) and \
                     getattr(layout, 'frame_ids', ()):
                 frames = list(layout.frame_ids)   # a custom layout names its fingers
-            self._decode = make_event_decoder(layout, frames)
+            glob = list(self.values['global_frames'])
+            if glob == list(self._param_specs['global_frames'].default):
+                glob = list(getattr(layout, 'global_frames', None) or glob)
+            self._decode = make_event_decoder(layout, frames, glob)
             self._input_sub = self.create_subscription(
                 PointCloud2, 'tactile/events', self._on_packet, qos, **sub_opts)
         else:
@@ -364,8 +413,14 @@ class EventNode(Node):
             self._decode = decode
             self._input_sub = self.create_subscription(
                 Float32MultiArray, 'tactile/frames', on_frame, qos, **sub_opts)
+
+    def start_diagnostics(self) -> None:
+        """The ``/diagnostics`` publisher and its timer (``diagnostics_period_s``)."""
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(self.values['diagnostics_period_s'], self.publish_diagnostics)
+
+    def start_worker(self) -> None:
+        """Start the worker thread that decides queued packets."""
         # The executor thread (message intake) and the worker share the GIL; at Python's
         # default 5 ms switch interval a worker that wakes for a packet waits up to 5 ms
         # per hand-off behind the executor. 0.5 ms keeps decisions near their compute time.
@@ -851,18 +906,20 @@ class EventNode(Node):
             self._worker.join(timeout=2.0)
 
 
-def make_event_decoder(layout: Any, finger_frames: Sequence[str] | None = None
+def make_event_decoder(layout: Any, finger_frames: Sequence[str] | None = None,
+                       global_frames: Sequence[str] | None = None
                        ) -> Callable[[Any], np.ndarray]:
     """PointCloud2 -> events in the layout's global locations: the offline reader's rule
     (:func:`lsn_ros.data.bags.event_decoder`, one function for both), so live == offline.
 
     Multi-finger packets of a frame in ``finger_frames`` (default the layout's
     ``frame_ids``) carry per-finger taxels, moved to ``finger * taxels_per_finger +
-    taxel``; frame ``"tactile"`` carries global locations; any other frame is
-    ``unknown_frame``. A 1-finger sensor takes any frame id.
+    taxel``; a frame in ``global_frames`` (default the layout's, ``["tactile"]``) carries
+    global locations; any other frame is ``unknown_frame``. A 1-finger sensor takes any
+    frame id.
     """
     from lsn_ros.data.bags import event_decoder
-    return event_decoder(layout, finger_frames)
+    return event_decoder(layout, finger_frames, global_frames)
 
 
 def _stamp_ns(msg: Any) -> int | None:
@@ -910,9 +967,12 @@ def spin_until_done(executor: Any, future: Future, poll_s: float = 0.1) -> None:
         executor.spin_once(timeout_sec=poll_s)
 
 
-def main_for(factory: Callable[[], Node], args: list[str] | None = None, *,
-             hard_exit: bool = True) -> int:
+def main_for(factory: Callable[[], Node | Sequence[Node]], args: list[str] | None = None,
+             *, hard_exit: bool = True) -> int:
     """``rclpy.init`` → build the node → spin → clean shutdown (no traceback on Ctrl-C).
+
+    ``factory`` may return several nodes (one process, one executor): the process runs
+    until the first of them is done and exits with the highest ``exit_code``.
 
     A start-up failure that is a configuration problem (checkpoint missing, unreadable,
     of the other task or not fitting the sensor / binning / window; an invalid parameter
@@ -937,39 +997,53 @@ def main_for(factory: Callable[[], Node], args: list[str] | None = None, *,
     return code
 
 
-def _run_node(factory: Callable[[], Node], args: list[str] | None) -> int:
+def _any_done(futures: Sequence[Future]) -> Future:
+    """A future done as soon as one of ``futures`` is."""
+    if len(futures) == 1:
+        return futures[0]
+    any_done = Future()
+    for f in futures:
+        f.add_done_callback(lambda _: any_done.done() or any_done.set_result(True))
+    return any_done
+
+
+def _run_node(factory: Callable[[], Node | Sequence[Node]], args: list[str] | None) -> int:
     prog = (sys.argv[0] if sys.argv else 'node').rsplit('/', 1)[-1]
     try:
         rclpy.init(args=args)
     except Exception as exc:  # noqa: BLE001 - e.g. a malformed --ros-args rule
         print(f'{prog}: cannot start: {one_line(exc)}', file=sys.stderr, flush=True)
         return 2
-    node = None
+    nodes: list[Node] = []
     try:
         try:
-            node = factory()
+            built = factory()
         except STARTUP_ERRORS as exc:
             print(f'{prog}: cannot start: {one_line(exc)}', file=sys.stderr, flush=True)
             return 2
+        nodes = list(built) if isinstance(built, (list, tuple)) else [built]
         executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        exit_after = float(getattr(node, 'values', {}).get('exit_after_s', 0) or 0)
+        for node in nodes:
+            executor.add_node(node)
+        exit_after = max(float(getattr(n, 'values', {}).get('exit_after_s', 0) or 0)
+                         for n in nodes)
         if exit_after > 0:
             # a timed run (tests, demo, scripts) that does not stop 30 s after its time
             # prints every thread's stack and exits, instead of hanging its caller
             faulthandler.dump_traceback_later(exit_after + 30.0, exit=True)
+        futures = [n.done for n in nodes if hasattr(n, 'done')]
         try:
-            if hasattr(node, 'done'):
-                spin_until_done(executor, node.done)
+            if futures:
+                spin_until_done(executor, _any_done(futures))
             else:
                 executor.spin()
         finally:
             executor.shutdown(timeout_sec=0.1)
-        return int(getattr(node, 'exit_code', 0))
+        return max(int(getattr(n, 'exit_code', 0)) for n in nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
-        if node is not None:
+        for node in nodes:
             if hasattr(node, 'shutdown'):
                 node.shutdown()
             node.destroy_node()

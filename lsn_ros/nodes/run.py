@@ -6,7 +6,10 @@ import argparse
 import importlib
 import sys
 
-NODES = ('classifier', 'slip_detector', 'replay')
+NODES = ('classifier', 'slip_detector', 'perception', 'managed_classifier',
+         'managed_slip_detector', 'replay')
+#: executable -> module in lsn_ros.nodes (default: the executable's name)
+MODULES = {'managed_classifier': 'managed', 'managed_slip_detector': 'managed'}
 PASS_THROUGH = True
 
 
@@ -15,6 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    module = importlib.import_module(f'lsn_ros.nodes.{args.node}')
+    module = importlib.import_module(f'lsn_ros.nodes.{MODULES.get(args.node, args.node)}')
+    main = getattr(module, f'main_{args.node}', None) or module.main
     sys.argv = [args.node, *args.extra]
-    return int(module.main(sys.argv) or 0)
+    return int(main(sys.argv) or 0)

@@ -84,10 +84,25 @@ class SlipConfig:
 
 
 class SlipDetectorNode(EventNode):
+    """The slip detector node: :meth:`~lsn_ros.nodes.common.EventNode.bring_up` at
+    construction (the managed variant runs the same steps per lifecycle transition)."""
+
     task = 'slip'
+    NODE_NAME = 'slip_detector'
+    PARAMS = PARAMS
 
     def __init__(self, **kwargs: Any):
-        super().__init__('slip_detector', PARAMS, **kwargs)
+        super().__init__(self.NODE_NAME, self.PARAMS, **kwargs)
+        self.bring_up()
+
+    def load_model(self) -> Any:
+        """Check the decision parameters, load and check the checkpoint and build the
+        engine; return the sensor layout.
+
+        Raises:
+            StartupError: an invalid policy, or a checkpoint that is missing, of the
+                other task or does not fit the sensor / ``window_bins`` (one line).
+        """
         self.config = config_from(SlipConfig, self.values)
         why = self.validate_update(self.values)
         if why:
@@ -121,17 +136,23 @@ class SlipDetectorNode(EventNode):
         self.alarms = 0
         self.last_onset_ns: int | None = None
         self._last_rx = time.monotonic()
+        self.bin_duration_s = ck.binning.bin_duration_s
+        return layout
+
+    def create_outputs(self) -> None:
+        """Publishers, ``~/reset`` and the alarm heartbeat."""
         self.pub_alarm = self.make_publisher(Bool, '~/slip_alarm', latched_qos(1))
         self.pub_onset = self.make_publisher(Header, '~/slip_onset', output_qos(10))
         self.pub_prob = self.make_publisher(Float32, '~/slip_probability', output_qos(10))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._heartbeat = self.create_timer(self.config.heartbeat_s, self._beat)
-        self.start_io(layout)
-        self.track_input()
+
+    def announce(self) -> None:
+        """Publish the initial alarm state (off) and log what is served."""
         self._publish_alarm(False)
         self.get_logger().info(
-            f'{self.model_name} from {path}: window {self.engine.window} x '
-            f'{ck.binning.bin_duration_s * 1e3:g} ms, stride {self.config.stride}')
+            f'{self.model_name} from {self.checkpoint_path}: window {self.engine.window} x '
+            f'{self.bin_duration_s * 1e3:g} ms, stride {self.config.stride}')
 
     def _publish_alarm(self, flag: bool) -> None:
         from msg_adapters.outputs import slip_to_bool_msg
