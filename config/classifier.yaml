@@ -52,6 +52,12 @@
     # layout's frame_ids are used (NeuTouch: finger0, finger1). A 1-finger sensor
     # ignores frame ids (read-only: set at start)
     finger_frames: ['finger0', 'finger1']
+    # multi-finger sensors: the header.frame_id(s) whose packets carry global taxel
+    # indices 0..L-1 (all fingers in one packet, e.g. a driver publishing in its TF
+    # frame tactile_sensor_link); the same as lsn-ros train --global-frames. Left at
+    # this default, the layout's global_frames are used (the checkpoint's, i.e.
+    # those it was trained with; else tactile) (read-only: set at start)
+    global_frames: ['tactile']
     # bounded input queue: packets waiting for the engine; when full the oldest is
     # dropped and counted (range [1, 1e+06]; read-only: set at start)
     max_queue_packets: 2000

@@ -133,11 +133,13 @@ def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
               cache_dir: str | os.PathLike | None = None, layout: Any = None,
               layout_what: str = '--layout', layout_advice: str | None = None,
               label_topic: str | None = None, max_window_s: float | None = None,
-              skip_out_of_range: bool = False) -> Any:
+              skip_out_of_range: bool = False,
+              global_frames: Sequence[str] | None = None) -> Any:
     """``BagDataset`` over ``bags`` with the task's binning (or ``binning``).
 
     ``label_topic`` (default ``/tactile/label``), ``max_window_s`` (None: the dataset's
-    default bound, ``inf``: unbounded) and ``skip_out_of_range`` go to ``BagDataset``
+    default bound, ``inf``: unbounded), ``skip_out_of_range`` and ``global_frames``
+    (frame ids of packets with global taxels; None: the layout's) go to ``BagDataset``
     (:func:`add_bag_flags` makes them CLI flags).
 
     ``layout`` (a ``SensorLayout``; default: the one stored in the bags, else NeuTouch by
@@ -163,6 +165,8 @@ def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
         kw['max_window_s'] = None if max_window_s == float('inf') else max_window_s
     if skip_out_of_range:
         kw['skip_out_of_range'] = True
+    if global_frames:
+        kw['global_frames'] = list(global_frames)
     if layout is not None:
         _check_bag_layouts(bags, layout, layout_what, layout_advice)
         kw['layout'] = layout
@@ -170,8 +174,9 @@ def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
 
 
 def add_bag_flags(p: Any) -> None:
-    """``--label-topic``, ``--max-window-s``, ``--skip-out-of-range`` (train, eval,
-    crossval); :func:`bag_flags` reads them back as :func:`open_bags` keywords."""
+    """``--label-topic``, ``--max-window-s``, ``--skip-out-of-range``,
+    ``--global-frames`` (train, eval, crossval, energy); :func:`bag_flags` reads them
+    back as :func:`open_bags` keywords."""
     p.add_argument('--label-topic', default=None, metavar='TOPIC',
                    help='label topic in the bags (default /tactile/label; e.g. '
                         '/left/tactile/label for bags recorded under a namespace)')
@@ -182,13 +187,17 @@ def add_bag_flags(p: Any) -> None:
     p.add_argument('--skip-out-of-range', action='store_true',
                    help='use bags whose packets carry taxels beyond the layout, without '
                         'those packets (counted in the report); default: refuse such a bag')
+    from .data.layout import GLOBAL_FRAMES_HELP
+    p.add_argument('--global-frames', nargs='+', default=None, metavar='NAME',
+                   help=GLOBAL_FRAMES_HELP)
 
 
 def bag_flags(args: Any) -> dict[str, Any]:
     """The :func:`add_bag_flags` values as :func:`open_bags` keywords."""
     return {'label_topic': getattr(args, 'label_topic', None),
             'max_window_s': getattr(args, 'max_window_s', None),
-            'skip_out_of_range': bool(getattr(args, 'skip_out_of_range', False))}
+            'skip_out_of_range': bool(getattr(args, 'skip_out_of_range', False)),
+            'global_frames': getattr(args, 'global_frames', None)}
 
 
 def _check_bag_layouts(bags: Sequence[str | os.PathLike], layout: Any, what: str,

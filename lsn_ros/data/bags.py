@@ -7,7 +7,9 @@ The convention (README "Bags") that ``ros2 bag record`` users can follow:
   times are the packets' header stamps + per-event offsets. ``header.frame_id`` names the
   finger: a packet whose frame is one of the layout's ``frame_ids`` (``finger0``,
   ``finger1``) carries per-finger taxels 0..38 and is moved to location
-  ``finger * 39 + taxel``; any other frame id carries global location indices.
+  ``finger * 39 + taxel``; a frame of the layout's ``global_frames`` (default
+  ``tactile``; ``--global-frames``, e.g. a driver's ``tactile_sensor_link``) carries
+  global location indices.
 - **Labels**: topic ``/tactile/label`` (``LABEL_TOPIC``), ``std_msgs/msg/String`` whose
   ``data`` is the class name; the label message's *bag timestamp* (the record/receive
   time, in the same clock as the event stamps) marks the start of a grasp window. The
@@ -22,11 +24,14 @@ The convention (README "Bags") that ``ros2 bag record`` users can follow:
   metadata's ``custom_data['lsn_ros.layout']`` (readers fall back to NeuTouch).
 - **Content digest**: bags written here store, in ``custom_data['lsn_ros.digest']``
   (JSON), per topic the message count and the sum mod 2^256 of sha256(time, CDR bytes)
-  over its messages, and a sha256 of the other custom_data; full reads
+  over its messages (and its first / last time, and the label counts, to report what an
+  edit changed), and a sha256 of the other custom_data; full reads
   (:func:`read_events`, :func:`read_labels`, :func:`read_layout`) verify it, so a flipped
   byte in a message, a time or the layout is refused (``BagError``: "content digest
-  mismatch"). Bags recorded elsewhere have none; for them only decode checks apply (and
-  the mcap chunk CRCs that ``ros2 bag record`` writes, which rosbags verifies).
+  mismatch"); ``lsn-ros bag verify|reseal`` (``lsn_ros.data.seal``) check a bag and
+  accept a deliberate edit. Bags recorded elsewhere have none; for them only decode
+  checks apply (and the mcap chunk CRCs that ``ros2 bag record`` writes, which rosbags
+  verifies).
 - **Fallback: a manifest** (YAML), for bags recorded without a label topic::
 
       samples:
@@ -42,7 +47,7 @@ do not deserialise, unknown message types on the event topic and bad packets rai
 listed in a report (a list of ``BagIssue``; skipped packets counted per reason, one
 entry per bag, topic and reason) the caller prints. Packets are decoded by the live
 nodes' rule (:func:`event_decoder`: per-finger frames checked against the taxels per
-finger, ``tactile`` against all locations, other frames ``unknown_frame`` on a
+finger, ``global_frames`` against all locations, other frames ``unknown_frame`` on a
 multi-finger sensor), so live == offline.
 
 Bags written here are *live-replayable*: each packet's bag timestamp equals its header
@@ -65,7 +70,7 @@ from msg_adapters.events import EVENT_DTYPE, empty_events
 from msg_adapters.pointcloud import pointcloud2_to_events
 from msg_adapters.types import rosbags_types
 
-from .layout import SensorLayout
+from .layout import check_global_frames, DEFAULT_GLOBAL_FRAMES, LayoutError, SensorLayout
 
 __all__ = ['EVENT_TOPIC', 'LABEL_TOPIC', 'POINTCLOUD2', 'STRING', 'BagError', 'BagIssue',
            'Packet', 'EventBagWriter', 'write_event_bag', 'iter_event_packets',
@@ -82,6 +87,8 @@ EPISODES_KEY = 'lsn_ros.episodes'
 #: custom_data key of the content digest (module docstring)
 DIGEST_KEY = 'lsn_ros.digest'
 GLOBAL_FRAME = 'tactile'
+#: the command that accepts a deliberately edited bag, named in digest refusals
+RESEAL_HINT = 'lsn-ros bag reseal {bag} (it stores the new digest and says what changed)'
 EVENT_TOPIC = '/tactile/events'
 LABEL_TOPIC = '/tactile/label'
 POINTCLOUD2 = 'sensor_msgs/msg/PointCloud2'
@@ -243,10 +250,12 @@ class EventBagWriter:
             of ``packet_ns``); each packet's bag time = its header stamp = its first
             event time (live-replayable).
         time_encoding: PointCloud2 ``t`` encoding.
-        layout: with a multi-finger layout, each packet is split per finger and written
-            with the finger's frame id and per-finger taxels; otherwise ``frame_id``.
-        frame_id: frame of unsplit packets (default: a 1-finger layout's frame, else
-            ``GLOBAL_FRAME`` = ``'tactile'``, whose taxels are global locations).
+        layout: with a multi-finger layout and no ``frame_id``, each packet is split per
+            finger and written with the finger's frame id and per-finger taxels.
+        frame_id: frame of unsplit packets, whose taxels are global locations (a
+            driver's TF frame, e.g. ``tactile_sensor_link``; readers must name it in
+            ``global_frames``). Default: a 1-finger layout's frame, else per-finger
+            packets with a multi-finger layout, else ``GLOBAL_FRAME`` = ``'tactile'``.
         custom_data: extra ``metadata.yaml`` custom_data strings (e.g. generator
             parameters); read back with :func:`read_custom_data`.
     """
@@ -266,6 +275,12 @@ class EventBagWriter:
         self.types = rosbags_types(self.ts)
         self.topic, self.label_topic = topic, label_topic
         self.packet_ns, self.time_encoding = int(packet_ns), time_encoding
+        multi = layout is not None and layout.fingers > 1
+        if multi and frame_id in layout.frame_ids:
+            raise ValueError(f'frame_id {frame_id!r} is a finger\'s frame of layout '
+                             f'{layout.name!r}; unsplit packets carry global locations: '
+                             'give another frame id, or none to split per finger')
+        self._split = multi and frame_id is None
         if frame_id is None:  # per-finger frames carry per-finger taxels, others global
             frame_id = layout.frame_ids[0] if layout is not None and layout.fingers == 1 \
                 and layout.frame_ids else GLOBAL_FRAME
@@ -278,7 +293,8 @@ class EventBagWriter:
             self._custom[str(k)] = str(v)
         for k, v in self._custom.items():
             self._writer.set_custom_data(k, v)
-        self._sums: dict[str, list[int]] = {}   # topic -> [messages, digest sum]
+        self._sums: dict[str, list[int]] = {}   # topic -> [messages, sum, first, last]
+        self._labels: dict[str, dict[str, int]] = {}   # label topic -> label -> messages
         self._writer.open()
         self._ev_conn = self._writer.add_connection(topic, POINTCLOUD2, typestore=self.ts)
         self._lab_conn = None
@@ -298,15 +314,14 @@ class EventBagWriter:
 
     def close(self) -> None:
         if self._writer is not None:
-            self._writer.set_custom_data(DIGEST_KEY, _digest_doc(self._sums, self._custom))
+            self._writer.set_custom_data(DIGEST_KEY, _digest_doc(self._sums, self._custom,
+                                                                 self._labels))
             self._writer.close()
             self._writer = None
 
     def _write(self, conn: Any, t_ns: int, raw: bytes) -> None:
         self._writer.write(conn, t_ns, raw)
-        acc = self._sums.setdefault(conn.topic, [0, 0])
-        acc[0] += 1
-        acc[1] = (acc[1] + _msg_hash(t_ns, raw)) % _MOD
+        _accumulate(self._sums, conn.topic, t_ns, raw)
 
     def write_label(self, start_ns: int, label: str) -> None:
         """A label message at bag time ``start_ns`` (a grasp window starts there; an
@@ -316,6 +331,8 @@ class EventBagWriter:
                                                          typestore=self.ts)
         msg = self.types.String(data=str(label))
         self._write(self._lab_conn, int(start_ns), self.ts.serialize_cdr(msg, STRING))
+        counts = self._labels.setdefault(self.label_topic, {})
+        counts[str(label)] = counts.get(str(label), 0) + 1
 
     def write_raw(self, t_ns: int, raw: bytes) -> None:
         """Write CDR bytes on the event topic as they are (e.g. a packet another driver
@@ -343,7 +360,7 @@ class EventBagWriter:
         if np.any(t[1:] < t[:-1]):
             events = events[np.argsort(t, kind='stable')]
             t = events['t']
-        if self.layout is not None and self.layout.fingers > 1:
+        if self._split:
             tpf = self.layout.taxels_per_finger
             finger = events['taxel'] // tpf
             parts = []
@@ -377,20 +394,41 @@ def _msg_hash(t_ns: int, raw: Any) -> int:
     return int.from_bytes(h.digest(), 'little')
 
 
+def _accumulate(sums: dict[str, list[int]], topic: str, t_ns: int, raw: Any) -> None:
+    """Add one message to ``sums[topic] = [messages, digest sum, first t, last t]``."""
+    acc = sums.setdefault(topic, [0, 0, int(t_ns), int(t_ns)])
+    acc[0] += 1
+    acc[1] = (acc[1] + _msg_hash(t_ns, raw)) % _MOD
+    acc[2], acc[3] = min(acc[2], int(t_ns)), max(acc[3], int(t_ns))
+
+
 def _custom_hash(custom: dict[str, str]) -> str:
     doc = {k: v for k, v in custom.items() if k != DIGEST_KEY}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
-def _digest_doc(sums: dict[str, list[int]], custom: dict[str, str]) -> str:
+def _digest_doc(sums: dict[str, list[int]], custom: dict[str, str],
+                labels: dict[str, dict[str, int]] | None = None) -> str:
+    """The content digest JSON: per topic the message count, the digest sum and the
+    first / last bag time; the label counts per label topic and a sha256 of each other
+    custom_data entry (what ``lsn-ros bag reseal`` reports as changed)."""
     return json.dumps({'algorithm': 'sum of sha256(t_ns int64 LE + cdr) mod 2^256',
-                       'topics': {t: {'messages': n, 'sum': f'{v:064x}'}
-                                  for t, (n, v) in sorted(sums.items())},
-                       'custom_data_sha256': _custom_hash(custom)}, sort_keys=True)
+                       'topics': {t: {'messages': a[0], 'sum': f'{a[1]:064x}',
+                                      'first_ns': a[2], 'last_ns': a[3]}
+                                  for t, a in sorted(sums.items())},
+                       'labels': {t: dict(sorted(c.items()))
+                                  for t, c in sorted((labels or {}).items())},
+                       'custom_data_sha256': _custom_hash(custom),
+                       'custom_data_keys': {k: hashlib.sha256(v.encode()).hexdigest()
+                                            for k, v in sorted(custom.items())
+                                            if k != DIGEST_KEY}}, sort_keys=True)
 
 
 def read_digest(path: Path | str) -> dict | None:
-    """The content digest a bag written here stores (None for other bags).
+    """The content digest a bag written here stores (None for other bags):
+    ``{'topics': {topic: (messages, sum)}, 'custom_data_sha256': str, 'ranges': {topic:
+    (first_ns, last_ns)}, 'labels': {topic: {label: messages}}, 'custom_data_keys': {key:
+    sha256}}`` (the last three empty for digests that do not record them).
 
     Raises:
         BagError: the digest is not readable (the metadata was damaged).
@@ -404,7 +442,14 @@ def read_digest(path: Path | str) -> dict | None:
         doc = json.loads(text)
         topics = {str(t): (int(d['messages']), int(d['sum'], 16))
                   for t, d in doc['topics'].items()}
-        return {'topics': topics, 'custom_data_sha256': str(doc['custom_data_sha256'])}
+        ranges = {str(t): (int(d['first_ns']), int(d['last_ns']))
+                  for t, d in doc['topics'].items() if 'first_ns' in d}
+        return {'topics': topics, 'custom_data_sha256': str(doc['custom_data_sha256']),
+                'ranges': ranges,
+                'labels': {str(t): {str(k): int(v) for k, v in c.items()}
+                           for t, c in (doc.get('labels') or {}).items()},
+                'custom_data_keys': {str(k): str(v) for k, v in
+                                     (doc.get('custom_data_keys') or {}).items()}}
     except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise BagError(f'{path}: unreadable custom_data {DIGEST_KEY!r} ({exc}); the '
                        'metadata.yaml is damaged: restore the bag from a good copy') from exc
@@ -415,7 +460,8 @@ def _check_custom_digest(path: Path, custom: dict[str, str]) -> None:
     if digest is not None and digest['custom_data_sha256'] != _custom_hash(custom):
         raise BagError(f'{path}: content digest mismatch in metadata.yaml custom_data (the '
                        'layout or other lsn_ros metadata changed after the bag was '
-                       'written): restore the bag from a good copy or re-convert it')
+                       'written): restore the bag from a good copy or re-convert it; '
+                       f'if you changed it on purpose, run {RESEAL_HINT.format(bag=path)}')
 
 
 def write_event_bag(path: Path | str, events: np.ndarray, *, storage: str = 'mcap',
@@ -482,9 +528,7 @@ def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
                 if full:
                     seen[conn.topic] = seen.get(conn.topic, 0) + 1
                 if digest is not None:
-                    acc = sums.setdefault(conn.topic, [0, 0])
-                    acc[0] += 1
-                    acc[1] = (acc[1] + _msg_hash(t, raw)) % _MOD
+                    _accumulate(sums, conn.topic, t, raw)
                 yield conn.topic, conn.msgtype, t, raw
         except BagError:
             raise
@@ -506,19 +550,21 @@ def iter_raw_messages(path: Path | str, topics: Sequence[str] | None = None,
         if digest is not None:
             for topic in sorted({c.topic for c in conns} | ({*topics} if topics else set())):
                 want = digest['topics'].get(topic, (0, 0))
-                got = tuple(sums.get(topic, (0, 0)))
+                got = tuple(sums.get(topic, (0, 0))[:2])
                 if got != want:
                     what = (f'{got[0]} messages, {want[0]} written' if got[0] != want[0]
                             else 'a message or its time differs from the one written')
                     raise BagError(f'{path}: content digest mismatch on {topic} ({what}): '
                                    'the bag changed after it was written (bit rot, a bad '
                                    'copy, an edit); restore it from a good copy or '
-                                   're-convert it')
+                                   're-convert it; if you edited it on purpose, run '
+                                   f'{RESEAL_HINT.format(bag=path)}')
     finally:
         r.close()
 
 
-def event_decoder(layout: SensorLayout | None, finger_frames: Sequence[str] | None = None):
+def event_decoder(layout: SensorLayout | None, finger_frames: Sequence[str] | None = None,
+                  global_frames: Sequence[str] | None = None):
     """PointCloud2 -> events in the layout's global locations: the live nodes' rule
     (``lsn_ros.nodes.common.make_event_decoder``), so live == offline.
 
@@ -527,12 +573,17 @@ def event_decoder(layout: SensorLayout | None, finger_frames: Sequence[str] | No
             fit the uint16 location index).
         finger_frames: a multi-finger sensor's frame id per finger (default the layout's
             ``frame_ids``): such packets carry per-finger taxels (``< taxels_per_finger``),
-            moved to ``finger * taxels_per_finger + taxel``; frame ``"tactile"`` carries
-            global locations (``< n_locations``); any other frame is refused
-            (``unknown_frame``). A 1-finger sensor takes any frame id.
+            moved to ``finger * taxels_per_finger + taxel``.
+        global_frames: frame ids whose packets carry global locations (``< n_locations``;
+            default the layout's ``global_frames``, ``['tactile']``). Any other frame is
+            refused (``unknown_frame``, the message naming ``--global-frames`` / the
+            ``global_frames`` parameter). A 1-finger sensor takes any frame id.
 
     Returns:
         ``decode(msg) -> (E,) EVENT_DTYPE``, raising ``AdapterError`` (with ``reason``).
+
+    Raises:
+        ValueError: finger_frames / global_frames that do not fit the layout.
     """
     if layout is None:
         return lambda msg: pointcloud2_to_events(msg)
@@ -543,24 +594,40 @@ def event_decoder(layout: SensorLayout | None, finger_frames: Sequence[str] | No
         return lambda msg: pointcloud2_to_events(msg, n_taxels=n_loc)
     frames = list(finger_frames if finger_frames is not None
                   else getattr(layout, 'frame_ids', ()) or ())
-    if len(frames) != fingers or len(set(frames)) != fingers or GLOBAL_FRAME in frames:
+    glob = list(global_frames if global_frames is not None
+                else getattr(layout, 'global_frames', None) or DEFAULT_GLOBAL_FRAMES)
+    if len(frames) != fingers or len(set(frames)) != fingers:
         raise ValueError(f'finger_frames must name {fingers} distinct frames (one per '
-                         f'finger, not {GLOBAL_FRAME!r}), got {frames}')
+                         f'finger), got {frames}')
+    try:
+        globs = set(check_global_frames(glob, frames, 'global_frames'))
+    except LayoutError as exc:
+        raise ValueError(str(exc)) from None
     offsets = {fid: f * per for f, fid in enumerate(frames)}
 
     def decode(msg: Any) -> np.ndarray:
         fid = msg.header.frame_id
         off = offsets.get(fid)
         if off is None:
-            if fid == GLOBAL_FRAME:
+            if fid in globs:
                 return pointcloud2_to_events(msg, n_taxels=n_loc)
-            raise AdapterError(f'frame_id {fid!r} is none of finger_frames {frames} '
-                               f'nor {GLOBAL_FRAME!r}', 'unknown_frame')
+            raise AdapterError(unknown_frame_message(fid, frames, glob), 'unknown_frame')
         ev = pointcloud2_to_events(msg, n_taxels=per)
         if off:
             ev['taxel'] += off
         return ev
     return decode
+
+
+def unknown_frame_message(frame_id: str, finger_frames: Sequence[str],
+                          global_frames: Sequence[str]) -> str:
+    """The one-line refusal of a packet whose frame is neither a finger's nor global,
+    naming the options that fix it (the same live and offline)."""
+    return (f'frame_id {frame_id!r} is none of finger_frames {list(finger_frames)} nor '
+            f'global_frames {list(global_frames)}: if its taxels are global indices '
+            f'0..L-1, pass --global-frames {frame_id} (node parameter global_frames, '
+            'layout YAML key global_frames); if it is one finger\'s frame, name it in the '
+            "layout's frame_ids (node parameter finger_frames)")
 
 
 def _wire_taxel_max(msg: Any) -> int | None:

@@ -33,7 +33,7 @@ from .bags import (BagError, BagIssue, EVENT_TOPIC, find_bags, bag_hash, LABEL_T
                    read_events, read_labels, read_layout, read_manifest, read_windows,
                    Window)
 from .binning import bin_events, BinningConfig
-from .layout import neutouch, SensorLayout
+from .layout import check_global_frames, neutouch, SensorLayout, with_global_frames
 
 __all__ = ['BagDataset', 'stratified_splits', 'onset_windows', 'CACHE_VERSION',
            'MAX_WINDOW_S']
@@ -75,6 +75,9 @@ class BagDataset(torch.utils.data.Dataset):
             are ``n_bins`` long.
         skip_out_of_range: train on the rest when packets carry taxels beyond the
             layout (they are counted in the report); default False refuses such a bag.
+        global_frames: frame ids whose packets carry global locations (a driver's TF
+            frame, ``--global-frames``); they replace the layout's ``global_frames`` and
+            are kept in ``.layout`` (so a checkpoint records them). None: the layout's.
 
     Attributes:
         classes: list[str]; labels: (S,) int64 numpy; layout; binning (the effective
@@ -90,7 +93,8 @@ class BagDataset(torch.utils.data.Dataset):
                  window_offset_s: float = 0.0, on_error: str = 'skip',
                  location_map: np.ndarray | None = None,
                  max_window_s: float | None = MAX_WINDOW_S,
-                 skip_out_of_range: bool = False):
+                 skip_out_of_range: bool = False,
+                 global_frames: Sequence[str] | None = None):
         if on_error not in ('raise', 'skip'):
             raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
         self.on_error = on_error
@@ -127,6 +131,11 @@ class BagDataset(torch.utils.data.Dataset):
                 if on_error == 'raise':
                     raise
                 layout = None   # the bag itself is reported (and skipped) by _build
+        self.global_frames = None if global_frames is None else list(global_frames)
+        if self.global_frames is not None:
+            check_global_frames(self.global_frames, getattr(layout, 'frame_ids', ()),
+                                '--global-frames')
+        layout = with_global_frames(layout, self.global_frames)
         self._layout_given = layout
         key_doc = {'version': CACHE_VERSION, 'bags': [s['sha256'] for s in self.sources],
                    'binning': cfg.to_dict(), 'topic': topic, 'label_topic': label_topic,
@@ -136,6 +145,7 @@ class BagDataset(torch.utils.data.Dataset):
                    'classes': None if classes is None else list(classes),
                    'window_offset_s': window_offset_s, 'max_window_s': max_window_s,
                    'skip_out_of_range': self.skip_out_of_range,
+                   'global_frames': self.global_frames,
                    'location_map': None if location_map is None else hashlib.sha256(
                        np.ascontiguousarray(location_map, np.int64).tobytes()).hexdigest()}
         self.cache_key = hashlib.sha256(json.dumps(key_doc, sort_keys=True,
@@ -190,7 +200,7 @@ class BagDataset(torch.utils.data.Dataset):
         windows: list[Window] = []
         off_ns = int(round(offset_s * 1e9))
         self._bag_end: dict[str, int | None] = {}
-        read_as = layout or neutouch(2)
+        read_as = layout or with_global_frames(neutouch(2), self.global_frames)
         for p in bag_paths:
             key = str(Path(p).resolve())
             try:
@@ -230,7 +240,7 @@ class BagDataset(torch.utils.data.Dataset):
         if layout is None:
             top = max((int(e['taxel'].max()) for e in events_of.values() if e.shape[0]),
                       default=0)
-            layout = neutouch(1 if top < 39 else 2)
+            layout = with_global_frames(neutouch(1 if top < 39 else 2), self.global_frames)
         L = layout.n_locations
         T = cfg.n_bins
         bin_ns = cfg.bin_ns

@@ -76,6 +76,10 @@ class SensorLayout:
         source: where the coordinates come from (citation, file).
         frame_ids: optional ``header.frame_id`` per finger, so an event packet's frame
             names the finger it belongs to (``finger_of_frame``).
+        global_frames: the ``header.frame_id`` s whose packets carry global location
+            indices ``0..L-1`` (all fingers in one packet, as a driver publishing in its
+            TF frame does); default :data:`DEFAULT_GLOBAL_FRAMES`. Disjoint from
+            ``frame_ids``.
     """
 
     name: str
@@ -85,6 +89,7 @@ class SensorLayout:
     units: str = 'mm'
     source: str = ''
     frame_ids: tuple[str, ...] = field(default_factory=tuple)
+    global_frames: tuple[str, ...] = ('tactile',)
 
     def __post_init__(self) -> None:
         if self.coords is None:
@@ -114,6 +119,8 @@ class SensorLayout:
         if self.frame_ids and len(self.frame_ids) != self.fingers:
             raise LayoutError(f'layout {self.name!r}: {len(self.frame_ids)} frame_ids for '
                               f'{self.fingers} fingers')
+        object.__setattr__(self, 'global_frames', check_global_frames(
+            self.global_frames, self.frame_ids, f'layout {self.name!r}'))
 
     @property
     def n_locations(self) -> int:
@@ -165,6 +172,8 @@ class SensorLayout:
         d.update({'fingers': self.fingers, 'taxels_per_finger': self.taxels_per_finger,
                   'units': self.units, 'source': self.source,
                   'frame_ids': list(self.frame_ids)})
+        if self.global_frames != DEFAULT_GLOBAL_FRAMES:
+            d['global_frames'] = list(self.global_frames)
         return d
 
     @classmethod
@@ -193,7 +202,9 @@ class SensorLayout:
                        coords=None if coords is None else np.asarray(coords, np.float64),
                        fingers=fingers, taxels_per_finger=tpf,
                        units=str(d.get('units', 'mm')), source=str(d.get('source', '')),
-                       frame_ids=tuple(str(f) for f in (d.get('frame_ids') or ())))
+                       frame_ids=tuple(str(f) for f in (d.get('frame_ids') or ())),
+                       global_frames=tuple(str(f) for f in (d.get('global_frames')
+                                                            or DEFAULT_GLOBAL_FRAMES)))
         except KeyError as exc:
             raise LayoutError(f'layout description lacks {exc.args[0]!r}') from None
         except LayoutError:
@@ -218,7 +229,8 @@ class SensorLayout:
                                           bool(np.array_equal(self.coords, other.coords)))
         return (self.name == other.name and self.fingers == other.fingers
                 and self.taxels_per_finger == other.taxels_per_finger and same_xy
-                and self.frame_ids == other.frame_ids)
+                and self.frame_ids == other.frame_ids
+                and self.global_frames == other.global_frames)
 
     def __hash__(self) -> int:
         return hash((self.name, self.fingers, self.taxels_per_finger,
@@ -256,10 +268,68 @@ def grid(rows: int, cols: int, pitch: float = 1.0, name: str | None = None) -> S
                         taxels_per_finger=rows * cols, units='pitch', source='regular grid')
 
 
-# --------------------------------------------------------------------------- by name / file
-#: frame id whose packets carry global location indices (``lsn_ros.data.bags.GLOBAL_FRAME``);
-#: a finger may not be called so
+# --------------------------------------------------------------------------- frames
+#: frame id whose packets carry global location indices by default
+#: (``lsn_ros.data.bags.GLOBAL_FRAME``); a finger may not be called so unless
+#: ``global_frames`` names other frames
 RESERVED_FRAME = 'tactile'
+#: default ``global_frames`` of a layout, the nodes' ``global_frames`` parameter and
+#: ``--global-frames``
+DEFAULT_GLOBAL_FRAMES: tuple[str, ...] = (RESERVED_FRAME,)
+#: one line for ``--help`` of every command that reads bags
+GLOBAL_FRAMES_HELP = ('header.frame_id(s) whose packets carry global taxel indices 0..L-1 '
+                      '(both fingers in one packet, e.g. a driver publishing in its TF '
+                      'frame tactile_sensor_link); same as the nodes\' global_frames '
+                      'parameter. Default: the layout\'s (checkpoint\'s, bags\'), else '
+                      'tactile')
+
+
+def check_global_frames(frames: Any, frame_ids: Any = (), where: str = 'global_frames'
+                        ) -> tuple[str, ...]:
+    """Validated ``global_frames``: a non-empty sequence of distinct non-empty strings,
+    none of them a finger's frame id.
+
+    Args:
+        frames: the frame ids (a list or tuple of str).
+        frame_ids: the layout's per-finger frame ids.
+        where: what to name in the message.
+
+    Returns:
+        ``frames`` as a tuple.
+
+    Raises:
+        LayoutError: one line saying what is wrong.
+    """
+    if isinstance(frames, str) or not isinstance(frames, (list, tuple)) or not frames or \
+            not all(isinstance(f, str) and f.strip() for f in frames):
+        raise LayoutError(f'{where}: global_frames must be a non-empty list of frame ids '
+                          f'(non-empty strings), got {frames!r}')
+    frames = tuple(frames)
+    if len(set(frames)) != len(frames):
+        raise LayoutError(f'{where}: global_frames {list(frames)} repeat a name')
+    both = [f for f in frames if f in tuple(frame_ids)]
+    if both:
+        raise LayoutError(f'{where}: frame id {both[0]!r} is both a finger\'s (frame_ids '
+                          f'{list(frame_ids)}) and one of global_frames {list(frames)}: a '
+                          'packet has per-finger or global taxels, not both; name them '
+                          'apart')
+    return frames
+
+
+def with_global_frames(layout: 'SensorLayout | None', frames: Any) -> 'SensorLayout | None':
+    """``layout`` with ``global_frames = frames`` (unchanged when ``frames`` is None).
+
+    Raises:
+        LayoutError: ``frames`` is not valid for the layout (:func:`check_global_frames`).
+    """
+    if layout is None or frames is None:
+        return layout
+    from dataclasses import replace
+    return replace(layout, global_frames=check_global_frames(
+        list(frames), layout.frame_ids, f'layout {layout.name!r}'))
+
+
+# --------------------------------------------------------------------------- by name / file
 
 #: built-in layouts, by the name ``--layout`` / the nodes' ``layout`` parameter take
 BUILTIN_LAYOUTS: dict[str, str] = {
@@ -274,7 +344,7 @@ _GRID_RE = re.compile(r'grid-(\d+)x(\d+)$')
 #: the keys of a layout YAML file (and of ``SensorLayout.to_dict()``, so a dumped layout
 #: loads back)
 YAML_KEYS = ('name', 'taxels', 'fingers', 'taxels_per_finger', 'coordinates', 'units',
-             'frame_ids', 'source', 'coords', 'n_locations')
+             'frame_ids', 'global_frames', 'source', 'coords', 'n_locations')
 
 #: one line for ``--help`` of every command that takes ``--layout``
 LAYOUT_HELP = ('sensor layout: a built-in name (neutouch = 39 taxels, neutouch2 = 2 x 39, '
@@ -352,6 +422,8 @@ def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
           - ...
         frame_ids: [left, right]  # optional: header.frame_id of each finger's packets
                                   # (default finger0, finger1, ...)
+        global_frames: [tactile_sensor_link]  # optional: frame ids whose packets carry
+                                  # global taxel indices 0..L-1 (default [tactile])
 
     Args:
         doc: the parsed document.
@@ -368,7 +440,7 @@ def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
                   f'got {type(doc).__name__}')
     unknown = [str(k) for k in doc if k not in YAML_KEYS]
     if unknown:
-        raise bad(f'unknown key {unknown[0]!r} (known: {", ".join(YAML_KEYS[:8])})')
+        raise bad(f'unknown key {unknown[0]!r} (known: {", ".join(YAML_KEYS[:9])})')
     name = doc.get('name', Path(where).stem)
     if not isinstance(name, str) or not name.strip():
         raise bad(f'name must be a non-empty string, got {name!r}')
@@ -432,15 +504,24 @@ def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
         raise bad(f'{len(frames)} frame_ids for {fingers} finger(s): give one per finger')
     if len(set(frames)) != len(frames):
         raise bad(f'frame_ids {list(frames)} repeat a name')
-    if RESERVED_FRAME in frames:
+    glob = doc.get('global_frames', list(DEFAULT_GLOBAL_FRAMES))
+    if not isinstance(glob, (list, tuple)) or \
+            not all(isinstance(f, str) and f.strip() for f in glob) or not glob:
+        raise bad(f'global_frames must be a non-empty list of frame ids, got {glob!r}')
+    if tuple(glob) == DEFAULT_GLOBAL_FRAMES and RESERVED_FRAME in frames:
         raise bad(f'frame id {RESERVED_FRAME!r} is reserved for packets of global '
-                  'locations; name the fingers otherwise')
+                  'locations (global_frames); name the fingers otherwise')
+    try:
+        glob = check_global_frames(list(glob), frames, 'global_frames')
+    except LayoutError as exc:
+        raise bad(str(exc).split(': ', 1)[1]) from None
     for key in ('units', 'source'):
         if key in doc and not isinstance(doc[key], str):
             raise bad(f'{key} must be a string, got {doc[key]!r}')
     return SensorLayout(name=name.strip(), coords=coords, fingers=int(fingers),
                         taxels_per_finger=int(per), units=doc.get('units', 'mm'),
-                        source=doc.get('source', where), frame_ids=tuple(frames))
+                        source=doc.get('source', where), frame_ids=tuple(frames),
+                        global_frames=glob)
 
 
 def load_layout_file(path: str | Path) -> SensorLayout:
@@ -478,6 +559,8 @@ def layout_to_yaml(layout: SensorLayout) -> str:
         doc['coordinates'] = layout.coords.tolist()
     if layout.frame_ids:
         doc['frame_ids'] = list(layout.frame_ids)
+    if layout.global_frames != DEFAULT_GLOBAL_FRAMES:
+        doc['global_frames'] = list(layout.global_frames)
     if layout.source:
         doc['source'] = layout.source
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
@@ -534,14 +617,17 @@ def check_same_layout(have: Any, want: Any, *, have_what: str, want_what: str,
 
 def served_layout(trained: Any, given: Any) -> SensorLayout | None:
     """The layout a model is served with: the one it was trained with (its coordinates),
-    named by ``given``'s frame ids when ``given`` has them. Check the two first
+    named by ``given``'s frame ids when ``given`` has them (and its ``global_frames``
+    when they are not the default). Check the two first
     (:func:`check_same_layout`): ``given`` may change the wiring, not the sensor."""
     a, b = as_layout(trained), as_layout(given)
     if a is None or b is None:
         return a if b is None else b
+    from dataclasses import replace
+    if b.global_frames != DEFAULT_GLOBAL_FRAMES:   # the given wiring names them
+        a = replace(a, global_frames=b.global_frames)
     if not b.frame_ids or b.frame_ids == a.frame_ids:
         return a
-    from dataclasses import replace
     return replace(a, frame_ids=tuple(b.frame_ids))
 
 

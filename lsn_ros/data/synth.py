@@ -446,18 +446,21 @@ def episode_records(episodes: Sequence[SlipEpisode], *, t0_ns: int = T_BASE_NS,
 
 def write_slip_bag(path: Path | str, episodes: Sequence[SlipEpisode], *,
                    gap_ns: int = S // 2, storage: str = 'mcap', packet_ns: int = 2_000_000,
-                   meta: dict | None = None, layout: SensorLayout | None = None) -> Path:
+                   meta: dict | None = None, layout: SensorLayout | None = None,
+                   frame_id: str | None = None) -> Path:
     """One session bag of episodes, ``gap_ns`` of silence apart, by the label convention:
     ``stable`` at each episode's start, at its event time ``slip`` (the slip onset) or
     ``stable`` again (the disturbance starts), an end marker at its end. The episodes'
-    kinds etc. (:func:`episode_records`) go to ``custom_data`` ``bags.EPISODES_KEY``."""
+    kinds etc. (:func:`episode_records`) go to ``custom_data`` ``bags.EPISODES_KEY``.
+    ``frame_id``: packets of global taxels in this frame (a driver's TF frame) instead of
+    per-finger packets (``bags.EventBagWriter``)."""
     layout = layout or neutouch(2)
     recs = episode_records(episodes, gap_ns=gap_ns)
     custom = {bags.EPISODES_KEY: json.dumps(recs)}
     if meta is not None:
         custom[SYNTH_KEY] = json.dumps(meta, sort_keys=True)
     with bags.EventBagWriter(path, storage=storage, layout=layout, packet_ns=packet_ns,
-                             custom_data=custom) as w:
+                             custom_data=custom, frame_id=frame_id) as w:
         parts = []
         for e, r in zip(episodes, recs):
             w.write_label(r['start_ns'], 'stable')
@@ -481,17 +484,20 @@ def binning_for(task: str, spec=None) -> BinningConfig:
 
 def write_bag(path: Path | str, grasps: Sequence[Grasp], *, window_ns: int,
               gap_ns: int = S // 2, storage: str = 'mcap', packet_ns: int = 10_000_000,
-              meta: dict | None = None, layout: SensorLayout | None = None) -> Path:
+              meta: dict | None = None, layout: SensorLayout | None = None,
+              frame_id: str | None = None) -> Path:
     """One session bag: grasp i at ``T_BASE + i·(window + gap)``, label at its start,
-    end marker at its end, packets per finger (live-replayable); ``meta`` (generator
-    task, seed, spec, classes, binning) goes to custom_data ``SYNTH_KEY`` as JSON."""
+    end marker at its end, packets per finger (live-replayable; or, with ``frame_id``,
+    packets of global taxels in that frame, as a driver publishing in its TF frame);
+    ``meta`` (generator task, seed, spec, classes, binning) goes to custom_data
+    ``SYNTH_KEY`` as JSON."""
     if any(isinstance(g, SlipEpisode) for g in grasps):
         raise TypeError('slip episodes are continuous recordings of their own length: '
                         'write them with write_slip_bag')
     layout = layout or neutouch(2)
     custom = {SYNTH_KEY: json.dumps(meta, sort_keys=True)} if meta is not None else None
     with bags.EventBagWriter(path, storage=storage, layout=layout, packet_ns=packet_ns,
-                             custom_data=custom) as w:
+                             custom_data=custom, frame_id=frame_id) as w:
         t = T_BASE_NS
         parts = []
         for g in grasps:
@@ -517,12 +523,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--n-bins', type=int, default=None, help='bins per window T')
     parser.add_argument('--storage', choices=bags.STORAGES, default='mcap')
     parser.add_argument('--name', default=None, help='bag name (default: the task)')
+    parser.add_argument('--frame-id', default=None, metavar='FRAME',
+                        help='write both fingers\' taxels (global indices 0..77) in one '
+                             'packet stream in this header.frame_id, as a driver publishing '
+                             'in its TF frame does (e.g. tactile_sensor_link; readers then '
+                             'need --global-frames FRAME); default: per-finger packets in '
+                             'frames finger0 / finger1')
 
 
 def make(task: str, out: Path | str, *, seed: int = 0, per_class: int | None = None,
          n_classes: int = 10, order_pairs: int = 3, n_bins: int | None = None,
-         storage: str = 'mcap', name: str | None = None) -> Path:
-    """Generate and write a synthetic bag ``out/<name or task>``; returns its path."""
+         storage: str = 'mcap', name: str | None = None,
+         frame_id: str | None = None) -> Path:
+    """Generate and write a synthetic bag ``out/<name or task>``; returns its path
+    (``frame_id``: see :func:`write_bag`)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if task == 'objects':
@@ -547,21 +561,22 @@ def make(task: str, out: Path | str, *, seed: int = 0, per_class: int | None = N
                                                          'stable': list(STABLE_KINDS)},
                 'binning': binning_for(task, spec).to_dict()}
         return write_slip_bag(out / (name or task), episodes, gap_ns=int(spec.gap_s * S),
-                              storage=storage, meta=meta, packet_ns=2 * spec.bin_ns)
+                              storage=storage, meta=meta, packet_ns=2 * spec.bin_ns,
+                              frame_id=frame_id)
     else:
         raise ValueError(f"task must be 'objects' or 'slip', got {task!r}")
     meta = {'task': task, 'seed': seed, 'spec': asdict(spec), 'classes': classes,
             'binning': binning_for(task, spec).to_dict()}
     # packets: one per bin (a 50 Hz sensor)
     return write_bag(out / (name or task), grasps, window_ns=spec.n_bins * spec.bin_ns,
-                     storage=storage, meta=meta, packet_ns=spec.bin_ns)
+                     storage=storage, meta=meta, packet_ns=spec.bin_ns, frame_id=frame_id)
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         path = make(args.task, args.out, seed=args.seed, per_class=args.per_class,
                     n_classes=args.classes, order_pairs=args.order_pairs, n_bins=args.n_bins,
-                    storage=args.storage, name=args.name)
+                    storage=args.storage, name=args.name, frame_id=args.frame_id)
     except (ValueError, bags.BagError) as exc:
         print(f'lsn-ros synth: {exc}', file=sys.stderr)
         return 1
