@@ -52,8 +52,11 @@ from .datasets import (TensorSet, add_bag_flags, as_tensor_set, bag_flags, binni
                        per_class_subset, restrict_classes, stratified_splits)
 from .distributed import resolve_device
 from .provenance import machine, provenance, versions
-from .recipe import add_recipe_flags, recipe_flags, resolve_recipe
-from .train import fit, import_plugins, parse_model_args, predict_tensor_set
+from .cliconfig import add_config_flags
+from .recipe import resolve_precision, resolve_recipe
+from .runlog import plot_curves, write_metrics_csv
+from .train import (add_run_flags, add_training_flags, fit, import_plugins, parse_model_args,
+                    predict_tensor_set, print_config, recipe_from_args, write_config)
 
 #: keys every crossval JSON has (the contract of issue 5; make_results reads them)
 REQUIRED_KEYS = ('model', 'accuracy_mean', 'accuracy_std', 'accuracy_per_split',
@@ -72,7 +75,8 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
              dataset_name: str | None = None, save_ckpt: str | os.PathLike | None = None,
              log: Any = None, rounds: Sequence[int] | None = None,
              train_per_class: int | None = None, anchor_val_frac: float = 0.2,
-             anchor_grid: dict[str, Sequence[Any]] | None = None) -> dict[str, Any]:
+             anchor_grid: dict[str, Sequence[Any]] | None = None,
+             log_dir: str | os.PathLike | None = None) -> dict[str, Any]:
     """Run the protocol (module docstring) and return the report dict.
 
     Args:
@@ -93,6 +97,9 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
         train_per_class: keep only this many samples per class of each training part.
         anchor_val_frac, anchor_grid: validation fraction and grid of the closed-form
             ``anchor`` model (:func:`lsn_ros.anchor.fit_anchor`).
+        log_dir: write ``metrics.csv`` (a row per round and epoch) after every epoch and
+            ``curves.png`` after every round here (:mod:`lsn_ros.runlog`).
+        log: a text stream for progress lines (the precision, each round and epoch).
 
     Returns:
         The report (``REQUIRED_KEYS`` and more: per-split histories, best epochs, ...).
@@ -105,7 +112,12 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
     todo = list(range(splits)) if rounds is None else list(rounds)
     probe = build_for(model, full, model_kwargs, seed)
     closed = bool(getattr(probe, 'CLOSED_FORM', False))
-    rec = resolve_recipe(probe, {**(recipe or {}), 'epochs': 0 if closed else epochs})
+    rec, choice = resolve_precision(
+        resolve_recipe(probe, {**(recipe or {}), 'epochs': 0 if closed else epochs}),
+        resolve_device(device))
+    if log is not None and not closed:
+        print(f'[crossval {model}] precision {choice.precision}: {choice.reason}', file=log,
+              flush=True)
     report = _new_report(model, full, meta, rec, closed=closed, splits=splits,
                          test_frac=test_frac, seed=seed, select=select, val_frac=val_frac,
                          model_kwargs=model_kwargs, device=device, dataset_name=dataset_name,
@@ -115,6 +127,7 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
     report['model_config'] = {k: v for k, v in probe.config['kwargs'].items()
                               if k != 'coords'}
     report['n_parameters'] = sum(q.numel() for q in probe.parameters())
+    report['precision_choice'] = choice.to_dict()
     del probe
     if closed:
         grid = dict(anchor_grid or {})
@@ -134,7 +147,7 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
             net, hist, extra, msg = _epoch_round(
                 report, r, tr, te, full, model=model, model_kwargs=model_kwargs, recipe=rec,
                 seed=seed, select=select, val_frac=val_frac, device=device,
-                progress=progress, log=log, t0=t0)
+                progress=progress, log=log, t0=t0, log_dir=log_dir)
         _emit(report, t_start, json_out)
         if log is not None:
             print(f'[crossval {model}] {msg}', file=log, flush=True)
@@ -234,7 +247,8 @@ def _anchor_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet, 
 def _epoch_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet,
                  full: TensorSet, *, model: str, model_kwargs: dict[str, Any] | None,
                  recipe: dict[str, Any], seed: int, select: str, val_frac: float,
-                 device: str, progress: bool, log: Any, t0: float
+                 device: str, progress: bool, log: Any, t0: float,
+                 log_dir: str | os.PathLike | None = None
                  ) -> tuple[Any, Any, dict[str, Any], str]:
     """Round ``r`` trained from scratch with :func:`lsn_ros.train.fit` (test accuracy
     logged per epoch, never used to select), appended to ``report``. Returns ``(model,
@@ -246,6 +260,8 @@ def _epoch_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet,
     net = build_for(model, full, model_kwargs, seed + r)
 
     def epoch_log(h: Any) -> None:
+        if log_dir is not None:
+            _write_log(report, h.epochs, r, log_dir)
         if log is not None:
             e = h.epochs[-1]
             print(f'[crossval {model}] round {r + 1} epoch {e["epoch"]}: loss '
@@ -271,10 +287,26 @@ def _epoch_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet,
                              'selected_epoch': hist.best_val_epoch if select == 'val'
                              else len(hist.epochs)})
     report['histories'].append(hist.epochs)
+    if log_dir is not None:
+        _write_log(report, [], r, log_dir, plot=True)
     msg = (f'round {r + 1}/{report["splits"]}: test acc {acc:.4f} (best epoch {best_i + 1}: '
            f'{report["best_epoch_accuracy_per_split"][-1]:.4f}) in '
            f'{report["split_wall_time_s"][-1]:.0f} s')
     return net, hist, {'n_samples': len(full)}, msg
+
+
+def _write_log(report: dict[str, Any], current: Sequence[dict[str, Any]], r: int,
+               log_dir: str | os.PathLike, plot: bool = False) -> None:
+    """``metrics.csv`` of the finished rounds' histories plus round ``r``'s epochs so far
+    (``current``); with ``plot``, ``curves.png`` too."""
+    rows = [{'round': rnd['round'], **e}
+            for rnd, hist in zip(report['rounds'], report['histories']) for e in hist]
+    rows += [{'round': r, **e} for e in current]
+    write_metrics_csv(rows, Path(log_dir) / 'metrics.csv', lead=('round',))
+    if plot:
+        plot_curves(rows, Path(log_dir) / 'curves.png', group='round',
+                    title=f"crossval {report['model']} "
+                          f"({(report['recipe'].get('precision') or 'fp32')})")
 
 
 def _save_round(path: str | os.PathLike, net: Any, meta: dict[str, Any], *, seed: int, r: int,
@@ -287,6 +319,8 @@ def _save_round(path: str | os.PathLike, net: Any, meta: dict[str, Any], *, seed
                         sources=meta['sources'], seed=seed + r, recipe=recipe,
                         history=hist,
                         extra={'crossval_round': r, **extra,
+                               'precision_choice': (hist.precision_choice
+                                                    if hist is not None else None),
                                'test_indices': [int(i) for i in te_idx],
                                'crossval_split_seed': seed}))
 
@@ -386,8 +420,10 @@ def _run_jobs(args: argparse.Namespace) -> int:
             parts.append(out)
             plan_rec.append({**part, 'phase': ph + 1})
             ns = argparse.Namespace(**{**vars(args), 'jobs': 1, 'rounds': part['rounds'],
+                                       'log_dir': None,
+                                       'compare_to': None,
                                        'threads': part['threads'], 'json': str(out),
-                                       'save_ckpt': args.save_ckpt if rounds[-1] in
+                                       'checkpoint': args.checkpoint if rounds[-1] in
                                        part['rounds'] else None})
             proc = ctx.Process(target=_job, args=(ns,), name=f'crossval-part{len(parts)}')
             proc.start()
@@ -407,6 +443,8 @@ def _run_jobs(args: argparse.Namespace) -> int:
     rep = merge_reports([json.loads(p.read_text()) for p in parts])
     rep.update(wall_time_s=time.perf_counter() - t0, parallel_plan=plan_rec, jobs=args.jobs)
     Path(args.json).write_text(json.dumps(rep, indent=1))
+    if getattr(args, 'log_dir', None):
+        _write_log(rep, [], rep['rounds'][-1]['round'], args.log_dir, plot=True)
     for p in parts:
         p.unlink()
     print(f"{rep['model']}: accuracy {rep['accuracy_mean']:.4f} ± {rep['accuracy_std']:.4f} "
@@ -428,6 +466,10 @@ def _name_of(sources: Any) -> str:
     return 'dataset'
 
 
+#: ``lsn-ros`` reads ``--config`` before parsing (:func:`lsn_ros.cliconfig.parse_with_config`)
+CONFIG_FILE = True
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument('--bags', nargs='+', metavar='BAG', help='labelled rosbag2 bags')
@@ -435,58 +477,92 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help='a TactileSGNet release folder (sample_<i>_label_<k>.npy)')
     src.add_argument('--merge', nargs='+', metavar='JSON',
                      help='merge reports of runs over disjoint --rounds into --json')
-    p.add_argument('--task', choices=['objects', 'slip'], default='objects')
-    p.add_argument('--topic', default=None)
+    p.add_argument('--task', choices=['objects', 'slip'], default='objects',
+                   help='objects (20 ms bins) or slip (1 ms bins); sets binning defaults')
+    p.add_argument('--topic', default=None,
+                   help="event topic in the bags (default: the bags' event topic)")
     add_bag_flags(p)
     from .data.layout import LAYOUT_HELP
     p.add_argument('--layout', default=None, metavar='NAME|YAML',
                    help=LAYOUT_HELP + ' (default: the layout stored in the bags)')
-    p.add_argument('--bin-duration', type=float, default=None, metavar='S')
+    p.add_argument('--bin-duration', type=float, default=None, metavar='S',
+                   help='bin duration in seconds (default: task default)')
     p.add_argument('--threshold', type=int, default=None,
-                   help='events per bin a channel must exceed (0 for converted 0/1 data)')
-    p.add_argument('--n-bins', type=int, default=None, metavar='T')
+                   help='events per bin a channel must exceed (0 for converted 0/1 data; '
+                        'default: task default)')
+    p.add_argument('--n-bins', type=int, default=None, metavar='T',
+                   help='bins per window (default: task default)')
     p.add_argument('--model', help='registry name (required unless --merge)')
-    p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE')
-    p.add_argument('--splits', type=int, default=5)
-    p.add_argument('--test-frac', type=float, default=0.2)
+    p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
+                   help='model hyper-parameter (value parsed as JSON if possible); repeat')
+    p.add_argument('--splits', type=int, default=5,
+                   help='rounds k: k stratified train/test splits, a model trained from '
+                        'scratch on each')
+    p.add_argument('--test-frac', type=float, default=0.2,
+                   help='test fraction of each stratified split')
     p.add_argument('--rounds', type=int, nargs='+', default=None,
-                   help='run only these 0-based rounds of the k splits')
-    p.add_argument('--epochs', type=int, default=None)
-    p.add_argument('--batch-size', type=int, default=None)
-    p.add_argument('--lr', type=float, default=None)
-    add_recipe_flags(p)
+                   help='run only these 0-based rounds of the k splits (default: all)')
+    add_training_flags(p)
     p.add_argument('--select', choices=['final', 'val'], default='final',
                    help='final: last epoch; val: best epoch on a validation split carved '
                         'out of the training part (never the test split)')
-    p.add_argument('--val-frac', type=float, default=0.1)
+    p.add_argument('--val-frac', type=float, default=0.1,
+                   help="with --select val: the validation fraction carved out of each "
+                        "round's training part")
     p.add_argument('--class-subset', type=int, nargs='+', default=None, metavar='ID',
                    help='derived dataset: keep only these label ids (relabelled 0..k-1)')
     p.add_argument('--train-per-class', type=int, default=None, metavar='N',
                    help='derived dataset: keep N samples per class of each training part')
     p.add_argument('--anchor-val-frac', type=float, default=0.2,
                    help='anchor model: validation fraction carved from each training part')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--device', default='auto',
-                   help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
-    p.add_argument('--threads', type=int, default=None)
+    add_run_flags(p, progress_default=False)
     p.add_argument('--jobs', type=int, default=1, metavar='J',
                    help='run the rounds in J processes (J streams of rounds on a core each, '
                         'then the leftover rounds with the freed cores as threads; one '
                         'merged report)')
-    p.add_argument('--json', required=True, metavar='OUT')
-    p.add_argument('--save-ckpt', default=None, metavar='CKPT',
-                   help="also save the last round's model (for eval / energy)")
-    p.add_argument('--name', default=None, help='dataset label in the report')
-    p.add_argument('--cache-dir', default=None)
-    p.add_argument('--progress', action='store_true')
-    p.add_argument('--plugin', action='append', default=[], metavar='MODULE',
-                   help='import MODULE first (registers your own @register models)')
+    p.add_argument('--json', required=True, metavar='OUT',
+                   help='the report (JSON), rewritten after every round')
+    p.add_argument('--compare-to', nargs='+', default=None, metavar='BASELINE.json',
+                   help='at the end, print the paired comparison against these crossval '
+                        'records of the same rounds, e.g. the anchor (lsn-ros compare)')
+    p.add_argument('--checkpoint', '--save-ckpt', dest='checkpoint', default=None,
+                   metavar='CKPT', help="also save the last round's model (for eval / "
+                                        'energy; --save-ckpt: the same)')
+    p.add_argument('--name', default=None,
+                   help='dataset label in the report (default: from the data sources)')
+    p.add_argument('--cache-dir', default=None,
+                   help='binning cache folder (default: no cache)')
+    p.add_argument('--log-dir', default=None, metavar='DIR',
+                   help='write metrics.csv (a row per round and epoch), curves.png and '
+                        'config.yaml here')
+    add_config_flags(p, 'crossval')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``lsn-ros crossval`` parser."""
+    from .cliconfig import DefaultsHelpFormatter
+    p = argparse.ArgumentParser(prog='lsn-ros crossval', description=__doc__.split('\n')[0],
+                                formatter_class=DefaultsHelpFormatter)
+    add_arguments(p)
+    return p
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, 'print_config', False):
+        return print_config(args, build_parser(), 'crossval')
     if args.threads:
         torch.set_num_threads(args.threads)
     import_plugins(args.plugin)
+    if getattr(args, 'log_dir', None) and not args.merge:
+        write_config(args, build_parser(), args.log_dir, 'crossval')
+    if getattr(args, 'compare_to', None):
+        from .compare import PairingError, precheck_against
+        try:  # a wrong baseline is refused now, not after the training
+            precheck_against(args.compare_to, **({} if args.merge else {
+                'seed': args.seed, 'splits': args.splits, 'test_frac': args.test_frac}))
+        except PairingError as exc:
+            print(f'lsn-ros crossval: error: --compare-to: {exc}', file=sys.stderr)
+            return 2
     if args.merge:
         try:
             rep = merge_reports([json.loads(Path(f).read_text()) for f in args.merge])
@@ -497,12 +573,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"merged {len(args.merge)} parts: {rep['model']} accuracy "
               f"{rep['accuracy_mean']:.4f} ± {rep['accuracy_std']:.4f} over "
               f"{rep['completed_splits']} rounds -> {args.json}")
-        return 0
+        return _compared(args, rep)
     if not args.model:
         print('lsn-ros crossval: error: --model is required', file=sys.stderr)
         return 2
     if getattr(args, 'jobs', 1) > 1:
-        return _run_jobs(args)
+        rc = _run_jobs(args)
+        return rc or _compared(args, json.loads(Path(args.json).read_text()))
     try:
         from .data.layout import resolve_layout
         layout = resolve_layout(args.layout)
@@ -518,16 +595,25 @@ def run(args: argparse.Namespace) -> int:
         rep = crossval(ds, args.model, splits=args.splits, test_frac=args.test_frac,
                        epochs=args.epochs, seed=args.seed, select=args.select,
                        val_frac=args.val_frac, model_kwargs=parse_model_args(args.model_arg),
-                       recipe={'batch_size': args.batch_size, 'lr': args.lr,
-                               **recipe_flags(args)},
+                       recipe=recipe_from_args(args),
                        device=args.device, progress=args.progress, json_out=args.json,
-                       dataset_name=args.name, save_ckpt=args.save_ckpt, log=sys.stderr,
+                       dataset_name=args.name, save_ckpt=args.checkpoint, log=sys.stderr,
                        rounds=args.rounds, train_per_class=args.train_per_class,
-                       anchor_val_frac=args.anchor_val_frac)
+                       anchor_val_frac=args.anchor_val_frac,
+                       log_dir=getattr(args, 'log_dir', None))
     except (ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros crossval: error: {exc}', file=sys.stderr)
         return 2
     print(f"{rep['model']}: accuracy {rep['accuracy_mean']:.4f} ± {rep['accuracy_std']:.4f} "
           f"(honest, {rep['select']}); best-epoch-on-test (paper's optimistic protocol) "
           f"{rep['best_epoch_accuracy_mean']:.4f}; {rep['wall_time_s']:.0f} s -> {args.json}")
-    return 0
+    return _compared(args, rep)
+
+
+def _compared(args: argparse.Namespace, rep: dict[str, Any]) -> int:
+    """0, after printing the paired comparison against ``--compare-to`` if given (2 with
+    a one-line error if the rounds do not pair)."""
+    if not getattr(args, 'compare_to', None):
+        return 0
+    from .compare import report_against
+    return report_against(Path(args.json).name, rep, args.compare_to)

@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         safe = [{k: _json_safe(v) for k, v in r.items()} for r in rows]
         cfg = {k: v for k, v in (ck.meta['model_config'].get('kwargs') or {}).items()
                if k != 'coords'}
-        Path(args.json).write_text(json.dumps({'model': name, 'checkpoint': str(args.ckpt),
+        Path(args.json).write_text(json.dumps({'model': name, 'checkpoint': str(args.checkpoint),
                                                'model_config': cfg,
                                                'n_samples': len(x), 'rows': safe},
                                               indent=1))

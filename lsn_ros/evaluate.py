@@ -13,7 +13,7 @@ per stable window and per minute of stable grasp, onset -> alarm latency p50 / p
 sensor time, per kind (JSON key ``slip_stream``).
 
 Python API: :func:`evaluate` ``(model, ds, *, classes=None, timesteps=True) -> dict`` and
-:func:`save_plots`. CLI: ``lsn-ros eval --ckpt CKPT --bags BAG... [--json OUT]
+:func:`save_plots`. CLI: ``lsn-ros eval --checkpoint CKPT --bags BAG... [--json OUT]
 [--plots DIR]``. Bags are binned with the checkpoint's own binning; eval bags may hold a
 subset of the checkpoint's classes (matched by name) but no class it does not know.
 """
@@ -202,7 +202,8 @@ def _save_figure(fig: Any, path: str | os.PathLike) -> Path:
 
 
 def plot_confusion(res: dict[str, Any], path: str | os.PathLike, *, title: str = '') -> Path:
-    """PNG of the confusion matrix (rows true, columns predicted)."""
+    """PNG of the confusion matrix (rows true, columns predicted), the sample count
+    written in each cell (with more than 20 classes, in the non-zero cells only)."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -210,6 +211,12 @@ def plot_confusion(res: dict[str, Any], path: str | os.PathLike, *, title: str =
     K = len(conf)
     fig, ax = plt.subplots(figsize=(max(4, 0.18 * K + 2),) * 2, dpi=120)
     ax.imshow(conf, cmap='Blues')
+    top = max(int(conf.max()) if conf.size else 0, 1)
+    for (i, j), n in np.ndenumerate(conf):
+        if n or K <= 20:
+            ax.text(j, i, str(int(n)), ha='center', va='center',
+                    fontsize=8 if K <= 12 else 5,
+                    color='white' if n > top / 2 else 'black')
     ax.set_xlabel('predicted')
     ax.set_ylabel('true')
     if K <= 40:
@@ -430,16 +437,23 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
                          decision: str = 'stream', lag_s: float = -1.0,
                          gap_reset_s: float = 0.2, slip_class: str = '',
                          topic: str | None = None,
-                         label_topic: str | None = None) -> dict[str, Any]:
+                         label_topic: str | None = None,
+                         global_frames: Sequence[str] | None = None,
+                         policy: Any = None) -> dict[str, Any]:
     """Replay each slip bag (its episodes: :func:`lsn_ros.data.bags.read_episodes`)
     through the streaming :class:`~lsn_ros.engine.SlipEngine` the slip_detector node
     uses (defaults = the node's parameters) and judge the alarms from the true onsets
-    (:func:`slip_stream_metrics`, over all bags together, plus ``per_bag``)."""
+    (:func:`slip_stream_metrics`, over all bags together, plus ``per_bag``).
+    ``global_frames`` (``--global-frames``) replace the checkpoint layout's; ``policy``
+    (a :class:`~lsn_ros.engine.CusumPolicy`, say) replaces the debounce policy of
+    ``on_threshold`` / ``off_threshold`` / ``debounce``."""
     from . import engine as eng
     from .data import bags as bagmod
     from .data.bags import find_bags
+    from .data.layout import with_global_frames
     paths = find_bags([str(b) for b in bag_paths])
-    policy = eng.SlipPolicy(on_threshold, off_threshold, debounce)
+    if policy is None:
+        policy = eng.SlipPolicy(on_threshold, off_threshold, debounce)
     e = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=stride,
                        policy=policy, slip_class=slip_class, decision=decision,
                        gap_reset_s=gap_reset_s,
@@ -455,7 +469,8 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
                                          else {}))
         if not eps:
             continue
-        rises, ready, n = replay_slip_stream(e, p, layout=ck.layout, topic=topic)
+        rises, ready, n = replay_slip_stream(e, p, topic=topic, layout=with_global_frames(
+            ck.layout, global_frames))
         n_dec += n
         per_bag[str(p)] = slip_stream_metrics(eps, rises, ready_ns=ready)
         shift = offset - eps[0].start_ns
@@ -473,7 +488,7 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
                      'off_threshold': off_threshold, 'debounce': debounce,
                      'gap_reset_s': gap_reset_s,
                      'lag_ns': eng.default_lag_ns(ck.layout, lag_s, ck.binning),
-                     'slip_class': e.classes[e.slip_index]}
+                     'slip_class': e.classes[e.slip_index], 'policy': repr(policy)}
     return res
 
 
@@ -507,14 +522,18 @@ def format_slip_stream(res: dict[str, Any]) -> list[str]:
 
 
 def add_source_arguments(p: argparse.ArgumentParser) -> None:
-    """What a command that reads a checkpoint and bags takes (eval, energy): ``--ckpt``,
+    """What a command that reads a checkpoint and bags takes (eval, energy): ``--checkpoint``
+    (alias ``--ckpt``),
     ``--bags`` | ``--tactilesgnet``, ``--topic``, the bag flags, ``--layout``,
     ``--heldout``, ``--no-verify-bags``; :func:`open_for_cli` reads them."""
-    p.add_argument('--ckpt', required=True, help='checkpoint (lsn-ros train --out)')
+    p.add_argument('--checkpoint', '--ckpt', dest='checkpoint', required=True, metavar='CKPT',
+                   help='checkpoint (lsn-ros train --checkpoint; --ckpt: the same)')
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument('--bags', nargs='+', metavar='BAG')
+    src.add_argument('--bags', nargs='+', metavar='BAG',
+                     help='rosbag2 bags (folders or .mcap/.db3 files) with labelled grasps')
     src.add_argument('--tactilesgnet', metavar='DIR', help='a TactileSGNet release folder')
-    p.add_argument('--topic', default=None)
+    p.add_argument('--topic', default=None,
+                   help="event topic in the bags (default: the bags' event topic)")
     from .datasets import add_bag_flags
     add_bag_flags(p)
     from .data.layout import LAYOUT_HELP
@@ -532,34 +551,45 @@ def add_source_arguments(p: argparse.ArgumentParser) -> None:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_source_arguments(p)
     p.add_argument('--json', default=None, metavar='OUT', help='write the results here')
-    p.add_argument('--plots', default=None, metavar='DIR',
-                   help='write timesteps.png and confusion.png here')
+    p.add_argument('--plots', '--log-dir', dest='plots', default=None, metavar='DIR',
+                   help='write timesteps.png and confusion.png here (--log-dir: the same)')
     p.add_argument('--no-timesteps', action='store_true',
                    help='skip timestep-wise inference (T forward passes)')
     p.add_argument('--timestep-stride', type=int, default=1, metavar='K',
                    help='timestep-wise accuracy only at t = K, 2K, ..., T (K× cheaper)')
-    p.add_argument('--batch-size', type=int, default=32)
+    p.add_argument('--batch-size', type=int, default=32, help='samples per forward pass')
     p.add_argument('--device', default='auto',
                    help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
-    p.add_argument('--cache-dir', default=None)
+    p.add_argument('--cache-dir', default=None, help='binning cache folder (default: none)')
     s = p.add_argument_group('slip stream (checkpoints with a slip class, bags of '
                              'episodes; defaults = the slip_detector node\'s parameters)')
     s.add_argument('--no-stream', action='store_true',
                    help='skip replaying the episodes through the streaming SlipEngine')
-    s.add_argument('--decision', default='stream', choices=('stream', 'window'))
+    s.add_argument('--decision', default='stream', choices=('stream', 'window'),
+                   help='stream: the model runs on, its state carried over; window: the '
+                        'model re-runs on the last window of bins at every decision')
     s.add_argument('--stride', type=int, default=10, help='one decision every N bins')
-    s.add_argument('--on-threshold', type=float, default=0.6)
-    s.add_argument('--off-threshold', type=float, default=0.4)
-    s.add_argument('--debounce', type=int, default=2)
+    s.add_argument('--on-threshold', type=float, default=0.6,
+                   help='slip probability that raises the alarm')
+    s.add_argument('--off-threshold', type=float, default=0.4,
+                   help='slip probability below which the alarm clears')
+    s.add_argument('--debounce', type=int, default=2,
+                   help='consecutive decisions above on-threshold before the alarm')
     s.add_argument('--lag-s', type=float, default=-1.0,
                    help='binner lag (negative: automatic, 10 ms for two fingers)')
     s.add_argument('--quiet-reset-s', type=float, default=0.2,
                    help='a gap this long restarts the stream and clears the alarm')
+    from .cliconfig import add_config_flags
+    add_config_flags(p, 'eval')
+
+
+#: ``lsn-ros`` reads ``--config`` before parsing (:func:`lsn_ros.cliconfig.parse_with_config`)
+CONFIG_FILE = True
 
 
 def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
                  remap: bool = True) -> tuple[Any, TensorSet] | int:
-    """The checkpoint and data an ``eval``/``energy`` command line names (``--ckpt`` with
+    """The checkpoint and data an ``eval``/``energy`` command line names (``--checkpoint`` with
     ``--bags`` or ``--tactilesgnet``, optionally ``--heldout``); on failure prints one line
     and returns the exit code (3 refused mismatch, 2 other errors).
 
@@ -572,27 +602,27 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
         if args.tactilesgnet:
             from .datasets import load_tactilesgnet
             if layout is not None:
-                trained = read_raw(args.ckpt)['layout']
+                trained = read_raw(args.checkpoint)['layout']
                 check_same_layout(trained, layout,
-                                  have_what=f"checkpoint {args.ckpt}'s layout",
+                                  have_what=f"checkpoint {args.checkpoint}'s layout",
                                   want_what='--layout', advice="leave out --layout")
                 layout = served_layout(trained, layout)
             data = load_tactilesgnet(args.tactilesgnet, layout=layout)
-            ck = load_checkpoint(args.ckpt, layout=data.layout, binning=data.binning,
+            ck = load_checkpoint(args.checkpoint, layout=data.layout, binning=data.binning,
                                  map_location=device)
             if remap:
-                data = remap_labels(data, ck.classes, str(args.ckpt))
+                data = remap_labels(data, ck.classes, str(args.checkpoint))
         else:
-            ck, data = load_for_bags(args.ckpt, args.bags, topic=args.topic,
+            ck, data = load_for_bags(args.checkpoint, args.bags, topic=args.topic,
                                      cache_dir=args.cache_dir, device=device, layout=layout,
                                      bag_options=bag_flags(args))
         if not getattr(args, 'no_verify_bags', False):  # bags changed since training?
             from .checkpoint import verify_sources
-            verify_sources(ck.provenance, getattr(data, 'sources', None), args.ckpt,
+            verify_sources(ck.provenance, getattr(data, 'sources', None), args.checkpoint,
                            same_set=bool(args.heldout),
                            escape='--no-verify-bags skips this check')
         if args.heldout:
-            data = heldout_subset(data, ck.provenance, str(args.ckpt))
+            data = heldout_subset(data, ck.provenance, str(args.checkpoint))
     except (CheckpointMismatch, LayoutMismatch) as exc:
         print(f'{prog}: refused: {exc}', file=sys.stderr)
         return 3
@@ -603,6 +633,14 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, 'print_config', False):
+        from .cliconfig import config_dict, dump_config
+        p = argparse.ArgumentParser()
+        add_arguments(p)
+        print(dump_config(config_dict(p, args), header=[
+            'lsn-ros eval options: lsn-ros eval --config FILE; options on the command line '
+            'override the file']), end='')
+        return 0
     from .distributed import resolve_device
     args.device = resolve_device(args.device)
     opened = open_for_cli(args, 'lsn-ros eval', device=args.device)
@@ -612,7 +650,7 @@ def run(args: argparse.Namespace) -> int:
     res = evaluate(ck.model, data, classes=ck.classes, timesteps=not args.no_timesteps,
                    batch_size=args.batch_size, device=args.device,
                    timestep_stride=args.timestep_stride)
-    res['checkpoint'] = str(args.ckpt)
+    res['checkpoint'] = str(args.checkpoint)
     res['model'] = ck.meta['model_config']['name']
     res['bags'] = [str(b) for b in args.bags] if args.bags else [args.tactilesgnet]
     print(f"{res['model']}: accuracy {100 * res['accuracy']:.2f} % on {res['n_samples']} "
@@ -631,7 +669,8 @@ def run(args: argparse.Namespace) -> int:
                 ck, args.bags, stride=args.stride, on_threshold=args.on_threshold,
                 off_threshold=args.off_threshold, debounce=args.debounce,
                 decision=args.decision, lag_s=args.lag_s, gap_reset_s=args.quiet_reset_s,
-                topic=args.topic, label_topic=getattr(args, 'label_topic', None))
+                topic=args.topic, label_topic=getattr(args, 'label_topic', None),
+                global_frames=getattr(args, 'global_frames', None))
         except ValueError as exc:
             print(f'lsn-ros eval: slip stream: {exc}', file=sys.stderr)
             return 2

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+import functools
 from typing import Any, Iterable
 
 import torch
@@ -43,6 +44,12 @@ LOSS_SCALES = TRAIN_OPTIONS['loss_scale'][2]
 #: fp32 master weights in float32; used for the forward/backward passes of training and
 #: the per-epoch test log, never for validation or the final evaluation)
 PRECISIONS = ('fp32', 'bf16')
+#: the recipe value that follows the hardware (:func:`choose_precision`): ``bf16`` where
+#: the device computes bfloat16 natively, else ``fp32``
+AUTO_PRECISION = 'auto'
+#: CPU feature flags (``/proc/cpuinfo`` ``flags`` on x86, ``Features`` on aarch64) that
+#: mean native bfloat16 arithmetic: AVX-512 BF16, AMX tiles for bf16, Arm BF16
+NATIVE_BF16_FLAGS = ('avx512_bf16', 'amx_bf16', 'bf16')
 
 
 def resolve_recipe(model: TactileModel | type[TactileModel],
@@ -57,6 +64,148 @@ def resolve_recipe(model: TactileModel | type[TactileModel],
     if unknown:
         raise ValueError(f'unknown training recipe keys {unknown}; known: {RECIPE_KEYS}')
     return recipe
+
+
+@dataclass(frozen=True)
+class CpuInfo:
+    """The CPU as ``/proc/cpuinfo`` describes it (:func:`parse_cpuinfo`).
+
+    Attributes:
+        model: the model name (``'AMD EPYC 7B13'``), or the platform's processor string
+            where the text names none.
+        flags: feature flags of the first processor (x86 ``flags``, aarch64 ``Features``).
+        source: where the flags came from (``'/proc/cpuinfo'``, or ``'unavailable'``).
+    """
+
+    model: str
+    flags: frozenset[str]
+    source: str
+
+
+def parse_cpuinfo(text: str, source: str = '/proc/cpuinfo') -> CpuInfo:
+    """Read the model name and the feature flags of the first processor in ``text``
+    (the format of Linux ``/proc/cpuinfo``); an empty text gives no flags."""
+    import platform
+    model, flags = '', None
+    for line in text.splitlines():
+        key, sep, value = line.partition(':')
+        if not sep:
+            continue
+        key = key.strip().lower()
+        if key in ('model name', 'hardware') and not model:
+            model = value.strip()
+        elif key in ('flags', 'features') and flags is None:
+            flags = frozenset(value.split())
+    return CpuInfo(model=model or platform.processor() or platform.machine(),
+                   flags=flags or frozenset(), source=source if flags is not None
+                   else 'unavailable')
+
+
+@functools.cache
+def cpu_info(path: str = '/proc/cpuinfo') -> CpuInfo:
+    """This machine's :class:`CpuInfo` (read once per process; no flags where ``path``
+    cannot be read, e.g. on macOS or Windows)."""
+    try:
+        with open(path, encoding='utf-8', errors='replace') as f:
+            return parse_cpuinfo(f.read(), path)
+    except OSError:
+        return parse_cpuinfo('', path)
+
+
+def native_bf16_features(flags: Iterable[str]) -> tuple[str, ...]:
+    """The :data:`NATIVE_BF16_FLAGS` among ``flags`` (empty: no native bfloat16)."""
+    have = set(flags)
+    return tuple(f for f in NATIVE_BF16_FLAGS if f in have)
+
+
+@dataclass(frozen=True)
+class PrecisionChoice:
+    """The training precision of a run and why (:func:`choose_precision`).
+
+    Attributes:
+        precision: ``'fp32'`` or ``'bf16'``, what the training passes run in.
+        requested: the recipe's value: ``'auto'``, ``'fp32'`` or ``'bf16'``.
+        reason: one line for the log and the records.
+        device: the device type the choice was made for (``'cpu'``, ``'cuda'``).
+        cpu: the CPU model name.
+        features: the native-bf16 flags found (empty: none).
+    """
+
+    precision: str
+    requested: str
+    reason: str
+    device: str
+    cpu: str
+    features: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form for reports and checkpoint provenance."""
+        return {'precision': self.precision, 'requested': self.requested,
+                'reason': self.reason, 'device': self.device, 'cpu': self.cpu,
+                'features': list(self.features)}
+
+
+def choose_precision(requested: str | None, device: torch.device | str = 'cpu', *,
+                     cpu: CpuInfo | None = None) -> PrecisionChoice:
+    """The precision the training passes run in.
+
+    ``'fp32'`` / ``'bf16'`` are kept as asked. ``'auto'`` picks ``'bf16'`` where the
+    device computes bfloat16 natively (a CPU with one of :data:`NATIVE_BF16_FLAGS`; a
+    CUDA device for which ``torch.cuda.is_bf16_supported`` holds) and ``'fp32'``
+    elsewhere: without native units, bf16 is emulated and slower than fp32.
+
+    Args:
+        requested: the recipe's ``precision`` (``None`` = ``'fp32'``).
+        device: the training device.
+        cpu: the CPU to judge (default: :func:`cpu_info` of this machine); pass a
+            :func:`parse_cpuinfo` result to decide for another CPU.
+
+    Raises:
+        ValueError: ``requested`` is none of :data:`PRECISIONS` nor ``'auto'``.
+    """
+    req = str(requested or 'fp32')
+    if req not in PRECISIONS + (AUTO_PRECISION,):
+        raise ValueError(f'precision must be one of {PRECISIONS + (AUTO_PRECISION,)}, '
+                         f'got {req!r}')
+    dev = torch.device(device)
+    cpu = cpu or cpu_info()
+    feats = native_bf16_features(cpu.flags)
+    if dev.type == 'cuda':
+        native = bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+        where = f'CUDA device {dev}'
+    else:
+        native = bool(feats)
+        where = f'the CPU ({cpu.model})'
+    has = (f'computes bf16 natively ({", ".join(feats) or "is_bf16_supported"})' if native
+           else f'has no native bf16 (none of {", ".join(NATIVE_BF16_FLAGS)} in '
+                f'{cpu.source if dev.type != "cuda" else "its capabilities"})')
+    if req == AUTO_PRECISION:
+        prec = 'bf16' if native else 'fp32'
+        reason = f'auto: {where} {has}'
+    else:
+        prec = req
+        asked = 'as asked (recipe or --precision)' if requested else "(the recipe's default)"
+        reason = f'{req} {asked}; {where} {has}'
+        if req == 'bf16' and not native:
+            reason += ': bf16 is emulated there, slower than fp32'
+    return PrecisionChoice(precision=prec, requested=req, reason=reason, device=dev.type,
+                           cpu=cpu.model, features=feats)
+
+
+def resolve_precision(recipe: dict[str, Any], device: torch.device | str = 'cpu', *,
+                      cpu: CpuInfo | None = None) -> tuple[dict[str, Any], PrecisionChoice]:
+    """``recipe`` with an ``'auto'`` precision replaced by :func:`choose_precision`'s
+    pick, and that choice. A recipe without a ``precision`` key keeps none (it trains in
+    fp32); an explicit ``fp32`` / ``bf16`` is kept.
+
+    Raises:
+        ValueError: an unknown precision.
+    """
+    choice = choose_precision(recipe.get('precision'), device, cpu=cpu)
+    out = dict(recipe)
+    if 'precision' in out and out['precision'] is not None:
+        out['precision'] = choice.precision
+    return out, choice
 
 
 def _fusable(params: list[torch.nn.Parameter]) -> bool:
@@ -242,9 +391,10 @@ def augment(x: Tensor, *, spike_drop: float = 0.0, time_shift: int = 0,
 def add_recipe_flags(p: argparse.ArgumentParser) -> None:
     """``--precision``, ``--spike-drop``, ``--time-shift`` (``lsn-ros train`` and
     ``crossval``); :func:`recipe_flags` reads them back as recipe overrides."""
-    p.add_argument('--precision', default=None, choices=list(PRECISIONS),
-                   help="training passes in fp32 or bf16 mixed precision (default: the "
-                        "model's recipe)")
+    p.add_argument('--precision', default=None, choices=list(PRECISIONS) + [AUTO_PRECISION],
+                   help="training passes in fp32 or bf16 mixed precision; auto: bf16 where "
+                        "the CPU / GPU computes it natively, else fp32 (default: the "
+                        "model's recipe: auto for the LIF-GNN family, fp32 for the others)")
     p.add_argument('--spike-drop', type=float, default=None, metavar='P',
                    help='augmentation: delete each training input spike with probability P')
     p.add_argument('--time-shift', type=int, default=None, metavar='BINS',

@@ -11,15 +11,19 @@ Python API (see docs/interfaces.md):
   bags (``lsn_ros.data.dataset.BagDataset``), trains and writes a self-describing
   checkpoint (:mod:`lsn_ros.checkpoint`).
 
-CLI: ``lsn-ros train --bags BAG... --task objects|slip --model NAME --out CKPT``; the same
-arguments under ``torchrun --nproc_per_node N -m lsn_ros.train ...``.
+CLI: ``lsn-ros train --bags BAG... --task objects|slip --model NAME --checkpoint CKPT``
+(``--out``: the same), or ``--config recipe.yaml`` (``--print-config`` writes one;
+:mod:`lsn_ros.cliconfig`), ``--log-dir DIR`` for ``metrics.csv`` and the curves
+(:mod:`lsn_ros.runlog`); the same arguments under
+``torchrun --nproc_per_node N -m lsn_ros.train ...``.
 
 Recipes (``TRAIN_DEFAULTS`` keys): ``optimizer`` (``adam`` | ``adamw`` | ``rmsprop`` |
 ``sgd``), ``lr``, ``weight_decay`` (the L2 term for RMSProp), ``amsgrad``, ``momentum``,
 ``batch_size``, ``epochs``, ``lr_step`` / ``lr_gamma`` (StepLR: ×gamma every step epochs;
 ``lr_step`` 0 = constant), ``grad_clip`` (max grad norm, 0 = none), ``precision``
 (``fp32`` | ``bf16`` mixed precision for the training passes and the per-epoch test log;
-validation and the final evaluation stay fp32),
+validation and the final evaluation stay fp32; ``auto`` = bf16 where the device computes
+it natively, else fp32: :func:`lsn_ros.recipe.choose_precision`),
 ``spike_drop`` / ``time_shift`` (training-time augmentation, :func:`lsn_ros.recipe.augment`;
 0 = off). The recipe code lives in :mod:`lsn_ros.recipe`, the dataset helpers in
 :mod:`lsn_ros.datasets`; this module holds the epoch loop and ``lsn-ros train``.
@@ -61,9 +65,10 @@ from .datasets import (TASK_DEFAULTS, TensorSet, as_tensor_set, binning_for, bui
                        open_bags)
 from .distributed import DistInfo, dist_info, init_distributed, resolve_device
 from .provenance import bag_hash, provenance
+from .runlog import plot_curves, write_metrics_csv
 from .recipe import (LoopOptions, Swapped, add_recipe_flags, apply_train_options, augment,
                      autocast, ema_update, loop_options, make_optimizer, make_scheduler,
-                     recipe_flags, resolve_recipe)
+                     recipe_flags, resolve_precision, resolve_recipe)
 from .snn.base import TactileModel
 
 
@@ -81,6 +86,8 @@ class History:
         selected: ``'final'`` or ``'val'``.
         wall_time_s: total training time (all invocations, for resumed runs).
         completed: False if the run stopped early (``stop_after``) and can be resumed.
+        precision_choice: the training precision and why
+            (:meth:`lsn_ros.recipe.PrecisionChoice.to_dict`).
     """
 
     epochs: list[dict[str, Any]] = field(default_factory=list)
@@ -90,12 +97,14 @@ class History:
     selected: str = 'final'
     wall_time_s: float = 0.0
     completed: bool = False
+    precision_choice: dict[str, Any] | None = None
     _state: dict[str, Any] | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
         return {'epochs': self.epochs, 'recipe': self.recipe, 'seed': self.seed,
                 'best_val_epoch': self.best_val_epoch, 'selected': self.selected,
-                'wall_time_s': self.wall_time_s, 'completed': self.completed}
+                'wall_time_s': self.wall_time_s, 'completed': self.completed,
+                'precision_choice': self.precision_choice}
 
     def last(self, key: str) -> Any:
         return self.epochs[-1].get(key) if self.epochs else None
@@ -217,7 +226,8 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
         progress: bool = False, resume: dict[str, Any] | None = None,
         stop_after: int | None = None,
         on_epoch_end: Callable[[History], None] | None = None,
-        eval_batch_size: int | None = None, deterministic: bool = True) -> History:
+        eval_batch_size: int | None = None, deterministic: bool = True,
+        log: Any = None) -> History:
     """Train ``model`` in place.
 
     Args:
@@ -245,9 +255,12 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
         eval_batch_size: batch size for the accuracy passes (default: the model's
             ``EVAL_BATCH_SIZE``).
         deterministic: ``torch.use_deterministic_algorithms(True)`` on CPU.
+        log: a text stream (e.g. ``sys.stderr``) for the one line saying which precision
+            the training passes run in and why (rank 0; None = silent).
 
     Returns:
-        :class:`History`.
+        :class:`History` (``precision_choice``: the recipe's ``'auto'`` precision resolved
+        by :func:`lsn_ros.recipe.choose_precision` for ``device``).
 
     Raises:
         ValueError: bad recipe, empty or mis-shaped data, ``select='val'`` without
@@ -262,9 +275,12 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
     overrides = dict(recipe or {})
     overrides.update({k: v for k, v in (('epochs', epochs), ('batch_size', batch_size),
                                         ('lr', lr)) if v is not None})
-    rec = resolve_recipe(model, overrides)
+    rec, choice = resolve_precision(resolve_recipe(model, overrides), dev)
+    if log is not None and info.main:
+        print(f'precision {choice.precision}: {choice.reason}', file=log, flush=True)
     loop = _Loop(opts=loop_options(rec, select), recipe=rec, seed=seed, select=select,
-                 device=dev, info=info, eval_batch_size=eval_batch_size)
+                 device=dev, info=info, eval_batch_size=eval_batch_size,
+                 precision_choice=choice.to_dict())
     apply_train_options(_unwrap(model), rec)
     if deterministic and dev.type == 'cpu':
         torch.use_deterministic_algorithms(True, warn_only=True)
@@ -315,6 +331,7 @@ class _Loop:
     device: torch.device
     info: DistInfo
     eval_batch_size: int | None
+    precision_choice: dict[str, Any] | None = None
 
 
 @dataclass
@@ -339,7 +356,8 @@ def _new_state(model: TactileModel, loop: _Loop) -> _FitState:
     model.to(loop.device).train()
     opt = make_optimizer([p for p in model.parameters() if p.requires_grad], loop.recipe)
     state = _FitState(model=model, opt=opt, sched=make_scheduler(opt, loop.recipe),
-               hist=History(recipe=loop.recipe, seed=loop.seed, selected=loop.select))
+               hist=History(recipe=loop.recipe, seed=loop.seed, selected=loop.select,
+                            precision_choice=loop.precision_choice))
     if loop.opts.ema:
         state.ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     return state
@@ -537,7 +555,8 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
                     progress: bool = False, resume: bool = False,
                     stop_after: int | None = None, cache_dir: str | None = None,
                     dataset: Any = None, layout: Any = None,
-                    bag_options: dict[str, Any] | None = None) -> Path:
+                    bag_options: dict[str, Any] | None = None,
+                    log_dir: str | os.PathLike | None = None, log: Any = None) -> Path:
     """Train registry model ``model`` on ``bags`` and write checkpoint ``out``.
 
     A resumable state (``<out>.state``: the checkpoint plus optimizer / scheduler / RNG /
@@ -567,6 +586,9 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
             one); stored in the checkpoint, graph models build their graph from it.
         bag_options: more ``open_bags`` keywords (``label_topic``, ``max_window_s``,
             ``skip_out_of_range``; ``lsn_ros.datasets.bag_flags``).
+        log_dir: write ``metrics.csv`` after every epoch and ``curves.png`` at the end
+            here (:mod:`lsn_ros.runlog`; rank 0).
+        log: a text stream for the precision line (:func:`fit` ``log``).
 
     Returns:
         ``out`` (written by rank 0; other ranks return it too once training is done).
@@ -612,19 +634,27 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
         save_checkpoint(path, model=net, classes=meta['classes'], binning=meta['binning'],
                         layout=meta['layout'],
                         provenance=provenance(sources=sources, seed=seed, recipe=hist.recipe,
-                                              history=hist, extra={'task': task,
-                                                                   'val_frac': val_frac}),
+                                              history=hist, extra={
+                                                  'task': task, 'val_frac': val_frac,
+                                                  'precision_choice': hist.precision_choice}),
                         train_state=train_state)
 
     if getattr(net, 'CLOSED_FORM', False):  # the linear anchor: L-BFGS, no epoch loop
         _fit_closed_form(full, meta, out, sources=sources, seed=seed, val_frac=val_frac,
                          task=task, main=info.main)
         return out
+    def epoch_end(h: History) -> None:
+        save(state_path, h, h.train_state())
+        if log_dir is not None and info.main:
+            write_metrics_csv(h.epochs, Path(log_dir) / 'metrics.csv')
+
     hist = fit(net, train_set, val_ds=val_set, epochs=epochs, batch_size=batch_size, lr=lr,
                recipe=recipe, seed=seed, device=device,
                select='val' if val_set is not None else 'final', progress=progress,
-               resume=resume_state, stop_after=stop_after,
-               on_epoch_end=lambda h: save(state_path, h, h.train_state()))
+               resume=resume_state, stop_after=stop_after, on_epoch_end=epoch_end, log=log)
+    if log_dir is not None and info.main and hist.epochs:
+        plot_curves(hist.epochs, Path(log_dir) / 'curves.png',
+                    title=f'{model} ({hist.recipe.get("precision") or "fp32"})')
     if hist.completed:
         save(out, hist, None)
         if info.main and state_path.exists():
@@ -665,6 +695,10 @@ def _fit_closed_form(full: TensorSet, meta: dict[str, Any], out: Path, *, source
 
 
 # --------------------------------------------------------------------------- CLI
+#: ``lsn-ros`` reads ``--config`` before parsing (:func:`lsn_ros.cliconfig.parse_with_config`)
+CONFIG_FILE = True
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument('--bags', nargs='+', metavar='BAG',
@@ -676,10 +710,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='objects (20 ms bins) or slip (1 ms bins); sets binning defaults')
     p.add_argument('--model', required=True,
                    help='registry name, e.g. hybrid_lif_gnn, hybrid_srm_fc, logreg')
-    p.add_argument('--out', required=True, metavar='CKPT', help='checkpoint to write')
+    p.add_argument('--checkpoint', '--out', dest='checkpoint', required=True, metavar='CKPT',
+                   help='checkpoint to write (--out: the same)')
     p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
                    help='model hyper-parameter (value parsed as JSON if possible); repeat')
-    p.add_argument('--topic', default=None, help='event topic in the bags')
+    p.add_argument('--topic', default=None,
+                   help="event topic in the bags (default: the bags' event topic)")
     from .datasets import add_bag_flags
     add_bag_flags(p)
     from .data.layout import LAYOUT_HELP
@@ -688,32 +724,93 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--bin-duration', type=float, default=None, metavar='S',
                    help='bin duration in seconds (default: task default)')
     p.add_argument('--threshold', type=int, default=None,
-                   help='a channel fires in a bin when its event count exceeds this')
-    p.add_argument('--n-bins', type=int, default=None, metavar='T', help='bins per window')
-    p.add_argument('--epochs', type=int, default=None, help="default: the model's recipe")
-    p.add_argument('--batch-size', type=int, default=None,
-                   help='global batch size (split over torchrun processes)')
-    p.add_argument('--lr', type=float, default=None)
-    p.add_argument('--optimizer', default=None, choices=['adam', 'adamw', 'rmsprop', 'sgd'])
-    p.add_argument('--weight-decay', type=float, default=None, help='L2 coefficient')
-    p.add_argument('--lr-step', type=int, default=None, help='decay lr every N epochs')
-    p.add_argument('--lr-gamma', type=float, default=None, help='lr decay factor')
-    add_recipe_flags(p)
+                   help='a channel fires in a bin when its event count exceeds this '
+                        '(default: task default)')
+    p.add_argument('--n-bins', type=int, default=None, metavar='T',
+                   help='bins per window (default: task default)')
+    add_training_flags(p)
     p.add_argument('--val-frac', type=float, default=0.0,
                    help='hold out a stratified validation split and keep the best-val '
                         'epoch (default 0: final weights)')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--device', default='auto',
-                   help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
-    p.add_argument('--threads', type=int, default=None, help='torch CPU threads')
+    add_run_flags(p, progress_default=True)
     p.add_argument('--resume', action='store_true',
                    help='continue an interrupted run from CKPT.state')
     p.add_argument('--stop-after', type=int, default=None, metavar='E',
                    help='train at most E epochs in this invocation (resume later)')
-    p.add_argument('--cache-dir', default=None, help='binning cache folder')
-    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('--cache-dir', default=None,
+                   help='binning cache folder (default: no cache)')
+    p.add_argument('--log-dir', default=None, metavar='DIR',
+                   help='write metrics.csv (a row per epoch), curves.png and config.yaml '
+                        'here')
+    from .cliconfig import add_config_flags
+    add_config_flags(p, 'training')
+
+
+def add_training_flags(p: argparse.ArgumentParser) -> None:
+    """The recipe options of ``lsn-ros train`` and ``crossval`` (defaults: the model's
+    ``TRAIN_DEFAULTS``; ``--print-config`` shows them resolved)."""
+    dflt = "(default: the model's recipe)"
+    p.add_argument('--epochs', type=int, default=None, help=f'training epochs {dflt}')
+    p.add_argument('--batch-size', type=int, default=None,
+                   help=f'global batch size (split over torchrun processes) {dflt}')
+    p.add_argument('--lr', type=float, default=None, help=f'learning rate {dflt}')
+    p.add_argument('--optimizer', default=None, choices=['adam', 'adamw', 'rmsprop', 'sgd'],
+                   help=f'optimiser {dflt}')
+    p.add_argument('--weight-decay', type=float, default=None,
+                   help=f'L2 coefficient {dflt}')
+    p.add_argument('--lr-step', type=int, default=None,
+                   help=f'decay lr every N epochs, 0 = constant {dflt}')
+    p.add_argument('--lr-gamma', type=float, default=None,
+                   help=f'lr decay factor {dflt}')
+    add_recipe_flags(p)
+    p.add_argument('--seed', type=int, default=0,
+                   help='seeds model initialisation, shuffling and augmentation')
+
+
+def add_run_flags(p: argparse.ArgumentParser, *, progress_default: bool) -> None:
+    """Where and how a run executes: ``--device``, ``--threads``, ``--progress`` /
+    ``--no-progress``, ``--plugin`` (shared by ``train`` and ``crossval``)."""
+    p.add_argument('--device', default='auto',
+                   help='auto (CUDA when available, else CPU), cpu, cuda, cuda:N')
+    p.add_argument('--threads', type=int, default=None,
+                   help="torch CPU threads (default: torch's, one per core)")
+    p.add_argument('--progress', action=argparse.BooleanOptionalAction,
+                   default=progress_default, help='a progress bar with loss / accuracy')
     p.add_argument('--plugin', action='append', default=[], metavar='MODULE',
                    help='import MODULE first (registers your own @register models)')
+
+
+def recipe_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The recipe overrides of :func:`add_training_flags` (``None`` = the model's)."""
+    keys = ('epochs', 'batch_size', 'lr', 'optimizer', 'weight_decay', 'lr_step',
+            'lr_gamma')
+    return {**{k: getattr(args, k, None) for k in keys}, **recipe_flags(args)}
+
+
+def print_config(args: argparse.Namespace, parser: argparse.ArgumentParser,
+                 command: str) -> int:
+    """``--print-config``: the effective options as YAML, the model's recipe defaults
+    and the precision resolved, on stdout (0; 2 with a one-line error)."""
+    from .cliconfig import config_dict, dump_config
+    from .distributed import resolve_device
+    header = [f'lsn-ros {command} options: lsn-ros {command} --config FILE; options on '
+              'the command line override the file']
+    resolved: dict[str, Any] = {}
+    if getattr(args, 'model', None):
+        try:
+            import_plugins(args.plugin)
+            from .snn.registry import model_class
+            rec, choice = resolve_precision(
+                resolve_recipe(model_class(args.model), recipe_from_args(args)),
+                resolve_device(args.device))
+        except ValueError as exc:
+            print(f'lsn-ros {command}: error: {exc}', file=sys.stderr)
+            return 2
+        resolved = {**rec, 'precision': choice.precision}
+        header.append(f'precision {choice.precision}: {choice.reason} (write precision: '
+                      'auto to follow each machine)')
+    print(dump_config(config_dict(parser, args, resolved), header=header), end='')
+    return 0
 
 
 def parse_model_args(items: Sequence[str]) -> dict[str, Any]:
@@ -738,15 +835,20 @@ def import_plugins(names: Sequence[str]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.print_config:
+        return print_config(args, build_parser(), 'train')
     if args.threads:
         torch.set_num_threads(args.threads)
     import_plugins(args.plugin)
-    recipe = {'optimizer': args.optimizer, 'weight_decay': args.weight_decay,
-              'lr_step': args.lr_step, 'lr_gamma': args.lr_gamma, **recipe_flags(args)}
+    recipe = recipe_from_args(args)
+    for k in ('epochs', 'batch_size', 'lr'):
+        recipe.pop(k)  # train_from_bags takes them as arguments
     binning = None
     if any(v is not None for v in (args.bin_duration, args.threshold, args.n_bins)):
         binning = binning_for(args.task, bin_duration_s=args.bin_duration,
                               threshold=args.threshold, n_bins=args.n_bins)
+    if args.log_dir and dist_info().main:
+        write_config(args, build_parser(), args.log_dir, 'train')
     try:
         from .data.layout import resolve_layout
         layout = resolve_layout(args.layout)
@@ -754,13 +856,14 @@ def run(args: argparse.Namespace) -> int:
         if args.tactilesgnet:
             dataset = load_tactilesgnet(args.tactilesgnet, layout=layout)
         out = train_from_bags(
-            args.bags or [], dataset=dataset, model=args.model, out=args.out, task=args.task,
-            binning=binning,
+            args.bags or [], dataset=dataset, model=args.model, out=args.checkpoint,
+            task=args.task, binning=binning,
             topic=args.topic, model_kwargs=parse_model_args(args.model_arg), seed=args.seed,
             epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, recipe=recipe,
             val_frac=args.val_frac, device=args.device,
-            progress=not args.no_progress, resume=args.resume, stop_after=args.stop_after,
-            cache_dir=args.cache_dir, layout=layout, bag_options=bag_flags(args))
+            progress=args.progress, resume=args.resume, stop_after=args.stop_after,
+            cache_dir=args.cache_dir, layout=layout, bag_options=bag_flags(args),
+            log_dir=args.log_dir, log=sys.stderr)
     except (ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros train: error: {exc}', file=sys.stderr)
         return 2
@@ -776,10 +879,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='lsn_ros.train', description=__doc__.split('\n')[0])
+def write_config(args: argparse.Namespace, parser: argparse.ArgumentParser,
+                 folder: str | os.PathLike, command: str) -> Path:
+    """``config.yaml`` of the run's effective options (``parser``'s) in ``folder``
+    (``--log-dir``); ``--config`` reads it back."""
+    from .cliconfig import config_dict, dump_config
+    path = Path(folder) / 'config.yaml'
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(dump_config(config_dict(parser, args), header=[
+        f'lsn-ros {command} options of this run: lsn-ros {command} --config {path.name}']))
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``lsn-ros train`` parser (also ``python -m lsn_ros.train`` under torchrun)."""
+    from .cliconfig import DefaultsHelpFormatter
+    parser = argparse.ArgumentParser(prog='lsn-ros train', description=__doc__.split('\n')[0],
+                                     formatter_class=DefaultsHelpFormatter)
     add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .cliconfig import parse_with_config
+    return run(parse_with_config(build_parser(), argv))
 
 
 if __name__ == '__main__':

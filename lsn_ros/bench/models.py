@@ -66,9 +66,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'jobs on a shared machine)')
     parser.add_argument('--no-stream', action='store_true',
                         help='skip the per-bin streamer timing')
-    parser.add_argument('--precision', choices=('fp32', 'bf16'), default='fp32',
+    parser.add_argument('--precision', choices=('fp32', 'bf16', 'auto'), default='auto',
                         help="fast models' training step in fp32 or bf16 mixed precision "
-                             '(torch.autocast; the naive twin stays fp32)')
+                             '(torch.autocast; the naive twin stays fp32); auto: bf16 where '
+                             'the CPU computes it natively, as training picks it')
     parser.add_argument('--no-native', action='store_true',
                         help='fast models use their Python neuron loops instead of the '
                              'native C kernels (as LSN_ROS_NATIVE=0)')
@@ -423,7 +424,10 @@ def pyg_table(args: argparse.Namespace) -> int:
         rec = {'kind': 'bench models: training step vs PyTorch Geometric',
                'model': 'hybrid_lif_gnn', 'settings': settings, 'rows': rows,
                'torch': torch.__version__, 'torch_geometric': torch_geometric.__version__,
-               'cpu': platform.processor() or platform.machine(),
+               'cpu': (getattr(args, 'precision_choice', None) or {}).get('cpu')
+               or platform.processor() or platform.machine(),
+               'precision_choice': getattr(args, 'precision_choice', None),
+               'torch_cpu_capability': torch.backends.cpu.get_cpu_capability(),
                'cpu_count': os.cpu_count(), 'load_average_end': list(os.getloadavg()),
                'time_utc': time.strftime('%Y-%m-%d %H:%M', time.gmtime())}
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -569,10 +573,24 @@ def _default_models() -> list[str]:
     return [n for n in DEFAULT_MODELS if n in names] + extra
 
 
+def cpu_line(choice: Any) -> str:
+    """The CPU's name, the features the precision choice used and the choice."""
+    from lsn_ros.recipe import NATIVE_BF16_FLAGS, cpu_info
+    info = cpu_info()
+    feats = ', '.join(choice.features) or f'none of {", ".join(NATIVE_BF16_FLAGS)}'
+    return (f'CPU: {info.model} ({platform.machine()}, torch kernels '
+            f'{torch.backends.cpu.get_cpu_capability()}); native bf16 features ({info.source}):'
+            f' {feats}; precision {choice.precision} ({choice.reason})')
+
+
 def run(args: argparse.Namespace) -> int:
     global CLOCK
     if args.threads:
         torch.set_num_threads(args.threads)
+    from lsn_ros.recipe import choose_precision
+    choice = choose_precision(args.precision, 'cpu')
+    args.precision, args.precision_choice = choice.precision, choice.to_dict()
+    print(cpu_line(choice))
     CLOCK = time.process_time if args.clock == 'cpu' else time.perf_counter
     names = args.models or _default_models()
     from lsn_ros.snn import native

@@ -63,10 +63,11 @@ from .tagconv import DenseTAGConv
 #: Objects-v0 training data, Hybrid_LIF_GNN's accuracy stops rising by epoch 20-25,
 #: and 50 epochs still take the one lr step at 40. The 5-round protocol then fits
 #: 60 min on a 2-core CPU (docs/results.md). Pass ``--epochs 100`` for the published
-#: count.
+#: count. Precision ``auto``: bf16 mixed precision where the CPU / GPU computes bf16
+#: natively, fp32 elsewhere (``lsn_ros.recipe.choose_precision``).
 LIF_GNN_TRAIN_DEFAULTS: dict[str, Any] = {
     'optimizer': 'adam', 'amsgrad': True, 'lr': 1e-3, 'weight_decay': 0.0,
-    'batch_size': 8, 'epochs': 50, 'lr_step': 40, 'lr_gamma': 0.1,
+    'batch_size': 8, 'epochs': 50, 'lr_step': 40, 'lr_gamma': 0.1, 'precision': 'auto',
 }
 
 _DEFAULTS: dict[str, Any] = {
