@@ -33,7 +33,7 @@ from .bags import (BagError, BagIssue, EVENT_TOPIC, find_bags, bag_hash, LABEL_T
                    read_events, read_labels, read_layout, read_manifest, read_windows,
                    Window)
 from .binning import bin_events, BinningConfig
-from .layout import check_global_frames, neutouch, SensorLayout, with_global_frames
+from .layout import neutouch, SensorLayout, with_global_frames
 
 __all__ = ['BagDataset', 'stratified_splits', 'onset_windows', 'CACHE_VERSION',
            'MAX_WINDOW_S']
@@ -132,11 +132,7 @@ class BagDataset(torch.utils.data.Dataset):
                     raise
                 layout = None   # the bag itself is reported (and skipped) by _build
         self.global_frames = None if global_frames is None else list(global_frames)
-        if self.global_frames is not None:
-            check_global_frames(self.global_frames, getattr(layout, 'frame_ids', ()),
-                                '--global-frames')
-        layout = with_global_frames(layout, self.global_frames)
-        self._layout_given = layout
+        layout = self._layout_given = with_global_frames(layout, self.global_frames)
         key_doc = {'version': CACHE_VERSION, 'bags': [s['sha256'] for s in self.sources],
                    'binning': cfg.to_dict(), 'topic': topic, 'label_topic': label_topic,
                    'manifest': [dataclasses.astuple(w)[1:] + (Path(w.bag).name,)

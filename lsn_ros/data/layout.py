@@ -494,27 +494,10 @@ def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
                 k = int(np.flatnonzero(np.all(pad == pad[j], axis=1))[1])
                 raise bad(f'taxels {f * per + j} and {f * per + k} (finger {f}) share the '
                           f'position {pad[j].tolist()}: every taxel of a pad needs its own')
-    frames = doc.get('frame_ids')
-    if frames is None:
-        frames = [f'finger{f}' for f in range(fingers)]
-    if not isinstance(frames, (list, tuple)) or \
-            not all(isinstance(f, str) and f.strip() for f in frames):
-        raise bad(f'frame_ids must be a list of non-empty strings, got {frames!r}')
-    if len(frames) != fingers:
-        raise bad(f'{len(frames)} frame_ids for {fingers} finger(s): give one per finger')
-    if len(set(frames)) != len(frames):
-        raise bad(f'frame_ids {list(frames)} repeat a name')
-    glob = doc.get('global_frames', list(DEFAULT_GLOBAL_FRAMES))
-    if not isinstance(glob, (list, tuple)) or \
-            not all(isinstance(f, str) and f.strip() for f in glob) or not glob:
-        raise bad(f'global_frames must be a non-empty list of frame ids, got {glob!r}')
-    if tuple(glob) == DEFAULT_GLOBAL_FRAMES and RESERVED_FRAME in frames:
-        raise bad(f'frame id {RESERVED_FRAME!r} is reserved for packets of global '
-                  'locations (global_frames); name the fingers otherwise')
     try:
-        glob = check_global_frames(list(glob), frames, 'global_frames')
+        frames, glob = _yaml_frames(doc, int(fingers))
     except LayoutError as exc:
-        raise bad(str(exc).split(': ', 1)[1]) from None
+        raise bad(str(exc)) from None
     for key in ('units', 'source'):
         if key in doc and not isinstance(doc[key], str):
             raise bad(f'{key} must be a string, got {doc[key]!r}')
@@ -522,6 +505,36 @@ def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
                         taxels_per_finger=int(per), units=doc.get('units', 'mm'),
                         source=doc.get('source', where), frame_ids=tuple(frames),
                         global_frames=glob)
+
+
+def _yaml_frames(doc: dict, fingers: int) -> tuple[list[str], tuple[str, ...]]:
+    """``(frame_ids, global_frames)`` of a layout document (defaults filled in).
+
+    Raises:
+        LayoutError: what is wrong with them (without the file; the caller adds it).
+    """
+    frames = doc.get('frame_ids')
+    if frames is None:
+        frames = [f'finger{f}' for f in range(fingers)]
+    if not isinstance(frames, (list, tuple)) or \
+            not all(isinstance(f, str) and f.strip() for f in frames):
+        raise LayoutError(f'frame_ids must be a list of non-empty strings, got {frames!r}')
+    if len(frames) != fingers:
+        raise LayoutError(f'{len(frames)} frame_ids for {fingers} finger(s): give one per finger')
+    if len(set(frames)) != len(frames):
+        raise LayoutError(f'frame_ids {list(frames)} repeat a name')
+    glob = doc.get('global_frames', list(DEFAULT_GLOBAL_FRAMES))
+    if not isinstance(glob, (list, tuple)) or \
+            not all(isinstance(f, str) and f.strip() for f in glob) or not glob:
+        raise LayoutError(f'global_frames must be a non-empty list of frame ids, got {glob!r}')
+    if tuple(glob) == DEFAULT_GLOBAL_FRAMES and RESERVED_FRAME in frames:
+        raise LayoutError(f'frame id {RESERVED_FRAME!r} is reserved for packets of global '
+                  'locations (global_frames); name the fingers otherwise')
+    try:
+        glob = check_global_frames(list(glob), frames, 'global_frames')
+    except LayoutError as exc:
+        raise LayoutError(str(exc).split(': ', 1)[1]) from None
+    return list(frames), glob
 
 
 def load_layout_file(path: str | Path) -> SensorLayout:
