@@ -33,7 +33,7 @@ cv() {  # model epochs json [extra args]
 two() {  # model epochs name [extra args]: `crossval --jobs 2` (rounds {0,2} || {1,3}, then
   # round 4 on both cores; saves round 4)
   local m=$1 e=$2 n=$3; shift 3
-  cv "$m" "$e" "$ROOT/docs/results/crossval_${n}.json" --jobs 2 --save-ckpt "$W/${n}_r4.pt" \
+  cv "$m" "$e" "$ROOT/docs/results/crossval_${n}.json" --jobs 2 --checkpoint "$W/${n}_r4.pt" \
     "$@" > "$W/cv_${n}.log" 2>&1
 }
 two hybrid_lif_gnn "$EPOCHS_LIF" hybrid_lif_gnn --precision bf16
@@ -77,9 +77,9 @@ done
 wait
 # timestep-wise accuracy and energy of the last round's models, on that round's test split
 for m in hybrid_lif_gnn hybrid_srm_fc; do
-  lsn-ros eval --ckpt "$W/${m}_r4.pt" --bags "${BAGS[@]}" --cache-dir "$W/cache" --heldout \
+  lsn-ros eval --checkpoint "$W/${m}_r4.pt" --bags "${BAGS[@]}" --cache-dir "$W/cache" --heldout \
     --timestep-stride 10 --json "$ROOT/docs/results/eval_$m.json"
-  lsn-ros energy --ckpt "$W/${m}_r4.pt" --bags "${BAGS[@]}" --cache-dir "$W/cache" --heldout \
+  lsn-ros energy --checkpoint "$W/${m}_r4.pt" --bags "${BAGS[@]}" --cache-dir "$W/cache" --heldout \
     --json "$ROOT/docs/results/energy_$m.json"
 done
 python "$ROOT/scripts/make_results.py"
