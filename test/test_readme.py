@@ -10,8 +10,8 @@ Markers in README.md (HTML comments, invisible on GitHub), each right before a f
   before the runnable blocks that follow it (the subscriber snippet the walkthrough runs).
 
 The two commands at the top (the demo and the whole suite) are deliberately not marked.
-Every ``lsn-ros`` command line in any bash block of the README is checked against the real
-parsers (subcommand, ``--options``, node names and ``-p`` parameter names).
+Every ``lsn-ros`` command line in any bash block of the README and of docs/reference.md is
+checked against the real parsers (subcommand, ``--options``, node names, ``-p`` parameters).
 """
 from __future__ import annotations
 
@@ -150,7 +150,8 @@ def _node_params() -> dict[str, set[str]]:
             'replay': {p.name for p in replay.PARAMS} | {'use_sim_time'}}
 
 
-def _check_ros_args(node: str, ros_args: list[str], params: dict[str, set[str]]) -> None:
+def _check_ros_args(where: str, node: str, ros_args: list[str],
+                    params: dict[str, set[str]]) -> None:
     nodes = ['classifier', 'slip_detector'] if node.endswith('perception') else \
         [node.removeprefix('managed_')]
     for flag, value in zip(ros_args, ros_args[1:]):
@@ -160,23 +161,26 @@ def _check_ros_args(node: str, ros_args: list[str], params: dict[str, set[str]])
         target, _, name = name.rpartition(':')
         for n in ([target] if target else nodes):
             assert n in nodes and name in params[n], \
-                f'README: `-p {value}`: {n} has no parameter {name!r}'
+                f'{where}: `-p {value}`: {n} has no parameter {name!r}'
 
 
 def test_readme_commands_use_real_options():
     from lsn_ros import cli
     from lsn_ros.nodes import run as run_cmd
     params, checked = _node_params(), 0
-    for block in _blocks():
+    reference = ROOT / 'docs' / 'reference.md'
+    for block, doc in [(b, 'README.md') for b in _blocks()] + [
+            (b, 'docs/reference.md') for b in readme_blocks(reference.read_text('utf-8'))]:
         if block.lang != 'bash':
             continue
+        where = f'{doc}:{block.line}'
         for tokens in _command_lines(block.body):
             cmd = tokens[1]
-            assert cmd in cli.SUBCOMMANDS, f'README: `lsn-ros {cmd}` is no command'
+            assert cmd in cli.SUBCOMMANDS, f'{where}: `lsn-ros {cmd}` is no command'
             if cmd == 'run':
-                assert tokens[2] in run_cmd.NODES, f'README: no node {tokens[2]!r}'
+                assert tokens[2] in run_cmd.NODES, f'{where}: no node {tokens[2]!r}'
                 ros = tokens[tokens.index('--ros-args') + 1:] if '--ros-args' in tokens else []
-                _check_ros_args(tokens[2], ros, params)
+                _check_ros_args(where, tokens[2], ros, params)
                 checked += 1
                 continue
             parser = argparse.ArgumentParser()
@@ -185,7 +189,7 @@ def test_readme_commands_use_real_options():
             for tok in tokens[2:]:
                 if tok.startswith('--'):
                     opt = tok.split('=')[0]
-                    assert opt in known, f'README: `lsn-ros {cmd} {opt}`: no such option'
+                    assert opt in known, f'{where}: `lsn-ros {cmd} {opt}`: no such option'
             checked += 1
     assert checked >= 8, 'the README should show the lsn-ros commands a user runs'
 
