@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections import Counter, deque
 from dataclasses import dataclass, field
+import math
 import threading
 import time
 from typing import TYPE_CHECKING, Any, Callable, Generic, Iterable, TypeVar
@@ -473,6 +474,77 @@ class SlipPolicy:
         self._on_streak = self._off_streak = 0
 
 
+@dataclass
+class CusumPolicy:
+    """Evidence accumulation over decisions: a one-sided CUSUM (Page, 1954) on the
+    decisions' log-odds, instead of a fixed debounce.
+
+    Each decision adds its clipped log-odds minus a drift to a running sum that never
+    goes below zero, ``S ← max(0, S + clip(log(p / (1 - p)), ±clip) - drift)``; the alarm
+    turns on when ``S >= threshold`` (one very confident decision, or several moderate
+    ones in a row). It turns off after ``debounce`` consecutive decisions with
+    ``p <= off_threshold``, and ``S`` restarts from zero at every change.
+
+    Args:
+        drift: log-odds a decision must exceed to add evidence (``k``; 0 = odds of 1:1).
+        threshold: evidence that raises the alarm (``h``, in nats).
+        off_threshold: slip probability at or below which a decision votes for OFF.
+        debounce: consecutive OFF votes that clear the alarm.
+        clip: bound of one decision's log-odds (a probability of exactly 0 or 1 adds at
+            most this much).
+    """
+
+    drift: float = 0.0
+    threshold: float = 4.0
+    off_threshold: float = 0.4
+    debounce: int = 2
+    clip: float = 6.0
+    alarm: bool = False
+    evidence: float = field(default=0.0, repr=False)
+    _off_streak: int = field(default=0, repr=False)
+
+    def __post_init__(self) -> None:
+        self.validate(self.drift, self.threshold, self.off_threshold, self.debounce)
+
+    @staticmethod
+    def validate(drift: float, threshold: float, off_threshold: float,
+                 debounce: int) -> None:
+        """Raise ValueError for a threshold <= 0, an off_threshold outside [0, 1], a
+        debounce < 1 or a non-finite drift."""
+        if not (threshold > 0.0 and math.isfinite(threshold) and math.isfinite(drift)):
+            raise ValueError(f'cusum threshold must be > 0 and drift finite, got '
+                             f'threshold={threshold}, drift={drift}')
+        if not 0.0 <= off_threshold <= 1.0:
+            raise ValueError(f'off_threshold must be in [0, 1], got {off_threshold}')
+        if debounce < 1:
+            raise ValueError(f'debounce must be >= 1, got {debounce}')
+
+    def update(self, p: float) -> bool:
+        """Feed one probability; return True if the alarm state changed."""
+        if self.alarm:
+            self._off_streak = self._off_streak + 1 if p <= self.off_threshold else 0
+            if self._off_streak >= self.debounce:
+                self.reset()
+                return True
+            return False
+        q = min(max(float(p), 1e-12), 1.0 - 1e-12)
+        llr = min(max(math.log(q / (1.0 - q)), -self.clip), self.clip)
+        self.evidence = max(0.0, self.evidence + llr - self.drift)
+        if self.evidence >= self.threshold:
+            self.alarm, self.evidence, self._off_streak = True, 0.0, 0
+            return True
+        return False
+
+    def reset(self) -> None:
+        self.alarm = False
+        self.evidence = 0.0
+        self._off_streak = 0
+
+
+#: alarm policies by name (the slip_detector's ``policy`` parameter)
+SLIP_POLICIES = {'debounce': SlipPolicy, 'cusum': CusumPolicy}
+
+
 #: class names that mean slip, in order of preference (the synthetic sensor says 'rotate')
 SLIP_CLASS_NAMES = ('slip', 'rotate', 'rotational_slip')
 
@@ -544,6 +616,7 @@ class SlipEngine:
         self.started = False
         self._rebase_pending = False
         self._rebase_t: int | None = None
+        self._new_stream = False
         self.reset()
         self.warmup()
 
@@ -609,6 +682,12 @@ class SlipEngine:
         Raises:
             EngineError: events the binner refuses (see :meth:`ClassifierEngine.push`).
         """
+        if self._new_stream:   # the first packet after new_stream(): a fresh start
+            self._new_stream = False
+            out = [self.quiet()] if self.started and self.policy.alarm else []
+            self.started = False
+            self.policy.reset()
+            return out + self.push(events, stamp_ns)
         span = _event_times(events)
         if self._rebase_pending and (span is not None or stamp_ns is not None):
             starts = [int(v) for v in (self._rebase_t, stamp_ns, span and span[0])
@@ -629,6 +708,13 @@ class SlipEngine:
         except ValueError as exc:  # BinningError: taxel out of range, time jump
             raise EngineError(getattr(exc, 'reason', 'bad_time'), str(exc)) from exc
         return out + self._feed(frames)
+
+    def new_stream(self) -> None:
+        """The input went silent (the node's ``quiet_reset_s``): the next :meth:`push`
+        starts a new stream exactly as a fresh engine would (bin grid, windows, policy;
+        an alarm that is on goes off with a decision first), whatever its stamps."""
+        self._new_stream = True
+        self._rebase_pending = False
 
     def quiet(self) -> SlipDecision:
         """No events for longer than ``gap_reset_s``: the alarm goes off (a decision with
@@ -657,17 +743,29 @@ class SlipEngine:
         return False
 
     @torch.no_grad()
-    def _decide(self) -> SlipDecision | None:
-        w = self._buf[..., self._fill - self.window:self._fill]
-        out = self.model(w.contiguous())
-        res = self.model.running_output(out, self.window)
-        scores = res.scores[0].detach().cpu().numpy()
-        if not self._finite(scores):
-            return None
-        p = slip_probability(scores, self.slip_index)
-        changed = self.policy.update(p)
-        return SlipDecision(p, self.policy.alarm, changed, self._t_end)
+    def _decide_batch(self, windows: list[torch.Tensor], t_ends: list[int]
+                      ) -> list[SlipDecision]:
+        """The decisions on ``windows`` (each ``(1, L, C, W)``), one forward pass for all
+        of them, fed to the policy in order; ``t_ends`` are their bins' end times. A
+        sample's output does not depend on the others in its batch for the shipped
+        models (tested bitwise), so any split of a stream into pushes decides alike."""
+        if not windows:
+            return []
+        res = self.model.running_output(self.model(torch.cat(windows)), self.window)
+        out = []
+        for scores, t_end in zip(res.scores.detach().cpu().numpy(), t_ends):
+            if not self._finite(scores):
+                continue
+            p = slip_probability(scores, self.slip_index)
+            changed = self.policy.update(p)
+            out.append(SlipDecision(p, self.policy.alarm, changed, int(t_end)))
+        return out
 
+    #: window decisions computed in one forward pass at most (bounds the memory of a
+    #: long catch-up push)
+    DECISION_BATCH = 64
+
+    @torch.no_grad()
     def _feed(self, frames: np.ndarray) -> list[SlipDecision]:
         if self.decision == 'stream':
             return self._feed_stream(frames)
@@ -677,6 +775,8 @@ class SlipEngine:
             return out
         w, cap = self.window, self._buf.shape[-1]
         src = torch.from_numpy(np.ascontiguousarray(frames, dtype=np.float32))  # (k, L, C)
+        windows: list[torch.Tensor] = []
+        t_ends: list[int] = []
         i = 0
         while i < n:
             # decisions fall on bin counts W, W + stride, W + 2 stride, ...
@@ -700,45 +800,78 @@ class SlipEngine:
             i += take
             self._t_end = self._t0 + self.n_bins * self.bin_ns
             if self.n_bins >= w and (self.n_bins - w) % self.stride == 0:
-                dec = self._decide()
-                if dec is not None:
-                    out.append(dec)
-        return out
-
+                windows.append(self._buf[..., self._fill - w:self._fill].clone())
+                t_ends.append(self._t_end)
+                if len(windows) >= self.DECISION_BATCH:
+                    out += self._decide_batch(windows, t_ends)
+                    windows, t_ends = [], []
+        return out + self._decide_batch(windows, t_ends)
 
     @torch.no_grad()
     def _feed_stream(self, frames: np.ndarray) -> list[SlipDecision]:
+        """Feed closed bins to the staggered streamers and decide every ``stride`` bins.
+
+        The bins go in runs that end at the next decision, a streamer's window end or
+        its start: within a run every bin updates the same streamers, so a run is one
+        :meth:`~lsn_ros.snn.base.Streamer.update_seq` per streamer, with the state,
+        decisions and alarm of bin-by-bin updates (any split of the stream into packets
+        or batches gives the same runs' end points)."""
         out: list[SlipDecision] = []
         n = len(frames)
         if n == 0:
             return out
-        w, half = self.window, self.window // 2
         src = torch.from_numpy(np.ascontiguousarray(frames, dtype=np.float32))  # (k, L, C)
-        for i in range(n):
-            frame = src[i:i + 1]
-            best, best_res, best_age = None, None, -1
-            for j, st in enumerate(self._streamers):
-                if self._age[j] < 0:
-                    self._age[j] += 1
-                    continue
-                st.update(frame)  # state only: the decision is computed at decisions
-                self._age[j] += 1
-                if self._age[j] > best_age:
-                    best, best_age = st, self._age[j]
-            self.n_bins += 1
-            self._t_end = self._t0 + self.n_bins * self.bin_ns
-            decide = self.n_bins % self.stride == 0 and best is not None and best_age >= half
-            if decide:
-                best_res = best.output()
-            for j, st in enumerate(self._streamers):
-                if self._age[j] == w:
-                    st.reset()
-                    self._age[j] = 0
-            if decide and self._finite(scores := best_res.scores[0].detach().cpu().numpy()):
-                p = slip_probability(scores, self.slip_index)
-                changed = self.policy.update(p)
-                out.append(SlipDecision(p, self.policy.alarm, changed, self._t_end))
+        i = 0
+        while i < n:
+            take = min(n - i, self._run_length())
+            self._update_run(src[i:i + take].unsqueeze(1))
+            i += take
+            dec = self._stream_decision()
+            if dec is not None:
+                out.append(dec)
         return out
+
+    def _run_length(self) -> int:
+        """Bins until the next decision point, streamer start or window end."""
+        to_decision = self.stride - self.n_bins % self.stride
+        to_change = [-a if a < 0 else self.window - a for a in self._age]
+        return max(1, min(to_decision, *to_change))
+
+    def _update_run(self, x_seq: torch.Tensor) -> None:
+        """Feed the run ``x_seq: (k, 1, L, C)`` to every started streamer."""
+        k = int(x_seq.shape[0])
+        for j, st in enumerate(self._streamers):
+            if self._age[j] < 0:
+                self._age[j] += k
+                continue
+            seq = getattr(st, 'update_seq', None)
+            if seq is not None:
+                seq(x_seq)
+            else:
+                for frame in x_seq:
+                    st.update(frame)
+            self._age[j] += k
+        self.n_bins += k
+        self._t_end = self._t0 + self.n_bins * self.bin_ns
+
+    def _stream_decision(self) -> SlipDecision | None:
+        """After a run: the decision due at this bin (None: none due, or refused), then
+        restart the streamers whose window is full."""
+        w, half = self.window, self.window // 2
+        fed = [j for j, a in enumerate(self._age) if a > 0]   # updated in the run
+        best = max(fed, key=lambda j: self._age[j], default=None)
+        res = None
+        if self.n_bins % self.stride == 0 and best is not None and self._age[best] >= half:
+            res = self._streamers[best].output()
+        for j, st in enumerate(self._streamers):
+            if self._age[j] == w:
+                st.reset()
+                self._age[j] = 0
+        if res is None or not self._finite(scores := res.scores[0].detach().cpu().numpy()):
+            return None
+        p = slip_probability(scores, self.slip_index)
+        changed = self.policy.update(p)
+        return SlipDecision(p, self.policy.alarm, changed, self._t_end)
 
 
 def describe(model: Any) -> str:

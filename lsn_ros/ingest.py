@@ -41,7 +41,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ['Intake', 'Packet', 'SequenceTracker', 'StampGuard', 'stamp_ns_of']
+__all__ = ['Intake', 'Packet', 'Run', 'RunBuilder', 'SequenceTracker', 'StampGuard',
+           'pointcloud2_reader', 'serialized_size', 'stamp_ns_of']
 
 
 @dataclass(eq=False)
@@ -235,6 +236,35 @@ class SequenceTracker:
         return gap
 
 
+def pointcloud2_reader(fallback: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
+    """Serialized ``sensor_msgs/PointCloud2`` -> a message the event decoders read.
+
+    Little-endian CDR is parsed by :func:`msg_adapters.cdr.pointcloud2_from_cdr` (a view
+    of the bytes, no per-field objects); anything it does not understand goes to
+    ``fallback`` (the middleware's full deserialiser), so results never depend on the
+    path taken."""
+    from msg_adapters.cdr import CdrError, pointcloud2_from_cdr
+
+    def read(raw: bytes) -> Any:
+        try:
+            return pointcloud2_from_cdr(raw)
+        except CdrError:
+            return fallback(bytes(raw))
+    return read
+
+
+def serialized_size(msg: Any) -> int:
+    """Bytes of a packet as it came: the serialized length of ``bytes`` (a raw
+    subscription), else the length of a message's ``data`` (0 without one)."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        return len(msg)
+    data = getattr(msg, 'data', None)
+    try:
+        return 0 if data is None else len(data)
+    except TypeError:
+        return 0
+
+
 class Intake:
     """Decode + stamp check of one packet, every refusal counted by reason.
 
@@ -246,10 +276,13 @@ class Intake:
     """
 
     def __init__(self, decode: Callable[[Any], np.ndarray], guard: StampGuard,
-                 invalid: Counter[str]):
+                 invalid: Counter[str], parse: Callable[[bytes], Any] | None = None):
         self.decode = decode
         self.guard = guard
         self.invalid = invalid
+        #: serialized message (``bytes``, from a ``raw=True`` subscription) -> message;
+        #: messages that are not bytes are taken as they are
+        self.parse = parse
         self.decode_s = 0.0   # time of the last take's decode and stamp check (stages)
         self.guard_s = 0.0
 
@@ -264,6 +297,8 @@ class Intake:
         t0 = time.perf_counter()
         self.guard_s = 0.0
         try:
+            if self.parse is not None and isinstance(msg, (bytes, bytearray, memoryview)):
+                msg = self.parse(msg)
             events = self.decode(msg)
         except Exception as exc:  # noqa: BLE001 - the node never dies from input
             self.invalid[getattr(exc, 'reason', type(exc).__name__)] += 1
@@ -293,3 +328,91 @@ class Intake:
         before = self.guard.rejected
         self.guard.reset()
         self._count_guard(before)
+
+
+@dataclass(frozen=True)
+class Run:
+    """Consecutive accepted packets handed to the engine as one push.
+
+    Attributes:
+        events: (E,) ``EVENT_DTYPE``, the packets' events concatenated in order (empty
+            for a run of one empty packet).
+        stamp_ns: the first packet's header stamp (None: stamp-less frames).
+        t_rx: the first (oldest) packet's receipt time (``time.perf_counter`` s).
+        advance_ns: stamp of empty packets after the last event (None: none): stream
+            time the engine is moved to after ``events``.
+        packets: packets merged into it.
+    """
+
+    events: np.ndarray
+    stamp_ns: int | None
+    t_rx: float
+    advance_ns: int | None
+    packets: int
+
+
+class RunBuilder:
+    """Merges a backlog of accepted packets into runs, so the engine is pushed once per
+    run instead of once per packet, with the bins, decisions and alarm of packet-by-packet
+    pushes.
+
+    Args:
+        gap_ns: a packet whose first event lies more than this after the run's latest
+            time (event or empty packet stamp) starts a new run (keep it below the
+            engine's stream restart gap minus its lag, so the engine sees every gap that
+            restarts its stream).
+        merge_empty: empty packets after a run's first event only move its stream time
+            (``advance_ns``) instead of being pushed alone. Exact for an engine whose
+            bins close on stream time (the slip engine); a run never starts with one (an
+            empty first packet would anchor a stream that is not yet started) and a packet
+            whose events start before such a stamp starts a new run (its events would be
+            late packet by packet).
+
+    :meth:`add` returns the runs completed by a packet, :meth:`finish` the last one.
+    """
+
+    def __init__(self, gap_ns: int, merge_empty: bool):
+        self.gap_ns = int(gap_ns)
+        self.merge_empty = bool(merge_empty)
+        self._parts: list[np.ndarray] = []
+        self._stamp: int | None = None
+        self._t_rx = 0.0
+        self._last_t: int | None = None
+        self._advance: int | None = None
+        self._n = 0
+
+    def _close(self) -> list[Run]:
+        if not self._n:
+            return []
+        from msg_adapters.events import concat_events
+        ev = self._parts[0] if len(self._parts) == 1 else concat_events(self._parts)
+        run = Run(ev, self._stamp, self._t_rx, self._advance, self._n)
+        self._parts, self._advance, self._last_t, self._n = [], None, None, 0
+        return [run]
+
+    def finish(self) -> list[Run]:
+        """The run being built (``[]`` when none); the next packet starts a new one."""
+        return self._close()
+
+    def add(self, p: Packet) -> list[Run]:
+        """One accepted packet; return the runs it completed (oldest first)."""
+        if not len(p.events):
+            if self.merge_empty and self._last_t is not None and p.stamp_ns is not None:
+                self._advance = p.stamp_ns if self._advance is None else max(
+                    self._advance, p.stamp_ns)
+                self._last_t = max(self._last_t, p.stamp_ns)
+                self._n += 1
+                return []
+            out = self._close()
+            return out + [Run(p.events, p.stamp_ns, p.t_rx, None, 1)]
+        out: list[Run] = []
+        if self._last_t is not None and (p.t_first - self._last_t > self.gap_ns or (
+                self._advance is not None and p.t_first < self._advance)):
+            out = self._close()
+        if not self._n:
+            self._stamp, self._t_rx = p.stamp_ns, p.t_rx
+        self._parts.append(p.events)
+        self._advance = None   # the events come at or after it: they move time further
+        self._last_t = p.t_last if self._last_t is None else max(self._last_t, p.t_last)
+        self._n += 1
+        return out

@@ -139,6 +139,11 @@ COMMON_PARAMS: tuple[Param, ...] = (
     Param('max_queue_packets', 2000, 'bounded input queue: packets waiting for the '
           'engine; when full the oldest is dropped and counted', read_only=True,
           lo=1, hi=1000000),
+    Param('max_packet_bytes', 4 * 1024 * 1024, 'largest input packet taken, in '
+          'serialized bytes (an event costs 8 B on the wire: 4 MiB is about 520 000 '
+          'events); a larger one is received and refused unread, counted as '
+          'invalid.oversized, so one huge packet cannot stall the decisions or hold '
+          'memory in the queue', read_only=True, lo=1024, hi=2**31 - 1),
     Param('diagnostics_period_s', 1.0, 'period of the /diagnostics status', read_only=True,
           lo=0.05, hi=3600.0),
     Param('exit_after_s', 0.0, 'shut down cleanly after this many seconds (0 = run '
@@ -390,9 +395,16 @@ class EventNode(Node):
             glob = list(self.values['global_frames'])
             if glob == list(self._param_specs['global_frames'].default):
                 glob = list(getattr(layout, 'global_frames', None) or glob)
-            self._decode = make_event_decoder(layout, frames, glob)
+            self._decode = warn_unknown_frames(make_event_decoder(layout, frames, glob),
+                                               self.get_logger())
+            # serialized messages: the size check comes before any parsing, and a
+            # PointCloud2 is read as a view of its CDR bytes (lsn_ros.ingest)
+            from rclpy.serialization import deserialize_message
+            from lsn_ros.ingest import pointcloud2_reader
+            self._intake.parse = pointcloud2_reader(
+                lambda raw: deserialize_message(raw, PointCloud2))
             self._input_sub = self.create_subscription(
-                PointCloud2, 'tactile/events', self._on_packet, qos, **sub_opts)
+                PointCloud2, 'tactile/events', self._on_packet, qos, raw=True, **sub_opts)
         else:
             from msg_adapters.frames import SendOnDeltaEncoder, multiarray_to_frame
             enc = SendOnDeltaEncoder(self.n_taxels, self.values['frame_delta'])
@@ -437,6 +449,8 @@ class EventNode(Node):
     #: output messages, publish, bookkeeping). Per packet up to guard, per decided run after.
     STAGES = ('dds', 'executor', 'queue', 'decode', 'guard', 'engine', 'publish')
     def _on_packet(self, msg: Any, info: dict) -> None:
+        """One input packet (serialized bytes, or a message): decided inline when
+        nothing waits, else queued; one above ``max_packet_bytes`` is refused unread."""
         t_rx = time.perf_counter()
         # rclpy 7.1.6 message info has no publisher GID: publishers are told apart by
         # their sequence numbers (lsn_ros.ingest.SequenceTracker); one key for the topic,
@@ -444,6 +458,8 @@ class EventNode(Node):
         seq = info.get('publication_sequence_number')
         self._seq.observe('events', seq)
         behind = self._note_dds(info, time.time_ns())
+        if self._oversized(msg, seq):
+            return
         if self._inline and behind <= self._inline_max_behind and not len(self._queue) \
                 and not self._held_controls and self._engine_lock.acquire(blocking=False):
             try:
@@ -459,6 +475,18 @@ class EventNode(Node):
                 self._engine_lock.release()
         self._queue.put((_PACKET, t_rx, msg, int(info.get('source_timestamp') or 0), seq))
         self._kick.set()
+
+    def _oversized(self, msg: Any, seq: int | None) -> bool:
+        """Refuse (count as received, processed and ``invalid.oversized``) a packet larger
+        than ``max_packet_bytes``; True when refused."""
+        from lsn_ros.ingest import serialized_size
+        if serialized_size(msg) <= self.values['max_packet_bytes']:
+            return False
+        del seq   # the worker sees it skipped: slack for the stamp check, no loss
+        with self._engine_lock:   # the worker counts packets under it too
+            self.packets += 1
+            self.invalid['oversized'] += 1
+        return True
 
     def _note_dds(self, info: dict, now_ns: int) -> float:
         """Time the DDS and executor stages of one sample; return how far (s) the
@@ -632,34 +660,23 @@ class EventNode(Node):
         """Decode and stamp-check packets (:class:`lsn_ros.ingest.Intake`: bad ones
         counted by reason, outliers held until the stream shows whether they are bad
         stamps or a clock jump) and hand runs of good ones to :meth:`process`. Packets
-        that queued up while the engine was busy are decided together; their latency is
-        counted from the OLDEST packet's receipt."""
-        from msg_adapters.events import concat_events
-
-        from lsn_ros.engine import EngineError
-        run: list[np.ndarray] = []
-        run_t: float = 0.0
-        run_stamp: int | None = None
-        last_t: int | None = None
-
+        that queued up while the engine was busy are merged into runs
+        (:class:`lsn_ros.ingest.RunBuilder`): one push each, the decisions of pushing
+        them one by one; their latency is counted from a run's OLDEST packet's receipt.
+        The first packet after more than ``quiet_reset_s`` of input silence starts a
+        new stream (:meth:`restart_after_quiet`)."""
+        from lsn_ros.ingest import RunBuilder
         stages = self.stages
         if packets:
+            limit = self.values.get('quiet_reset_s')
+            last, self._last_taken_rx = getattr(self, '_last_taken_rx', None), packets[-1][0]
+            # silent both by receipt times and while the worker was awake: a stall of the
+            # whole process (load) delays receipts but is no silence of the sensor
+            if limit is not None and last is not None and self.quiet_s > float(limit) \
+                    and packets[0][0] - last > float(limit):
+                self.restart_after_quiet()
             self.quiet_s = 0.0
-
-        def flush() -> None:
-            if run:
-                ev = run[0] if len(run) == 1 else concat_events(run)
-                self._t_work = t = time.perf_counter()
-                self._engine_s = 0.0
-                try:
-                    self.process(ev, run_stamp, run_t)
-                except EngineError as exc:
-                    self.invalid[exc.reason] += 1
-                dt = time.perf_counter() - t
-                stages['engine'].add(self._engine_s)
-                stages['publish'].add(max(dt - self._engine_s, 0.0))
-                run.clear()
-
+        runs = RunBuilder(self._batch_gap_ns(), self.MERGE_EMPTY_PACKETS)
         t_start = time.perf_counter()
         for t_rx, msg, seq in packets:  # seq: publication sequence number (None: none)
             self.packets += 1
@@ -669,30 +686,56 @@ class EventNode(Node):
             stages['decode'].add(self._intake.decode_s)
             stages['guard'].add(self._intake.guard_s)
             if jumped:
-                flush()
-                last_t = None
+                self._decide_runs(runs.finish())
                 self._on_clock_jump(ready[0])
             for pkt in ready:
-                events = pkt.events
-                self.events_total += len(events)
-                self._events_window += len(events)
-                if not len(events):
-                    # An empty packet's stamp moves stream time forward (bins close
-                    # without events): decided on its own, exactly as the inline path
-                    # would, never merged into a run that passes only its first stamp.
-                    flush()
-                    run_t, run_stamp = pkt.t_rx, pkt.stamp_ns
-                    run.append(events)
-                    flush()
-                    continue
-                if last_t is not None and pkt.t_first - last_t > self.BATCH_GAP_NS:
-                    flush()
-                if not run:
-                    run_t, run_stamp = pkt.t_rx, pkt.stamp_ns
-                run.append(events)
-                if len(events):
-                    last_t = pkt.t_last
-        flush()
+                self.events_total += len(pkt.events)
+                self._events_window += len(pkt.events)
+                self._decide_runs(runs.add(pkt))
+        self._decide_runs(runs.finish())
+
+    #: empty packets inside a backlog only move the stream time of the run they follow
+    #: (exact for an engine whose bins close on stream time; see RunBuilder)
+    MERGE_EMPTY_PACKETS = False
+
+    def _batch_gap_ns(self) -> int:
+        """The widest event gap a run may span: :attr:`BATCH_GAP_NS`, and below the
+        engine's stream restart gap minus its lag (so every restart is seen)."""
+        engine = getattr(self, 'engine', None)
+        reset_ns = getattr(engine, 'gap_reset_ns', None)
+        if reset_ns is None:
+            return self.BATCH_GAP_NS
+        lag_ns = int(getattr(getattr(engine, '_binner', None), 'lag_ns', 0))
+        return max(0, min(self.BATCH_GAP_NS, int(reset_ns) - lag_ns))
+
+    def _decide_runs(self, runs: list) -> None:
+        """Push each :class:`lsn_ros.ingest.Run` through :meth:`process` (then its
+        trailing empty stamp), timing the engine and publish stages."""
+        from msg_adapters.events import empty_events
+
+        from lsn_ros.engine import EngineError
+        for run in runs:
+            self._t_work = t = time.perf_counter()
+            self._engine_s = 0.0
+            try:
+                self.process(run.events, run.stamp_ns, run.t_rx)
+                if run.advance_ns is not None:
+                    self.process(empty_events(), run.advance_ns, run.t_rx)
+            except EngineError as exc:
+                self.invalid[exc.reason] += 1
+            dt = time.perf_counter() - t
+            self.stages['engine'].add(self._engine_s)
+            self.stages['publish'].add(max(dt - self._engine_s, 0.0))
+
+    def restart_after_quiet(self) -> None:
+        """Input was silent for longer than ``quiet_reset_s`` (wall clock, while the
+        worker was awake): the next packet starts a new stream, as on a fresh node. The
+        stamp check forgets the old stream (held packets are rejected and counted) and an
+        engine with ``new_stream`` starts afresh at the next packet."""
+        self._intake.reset()
+        new_stream = getattr(getattr(self, 'engine', None), 'new_stream', None)
+        if new_stream is not None:
+            new_stream()
 
     def record_latency(self, t_rx: float) -> None:
         """One decision published: latency from packet receipt to now."""
@@ -920,6 +963,26 @@ def make_event_decoder(layout: Any, finger_frames: Sequence[str] | None = None,
     """
     from lsn_ros.data.bags import event_decoder
     return event_decoder(layout, finger_frames, global_frames)
+
+
+def warn_unknown_frames(decode: Callable[[Any], np.ndarray], logger: Any
+                        ) -> Callable[[Any], np.ndarray]:
+    """``decode`` that logs (WARN, once per frame id) why a packet's frame is refused
+    (``unknown_frame``: the message names ``global_frames`` / ``finger_frames``), then
+    raises as ``decode`` does; the caller still counts every such packet."""
+    warned: set[str] = set()
+
+    def checked(msg: Any) -> np.ndarray:
+        try:
+            return decode(msg)
+        except Exception as exc:
+            fid = getattr(getattr(msg, 'header', None), 'frame_id', '')
+            if getattr(exc, 'reason', None) == 'unknown_frame' and fid not in warned:
+                warned.add(fid)
+                logger.warn(f'{exc} (every such packet is counted as '
+                            'invalid.unknown_frame; logged once per frame id)')
+            raise
+    return checked
 
 
 def _stamp_ns(msg: Any) -> int | None:

@@ -3,7 +3,9 @@
 A sliding window of W bins (the checkpoint's T: 150 bins of 1 ms by default) over the
 continuous stream, one model decision every ``stride`` bins (``decision``: staggered
 bin-by-bin streamers or an exact window re-run, see :class:`lsn_ros.engine.SlipEngine`),
-and hysteresis + debounce (:class:`lsn_ros.engine.SlipPolicy`) before the alarm changes.
+and an alarm policy before the alarm changes: hysteresis + debounce
+(:class:`lsn_ros.engine.SlipPolicy`) or evidence accumulation over decisions
+(:class:`lsn_ros.engine.CusumPolicy`); ``lsn-ros eval --curve`` picks one on validation.
 
 Topics (relative names, remappable):
 
@@ -35,6 +37,7 @@ from std_msgs.msg import Bool, Float32, Header
 from std_srvs.srv import Trigger
 
 from lsn_ros import engine as eng
+from lsn_ros.slip_curve import OperatingPoint
 from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, \
     latched_qos, main_for, output_qos, sensor_params
 
@@ -52,7 +55,16 @@ PARAMS = (
           'for alarm ON', lo=0.0, hi=1.0),
     Param('off_threshold', 0.4, 'slip probability at or below which a decision votes '
           'for alarm OFF (must be <= on_threshold)', lo=0.0, hi=1.0),
-    Param('debounce', 2, 'consecutive votes needed to change the alarm', lo=1, hi=1000),
+    Param('debounce', 2, 'consecutive votes needed to change the alarm (policy '
+          '"debounce"); consecutive OFF votes that clear it (both policies)', lo=1, hi=1000),
+    Param('policy', 'debounce', '"debounce": debounce votes at or above on_threshold raise '
+          'the alarm; "cusum": evidence accumulation, the clipped log-odds of the '
+          'decisions minus cusum_drift summed (never below 0) until cusum_threshold',
+          choices=('debounce', 'cusum')),
+    Param('cusum_drift', 0.0, 'policy "cusum": log-odds a decision must exceed to add '
+          'evidence (0 = even odds)', lo=-10.0, hi=10.0),
+    Param('cusum_threshold', 4.0, 'policy "cusum": evidence (nats) that raises the alarm',
+          lo=0.01, hi=1000.0),
     Param('heartbeat_s', 0.5, 'republish the current alarm state this often',
           lo=0.01, hi=3600.0),
     Param('slip_class', '', 'the checkpoint class that means slip (empty = "slip" or '
@@ -78,9 +90,18 @@ class SlipConfig:
     on_threshold: float
     off_threshold: float
     debounce: int
+    policy: str
+    cusum_drift: float
+    cusum_threshold: float
     heartbeat_s: float
     slip_class: str
     quiet_reset_s: float
+
+
+def operating_point(cfg: SlipConfig) -> OperatingPoint:
+    """The decision policy the parameters ``cfg`` name."""
+    return OperatingPoint(cfg.stride, cfg.policy, cfg.on_threshold, cfg.off_threshold,
+                          cfg.debounce, cfg.cusum_drift, cfg.cusum_threshold)
 
 
 class SlipDetectorNode(EventNode):
@@ -88,6 +109,7 @@ class SlipDetectorNode(EventNode):
     construction (the managed variant runs the same steps per lifecycle transition)."""
 
     task = 'slip'
+    MERGE_EMPTY_PACKETS = True   # its bins close on stream time (RunBuilder)
     NODE_NAME = 'slip_detector'
     PARAMS = PARAMS
 
@@ -127,8 +149,7 @@ class SlipDetectorNode(EventNode):
                 slip_class=self.config.slip_class, decision=self.config.decision,
                 lag_ns=eng.default_lag_ns(ck.layout, self.config.lag_s, ck.binning),
                 gap_reset_s=self.config.quiet_reset_s,
-                policy=eng.SlipPolicy(self.config.on_threshold, self.config.off_threshold,
-                                      self.config.debounce))
+                policy=operating_point(self.config).make_policy())
         except ValueError as exc:
             raise StartupError(f'checkpoint {path}: {exc}') from exc
         self.model_name = eng.describe(ck.model)
@@ -206,8 +227,7 @@ class SlipDetectorNode(EventNode):
     # ---- parameters
     def validate_update(self, new: dict[str, Any]) -> str | None:
         try:
-            eng.SlipPolicy.validate(new['on_threshold'], new['off_threshold'],
-                                    new['debounce'])
+            operating_point(config_from(SlipConfig, new)).make_policy()
         except ValueError as exc:
             return str(exc)
         return None
@@ -215,10 +235,10 @@ class SlipDetectorNode(EventNode):
     def apply_update(self, new: dict[str, Any]) -> None:
         old = self.config
         self.config = config_from(SlipConfig, new)
-        pol = self.engine.policy
-        pol.on_threshold, pol.off_threshold = self.config.on_threshold, \
-            self.config.off_threshold
-        pol.debounce = self.config.debounce
+        pol = operating_point(self.config).make_policy()
+        if self.engine.policy.alarm:   # the alarm stays as it is under the new policy
+            pol.alarm = True
+        self.engine.policy = pol
         self.engine.stride = self.config.stride
         if self.config.heartbeat_s != old.heartbeat_s:
             self._heartbeat.cancel()
@@ -231,7 +251,7 @@ class SlipDetectorNode(EventNode):
                 ('slip_class', self.engine.classes[self.engine.slip_index]),
                 ('alarms_raised', str(self.alarms)),
                 ('window_bins', str(self.engine.window)), ('stride', str(self.engine.stride)),
-                ('decision', self.engine.decision),
+                ('decision', self.engine.decision), ('policy', self.config.policy),
                 ('late_events', str(self.engine.late_events))]
 
 

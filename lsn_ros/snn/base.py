@@ -102,6 +102,16 @@ class Streamer:
         self.t += 1
         self._out = None
 
+    def update_seq(self, x_seq: Tensor) -> None:
+        """Feed ``k`` bins ``x_seq: (k, N, L, C)`` in order: :meth:`update` on each (a
+        model's streamer may fuse them, with the same state afterwards).
+
+        Raises:
+            ValueError: as :meth:`update`.
+        """
+        for frame in x_seq:
+            self.update(frame)
+
     def output(self) -> ModelOutput:
         """The running decision after the bins fed so far (computed once per bin).
 

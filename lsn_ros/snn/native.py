@@ -41,7 +41,7 @@ import sys
 import tempfile
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from torch import Tensor
@@ -538,6 +538,30 @@ def srm_step(i: Tensor, h: Tensor, g: Tensor, hr: Tensor, gr: Tensor, o: Tensor,
     getattr(_state['held'], f'lsn_srm_step_{suf}')(
         _ptr(i), _ptr(h), _ptr(g), _ptr(hr), _ptr(gr), _ptr(o), i.numel(), real(a), real(c),
         real(ar), real(cr), real(theta))
+
+
+def srm_stepper(h: Tensor, g: Tensor, hr: Tensor, gr: Tensor, o: Tensor, a: float,
+                c: float, ar: float, cr: float, theta: float) -> Callable[[Tensor], Tensor]:
+    """:func:`srm_step` bound to one state ``(h, g, hr, gr)`` and spike buffer ``o``
+    (contiguous, updated in place; they must outlive the stepper): ``step(i) -> o`` for a
+    contiguous ``i`` shaped like them, with the state's addresses and the constants
+    converted once instead of per call."""
+    suf, real = _SUFFIX[h.dtype]
+    lib()
+    fn = getattr(_state['held'], f'lsn_srm_step_{suf}')
+    ptrs = [_ptr(t) for t in (h, g, hr, gr, o)]
+    n = h.numel()
+    if any(t.numel() != n or t.dtype != h.dtype for t in (g, hr, gr, o)):
+        raise ValueError('srm_stepper: state tensors of different sizes or dtypes')
+    tail = (n, real(a), real(c), real(ar), real(cr), real(theta))
+
+    def step(i: Tensor) -> Tensor:
+        if i.numel() != n or i.dtype != h.dtype or not i.is_contiguous():
+            raise ValueError(f'srm_stepper: expected a contiguous {h.dtype} input of '
+                             f'{n} values, got {tuple(i.shape)} {i.dtype}')
+        fn(i.data_ptr(), *ptrs, *tail)
+        return o
+    return step
 
 
 def srm_fc_scan(i1: Tensor, order: Tensor, w2: Tensor, scratch: Tensor, counts: Tensor,

@@ -360,9 +360,13 @@ class SRMFCStreamer(Streamer):
             if self._native:  # state updated in place by the kernel
                 self._s = [SRMState(*(z(n, f) for _ in range(4))) for f in hk]
                 self._z = [z(n, f) for f in hk]
+                self._steppers = [native.srm_stepper(*st, o, *self._k)
+                                  for st, o in zip(self._s, self._z)]
             self._c1 = z(n, m.n_classes)
         if m.USE_LOCATION:
             self._lw1 = m.lsrm.fc1.weight.detach()                      # (H, T)
+            self._lw1t = self._lw1.t().contiguous()                      # (T, H)
+            self._lw1_finite = bool(torch.isfinite(self._lw1).all())
             self._lw2 = m.lsrm.fc2.weight.detach().contiguous()         # (K, H)
             h = self._lw1.shape[0]
             self._i1 = z(m.n_sites, n, h)
@@ -402,6 +406,52 @@ class SRMFCStreamer(Streamer):
             self._i1 += xt.t().unsqueeze(-1) * self._lw1[:, self.t]
         self.t += 1
         self._out = None
+
+    def update_seq(self, x_seq: Tensor) -> None:
+        """Feed ``k`` bins ``x_seq: (k, N, L, C)`` in order; the state afterwards is
+        bitwise that of ``k`` :meth:`update` calls (the same ops per bin, in the same
+        order, without the per-call checks and lookups).
+
+        Raises:
+            ValueError: on a wrong shape, or more bins than the window has left.
+        """
+        m = self.model
+        k = int(x_seq.shape[0]) if x_seq.dim() == 4 else -1
+        if tuple(x_seq.shape[1:]) != (self.batch_size, m.n_locations, m.n_channels):
+            raise ValueError(f'{m.name} streamer: expected bins (k, N={self.batch_size}, '
+                             f'L={m.n_locations}, C={m.n_channels}), got '
+                             f'{tuple(x_seq.shape)}')
+        if self.t + k > m.n_steps:
+            raise ValueError(f'window full ({self.t} + {k} bins > {m.n_steps}): call '
+                             'reset() for a new window')
+        xs = x_seq.reshape(k, self.batch_size, m.n_sites).to(device=self._device,
+                                                             dtype=self._dtype)
+        linear = torch.nn.functional.linear
+        if m.USE_TIME:
+            w1, w2 = self._tw
+            c1 = self._c1
+            if self._native:
+                s0, s1 = self._steppers
+                for xt in xs:
+                    c1 += s1(linear(s0(linear(xt, w1)), w2))
+            else:
+                for xt in xs:
+                    c1 += self._tsrm_step(1, linear(self._tsrm_step(0, linear(xt, w1)), w2))
+        if m.USE_LOCATION:
+            self._add_columns(xs)
+        self.t += k
+        self._out = None
+
+    def _add_columns(self, xs: Tensor) -> None:
+        """LSRM input current of bins ``xs: (k, N, S)``: ``i1[s, n] += xs[t, n, s] *
+        W1[:, self.t + t]`` bin after bin, the additions :meth:`update` makes. With
+        finite weights a bin without spikes adds ``0 * w = ±0`` (no change) and is
+        skipped."""
+        lw1t, i1 = self._lw1t, self._i1
+        fired = xs.flatten(1).any(1).tolist() if self._lw1_finite else [True] * len(xs)
+        for j, (xt, f) in enumerate(zip(xs, fired), start=self.t):
+            if f:
+                i1 += xt.t().unsqueeze(-1) * lw1t[j]
 
     def _compute_output(self) -> ModelOutput:
         """The running decision (eq. 20) after the bins fed so far;
