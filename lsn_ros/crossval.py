@@ -311,7 +311,7 @@ def _write_log(report: dict[str, Any], current: Sequence[dict[str, Any]], r: int
 
 def _save_round(path: str | os.PathLike, net: Any, meta: dict[str, Any], *, seed: int, r: int,
                 te_idx: Any, recipe: Any, hist: Any, extra: dict[str, Any]) -> None:
-    """The last round's model as a self-describing checkpoint (``--save-ckpt``)."""
+    """The last round's model as a self-describing checkpoint (``--checkpoint``)."""
     from .checkpoint import save_checkpoint
     save_checkpoint(path, model=net, classes=meta['classes'],
                     binning=meta['binning'], layout=meta['layout'],
@@ -466,11 +466,9 @@ def _name_of(sources: Any) -> str:
     return 'dataset'
 
 
-#: ``lsn-ros`` reads ``--config`` before parsing (:func:`lsn_ros.cliconfig.parse_with_config`)
-CONFIG_FILE = True
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
+def _add_data_flags(p: argparse.ArgumentParser) -> None:
+    """The data options: the source (``--bags`` | ``--tactilesgnet`` | ``--merge``), task,
+    topic, bag flags, layout and binning."""
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument('--bags', nargs='+', metavar='BAG', help='labelled rosbag2 bags')
     src.add_argument('--tactilesgnet', metavar='DIR',
@@ -492,6 +490,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         'default: task default)')
     p.add_argument('--n-bins', type=int, default=None, metavar='T',
                    help='bins per window (default: task default)')
+
+
+#: ``lsn-ros`` reads ``--config`` before parsing (:func:`lsn_ros.cliconfig.parse_with_config`)
+CONFIG_FILE = True
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    _add_data_flags(p)
     p.add_argument('--model', help='registry name (required unless --merge)')
     p.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
                    help='model hyper-parameter (value parsed as JSON if possible); repeat')
@@ -581,18 +587,7 @@ def run(args: argparse.Namespace) -> int:
         rc = _run_jobs(args)
         return rc or _compared(args, json.loads(Path(args.json).read_text()))
     try:
-        from .data.layout import resolve_layout
-        layout = resolve_layout(args.layout)
-        if args.tactilesgnet:
-            ds = load_tactilesgnet(args.tactilesgnet, layout=layout)
-        else:
-            ds = open_bags(args.bags, task=args.task, topic=args.topic,
-                           cache_dir=args.cache_dir, **bag_flags(args), layout=layout,
-                           binning=binning_for(args.task, bin_duration_s=args.bin_duration,
-                                               threshold=args.threshold, n_bins=args.n_bins))
-        if args.class_subset:
-            ds = restrict_classes(as_tensor_set(ds), args.class_subset)
-        rep = crossval(ds, args.model, splits=args.splits, test_frac=args.test_frac,
+        rep = crossval(_open_data(args), args.model, splits=args.splits, test_frac=args.test_frac,
                        epochs=args.epochs, seed=args.seed, select=args.select,
                        val_frac=args.val_frac, model_kwargs=parse_model_args(args.model_arg),
                        recipe=recipe_from_args(args),
@@ -608,6 +603,27 @@ def run(args: argparse.Namespace) -> int:
           f"(honest, {rep['select']}); best-epoch-on-test (paper's optimistic protocol) "
           f"{rep['best_epoch_accuracy_mean']:.4f}; {rep['wall_time_s']:.0f} s -> {args.json}")
     return _compared(args, rep)
+
+
+def _open_data(args: argparse.Namespace) -> Any:
+    """The dataset the command line names (``--tactilesgnet`` or ``--bags`` with the
+    binning options, then ``--class-subset``).
+
+    Raises:
+        ValueError, FileNotFoundError: bad data or options.
+    """
+    from .data.layout import resolve_layout
+    layout = resolve_layout(args.layout)
+    if args.tactilesgnet:
+        ds = load_tactilesgnet(args.tactilesgnet, layout=layout)
+    else:
+        ds = open_bags(args.bags, task=args.task, topic=args.topic,
+                       cache_dir=args.cache_dir, **bag_flags(args), layout=layout,
+                       binning=binning_for(args.task, bin_duration_s=args.bin_duration,
+                                           threshold=args.threshold, n_bins=args.n_bins))
+    if args.class_subset:
+        ds = restrict_classes(as_tensor_set(ds), args.class_subset)
+    return ds
 
 
 def _compared(args: argparse.Namespace, rep: dict[str, Any]) -> int:

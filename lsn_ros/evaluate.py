@@ -293,7 +293,7 @@ def heldout_subset(data: TensorSet, prov: dict[str, Any], path: str = 'checkpoin
     idx = prov.get('test_indices')
     if not idx:
         raise ValueError(f'{path} records no held-out test split (only checkpoints of '
-                         'lsn-ros crossval --save-ckpt do)')
+                         'lsn-ros crossval --checkpoint do)')
     if prov.get('n_samples') not in (None, len(data)):
         raise ValueError(f"{path} was cross-validated on {prov['n_samples']} samples, these "
                          f'bags hold {len(data)}: pass the same bags in the same order')
@@ -542,7 +542,7 @@ def add_source_arguments(p: argparse.ArgumentParser) -> None:
                    "checkpoint's layout reads the bags)")
     p.add_argument('--heldout', action='store_true',
                    help="use only the crossval round's test split stored in the "
-                        'checkpoint (lsn-ros crossval --save-ckpt; same bags, same order)')
+                        'checkpoint (lsn-ros crossval --checkpoint; same bags, same order)')
     p.add_argument('--no-verify-bags', action='store_true',
                    help='do not compare the bags with the sha256 the checkpoint recorded for '
                         'bags of the same path/name at training (another bag of that name)')

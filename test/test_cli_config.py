@@ -220,3 +220,16 @@ def test_confusion_plot_writes_the_count_in_each_cell(tmp_path, monkeypatch):
     assert sorted(texts) == sorted((i, j, str(n)) for i, row in enumerate(conf)
                                    for j, n in enumerate(row))
     assert (tmp_path / 'c.png').is_file()
+
+
+def test_log_dir_of_a_jobs_run_holds_every_round(tsg, tmp_path):
+    """--jobs workers write no logs of their own; the merged report's histories are."""
+    logs = tmp_path / 'cv'
+    assert cli.main(['crossval', '--tactilesgnet', str(tsg), '--model', 'test_tiny',
+                     '--plugin', 'train_tiny_model', '--splits', '2', '--epochs', '1',
+                     '--json', str(tmp_path / 'cv.json'), '--jobs', '2',
+                     '--log-dir', str(logs)]) == 0
+    rows = read_metrics_csv(logs / 'metrics.csv')
+    assert [(r['round'], r['epoch']) for r in rows] == [(0, 1), (1, 1)]
+    assert sorted(p.name for p in logs.iterdir()) == ['config.yaml', 'curves.png',
+                                                      'metrics.csv']
