@@ -488,14 +488,32 @@ def _bench_ratio(d: dict[str, Any] | None) -> float | None:
 
 def _bench_cmd(d: dict[str, Any]) -> str:
     s = d['settings']
+    auto = (d.get('precision_choice') or {}).get('requested') == 'auto'
     return (f'`lsn-ros bench models --pyg-only --threads {s["threads"]} --clock {s["clock"]} '
-            f'--pyg-reps {s["pyg_reps"]} --naive-reps {s["naive_reps"]} --precision '
-            f'{s["precision"]}`')
+            f'--pyg-reps {s["pyg_reps"]} --naive-reps {s["naive_reps"]}'
+            + ('' if auto else f' --precision {s["precision"]}') + '`')
 
 
 def _bench_machine(d: dict[str, Any]) -> str:
-    cpu = d.get('cpu_name') or d.get('cpu_model') or d.get('cpu')
-    return f'{d.get("cpu_count", "?")}-core {cpu}, {d.get("time_utc", "?")} UTC'
+    pc = d.get('precision_choice')
+    feats = '' if pc is None else '; native bf16: ' + (', '.join(pc.get('features') or [])
+                                                       or 'none')
+    la = d.get('load_average_end')
+    return (f'{d.get("cpu_count", "?")}-core {d.get("cpu")}{feats}, {d.get("time_utc", "?")} '
+            'UTC' + (f', 1-min load {la[0]:.1f} at end' if la else ''))
+
+
+def _default_precision_bench(res: Path) -> list[dict[str, Any]]:
+    """The PyG bench records of the Objects-v0 shape run with the default precision
+    (``auto``) on a CPU without native bf16 features, process-CPU clock first, then newest
+    first."""
+    recs = [d for p in sorted(res.glob('bench_pyg_*.json')) if (d := _load(p))]
+    recs = [d for d in recs if (d.get('precision_choice') or {}).get('requested') == 'auto'
+            and not d['precision_choice'].get('features')
+            and d['settings'].get('locations') == 39 and not d['settings'].get('model_arg')
+            and _bench_ratio(d) is not None]
+    recs.sort(key=lambda d: d.get('time_utc', ''), reverse=True)
+    return sorted(recs, key=lambda d: d['settings'].get('clock') != 'cpu')
 
 
 def _speed_goal_rows(res: Path) -> list[str]:
@@ -504,27 +522,30 @@ def _speed_goal_rows(res: Path) -> list[str]:
     if b16 and f32:
         r16, r32 = _bench_ratio(b16), _bench_ratio(f32)
         ok = r16 >= STEP_GOALS['bf16'] and r32 >= STEP_GOALS['fp32']
-        named = b16.get('cpu_name') or b16.get('cpu_model')
         out.append('| training step vs the reference code, bf16 / fp32 (a CPU with native '
                    f'bf16) | {r16:.1f}× / {r32:.1f}× | ≥ {STEP_GOALS["bf16"]:.0f}× / '
                    f'≥ {STEP_GOALS["fp32"]:.0f}× | **{"met" if ok else "missed"}** | '
                    f'{_bench_cmd(b16)}; the same with `--precision fp32` | '
-                   f'{_bench_machine(b16)}' + ('' if named else ' (the record names no CPU '
-                                               'model; issue 24 says an Intel Xeon)') + ' |')
-    d = _load(res / 'bench_pyg_default.json')
-    if d and _bench_ratio(d) is not None:
-        x = _bench_ratio(d)
+                   f'{_bench_machine(b16)}' + ('' if b16.get('precision_choice') else
+                                               ' (the record names no CPU model; issue 24 '
+                                               'says an Intel Xeon)') + ' |')
+    recs = _default_precision_bench(res)
+    if recs:
+        d, x = recs[0], _bench_ratio(recs[0])
         verdict = 'met' if x >= DEFAULT_STEP_GOAL else 'missed'
+        also = ''.join(f'; {_bench_ratio(o):.2f}× by {o["settings"]["clock"]} clock '
+                       f'({o.get("time_utc")} UTC)' for o in recs[1:])
         out.append('| training step vs the reference code with the default precision, a CPU '
-                   f'without native bf16 | {x:.2f}× ({d["settings"]["precision"]}) | '
+                   f'without native bf16 | {x:.2f}× ({d["settings"]["precision"]}, '
+                   f'{d["settings"]["clock"]} clock{also}) | '
                    f'≥ {DEFAULT_STEP_GOAL:.0f}× | **{verdict}** | {_bench_cmd(d)} | '
                    f'{_bench_machine(d)} |')
     else:
         out.append('| training step vs the reference code with the default precision, a CPU '
-                   'without native bf16 | no record here (issue 24: 0.45×, bf16 default, '
-                   '2-core AMD EPYC) | ≥ 10× | **missed** (as reported; no record '
-                   '`bench_pyg_default.json`) | `lsn-ros bench models --pyg-only --threads 1 '
-                   '--clock wall` | — |')
+                   'without native bf16 | no record here (issue 24: 0.45×, then a bf16 '
+                   'default, 2-core AMD EPYC) | ≥ 10× | **missed** (as reported; no '
+                   '`bench_pyg_*.json` of the default precision on such a CPU) | '
+                   '`lsn-ros bench models --pyg-only --threads 1 --clock wall` | — |')
     return out
 
 
