@@ -82,9 +82,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from .evaluate import add_source_arguments
     add_source_arguments(p)  # the checkpoint and the bags to measure spike rates on
     p.add_argument('--max-samples', type=int, default=None, help='use at most N samples')
-    p.add_argument('--batch-size', type=int, default=32)
-    p.add_argument('--json', default=None, metavar='OUT')
-    p.add_argument('--cache-dir', default=None)
+    p.add_argument('--batch-size', type=int, default=32, help='samples per forward pass')
+    p.add_argument('--json', default=None, metavar='OUT', help='write the table here')
+    p.add_argument('--cache-dir', default=None, help='binning cache folder (default: none)')
 
 
 def run(args: argparse.Namespace) -> int:

@@ -407,21 +407,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument('src', help='release folder (train/ test/) or a .zip of it')
     p.add_argument('out', help='output folder (bags out/train, out/test)')
     p.add_argument('--limit', type=int, default=None, help='samples per split (first N)')
-    p.add_argument('--channel-order', choices=('index', 'on-first'), default='index')
-    p.add_argument('--bin-duration', type=float, default=0.02)
+    p.add_argument('--channel-order', choices=('index', 'on-first'), default='index',
+                   help='index: channel c is polarity c; on-first: channel 0 is ON (as '
+                        "VT-SNN's preprocessing)")
+    p.add_argument('--bin-duration', type=float, default=0.02,
+                   help="seconds per bin of the release's arrays")
     p = sub.add_parser('aces', help='raw VT-SNN ACES recordings + .startend timings')
-    p.add_argument('tactile_dir')
-    p.add_argument('trajectory_dir')
-    p.add_argument('out')
-    p.add_argument('--selection', choices=sorted(SELECTIONS), default='grasp_lift_hold')
+    p.add_argument('tactile_dir', help='folder of the ACES tactile recordings')
+    p.add_argument('trajectory_dir', help='folder of the .startend phase timings')
+    p.add_argument('out', help='output folder of the bags')
+    p.add_argument('--selection', choices=sorted(SELECTIONS), default='grasp_lift_hold',
+                   help='which phases of each recording make the window')
     p = sub.add_parser('tactpt', help='VT-SNN tact.pt + train/test_80_20_k.txt')
     p.add_argument('tact', help='tact.pt')
-    p.add_argument('out')
+    p.add_argument('out', help='output folder of the bags')
     p.add_argument('--splits-dir', default=None, help='folder of split files (default: '
                    "tact.pt's folder)")
-    p.add_argument('--bin-duration', type=float, default=0.02)
+    p.add_argument('--bin-duration', type=float, default=0.02,
+                   help="seconds per bin of tact.pt's arrays")
     for p in sub.choices.values():
-        p.add_argument('--storage', choices=bags.STORAGES, default='mcap')
+        p.add_argument('--storage', choices=bags.STORAGES, default='mcap',
+                       help='rosbag2 storage plugin of the bags')
         p.add_argument('--topic', default=bags.EVENT_TOPIC,
                        help=f'event topic written (default {bags.EVENT_TOPIC})')
         p.add_argument('--label-topic', default=bags.LABEL_TOPIC,
