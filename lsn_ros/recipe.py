@@ -151,8 +151,9 @@ def choose_precision(requested: str | None, device: torch.device | str = 'cpu', 
 
     ``'fp32'`` / ``'bf16'`` are kept as asked. ``'auto'`` picks ``'bf16'`` where the
     device computes bfloat16 natively (a CPU with one of :data:`NATIVE_BF16_FLAGS`; a
-    CUDA device for which ``torch.cuda.is_bf16_supported`` holds) and ``'fp32'``
-    elsewhere: without native units, bf16 is emulated and slower than fp32.
+    CUDA device for which ``torch.cuda.is_bf16_supported(including_emulation=False)``
+    holds) and ``'fp32'`` elsewhere: without native units, bf16 is emulated and slower
+    than fp32.
 
     Args:
         requested: the recipe's ``precision`` (``None`` = ``'fp32'``).
@@ -171,7 +172,8 @@ def choose_precision(requested: str | None, device: torch.device | str = 'cpu', 
     cpu = cpu or cpu_info()
     feats = native_bf16_features(cpu.flags)
     if dev.type == 'cuda':
-        native = bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+        native = bool(torch.cuda.is_available()
+                      and torch.cuda.is_bf16_supported(including_emulation=False))
         where = f'CUDA device {dev}'
     else:
         native = bool(feats)
