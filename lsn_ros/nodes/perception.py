@@ -9,14 +9,22 @@ parameters and ``/diagnostics`` status, exactly as the separate executables: a p
 file keyed ``/**/classifier`` / ``/**/slip_detector`` applies to its node, a plain
 ``-p name:=value`` or ``-r from:=to`` to both, and ``-p <node>:name:=value`` /
 ``-r <node>:from:=to`` to one. They share one executor thread, and torch and the rest
-of the Python stack are loaded once (about half the memory of two processes). Each
-node still decides on its own worker thread.
+of the Python stack are loaded once (about half the memory of two processes). One
+executor thread takes both nodes' messages; each node decides on its own worker thread
+(or inline, ``inline_decisions``). Under heavy CPU load that thread can fall behind more
+than two processes would: raise ``grasp_sync_s`` (classifier, ``grasp_mode:=topic``)
+if windows end before their last packets.
 """
 from __future__ import annotations
 
 from typing import Any
 
+from lsn_ros.nodes.classifier import ClassifierNode
 from lsn_ros.nodes.common import STARTUP_ERRORS, StartupError, main_for, one_line
+from lsn_ros.nodes.slip_detector import SlipDetectorNode
+
+#: the nodes of the process, in start order
+NODES = (ClassifierNode, SlipDetectorNode)
 
 
 def build_nodes(**kwargs: Any) -> list[Any]:
@@ -30,10 +38,8 @@ def build_nodes(**kwargs: Any) -> list[Any]:
         StartupError: one of them cannot start; the message starts with its name. The
             one already built is shut down and destroyed.
     """
-    from lsn_ros.nodes.classifier import ClassifierNode
-    from lsn_ros.nodes.slip_detector import SlipDetectorNode
     nodes: list[Any] = []
-    for cls in (ClassifierNode, SlipDetectorNode):
+    for cls in NODES:
         try:
             nodes.append(cls(**kwargs))
         except STARTUP_ERRORS as exc:
