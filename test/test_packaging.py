@@ -23,6 +23,7 @@ from _scripts import load_script
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / 'config'
 LAUNCH = ROOT / 'launch' / 'lsn_ros.launch.py'
+TWO_GRIPPERS = ROOT / 'launch' / 'two_grippers.launch.py'
 OWN = {'lsn_ros', 'msg_adapters'}
 
 #: import name -> rosdep key in package.xml
@@ -91,7 +92,7 @@ def test_package_xml_names_every_third_party_import():
     package.xml dependency through its rosdep key, or, where no key exists, a pinned pip
     requirement."""
     files = [*(ROOT / 'lsn_ros').rglob('*.py'), *(ROOT / 'msg_adapters').rglob('*.py'),
-             LAUNCH]
+             *(ROOT / 'launch').glob('*.launch.py')]
     imports = _third_party_imports(files)
     assert {'rclpy', 'torch', 'rosbags', 'numpy', 'rcl_interfaces'} <= set(imports)
     depends, pins = _package_xml_depends(), _pinned_requirements()
@@ -270,39 +271,138 @@ def _node_scripts() -> set[str]:
     raise AssertionError('setup.py has no NODE_SCRIPTS')
 
 
-def test_launch_file_names_only_existing_executables_and_params_files():
-    """Each launch_ros Node is one of the package's node executables, named as its params
-    file's node key, and its parameters come from config/<name>.yaml (a launch argument
-    whose default is that file under share/lsn_ros/config); every .yaml the launch file
-    names exists in config/ (installed to share/lsn_ros/config by setup.py)."""
+def _module_constant(tree: ast.Module, name: str):
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == name for t in node.targets):
+            return ast.literal_eval(node.value)
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Tuple) and name in [e.id for e in t.elts
+                                                       if isinstance(e, ast.Name)]
+                for t in node.targets):
+            t = next(t for t in node.targets if isinstance(t, ast.Tuple))
+            names = [e.id for e in t.elts]
+            return ast.literal_eval(node.value)[names.index(name)]
+    raise AssertionError(f'no module constant {name}')
+
+
+def _function(tree: ast.Module, name: str) -> ast.FunctionDef:
+    return next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == name)
+
+
+def _strings(node: ast.AST, variables: dict[str, list[str]]) -> list[str]:
+    """A str constant, or an f-string over ``variables`` expanded for every value."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node.value]
+    if not isinstance(node, ast.JoinedStr):
+        return []
+    out = ['']
+    for part in node.values:
+        if isinstance(part, ast.Constant):
+            out = [o + part.value for o in out]
+        elif isinstance(part.value, ast.Name) and part.value.id in variables:
+            out = [o + v for o in out for v in variables[part.value.id]]
+        else:
+            return []
+    return out
+
+
+def _declared_args(tree: ast.Module, variables: dict[str, list[str]]) -> set[str]:
+    calls = [c for c in ast.walk(tree) if isinstance(c, ast.Call)
+             and _call_name(c) == 'DeclareLaunchArgument' and c.args]
+    return {s for c in calls for s in _strings(c.args[0], variables)}
+
+
+def _read_args(tree: ast.Module, variables: dict[str, list[str]]) -> set[str]:
+    calls = [c for c in ast.walk(tree) if isinstance(c, ast.Call)
+             and _call_name(c) == 'LaunchConfiguration' and c.args]
+    return {s for c in calls for s in _strings(c.args[0], variables)}
+
+
+def test_launch_file_names_only_existing_executables_params_and_configs():
+    """lsn_ros.launch.py: every executable it can start (plain, managed, perception) is
+    a node executable of setup.py; its nodes are the params files' nodes, each with its
+    config/<name>.yaml as the default of a declared ``<name>_params`` argument; every
+    parameter it sets is one both nodes declare; every launch argument it reads is
+    declared; every .yaml it names exists in config/ (installed by setup.py)."""
     tree = ast.parse(LAUNCH.read_text(), str(LAUNCH))
     funcs = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)]
     assert 'generate_launch_description' in funcs
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert 'launch_ros.actions' in imported
-    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
-    args = {ast.literal_eval(c.args[0]): c for c in calls
-            if _call_name(c) == 'DeclareLaunchArgument'}
-    nodes = [c for c in calls if _call_name(c) == 'Node']
     exes = _node_scripts()
-    assert sorted(_kw(n)['executable'].value for n in nodes) == sorted(make_config.NODES)
-    for n in nodes:
-        kw = _kw(n)
-        exe, name = kw['executable'].value, kw['name'].value
-        assert kw['package'].value == 'lsn_ros'
-        assert exe in exes, f'launch names executable {exe!r}; setup.py has {sorted(exes)}'
-        params = kw['parameters']
-        assert isinstance(params, ast.List) and params.elts
-        first = params.elts[0]
-        assert isinstance(first, ast.Call) and _call_name(first) == 'LaunchConfiguration'
-        arg = ast.literal_eval(first.args[0])
-        default = _kw(args[arg])['default_value']
-        assert f'{name}.yaml' in _constants(default) and 'config' in _constants(
-            tree), f'{exe}: parameters do not come from config/{name}.yaml'
-        doc = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())
+    nodes = _module_constant(tree, 'NODES')
+    assert sorted(nodes) == sorted(make_config.NODES)
+    perception = _module_constant(tree, 'PERCEPTION')
+    assert perception in exes
+    for name, (plain, managed, params_file) in nodes.items():
+        for exe in (plain, managed):
+            assert exe in exes, f'launch names executable {exe!r}; setup.py has {sorted(exes)}'
+        assert params_file == f'{name}.yaml' and (CONFIG / params_file).is_file()
+        doc = yaml.safe_load((CONFIG / params_file).read_text())
         assert f'/**/{name}' in doc
+    # every Node / LifecycleNode: package lsn_ros, executable from NODES / PERCEPTION
+    starts = [c for c in ast.walk(tree) if isinstance(c, ast.Call)
+              and _call_name(c) in ('Node', 'LifecycleNode')]
+    assert {_call_name(c) for c in starts} == {'Node', 'LifecycleNode'}
+    for c in starts:
+        kw = _kw(c)
+        assert kw['package'].value == 'lsn_ros'
+        exe = kw['executable']
+        assert (isinstance(exe, ast.Constant) and exe.value in exes) or (
+            isinstance(exe, ast.Name) and exe.id in ('plain', 'managed', 'PERCEPTION')), \
+            ast.dump(exe)
+    # launch arguments: read == declared (f-strings over the node names)
+    variables = {'n': sorted(nodes)}
+    declared = _declared_args(tree, variables)
+    arguments = {a[0] for a in _module_constant(tree, 'ARGUMENTS')}
+    declared |= arguments
+    for name in nodes:
+        assert {f'enable_{name}', f'{name}_checkpoint'} <= arguments
+        assert f'{name}_params' in declared
+    fn = _function(tree, '_nodes')
+    subs = {s for n in ast.walk(fn) if isinstance(n, ast.Subscript)
+            and isinstance(n.value, ast.Name) and n.value.id == 'arg'
+            for s in _strings(n.slice, variables)}
+    assert subs and subs <= arguments, sorted(subs - arguments)
+    assert _read_args(tree, variables) <= declared
+    # parameters set: keys of the dicts in _nodes, shared['...'] and the overrides table
+    overrides = _module_constant(tree, 'SHARED_OVERRIDES')
+    assert set(overrides) <= arguments
+    set_params = set(overrides.values()) | set(_module_constant(tree, 'LIST_PARAMS'))
+    for n in ast.walk(fn):
+        if isinstance(n, ast.Dict):
+            set_params |= {k.value for k in n.keys if isinstance(k, ast.Constant)}
+        if isinstance(n, ast.Subscript) and isinstance(n.value, ast.Name) and \
+                n.value.id == 'shared':
+            set_params |= set(_strings(n.slice, variables))
+    assert 'checkpoint' in set_params and 'input_type' in set_params
+    for name, (_, module) in make_config.NODES.items():
+        params = {p.name for p in make_config.node_params(module)} | {'use_sim_time'}
+        assert set_params <= params, f'{name} declares no {sorted(set_params - params)}'
     yamls = [c for c in _constants(tree) if c.endswith('.yaml')]
     assert yamls and all((CONFIG / y).is_file() for y in yamls), yamls
     setup_text = (ROOT / 'setup.py').read_text()
     assert "'/config', _files('config/*.yaml')" in setup_text
     assert "'/launch', _files('launch/*.launch.py')" in setup_text
+
+
+def test_two_grippers_launch_includes_the_main_launch_file_with_its_arguments():
+    """two_grippers.launch.py includes lsn_ros.launch.py once per namespace, passing
+    only arguments that file declares, with every argument it reads declared itself."""
+    tree = ast.parse(TWO_GRIPPERS.read_text(), str(TWO_GRIPPERS))
+    main = ast.parse(LAUNCH.read_text(), str(LAUNCH))
+    main_args = _declared_args(main, {'n': sorted(make_config.NODES)}) | {
+        a[0] for a in _module_constant(main, 'ARGUMENTS')}
+    sides = _module_constant(tree, 'SIDES')
+    assert len(set(sides.values())) == 2, 'two distinct namespaces'
+    shared, per_side = _module_constant(tree, 'SHARED'), _module_constant(tree, 'PER_SIDE')
+    assert {'namespace', *shared, *per_side} <= main_args, \
+        sorted({'namespace', *shared, *per_side} - main_args)
+    assert {'global_frames', 'classifier_params', 'slip_detector_params'} <= set(per_side)
+    variables = {'side': sorted(sides), 'name': sorted(per_side)}
+    declared = _declared_args(tree, variables)
+    assert {f'{s}_{n}' for s in sides for n in per_side} | set(shared) <= declared
+    assert 'lsn_ros.launch.py' in _constants(tree) and LAUNCH.is_file()
+    yamls = [c for c in _constants(tree) if c.endswith('.yaml')]
+    assert yamls and all((CONFIG / y).is_file() for y in yamls), yamls

@@ -14,7 +14,8 @@ import pytest
 from lsn_ros import cli, resources, rosenv
 
 ROOT = Path(__file__).resolve().parent.parent
-NODE_EXES = ('classifier', 'slip_detector', 'replay')
+NODE_EXES = ('classifier', 'slip_detector', 'perception', 'managed_classifier',
+             'managed_slip_detector', 'replay')
 
 
 def _venv_tool(name: str) -> str | None:
@@ -97,7 +98,7 @@ def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
     assert (Path(share) / 'models').is_dir()
     # params files and the launch file, where ros2 launch / --params-file users look
     for f in ('config/classifier.yaml', 'config/slip_detector.yaml',
-              'launch/lsn_ros.launch.py'):
+              'launch/lsn_ros.launch.py', 'launch/two_grippers.launch.py'):
         assert (Path(share) / f).is_file(), f'share/lsn_ros/{f} not installed'
     # the native neuron loops' C source is installed beside the module that compiles it
     assert list(Path(pkg_prefix).glob('lib/python*/site-packages/lsn_ros/snn/_kernels.c'))
