@@ -61,6 +61,12 @@
     # bounded input queue: packets waiting for the engine; when full the oldest is
     # dropped and counted (range [1, 1e+06]; read-only: set at start)
     max_queue_packets: 2000
+    # largest input packet taken, in serialized bytes (an event costs 8 B on the
+    # wire: 4 MiB is about 520 000 events); a larger one is received and refused
+    # unread, counted as invalid.oversized, so one huge packet cannot stall the
+    # decisions or hold memory in the queue (range [1024, 2.14748e+09]; read-only:
+    # set at start)
+    max_packet_bytes: 4194304
     # period of the /diagnostics status (range [0.05, 3600]; read-only: set at
     # start)
     diagnostics_period_s: 1.0

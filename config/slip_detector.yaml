@@ -61,6 +61,12 @@
     # bounded input queue: packets waiting for the engine; when full the oldest is
     # dropped and counted (range [1, 1e+06]; read-only: set at start)
     max_queue_packets: 2000
+    # largest input packet taken, in serialized bytes (an event costs 8 B on the
+    # wire: 4 MiB is about 520 000 events); a larger one is received and refused
+    # unread, counted as invalid.oversized, so one huge packet cannot stall the
+    # decisions or hold memory in the queue (range [1024, 2.14748e+09]; read-only:
+    # set at start)
+    max_packet_bytes: 4194304
     # period of the /diagnostics status (range [0.05, 3600]; read-only: set at
     # start)
     diagnostics_period_s: 1.0
@@ -119,9 +125,21 @@
     # slip probability at or below which a decision votes for alarm OFF (must be <=
     # on_threshold) (range [0, 1]; can change at runtime)
     off_threshold: 0.4
-    # consecutive votes needed to change the alarm (range [1, 1000]; can change at
+    # consecutive votes needed to change the alarm (policy "debounce"); consecutive
+    # OFF votes that clear it (both policies) (range [1, 1000]; can change at
     # runtime)
     debounce: 2
+    # "debounce": debounce votes at or above on_threshold raise the alarm; "cusum":
+    # evidence accumulation, the clipped log-odds of the decisions minus cusum_drift
+    # summed (never below 0) until cusum_threshold (one of: debounce, cusum; can
+    # change at runtime)
+    policy: 'debounce'
+    # policy "cusum": log-odds a decision must exceed to add evidence (0 = even
+    # odds) (range [-10, 10]; can change at runtime)
+    cusum_drift: 0.0
+    # policy "cusum": evidence (nats) that raises the alarm (range [0.01, 1000]; can
+    # change at runtime)
+    cusum_threshold: 4.0
     # republish the current alarm state this often (range [0.01, 3600]; can change
     # at runtime)
     heartbeat_s: 0.5
@@ -130,6 +148,8 @@
     slip_class: ''
     # a packet whose events start this long (sensor time) after the stream's last
     # bin restarts the window and turns the alarm off: the sensor sensed nothing in
-    # between. Wall-clock silence never turns it off (range [0.001, 3600]; read-
-    # only: set at start)
+    # between. The first packet after input silence this long (wall clock, the node
+    # awake) starts a new stream as on a fresh node, whatever its stamps. Wall-clock
+    # silence alone never turns the alarm off (range [0.001, 3600]; read-only: set
+    # at start)
     quiet_reset_s: 0.2

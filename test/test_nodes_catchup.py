@@ -174,3 +174,32 @@ def test_srm_fc_update_seq_is_bitwise_update_per_bin():
     assert len(set(seen)) > 2 and float(a._c1.abs().sum()) > 0, 'the model must spike'
     with pytest.raises(ValueError, match='window full'):
         a.update_seq(x[:1])
+
+
+@pytest.mark.ros
+def test_an_oversized_packet_is_received_refused_and_changes_no_decision(rclpy_context,
+                                                                         slip_raw):
+    """A valid packet above max_packet_bytes, as the raw subscription hands it over, is
+    received and refused unread (invalid.oversized); the stream around it decides as
+    without it."""
+    from msg_adapters.cdr import pointcloud2_to_cdr
+    from msg_adapters.events import make_events
+    raws, ck = slip_raw
+    part = raws[:800]
+    ref = _reference(ck, part)
+    t0 = 1_750_000_000 * S
+    k = np.arange(20_000)
+    big = pointcloud2_to_cdr(make_events(t0 + k * 50, k % 78, k % 2), frame_id='tactile',
+                             stamp_ns=t0)
+    assert len(big) > 64 * 1024
+    tap = Tapped(rclpy_context, 'oversized', max_packet_bytes=64 * 1024)
+    try:
+        node = tap.node
+        tap.feed(part[:400], [32])
+        node._on_packet(big, {})
+        tap.feed(part[400:], [32])
+        assert node.invalid == {'oversized': 1}
+        assert node.packets == len(part) + 1
+        assert tap.probs == [p for p, _ in ref]
+    finally:
+        tap.close()

@@ -481,3 +481,69 @@ def test_a_release_that_overtook_its_grasp_packets_waits_for_them(rclpy_context)
     bin_ms = ck.binning.bin_duration_s * 1e3
     assert finals[0.2] == int(np.ceil(200 / bin_ms)), finals  # every packet's bins
     assert finals[0.0] < finals[0.2], finals
+
+
+# --------------------------------------------------------------------------- recovery
+def _settled(graph, before: dict[str, str], sent: int, timeout: float = 90.0):
+    """Wait until every packet sent since ``before`` is processed, dropped by the queue
+    or counted lost before the node; return the diagnostics then."""
+    keys = ('packets_processed', 'packets_dropped_queue_full', 'packets_lost_before_node')
+    return graph.wait_diag('slip_detector', lambda d: sum(
+        _n(d, k) - _n(before, k) for k in keys) == sent and _n(d, 'queue_depth') == 0,
+        timeout=timeout)
+
+
+def _big_packet(t0: int, n_events: int):
+    """One valid packet of ``n_events`` events spread over 1 ms (global taxels)."""
+    from msg_adapters.events import make_events
+    from msg_adapters.pointcloud import events_to_pointcloud2
+    from msg_adapters.types import rclpy_types
+    k = np.arange(n_events)
+    ev = make_events(t0 + k * MS // n_events, k % 78, k % 2)
+    return events_to_pointcloud2(ev, rclpy_types(), frame_id='tactile', stamp_ns=t0)
+
+
+def test_a_stream_after_silence_starts_clean_after_a_jump_a_flood_or_a_huge_packet(
+        graph, slip):
+    """A confirmed clock jump, a flood beyond depth and queue, and one valid packet of
+    1 M events (8 MiB) each leave the node in some state; after a silence longer than
+    quiet_reset_s (0.2 s) the same stream - its stamps behind everything sent before -
+    decides every time exactly as on a fresh node. The huge packet is counted: refused
+    as oversized (max_packet_bytes 4 MiB) when DDS delivers it, else lost before the
+    node (Fast DDS's default transports here do not deliver it to another process)."""
+    t_same = 1_600_000_000 * S          # behind every stream this module sends
+    same = _stream(t_same, 300, slip.n_taxels, seed=81)
+    ref = _reference(slip.ck, same)
+    assert len(ref) >= 20
+    for fault in ('clock_jump', 'flood', 'oversized'):
+        before = graph.diag('slip_detector')
+        if fault == 'clock_jump':
+            clean = slip.stream(300, seed=82)
+            t0 = clean[0].header.stamp.sec * S + clean[0].header.stamp.nanosec
+            sent = clean[:150] + _stream(t0 + 50 * S, 300, slip.n_taxels, seed=82)[150:]
+            _publish(slip.pub, sent)
+            graph.t_next = t0 + 50 * S + 300 * MS + S // 2
+        elif fault == 'flood':
+            flood = slip.stream(3000, seed=83)
+            tail = slip.stream(20, seed=84)      # shows a loss at the flood's very end
+            for m in flood:
+                slip.pub.publish(m)
+            _publish(slip.pub, tail, 0.005)
+            sent = flood + tail
+        else:   # a valid packet after it shows it lost when DDS never delivers it
+            sent = [_big_packet(graph.t_next, 1_000_000)] + slip.stream(1, seed=85)
+            for m in sent:
+                slip.pub.publish(m)
+                time.sleep(0.05)
+        d = _settled(graph, before, len(sent))
+        if fault == 'clock_jump':
+            assert _n(d, 'clock_jumps') == _n(before, 'clock_jumps') + 1, d
+        if fault == 'oversized':
+            # refused unread by the node (above max_packet_bytes), or lost in DDS (over
+            # the transport's limits) and counted at the next packet: never silent
+            refused = _n(d, 'invalid.oversized') - _n(before, 'invalid.oversized')
+            lost = _n(d, 'packets_lost_before_node') - _n(before, 'packets_lost_before_node')
+            assert (refused, lost) in ((1, 0), (0, 1)), d
+            assert _n(d, 'packets_received') - _n(before, 'packets_received') == 2 - lost
+        time.sleep(1.0)                  # silence > quiet_reset_s
+        assert slip.run(same, ref) == ref, fault

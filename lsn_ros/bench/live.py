@@ -32,12 +32,14 @@ import argparse
 import json
 import os
 import subprocess
+import threading
 import time
 from typing import Any
 
 import numpy as np
 
-GOALS = {'slip_p99_ms': 2.0, 'slip_p999_ms': 5.0, 'class_p99_ms': 2.0, 'events_per_s': 1e7}
+GOALS = {'slip_p99_ms': 2.0, 'slip_p999_ms': 5.0, 'class_p99_ms': 2.0, 'events_per_s': 1e7,
+         'stall_catch_up_s': 0.5, 'pair_rss_mb': 320.0}
 #: packets in the sensor's global frame (taxels 0..L-1): valid whatever finger_frames says
 FRAME_ID = 'tactile'
 
@@ -57,8 +59,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='packet period of the throughput phase (ms)')
     p.add_argument('--drain-s', type=float, default=1.0,
                    help='a level is sustained if the node caught up within this long')
-    p.add_argument('--nodes', nargs='+', default=['slip_detector', 'classifier'],
-                   choices=['slip_detector', 'classifier'], help='which nodes to measure')
+    p.add_argument('--nodes', nargs='+', default=['slip_detector', 'classifier', 'perception'],
+                   choices=['slip_detector', 'classifier', 'perception'],
+                   help='which nodes to measure; perception: memory (RSS) of the one-process '
+                   'pair against the two node processes, under the same packets')
     p.add_argument('--runs', type=int, default=3,
                    help='runs per node, each a fresh node process (latency every run, the '
                    'throughput ramp in the last)')
@@ -67,6 +71,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--reliable-input', action='store_true',
                    help='start the nodes with input_reliable:=true (default: the nodes\' '
                    'own default, BEST_EFFORT, where large packets can be lost in DDS)')
+    p.add_argument('--stall-s', type=float, default=1.0,
+                   help='stall case: the node process is stopped (SIGSTOP) this long while '
+                   '1 ms packets keep coming, then resumed; the time until it has '
+                   'processed every packet sent is reported (0 = skip the stall case)')
+    p.add_argument('--stall-rate', type=float, default=1e4,
+                   help='events/s of the stall case\'s 1 ms packets (default 1e4, a '
+                   'NeuTouch-like sensor touched on many taxels)')
     p.add_argument('--json', default='', help='write the results here')
     p.add_argument('--log-dir', default='', help='keep the node logs here')
 
@@ -296,6 +307,79 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
             log.close()
 
 
+def _stall_case(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, str],
+                domain: int, n_taxels: int) -> dict[str, Any]:
+    """A fresh node fed 1 ms packets at ``--stall-rate``; its process is stopped for
+    ``--stall-s`` (a busy robot computer: no thread of it runs) while the packets keep
+    coming, then resumed with the feed going on. Returns the catch-up time (resume ->
+    every packet sent until the resume processed, seen in 20 Hz /diagnostics), and the
+    packets lost before the node or dropped by its queue."""
+    import signal
+
+    from sensor_msgs.msg import PointCloud2
+
+    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    extra = ['-p', 'diagnostics_period_s:=0.05'] + (['-p', f'checkpoint:={ckpt}']
+                                                    if ckpt else [])
+    if node == 'classifier':
+        extra += ['-p', 'grasp_mode:=auto', '-p', 'auto_idle_s:=5.0']
+    proc = start_node(node, *extra, env=env, log=subprocess.DEVNULL)
+    probe = Probe(f'bench_stall_{node}', domain_id=domain)
+    pub = probe.publisher('tactile/events', PointCloud2, depth=5000)
+    try:
+        if not probe.wait_for(lambda: (pub.get_subscription_count() >= 1 and
+                                       node in probe.diagnostics) or
+                              proc.poll() is not None, timeout=args.start_timeout_s) \
+                or proc.poll() is not None:
+            raise RuntimeError(f'{node} did not come up for the stall case')
+        stream = _Stream(n_taxels, seed=7)
+        per = max(1, int(round(args.stall_rate * 1e-3)))
+
+        def diag_int(key: str) -> int:
+            return int(_f(probe.diagnostics[node], key) or 0)
+
+        def send(seconds: float) -> int:
+            n = int(round(seconds * 1e3))
+            _send_paced(pub, lambda: stream.packet(per, 1_000_000), n, 1e-3)
+            return n
+        sent = send(1.0)
+        probe.wait_for(lambda: diag_int('packets_processed') >= sent, timeout=30.0)
+        before = dict(probe.diagnostics[node])
+        proc.send_signal(signal.SIGSTOP)
+        try:
+            sent += send(args.stall_s)
+        finally:
+            proc.send_signal(signal.SIGCONT)
+        t_cont, due = time.perf_counter(), sent
+        caught: list[float] = []
+
+        def watch() -> None:   # while the feed goes on
+            if probe.wait_for(lambda: diag_int('packets_processed') >= due, 10.0, 0.005):
+                caught.append(time.perf_counter() - t_cont)
+        watcher = threading.Thread(target=watch, daemon=True)
+        watcher.start()
+        sent += send(1.0)
+        watcher.join()
+        probe.wait_for(lambda: diag_int('packets_processed') >= sent, timeout=10.0)
+        time.sleep(0.2)
+        d = probe.diag(node)
+        res = {'stall_s': args.stall_s, 'events_per_s': per * 1e3, 'packet_ms': 1.0,
+               'sent': sent, 'catch_up_s': caught[0] if caught else None,
+               'lost_before_node': _lost(d) - _lost(before),
+               'dropped': int(_f(d, 'packets_dropped_queue_full') or 0) -
+               int(_f(before, 'packets_dropped_queue_full') or 0),
+               'processed': int(_f(d, 'packets_processed') or 0)}
+        c = res['catch_up_s']
+        print(f'  {node:14s} stall {args.stall_s:g} s at {per * 1e3:.3g} events/s: caught '
+              f'up {"-" if c is None else f"{c:.2f} s"} after the resume; lost before '
+              f'node {res["lost_before_node"]}, dropped {res["dropped"]}, processed '
+              f'{res["processed"]}/{sent}', flush=True)
+        return res
+    finally:
+        probe.close()
+        stop_node(proc)
+
+
 def _ms(v: float | None) -> str:
     return '-' if v is None else f'{v:.3f} ms'
 
@@ -365,6 +449,10 @@ def run(args: argparse.Namespace) -> int:
                              # kept for readers of the one-run JSON
                              'latency': {**overall(runs), 'model':
                                          last['latency']['model']}}
+            if args.stall_s > 0:
+                results[node]['stall'] = _stall_case(node, ck, args, env, domain, n_taxels)
+        if 'perception' in args.nodes:
+            results['perception'] = _bench_rss(args, env, domain, n_taxels)
     except RuntimeError as exc:
         print(f'bench live: {exc}')
         return 1
@@ -399,9 +487,83 @@ def run(args: argparse.Namespace) -> int:
         ok = r['sustained_events_per_s'] >= GOALS['events_per_s']
         goals.append(f'{n} >= {GOALS["events_per_s"]:.0e} events/s '
                      f'({"met" if ok else "MISSED"})')
+        st = r.get('stall')
+        if st:
+            c = st['catch_up_s']
+            good = c is not None and c <= GOALS['stall_catch_up_s'] and \
+                st['lost_before_node'] <= 0 and st['dropped'] == 0
+            goals.append(f'{n} catches up a {st["stall_s"]:g} s stall within '
+                         f'{GOALS["stall_catch_up_s"]} s, nothing lost '
+                         f'({"met" if good else "MISSED"})')
+    if 'perception' in results:
+        peak = results['perception']['perception']['peak_mb']
+        goals.append(f'perception (both nodes) peak RSS <= {GOALS["pair_rss_mb"]} MB '
+                     f'({"met" if peak <= GOALS["pair_rss_mb"] else "MISSED"})')
     print('goals: ' + ', '.join(goals) +
           f'; load average at the end {results["load_avg_end"][0]:.2f}')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(results, f, indent=2)
     return 0
+
+
+# --------------------------------------------------------------------------- memory
+def _memory_mb(pid: int) -> dict[str, float]:
+    """``rss_mb`` (VmRSS) and ``peak_mb`` (VmHWM) of a process."""
+    kb = {}
+    with open(f'/proc/{pid}/status') as f:
+        for line in f:
+            if line.startswith(('VmRSS:', 'VmHWM:')):
+                kb[line.split(':')[0]] = int(line.split()[1])
+    return {'rss_mb': kb['VmRSS'] / 1024, 'peak_mb': kb['VmHWM'] / 1024}
+
+
+def _bench_rss(args: argparse.Namespace, env: dict[str, str], domain: int,
+               n_taxels: int, seconds: float = 3.0) -> dict[str, Any]:
+    """Memory of the pair: the ``perception`` process (both nodes), then ``classifier``
+    and ``slip_detector`` processes one at a time, each fed ``seconds`` of 1 ms packets
+    at ``--latency-rate`` events/s on ``tactile/events`` and measured once it has
+    processed them. Returns per executable ``rss_mb`` / ``peak_mb`` and the separate
+    processes' sums.
+
+    Raises:
+        RuntimeError: a process did not come up or did not process the packets.
+    """
+    from sensor_msgs.msg import PointCloud2
+
+    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    cks = {'classifier': args.objects_ckpt, 'slip_detector': args.slip_ckpt}
+    out: dict[str, Any] = {}
+    for exe, names in (('perception', ('classifier', 'slip_detector')),
+                       ('classifier', ('classifier',)), ('slip_detector', ('slip_detector',))):
+        extra = ['-p', 'diagnostics_period_s:=0.25']
+        extra += [a for n in names if cks[n] for a in ('-p', f'{n}:checkpoint:={cks[n]}')]
+        proc = start_node(exe, *extra, env=env)
+        probe = Probe(f'bench_rss_{exe}', domain_id=domain)
+        try:
+            pub = probe.publisher('tactile/events', PointCloud2, depth=5000)
+            if not probe.wait_for(lambda: pub.get_subscription_count() >= len(names) and
+                                  all(n in probe.diagnostics for n in names),
+                                  args.start_timeout_s) or proc.poll() is not None:
+                raise RuntimeError(f'{exe} did not come up (exit code {proc.poll()})')
+            stream, n_pk = _Stream(n_taxels), int(seconds * 1e3)
+            per = max(1, int(round(args.latency_rate * 1e-3)))
+            _send_paced(pub, lambda: stream.packet(per, 1_000_000), n_pk, 1e-3)
+            def seen(n: str) -> int:   # taken, or lost before the node (counted)
+                return int(_f(probe.diagnostics[n], 'packets_received') or 0) + _lost(
+                    probe.diagnostics[n])
+            if not probe.wait_for(lambda: all(seen(n) >= n_pk for n in names), 60.0):
+                raise RuntimeError(f'{exe} saw only {[seen(n) for n in names]} of the '
+                                   f'{n_pk} packets within 60 s')
+            out[exe] = {**_memory_mb(proc.pid),
+                        'lost_before_node': {n: _lost(probe.diag(n)) for n in names}}
+        finally:
+            probe.close()
+            stop_node(proc)
+        print(f'  memory {exe:14s} RSS {out[exe]["rss_mb"]:.0f} MB, peak '
+              f'{out[exe]["peak_mb"]:.0f} MB ({" + ".join(names)})', flush=True)
+    for key in ('rss_mb', 'peak_mb'):
+        out[f'separate_{key}'] = out['classifier'][key] + out['slip_detector'][key]
+    print(f'  memory of the pair: one process {out["perception"]["peak_mb"]:.0f} MB peak, '
+          f'two processes {out["separate_peak_mb"]:.0f} MB peak', flush=True)
+    return out

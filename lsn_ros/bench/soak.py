@@ -60,8 +60,8 @@ NODES = ('classifier', 'slip_detector')
 _STAMP = struct.Struct('<iI')
 _CDR_LE = b'\x00\x01'
 SHORT_SENSOR_S = 5.0
-#: default playback speed: the slip detector on 2 shared cores falls behind at 4x
-DEFAULT_RATE = 1.0  # real time: the slip detector does not keep up at 2x on 2 cores
+#: default playback speed (x real time); ``--rate 4`` is the headroom goal
+DEFAULT_RATE = 1.0
 #: diagnostics keys that count packets lost before the node took them (issue 10 item 3);
 #: any other integer key with "lost" in its name (and no ".") counts too
 LOST_KEYS = ('packets_lost_before_node', 'packets_lost', 'lost_before_node')
@@ -122,6 +122,7 @@ class FeedStats:
     windows: int = 0
     sensor_ns: int = 0          # sensor time fed so far
     max_behind_s: float = 0.0   # worst lateness of a publish against the paced schedule
+    slipped_s: float = 0.0      # how far the schedule moved on (see _play)
     wall_s: float = 0.0
     done: bool = False
     error: str = ''
@@ -293,9 +294,16 @@ def expected_slip_decisions(n_bins: int, window: int, stride: int, decision: str
     return None
 
 
+#: a feed more than this late (its own thread was not scheduled) moves its schedule on
+#: instead of sending the missed packets in one burst (a real sensor does not burst)
+SLIP_AFTER_S = 0.02
+
+
 def _play(items: Iterator[tuple[int, str, Any]], rate: float, stats: FeedStats,
           publish: Callable[[bytes], None], grasp: Callable[[bool], None] | None) -> None:
-    """Publish ``items`` paced at ``rate`` x sensor time (catching up when late)."""
+    """Publish ``items`` paced at ``rate`` x sensor time. Late by up to
+    :data:`SLIP_AFTER_S` it catches up; later, the schedule slips by the excess (counted
+    in ``stats.slipped_s``), so a stalled publisher never floods the node."""
     try:
         wall0 = time.perf_counter()
         t_first: int | None = None
@@ -308,6 +316,9 @@ def _play(items: Iterator[tuple[int, str, Any]], rate: float, stats: FeedStats,
                 time.sleep(due - now)
             else:
                 stats.max_behind_s = max(stats.max_behind_s, now - due)
+                if now - due > SLIP_AFTER_S:
+                    stats.slipped_s += now - due - SLIP_AFTER_S
+                    wall0 += now - due - SLIP_AFTER_S
             if kind == 'pk':
                 publish(_restamp(payload.raw, t))
                 stats.sent += 1
@@ -505,6 +516,7 @@ def _report_node(run: _NodeRun, d: dict[str, str], expected: dict[str, Any]
         'node': run.name, 'model': d.get('model', '?'),
         'sensor_s_fed': run.stats.sensor_ns / S, 'feed_wall_s': run.stats.wall_s,
         'publisher_max_behind_s': run.stats.max_behind_s,
+        'publisher_slipped_s': run.stats.slipped_s,
         'rss': rss_summary(run.rss), 'rss_samples': run.rss, 'memory_end': run.memory,
         'decisions': {'made': made, **expected,
                       'outputs_received': {k: len(v) for k, v in run.outputs.items()}},
@@ -736,6 +748,9 @@ def _print_table(results: dict[str, Any], nodes: list[str]) -> None:
             goals.append(f'{n}: {r["losses"]["sent"] - (r["losses"]["processed"] or 0)} '
                          'packets not processed (the node fell behind or lost them): '
                          'decisions cannot match the expectation')
+        goals.append(f'{n}: every packet processed at {results["rate"]:g}x real time ('
+                     f'{"met" if r["decisions"]["every_packet_processed"] else "MISSED"}; '
+                     f'publisher schedule slipped {r.get("publisher_slipped_s", 0.0):.2f} s)')
         unexpl = r['losses']['unexplained']
         loss = ('no unexplained loss' if ok_loss else
                 'loss not checked (no packets_processed key)' if unexpl is None else
