@@ -194,6 +194,24 @@ def test_readme_commands_use_real_options():
     assert checked >= 8, 'the README should show the lsn-ros commands a user runs'
 
 
+def test_readme_launch_arguments_exist():
+    checked = 0
+    for block in _blocks():
+        joined = re.sub(r'\\\n\s*', ' ', block.body) if block.lang == 'bash' else ''
+        for line in joined.splitlines():
+            tokens = line.split()
+            if tokens[:3] != ['ros2', 'launch', 'lsn_ros']:
+                continue
+            source = (ROOT / 'launch' / tokens[3]).read_text(encoding='utf-8')
+            for arg in (t.split(':=')[0] for t in tokens[4:] if ':=' in t):
+                side, _, rest = arg.partition('_')
+                per_side = side in ('left', 'right') and f"'{rest}'" in source
+                assert f"'{arg}'" in source or per_side, \
+                    f'README.md:{block.line}: {tokens[3]} declares no argument {arg!r}'
+                checked += 1
+    assert checked >= 4, 'the README should show the launch files with their arguments'
+
+
 # ------------------------------------------------------------------ the walkthrough, live
 def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> None:
     proc = subprocess.Popen(['bash', '-e', '-o', 'pipefail', '-c', block.body], cwd=cwd,
