@@ -22,10 +22,13 @@ NOT_RECORDED = ('help', 'config', 'print_config')
 
 class DefaultsHelpFormatter(argparse.HelpFormatter):
     """Adds ``(default: X)`` to an option's help, unless the help already names its
-    default or the default is nothing to show (None, False, an empty list)."""
+    default or the default is nothing to show (None, False, an empty list); an
+    ``--x / --no-x`` pair always shows it."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ''
+        if isinstance(action, argparse.BooleanOptionalAction) and '%(default)' not in text:
+            return text + ' (default: %(default)s)'  # both spellings, either default
         d = action.default
         if ('%(default)' in text or 'default' in text.lower() or not action.option_strings
                 or d is None or d is False or d == argparse.SUPPRESS or d == []):

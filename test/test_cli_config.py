@@ -94,6 +94,9 @@ def test_progress_flags_both_spellings_on_train_and_crossval(tsg):
     assert tr.parse_args(t + ['--no-progress']).progress is False
     assert cv.parse_args(c + ['--progress']).progress is True
     assert cv.parse_args(c + ['--no-progress']).progress is False
+    for p in (tr, cv):  # --help shows the default of the pair, True or False
+        a = next(a for a in p._actions if a.dest == 'progress')
+        assert '(default: %(default)s)' in DefaultsHelpFormatter(p.prog)._get_help_string(a)
 
 
 def _body(text: str) -> list[str]:
