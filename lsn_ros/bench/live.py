@@ -22,6 +22,11 @@ what a robot team's p99 must survive):
    dropped by the bounded queue or lost before the node, and the node caught up within
    ``--drain-s`` after the level ended.
 
+With ``perception`` in ``--nodes`` (default), **memory**: the ``perception`` process (both
+nodes in one process) and then the two node processes, each fed 3 s of 1 ms packets at
+``--latency-rate``, report RSS and peak RSS (VmHWM); goal: the pair in one process peaks
+at <= 320 MB.
+
 Everything shares the CPU with the publisher (this process): on a 2-core machine with
 other jobs the numbers are pessimistic. Goals (issue 11): slip p99 <= 2 ms and p99.9 <= 5
 ms, classifier p99 <= 2 ms, >= 1e7 events/s sustained per node.
@@ -561,7 +566,8 @@ def _bench_rss(args: argparse.Namespace, env: dict[str, str], domain: int,
             probe.close()
             stop_node(proc)
         print(f'  memory {exe:14s} RSS {out[exe]["rss_mb"]:.0f} MB, peak '
-              f'{out[exe]["peak_mb"]:.0f} MB ({" + ".join(names)})', flush=True)
+              f'{out[exe]["peak_mb"]:.0f} MB ({" + ".join(names)}; packets lost before '
+              f'the node: {out[exe]["lost_before_node"]})', flush=True)
     for key in ('rss_mb', 'peak_mb'):
         out[f'separate_{key}'] = out['classifier'][key] + out['slip_detector'][key]
     print(f'  memory of the pair: one process {out["perception"]["peak_mb"]:.0f} MB peak, '
