@@ -150,3 +150,37 @@ def test_failed_configure_stays_unconfigured_with_the_reason(rclpy_context, tmp_
         assert values['lifecycle_state'] == 'unconfigured'
         # the checkpoint is read-only, so a bad one stays bad: configure fails again
         assert not _change(client, 'classifier', Transition.TRANSITION_CONFIGURE)
+
+
+def test_managed_executable_runs_the_lifecycle_and_exits_on_shutdown(domain_id, tmp_path):
+    """``lsn-ros run managed_slip_detector`` as its own process: configure and activate
+    over the services, /diagnostics says ``active``, and the shutdown transition ends the
+    process cleanly (exit 0, no traceback)."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    from lsn_ros import rosenv
+    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    log_path = tmp_path / 'managed.log'
+    probe = Probe('lifecycle_probe', domain_id)
+    with open(log_path, 'w') as log:
+        proc = start_node('managed_slip_detector', '-p', 'diagnostics_period_s:=0.2',
+                          env=rosenv.loopback_env(domain_id), log=log)
+        try:
+            def change(tid: int) -> bool:
+                req = ChangeState.Request(transition=Transition(id=tid))
+                return probe.call(ChangeState, '/slip_detector/change_state', req,
+                                  timeout=60.0).success
+            assert change(Transition.TRANSITION_CONFIGURE), log_path.read_text()[-2000:]
+            assert change(Transition.TRANSITION_ACTIVATE)
+            assert probe.call(GetState, '/slip_detector/get_state', GetState.Request()
+                              ).current_state.label == 'active'
+            assert probe.wait_for(lambda: probe.diagnostics.get('slip_detector', {}).get(
+                'lifecycle_state') == 'active', 10.0), probe.diag('slip_detector')
+            assert change(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+            rc = proc.wait(timeout=20)
+        finally:
+            probe.close()
+            stop_node(proc)
+    text = log_path.read_text()
+    assert rc == 0 and 'Traceback' not in text, text[-2000:]
