@@ -319,12 +319,10 @@ def _read_args(tree: ast.Module, variables: dict[str, list[str]]) -> set[str]:
     return {s for c in calls for s in _strings(c.args[0], variables)}
 
 
-def test_launch_file_names_only_existing_executables_params_and_configs():
+def test_launch_file_starts_only_existing_executables_with_their_configs():
     """lsn_ros.launch.py: every executable it can start (plain, managed, perception) is
-    a node executable of setup.py; its nodes are the params files' nodes, each with its
-    config/<name>.yaml as the default of a declared ``<name>_params`` argument; every
-    parameter it sets is one both nodes declare; every launch argument it reads is
-    declared; every .yaml it names exists in config/ (installed by setup.py)."""
+    a node executable of setup.py; its nodes are the params files' nodes; every .yaml it
+    names exists in config/ (installed by setup.py)."""
     tree = ast.parse(LAUNCH.read_text(), str(LAUNCH))
     funcs = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)]
     assert 'generate_launch_description' in funcs
@@ -352,7 +350,19 @@ def test_launch_file_names_only_existing_executables_params_and_configs():
         assert (isinstance(exe, ast.Constant) and exe.value in exes) or (
             isinstance(exe, ast.Name) and exe.id in ('plain', 'managed', 'PERCEPTION')), \
             ast.dump(exe)
-    # launch arguments: read == declared (f-strings over the node names)
+    yamls = [c for c in _constants(tree) if c.endswith('.yaml')]
+    assert yamls and all((CONFIG / y).is_file() for y in yamls), yamls
+    setup_text = (ROOT / 'setup.py').read_text()
+    assert "'/config', _files('config/*.yaml')" in setup_text
+    assert "'/launch', _files('launch/*.launch.py')" in setup_text
+
+
+def test_launch_file_reads_declared_arguments_and_sets_declared_parameters():
+    """lsn_ros.launch.py: each node's config/<name>.yaml is the default of a declared
+    ``<name>_params`` argument; every launch argument it reads is declared; every
+    parameter it sets is one both nodes declare."""
+    tree = ast.parse(LAUNCH.read_text(), str(LAUNCH))
+    nodes = _module_constant(tree, 'NODES')
     variables = {'n': sorted(nodes)}
     declared = _declared_args(tree, variables)
     arguments = {a[0] for a in _module_constant(tree, 'ARGUMENTS')}
@@ -360,6 +370,11 @@ def test_launch_file_names_only_existing_executables_params_and_configs():
     for name in nodes:
         assert {f'enable_{name}', f'{name}_checkpoint'} <= arguments
         assert f'{name}_params' in declared
+        (call,) = [c for c in ast.walk(tree) if isinstance(c, ast.Call)
+                   and _call_name(c) == 'DeclareLaunchArgument' and c.args
+                   and _strings(c.args[0], {}) == [f'{name}_params']]
+        default = _constants(_kw(call)['default_value'])
+        assert f'{name}.yaml' in default and 'config' in _constants(tree), default
     fn = _function(tree, '_nodes')
     subs = {s for n in ast.walk(fn) if isinstance(n, ast.Subscript)
             and isinstance(n.value, ast.Name) and n.value.id == 'arg'
@@ -380,11 +395,6 @@ def test_launch_file_names_only_existing_executables_params_and_configs():
     for name, (_, module) in make_config.NODES.items():
         params = {p.name for p in make_config.node_params(module)} | {'use_sim_time'}
         assert set_params <= params, f'{name} declares no {sorted(set_params - params)}'
-    yamls = [c for c in _constants(tree) if c.endswith('.yaml')]
-    assert yamls and all((CONFIG / y).is_file() for y in yamls), yamls
-    setup_text = (ROOT / 'setup.py').read_text()
-    assert "'/config', _files('config/*.yaml')" in setup_text
-    assert "'/launch', _files('launch/*.launch.py')" in setup_text
 
 
 def test_two_grippers_launch_includes_the_main_launch_file_with_its_arguments():

@@ -22,6 +22,7 @@ KEYS = ('packets_received', 'packets_processed', 'queue_depth',
 # window, so a window ends at the first packet after the gap, in both sets alike. Only
 # the last window ends on wall-clock silence. 10 ms packets: 150 packets/s.
 RATE = 1.5
+PACKET_S = 0.01
 COMMON = ['-p', 'diagnostics_period_s:=0.2', '-p', 'auto_idle_s:=0.8',
           '-r', f'tactile/events:={EVENTS}']
 
@@ -44,15 +45,22 @@ def _value(msg):
     return msg.status[0].message, d['window_start'], d['window_end'], d['n_bins']
 
 
-def test_perception_decides_as_the_two_separate_nodes(domain_id, tmp_path):
+def _subscribe_outputs(probe, classifier: str, slip: str) -> dict[str, list]:
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Bool, Float32, String
+    return {'final': probe.subscribe(f'/{classifier}/final_class', String),
+            'stamped': probe.subscribe(f'/{classifier}/final_class_stamped',
+                                       DiagnosticArray),
+            'prob': probe.subscribe(f'/{slip}/slip_probability', Float32, depth=5000),
+            'alarm': probe.subscribe(f'/{slip}/slip_alarm', Bool, latched=True, depth=1000)}
 
+
+def test_perception_decides_as_the_two_separate_nodes(domain_id, tmp_path):
     from lsn_ros.data import synth
     from lsn_ros.nodes.probe import Probe
     episodes = synth.generate_slip(synth.SlipSpec(per_class=2), 22)
     bag = synth.write_slip_bag(tmp_path / 'slip', episodes, gap_ns=10**9,
-                               packet_ns=10_000_000)
+                               packet_ns=int(PACKET_S * 1e9))
     env = rosenv.loopback_env(domain_id)
     # 'classifier' is the perception process (its classifier's diagnostics name); the
     # separate nodes run renamed, so both sets live side by side on one graph
@@ -65,11 +73,7 @@ def test_perception_decides_as_the_two_separate_nodes(domain_id, tmp_path):
     probe = Probe('perception_probe', domain_id)
     sets = {'one': ('classifier', 'slip_detector'),
             'two': ('ref_classifier', 'ref_slip_detector')}
-    got = {k: {'final': probe.subscribe(f'/{c}/final_class', String),
-               'stamped': probe.subscribe(f'/{c}/final_class_stamped', DiagnosticArray),
-               'prob': probe.subscribe(f'/{s}/slip_probability', Float32, depth=5000),
-               'alarm': probe.subscribe(f'/{s}/slip_alarm', Bool, latched=True, depth=1000)}
-           for k, (c, s) in sets.items()}
+    got = {k: _subscribe_outputs(probe, c, s) for k, (c, s) in sets.items()}
     with running_nodes(specs, env, tmp_path, probe, executables=exes) as (procs, logs):
         assert probe.wait_for(lambda: 'slip_detector' in probe.diagnostics, 60.0), \
             'the perception process publishes no slip_detector diagnostics'
@@ -95,10 +99,14 @@ def test_perception_decides_as_the_two_separate_nodes(domain_id, tmp_path):
                for k, v in got.items()}
     one, two = res['one'], res['two']
     assert len(one['stamped']) >= 3 and one['prob'], one['stamped']
-    # windows that ended on sensor time: same class, window and bins (the last one ends
-    # on wall-clock silence, wherever each process was then)
+    # windows that ended on sensor time: same class and bins, starting within one packet
+    # (an auto window opened inside a batch of queued packets starts at the batch's
+    # first stamp; the last window ends on wall-clock silence, wherever each process was)
     assert len(one['stamped']) == len(two['stamped'])
-    assert one['stamped'][:-1] == two['stamped'][:-1]
+    assert [(w[0], w[3]) for w in one['stamped'][:-1]] == \
+        [(w[0], w[3]) for w in two['stamped'][:-1]]
+    starts = [abs(float(a[1]) - float(b[1])) for a, b in zip(one['stamped'], two['stamped'])]
+    assert max(starts) <= PACKET_S, starts
     assert one['final'][:-1] == two['final'][:-1]
     assert len(res['one']['prob']) == len(res['two']['prob'])
     np.testing.assert_allclose(res['one']['prob'], res['two']['prob'], atol=1e-6)
