@@ -114,3 +114,20 @@ def test_perception_decides_as_the_two_separate_nodes(domain_id, tmp_path):
     def changes(states: list[bool]) -> list[bool]:
         return [b for a, b in zip(states, states[1:]) if a != b]
     assert changes(res['one']['alarm']) == changes(res['two']['alarm'])
+
+
+def test_perception_refuses_in_one_line_naming_the_node(domain_id):
+    """A parameter only one node refuses (``-p slip_detector:window_bins:=7``, a window
+    the checkpoint was not trained on) stops the whole process at start: exit 2, one
+    stderr line (beside the ROS log lines) naming that node, no traceback."""
+    import subprocess
+
+    from lsn_ros.nodes.probe import node_command
+    out = subprocess.run(node_command('perception', '-p', 'slip_detector:window_bins:=7'),
+                         env=rosenv.loopback_env(domain_id), capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2, out.stdout + out.stderr
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip() and not ln.startswith('[')]
+    assert lines == [lines[0]] and lines[0].startswith(
+        'perception: cannot start: slip_detector: ') and 'window_bins' in lines[0], lines
+    assert 'Traceback' not in out.stderr
