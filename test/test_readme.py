@@ -34,7 +34,8 @@ ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / 'README.md'
 MAX_LINES = 300
 #: history that belongs in docs/status.md, not in the guide or the interfaces
-HISTORY = re.compile(r'20[0-9][0-9]-[0-9][0-9]|This stop|\(was |load average')
+HISTORY = re.compile(r'20[0-9][0-9]-[0-9][0-9]|This stop|\(was |load average|\b[Ii]ssues? [0-9]'
+                     r'|\b[0-9]{1,2} (Jan|Feb|Mar|Apr|May|Jun|Jul|Aug|Sep|Oct|Nov|Dec)\b')
 MARKER = re.compile(r'^<!--\s*(runnable|file:\s*(\S+))\s*-->\s*$')
 FENCE = re.compile(r'^```(\w*)\s*$')
 BLOCK_TIMEOUT_S = 240
