@@ -323,3 +323,45 @@ def test_classifier_window_goes_on_across_a_clock_jump():
     ref = run(clean)
     assert len(ref) >= 10 and run(shifted, jump_at=30) == ref
     assert run(shifted) != ref, 'without re-anchoring the jump shows'
+
+
+# --------------------------------------------------------------------------- runs
+def _ev_pkt(t_ns: int, n: int, span_ns: int = MS - 1) -> Packet:
+    from msg_adapters.events import make_events
+    ts = t_ns + np.linspace(0, span_ns, n).astype(np.int64)
+    return Packet(make_events(ts, np.arange(n) % 7, np.zeros(n, int)), t_ns, t_ns * 1e-9,
+                  int(ts[0]), int(ts[-1]))
+
+
+def _runs(builder, packets):
+    out = []
+    for p in packets:
+        out += builder.add(p)
+    return out + builder.finish()
+
+
+def test_runs_merge_events_and_keep_empty_stamps_where_they_matter():
+    """Events of consecutive packets become one run (oldest receipt and first stamp);
+    empty packets after a run's first event only move its stream time (advance_ns); an
+    empty packet before any event, a gap, or events behind an empty stamp start anew."""
+    from lsn_ros.ingest import RunBuilder
+    e0, e1 = _pkt(T0, 0.0, 0), _pkt(T0 + 1 * MS, 1e-3, 0)      # empty packets
+    a, b, c = _ev_pkt(T0 + 2 * MS, 3), _ev_pkt(T0 + 3 * MS, 2), _ev_pkt(T0 + 5 * MS, 4)
+    e4 = _pkt(T0 + 4 * MS, 4e-3, 0)
+    runs = _runs(RunBuilder(50 * MS, merge_empty=True), [e0, e1, a, b, e4, c, e4])
+    assert [r.packets for r in runs] == [1, 1, 5]
+    assert [len(r.events) for r in runs] == [0, 0, 9]
+    last = runs[-1]
+    assert last.stamp_ns == a.stamp_ns and last.t_rx == a.t_rx
+    assert last.advance_ns == e4.stamp_ns, 'the trailing empty stamp moves time on'
+    assert np.array_equal(last.events, np.concatenate([a.events, b.events, c.events]))
+    # without merging, every empty packet is pushed alone, in order
+    runs = _runs(RunBuilder(50 * MS, merge_empty=False), [a, e4, c])
+    assert [(r.packets, len(r.events), r.advance_ns) for r in runs] == \
+        [(1, 3, None), (1, 0, None), (1, 4, None)]
+    # a gap wider than gap_ns, and events that start before a merged empty stamp
+    far = _ev_pkt(T0 + 80 * MS, 2)
+    early = _ev_pkt(T0 + 3 * MS + MS // 2, 1, 0)
+    runs = _runs(RunBuilder(50 * MS, merge_empty=True), [a, far, e4, early])
+    assert [r.packets for r in runs] == [1, 2, 1]
+    assert runs[1].advance_ns == e4.stamp_ns and len(runs[2].events) == 1

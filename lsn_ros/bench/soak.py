@@ -97,6 +97,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--node-env', action='append', default=[], metavar='KEY=VALUE',
                    help='extra environment variable for the node processes (repeatable; '
                    'e.g. MALLOC_ARENA_MAX=2 to compare allocator settings)')
+    p.add_argument('--node-param', action='append', default=[], metavar='NAME:=VALUE',
+                   help='extra ROS parameter for both node processes (repeatable; e.g. '
+                   'inline_decisions:=false)')
     p.add_argument('--json', default='', help='write the results here')
     p.add_argument('--log-dir', default='', help='keep the node logs here')
 
@@ -600,6 +603,8 @@ def run(args: argparse.Namespace) -> int:
                           '-r', 'grasp_active:=/soak/classifier/grasp']
             else:
                 extra += ['-p', f'quiet_reset_s:={args.quiet_reset_s}']
+            for prm in args.node_param:
+                extra += ['-p', prm]
             proc, log = _start(name, topic, extra, env, args.log_dir)
             runs[name] = _NodeRun(name, proc, log, topic, feeds[name])
         pubs: dict[str, Any] = {}

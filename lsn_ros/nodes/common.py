@@ -435,8 +435,10 @@ class EventNode(Node):
         """Start the worker thread that decides queued packets."""
         # The executor thread (message intake) and the worker share the GIL; at Python's
         # default 5 ms switch interval a worker that wakes for a packet waits up to 5 ms
-        # per hand-off behind the executor. 0.5 ms keeps decisions near their compute time.
-        sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))
+        # per hand-off behind the executor, and while the worker decides a backlog the
+        # executor takes each message only as fast as the GIL comes back to it (several
+        # hand-offs per message): 0.1 ms keeps both near their compute time.
+        sys.setswitchinterval(min(sys.getswitchinterval(), self.GIL_SWITCH_S))
         self._worker = threading.Thread(target=self._work, name=f'{self.get_name()}_engine',
                                         daemon=True)
         self._worker.start()
@@ -448,7 +450,30 @@ class EventNode(Node):
     #: guard (stamp check), engine (engine.push), publish (the rest of process():
     #: output messages, publish, bookkeeping). Per packet up to guard, per decided run after.
     STAGES = ('dds', 'executor', 'queue', 'decode', 'guard', 'engine', 'publish')
+    #: messages the input callback takes from its subscription itself, after the one
+    #: the executor handed it, before it returns to the executor
+    DRAIN_MAX = 64
+
     def _on_packet(self, msg: Any, info: dict) -> None:
+        """The input subscription's callback: take this packet, then up to
+        :attr:`DRAIN_MAX` more that already wait in the subscription. The executor pays
+        a wait-set rebuild over all the node's entities per message it hands out; taken
+        here, a message costs one ``take_message``, so a backlog leaves DDS's history
+        before it overflows (counted as ``packets_lost_before_node``)."""
+        from rclpy.exceptions import InvalidHandle
+        self._take_packet(msg, info)
+        sub = self._input_sub
+        try:
+            for _ in range(self.DRAIN_MAX):
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                if got is None:
+                    return
+                self._take_packet(*got)
+        except InvalidHandle:   # the node is being destroyed
+            return
+
+    def _take_packet(self, msg: Any, info: dict) -> None:
         """One input packet (serialized bytes, or a message): decided inline when
         nothing waits, else queued; one above ``max_packet_bytes`` is refused unread."""
         t_rx = time.perf_counter()
@@ -597,6 +622,8 @@ class EventNode(Node):
         return pending
 
     # ---- worker
+    #: the process's GIL switch interval (s) once the worker runs (see start_worker)
+    GIL_SWITCH_S = 0.0001
     #: at most this many queued packets are decided together when the worker is behind
     MAX_BATCH = 32
     #: ... and never across a silence longer than this (grasp boundaries stay visible)
