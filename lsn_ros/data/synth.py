@@ -39,7 +39,7 @@ bags of different seeds share their classes (train on one seed, test on another)
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields, replace
 import json
 from pathlib import Path
 import sys
@@ -291,10 +291,68 @@ class SlipSpec:
                                                                 (10000.0, 18000.0))
     #: temporal frequency at each taxel (Hz), by speed (both classes)
     freq_hz: tuple[tuple[float, float], tuple[float, float]] = ((4.0, 10.0), (12.0, 30.0))
+    #: domain randomisation: the sensor's characteristics drawn per episode from these
+    #: ranges (None: the nominal sensor above, every episode alike)
+    sensor: 'SensorRanges | None' = None
 
     @property
     def bin_ns(self) -> int:
         return int(round(self.bin_duration_s * S))
+
+
+@dataclass(frozen=True)
+class SensorRanges:
+    """Ranges ``(lo, hi)`` of the sensor characteristics a randomised slip episode
+    draws (uniformly; ``lo == hi`` fixes one: a *corner*). The nominal sensor of
+    :class:`SlipSpec` is :data:`NOMINAL`.
+
+    Attributes:
+        rate_scale: multiplies the drawn event rate of the disturbance / slip.
+        freq_scale: multiplies the drawn temporal frequency (motion speed).
+        noise_hz: background noise events per channel per second.
+        sensitivity: multiplies the whole pressure signal before level crossing (hold
+            tremor included): events per pressure change.
+        dead_frac: share of taxels that never fire (dead spots).
+        hot_frac: share of taxels with hot-spot noise at ``hot_hz`` per channel.
+        hot_hz: noise rate of a hot taxel, events per channel per second.
+        gain_sd: spread (standard deviation) of the per-taxel gain around 1.
+        jitter_ms: standard deviation of each event's timing jitter (ms).
+        force_scale: grasp force: multiplies the footprint size and the hold tremor.
+    """
+
+    rate_scale: tuple[float, float] = (1.0, 1.0)
+    freq_scale: tuple[float, float] = (1.0, 1.0)
+    noise_hz: tuple[float, float] = (5.0, 5.0)
+    sensitivity: tuple[float, float] = (1.0, 1.0)
+    dead_frac: tuple[float, float] = (0.0, 0.0)
+    hot_frac: tuple[float, float] = (0.0, 0.0)
+    hot_hz: tuple[float, float] = (200.0, 200.0)
+    gain_sd: tuple[float, float] = (0.08, 0.08)
+    jitter_ms: tuple[float, float] = (0.0, 0.0)
+    force_scale: tuple[float, float] = (1.0, 1.0)
+
+    def draw(self, rng: np.random.Generator) -> dict[str, float]:
+        """One episode's characteristics (a fixed number of draws from ``rng``)."""
+        return {f.name: float(rng.uniform(*getattr(self, f.name))) for f in fields(self)}
+
+    def corner(self, **fixed: float) -> 'SensorRanges':
+        """These ranges with some characteristics fixed at one value each."""
+        return replace(self, **{k: (float(v), float(v)) for k, v in fixed.items()})
+
+
+#: the nominal sensor (every range a single value: what ``SlipSpec(sensor=None)`` is)
+NOMINAL = SensorRanges()
+#: moderate ranges around the nominal sensor
+MODERATE = SensorRanges(rate_scale=(0.5, 1.6), freq_scale=(0.6, 1.4), noise_hz=(0.0, 20.0),
+                        sensitivity=(0.7, 1.4), dead_frac=(0.0, 0.1), hot_frac=(0.0, 0.03),
+                        hot_hz=(50.0, 200.0), gain_sd=(0.0, 0.2), jitter_ms=(0.0, 0.5),
+                        force_scale=(0.8, 1.2))
+#: the ranges the shipped slip model is trained on (docs/synthetic_sensor.md)
+RANDOMISED = SensorRanges(rate_scale=(0.35, 2.0), freq_scale=(0.4, 1.6),
+                          noise_hz=(0.0, 40.0), sensitivity=(0.6, 1.6),
+                          dead_frac=(0.0, 0.15), hot_frac=(0.0, 0.05),
+                          hot_hz=(50.0, 400.0), gain_sd=(0.0, 0.3), jitter_ms=(0.0, 1.0),
+                          force_scale=(0.75, 1.3))
 
 
 @dataclass
@@ -319,6 +377,8 @@ class SlipEpisode:
     duration_ns: int
     event_ns: int
     rate_hz: float
+    #: the drawn sensor characteristics (:meth:`SensorRanges.draw`); None: nominal
+    sensor: dict[str, float] | None = None
 
     @property
     def onset_ns(self) -> int | None:
@@ -365,14 +425,17 @@ def _slip_episode(label: str, kind: str, speed: str, grasp: str, spec: SlipSpec,
     tpf = layout.taxels_per_finger
     L = layout.n_locations
     base_xy = layout.coords[:tpf] - layout.coords[:tpf].mean(axis=0)
+    drawn = spec.sensor.draw(rng) if spec.sensor is not None else None
+    d = drawn or {}
     dur = rng.uniform(*spec.episode_s)
     dur = max(dur, 2 * spec.margin_s + spec.dt_s)
     t_e = rng.uniform(spec.margin_s, dur - spec.margin_s)
     K = int(round(dur / spec.dt_s)) + 1
     t = np.arange(K) * spec.dt_s
     g = GRASPS.index(grasp)
-    rate = rng.uniform(*spec.rate_hz[g])
-    f_hz = rng.uniform(*spec.freq_hz[SPEEDS.index(speed)])
+    rate = rng.uniform(*spec.rate_hz[g]) * d.get('rate_scale', 1.0)
+    f_hz = rng.uniform(*spec.freq_hz[SPEEDS.index(speed)]) * d.get('freq_scale', 1.0)
+    force = d.get('force_scale', 1.0)
     ramp = rng.uniform(0.004, 0.015)
     env = _smoothstep((t - t_e) / ramp)                         # (K,)
     post = t >= t_e
@@ -386,7 +449,7 @@ def _slip_episode(label: str, kind: str, speed: str, grasp: str, spec: SlipSpec,
         xy = base_xy * (np.array([-1.0, 1.0]) if f == 1 else 1.0)  # opposing finger
         centre = rng.normal(0, 0.8, 2)
         axes = np.array([rng.uniform(3.5, 5.5), rng.uniform(3.0, 4.5)]) * \
-            (1.2 if firm else 0.9)
+            (1.2 if firm else 0.9) * force
         foot = _footprint(xy, centre, axes, rng.uniform(0, np.pi))
         pat = _pattern(kind, xy - centre, t, f_hz,
                        rng if kind in SLIP_KINDS else np.random.default_rng(shared))
@@ -395,18 +458,37 @@ def _slip_episode(label: str, kind: str, speed: str, grasp: str, spec: SlipSpec,
         # tremor of the hold (both classes, everywhere): small smooth random walks
         walk = np.cumsum(rng.normal(0, 0.35, (tpf, K)), axis=1)
         walk -= np.linspace(0, 1, K)[None, :] * walk[:, -1:]
-        tremor[sl] = (0.05 if firm else 0.035) * walk * foot[:, None]
+        tremor[sl] = (0.05 if firm else 0.035) * force * walk * foot[:, None]
     # the disturbance's amplitude gives exactly `rate` level crossings per second
     # (events of a level-crossing sensor = total variation / δ)
     tv = np.abs(np.diff(dyn[:, post], axis=1)).sum()
     dyn *= rate * (dur - t_e) / max(tv, 1e-12)
-    gain = rng.normal(1.0, 0.08, (L, 1))
-    p = (dyn + tremor) * gain * spec.delta
+    gain = rng.normal(1.0, d.get('gain_sd', 0.08), (L, 1))
+    p = (dyn + tremor) * gain * spec.delta * d.get('sensitivity', 1.0)
     ev = level_crossing_events(p, int(round(spec.dt_s * S)), spec.delta, rng)
     dur_ns = int(round(dur * S))
-    noise = _noise_events(rng, L, 2, dur_ns, spec.noise_hz)
+    noise = _noise_events(rng, L, 2, dur_ns, d.get('noise_hz', spec.noise_hz))
+    if drawn is not None:
+        ev, noise = _sensor_defects(ev, noise, drawn, L, dur_ns, rng)
     return SlipEpisode(_finish(ev, noise, dur_ns), label, kind, speed, grasp, dur_ns,
-                       int(round(t_e * S)), float(rate))
+                       int(round(t_e * S)), float(rate), drawn)
+
+
+def _sensor_defects(ev: np.ndarray, noise: np.ndarray, d: dict[str, float], L: int,
+                    dur_ns: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Timing jitter, hot-spot noise and dead spots of a randomised sensor ``d``."""
+    ev = ev.copy()
+    ev['t'] += np.round(rng.normal(0.0, d['jitter_ms'] * 1e6, len(ev))).astype(np.int64)
+    hot = np.flatnonzero(rng.random(L) < d['hot_frac'])
+    if hot.size:
+        n = rng.poisson(d['hot_hz'] * hot.size * 2 * dur_ns / S)
+        noise = np.concatenate([noise, make_events(rng.integers(0, dur_ns, n),
+                                                   rng.choice(hot, n),
+                                                   rng.integers(0, 2, n))])
+    dead = rng.random(L) < d['dead_frac']
+    if dead.any():
+        ev, noise = ev[~dead[ev['taxel']]], noise[~dead[noise['taxel']]]
+    return ev, noise
 
 
 def generate_slip(spec: SlipSpec = SlipSpec(), seed: int = 0,
@@ -439,7 +521,9 @@ def episode_records(episodes: Sequence[SlipEpisode], *, t0_ns: int = T_BASE_NS,
         out.append({'start_ns': t, 'end_ns': t + e.duration_ns, 'event_ns': t + e.event_ns,
                     'onset_ns': None if e.onset_ns is None else t + e.onset_ns,
                     'label': e.label, 'kind': e.kind, 'speed': e.speed, 'grasp': e.grasp,
-                    'rate_hz': round(e.rate_hz, 1)})
+                    'rate_hz': round(e.rate_hz, 1),
+                    **({} if e.sensor is None else
+                       {'sensor': {k: round(v, 4) for k, v in e.sensor.items()}})})
         t += e.duration_ns + int(gap_ns)
     return out
 
