@@ -1,0 +1,188 @@
+"""lsn_ros.slip_curve and the CUSUM policy of lsn_ros.engine: evidence accumulation fed a
+known probability sequence, operating points simulated on recorded traces equal the live
+engine's alarms, the latency <-> false-alarm curve and its pick, the robustness table;
+the randomised synthetic sensor is seeded and reproducible."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lsn_ros import slip_curve as sc
+from lsn_ros.data import synth
+from lsn_ros.engine import CusumPolicy
+
+MS = 1_000_000
+
+
+def test_cusum_accumulates_log_odds_and_clears_on_off_votes():
+    pol = CusumPolicy(drift=0.5, threshold=3.0, off_threshold=0.3, debounce=2)
+    lo = lambda p: math.log(p / (1 - p))  # noqa: E731
+    # 0.8 adds log(4) - 0.5 = 0.886 nats; 0.4 takes 0.905 away; the sum never goes below 0
+    assert not pol.update(0.8) and pol.evidence == pytest.approx(lo(0.8) - 0.5)
+    assert not pol.update(0.4) and pol.evidence == 0.0
+    assert not pol.update(0.1) and pol.evidence == 0.0
+    for _ in range(3):                      # 3 x 0.886 = 2.66 < 3
+        assert not pol.update(0.8)
+    assert pol.update(0.8) and pol.alarm    # 3.54 >= 3: on, the sum restarts
+    assert pol.evidence == 0.0
+    assert not pol.update(0.2) and pol.alarm   # one OFF vote of two
+    assert not pol.update(0.9) and pol.alarm   # the streak breaks
+    assert not pol.update(0.2)
+    assert pol.update(0.1) and not pol.alarm   # two in a row: off
+    # one certain decision is clipped: p = 1 adds clip - drift = 5.5 >= 3 at once
+    assert pol.update(1.0) and pol.alarm
+    with pytest.raises(ValueError):
+        CusumPolicy(threshold=0.0)
+    with pytest.raises(ValueError):
+        CusumPolicy(off_threshold=1.5)
+
+
+def test_operating_point_makes_its_policy():
+    assert isinstance(sc.OperatingPoint(policy='cusum').make_policy(), CusumPolicy)
+    with pytest.raises(ValueError):
+        sc.OperatingPoint(policy='vote').make_policy()
+    grid = sc.default_grid((1, 2))
+    assert {p.stride for p in grid} == {1, 2} and {p.policy for p in grid} == \
+        {'debounce', 'cusum'}
+
+
+def test_simulated_rises_follow_the_stride_and_reset_per_stream():
+    # two streams; decisions at every bin; stride 2 keeps the even bins only
+    tr = [sc.Trace(np.arange(75, 85), (np.arange(75, 85) * MS), np.full(10, 0.9)),
+          sc.Trace(np.arange(75, 80), (1000 + np.arange(75, 80)) * MS, np.full(5, 0.9))]
+    pt = sc.OperatingPoint(stride=2, on_threshold=0.6, off_threshold=0.4, debounce=2)
+    # stream 1: even bins 76, 78 -> on at 78; stream 2 (fresh policy): 76, 78 -> on at 78
+    assert sc.simulate_rises(tr, pt, window=150) == [78 * MS, 1078 * MS]
+    # window decisions fall on W, W + stride, ...: with W = 75, bins 75, 77 -> on at 77
+    assert sc.simulate_rises(tr, pt, window=75, decision='window') == [77 * MS, 1077 * MS]
+
+
+def _rows(*spec):
+    return [{'label': f'p{i}', 'point': {}, 'recall': rec, 'detected': det, 'n_slip': 10,
+             'false_alarms_per_stable_window': fa,
+             'latency_ms': {'p50': p50, 'p99': p99}}
+            for i, (rec, det, fa, p50, p99) in enumerate(spec)]
+
+
+def test_pick_is_the_fastest_point_within_the_budget():
+    rows = _rows((1.0, 10, 0.0, 40, 60),     # p0: no false alarm, slow
+                 (1.0, 10, 0.005, 20, 35),   # p1: within 1/100, fastest allowed
+                 (1.0, 10, 0.05, 8, 20),     # p2: over budget
+                 (0.9, 9, 0.0, 10, 30))      # p3: misses a slip
+    assert sc.pick_operating_point(rows)['label'] == 'p1'
+    assert sc.pick_operating_point(rows, budget=0.0)['label'] == 'p0'
+    assert sc.pick_operating_point(rows, budget=0.0, min_recall=0.9)['label'] == 'p3'
+    assert sc.pick_operating_point(rows, min_recall=1.01) is None
+    # the front (best recall only): fewer false alarms or a lower p99 than the others
+    assert [r['label'] for r in sc.pareto_front(rows)] == ['p0', 'p1', 'p2']
+    lines = sc.format_curve(rows, rows[1])
+    assert any('p1' in ln and 'picked' in ln for ln in lines)
+
+
+@pytest.fixture(scope='module')
+def one_thread():
+    """One torch thread, as the nodes run (two threads on a loaded 2-core machine make
+    the batch-1 window passes many times slower)."""
+    import torch
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope='module')
+def slip_ckpt(tmp_path_factory, one_thread):
+    """A small short-window stream model, trained in a few seconds."""
+    import dataclasses
+
+    import torch
+
+    from lsn_ros import datasets, train
+    from lsn_ros.checkpoint import load_checkpoint
+    from lsn_ros.data.layout import neutouch
+    from lsn_ros.data.dataset import onset_windows
+    tmp = tmp_path_factory.mktemp('slipcurve')
+    W = 30
+    binning = dataclasses.replace(datasets.binning_for('slip'), n_taxels=78, n_bins=W)
+    eps = synth.generate_slip(synth.SlipSpec(per_class=8), 1)
+    rng = np.random.default_rng(0)
+    xs, ys = [], []
+    from lsn_ros.data.binning import bin_events
+    for e in eps:
+        n = int(np.ceil(e.duration_ns / binning.bin_ns))
+        x = bin_events(e.events, binning, 0, n_bins=n).astype(np.uint8)
+        xw, after, _ = onset_windows(x, e.event_ns // binning.bin_ns, n_bins=W, rng=rng,
+                                     n_before=2, n_after=3, d_min=3, d_early=20)
+        xs.append(xw)
+        ys.append(np.where(after & (e.label == 'slip'), 0, 1))
+    ds = datasets.TensorSet(torch.from_numpy(np.concatenate(xs)),
+                            torch.from_numpy(np.concatenate(ys)), classes=['slip', 'stable'],
+                            binning=binning)
+    ds.layout = neutouch(2)
+    out = train.train_from_bags([], model='hybrid_srm_fc', out=tmp / 'slip.pt', task='slip',
+                                binning=binning, model_kwargs={'hidden': 8}, epochs=2,
+                                dataset=ds)
+    test_eps = synth.generate_slip(synth.SlipSpec(per_class=2), 2)
+    bag = synth.write_slip_bag(tmp / 'bag', test_eps, packet_ns=2 * MS)
+    return load_checkpoint(out), bag
+
+
+@pytest.mark.parametrize('decision', ['stream', 'window'])
+def test_simulated_operating_points_equal_the_live_engine(slip_ckpt, decision):
+    """The curve's alarms are those of a SlipEngine run at each operating point."""
+    from lsn_ros.evaluate import evaluate_slip_stream
+    ck, bag = slip_ckpt
+    points = [sc.OperatingPoint(3, 'debounce', 0.5, 0.4, 1),
+              sc.OperatingPoint(5, 'debounce', 0.55, 0.45, 2),
+              sc.OperatingPoint(4, 'cusum', off_threshold=0.4, debounce=2, cusum_drift=0.0,
+                                cusum_threshold=1.0)]
+    rows = sc.operating_curve(ck, [bag], points, decision=decision)
+    for pt, row in zip(points, rows):
+        live = evaluate_slip_stream(ck, [bag], stride=pt.stride, decision=decision,
+                                    policy=pt.make_policy())
+        for k in ('detected', 'false_alarms', 'stable_windows', 'latency_ms'):
+            assert row[k] == live[k], (pt, k)
+    assert rows[0]['detected'] + rows[0]['false_alarms'] > 0   # the model does alarm
+
+
+def test_robustness_table_names_each_corner(slip_ckpt, tmp_path):
+    ck, _ = slip_ckpt
+    corners = {'nominal': synth.NOMINAL,
+               'noisy': synth.NOMINAL.corner(noise_hz=60.0)}
+    rows = sc.robustness_table(ck, sc.OperatingPoint(2, 'debounce', 0.5, 0.4, 1),
+                               corners=corners, per_class=2, work=tmp_path)
+    assert [r['corner'] for r in rows] == ['nominal', 'noisy']
+    assert all(r['n_slip'] == 2 and r['stable_windows'] == 6 for r in rows)
+    assert rows[1]['sensor']['noise_hz'] == (60.0, 60.0)
+    lines = sc.format_robustness(rows)
+    assert len(lines) == 3 and all(('ok' in ln or 'MISSED' in ln) for ln in lines[1:])
+    names = sc.robustness_corners()
+    assert 'nominal' in names and 'noise_hz above (60)' in names
+    assert 'slow+few+noisy (beyond)' in names
+
+
+def test_randomised_sensor_is_seeded_and_changes_the_stream():
+    spec = synth.SlipSpec(per_class=4, sensor=synth.RANDOMISED)
+    a, b = synth.generate_slip(spec, 5), synth.generate_slip(spec, 5)
+    assert all(np.array_equal(x.events, y.events) and x.sensor == y.sensor
+               for x, y in zip(a, b))
+    c = synth.generate_slip(spec, 6)
+    assert not np.array_equal(a[0].events, c[0].events)
+    lo_hi = synth.RANDOMISED
+    for e in a:   # every draw lies in its range
+        for k, v in e.sensor.items():
+            lo, hi = getattr(lo_hi, k)
+            assert lo <= v <= hi
+    # the nominal sensor draws nothing more: episodes carry no sensor record
+    assert all(e.sensor is None for e in synth.generate_slip(synth.SlipSpec(per_class=2), 5))
+    # a dead sensor corner silences every taxel; a noisy one adds events
+    dead = synth.generate_slip(synth.SlipSpec(per_class=1, sensor=synth.NOMINAL.corner(
+        dead_frac=1.0)), 5)
+    assert all(len(e.events) == 0 for e in dead)
+    quiet = synth.generate_slip(synth.SlipSpec(per_class=2), 5)
+    noisy = synth.generate_slip(synth.SlipSpec(per_class=2, sensor=synth.NOMINAL.corner(
+        noise_hz=200.0)), 5)
+    assert sum(map(len, (e.events for e in noisy))) > \
+        sum(map(len, (e.events for e in quiet))) + 78 * 2 * 100 * 0.45
