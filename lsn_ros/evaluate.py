@@ -579,6 +579,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='binner lag (negative: automatic, 10 ms for two fingers)')
     s.add_argument('--quiet-reset-s', type=float, default=0.2,
                    help='a gap this long restarts the stream and clears the alarm')
+    s.add_argument('--policy', default='debounce', choices=('debounce', 'cusum'),
+                   help='alarm policy: debounce votes, or evidence accumulation (CUSUM '
+                        'of the decisions\' log-odds)')
+    s.add_argument('--cusum-drift', type=float, default=0.0,
+                   help='CUSUM: log-odds a decision must exceed to add evidence')
+    s.add_argument('--cusum-threshold', type=float, default=4.0,
+                   help='CUSUM: evidence (nats) that raises the alarm')
+    s.add_argument('--curve', action='store_true',
+                   help='also sweep the operating points (strides, policies, thresholds): '
+                        'print the latency <-> false-alarm front and the pick within '
+                        '--fa-budget, write slip_curve.png to --plots')
+    s.add_argument('--fa-budget', type=float, default=1.0,
+                   help='--curve: false alarms per 100 stable windows the pick may cost')
+    s.add_argument('--robustness', action='store_true',
+                   help='also judge the operating point on synthetic held-out streams at '
+                        'the corners of the randomised sensor ranges and beyond')
+    s.add_argument('--robustness-per-class', type=int, default=20,
+                   help='--robustness: slip and stable episodes per sensor corner')
     from .cliconfig import add_config_flags
     add_config_flags(p, 'eval')
 
@@ -632,6 +650,41 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
     return ck, data
 
 
+def _cli_point(args: argparse.Namespace) -> Any:
+    from .slip_curve import OperatingPoint
+    return OperatingPoint(args.stride, args.policy, args.on_threshold, args.off_threshold,
+                          args.debounce, args.cusum_drift, args.cusum_threshold)
+
+
+def _slip_reports(args: argparse.Namespace, ck: Any, res: dict[str, Any]) -> None:
+    """``--curve`` and ``--robustness``: printed, and kept in ``res``."""
+    from . import slip_curve as sc
+    from .data.layout import with_global_frames
+    if args.curve:
+        rows = sc.operating_curve(ck, args.bags, decision=args.decision, lag_s=args.lag_s,
+                                  gap_reset_s=args.quiet_reset_s, topic=args.topic,
+                                  label_topic=getattr(args, 'label_topic', None),
+                                  layout=with_global_frames(
+                                      ck.layout, getattr(args, 'global_frames', None)))
+        pick = sc.pick_operating_point(rows, budget=args.fa_budget / 100)
+        res['slip_curve'] = {'points': rows, 'picked': pick,
+                             'fa_budget_per_100_windows': args.fa_budget}
+        for line in sc.format_curve(rows, pick):
+            print('  ' + line)
+        if pick is None:
+            print(f'  no operating point reaches {100 * sc.MIN_RECALL:g} % recall within '
+                  f'{args.fa_budget:g} false alarms per 100 stable windows')
+        if args.plots:
+            print(f"wrote {sc.plot_curve(rows, Path(args.plots) / 'slip_curve.png', picked=pick)}")
+    if args.robustness:
+        rows = sc.robustness_table(ck, _cli_point(args), decision=args.decision,
+                                   per_class=args.robustness_per_class)
+        res['slip_robustness'] = rows
+        print('  robustness (synthetic held-out streams, seed 2, this operating point):')
+        for line in sc.format_robustness(rows):
+            print('  ' + line)
+
+
 def run(args: argparse.Namespace) -> int:
     if getattr(args, 'print_config', False):
         from .cliconfig import config_dict, dump_config
@@ -670,12 +723,14 @@ def run(args: argparse.Namespace) -> int:
                 off_threshold=args.off_threshold, debounce=args.debounce,
                 decision=args.decision, lag_s=args.lag_s, gap_reset_s=args.quiet_reset_s,
                 topic=args.topic, label_topic=getattr(args, 'label_topic', None),
-                global_frames=getattr(args, 'global_frames', None))
+                global_frames=getattr(args, 'global_frames', None),
+                policy=_cli_point(args).make_policy())
+            for line in format_slip_stream(res['slip_stream']):
+                print('  ' + line)
+            _slip_reports(args, ck, res)
         except ValueError as exc:
             print(f'lsn-ros eval: slip stream: {exc}', file=sys.stderr)
             return 2
-        for line in format_slip_stream(res['slip_stream']):
-            print('  ' + line)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(res, indent=1))

@@ -126,14 +126,14 @@ def slip_ckpt(tmp_path_factory, one_thread):
                                 dataset=ds)
     test_eps = synth.generate_slip(synth.SlipSpec(per_class=2), 2)
     bag = synth.write_slip_bag(tmp / 'bag', test_eps, packet_ns=2 * MS)
-    return load_checkpoint(out), bag
+    return load_checkpoint(out), bag, out
 
 
 @pytest.mark.parametrize('decision', ['stream', 'window'])
 def test_simulated_operating_points_equal_the_live_engine(slip_ckpt, decision):
     """The curve's alarms are those of a SlipEngine run at each operating point."""
     from lsn_ros.evaluate import evaluate_slip_stream
-    ck, bag = slip_ckpt
+    ck, bag, _ = slip_ckpt
     points = [sc.OperatingPoint(3, 'debounce', 0.5, 0.4, 1),
               sc.OperatingPoint(5, 'debounce', 0.55, 0.45, 2),
               sc.OperatingPoint(4, 'cusum', off_threshold=0.4, debounce=2, cusum_drift=0.0,
@@ -148,7 +148,7 @@ def test_simulated_operating_points_equal_the_live_engine(slip_ckpt, decision):
 
 
 def test_robustness_table_names_each_corner(slip_ckpt, tmp_path):
-    ck, _ = slip_ckpt
+    ck, _, _ = slip_ckpt
     corners = {'nominal': synth.NOMINAL,
                'noisy': synth.NOMINAL.corner(noise_hz=60.0)}
     rows = sc.robustness_table(ck, sc.OperatingPoint(2, 'debounce', 0.5, 0.4, 1),
@@ -186,3 +186,24 @@ def test_randomised_sensor_is_seeded_and_changes_the_stream():
         noise_hz=200.0)), 5)
     assert sum(map(len, (e.events for e in noisy))) > \
         sum(map(len, (e.events for e in quiet))) + 78 * 2 * 100 * 0.45
+
+
+def test_eval_prints_the_curve_and_writes_its_plot(slip_ckpt, tmp_path, capsys):
+    import json
+
+    from lsn_ros.cli import main
+    _, bag, path = slip_ckpt
+    out = tmp_path / 'eval.json'
+    assert main(['eval', '--checkpoint', str(path), '--bags', str(bag), '--no-timesteps',
+                 '--policy', 'cusum', '--stride', '2', '--curve', '--fa-budget', '50',
+                 '--plots', str(tmp_path), '--json', str(out)]) == 0
+    text = capsys.readouterr().out
+    assert 'latency <-> false-alarm curve' in text
+    res = json.loads(out.read_text())
+    assert 'CusumPolicy' in res['slip_stream']['engine']['policy']
+    curve = res['slip_curve']
+    assert len(curve['points']) == len(sc.default_grid()) and curve['fa_budget_per_100_windows'] == 50
+    picked = curve['picked']
+    assert picked is None or (picked['false_alarms_per_stable_window'] <= 0.5
+                              and picked['recall'] >= sc.MIN_RECALL)
+    assert (tmp_path / 'slip_curve.png').stat().st_size > 1000
