@@ -127,7 +127,11 @@ def test_a_stream_after_silence_starts_as_on_a_fresh_node(rclpy_context, slip_ra
     try:
         tap.feed(raws[:900] + jumped, [16])       # a confirmed jump forward of years
         assert tap.node.clock_jumps == 1
-        time.sleep(0.2 + 3 * EventNode.IDLE_TICK_S)   # > quiet_reset_s (0.2) of silence
+        # silence longer than quiet_reset_s (0.2 s) as the awake worker counts it
+        deadline = time.monotonic() + 20.0
+        while tap.node.quiet_s <= 0.2 + EventNode.IDLE_TICK_S and time.monotonic() < deadline:
+            time.sleep(EventNode.IDLE_TICK_S)
+        assert tap.node.quiet_s > 0.2
         n0 = len(tap.probs)
         tap.feed(tail, [16])
         assert tap.probs[n0:] == [p for p, _ in ref]

@@ -545,5 +545,5 @@ def test_a_stream_after_silence_starts_clean_after_a_jump_a_flood_or_a_huge_pack
             lost = _n(d, 'packets_lost_before_node') - _n(before, 'packets_lost_before_node')
             assert (refused, lost) in ((1, 0), (0, 1)), d
             assert _n(d, 'packets_received') - _n(before, 'packets_received') == 2 - lost
-        time.sleep(1.0)                  # silence > quiet_reset_s
+        time.sleep(1.5)                  # silence > quiet_reset_s, with room for load
         assert slip.run(same, ref) == ref, fault

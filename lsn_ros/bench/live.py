@@ -319,8 +319,6 @@ def _stall_case(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
     coming, then resumed with the feed going on. Returns the catch-up time (resume ->
     every packet sent until the resume processed, seen in 20 Hz /diagnostics), and the
     packets lost before the node or dropped by its queue."""
-    import signal
-
     from sensor_msgs.msg import PointCloud2
 
     from lsn_ros.nodes.probe import Probe, start_node, stop_node
@@ -337,52 +335,59 @@ def _stall_case(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
                               proc.poll() is not None, timeout=args.start_timeout_s) \
                 or proc.poll() is not None:
             raise RuntimeError(f'{node} did not come up for the stall case')
-        stream = _Stream(n_taxels, seed=7)
-        per = max(1, int(round(args.stall_rate * 1e-3)))
-
-        def diag_int(key: str) -> int:
-            return int(_f(probe.diagnostics[node], key) or 0)
-
-        def send(seconds: float) -> int:
-            n = int(round(seconds * 1e3))
-            _send_paced(pub, lambda: stream.packet(per, 1_000_000), n, 1e-3)
-            return n
-        sent = send(1.0)
-        probe.wait_for(lambda: diag_int('packets_processed') >= sent, timeout=30.0)
-        before = dict(probe.diagnostics[node])
-        proc.send_signal(signal.SIGSTOP)
-        try:
-            sent += send(args.stall_s)
-        finally:
-            proc.send_signal(signal.SIGCONT)
-        t_cont, due = time.perf_counter(), sent
-        caught: list[float] = []
-
-        def watch() -> None:   # while the feed goes on
-            if probe.wait_for(lambda: diag_int('packets_processed') >= due, 10.0, 0.005):
-                caught.append(time.perf_counter() - t_cont)
-        watcher = threading.Thread(target=watch, daemon=True)
-        watcher.start()
-        sent += send(1.0)
-        watcher.join()
-        probe.wait_for(lambda: diag_int('packets_processed') >= sent, timeout=10.0)
-        time.sleep(0.2)
-        d = probe.diag(node)
-        res = {'stall_s': args.stall_s, 'events_per_s': per * 1e3, 'packet_ms': 1.0,
-               'sent': sent, 'catch_up_s': caught[0] if caught else None,
-               'lost_before_node': _lost(d) - _lost(before),
-               'dropped': int(_f(d, 'packets_dropped_queue_full') or 0) -
-               int(_f(before, 'packets_dropped_queue_full') or 0),
-               'processed': int(_f(d, 'packets_processed') or 0)}
-        c = res['catch_up_s']
-        print(f'  {node:14s} stall {args.stall_s:g} s at {per * 1e3:.3g} events/s: caught '
-              f'up {"-" if c is None else f"{c:.2f} s"} after the resume; lost before '
-              f'node {res["lost_before_node"]}, dropped {res["dropped"]}, processed '
-              f'{res["processed"]}/{sent}', flush=True)
-        return res
+        return _measure_stall(node, proc, probe, pub, args, n_taxels)
     finally:
         probe.close()
         stop_node(proc)
+
+
+def _measure_stall(node: str, proc: subprocess.Popen, probe: Any, pub: Any,
+                   args: argparse.Namespace, n_taxels: int) -> dict[str, Any]:
+    """The stall case on a node that is up (see :func:`_stall_case`)."""
+    import signal
+    stream = _Stream(n_taxels, seed=7)
+    per = max(1, int(round(args.stall_rate * 1e-3)))
+
+    def diag_int(key: str) -> int:
+        return int(_f(probe.diagnostics[node], key) or 0)
+
+    def send(seconds: float) -> int:
+        n = int(round(seconds * 1e3))
+        _send_paced(pub, lambda: stream.packet(per, 1_000_000), n, 1e-3)
+        return n
+    sent = send(1.0)
+    probe.wait_for(lambda: diag_int('packets_processed') >= sent, timeout=30.0)
+    before = dict(probe.diagnostics[node])
+    proc.send_signal(signal.SIGSTOP)
+    try:
+        sent += send(args.stall_s)
+    finally:
+        proc.send_signal(signal.SIGCONT)
+    t_cont, due = time.perf_counter(), sent
+    caught: list[float] = []
+
+    def watch() -> None:   # while the feed goes on
+        if probe.wait_for(lambda: diag_int('packets_processed') >= due, 10.0, 0.005):
+            caught.append(time.perf_counter() - t_cont)
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    sent += send(1.0)
+    watcher.join()
+    probe.wait_for(lambda: diag_int('packets_processed') >= sent, timeout=10.0)
+    time.sleep(0.2)
+    d = probe.diag(node)
+    res = {'stall_s': args.stall_s, 'events_per_s': per * 1e3, 'packet_ms': 1.0,
+           'sent': sent, 'catch_up_s': caught[0] if caught else None,
+           'lost_before_node': _lost(d) - _lost(before),
+           'dropped': int(_f(d, 'packets_dropped_queue_full') or 0) -
+           int(_f(before, 'packets_dropped_queue_full') or 0),
+           'processed': int(_f(d, 'packets_processed') or 0)}
+    c = res['catch_up_s']
+    print(f'  {node:14s} stall {args.stall_s:g} s at {per * 1e3:.3g} events/s: caught '
+          f'up {"-" if c is None else f"{c:.2f} s"} after the resume; lost before '
+          f'node {res["lost_before_node"]}, dropped {res["dropped"]}, processed '
+          f'{res["processed"]}/{sent}', flush=True)
+    return res
 
 
 def _ms(v: float | None) -> str:
