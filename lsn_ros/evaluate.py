@@ -586,6 +586,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='CUSUM: log-odds a decision must exceed to add evidence')
     s.add_argument('--cusum-threshold', type=float, default=4.0,
                    help='CUSUM: evidence (nats) that raises the alarm')
+    s.add_argument('--operating-point', default='checkpoint',
+                   choices=('checkpoint', 'parameters'),
+                   help='checkpoint: the decision policy the checkpoint records, when it '
+                        'records one (as the slip_detector node); parameters: always '
+                        '--decision, --stride, --policy and the thresholds')
     s.add_argument('--curve', action='store_true',
                    help='also sweep the operating points (strides, policies, thresholds): '
                         'print the latency <-> false-alarm front and the pick within '
@@ -656,6 +661,21 @@ def _cli_point(args: argparse.Namespace) -> Any:
                           args.debounce, args.cusum_drift, args.cusum_threshold)
 
 
+def _use_recorded_point(args: argparse.Namespace, ck: Any) -> None:
+    """``--operating-point checkpoint``: the checkpoint's recorded decision policy (if
+    any) replaces the slip stream options, as in the slip_detector node."""
+    from .slip_curve import checkpoint_point
+    rec = checkpoint_point(ck.provenance) if args.operating_point == 'checkpoint' else None
+    if rec is None:
+        return
+    args.decision, pt = rec
+    args.stride, args.policy, args.on_threshold = pt.stride, pt.policy, pt.on_threshold
+    args.off_threshold, args.debounce = pt.off_threshold, pt.debounce
+    args.cusum_drift, args.cusum_threshold = pt.cusum_drift, pt.cusum_threshold
+    print(f'  operating point recorded in the checkpoint: {args.decision} decisions, '
+          f'{pt.label()} (--operating-point parameters uses the options)')
+
+
 def _slip_reports(args: argparse.Namespace, ck: Any, res: dict[str, Any]) -> None:
     """``--curve`` and ``--robustness``: printed, and kept in ``res``."""
     from . import slip_curve as sc
@@ -718,6 +738,7 @@ def run(args: argparse.Namespace) -> int:
     from .engine import SLIP_CLASS_NAMES
     if args.bags and not args.no_stream and any(c in SLIP_CLASS_NAMES for c in ck.classes):
         try:
+            _use_recorded_point(args, ck)
             res['slip_stream'] = evaluate_slip_stream(
                 ck, args.bags, stride=args.stride, on_threshold=args.on_threshold,
                 off_threshold=args.off_threshold, debounce=args.debounce,

@@ -401,3 +401,42 @@ def format_robustness(rows: Sequence[dict[str, Any]], *, min_recall: float = 0.9
         out.append(f"  {r['corner']:<34} {rec:>8} {fa or 0:>10.2f} {p50:>7} {p99:>7}  "
                    f"{'ok' if ok else 'MISSED'}")
     return out
+
+
+#: the checkpoint provenance key of a recorded operating point
+CHECKPOINT_KEY = 'slip_operating_point'
+
+
+def checkpoint_point(provenance: dict[str, Any] | None) -> tuple[str, OperatingPoint] | None:
+    """The ``(decision, OperatingPoint)`` a checkpoint records under
+    :data:`CHECKPOINT_KEY` (picked on validation when it was trained), or None.
+
+    Raises:
+        ValueError: a recorded point with unknown keys or invalid values (one line).
+    """
+    rec = (provenance or {}).get(CHECKPOINT_KEY)
+    if not rec:
+        return None
+    rec = dict(rec)
+    decision = rec.pop('decision', 'stream')
+    try:
+        point = OperatingPoint(**rec)
+        point.make_policy()
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'the checkpoint\'s recorded {CHECKPOINT_KEY} is invalid ({exc}): '
+                         'set operating_point:=parameters') from exc
+    if decision not in ('stream', 'window') or int(point.stride) < 1:
+        raise ValueError(f'the checkpoint\'s recorded {CHECKPOINT_KEY} names decision '
+                         f'{decision!r}, stride {point.stride}: set '
+                         'operating_point:=parameters')
+    return decision, point
+
+
+def record_point(path: str | os.PathLike, decision: str, point: OperatingPoint) -> None:
+    """Store ``(decision, point)`` in the checkpoint at ``path`` (re-saved atomically with
+    a new integrity hash; weights, config and the rest of the provenance unchanged)."""
+    from .checkpoint import load_checkpoint, save_checkpoint
+    ck = load_checkpoint(path)
+    prov = {**ck.provenance, CHECKPOINT_KEY: {'decision': decision, **point.as_dict()}}
+    save_checkpoint(path, model=ck.model, classes=ck.classes, binning=ck.binning,
+                    layout=ck.layout, location_order=ck.location_order, provenance=prov)

@@ -207,3 +207,55 @@ def test_eval_prints_the_curve_and_writes_its_plot(slip_ckpt, tmp_path, capsys):
     assert picked is None or (picked['false_alarms_per_stable_window'] <= 0.5
                               and picked['recall'] >= sc.MIN_RECALL)
     assert (tmp_path / 'slip_curve.png').stat().st_size > 1000
+
+
+@pytest.mark.ros
+def test_node_and_eval_take_the_recorded_operating_point(slip_ckpt, tmp_path, rclpy_context,
+                                                         capsys):
+    """A checkpoint that records its operating point is served at that point unless
+    operating_point:=parameters; while it is in force the node refuses policy changes."""
+    import shutil
+
+    from rclpy.parameter import Parameter
+
+    from lsn_ros.checkpoint import load_checkpoint
+    from lsn_ros.cli import main
+    from lsn_ros.engine import CusumPolicy, SlipPolicy
+    from lsn_ros.nodes.slip_detector import SlipDetectorNode
+    _, bag, path = slip_ckpt
+    rec = tmp_path / 'slip_rec.pt'
+    shutil.copyfile(path, rec)
+    pt = sc.OperatingPoint(3, 'cusum', off_threshold=0.3, debounce=2, cusum_drift=0.5,
+                           cusum_threshold=5.0)
+    sc.record_point(rec, 'window', pt)
+    assert sc.checkpoint_point(load_checkpoint(rec).provenance) == ('window', pt)
+    node = SlipDetectorNode(context=rclpy_context, parameter_overrides=[
+        Parameter('checkpoint', value=str(rec))])
+    try:
+        e = node.engine
+        assert (e.decision, e.stride, type(e.policy)) == ('window', 3, CusumPolicy)
+        assert (e.policy.drift, e.policy.threshold) == (0.5, 5.0)
+        res = node.set_parameters([Parameter('stride', value=4)])[0]
+        assert not res.successful and 'operating_point:=parameters' in res.reason
+        assert node.set_parameters([Parameter('heartbeat_s', value=0.7)])[0].successful
+        assert e.stride == 3 and dict(node.diagnostic_values())['operating_point'] == \
+            'checkpoint'
+    finally:
+        node.destroy_node()
+    node = SlipDetectorNode(context=rclpy_context, parameter_overrides=[
+        Parameter('checkpoint', value=str(rec)),
+        Parameter('operating_point', value='parameters')])
+    try:
+        e = node.engine
+        assert (e.decision, e.stride, type(e.policy)) == ('stream', 10, SlipPolicy)
+        assert node.set_parameters([Parameter('stride', value=4)])[0].successful
+        assert e.stride == 4
+    finally:
+        node.destroy_node()
+    assert main(['eval', '--checkpoint', str(rec), '--bags', str(bag), '--no-timesteps',
+                 '--json', str(tmp_path / 'e.json')]) == 0
+    assert 'operating point recorded in the checkpoint' in capsys.readouterr().out
+    import json
+    eng_rec = json.loads((tmp_path / 'e.json').read_text())['slip_stream']['engine']
+    assert (eng_rec['decision'], eng_rec['stride']) == ('window', 3)
+    assert 'CusumPolicy' in eng_rec['policy']

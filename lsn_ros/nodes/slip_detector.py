@@ -28,7 +28,7 @@ after the stream's last bin, or ``~/reset``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import time
 from typing import Any
 
@@ -37,7 +37,7 @@ from std_msgs.msg import Bool, Float32, Header
 from std_srvs.srv import Trigger
 
 from lsn_ros import engine as eng
-from lsn_ros.slip_curve import OperatingPoint
+from lsn_ros.slip_curve import OperatingPoint, checkpoint_point
 from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, \
     latched_qos, main_for, output_qos, sensor_params
 
@@ -65,6 +65,12 @@ PARAMS = (
           'evidence (0 = even odds)', lo=-10.0, hi=10.0),
     Param('cusum_threshold', 4.0, 'policy "cusum": evidence (nats) that raises the alarm',
           lo=0.01, hi=1000.0),
+    Param('operating_point', 'checkpoint', '"checkpoint": the decision policy the checkpoint '
+          'records (decision, stride, policy and thresholds picked on validation by '
+          'scripts/train_slip_early.py or lsn-ros eval --curve) when it records one, else '
+          'the parameters; "parameters": always decision, stride, policy, on_threshold, '
+          'off_threshold, debounce, cusum_drift and cusum_threshold',
+          read_only=True, choices=('checkpoint', 'parameters')),
     Param('heartbeat_s', 0.5, 'republish the current alarm state this often',
           lo=0.01, hi=3600.0),
     Param('slip_class', '', 'the checkpoint class that means slip (empty = "slip" or '
@@ -95,6 +101,7 @@ class SlipConfig:
     policy: str
     cusum_drift: float
     cusum_threshold: float
+    operating_point: str
     heartbeat_s: float
     slip_class: str
     quiet_reset_s: float
@@ -142,6 +149,7 @@ class SlipDetectorNode(EventNode):
             raise StartupError(
                 f'checkpoint {path} was trained on windows of {ck.model.n_steps} bins, '
                 f'window_bins is {self.config.window_bins}: retrain or set window_bins:=0')
+        self._use_recorded_point(ck, path)
         import torch
         torch.set_num_threads(self.values['num_threads'])
         self.classes = list(ck.classes)
@@ -161,6 +169,32 @@ class SlipDetectorNode(EventNode):
         self._last_rx = time.monotonic()
         self.bin_duration_s = ck.binning.bin_duration_s
         return layout
+
+    #: the parameters a recorded operating point replaces
+    POINT_PARAMS = ('decision', 'stride', 'policy', 'on_threshold', 'off_threshold',
+                    'debounce', 'cusum_drift', 'cusum_threshold')
+
+    def _use_recorded_point(self, ck: Any, path: str) -> None:
+        """With ``operating_point:=checkpoint``, take the checkpoint's recorded decision
+        policy (if any) instead of the parameters of :data:`POINT_PARAMS`."""
+        self.recorded_point = False
+        if self.config.operating_point != 'checkpoint':
+            return
+        try:
+            rec = checkpoint_point(ck.provenance)
+        except ValueError as exc:
+            raise StartupError(f'checkpoint {path}: {exc}') from exc
+        if rec is None:
+            return
+        decision, pt = rec
+        self.config = replace(self.config, decision=decision, stride=pt.stride,
+                              policy=pt.policy, on_threshold=pt.on_threshold,
+                              off_threshold=pt.off_threshold, debounce=pt.debounce,
+                              cusum_drift=pt.cusum_drift, cusum_threshold=pt.cusum_threshold)
+        self.recorded_point = True
+        self.get_logger().info(f'operating point recorded in {path}: {decision} decisions, '
+                               f'{pt.label()} (operating_point:=parameters uses the '
+                               'parameters instead)')
 
     def create_outputs(self) -> None:
         """Publishers, ``~/reset`` and the alarm heartbeat."""
@@ -228,6 +262,12 @@ class SlipDetectorNode(EventNode):
 
     # ---- parameters
     def validate_update(self, new: dict[str, Any]) -> str | None:
+        if getattr(self, 'recorded_point', False):
+            changed = [k for k in self.POINT_PARAMS if new[k] != self.values[k]]
+            if changed:
+                return (f'{", ".join(changed)}: the checkpoint\'s recorded operating point '
+                        'is in force; start the node with operating_point:=parameters to '
+                        'set the decision policy by parameters')
         try:
             operating_point(config_from(SlipConfig, new)).make_policy()
         except ValueError as exc:
@@ -236,7 +276,10 @@ class SlipDetectorNode(EventNode):
 
     def apply_update(self, new: dict[str, Any]) -> None:
         old = self.config
-        self.config = config_from(SlipConfig, new)
+        cfg = config_from(SlipConfig, new)
+        if self.recorded_point:   # the recorded policy stays (validate_update refuses it)
+            cfg = replace(cfg, **{k: getattr(old, k) for k in self.POINT_PARAMS})
+        self.config = cfg
         pol = operating_point(self.config).make_policy()
         if self.engine.policy.alarm:   # the alarm stays as it is under the new policy
             pol.alarm = True
@@ -254,6 +297,7 @@ class SlipDetectorNode(EventNode):
                 ('alarms_raised', str(self.alarms)),
                 ('window_bins', str(self.engine.window)), ('stride', str(self.engine.stride)),
                 ('decision', self.engine.decision), ('policy', self.config.policy),
+                ('operating_point', 'checkpoint' if self.recorded_point else 'parameters'),
                 ('late_events', str(self.engine.late_events))]
 
 
