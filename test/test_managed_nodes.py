@@ -4,14 +4,44 @@ Fast DDS, this session's domain): configure -> activate -> decisions flow -> dea
 -> no output -> cleanup, and a configure that fails on a bad checkpoint."""
 from __future__ import annotations
 
+from contextlib import contextmanager
+import threading
 import time
 
 import numpy as np
 import pytest
 
-from nodegraph import spinning  # noqa: I100 - test helper beside this file
-
 pytestmark = pytest.mark.ros
+
+
+@contextmanager
+def spinning(context, *nodes):
+    """Spin ``nodes`` on ONE SingleThreadedExecutor thread, as the executables do
+    (``main_for``). A MultiThreadedExecutor can build its wait set from another thread
+    while a transition destroys a subscription's QoS event handler, and rclpy 7.1.6 then
+    raises InvalidHandle in the spin thread."""
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=context)
+    for n in nodes:
+        ex.add_node(n)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set() and context.ok():
+            ex.spin_once(timeout_sec=0.05)
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    try:
+        yield ex
+    finally:
+        stop.set()
+        th.join(2.0)
+        for n in nodes:
+            if hasattr(n, 'shutdown'):
+                n.shutdown()
+        ex.shutdown(timeout_sec=0.1)
+        for n in nodes:
+            n.destroy_node()
 
 
 def _call(node, srv_type, name: str, request, timeout: float = 30.0):
@@ -85,7 +115,7 @@ def test_slip_detector_lifecycle_over_services(rclpy_context):
         DiagnosticArray, '/diagnostics',
         lambda m: diag.update({'last': diagnostics_dict(m.status[0])}), output_qos(10))
     pub = client.create_publisher(PointCloud2, '/tactile/events', output_qos(1000))
-    with spinning(rclpy_context, node, client, threads=3):
+    with spinning(rclpy_context, node, client):
         assert _state(client, 'slip_detector') == 'unconfigured'
         assert node.engine is None
         assert _change(client, 'slip_detector', Transition.TRANSITION_CONFIGURE)
@@ -139,7 +169,7 @@ def test_failed_configure_stays_unconfigured_with_the_reason(rclpy_context, tmp_
         level = int.from_bytes(st.level, 'little') if isinstance(st.level, bytes) else st.level
         diag['last'] = (int(level), st.message, diagnostics_dict(st))
     client.create_subscription(DiagnosticArray, '/diagnostics', on_diag, output_qos(10))
-    with spinning(rclpy_context, node, client, threads=3):
+    with spinning(rclpy_context, node, client):
         assert not _change(client, 'classifier', Transition.TRANSITION_CONFIGURE)
         assert _state(client, 'classifier') == 'unconfigured'
         assert node.engine is None

@@ -18,6 +18,11 @@ transitions run the plain node's construction steps
 * **shutdown**: from any state, then the process exits.
 
 ``/diagnostics`` is published in every state (key ``lifecycle_state``).
+
+Spin them on a ``SingleThreadedExecutor`` (as the executables do): deactivate and cleanup
+destroy entities, and with a ``MultiThreadedExecutor`` rclpy 7.1.6 can build its wait set
+in another thread from a QoS event handler being destroyed and raise ``InvalidHandle``
+there.
 """
 from __future__ import annotations
 
