@@ -625,7 +625,7 @@ class EventNode(Node):
     #: the process's GIL switch interval (s) once the worker runs (see start_worker)
     GIL_SWITCH_S = 0.0001
     #: at most this many queued packets are decided together when the worker is behind
-    MAX_BATCH = 32
+    MAX_BATCH = 128
     #: ... and never across a silence longer than this (grasp boundaries stay visible)
     BATCH_GAP_NS = 50_000_000
 
