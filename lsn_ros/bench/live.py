@@ -565,14 +565,19 @@ def _bench_rss(args: argparse.Namespace, env: dict[str, str], domain: int,
             if not probe.wait_for(lambda: all(seen(n) >= n_pk for n in names), 60.0):
                 raise RuntimeError(f'{exe} saw only {[seen(n) for n in names]} of the '
                                    f'{n_pk} packets within 60 s')
+            time.sleep(1.0)   # the queued ones decided, the counters published
             out[exe] = {**_memory_mb(proc.pid),
-                        'lost_before_node': {n: _lost(probe.diag(n)) for n in names}}
+                        'lost_before_node': {n: _lost(probe.diag(n)) for n in names},
+                        'dropped_queue_full': {n: int(_f(probe.diag(n),
+                                                         'packets_dropped_queue_full') or 0)
+                                               for n in names}}
         finally:
             probe.close()
             stop_node(proc)
         print(f'  memory {exe:14s} RSS {out[exe]["rss_mb"]:.0f} MB, peak '
-              f'{out[exe]["peak_mb"]:.0f} MB ({" + ".join(names)}; packets lost before '
-              f'the node: {out[exe]["lost_before_node"]})', flush=True)
+              f'{out[exe]["peak_mb"]:.0f} MB ({" + ".join(names)}; of {n_pk} packets lost '
+              f'before the node {out[exe]["lost_before_node"]}, dropped by the full queue '
+              f'{out[exe]["dropped_queue_full"]})', flush=True)
     for key in ('rss_mb', 'peak_mb'):
         out[f'separate_{key}'] = out['classifier'][key] + out['slip_detector'][key]
     print(f'  memory of the pair: one process {out["perception"]["peak_mb"]:.0f} MB peak, '
