@@ -2,11 +2,13 @@
 or send-on-delta frames -> drop-oldest queue -> worker thread), ``/diagnostics`` and a
 ``main`` that shuts down cleanly on Ctrl-C (ros2/demos style).
 
-The subscription callback only stamps the receipt time and enqueues the message (a
-bounded, drop-oldest :class:`~lsn_ros.engine.DropOldestQueue`, cf. ros-perception's
-``BufferQueue``); one worker thread decodes, runs the engine and publishes, so a burst
-far above capacity costs a counter, not memory, and the executor keeps serving
-parameters, services and timers.
+The subscription callback stamps the receipt time and, unless it can decide a packet at
+once (nothing queued), enqueues it (a bounded, drop-oldest
+:class:`~lsn_ros.engine.DropOldestQueue`, cf. ros-perception's ``BufferQueue``), together
+with the serialized messages already waiting in the subscription; one worker thread
+decodes, runs the engine and publishes, deciding a backlog in runs, so a burst far above
+capacity costs a counter, not memory, and the executor keeps serving parameters,
+services and timers.
 """
 from __future__ import annotations
 
