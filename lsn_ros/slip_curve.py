@@ -348,7 +348,7 @@ def robustness_table(ck: Any, point: OperatingPoint, *, corners: dict[str, Any] 
     """The model at ``point`` on synthetic held-out streams of each sensor of ``corners``
     (default :func:`robustness_corners`): ``per_class`` slip and stable episodes each,
     generated from ``seed`` and written as bags under ``work`` (a temporary folder when
-    None).
+    None), judged by :func:`operating_curve` (the live engine's alarms).
 
     Returns:
         One row per corner: ``corner``, ``sensor`` (its ranges), ``recall``,
@@ -359,7 +359,6 @@ def robustness_table(ck: Any, point: OperatingPoint, *, corners: dict[str, Any] 
     import tempfile
     from dataclasses import asdict as dc_asdict
     from lsn_ros.data import synth
-    from .evaluate import evaluate_slip_stream
     corners = corners if corners is not None else robustness_corners()
     rows = []
     with tempfile.TemporaryDirectory(dir=work) as tmp:
@@ -369,8 +368,7 @@ def robustness_table(ck: Any, point: OperatingPoint, *, corners: dict[str, Any] 
             bag = synth.write_slip_bag(Path(tmp) / f'corner{i}', eps,
                                        gap_ns=int(spec.gap_s * 1e9),
                                        packet_ns=2 * spec.bin_ns)
-            r = evaluate_slip_stream(ck, [bag], stride=point.stride, decision=decision,
-                                     policy=point.make_policy())
+            r = operating_curve(ck, [bag], [point], decision=decision)[0]
             fa = r['false_alarms_per_stable_window']
             rows.append({'corner': name, 'sensor': dc_asdict(sensor),
                          'recall': r['recall'], 'detected': r['detected'],
