@@ -30,6 +30,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-sklearn</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <!-- rosdep keys, as found in ros/rosdistro rosdep/python.yaml (checked Dec 2026):
        - torch: the only key is python3-pytorch-pip (pip: torch), and it is an alias of
          migrate_eol_2025_04_30_python3_pytorch_pip, i.e. scheduled for removal; there is

@@ -35,7 +35,7 @@ ROSDEP_KEYS = {
     'ament_index_python': 'ament_index_python', 'launch': 'launch',
     'launch_ros': 'launch_ros', 'numpy': 'python3-numpy', 'yaml': 'python3-yaml',
     'tqdm': 'python3-tqdm', 'matplotlib': 'python3-matplotlib',
-    'sklearn': 'python3-sklearn', 'torch': 'python3-pytorch-pip',
+    'sklearn': 'python3-sklearn', 'scipy': 'python3-scipy', 'torch': 'python3-pytorch-pip',
 }
 #: imports without a rosdep key (package.xml says why): pip name pinned in requirements*
 PIP_ONLY = {'rosbags': 'rosbags', 'threadpoolctl': 'threadpoolctl',
