@@ -7,7 +7,7 @@ does not depend on the alarm policy, so one replay at ``stride = 1`` records it
 :class:`OperatingPoint`) is then simulated on those traces (:func:`simulate_rises`),
 exactly as the live :class:`~lsn_ros.engine.SlipEngine` would decide: the same
 probabilities at the same bins, the same policy objects. :func:`operating_curve` judges
-each point from the true onsets (:func:`lsn_ros.evaluate.slip_stream_metrics`) and
+each point from the true onsets (:func:`lsn_ros.slip_metrics.slip_stream_metrics`) and
 :func:`pick_operating_point` chooses one on validation streams.
 """
 from __future__ import annotations
@@ -199,7 +199,7 @@ def operating_curve(ck: Any, bags: Sequence[str | os.PathLike],
     """
     from .data import bags as bagmod
     from .data.bags import find_bags
-    from .evaluate import _shifted_episode, slip_stream_metrics
+    from .slip_metrics import _shifted_episode, slip_stream_metrics
     points = list(points) if points is not None else default_grid()
     eps_all, traces_all = [], []
     offset = 0
@@ -286,7 +286,6 @@ def plot_curve(rows: Sequence[dict[str, Any]], path: str | os.PathLike, *,
                picked: dict[str, Any] | None = None, title: str = '') -> Path:
     """Scatter of every operating point (false alarms per 100 stable windows against
     onset → alarm latency p50 and p99), the Pareto front joined; written to ``path``."""
-    from .evaluate import _save_figure
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -306,7 +305,12 @@ def plot_curve(rows: Sequence[dict[str, Any]], path: str | os.PathLike, *,
     ax.set_xscale('symlog', linthresh=1.0)
     ax.legend(fontsize=8)
     ax.set_title(title or 'slip operating points')
-    return _save_figure(fig, path)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
 
 def robustness_corners(ranges: Any = None, beyond: float = 0.5) -> dict[str, Any]:
