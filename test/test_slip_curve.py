@@ -259,3 +259,39 @@ def test_node_and_eval_take_the_recorded_operating_point(slip_ckpt, tmp_path, rc
     eng_rec = json.loads((tmp_path / 'e.json').read_text())['slip_stream']['engine']
     assert (eng_rec['decision'], eng_rec['stride']) == ('window', 3)
     assert 'CusumPolicy' in eng_rec['policy']
+
+
+@pytest.mark.parametrize('decision', ['window', 'stream'])
+def test_stream_decisions_equal_the_offline_scores(slip_ckpt, decision):
+    """A live SlipEngine fed 2 ms packets decides, at every bin, what the model says
+    offline: on the last W bins (window) or on the streamer's bins zero-padded to W
+    (stream, the windows it was trained on: Alg. 1's running output)."""
+    import torch
+
+    from lsn_ros import engine as eng
+    from lsn_ros.data.binning import bin_events
+    from lsn_ros.engine import slip_probability
+    ck, _, _ = slip_ckpt
+    ep = synth.generate_slip(synth.SlipSpec(per_class=1), 9)[0]
+    e = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=1, decision=decision,
+                       lag_ns=0)
+    got = []
+    for t0 in range(0, ep.duration_ns - 2 * MS, 2 * MS):
+        part = ep.events[(ep.events['t'] >= t0) & (ep.events['t'] < t0 + 2 * MS)]
+        got += [(d.t_ns // MS, d.probability) for d in e.push(part, t0)]
+    W = ck.model.n_steps
+    x = torch.from_numpy(bin_events(ep.events, ck.binning, 0,
+                                    n_bins=got[-1][0]).astype(np.float32))[None]
+    assert len(got) > 100
+    for k, p in got[::7]:
+        if decision == 'window':
+            win = x[..., k - W:k]
+        else:   # the older streamer's age: they start at bins 0 and W/2, and each
+            # decides at age W before it restarts
+            age = max((k - s) % W or W for s in (0, W // 2) if k > s)
+            win = torch.zeros_like(x[..., :W])
+            win[..., :age] = x[..., k - age:k]
+        with torch.no_grad():   # the running output (eq. 20) after the bins seen
+            res = ck.model.running_output(ck.model(win), W if decision == 'window' else age)
+        want = slip_probability(res.scores[0].numpy(), e.slip_index)
+        assert p == pytest.approx(want, abs=1e-6), k
