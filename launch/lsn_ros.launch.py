@@ -1,12 +1,12 @@
-"""Launch the lsn_ros perception nodes with their params files.
+r"""Launch the lsn_ros perception nodes with their params files.
 
     ros2 launch lsn_ros lsn_ros.launch.py
-    ros2 launch lsn_ros lsn_ros.launch.py namespace:=left_hand use_sim_time:=true \\
+    ros2 launch lsn_ros lsn_ros.launch.py namespace:=left_hand use_sim_time:=true \
         events_topic:=/left_hand/tactile/events
-    ros2 launch lsn_ros lsn_ros.launch.py mode:=perception \\
+    ros2 launch lsn_ros lsn_ros.launch.py mode:=perception \
         classifier_checkpoint:=/models/my_objects.pt global_frames:=tactile_sensor_link
     ros2 launch lsn_ros lsn_ros.launch.py mode:=managed autostart:=true log_level:=debug
-    ros2 launch lsn_ros lsn_ros.launch.py enable_classifier:=false input_type:=frames \\
+    ros2 launch lsn_ros lsn_ros.launch.py enable_classifier:=false input_type:=frames \
         frames_topic:=/driver/taxels
 
 ``mode`` picks the executables (``lib/lsn_ros/<executable>``):

@@ -1,9 +1,9 @@
-"""Two grippers, each with its own tactile driver: lsn_ros.launch.py twice, in the
+r"""Two grippers, each with its own tactile driver: lsn_ros.launch.py twice, in the
 namespaces ``left_gripper`` and ``right_gripper``.
 
     ros2 launch lsn_ros two_grippers.launch.py
-    ros2 launch lsn_ros two_grippers.launch.py mode:=perception \\
-        left_global_frames:=left_tactile_link right_global_frames:=right_tactile_link \\
+    ros2 launch lsn_ros two_grippers.launch.py mode:=perception \
+        left_global_frames:=left_tactile_link right_global_frames:=right_tactile_link \
         left_classifier_params:=/robot/config/left_classifier.yaml
 
 Each gripper's nodes read ``<namespace>/tactile/events`` (its driver's topic, remap with

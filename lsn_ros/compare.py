@@ -1,4 +1,4 @@
-"""Paired comparison of a model against a baseline (the linear anchor) on the same rounds.
+r"""Paired comparison of a model against a baseline (the linear anchor) on the same rounds.
 
 ``lsn-ros crossval`` records (``crossval_*.json``) name the split that each round tested on
 by the dataset, its size and class subset, the number of rounds, the test fraction, the
@@ -12,10 +12,10 @@ For the paired differences :math:`d_i` (model − baseline, percentage points) o
 
 .. math::
 
-    \\bar d \\pm t_{1 - \\alpha/2,\\, n-1} \\, s_d / \\sqrt{n}
+    \bar d \pm t_{1 - \alpha/2,\, n-1} \, s_d / \sqrt{n}
 
 is the paired t interval (:math:`s_d` the sample standard deviation, ddof 1), and the
-paired bootstrap interval is the :math:`\\alpha/2` and :math:`1 - \\alpha/2` quantiles of
+paired bootstrap interval is the :math:`\alpha/2` and :math:`1 - \alpha/2` quantiles of
 the mean over ``n_boot`` resamples of the rounds with replacement (seeded, so the same
 records give the same interval).
 

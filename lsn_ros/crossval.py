@@ -375,8 +375,9 @@ def job_plan(rounds: Sequence[int], jobs: int, cpus: int) -> list[list[dict[str,
     ``len(rounds) // jobs * jobs`` rounds (round-robin), ``cpus // jobs`` threads each;
     phase 2: the remaining rounds one per part, sharing all ``cpus``.
 
-    >>> job_plan([0, 1, 2, 3, 4], 2, 2)
-    [[{'rounds': [0, 2], 'threads': 1}, {'rounds': [1, 3], 'threads': 1}], [{'rounds': [4], 'threads': 2}]]
+    >>> job_plan([0, 1, 2, 3, 4], 2, 2)  # doctest: +NORMALIZE_WHITESPACE
+    [[{'rounds': [0, 2], 'threads': 1}, {'rounds': [1, 3], 'threads': 1}],
+     [{'rounds': [4], 'threads': 2}]]
     """
     rounds, jobs, cpus = list(rounds), max(1, int(jobs)), max(1, int(cpus))
     n_full = len(rounds) // jobs * jobs

@@ -9,6 +9,7 @@ import os
 import torch
 import torch.distributed as dist
 
+
 @dataclass
 class DistInfo:
     """This process's place in a (possibly single-process) run."""

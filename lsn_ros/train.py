@@ -356,8 +356,8 @@ def _new_state(model: TactileModel, loop: _Loop) -> _FitState:
     model.to(loop.device).train()
     opt = make_optimizer([p for p in model.parameters() if p.requires_grad], loop.recipe)
     state = _FitState(model=model, opt=opt, sched=make_scheduler(opt, loop.recipe),
-               hist=History(recipe=loop.recipe, seed=loop.seed, selected=loop.select,
-                            precision_choice=loop.precision_choice))
+                      hist=History(recipe=loop.recipe, seed=loop.seed, selected=loop.select,
+                                   precision_choice=loop.precision_choice))
     if loop.opts.ema:
         state.ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     return state
@@ -643,6 +643,7 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
         _fit_closed_form(full, meta, out, sources=sources, seed=seed, val_frac=val_frac,
                          task=task, main=info.main)
         return out
+
     def epoch_end(h: History) -> None:
         save(state_path, h, h.train_state())
         if log_dir is not None and info.main:

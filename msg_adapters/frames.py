@@ -75,12 +75,12 @@ def frame_to_multiarray(frame: np.ndarray, types: Any, *, label: str = 'taxels')
 
 
 class SendOnDeltaEncoder:
-    """Send-on-delta encoder: frames (L,) at times t → events.
+    r"""Send-on-delta encoder: frames (L,) at times t → events.
 
     .. math::
-        e_l(t) = \\begin{cases} (t, l, 1) & u_l(t) - r_l > \\theta \\\\
-                 (t, l, 0) & r_l - u_l(t) > \\theta \\end{cases}, \\qquad
-        r_l \\leftarrow u_l(t) \\text{ when } e_l(t) \\text{ fires}
+        e_l(t) = \begin{cases} (t, l, 1) & u_l(t) - r_l > \theta \\
+                 (t, l, 0) & r_l - u_l(t) > \theta \end{cases}, \qquad
+        r_l \leftarrow u_l(t) \text{ when } e_l(t) \text{ fires}
 
     Args:
         n_taxels: L.

@@ -1,4 +1,4 @@
-"""Derive the second dataset of issue 12: Objects-v0 restricted to its harder half of
+r"""Derive the second dataset of issue 12: Objects-v0 restricted to its harder half of
 classes, defined without any test split.
 
 "Harder" = lowest per-class validation accuracy (ties: lower mean probability of the true
@@ -6,7 +6,7 @@ class) of the linear anchor on a 20 % validation split carved from round 0's *tr
 part (5-round stratified 80/20 protocol, seed 0), with the anchor configuration chosen by
 that round's own validation grid. The test part of round 0 is never touched.
 
-    python scripts/derive_hard_classes.py EV_OBJECTS_DIR \\
+    python scripts/derive_hard_classes.py EV_OBJECTS_DIR \
         [--out docs/results/objects_v0_hard_classes.json]
 
 Then: ``lsn-ros crossval --tactilesgnet DIR --class-subset $(ids) ...``.

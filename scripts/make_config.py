@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""Write the ROS params files ``config/<node>.yaml`` from the nodes' declared parameters.
+r"""Write the ROS params files ``config/<node>.yaml`` from the nodes' declared parameters.
 
 Every parameter a node declares (``lsn_ros.nodes.common.COMMON_PARAMS`` and the node
 module's ``PARAMS``) appears with its default and its description as a comment, in the
 ROS 2 params-file format, so a user copies the file and edits values::
 
     lsn-ros run classifier --ros-args --params-file config/classifier.yaml
-    ros2 run lsn_ros classifier --ros-args --params-file \\
+    ros2 run lsn_ros classifier --ros-args --params-file \
         $(ros2 pkg prefix lsn_ros)/share/lsn_ros/config/classifier.yaml
 
 The node key is ``/**/<node>``: the file applies to the node under any namespace

@@ -334,7 +334,7 @@ def validation_section(res: Path) -> list[str]:
             where = f'{r["dataset"]}, {r["epochs"]} epochs'
             if b is None:
                 verdicts.append(f'{where}: ' + ('a baseline only' if r.get('note') else
-                                                 'no matching baseline'))
+                                                'no matching baseline'))
                 wins.append(False)
                 continue
             step = 1.0 / r['n_val']

@@ -510,7 +510,6 @@ def logreg_baseline(tr, va, te, classes, te_kinds) -> dict:
     """Logistic regression on chunked counts: chunks k and C picked on validation
     (standardised with the training part), evaluated on the held-out set."""
     import warnings
-    import numpy as np
     from sklearn.linear_model import LogisticRegression
     best = None
     for k in (1, 5, 10, 25):
@@ -537,7 +536,6 @@ def train_slip(out_dir: Path, work: Path, *, epochs: int | None = None,
                keep_dir: Path | None = None) -> dict:
     """Train the slip candidates and references, pick and write ``slip.pt`` + card."""
     import shutil
-    import numpy as np
     from lsn_ros import datasets, train
     from lsn_ros.bench.models import slip_stream_cost
     from lsn_ros.checkpoint import load_checkpoint
@@ -725,7 +723,7 @@ def train_slip_stream(out_dir: Path, work: Path, *, epochs: int | None = None,
     from lsn_ros.bench.models import slip_stream_cost
     from lsn_ros.checkpoint import load_checkpoint
     from lsn_ros.datasets import carve_validation
-    from lsn_ros.data import bags as bagmod, synth
+    from lsn_ros.data import synth
     from lsn_ros.data.layout import neutouch
     spec = SLIP_STREAM
     ntr = per_class or spec['train_per_class']

@@ -1,4 +1,4 @@
-"""Validation-only comparison of Hybrid_LIF_GNN's finger layouts on two-finger data
+r"""Validation-only comparison of Hybrid_LIF_GNN's finger layouts on two-finger data
 (issue 12: ``finger_layout='nodes'`` (78 nodes x 2 features, one MST per pad, today's
 default) vs ``'stacked'`` (the reference's 39 nodes x 4 features, one MST)).
 
@@ -9,7 +9,7 @@ rosbag2 bag, read back through ``BagDataset`` (the product path), carved 80/20
 test split: nothing here is held out for a final number, and the validation accuracy
 decides nothing by itself (a default changes only with evidence on real data too).
 
-    nice -n 10 python scripts/validate_finger_layout.py --epochs 15 \\
+    nice -n 10 python scripts/validate_finger_layout.py --epochs 15 \
         --json-dir docs/results/validation
 
 writes ``synth2f_hybrid_lif_gnn_<tag>.json`` per layout (tag ``base`` = 'nodes', the

@@ -1,4 +1,4 @@
-"""Validation-only recipe comparison (issue 12 item 3): never touches a test split.
+r"""Validation-only recipe comparison (issue 12 item 3): never touches a test split.
 
 Round 0 of the 5-round stratified 80/20 protocol (seed 0) gives a training part; it is
 carved 80/20 (stratified, :func:`lsn_ros.datasets.carve_validation`, seed 0) into a
@@ -6,8 +6,8 @@ fitting part and a validation part. The model is trained on the fitting part wit
 recipe overrides given, and the validation accuracy is logged every epoch. The test part
 of round 0 is never loaded into the run.
 
-    python scripts/validate_recipe.py --tactilesgnet DIR --model hybrid_lif_gnn \\
-        --tag dropout0.2 --dropout 0.2 --epochs 15 [--class-subset 0 1 ...] \\
+    python scripts/validate_recipe.py --tactilesgnet DIR --model hybrid_lif_gnn \
+        --tag dropout0.2 --dropout 0.2 --epochs 15 [--class-subset 0 1 ...] \
         --json docs/results/validation/<dataset>_<model>_<tag>.json
 
 The flags after the data ones are ``lsn-ros train``'s recipe flags (``--dropout``,

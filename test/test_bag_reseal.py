@@ -102,7 +102,7 @@ def test_relabel_and_trim_are_reported(tmp_path, capsys):
 
 
 def test_reseal_refuses_a_bag_whose_storage_disagrees_with_its_metadata(bag, tmp_path,
-                                                                         capsys):
+                                                                        capsys):
     """Lost messages with a stale metadata.yaml are damage, not an edit: not resealed."""
     import shutil
 

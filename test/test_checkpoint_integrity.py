@@ -136,7 +136,7 @@ def test_an_edited_optimiser_tensor_is_refused_when_resuming(trained_ckpt, tmp_p
 
 
 def test_a_stripped_hash_is_refused_and_a_legacy_file_warns_once(trained_ckpt, tmp_path,
-                                                                   caplog, capsys):
+                                                                 caplog, capsys):
     raw = torch.load(trained_ckpt, weights_only=True)
     del raw['integrity']
     stripped = _resave_raw(raw, tmp_path / 'stripped.pt')

@@ -156,7 +156,8 @@ def test_empty_window_reported_or_refused(tmp_path):
     with pytest.warns(UserWarning, match=r"b at t=1700000010000000000 ns .* has no events"):
         ds = BagDataset([p], CFG)
     assert len(ds) == 2 and len(ds.report) == 1 and 'has no events' in ds.report[0].what
-    with pytest.raises(bags.BagError, match=r"window 'a' \[1700000010\.000, 1700000010\.500\) s has no events on "
+    with pytest.raises(bags.BagError,
+                       match=r"window 'a' \[1700000010\.000, 1700000010\.500\) s has no events on "
                        r"/tactile/events \(the bag's events span \[1700000000\.001, "):
         BagDataset([p], CFG, on_error='raise')
 

@@ -69,7 +69,7 @@ def _pc2_raw(taxels, *, frame_id, stamp_ns, taxel_datatype=4, polarity=None):
                                ('polarity', 4 + tdt.itemsize, 2))]
     sec, nsec = divmod(stamp_ns, S)
     hdr = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=sec,
-                                                                         nanosec=nsec),
+                                                                          nanosec=nsec),
                                    frame_id=frame_id)
     msg = T[PC2](header=hdr, height=1, width=n, fields=fields, is_bigendian=False,
                  point_step=12, row_step=12 * n, data=buf.view(np.uint8).reshape(-1),
@@ -97,7 +97,7 @@ def test_stray_packet_a_day_later_is_bounded_not_a_memory_blow_up(tmp_path):
     for k in range(2):
         lo, hi = np.searchsorted(ev['t'], [marks[k][0], marks[k + 1][0]])
         np.testing.assert_array_equal(ds.x[k].numpy(), bin_events(ev[lo:hi], ds.binning,
-                                                                   marks[k][0]))
+                                                                  marks[k][0]))
     with pytest.raises(bags.BagError, match=r"b at t=1700000002000000000 ns .*window 'c' "
                                             r"lasts 86400 s"):
         BagDataset([p], OPEN, on_error='raise')
@@ -164,7 +164,7 @@ def test_offline_taxels_checked_like_live_and_counted(tmp_path):
     for k, (start, _) in enumerate(marks):
         lo, hi = np.searchsorted(ev['t'], [start, start + S // 2])
         np.testing.assert_array_equal(ds.x[k].numpy(), bin_events(ev[lo:hi], ds.binning,
-                                                                   start))
+                                                                  start))
     by = {i.reason: i for i in ds.report}
     assert set(by) == {'taxel_out_of_range', 'bad_polarity'}
     assert by['taxel_out_of_range'].count == 2 and by['taxel_out_of_range'].value == 65539
@@ -395,7 +395,7 @@ def test_absurd_packet_stamp_skipped_and_counted(tmp_path):
     assert len(ds) == 2 and [i.reason for i in ds.report] == ['stamp_skew']
     lo, hi = np.searchsorted(ev['t'], [marks[0][0], marks[0][0] + S // 2])
     np.testing.assert_array_equal(ds.x[0].numpy(), bin_events(ev[lo:hi], ds.binning,
-                                                               marks[0][0]))
+                                                              marks[0][0]))
     with pytest.raises(bags.BagError, match='stamp_skew'):
         BagDataset([p], CFG, on_error='raise')
 

@@ -190,7 +190,7 @@ def test_find_order_env_then_shared_then_cache(tmp_path, monkeypatch):
 
 
 def test_missing_dataset_skips_with_the_fetch_command_or_fails_under_ci(tmp_path,
-                                                                       monkeypatch):
+                                                                        monkeypatch):
     import conftest
     monkeypatch.setattr(fetch, 'SHARED_DATA', tmp_path / 'shared' / 'data')
     monkeypatch.setenv('LSN_ROS_DATA', str(tmp_path / 'data'))

@@ -72,7 +72,7 @@ def test_events_are_plausible(pair_grasps):
 def test_order_pair_defeats_counts_but_not_time(pair_grasps):
     cfg = synth.binning_for('objects', PAIR)
     counts, coarse, _, y = _features(pair_grasps, cfg, [c.name for c in
-                                                       synth.object_classes(PAIR)])
+                                                        synth.object_classes(PAIR)])
     acc_counts, acc_time = _ridge_cv(counts, y), _ridge_cv(coarse, y)
     assert acc_counts < 0.75, acc_counts      # chance is 0.5
     assert acc_time > 0.85, acc_time

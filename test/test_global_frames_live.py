@@ -116,7 +116,7 @@ def test_the_driver_frame_is_decided_with_global_frames_and_refused_without(dete
 
 
 def test_a_checkpoint_trained_with_global_frames_serves_the_driver_frame(rclpy_context,
-                                                                        tmp_path):
+                                                                         tmp_path):
     """Training and serving agree: a classifier started with a checkpoint trained with
     ``--global-frames`` and no ``global_frames`` parameter takes the driver's packets."""
     import rclpy

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from lsn_ros.checkpoint import CheckpointError
 from lsn_ros.data.layout import (check_same_layout, layout_from_yaml_dict,
                                  layout_mismatch, layout_names, layout_to_yaml,
                                  LayoutError, load_layout_file, neutouch, require_coords,
@@ -87,7 +86,7 @@ BAD_DOCS = [
     (skin_doc(taxels='108'), 'taxels must be a whole number'),
     (skin_doc(taxels=True), 'taxels must be a whole number'),
     (skin_doc(coordinates=[[0.0, 0.0]] * 107 + [[1.0]]), r'coordinates\[107\] must be '
-                                                          r'\[x, y\]'),
+                                                         r'\[x, y\]'),
     (skin_doc(coordinates=[[0.0, float('nan')]] + skin_coords()[1:].tolist()),
      r'coordinates\[0\] is not finite'),
     (skin_doc(coordinates=[[0.0, 0.0]] * 108), 'taxels 0 and 1 .finger 0. share the '
@@ -233,7 +232,7 @@ def test_convert_aces_refuses_a_layout_that_is_not_2x39(tmp_path):
 # ------------------------------------------------------------------ node parameter
 @pytest.mark.ros
 def test_node_layout_parameter_refuses_a_layout_other_than_the_checkpoints(domain_id,
-                                                                             tmp_path):
+                                                                           tmp_path):
     """``layout`` (read-only, '' = the checkpoint's): a built-in name or a YAML file; one
     that differs from the checkpoint's, or is invalid, exits 2 with one line (all cases
     start in parallel); the checkpoint's own layout starts and exits cleanly."""
@@ -339,7 +338,7 @@ def _train(skin_bags, capsys, model, bag, layout, out, *extra):
 
 
 def test_108_taxels_train_and_eval_a_graph_model_with_a_layout_file(skin_bags, skin_gnn,
-                                                                     capsys, tmp_path):
+                                                                    capsys, tmp_path):
     from lsn_ros.checkpoint import load_checkpoint, read_raw
     from lsn_ros.data.dataset import BagDataset
     from lsn_ros.datasets import binning_for

@@ -40,6 +40,8 @@ SLIP, TUNED, OBJ = 'slip', 'tuned', 'objects'
 
 @dataclass
 class Graph:
+    """A running node graph: the probe node, node processes and their logs by name."""
+
     probe: Any
     procs: dict[str, subprocess.Popen]
     logs: dict[str, Path]

@@ -26,6 +26,8 @@ OBJ_NS, SLIP_NS = 'objects', 'slip'
 
 @dataclass
 class Graph:
+    """A running node graph: the probe node, node processes and their logs by name."""
+
     probe: Any
     procs: dict[str, subprocess.Popen]
     logs: dict[str, Path]

@@ -8,7 +8,6 @@ its syntax tree; the params files start the real nodes.
 from __future__ import annotations
 
 import ast
-import os
 from pathlib import Path
 import re
 import subprocess
@@ -278,7 +277,7 @@ def _module_constant(tree: ast.Module, name: str):
             return ast.literal_eval(node.value)
         if isinstance(node, ast.Assign) and any(
                 isinstance(t, ast.Tuple) and name in [e.id for e in t.elts
-                                                       if isinstance(e, ast.Name)]
+                                                      if isinstance(e, ast.Name)]
                 for t in node.targets):
             t = next(t for t in node.targets if isinstance(t, ast.Tuple))
             names = [e.id for e in t.elts]

@@ -104,7 +104,7 @@ def test_fit_records_the_choice_and_an_explicit_fp32_run_is_bitwise_the_default(
     m0, h0 = _trained({})
     m1, h1 = _trained({'precision': 'fp32'})
     assert all(torch.equal(a, b) for a, b in zip(m0.state_dict().values(),
-                                                  m1.state_dict().values()))
+                                                 m1.state_dict().values()))
     assert [e['loss'] for e in h0.epochs] == [e['loss'] for e in h1.epochs]
     assert h1.precision_choice['precision'] == 'fp32'
     assert h1.precision_choice['requested'] == 'fp32'

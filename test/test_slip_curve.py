@@ -202,7 +202,8 @@ def test_eval_prints_the_curve_and_writes_its_plot(slip_ckpt, tmp_path, capsys):
     res = json.loads(out.read_text())
     assert 'CusumPolicy' in res['slip_stream']['engine']['policy']
     curve = res['slip_curve']
-    assert len(curve['points']) == len(sc.default_grid()) and curve['fa_budget_per_100_windows'] == 50
+    assert len(curve['points']) == len(sc.default_grid())
+    assert curve['fa_budget_per_100_windows'] == 50
     picked = curve['picked']
     assert picked is None or (picked['false_alarms_per_stable_window'] <= 0.5
                               and picked['recall'] >= sc.MIN_RECALL)

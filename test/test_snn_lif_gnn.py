@@ -257,7 +257,6 @@ def test_stacked_finger_layout_is_the_reference_cat_with_one_mst_over_a_pad():
 
 
 def test_stacked_differs_from_nodes_and_one_finger_stacked_is_nodes():
-    x = (torch.rand(2, 78, C, 8, generator=torch.Generator().manual_seed(3)) < 0.3).float()
     nodes, stacked = _build_two(), _build_two(finger_layout='stacked')
     assert nodes.s_fc1.in_features == 78 * 64 and stacked.s_fc1.in_features == 39 * 64
     with pytest.raises(RuntimeError):  # a stacked state dict does not fit a nodes model

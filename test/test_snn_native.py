@@ -115,6 +115,7 @@ def test_fresh_cache_builds_and_loads(tmp_path):
     assert rec['source_sha256'] == _sha(Path(native.__file__).with_name('_kernels.c'))
     assert not [f for f in cache.iterdir() if f.name.startswith('.')]   # no temp file left
 
+
 def test_verified_library_is_reused_as_it_is(tmp_path, monkeypatch):
     monkeypatch.setenv('LSN_ROS_CACHE', str(tmp_path))
     so, note, _ = native._build(native._compiler())
@@ -393,7 +394,7 @@ def test_hybrid_lif_gnn_bf16_training_step_is_bitwise_the_cast_path(casts_around
 @pytest.mark.parametrize('bf16', [False, True])
 @pytest.mark.parametrize('with_state', [False, True])
 def test_lif_inference_keeps_no_history_and_equals_the_training_path(bf16, with_state,
-                                                                   monkeypatch):
+                                                                     monkeypatch):
     """Without autograd, lif_seq keeps one row of potentials and no checkpoint: the
     spikes and the last state must be bitwise those of the training path (which keeps
     checkpoints for the BPTT), in the LLIF order and from a state."""
@@ -501,7 +502,7 @@ def test_lif_sequence_split_over_threads_is_bitwise_one_thread(dtype, monkeypatc
 @pytest.mark.parametrize('dtype', [torch.float32, torch.bfloat16])
 @pytest.mark.parametrize('values', [1 << 16, 4 * 32])      # m = 11 (one segment), m = 3
 def test_checkpointed_bptt_is_bitwise_the_stored_potential_bptt(dtype, values, casts_around,
-                                                              monkeypatch):
+                                                                monkeypatch):
     """Training keeps the potentials of every m-th visited step only and recomputes each
     segment per column block in the backward: spikes, the last state and every gradient
     (the state's included) must be bitwise those of the path that keeps all potentials,

@@ -59,7 +59,7 @@ def test_iir_state_equals_convolution_with_the_kernels():
     i = _rand_current(n, 5, seed=1)
     z, _ = scan(srm_step, i, P)
     eps, eta = psp_kernel(n, P, dtype=torch.float64), refractory_kernel(n, P,
-                                                                       dtype=torch.float64)
+                                                                        dtype=torch.float64)
     for k in range(n):   # explicit sums: u[k] = sum_j eps(k-j) i[j] + sum_j eta(k-j) z[j]
         u = sum(eps[k - j] * i[j] for j in range(k + 1)) + \
             sum(eta[k - j] * z[j] for j in range(k))

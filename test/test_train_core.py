@@ -480,7 +480,7 @@ def test_ema_weights_are_the_final_and_evaluated_model():
     fit(a, tr, seed=2, recipe={'ema': 0.0})
     fit(b, tr, seed=2)
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(),
-                                                  b.state_dict().values()))
+                                                 b.state_dict().values()))
 
 
 def test_hidden_dropout_only_in_training_and_zeroes_spikes():
@@ -563,7 +563,7 @@ def test_accuracy_passes_use_the_models_eval_batch_size(monkeypatch):
     seen = []
     fwd = type(m).forward
     monkeypatch.setattr(type(m), 'forward', lambda self, x: (seen.append(len(x)),
-                                                            fwd(self, x))[1])
+                                                             fwd(self, x))[1])
     monkeypatch.setattr(type(m), 'EVAL_BATCH_SIZE', 5)
     c, n = predict_tensor_set(m, ds)
     assert n == len(ds) and seen == [5] * (len(ds) // 5) + [len(ds) % 5] * (len(ds) % 5 > 0)

@@ -14,6 +14,8 @@ from lsn_ros.snn.registry import _REGISTRY, register
 
 
 class TinyRate(TactileModel):
+    """The tiny two-branch model of this module's docstring; input ``x (N, L, C, T)``."""
+
     TRAIN_DEFAULTS = {'optimizer': 'adam', 'amsgrad': True, 'lr': 0.05, 'weight_decay': 0.0,
                       'batch_size': 8, 'epochs': 6, 'lr_step': 3, 'lr_gamma': 0.5}
 

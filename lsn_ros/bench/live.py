@@ -559,6 +559,7 @@ def _bench_rss(args: argparse.Namespace, env: dict[str, str], domain: int,
             stream, n_pk = _Stream(n_taxels), int(seconds * 1e3)
             per = max(1, int(round(args.latency_rate * 1e-3)))
             _send_paced(pub, lambda: stream.packet(per, 1_000_000), n_pk, 1e-3)
+
             def seen(n: str) -> int:   # taken, or lost before the node (counted)
                 return int(_f(probe.diagnostics[n], 'packets_received') or 0) + _lost(
                     probe.diagnostics[n])

@@ -418,9 +418,9 @@ def pyg_table(args: argparse.Namespace) -> int:
         import os
         from pathlib import Path
         settings = {k: getattr(args, k) for k in ('batch', 'locations', 'steps', 'classes',
-                                                   'rate', 'precision', 'threads', 'clock',
-                                                   'pyg_reps', 'naive_reps', 'seed',
-                                                   'model_arg', 'breakdown')}
+                                                  'rate', 'precision', 'threads', 'clock',
+                                                  'pyg_reps', 'naive_reps', 'seed',
+                                                  'model_arg', 'breakdown')}
         rec = {'kind': 'bench models: training step vs PyTorch Geometric',
                'model': 'hybrid_lif_gnn', 'settings': settings, 'rows': rows,
                'torch': torch.__version__, 'torch_geometric': torch_geometric.__version__,

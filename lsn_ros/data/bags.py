@@ -379,7 +379,7 @@ class EventBagWriter:
             cuts = np.flatnonzero(pk[1:] != pk[:-1]) + 1
             bounds = np.r_[0, cuts, part.shape[0]]
             chunks += [(int(part['t'][a]), fid, part[a:b]) for a, b in zip(bounds[:-1],
-                                                                          bounds[1:])]
+                                                                           bounds[1:])]
         chunks.sort(key=lambda c: c[0])
         for _, fid, chunk in chunks:
             self.write_packet(chunk, fid)

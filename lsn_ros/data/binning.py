@@ -1,4 +1,4 @@
-"""Events → spike tensors, exactly as the NeuTouch preprocessing published with VT-SNN.
+r"""Events → spike tensors, exactly as the NeuTouch preprocessing published with VT-SNN.
 
 Rule (clear-nus/VT_SNN ``vtsnn/preprocess.py``, ``TactileData.binarize``): the window
 ``[t0, t0 + T·Δ)`` is cut into T bins of duration Δ (``bin_duration_s``; 0.02 s for the
@@ -6,8 +6,8 @@ object tasks, 0.001 s for slip), ``T = floor(window / Δ)``; channel (l, c) fire
 when its number of events in that bin *exceeds* ``threshold``:
 
 .. math::
-    x_{l,c,k} = \\mathbb{1}\\big[\\#\\{e : l_e = l,\\ p_e = c,\\
-                t_0 + k\\Delta \\le t_e < t_0 + (k+1)\\Delta\\} > \\theta\\big]
+    x_{l,c,k} = \mathbb{1}\big[\#\{e : l_e = l,\ p_e = c,\
+                t_0 + k\Delta \le t_e < t_0 + (k+1)\Delta\} > \theta\big]
 
 VT-SNN uses θ = 1 on the raw NeuTouch stream (a cell needs ≥ 2 events in a bin). A 0/1
 dataset converted to one event per active cell (``lsn-ros convert tactilesgnet``) is

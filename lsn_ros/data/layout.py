@@ -529,7 +529,7 @@ def _yaml_frames(doc: dict, fingers: int) -> tuple[list[str], tuple[str, ...]]:
         raise LayoutError(f'global_frames must be a non-empty list of frame ids, got {glob!r}')
     if tuple(glob) == DEFAULT_GLOBAL_FRAMES and RESERVED_FRAME in frames:
         raise LayoutError(f'frame id {RESERVED_FRAME!r} is reserved for packets of global '
-                  'locations (global_frames); name the fingers otherwise')
+                          'locations (global_frames); name the fingers otherwise')
     try:
         glob = check_global_frames(list(glob), frames, 'global_frames')
     except LayoutError as exc:

@@ -21,7 +21,6 @@ import os
 from pathlib import Path
 import sys
 import tempfile
-from typing import Any
 
 from . import bags
 

@@ -1,10 +1,10 @@
-"""The synthetic NeuTouch-like sensor: the embedded default dataset (``lsn-ros synth``).
+r"""The synthetic NeuTouch-like sensor: the embedded default dataset (``lsn-ros synth``).
 
 A physically plausible generator of raw tactile events for two NeuTouch fingertips
 (39 taxels each, the TactileSGNet layout in mm, :func:`~lsn_ros.data.layout.neutouch`).
 Each taxel l has a pressure signal :math:`p_l(t)` simulated on a fine time grid; the
 sensor emits events by level crossing (like NeuTouch's ACES encoding): whenever
-:math:`\\lfloor p_l/\\delta + o_l \\rfloor` steps up (down), one ON (OFF) event per level,
+:math:`\lfloor p_l/\delta + o_l \rfloor` steps up (down), one ON (OFF) event per level,
 at a uniformly jittered time inside the step; plus Poisson noise events on every channel.
 Everything is drawn from ``numpy.random.default_rng(seed)``: same seed, same bag.
 

@@ -125,7 +125,7 @@ class ClassifierNode(EventNode):
         self.pub_scores = self.make_publisher(Float32MultiArray, '~/class_scores', qos)
         self.pub_final = self.make_publisher(String, '~/final_class', qos)
         self.pub_final_stamped = self.make_publisher(DiagnosticArray,
-                                                       '~/final_class_stamped', qos)
+                                                     '~/final_class_stamped', qos)
         if self.config.grasp_mode == 'topic':
             self.control_sync_s = float(self.values['grasp_sync_s'])
             self.create_subscription(Bool, 'grasp_active', self._on_grasp, qos)

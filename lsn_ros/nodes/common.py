@@ -184,7 +184,8 @@ def sensor_params(task_file: str, what: str) -> tuple[Param, ...]:
               read_only=True, lo=0.0, hi=10.0),
         Param('lag_s', -1.0, 'how late (s) a packet may arrive after its bin ended '
               '(fingers publish separate packets); -1 = automatic: for multi-finger '
-              'sensors 0.01 or one bin, whichever is longer, else 0', read_only=True, lo=-1.0, hi=10.0),
+              'sensors 0.01 or one bin, whichever is longer, else 0', read_only=True,
+              lo=-1.0, hi=10.0),
     )
 
 
@@ -573,10 +574,10 @@ class EventNode(Node):
             for tag, v in zip(('p50', 'p99', 'p999'), st.percentiles_ms((50, 99, 99.9))):
                 kv.append((f'stage.{name}_{tag}_ms', f'{v:.3f}'))
         return kv + [('inline_packets', str(self.inline_packets)),
-                ('input_qos', f'{q.reliability.name} {q.history.name} {q.depth}'),
-                ('input_publishers_seen', str(self._seq.tracks_opened)),
-                ('packets_held_stamp_check', str(self._guard.held)),
-                ('last_clock_jump_s', f'{self._guard.last_jump_ns / 1e9:.6f}')]
+                     ('input_qos', f'{q.reliability.name} {q.history.name} {q.depth}'),
+                     ('input_publishers_seen', str(self._seq.tracks_opened)),
+                     ('packets_held_stamp_check', str(self._guard.held)),
+                     ('last_clock_jump_s', f'{self._guard.last_jump_ns / 1e9:.6f}')]
 
     def _on_clock_jump(self, first: Any) -> None:
         """A confirmed clock jump; ``first`` is the first packet on the new clock."""

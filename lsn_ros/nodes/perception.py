@@ -1,6 +1,6 @@
-"""``perception``: the classifier and the slip detector in ONE process.
+r"""``perception``: the classifier and the slip detector in ONE process.
 
-    ros2 run lsn_ros perception --ros-args --params-file classifier.yaml \\
+    ros2 run lsn_ros perception --ros-args --params-file classifier.yaml \
         --params-file slip_detector.yaml -r tactile/events:=/hand/tactile/events
     lsn-ros run perception --ros-args -p classifier:grasp_mode:=topic
 

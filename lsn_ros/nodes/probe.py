@@ -85,8 +85,8 @@ class Probe:
             for st in msg.status:
                 self.diagnostics[st.name.split(':', 1)[0]] = {
                     **diagnostics_dict(st), '_level': str(int.from_bytes(st.level, 'little')
-                                                           if isinstance(st.level, bytes)
-                                                           else st.level),
+                                                          if isinstance(st.level, bytes)
+                                                          else st.level),
                     '_message': st.message, '_hardware_id': st.hardware_id,
                     '_t': str(time.perf_counter())}
 

@@ -81,6 +81,8 @@ PARAMS = (
 
 @dataclass(frozen=True)
 class ReplayConfig:
+    """The replay node's parameters (see ``PARAMS`` for meaning, units and defaults)."""
+
     bag: str
     events_topic: str
     label_topic: str
@@ -140,11 +142,14 @@ def load_bag(path: str, events_topic: str = '', label_topic: str = ''
 
 
 class ReplayNode(Node):
+    """Publishes one bag's event packets, labels and grasp windows as live topics (see
+    the module docstring); ``load_bag`` refuses a bag it cannot replay."""
+
     def __init__(self, **kwargs: Any):
         super().__init__('replay', **kwargs)
         self.config = config_from(ReplayConfig, declare(self, PARAMS))
         self.events, self.windows = load_bag(self.config.bag, self.config.events_topic,
-                                                self.config.label_topic)
+                                             self.config.label_topic)
         qos = output_qos(self.config.depth)
         self.pub_events = self.create_publisher(PointCloud2, 'tactile/events', qos)
         self.pub_label = self.create_publisher(String, 'tactile/label', output_qos(100))

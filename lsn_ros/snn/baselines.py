@@ -275,12 +275,12 @@ def chunk_matrix(n_steps: int, n_chunks: int) -> Tensor:
 
 @register('anchor')
 class LinearAnchor(_ANNBase):
-    """The strong linear anchor: standardised (log-)counts per (taxel, polarity) in
+    r"""The strong linear anchor: standardised (log-)counts per (taxel, polarity) in
     ``n_chunks`` equal time chunks -> one linear layer (multinomial logistic regression).
 
     .. math::
-        f = \\frac{g(x W_{chunks}) - \\mu}{\\sigma}, \\qquad
-        \\mathrm{scores} = f A^\\top + b, \\qquad g = \\log(1 + \\cdot) \\text{ or id}
+        f = \frac{g(x W_{chunks}) - \mu}{\sigma}, \qquad
+        \mathrm{scores} = f A^\top + b, \qquad g = \log(1 + \cdot) \text{ or id}
 
     ``mu`` / ``sigma`` are persistent buffers (set by :meth:`set_standardisation`, saved in
     the checkpoint). Fitted in closed loop by :func:`lsn_ros.anchor.fit_anchor`

@@ -1,4 +1,4 @@
-"""Synaptic operations and compute energy from measured spike rates (paper Sec. "Energy
+r"""Synaptic operations and compute energy from measured spike rates (paper Sec. "Energy
 Efficiency").
 
 For each synaptic layer ``l`` (a :class:`~lsn_ros.snn.base.SynLayer` from
@@ -6,10 +6,10 @@ For each synaptic layer ``l`` (a :class:`~lsn_ros.snn.base.SynLayer` from
 spike rate F of its presynaptic spikes:
 
 .. math::
-    F_1^{(l)} = \\frac{1}{T}\\sum_t \\frac{\\#\\text{spikes at } t}{\\#\\text{neurons}},\\quad
-    F_2^{(l)} = \\frac{1}{N}\\sum_n \\frac{\\#\\text{spikes at } n}{\\#\\text{neurons}},
+    F_1^{(l)} = \frac{1}{T}\sum_t \frac{\#\text{spikes at } t}{\#\text{neurons}},\quad
+    F_2^{(l)} = \frac{1}{N}\sum_n \frac{\#\text{spikes at } n}{\#\text{neurons}},
 
-    OP_{Hybrid} = \\sum_l M^{(l)} C^{(l)} F_1^{(l)} T + \\sum_{l'} M^{(l')} C^{(l')}
+    OP_{Hybrid} = \sum_l M^{(l)} C^{(l)} F_1^{(l)} T + \sum_{l'} M^{(l')} C^{(l')}
     F_2^{(l')} N,
 
 and the ANN with the same structure does ``M·C`` MACs per step (``Σ M·C·steps`` in all).

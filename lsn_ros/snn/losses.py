@@ -71,10 +71,10 @@ def desired_counts(y: Tensor, n_classes: int, target_true: float, target_false: 
 
 def spike_count_loss(counts: Tensor, y: Tensor, target_true: float, target_false: float
                      ) -> Tensor:
-    """Spike-count loss (eq. 17), batch mean.
+    r"""Spike-count loss (eq. 17), batch mean.
 
     .. math::
-        \\mathcal{L} = \\frac{1}{2} \\sum_k \\Big(\\sum_\\nu o_k(\\nu) - \\hat{c}_k\\Big)^2
+        \mathcal{L} = \frac{1}{2} \sum_k \Big(\sum_\nu o_k(\nu) - \hat{c}_k\Big)^2
 
     Args:
         counts: ``(N, K)`` output spike counts (summed over time T for Tactile-SNN, over the
@@ -94,11 +94,11 @@ def spike_count_loss(counts: Tensor, y: Tensor, target_true: float, target_false
 def weighted_spike_count_loss(counts_time: Tensor, counts_location: Tensor, y: Tensor,
                               target_true: float, target_false: float, lam: float = 1.0
                               ) -> Tensor:
-    """λ-weighted spike-count loss of Hybrid_SRM_FC (eq. 18), batch mean.
+    r"""λ-weighted spike-count loss of Hybrid_SRM_FC (eq. 18), batch mean.
 
     .. math::
-        \\mathcal{L}_1 = \\frac{1}{2} \\sum_k \\Big(\\big(\\sum_t o_k(t)
-            + \\lambda \\sum_l o_k(l)\\big) - \\hat{c}_k\\Big)^2
+        \mathcal{L}_1 = \frac{1}{2} \sum_k \Big(\big(\sum_t o_k(t)
+            + \lambda \sum_l o_k(l)\big) - \hat{c}_k\Big)^2
 
     Args:
         counts_time: ``(N, K)`` TSRM output counts over T.
@@ -116,13 +116,13 @@ def weighted_spike_count_loss(counts_time: Tensor, counts_location: Tensor, y: T
 
 def slayer_spike_count_loss(o_seq: Tensor, y: Tensor, target_true: float,
                             target_false: float, psp: Tensor) -> Tensor:
-    """SLAYER's ``numSpikes`` loss (slayerPytorch ``spikeLoss.numSpikes``, Ts = 1, the
+    r"""SLAYER's ``numSpikes`` loss (slayerPytorch ``spikeLoss.numSpikes``, Ts = 1, the
     whole window as target region), **summed** over the batch as SLAYER does.
 
     .. math::
-        e_k[t] = \\big(\\varepsilon * (o_k - \\mathrm{sg}(o_k))\\big)[t]
-                 + \\frac{\\mathrm{sg}(c_k) - \\hat{c}_k}{S}, \\qquad
-        \\mathcal{L} = \\frac{1}{2} \\sum_{n, k, t} e_k[t]^2
+        e_k[t] = \big(\varepsilon * (o_k - \mathrm{sg}(o_k))\big)[t]
+                 + \frac{\mathrm{sg}(c_k) - \hat{c}_k}{S}, \qquad
+        \mathcal{L} = \frac{1}{2} \sum_{n, k, t} e_k[t]^2
 
     (``sg`` = no gradient: SLAYER computes the count error in numpy). The value is
     ``Σ (c - ĉ)² / (2 S)``; the gradient w.r.t. ``o_k[τ]`` is
@@ -166,10 +166,10 @@ def smoothed_one_hot(y: Tensor, n_classes: int, smoothing: float = 0.0,
 
 def mse_one_hot_loss(out: Tensor, y: Tensor, *, reduction: str = 'mean',
                      smoothing: float = 0.0) -> Tensor:
-    """MSE between the decision vector and the one-hot label (eq. 19).
+    r"""MSE between the decision vector and the one-hot label (eq. 19).
 
     .. math::
-        \\mathcal{L}_2 = \\lVert y - O' \\rVert^2
+        \mathcal{L}_2 = \lVert y - O' \rVert^2
 
     Args:
         out: ``(N, K)`` decision vector ``O'`` (firing rates).

@@ -60,7 +60,7 @@ _ARCH_FLAGS = ['-march=native']
 _LOG = logging.getLogger(__name__)
 _lock = threading.Lock()
 _state: dict[str, Any] = {'lib': None, 'held': None, 'tried': False,
-                         'why': 'not loaded yet'}
+                          'why': 'not loaded yet'}
 _SUFFIX = {torch.float32: ('f32', ctypes.c_float), torch.float64: ('f64', ctypes.c_double)}
 
 
@@ -137,7 +137,7 @@ def _private_cache() -> tuple[Path, str | None]:
 def _arch_flags() -> list[str]:
     """The CPU-tuning flags of this build (none with ``LSN_ROS_NATIVE_ARCH=0``)."""
     off = os.environ.get('LSN_ROS_NATIVE_ARCH', '1').strip().lower() in ('0', 'false', 'no',
-                                                                        'off')
+                                                                         'off')
     return [] if off else list(_ARCH_FLAGS)
 
 
@@ -297,7 +297,7 @@ def lib() -> ctypes.CDLL | None:
             return _state['lib']
         try:
             if os.environ.get('LSN_ROS_NATIVE', '1').strip().lower() in ('0', 'false', 'no',
-                                                                          'off'):
+                                                                         'off'):
                 raise RuntimeError('disabled by LSN_ROS_NATIVE=0')
             cc = _compiler()
             if cc is None:

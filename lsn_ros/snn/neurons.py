@@ -1,4 +1,4 @@
-"""Spiking neurons written once, run along any axis (time or location).
+r"""Spiking neurons written once, run along any axis (time or location).
 
 A neuron is a pure step function ``step(x, state, p) -> (z, state)`` on ``(N, *)``
 tensors (Norse style); ``state`` may be ``None`` (the step makes its zero state), a
@@ -14,8 +14,8 @@ There is no class per variant or per order: the axis and the order are arguments
 LIF (STBP, eqs. 7, 10, 13, 14 of Kang et al.):
 
 .. math::
-    u[\\nu] = \\mathrm{decay}\\, u[\\nu-1]\\,(1 - o[\\nu-1]) + I[\\nu], \\qquad
-    o[\\nu] = H(u[\\nu] - u_{th}),
+    u[\nu] = \mathrm{decay}\, u[\nu-1]\,(1 - o[\nu-1]) + I[\nu], \qquad
+    o[\nu] = H(u[\nu] - u_{th}),
 
 with ``nu = t`` (TLIF, eq. 13) or ``nu = l`` in location order (LLIF, eq. 14), and the
 rectangular STBP surrogate ``dH/du = 1`` where ``|u - u_th| < a``, else 0.
@@ -171,10 +171,10 @@ def spike_fn(v: Tensor, p: LIFParameters) -> Tensor:
 
 def lif_step(i: Tensor, state: LIFState | None, p: LIFParameters = LIFParameters()
              ) -> tuple[Tensor, LIFState]:
-    """One LIF step (eqs. 13 / 14).
+    r"""One LIF step (eqs. 13 / 14).
 
     .. math::
-        v = \\mathrm{decay}\\, v_{prev} (1 - z_{prev}) + i, \\qquad z = H(v - u_{th})
+        v = \mathrm{decay}\, v_{prev} (1 - z_{prev}) + i, \qquad z = H(v - u_{th})
 
     Args:
         i: ``(N, *)`` input current ``I`` at this time step / location.
@@ -464,10 +464,10 @@ ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
 
 def recurrent_step(i: Tensor, state: Tensor | None, p: RecurrentParameters
                    ) -> tuple[Tensor, Tensor]:
-    """The recurrent-GNN unit: eqs. 13 / 14 with an activation instead of spikes.
+    r"""The recurrent-GNN unit: eqs. 13 / 14 with an activation instead of spikes.
 
     .. math::
-        v = \\mathrm{decay}\\, v_{prev} + i, \\qquad o = \\mathrm{act}(v)
+        v = \mathrm{decay}\, v_{prev} + i, \qquad o = \mathrm{act}(v)
 
     The spike reset factor ``(1 - o_prev)`` is dropped: with real-valued outputs it is not
     a reset (and with ``linear`` it would make the recurrence a quadratic map).

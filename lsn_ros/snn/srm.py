@@ -1,4 +1,4 @@
-"""The SRM neuron (TSRM / LSRM of Kang et al., eqs. 1-4, 11-12), SLAYER flavour.
+r"""The SRM neuron (TSRM / LSRM of Kang et al., eqs. 1-4, 11-12), SLAYER flavour.
 
 One pure step function, :func:`srm_step`, scanned along any axis by
 :func:`lsn_ros.snn.neurons.scan`: along time it is the **TSRM** neuron (eqs. 1, 2, 11),
@@ -8,15 +8,15 @@ along the location axis in a location order it is the **LSRM** neuron (eqs. 3, 4
 Membrane potential (eq. 2 / 4 / 11 / 12) with ``nu`` = t (TSRM) or l (LSRM):
 
 .. math::
-    u[\\nu] = \\sum_{\\nu^f < \\nu} \\eta(\\nu - \\nu^f)
-             + \\sum_j w_j \\sum_{s \\le \\nu} \\varepsilon(\\nu - s)\\, x_j[s], \\qquad
-    o[\\nu] = H(u[\\nu] - \\theta)
+    u[\nu] = \sum_{\nu^f < \nu} \eta(\nu - \nu^f)
+             + \sum_j w_j \sum_{s \le \nu} \varepsilon(\nu - s)\, x_j[s], \qquad
+    o[\nu] = H(u[\nu] - \theta)
 
 with the SRM-alpha kernels sampled every ``Ts`` (SLAYER ``_calculateAlphaKernel``):
 
 .. math::
-    \\varepsilon(s) = \\frac{s}{\\tau_{sr}} e^{1 - s/\\tau_{sr}}, \\qquad
-    \\eta(s) = -\\mathrm{scale_{ref}}\\,\\theta\\,\\frac{s}{\\tau_{ref}} e^{1 - s/\\tau_{ref}}.
+    \varepsilon(s) = \frac{s}{\tau_{sr}} e^{1 - s/\tau_{sr}}, \qquad
+    \eta(s) = -\mathrm{scale_{ref}}\,\theta\,\frac{s}{\tau_{ref}} e^{1 - s/\tau_{ref}}.
 
 Both kernels are ``c * k * a**k`` sequences (``k = s / Ts``), i.e. the impulse response of
 an exact 2nd-order IIR filter: with ``a = exp(-Ts / tau)``,
@@ -163,13 +163,13 @@ def _zero_state(i: Tensor) -> SRMState:
 
 def srm_step(i: Tensor, state: SRMState | None, p: SRMParameters = SRMParameters()
              ) -> tuple[Tensor, SRMState]:
-    """One SRM step (eqs. 11 / 12) with explicit state; the unit :func:`scan` runs.
+    r"""One SRM step (eqs. 11 / 12) with explicit state; the unit :func:`scan` runs.
 
     .. math::
-        g &\\leftarrow a (g + h), \\quad h \\leftarrow a h + i, \\quad
-        g_r \\leftarrow a_r (g_r + h_r) \\\\
-        u &= c\\, g + c_r\\, g_r, \\quad o = H(u - \\theta), \\quad
-        h_r \\leftarrow a_r h_r + o
+        g &\leftarrow a (g + h), \quad h \leftarrow a h + i, \quad
+        g_r \leftarrow a_r (g_r + h_r) \\
+        u &= c\, g + c_r\, g_r, \quad o = H(u - \theta), \quad
+        h_r \leftarrow a_r h_r + o
 
     Args:
         i: ``(N, *)`` synaptic input ``sum_j w_ij x_j`` at this time step / location.

@@ -172,7 +172,7 @@ class SRMFCBase(TactileModel):
             self.lsrm = SpikingFC(n_steps, hidden, n_classes, self.p, weight_scale)
             taxels = graphs.location_order(location_order, n_locations, taxels_per_finger,
                                            seed=order_seed)
-            sites = [l * n_channels + c for l in taxels for c in range(n_channels)]
+            sites = [t * n_channels + c for t in taxels for c in range(n_channels)]
             self.register_buffer('site_order', torch.tensor(sites, dtype=torch.long),
                                  persistent=False)
 
@@ -295,8 +295,8 @@ class SRMFCBase(TactileModel):
                    for k in ('o1', 'o2') if k in out.extra]
             o_seq = torch.cat(seq, 0)
             return losses.slayer_spike_count_loss(o_seq, y, self.target_true,
-                                                   self.target_false,
-                                                   psp_kernel(o_seq.shape[0], self.p))
+                                                  self.target_false,
+                                                  psp_kernel(o_seq.shape[0], self.p))
         if self.loss_scale != 'paper':
             raise ValueError(f"loss_scale must be 'paper' or 'slayer', got "
                              f'{self.loss_scale!r}')

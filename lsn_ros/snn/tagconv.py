@@ -1,15 +1,15 @@
-"""TAGConv (Du et al., topology adaptive GCN) with a dense normalised adjacency.
+r"""TAGConv (Du et al., topology adaptive GCN) with a dense normalised adjacency.
 
 Same maths as ``torch_geometric.nn.TAGConv(in, out, K, bias=True, normalize=True)``:
 
 .. math::
-    \\mathrm{out} = \\sum_{k=0}^{K} (\\hat A^k X) W_k + b, \\qquad
-    \\hat A = D^{-1/2} A D^{-1/2}
+    \mathrm{out} = \sum_{k=0}^{K} (\hat A^k X) W_k + b, \qquad
+    \hat A = D^{-1/2} A D^{-1/2}
 
 where ``A[target, source] = 1`` per edge (messages flow source -> target), ``D`` is the
 in-degree of the *target* nodes, no self loops are added, and ``deg^{-1/2}`` of a node
 with no incoming edge is 0 (``gcn_norm(..., add_self_loops=False)``). The powers
-``\\hat A^0..\\hat A^K`` are precomputed once (a buffer), so a layer applied to all time
+``\hat A^0..\hat A^K`` are precomputed once (a buffer), so a layer applied to all time
 steps (or all locations) of a batch at once is one ``einsum`` and one ``Linear``. Tested
 equal to torch_geometric's TAGConv on random directed and undirected graphs.
 """
