@@ -44,6 +44,8 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-flake8</test_depend>
+  <test_depend>python3-pydocstyle</test_depend>
   <!-- test only, no rosdep key: torch-geometric (reference TAGConv), colcon (layout test);
        both pinned in requirements-test.txt -->
 
