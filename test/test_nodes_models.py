@@ -48,7 +48,7 @@ def test_default_model_loads_and_runs_one_step(task, monkeypatch):
     else:
         e = eng.SlipEngine(ck.model, ck.classes, ck.binning, stride=1)
         assert ck.classes[e.slip_index] in eng.SLIP_CLASS_NAMES
-        assert ck.model.n_steps == 150 and ck.binning.bin_duration_s == pytest.approx(1e-3)
+        assert ck.model.n_steps == 40 and ck.binning.bin_duration_s == pytest.approx(1e-3)
         frames = torch.zeros(1, L, 2)
         out = ck.model.streamer(1).step(frames)
         assert out.scores.shape == (1, len(ck.classes))
