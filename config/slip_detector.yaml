@@ -141,11 +141,12 @@
     # change at runtime)
     cusum_threshold: 4.0
     # "checkpoint": the decision policy the checkpoint records (decision, stride,
-    # policy and thresholds picked on validation by scripts/train_slip_early.py or
-    # lsn-ros eval --curve) when it records one, else the parameters; "parameters":
-    # always decision, stride, policy, on_threshold, off_threshold, debounce,
-    # cusum_drift and cusum_threshold (one of: checkpoint, parameters; read-only:
-    # set at start)
+    # policy and thresholds picked on validation by scripts/train_slip_early.py)
+    # when it records one and all of decision, stride, policy, on_threshold,
+    # off_threshold, debounce, cusum_drift and cusum_threshold are at their defaults
+    # (setting one, at start or at run time, hands the policy to the parameters);
+    # "parameters": always those parameters (one of: checkpoint, parameters; read-
+    # only: set at start)
     operating_point: 'checkpoint'
     # republish the current alarm state this often (range [0.01, 3600]; can change
     # at runtime)

@@ -214,7 +214,7 @@ def test_eval_prints_the_curve_and_writes_its_plot(slip_ckpt, tmp_path, capsys):
 def test_node_and_eval_take_the_recorded_operating_point(slip_ckpt, tmp_path, rclpy_context,
                                                          capsys):
     """A checkpoint that records its operating point is served at that point unless
-    operating_point:=parameters; while it is in force the node refuses policy changes."""
+    operating_point:=parameters or a policy parameter is set (at start or at run time)."""
     import shutil
 
     from rclpy.parameter import Parameter
@@ -236,11 +236,22 @@ def test_node_and_eval_take_the_recorded_operating_point(slip_ckpt, tmp_path, rc
         e = node.engine
         assert (e.decision, e.stride, type(e.policy)) == ('window', 3, CusumPolicy)
         assert (e.policy.drift, e.policy.threshold) == (0.5, 5.0)
-        res = node.set_parameters([Parameter('stride', value=4)])[0]
-        assert not res.successful and 'operating_point:=parameters' in res.reason
+        pol = e.policy   # another parameter keeps the recorded policy object
         assert node.set_parameters([Parameter('heartbeat_s', value=0.7)])[0].successful
-        assert e.stride == 3 and dict(node.diagnostic_values())['operating_point'] == \
+        assert e.policy is pol and dict(node.diagnostic_values())['operating_point'] == \
             'checkpoint'
+        # a policy parameter set at run time: the parameters decide from then on
+        assert node.set_parameters([Parameter('stride', value=4)])[0].successful
+        assert (e.decision, e.stride, type(e.policy)) == ('window', 4, SlipPolicy)
+        assert dict(node.diagnostic_values())['operating_point'] == 'parameters'
+    finally:
+        node.destroy_node()
+    # a policy parameter given at start (not its default) wins over the recorded point
+    node = SlipDetectorNode(context=rclpy_context, parameter_overrides=[
+        Parameter('checkpoint', value=str(rec)), Parameter('on_threshold', value=0.9)])
+    try:
+        assert (node.engine.decision, node.engine.stride) == ('stream', 10)
+        assert node.engine.policy.on_threshold == 0.9
     finally:
         node.destroy_node()
     node = SlipDetectorNode(context=rclpy_context, parameter_overrides=[

@@ -67,9 +67,10 @@ PARAMS = (
           lo=0.01, hi=1000.0),
     Param('operating_point', 'checkpoint', '"checkpoint": the decision policy the checkpoint '
           'records (decision, stride, policy and thresholds picked on validation by '
-          'scripts/train_slip_early.py or lsn-ros eval --curve) when it records one, else '
-          'the parameters; "parameters": always decision, stride, policy, on_threshold, '
-          'off_threshold, debounce, cusum_drift and cusum_threshold',
+          'scripts/train_slip_early.py) when it records one and all of decision, stride, '
+          'policy, on_threshold, off_threshold, debounce, cusum_drift and cusum_threshold '
+          'are at their defaults (setting one, at start or at run time, hands the policy to '
+          'the parameters); "parameters": always those parameters',
           read_only=True, choices=('checkpoint', 'parameters')),
     Param('heartbeat_s', 0.5, 'republish the current alarm state this often',
           lo=0.01, hi=3600.0),
@@ -176,9 +177,17 @@ class SlipDetectorNode(EventNode):
 
     def _use_recorded_point(self, ck: Any, path: str) -> None:
         """With ``operating_point:=checkpoint``, take the checkpoint's recorded decision
-        policy (if any) instead of the parameters of :data:`POINT_PARAMS`."""
+        policy (if any) instead of the parameters of :data:`POINT_PARAMS`, unless one of
+        those is set to other than its default (the user chose a policy)."""
         self.recorded_point = False
+        self._policy_values = {k: self.values[k] for k in self.POINT_PARAMS}
         if self.config.operating_point != 'checkpoint':
+            return
+        default = {p.name: p.default for p in self.PARAMS}
+        chosen = [k for k in self.POINT_PARAMS if self.values[k] != default[k]]
+        if chosen:
+            self.get_logger().info(f'{", ".join(chosen)} set: the decision policy comes '
+                                   'from the parameters, not from the checkpoint')
             return
         try:
             rec = checkpoint_point(ck.provenance)
@@ -193,8 +202,8 @@ class SlipDetectorNode(EventNode):
                               cusum_drift=pt.cusum_drift, cusum_threshold=pt.cusum_threshold)
         self.recorded_point = True
         self.get_logger().info(f'operating point recorded in {path}: {decision} decisions, '
-                               f'{pt.label()} (operating_point:=parameters uses the '
-                               'parameters instead)')
+                               f'{pt.label()} (setting any of {", ".join(self.POINT_PARAMS)} '
+                               'or operating_point:=parameters uses the parameters)')
 
     def create_outputs(self) -> None:
         """Publishers, ``~/reset`` and the alarm heartbeat."""
@@ -262,12 +271,6 @@ class SlipDetectorNode(EventNode):
 
     # ---- parameters
     def validate_update(self, new: dict[str, Any]) -> str | None:
-        if getattr(self, 'recorded_point', False):
-            changed = [k for k in self.POINT_PARAMS if new[k] != self.values[k]]
-            if changed:
-                return (f'{", ".join(changed)}: the checkpoint\'s recorded operating point '
-                        'is in force; start the node with operating_point:=parameters to '
-                        'set the decision policy by parameters')
         try:
             operating_point(config_from(SlipConfig, new)).make_policy()
         except ValueError as exc:
@@ -275,16 +278,26 @@ class SlipDetectorNode(EventNode):
         return None
 
     def apply_update(self, new: dict[str, Any]) -> None:
+        """A changed policy parameter replaces the policy (a recorded operating point too:
+        from then on the parameters decide); the read-only ``decision`` stays as built."""
         old = self.config
+        changed = [k for k in self.POINT_PARAMS if new[k] != self._policy_values[k]]
+        self._policy_values = {k: new[k] for k in self.POINT_PARAMS}
         cfg = config_from(SlipConfig, new)
-        if self.recorded_point:   # the recorded policy stays (validate_update refuses it)
+        if self.recorded_point and not changed:   # the recorded policy stays
             cfg = replace(cfg, **{k: getattr(old, k) for k in self.POINT_PARAMS})
+        cfg = replace(cfg, decision=old.decision)
         self.config = cfg
-        pol = operating_point(self.config).make_policy()
-        if self.engine.policy.alarm:   # the alarm stays as it is under the new policy
-            pol.alarm = True
-        self.engine.policy = pol
-        self.engine.stride = self.config.stride
+        if changed:
+            if self.recorded_point:
+                self.recorded_point = False
+                self.get_logger().warn(f'{", ".join(changed)} set: the recorded operating '
+                                       'point is replaced by the parameters')
+            pol = operating_point(self.config).make_policy()
+            if self.engine.policy.alarm:   # the alarm stays as it is under the new policy
+                pol.alarm = True
+            self.engine.policy = pol
+            self.engine.stride = self.config.stride
         if self.config.heartbeat_s != old.heartbeat_s:
             self._heartbeat.cancel()
             self.destroy_timer(self._heartbeat)
