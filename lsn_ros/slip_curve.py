@@ -442,3 +442,15 @@ def record_point(path: str | os.PathLike, decision: str, point: OperatingPoint) 
     prov = {**ck.provenance, CHECKPOINT_KEY: {'decision': decision, **point.as_dict()}}
     save_checkpoint(path, model=ck.model, classes=ck.classes, binning=ck.binning,
                     layout=ck.layout, location_order=ck.location_order, provenance=prov)
+
+
+def served_engine(ck: Any, *, lag_s: float = -1.0, gap_reset_s: float = 0.2) -> Any:
+    """The :class:`~lsn_ros.engine.SlipEngine` a slip_detector with default parameters
+    serves ``ck`` with: its recorded operating point (:func:`checkpoint_point`), else
+    stream decisions at the parameters' defaults (stride 10, debounce policy)."""
+    from . import engine as eng
+    decision, point = checkpoint_point(ck.provenance) or ('stream', OperatingPoint())
+    return eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=point.stride,
+                          decision=decision, policy=point.make_policy(),
+                          gap_reset_s=gap_reset_s,
+                          lag_ns=eng.default_lag_ns(ck.layout, lag_s, ck.binning))

@@ -35,13 +35,12 @@ def slip_raw(tmp_path_factory):
 
 
 def _reference(ck, raws) -> list[tuple[float, bool]]:
-    """(probability, alarm changed to) of each decision of a fresh engine pushed packet
-    by packet (None: the alarm did not change)."""
-    from lsn_ros import engine as eng
+    """(probability, alarm changed to) of each decision of a fresh engine, as the node
+    serves the checkpoint, pushed packet by packet (None: the alarm did not change)."""
     from lsn_ros.data.bags import event_decoder
+    from lsn_ros.slip_curve import served_engine
     from msg_adapters.cdr import pointcloud2_from_cdr
-    engine = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=10,
-                            lag_ns=eng.default_lag_ns(ck.layout, -1.0))
+    engine = served_engine(ck)   # the node's defaults: the checkpoint's operating point
     decode = event_decoder(ck.layout)
     out = []
     for raw in raws:

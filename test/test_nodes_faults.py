@@ -421,7 +421,8 @@ def test_a_queued_batch_with_empty_packets_closes_the_same_bins(rclpy_context, s
     counts = []
     for ns, batch in (('one_by_one', 1), ('batched', len(msgs))):
         node = SlipDetectorNode(context=rclpy_context, namespace=ns, parameter_overrides=[
-            Parameter('inline_decisions', value=False)])
+            Parameter('inline_decisions', value=False),
+            Parameter('operating_point', value='parameters')])   # as _reference decides
         try:
             t = time.perf_counter()
             for i in range(0, len(msgs), batch):
