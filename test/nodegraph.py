@@ -48,11 +48,13 @@ def running_nodes(specs: Mapping[str, Sequence[str]], env: dict[str, str], logdi
 @contextmanager
 def spinning(context: Any, *nodes: Any, threads: int = 2) -> Iterator[Any]:
     """Spin in-process ``nodes`` (lsn_ros nodes and plain driver nodes) on a
-    ``MultiThreadedExecutor`` in a background thread; on exit stop the thread, stop the
+    ``MultiThreadedExecutor`` of ``threads`` threads (0: one ``SingleThreadedExecutor``,
+    as the executables spin) in a background thread; on exit stop the thread, stop the
     lsn_ros nodes' workers (``shutdown()``), shut the executor down and destroy every
     node. Yields the executor."""
-    from rclpy.executors import MultiThreadedExecutor
-    ex = MultiThreadedExecutor(num_threads=threads, context=context)
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=context) if threads == 0 else \
+        MultiThreadedExecutor(num_threads=threads, context=context)
     for n in nodes:
         ex.add_node(n)
     stop = threading.Event()

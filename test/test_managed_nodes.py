@@ -4,44 +4,22 @@ Fast DDS, this session's domain): configure -> activate -> decisions flow -> dea
 -> no output -> cleanup, and a configure that fails on a bad checkpoint."""
 from __future__ import annotations
 
-from contextlib import contextmanager
-import threading
 import time
 
 import numpy as np
 import pytest
 
+import nodegraph  # noqa: I100 - test helper beside this file
+
 pytestmark = pytest.mark.ros
 
 
-@contextmanager
 def spinning(context, *nodes):
     """Spin ``nodes`` on ONE SingleThreadedExecutor thread, as the executables do
     (``main_for``). A MultiThreadedExecutor can build its wait set from another thread
     while a transition destroys a subscription's QoS event handler, and rclpy 7.1.6 then
     raises InvalidHandle in the spin thread."""
-    from rclpy.executors import SingleThreadedExecutor
-    ex = SingleThreadedExecutor(context=context)
-    for n in nodes:
-        ex.add_node(n)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set() and context.ok():
-            ex.spin_once(timeout_sec=0.05)
-    th = threading.Thread(target=spin, daemon=True)
-    th.start()
-    try:
-        yield ex
-    finally:
-        stop.set()
-        th.join(2.0)
-        for n in nodes:
-            if hasattr(n, 'shutdown'):
-                n.shutdown()
-        ex.shutdown(timeout_sec=0.1)
-        for n in nodes:
-            n.destroy_node()
+    return nodegraph.spinning(context, *nodes, threads=0)
 
 
 def _call(node, srv_type, name: str, request, timeout: float = 30.0):
