@@ -1,4 +1,4 @@
-"""The strong linear anchor (issue 12): the model a practitioner would try first.
+"""The strong linear anchor: the model a practitioner would try first.
 
 Standardised (log-)counts per (taxel, polarity) in k equal time chunks, multinomial
 logistic regression fitted to convergence (L-BFGS, scikit-learn). k, log-or-not and C are
@@ -22,7 +22,7 @@ import torch
 
 from .snn.baselines import LinearAnchor
 
-#: the validation grid (issue 12 item 1)
+#: the validation grid
 DEFAULT_GRID: dict[str, tuple[Any, ...]] = {
     'n_chunks': (1, 5, 10, 25), 'C': (0.01, 0.1, 1.0, 10.0), 'log': (True, False)}
 #: L-BFGS iterations (fitted to convergence: a fit that hits the cap is reported)

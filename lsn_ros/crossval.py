@@ -29,7 +29,7 @@ protocol: per round, its chunk count k, log-or-not and C are picked on a validat
 carved from the round's training part (``--anchor-val-frac``, 0.2) and it is refitted on
 the whole training part (no epochs); ``rounds[i]['anchor']`` records the grid and the choice.
 
-Derived datasets (issue 12 item 2, reproducible): ``--class-subset 3 5 ...`` keeps only
+Derived datasets (reproducible): ``--class-subset 3 5 ...`` keeps only
 those label ids (relabelled 0..k-1 in the given order, before the splits are drawn);
 ``--train-per-class N`` keeps N (seeded, stratified) samples per class of each round's
 training part (the test part is unchanged).
@@ -58,7 +58,7 @@ from .runlog import plot_curves, write_metrics_csv
 from .train import (add_run_flags, add_training_flags, fit, import_plugins, parse_model_args,
                     predict_tensor_set, print_config, recipe_from_args, write_config)
 
-#: keys every crossval JSON has (the contract of issue 5; make_results reads them)
+#: keys every crossval JSON has (the records' contract; make_results reads them)
 REQUIRED_KEYS = ('model', 'accuracy_mean', 'accuracy_std', 'accuracy_per_split',
                  'best_epoch_accuracy_mean', 'epochs', 'wall_time_s')
 

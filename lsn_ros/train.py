@@ -28,7 +28,7 @@ it natively, else fp32: :func:`lsn_ros.recipe.choose_precision`),
 0 = off). The recipe code lives in :mod:`lsn_ros.recipe`, the dataset helpers in
 :mod:`lsn_ros.datasets`; this module holds the epoch loop and ``lsn-ros train``.
 
-Generalisation levers (issue 12; all off by default, each ``lsn-ros train`` / ``crossval``
+Generalisation levers (all off by default, each ``lsn-ros train`` / ``crossval``
 flag of the same name): ``dropout`` p on the hidden spikes (models with a
 ``hidden_dropout`` attribute: the LIF-GNN and SRM families), ``label_smoothing`` ε of the
 MSE targets (LIF-GNN family), ``ema`` decay β (an exponential moving average of the

@@ -415,3 +415,13 @@ def test_two_grippers_launch_includes_the_main_launch_file_with_its_arguments():
     assert 'lsn_ros.launch.py' in _constants(tree) and LAUNCH.is_file()
     yamls = [c for c in _constants(tree) if c.endswith('.yaml')]
     assert yamls and all((CONFIG / y).is_file() for y in yamls), yamls
+
+
+def test_the_package_names_no_issue_numbers():
+    """Docstrings and comments state what the code promises; which issue asked for it
+    belongs in commits and docs, not in the code a reader has without the tracker."""
+    pat = re.compile(r'\bissues? [0-9]+\b', re.IGNORECASE)
+    hits = [f'{f.relative_to(ROOT)}:{i}' for d in ('lsn_ros', 'msg_adapters')
+            for f in sorted((ROOT / d).rglob('*.py'))
+            for i, line in enumerate(f.read_text().splitlines(), 1) if pat.search(line)]
+    assert not hits, f'issue numbers in the package: {hits[:10]}'

@@ -28,7 +28,7 @@ nodes in one process) and then the two node processes, each fed 3 s of 1 ms pack
 at <= 320 MB.
 
 Everything shares the CPU with the publisher (this process): on a 2-core machine with
-other jobs the numbers are pessimistic. Goals (issue 11): slip p99 <= 2 ms and p99.9 <= 5
+other jobs the numbers are pessimistic. Goals: slip p99 <= 2 ms and p99.9 <= 5
 ms, classifier p99 <= 2 ms, >= 1e7 events/s sustained per node.
 """
 from __future__ import annotations

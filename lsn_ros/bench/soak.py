@@ -1,4 +1,4 @@
-"""``lsn-ros bench soak``: both model nodes fed for minutes of sensor time (issue 11 item 5).
+"""``lsn-ros bench soak``: both model nodes fed for minutes of sensor time.
 
 ``classifier`` and ``slip_detector`` run as their own processes (shipped default models
 unless ``--objects-ckpt`` / ``--slip-ckpt``) on a domain id of our own with loopback-only
@@ -34,7 +34,7 @@ Reported per node (printed table + ``--json``):
   not know never break it.
 
 ``--short`` (a few seconds of sensor time at 1x) is what ``test/test_bench_soak.py`` runs:
-it checks the accounting, not timing. Goals (issue 11): RSS growth <= 5 % over >= 10 min
+it checks the accounting, not timing. Goals: RSS growth <= 5 % over >= 10 min
 of sensor time, no unexplained loss, <= 200 MB per model node.
 """
 from __future__ import annotations
@@ -62,7 +62,7 @@ _CDR_LE = b'\x00\x01'
 SHORT_SENSOR_S = 5.0
 #: default playback speed (x real time); ``--rate 4`` is the headroom goal
 DEFAULT_RATE = 1.0
-#: diagnostics keys that count packets lost before the node took them (issue 10 item 3);
+#: diagnostics keys that count packets lost before the node took them;
 #: any other integer key with "lost" in its name (and no ".") counts too
 LOST_KEYS = ('packets_lost_before_node', 'packets_lost', 'lost_before_node')
 

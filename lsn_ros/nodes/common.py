@@ -37,7 +37,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray
 
 # lsn_ros.engine (torch) is imported where the model nodes use it, so that replay,
-# which shares this module, starts without torch (issue 11: ~100 MB less RSS).
+# which shares this module, starts without torch.
 
 # --------------------------------------------------------------------------- parameters
 

@@ -13,7 +13,7 @@
 * ``logreg`` — plain multinomial logistic regression on binned spike counts: per
   (taxel, polarity) the spike count in each of ``n_windows`` equal time windows,
   ``log1p``, one linear layer, cross-entropy, trained by the epoch loop (Adam).
-* ``anchor`` — the strong linear anchor (issue 12): the same kind of features
+* ``anchor`` — the strong linear anchor: the same kind of features
   (``n_chunks`` equal time chunks, optionally ``log1p``), **standardised** with the
   training set's mean / std (buffers), one linear layer. Its weights are not trained by
   the epoch loop: :func:`lsn_ros.anchor.fit_anchor` fits them to convergence (L-BFGS,

@@ -475,7 +475,7 @@ class SRMFCStreamer(Streamer):
 class HybridSRMFC(SRMFCBase):
     """Hybrid_SRM_FC (Fig. 2): TSRM FC SNN over time ‖ LSRM FC SNN over locations.
 
-    Defaults chosen on validation splits of two datasets (issue 12; docs/results.md
+    Defaults chosen on validation splits of two datasets (docs/results.md
     "Validation evidence"): the reference's recipe (``SRM_TRAIN_DEFAULTS``) plus input
     augmentation, spike drop 0.1 and a time shift of up to ±5 bins; hidden layers of 128
     instead of the reference's 32 (with the augmentation on: final validation accuracy +2
