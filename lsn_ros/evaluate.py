@@ -31,7 +31,8 @@ import torch
 
 from .snn.base import TactileModel
 from .datasets import TensorSet, as_tensor_set, bag_flags
-from .slip_metrics import _shifted_episode, slip_stream_metrics  # noqa: F401 (public here too)
+from .runlog import save_figure
+from .slip_metrics import _shifted_episode, bag_episodes, slip_stream_metrics  # noqa: F401
 
 
 def remap_labels(ds: TensorSet, ckpt_classes: Sequence[str], path: str = 'checkpoint'
@@ -188,18 +189,7 @@ def plot_timesteps(res: dict[str, Any], path: str | os.PathLike, *, title: str =
     ax.grid(alpha=0.3)
     ax.legend(loc='lower right')
     ax.set_title(title or 'timestep-wise inference (Alg. 1/2)')
-    return _save_figure(fig, path)
-
-
-def _save_figure(fig: Any, path: str | os.PathLike) -> Path:
-    """Write a matplotlib figure as PNG (parents created) and release it."""
-    import matplotlib.pyplot as plt
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_confusion(res: dict[str, Any], path: str | os.PathLike, *, title: str = '') -> Path:
@@ -224,7 +214,7 @@ def plot_confusion(res: dict[str, Any], path: str | os.PathLike, *, title: str =
         ax.set_xticks(range(K), res['classes'], rotation=90, fontsize=6)
         ax.set_yticks(range(K), res['classes'], fontsize=6)
     ax.set_title(title or f"confusion (accuracy {100 * res['accuracy']:.2f} %)")
-    return _save_figure(fig, path)
+    return save_figure(fig, path)
 
 
 def save_plots(res: dict[str, Any], folder: str | os.PathLike, *, prefix: str = ''
@@ -347,7 +337,6 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
     (a :class:`~lsn_ros.engine.CusumPolicy`, say) replaces the debounce policy of
     ``on_threshold`` / ``off_threshold`` / ``debounce``."""
     from . import engine as eng
-    from .data import bags as bagmod
     from .data.bags import find_bags
     from .data.layout import with_global_frames
     paths = find_bags([str(b) for b in bag_paths])
@@ -362,21 +351,16 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
     all_ready: list[int] = []
     per_bag = {}
     n_dec = 0
-    offset = 0  # bags are judged together: shift each bag after the previous one
-    for p in paths:
-        eps = bagmod.read_episodes(p, **({'label_topic': label_topic} if label_topic
-                                         else {}))
+    for p, eps, shift in bag_episodes(paths, label_topic=label_topic):  # one stream
         if not eps:
             continue
         rises, ready, n = replay_slip_stream(e, p, topic=topic, layout=with_global_frames(
             ck.layout, global_frames))
         n_dec += n
         per_bag[str(p)] = slip_stream_metrics(eps, rises, ready_ns=ready)
-        shift = offset - eps[0].start_ns
         all_eps += [_shifted_episode(x, shift) for x in eps]
         all_rises += [r + shift for r in rises]
         all_ready += [r + shift for r in ready]
-        offset = max(x.end_ns for x in eps) + shift + 10**12
     if not all_eps:
         raise ValueError('no labelled episodes in ' + ', '.join(map(str, paths)) +
                          ' (README "Bags": stable / slip labels and end markers)')
@@ -546,8 +530,7 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
 
 def _cli_point(args: argparse.Namespace) -> Any:
     from .slip_curve import OperatingPoint
-    return OperatingPoint(args.stride, args.policy, args.on_threshold, args.off_threshold,
-                          args.debounce, args.cusum_drift, args.cusum_threshold)
+    return OperatingPoint.of(args)
 
 
 def _use_recorded_point(args: argparse.Namespace, ck: Any) -> None:
@@ -558,9 +541,7 @@ def _use_recorded_point(args: argparse.Namespace, ck: Any) -> None:
     if rec is None:
         return
     args.decision, pt = rec
-    args.stride, args.policy, args.on_threshold = pt.stride, pt.policy, pt.on_threshold
-    args.off_threshold, args.debounce = pt.off_threshold, pt.debounce
-    args.cusum_drift, args.cusum_threshold = pt.cusum_drift, pt.cusum_threshold
+    vars(args).update(pt.as_dict())
     print(f'  operating point recorded in the checkpoint: {args.decision} decisions, '
           f'{pt.label()} (--operating-point parameters uses the options)')
 

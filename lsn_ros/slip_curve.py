@@ -12,7 +12,7 @@ each point from the true onsets (:func:`lsn_ros.slip_metrics.slip_stream_metrics
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 import os
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -60,7 +60,14 @@ class OperatingPoint:
                 f'debounce {self.debounce}')
 
     def as_dict(self) -> dict[str, Any]:
+        """The point's fields by name (the parameter names of the slip_detector)."""
         return asdict(self)
+
+    @classmethod
+    def of(cls, obj: Any) -> 'OperatingPoint':
+        """The point named by ``obj``'s attributes of the same names (a node config, a
+        command line's options)."""
+        return cls(**{f.name: getattr(obj, f.name) for f in fields(cls)})
 
 
 def default_grid(strides: Sequence[int] = (1, 2, 5)) -> list[OperatingPoint]:
@@ -157,11 +164,11 @@ def _split_streams(rows: list[tuple[int, int, float]]) -> list[Trace]:
     out, start = [], 0
     for i in range(1, len(rows) + 1):
         if i == len(rows) or rows[i][0] <= rows[i - 1][0]:
-            part = np.array(rows[start:i], dtype=np.float64).reshape(-1, 3)
-            out.append(Trace(np.array([r[0] for r in rows[start:i]], np.int64),
-                             np.array([r[1] for r in rows[start:i]], np.int64), part[:, 2]))
+            n, t, p = zip(*rows[start:i])
+            out.append(Trace(np.array(n, np.int64), np.array(t, np.int64),
+                             np.array(p, np.float64)))
             start = i
-    return [t for t in out if len(t.p)]
+    return out
 
 
 def simulate_rises(traces: Iterable[Trace], point: OperatingPoint, *, window: int,
@@ -197,23 +204,18 @@ def operating_curve(ck: Any, bags: Sequence[str | os.PathLike],
     Raises:
         ValueError: a bag without labelled episodes.
     """
-    from .data import bags as bagmod
     from .data.bags import find_bags
-    from .slip_metrics import _shifted_episode, slip_stream_metrics
+    from .slip_metrics import _shifted_episode, bag_episodes, slip_stream_metrics
     points = list(points) if points is not None else default_grid()
     eps_all, traces_all = [], []
-    offset = 0
-    for p in find_bags([str(b) for b in bags]):
-        eps = bagmod.read_episodes(p, **({'label_topic': label_topic} if label_topic
-                                         else {}))
+    for p, eps, shift in bag_episodes(find_bags([str(b) for b in bags]),
+                                      label_topic=label_topic):
         if not eps:
             raise ValueError(f'no labelled episodes in {p} (README "Bags")')
         tr = decision_traces(ck, p, decision=decision, lag_s=lag_s,
                              gap_reset_s=gap_reset_s, topic=topic, layout=layout)
-        shift = offset - eps[0].start_ns
         eps_all += [_shifted_episode(x, shift) for x in eps]
         traces_all += [Trace(t.n_bins, t.t_ns + shift, t.p) for t in tr]
-        offset = max(x.end_ns for x in eps) + shift + 10**12
     window = int(ck.model.n_steps)
     rows = []
     keep = ('recall', 'detected', 'n_slip', 'false_alarms', 'stable_windows',
@@ -289,6 +291,8 @@ def plot_curve(rows: Sequence[dict[str, Any]], path: str | os.PathLike, *,
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
+    from .runlog import save_figure
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ok = [r for r in rows if r['latency_ms']['p99'] is not None]
     fa = [100 * (r['false_alarms_per_stable_window'] or 0.0) for r in ok]
@@ -305,12 +309,7 @@ def plot_curve(rows: Sequence[dict[str, Any]], path: str | os.PathLike, *,
     ax.set_xscale('symlog', linthresh=1.0)
     ax.legend(fontsize=8)
     ax.set_title(title or 'slip operating points')
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def robustness_corners(ranges: Any = None, beyond: float = 0.5) -> dict[str, Any]:

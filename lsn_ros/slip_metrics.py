@@ -4,7 +4,7 @@ Pure numpy: the offline evaluation (:mod:`lsn_ros.evaluate`), the operating-poin
 (:mod:`lsn_ros.slip_curve`) and the demo judge alarms with the same code."""
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -119,3 +119,20 @@ def _shifted_episode(e: Any, shift: int) -> Any:
     return dataclasses.replace(e, start_ns=e.start_ns + shift, end_ns=e.end_ns + shift,
                                onset_ns=None if e.onset_ns is None else e.onset_ns + shift,
                                windows=ws)
+
+
+def bag_episodes(paths: Sequence[Any], *, label_topic: str | None = None
+                 ) -> Iterator[tuple[Any, list[Any], int]]:
+    """Each bag's episodes (README "Bags" label convention) with the shift (ns) that
+    places them after the previous bag's, so that several bags are judged as one stream:
+    ``(path, episodes, shift)`` in order; a bag without episodes yields ``[]`` and moves
+    nothing (apply the shift with :func:`_shifted_episode`)."""
+    from .data import bags as bagmod
+    offset = 0
+    for p in paths:
+        eps = bagmod.read_episodes(p, **({'label_topic': label_topic} if label_topic
+                                         else {}))
+        shift = offset - eps[0].start_ns if eps else 0
+        yield p, eps, shift
+        if eps:
+            offset = max(x.end_ns for x in eps) + shift + 10**12

@@ -110,8 +110,7 @@ class SlipConfig:
 
 def operating_point(cfg: SlipConfig) -> OperatingPoint:
     """The decision policy the parameters ``cfg`` name."""
-    return OperatingPoint(cfg.stride, cfg.policy, cfg.on_threshold, cfg.off_threshold,
-                          cfg.debounce, cfg.cusum_drift, cfg.cusum_threshold)
+    return OperatingPoint.of(cfg)
 
 
 class SlipDetectorNode(EventNode):
@@ -196,10 +195,7 @@ class SlipDetectorNode(EventNode):
         if rec is None:
             return
         decision, pt = rec
-        self.config = replace(self.config, decision=decision, stride=pt.stride,
-                              policy=pt.policy, on_threshold=pt.on_threshold,
-                              off_threshold=pt.off_threshold, debounce=pt.debounce,
-                              cusum_drift=pt.cusum_drift, cusum_threshold=pt.cusum_threshold)
+        self.config = replace(self.config, decision=decision, **pt.as_dict())
         self.recorded_point = True
         self.get_logger().info(f'operating point recorded in {path}: {decision} decisions, '
                                f'{pt.label()} (setting any of {", ".join(self.POINT_PARAMS)} '
