@@ -659,9 +659,11 @@ def _episode_frames(ep, binning):
 
 
 def onset_window_set(episodes, binning, classes: list[str], *, n_bins: int, seed: int,
-                     n_before: int, n_after: int, d_min: int, d_early: int):
+                     n_before: int, n_after: int, d_min: int, d_early: int,
+                     min_age: int | None = None):
     """A ``TensorSet`` of :func:`~lsn_ros.data.dataset.onset_windows` over ``episodes``:
-    before the event ``stable``; after it the episode's label (slip: ``d >= d_min``)."""
+    before the event ``stable``; after it the episode's label (slip: ``d >= d_min``);
+    ``min_age`` as in ``onset_windows`` (None: half a window)."""
     import numpy as np
     from lsn_ros import datasets
     from lsn_ros.data.dataset import onset_windows
@@ -673,7 +675,8 @@ def onset_window_set(episodes, binning, classes: list[str], *, n_bins: int, seed
         slip = ep.label == 'slip'
         xw, after, _ = onset_windows(x, ep.event_ns // binning.bin_ns, n_bins=n_bins,
                                      rng=rng, n_before=n_before, n_after=n_after,
-                                     d_min=d_min if slip else 0, d_early=d_early)
+                                     d_min=d_min if slip else 0, d_early=d_early,
+                                     min_age=min_age)
         xs.append(xw)
         ys.append(np.where(after & slip, si, st))
     return datasets.TensorSet(torch.from_numpy(np.concatenate(xs)),

@@ -50,23 +50,10 @@ def window_set(episodes, binning, *, window: int, min_age: int, seed: int, n_bef
     """Training windows of ``episodes`` (:func:`lsn_ros.data.dataset.onset_windows`):
     ``slip`` after a slip onset (``d >= d_min``), ``stable`` before any event and after a
     stable disturbance (from ``d = 0``: its first bins are the hard negatives)."""
-    from lsn_ros import datasets
-    from lsn_ros.data.dataset import onset_windows
-    from train_default_models import _episode_frames
-    rng = np.random.default_rng(seed)
-    xs, ys = [], []
-    for ep in episodes:
-        slip = ep.label == 'slip'
-        xw, after, _ = onset_windows(_episode_frames(ep, binning),
-                                     ep.event_ns // binning.bin_ns, n_bins=window, rng=rng,
-                                     n_before=n_before, n_after=n_after,
-                                     d_min=d_min if slip else 0, d_early=d_early,
-                                     min_age=min_age)
-        xs.append(xw)
-        ys.append(np.where(after & slip, 0, 1))
-    return datasets.TensorSet(torch.from_numpy(np.concatenate(xs)),
-                              torch.from_numpy(np.concatenate(ys)),
-                              classes=['slip', 'stable'], binning=binning)
+    from train_default_models import onset_window_set
+    return onset_window_set(episodes, binning, ['slip', 'stable'], n_bins=window, seed=seed,
+                            n_before=n_before, n_after=n_after, d_min=d_min,
+                            d_early=d_early, min_age=min_age)
 
 
 def _bag(path: Path, episodes, spec) -> Path:
