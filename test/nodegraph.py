@@ -4,9 +4,10 @@ code 0, no traceback in its log); and in-process nodes spun by an executor threa
 from __future__ import annotations
 
 from contextlib import contextmanager
-import threading
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+import threading
+import time
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import pytest
 
@@ -75,3 +76,14 @@ def spinning(context: Any, *nodes: Any, threads: int = 2) -> Iterator[Any]:
         ex.shutdown(timeout_sec=0.1)
         for n in nodes:
             n.destroy_node()
+
+
+def wait_until(pred: Callable[[], Any], timeout: float, poll_s: float = 0.02) -> bool:
+    """Poll ``pred`` every ``poll_s`` until it is true or ``timeout`` (s) passed; its truth
+    at the end."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(poll_s)
+    return bool(pred())

@@ -12,22 +12,13 @@ import time
 import numpy as np
 import pytest
 
-from nodegraph import spinning  # noqa: I100 - test helper beside this file
+from nodegraph import spinning, wait_until as _wait  # noqa: I100 - test helper
 
 pytestmark = pytest.mark.ros
 
 DRIVER = 'tactile_sensor_link'
 MS = 1_000_000
 T0 = 1_700_000_000 * 1_000_000_000
-
-
-def _wait(pred, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 def _packets(n: int, n_taxels: int) -> list:

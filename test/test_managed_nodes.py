@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import nodegraph  # noqa: I100 - test helper beside this file
+from nodegraph import wait_until as _wait  # noqa: I100
 
 pytestmark = pytest.mark.ros
 
@@ -44,15 +45,6 @@ def _state(client, node_name: str) -> str:
     from lifecycle_msgs.srv import GetState
     return _call(client, GetState, f'/{node_name}/get_state', GetState.Request()
                  ).current_state.label
-
-
-def _wait(pred, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return bool(pred())
 
 
 def _packets(t0_ns: int, n: int, seed: int) -> list:

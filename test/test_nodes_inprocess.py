@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from nodegraph import spinning  # noqa: I100 - test helper beside this file
+from nodegraph import spinning, wait_until as _wait  # noqa: I100 - test helper
 
 pytestmark = pytest.mark.ros
 
@@ -25,15 +25,6 @@ def frames_classifier(rclpy_context):
     driver = __import__('rclpy').create_node('frames_driver', context=rclpy_context)
     with spinning(rclpy_context, node, driver):
         yield node, driver
-
-
-def _wait(pred, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 def test_frames_become_events_windows_open_and_reset_closes_them(frames_classifier):
