@@ -73,7 +73,8 @@ class Tapped:
         while i < len(raws):
             n = sizes[k % len(sizes)]
             t = time.perf_counter()
-            self.node._process_packets([(t, r, None) for r in raws[i:i + n]])
+            with self.node._engine_lock:   # as the callback's inline path and the worker
+                self.node._process_packets([(t, r, None) for r in raws[i:i + n]])
             i, k = i + n, k + 1
 
     def close(self) -> None:

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from lsn_ros import rosenv
-from nodegraph import running_nodes, spinning  # noqa: I100 - test helper beside this file
+from nodegraph import running_nodes, spinning, wait_until  # noqa: I100 - test helper
 
 pytestmark = pytest.mark.ros
 
@@ -240,12 +240,14 @@ def test_qos_overrides_from_a_params_file_take_effect_and_mismatches_are_counted
     be = _best_effort_publisher(probe, f'{TUNED}/tactile/events')
     d = graph.wait_diag('slip_tuned', lambda d: _n(d, 'qos_incompatible') >= 1)
     assert be.get_subscription_count() == 0
-    with probe.lock:
-        warned = [st for _, arr in graph.diag_rows for st in arr.status
-                  if st.name.startswith('slip_tuned') and
-                  any(kv.key == 'qos_incompatible' and kv.value != '0' for kv in st.values)
-                  and _level(st) == 1]
-    assert warned, 'no WARN status when the incompatible publisher appeared'
+
+    def warned():   # the rows come on their own subscription: wait for them too
+        with probe.lock:
+            return [st for _, arr in graph.diag_rows for st in arr.status
+                    if st.name.startswith('slip_tuned') and
+                    any(kv.key == 'qos_incompatible' and kv.value != '0' for kv in st.values)
+                    and _level(st) == 1]
+    assert wait_until(warned, 10.0), 'no WARN status when the incompatible publisher appeared'
     _publish(be, _stream(graph.t_next, 20, 39, seed=3))
     time.sleep(0.5)
     assert _n(graph.diag('slip_tuned'), 'packets_processed') == 0, 'nothing came through'

@@ -360,6 +360,7 @@ class EventNode(Node):
         self.qos_incompatible = 0
         self._intake = Intake(lambda m: self._decode(m), self._guard, self.invalid)
         self.quiet_s = 0.0           # time the worker was awake and saw no input
+        self._t_decided = 0.0        # monotonic end of the last _process_packets
         from lsn_ros.engine import LatencyStats
         self.stages = {name: LatencyStats() for name in self.STAGES}
         self.inline_packets = 0
@@ -652,8 +653,10 @@ class EventNode(Node):
                 # process (a loaded machine) adds at most two ticks, so it cannot pass
                 # for a pause of the sensor (auto grasp windows are not split by it).
                 # Packets (inline or queued) reset it in _process_packets.
+                # Time spent deciding (inline, or a caller's) is no silence either.
                 if not items:
-                    self.quiet_s += min(now - last_tick, 2 * self.IDLE_TICK_S)
+                    since = max(last_tick, self._t_decided)
+                    self.quiet_s += min(max(now - since, 0.0), 2 * self.IDLE_TICK_S)
                 last_tick = now
                 try:
                     if not items:
@@ -723,6 +726,7 @@ class EventNode(Node):
                 self._events_window += len(pkt.events)
                 self._decide_runs(runs.add(pkt))
         self._decide_runs(runs.finish())
+        self._t_decided = time.monotonic()
 
     #: empty packets inside a backlog only move the stream time of the run they follow
     #: (exact for an engine whose bins close on stream time; see RunBuilder)
