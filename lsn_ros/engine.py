@@ -570,7 +570,9 @@ class SlipEngine:
 
     * ``'window'`` - exact sliding window: every ``stride`` bins (once ``W`` bins are
       seen) the model runs on the last ``W`` bins ``(1, L, C, W)`` held in a ring buffer,
-      the input it was trained on. Cost per decision: one full forward pass.
+      the input it was trained on, through its ``window_scorer`` (for Hybrid_SRM_FC one
+      native call; the windows due in one push share it). Cost per decision: one
+      whole-window pass.
     * ``'stream'`` (default) - timestep-wise inference (Alg. 1/2): two bin-by-bin
       streamers run windows of ``W`` bins staggered by ``W/2``; every ``stride`` bins the
       one that has seen more of its window (between ``W/2`` and ``W`` bins) gives its
@@ -613,6 +615,8 @@ class SlipEngine:
         self._buf = torch.zeros(1, kw['n_locations'], kw['n_channels'], 2 * self.window)
         if decision == 'stream':
             self._streamers = [model.streamer(1), model.streamer(1)]
+        else:   # the model's whole-window decision (its fastest inference path)
+            self._score = model.window_scorer()
         self.started = False
         self._rebase_pending = False
         self._rebase_t: int | None = None
@@ -628,7 +632,7 @@ class SlipEngine:
             self._streamers[0].step(frame)
             self._streamers[0].reset()
         else:
-            self.model(self._buf[..., :self.window].contiguous())
+            self._score(self._buf[..., :self.window].contiguous())
 
     def reset(self) -> None:
         """Forget the stream and the alarm (the next packet starts a new stream)."""
@@ -751,9 +755,9 @@ class SlipEngine:
         models (tested bitwise), so any split of a stream into pushes decides alike."""
         if not windows:
             return []
-        res = self.model.running_output(self.model(torch.cat(windows)), self.window)
+        scores_all = self._score(torch.cat(windows))
         out = []
-        for scores, t_end in zip(res.scores.detach().cpu().numpy(), t_ends):
+        for scores, t_end in zip(scores_all.detach().cpu().numpy(), t_ends):
             if not self._finite(scores):
                 continue
             p = slip_probability(scores, self.slip_index)

@@ -440,6 +440,11 @@ for name, x in (('f32', torch.rand(9, 4, 300) * 0.9),
                       spikes_dtype=torch.bfloat16 if name == 'bf16' else None)
     (z.float() * torch.linspace(-1, 1, 300)).sum().backward()
     out[name] = [t.detach().float().flatten().tolist() for t in (z, last.v, x.grad)]
+from lsn_ros.snn.registry import build_model
+m = build_model('hybrid_srm_fc', n_locations=78, n_channels=2, n_steps=40, n_classes=2,
+                hidden=64, weight_scale=20).eval()
+xw = (torch.rand(8, 78, 2, 40) < 0.08).float()
+out['srm_window'] = m.window_scorer()(xw).flatten().tolist()
 json.dump({'status': native.status(), 'out': out}, open(sys.argv[1], 'w'))
 '''
 
@@ -447,7 +452,8 @@ json.dump({'status': native.status(), 'out': out}, open(sys.argv[1], 'w'))
 def test_cpu_tuned_build_is_bitwise_the_portable_build(tmp_path):
     """The library is built with -march=native (vector units of this CPU) unless
     LSN_ROS_NATIVE_ARCH=0; without contraction or reassociation both builds must give
-    bitwise the same spikes, potentials and gradients (float32 and the bf16 kernels)."""
+    bitwise the same spikes, potentials and gradients (float32 and the bf16 kernels) and
+    the same SRM FC window scores."""
     res = {}
     for arch in ('1', '0'):
         cache, out = tmp_path / f'cache{arch}', tmp_path / f'out{arch}.json'
@@ -466,6 +472,7 @@ def test_cpu_tuned_build_is_bitwise_the_portable_build(tmp_path):
     assert res['1']['out'] == res['0']['out']
     z = res['0']['out']['bf16'][0]
     assert 0 < sum(z) < len(z)
+    assert sum(res['0']['out']['srm_window']) > 0
 
 
 @pytest.mark.parametrize('dtype', [torch.float32, torch.bfloat16])

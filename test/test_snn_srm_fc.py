@@ -262,3 +262,55 @@ def test_native_and_torch_streamers_agree_in_float32(one_thread):
         assert torch.equal(a.scores, b.scores), t
         assert torch.equal(a.branches['lsrm'], b.branches['lsrm']), t
     assert a.branches['lsrm'].sum() > 0 and a.branches['tsrm'].sum() > 0
+
+
+def _slip_model(seed: int, dtype=torch.float64):
+    torch.manual_seed(seed)
+    return build_model('hybrid_srm_fc', n_locations=78, n_channels=2, n_steps=40,
+                       n_classes=2, hidden=64, weight_scale=20).to(dtype).eval()
+
+
+def test_window_scorer_is_the_full_window_decision_natively_and_batch_free(one_thread):
+    """The live slip engine's whole-window decision: in float64 the native call (IIR PSP,
+    sparse sums) gives exactly ``running_output(forward(x), T)`` on windows of every
+    density, and a sample's scores are bitwise the same alone or in any batch."""
+    from lsn_ros.snn import native
+    if not native.available():
+        pytest.skip(native.status())
+    m = _slip_model(11)
+    score = m.window_scorer()
+    g = torch.Generator().manual_seed(12)
+    x = torch.cat([(torch.rand(16, 78, 2, 40, generator=g) < d).double()
+                   for d in (0.0, 0.02, 0.08, 0.3)])
+    want = m.running_output(m(x), 40).scores
+    got = score(x)
+    assert torch.equal(got, want)
+    assert want[16:].std() > 0 and want[16:].sum() > 0     # spikes, and they vary
+    alone = torch.cat([score(x[i:i + 1]) for i in range(len(x))])
+    assert torch.equal(alone, got)
+    assert torch.equal(torch.cat([score(x[:5]), score(x[5:])]), got)
+
+
+def test_window_scorer_in_float32_agrees_with_the_forward_and_falls_back(one_thread,
+                                                                         monkeypatch):
+    """float32 (the live dtype): the native path rounds differently from the Toeplitz
+    forward, on these windows never by a decision; without the kernels, or with a
+    non-finite weight (zeros could not be skipped), the scorer is the forward itself."""
+    from lsn_ros.snn import native
+    if not native.available():
+        pytest.skip(native.status())
+    m = _slip_model(13, torch.float32)
+    g = torch.Generator().manual_seed(14)
+    x = (torch.rand(64, 78, 2, 40, generator=g) < 0.06).float()
+    want = m.running_output(m(x), 40).scores
+    got = m.window_scorer()(x)
+    assert torch.equal(got.argmax(1), want.argmax(1))
+    assert (got - want).abs().max() <= 1.0
+    monkeypatch.setattr(native, 'usable', lambda *t: False)
+    assert torch.equal(m.window_scorer()(x), want)
+    monkeypatch.undo()
+    with torch.no_grad():
+        m.tsrm.fc2.weight[0, 0] = float('inf')
+    assert torch.equal(m.window_scorer()(x), m.running_output(m(x), 40).scores)
+    with pytest.raises(ValueError, match='expected x of shape'):
+        m.window_scorer()(x[..., :39])

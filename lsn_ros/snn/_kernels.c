@@ -100,6 +100,106 @@ void lsn_srm_fc_scan_##SUF(const T *i1, const int64_t *order, const T *w2, T *sc
 LSN_KERNELS(float, f32)
 LSN_KERNELS(double, f64)
 
+/* One SRM step (the ops of srm.srm_step, as lsn_srm_step) on w neurons of state
+ * (h, g, hr, gr), input i; spikes to o (0 / 1). */
+#define LSN_SRM_STEP_BODY(T)                                                             \
+    for (int64_t j = 0; j < w; ++j) {                                                   \
+        T gj = (g[j] + h[j]) * a;                                                       \
+        g[j] = gj;                                                                      \
+        h[j] = h[j] * a + i[j];                                                         \
+        T grj = (gr[j] + hr[j]) * ar;                                                   \
+        gr[j] = grj;                                                                    \
+        T u = c * gj + cr * grj;                                                        \
+        T oj = u >= theta ? (T)1 : (T)0;                                                \
+        o[j] = oj;                                                                      \
+        hr[j] = hr[j] * ar + oj;                                                        \
+    }
+static inline void lsn_srm_neurons_f32(const float *restrict i, float *restrict h,
+                                       float *restrict g, float *restrict hr,
+                                       float *restrict gr, float *restrict o, int64_t w,
+                                       float a, float c, float ar, float cr, float theta) {
+    LSN_SRM_STEP_BODY(float)
+}
+static inline void lsn_srm_neurons_f64(const double *restrict i, double *restrict h,
+                                       double *restrict g, double *restrict hr,
+                                       double *restrict gr, double *restrict o, int64_t w,
+                                       double a, double c, double ar, double cr,
+                                       double theta) {
+    LSN_SRM_STEP_BODY(double)
+}
+
+/* A whole-window decision of Hybrid_SRM_FC (both branches) for N samples, each on its
+ * own (a sample's counts do not depend on the others). x: (N, S, T), the (taxel,
+ * polarity) sites by T bins; tw1: TSRM fc1 weight transposed (S, H); tw2: (K, H);
+ * lw1: LSRM fc1 weight transposed (T, H); lw2: (K, H); order: the S sites' visiting
+ * order. c1, c2: (N, K), set to the TSRM output spike counts over the T steps and the
+ * LSRM ones over the S locations. Every linear map adds only its nonzero inputs, in
+ * ascending index order (x * w; a zero adds 0 * w = +-0, no change for finite w: the
+ * caller checks the weights); every neuron is an lsn_srm_neurons step, the TSRM ones
+ * along time, the LSRM ones along `order`. scratch: H (S + 10) + 8 K values; fired:
+ * H int64 values. */
+#define LSN_SRM_WINDOW(T, SUF)                                                           \
+void lsn_srm_fc_window_##SUF(const T *x, const T *tw1, const T *tw2, const T *lw1,       \
+                             const T *lw2, const int64_t *order, T *scratch, T *c1,     \
+                             T *c2, int64_t *fired, int64_t N, int64_t S, int64_t Tn,   \
+                             int64_t H, int64_t K, T a, T c, T ar, T cr, T theta) {     \
+    T *st1 = scratch, *z1 = st1 + 4 * H, *cur = z1 + H, *st2 = cur + H;                 \
+    T *cur2 = st2 + 4 * K, *z2 = cur2 + K, *i1 = z2 + K;                                \
+    for (int64_t n = 0; n < N; ++n) {                                                   \
+        const T *xn = x + n * S * Tn;                                                   \
+        for (int br = 0; br < 2; ++br) {                                                \
+            const T *w2 = br ? lw2 : tw2;                                               \
+            T *cn = (br ? c2 : c1) + n * K;                                             \
+            const int64_t steps = br ? S : Tn;                                          \
+            for (int64_t j = 0; j < 4 * H; ++j) st1[j] = (T)0;                          \
+            for (int64_t j = 0; j < 4 * K; ++j) st2[j] = (T)0;                          \
+            for (int64_t k = 0; k < K; ++k) cn[k] = (T)0;                               \
+            if (br) { /* LSRM: site s's current sums its fired bins' columns of W1 */   \
+                for (int64_t s = 0; s < S; ++s) {                                       \
+                    T *row = i1 + s * H;                                                \
+                    for (int64_t j = 0; j < H; ++j) row[j] = (T)0;                      \
+                    for (int64_t t = 0; t < Tn; ++t) {                                  \
+                        const T v = xn[s * Tn + t];                                     \
+                        if (v == (T)0) continue;                                        \
+                        const T *wr = lw1 + t * H;                                      \
+                        for (int64_t j = 0; j < H; ++j) row[j] += v * wr[j];            \
+                    }                                                                   \
+                }                                                                       \
+            }                                                                           \
+            for (int64_t q = 0; q < steps; ++q) {                                       \
+                const T *in1 = cur;                                                     \
+                if (br) {                                                               \
+                    in1 = i1 + order[q] * H;                                            \
+                } else { /* TSRM: bin q's current sums its fired sites' rows of W1' */  \
+                    for (int64_t j = 0; j < H; ++j) cur[j] = (T)0;                      \
+                    for (int64_t s = 0; s < S; ++s) {                                   \
+                        const T v = xn[s * Tn + q];                                     \
+                        if (v == (T)0) continue;                                        \
+                        const T *wr = tw1 + s * H;                                      \
+                        for (int64_t j = 0; j < H; ++j) cur[j] += v * wr[j];            \
+                    }                                                                   \
+                }                                                                       \
+                lsn_srm_neurons_##SUF(in1, st1, st1 + H, st1 + 2 * H, st1 + 3 * H, z1,  \
+                                      H, a, c, ar, cr, theta);                          \
+                int64_t nf = 0; /* the hidden neurons that fired, ascending */          \
+                for (int64_t j = 0; j < H; ++j)                                         \
+                    if (__builtin_expect(z1[j] != (T)0, 0)) fired[nf++] = j;            \
+                for (int64_t k = 0; k < K; ++k) {                                       \
+                    const T *wr = w2 + k * H;                                           \
+                    T acc = (T)0;                                                       \
+                    for (int64_t f = 0; f < nf; ++f) acc += z1[fired[f]] * wr[fired[f]]; \
+                    cur2[k] = acc;                                                      \
+                }                                                                       \
+                lsn_srm_neurons_##SUF(cur2, st2, st2 + K, st2 + 2 * K, st2 + 3 * K, z2, \
+                                      K, a, c, ar, cr, theta);                          \
+                for (int64_t k = 0; k < K; ++k) cn[k] += z2[k];                         \
+            }                                                                           \
+        }                                                                               \
+    }                                                                                   \
+}
+LSN_SRM_WINDOW(float, f32)
+LSN_SRM_WINDOW(double, f64)
+
 /* bfloat16 as torch stores it (the high half of a float32); to bf16 by round to nearest
  * even, as c10::BFloat16 does for every non-NaN value. */
 typedef uint16_t lsn_bf16;
@@ -254,4 +354,4 @@ LSN_LIFX(float, lsn_bf16, lsn_bf16, b16b16, lsn_from_bf16, lsn_to_bf16, lsn_from
          lsn_to_bf16, fabsf)
 LSN_LIFX(float, lsn_bf16, float, b16f32, lsn_from_bf16, LSN_ID, LSN_ID, lsn_to_bf16, fabsf)
 
-int lsn_kernels_version(void) { return 7; }
+int lsn_kernels_version(void) { return 8; }

@@ -8,7 +8,7 @@ locations (taxels; 2 fingers = 78, finger-major) × channels (polarities) × tim
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Iterable
+from typing import Any, Callable, ClassVar, Iterable
 
 import torch
 from torch import nn, Tensor
@@ -196,6 +196,16 @@ class TactileModel(nn.Module):
         Hybrids override this with their time-weighted outputs (eqs. 20, 21).
         """
         return out
+
+    def window_scorer(self) -> Callable[[Tensor], Tensor]:
+        """``score(x (N, L, C, T)) -> (N, K)``: the decision after a whole window,
+        ``running_output(self(x), T).scores`` without autograd, with the model's current
+        weights. Models with a faster inference-only path override it (the live slip
+        engine decides every window through it)."""
+        @torch.no_grad()
+        def score(x: Tensor) -> Tensor:
+            return self.running_output(self(x), self.n_steps).scores
+        return score
 
     @torch.no_grad()
     def timestep_scores(self, x: Tensor) -> dict[str, Tensor]:

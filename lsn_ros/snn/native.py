@@ -48,7 +48,7 @@ from torch import Tensor
 
 __all__ = ['lib', 'available', 'status', 'lifx_tag', 'lifx_forward', 'lifx_backward',
            'lifx_forward_ckpt', 'lifx_backward_ckpt', 'ckpt_interval',
-           'srm_fire', 'srm_step', 'srm_fc_scan']
+           'srm_fire', 'srm_step', 'srm_fc_scan', 'srm_fc_window']
 
 _SRC = Path(__file__).with_name('_kernels.c')
 _FLAGS = ['-O3', '-ffp-contract=off', '-fno-fast-math', '-shared', '-fPIC']
@@ -274,6 +274,8 @@ def _declare(so: ctypes.CDLL) -> None:
         f = getattr(so, f'lsn_srm_fc_scan_{suf}')
         f.argtypes, f.restype = [p, p, p, p, p, i64, i64, i64, i64, real, real, real, real,
                                  real], None
+        f = getattr(so, f'lsn_srm_fc_window_{suf}')
+        f.argtypes, f.restype = [p] * 10 + [i64] * 5 + [real] * 5, None
     for tag, real in (('f64', ctypes.c_double), ('f32', ctypes.c_float),
                       ('b16b16', ctypes.c_float), ('b16f32', ctypes.c_float)):
         f = getattr(so, f'lsn_lifx_fwd_{tag}')
@@ -580,3 +582,36 @@ def srm_fc_scan(i1: Tensor, order: Tensor, w2: Tensor, scratch: Tensor, counts: 
     getattr(_state['held'], f'lsn_srm_fc_scan_{suf}')(
         _ptr(i1), _ptr(order), _ptr(w2), _ptr(scratch), _ptr(counts), s_, n, h, k, real(a),
         real(c), real(ar), real(cr), real(theta))
+
+
+def srm_fc_window(x: Tensor, tw1: Tensor, tw2: Tensor, lw1: Tensor, lw2: Tensor,
+                  order: Tensor, scratch: Tensor, c1: Tensor, c2: Tensor, a: float, c: float,
+                  ar: float, cr: float, theta: float) -> None:
+    """Both branches of Hybrid_SRM_FC on whole windows ``x (N, S, T)`` (``S`` sites, ``T``
+    bins; see ``lsn_srm_fc_window`` in ``_kernels.c``): fills ``c1 (N, K)`` with the TSRM
+    output spike counts (fc1 weight transposed ``tw1 (S, H)``, fc2 ``tw2 (K, H)``, scanned
+    over time) and ``c2 (N, K)`` with the LSRM ones (``lw1 (T, H)``, ``lw2 (K, H)``,
+    scanned over the sites in ``order``, int64). All contiguous, one dtype; the weights
+    finite (zero inputs are skipped). ``scratch``: at least ``H (S + 10) + 8 K`` values.
+    Releases the GIL for more than 4 windows (below, a call of tens of microseconds
+    keeps it, as the per-bin kernels do).
+
+    Raises:
+        ValueError: on inconsistent shapes, dtypes or a non-contiguous tensor.
+    """
+    suf, real = _SUFFIX[x.dtype]
+    n, s_, t_ = x.shape
+    h, k = tw1.shape[1], tw2.shape[0]
+    shapes = ((tw1, (s_, h)), (tw2, (k, h)), (lw1, (t_, h)), (lw2, (k, h)), (c1, (n, k)),
+              (c2, (n, k)))
+    if order.dtype != torch.int64 or order.numel() != s_ or \
+            scratch.numel() < h * (s_ + 10) + 8 * k or \
+            any(tuple(t.shape) != want or t.dtype != x.dtype for t, want in shapes) or \
+            not all(t.is_contiguous() for t in (x, order, scratch) + tuple(t for t, _ in shapes)):
+        raise ValueError('srm_fc_window: inconsistent shapes, dtypes or layout')
+    fired = torch.empty(h, dtype=torch.int64)
+    so = lib() if n > 4 else (lib() and _state['held'])
+    getattr(so, f'lsn_srm_fc_window_{suf}')(
+        *(_ptr(t) for t in (x, tw1, tw2, lw1, lw2, order, scratch, c1, c2, fired)), n, s_, t_,
+        h, k,
+        real(a), real(c), real(ar), real(cr), real(theta))

@@ -27,7 +27,7 @@ LSRM on the zero-padded window (all ``T`` windows run as one batch).
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar, Sequence
+from typing import Any, Callable, ClassVar, Sequence
 
 import torch
 from torch import nn, Tensor
@@ -271,6 +271,42 @@ class SRMFCBase(TactileModel):
             return {'tsrm': c1, 'lsrm': c2, 'hybrid': c1 + c2,
                     'time_weighted': (1 - w) * c1 + w * c2}
         return {'hybrid': c1 if c1 is not None else c2}
+
+    def window_scorer(self) -> Callable[[Tensor], Tensor]:
+        """``score(x (N, L, C, T)) -> (N, K)``: the decision after a whole window (eq. 20
+        at t = T) from the model's current weights, without autograd.
+
+        With both branches, finite float32/64 CPU weights and the native kernels, one C
+        call per batch (``native.srm_fc_window``) runs every neuron as the recurrent
+        :func:`srm.srm_step` (the form the streamer runs) and each linear map over its
+        nonzero inputs in ascending order, a sample at a time: a sample's scores do not
+        depend on its batch. :meth:`forward` computes the PSP as a Toeplitz matmul
+        instead, so float rounding may differ at a threshold (measured on 2 560 random
+        windows of the shipped slip model: 2 scores differed by half a spike count).
+        Otherwise: the base class's ``running_output(self(x), T)``.
+        """
+        torch_score = super().window_scorer()
+        w = [self.tsrm.fc1.weight, self.tsrm.fc2.weight, self.lsrm.fc1.weight,
+             self.lsrm.fc2.weight] if self.USE_TIME and self.USE_LOCATION else []
+        if not w or not native.usable(*w) or \
+                not all(bool(torch.isfinite(t).all()) for t in w):
+            return torch_score
+        tw1, tw2, lw1, lw2 = (t.detach().contiguous() for t in
+                              (w[0].t(), w[1], w[2].t(), w[3]))
+        order = self.site_order.contiguous()
+        k = (*_consts(self.p), float(self.p.theta))
+        h, dtype = tw1.shape[1], tw1.dtype
+        n_scratch = h * (self.n_sites + 10) + 8 * self.n_classes
+
+        def score(x: Tensor) -> Tensor:
+            self.check_input(x)
+            scratch = torch.empty(n_scratch, dtype=dtype)   # per call: thread-safe
+            xs = x.detach().reshape(x.shape[0], self.n_sites, self.n_steps).to(dtype)
+            c1, c2 = (torch.empty(x.shape[0], self.n_classes, dtype=dtype) for _ in '12')
+            native.srm_fc_window(xs.contiguous(), tw1, tw2, lw1, lw2, order, scratch, c1, c2,
+                                 *k)
+            return self._decision(c1, c2, self.n_steps).scores
+        return score
 
     def streamer(self, batch_size: int = 1) -> 'SRMFCStreamer':
         """Incremental, lazy streamer: TSRM O(1) per bin, LSRM first-layer current updated
