@@ -14,42 +14,30 @@ plain classes; a node callback is ``adapter -> engine.push -> adapter -> publish
   :class:`SlipPolicy` (hysteresis + debounce) that turns slip probabilities into an alarm
   that changes only on evidence.
 * :class:`ActivityGate` - grasp windows started and ended by event activity (auto mode).
-* :class:`DropOldestQueue`, :class:`LatencyStats` - the bounded queue and the latency
-  percentiles the nodes report in ``/diagnostics``.
+
+Input an engine cannot place in its stream raises :class:`~lsn_ros.plumbing.EngineError`.
 """
 from __future__ import annotations
 
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import dataclass, field
 import math
-import threading
 import time
-from typing import TYPE_CHECKING, Any, Callable, Generic, Iterable, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
 from lsn_ros.data.binning import BinningConfig, StreamBinner
+from lsn_ros.plumbing import EngineError
 
 if TYPE_CHECKING:
     from lsn_ros.snn.base import TactileModel
 
 __all__ = [
-    'ActivityGate', 'ClassDecision', 'ClassifierEngine', 'DropOldestQueue', 'EngineError',
-    'LatencyStats', 'SlipDecision', 'SlipEngine', 'SlipPolicy', 'checkpoint_task',
-    'slip_probability',
+    'ActivityGate', 'ClassDecision', 'ClassifierEngine', 'EngineError', 'SlipDecision',
+    'SlipEngine', 'SlipPolicy', 'checkpoint_task', 'slip_probability',
 ]
-
-Q = TypeVar('Q')
-
-
-class EngineError(ValueError):
-    """Input the engine cannot place in its stream (e.g. a packet older than the current
-    bin). ``.reason`` is the stable code the nodes count in ``/diagnostics``."""
-
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
 
 
 # --------------------------------------------------------------------------- decisions
@@ -109,105 +97,6 @@ def slip_probability(scores: np.ndarray, slip_index: int) -> float:
 
 
 # --------------------------------------------------------------------------- helpers
-class LatencyStats:
-    """Rolling latency percentiles (seconds in, milliseconds out) over the last
-    ``maxlen`` samples."""
-
-    def __init__(self, maxlen: int = 4096):
-        self._buf: deque[float] = deque(maxlen=maxlen)
-        self.count = 0
-        self._lock = threading.Lock()
-
-    def add(self, seconds: float) -> None:
-        with self._lock:
-            self._buf.append(seconds)
-            self.count += 1
-
-    def percentiles_ms(self, qs: Iterable[float] = (50, 99)) -> list[float]:
-        """Percentiles in ms (NaN when empty)."""
-        with self._lock:
-            data = np.fromiter(self._buf, dtype=np.float64)
-        qs = list(qs)
-        if data.size == 0:
-            return [float('nan')] * len(qs)
-        return [float(v) * 1e3 for v in np.percentile(data, qs)]
-
-    def clear(self) -> None:
-        with self._lock:
-            self._buf.clear()
-
-
-class DropOldestQueue(Generic[Q]):
-    """A thread-safe bounded FIFO that drops the OLDEST item when full and counts it
-    (the ``BufferQueue`` of ros-perception's camera_calibration): a burst far above
-    capacity keeps memory bounded and the consumer recovers on the newest data.
-
-    Args:
-        maxsize: capacity in items (packets).
-        droppable: which items may be dropped (default all); a full queue drops the
-            oldest droppable item, so rare control items (grasp start/stop) survive.
-    """
-
-    def __init__(self, maxsize: int, droppable: Callable[[Q], bool] | None = None):
-        if maxsize < 1:
-            raise ValueError(f'maxsize must be >= 1, got {maxsize}')
-        self.maxsize = maxsize
-        self._droppable = droppable
-        self._q: deque[Q] = deque()
-        self._cv = threading.Condition()
-        self.dropped = 0
-        self.high_water = 0
-        self._closed = False
-
-    def put(self, item: Q) -> bool:
-        """Append ``item``; return False if an old item was dropped to make room."""
-        with self._cv:
-            ok = True
-            if len(self._q) >= self.maxsize:
-                if self._droppable is None or self._droppable(self._q[0]):
-                    self._q.popleft()
-                else:
-                    for j, old in enumerate(self._q):
-                        if self._droppable(old):
-                            del self._q[j]
-                            break
-                self.dropped += 1
-                ok = False
-            self._q.append(item)
-            self.high_water = max(self.high_water, len(self._q))
-            self._cv.notify()
-            return ok
-
-    def get(self, timeout: float | None = None) -> Q | None:
-        """Pop the oldest item, waiting up to ``timeout`` s; None on timeout or close."""
-        with self._cv:
-            if not self._q and not self._closed:
-                self._cv.wait(timeout)
-            if not self._q:
-                return None
-            return self._q.popleft()
-
-    def get_batch(self, max_items: int, timeout: float | None = None) -> list[Q]:
-        """Pop up to ``max_items`` oldest items (waiting up to ``timeout`` s for the
-        first); ``[]`` on timeout or close. A consumer that fell behind catches up in
-        batches instead of paying per-item overhead."""
-        with self._cv:
-            if not self._q and not self._closed:
-                self._cv.wait(timeout)
-            n = min(len(self._q), max_items)
-            return [self._q.popleft() for _ in range(n)]
-
-    def close(self) -> None:
-        """Wake every waiting consumer (shutdown)."""
-        with self._cv:
-            self._closed = True
-            self._cv.notify_all()
-
-    def __len__(self) -> int:
-        with self._cv:
-            return len(self._q)
-
-
 def _to_frame_tensor(frame: np.ndarray) -> torch.Tensor:
     """``(L, C)`` numpy bin -> ``(1, L, C)`` float32 tensor (no copy when possible)."""
     return torch.from_numpy(np.ascontiguousarray(frame, dtype=np.float32))[None]

@@ -1,8 +1,6 @@
-"""The streaming engine (no ROS): live decisions equal offline ones, the alarm policy, the
-bounded queue, activity windows."""
+"""The streaming engine (no ROS): live decisions equal offline ones, the alarm policy,
+activity windows."""
 from __future__ import annotations
-
-import threading
 
 import numpy as np
 import pytest
@@ -274,28 +272,6 @@ def test_slip_probability_rates_counts_and_logits():
     assert p == pytest.approx(1 / (1 + np.exp(-2.0)))
 
 
-def test_drop_oldest_queue_is_bounded_counts_and_keeps_controls():
-    q = eng.DropOldestQueue(4, droppable=lambda it: it[0] == 'packet')
-    q.put(('control', 'start'))
-    for i in range(1000):
-        q.put(('packet', i))
-    assert len(q) == 4 and q.dropped == 997
-    items = [q.get(0) for _ in range(4)]
-    assert items[0] == ('control', 'start'), 'controls are never dropped'
-    assert [it[1] for it in items[1:]] == [997, 998, 999], 'the newest packets survive'
-    assert q.get(0.01) is None
-
-
-def test_drop_oldest_queue_close_wakes_consumer():
-    q: eng.DropOldestQueue[int] = eng.DropOldestQueue(2)
-    got = []
-    th = threading.Thread(target=lambda: got.append(q.get(10.0)))
-    th.start()
-    q.close()
-    th.join(2.0)
-    assert not th.is_alive() and got == [None]
-
-
 def test_activity_gate_opens_once_per_burst():
     gate = eng.ActivityGate(min_events=3, idle_s=0.1)
     burst = make_events(T0 + np.arange(5) * 1000, np.zeros(5), np.zeros(5))
@@ -308,15 +284,6 @@ def test_activity_gate_opens_once_per_burst():
     assert gate.observe(far) == (True, True)
     assert gate.observe(make_events([T0 + 600_000_000], [0], [0])) == (False, False), \
         'one event is below min_events'
-
-
-def test_latency_stats_percentiles():
-    st = eng.LatencyStats(maxlen=100)
-    assert np.isnan(st.percentiles_ms()[0])
-    for i in range(1, 101):
-        st.add(i * 1e-3)
-    p50, p99 = st.percentiles_ms()
-    assert p50 == pytest.approx(50.5) and p99 == pytest.approx(99.01)
 
 
 def test_two_finger_packets_need_the_lag_to_match_offline(srm_model):

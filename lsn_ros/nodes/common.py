@@ -4,7 +4,7 @@ or send-on-delta frames -> drop-oldest queue -> worker thread), ``/diagnostics``
 
 The subscription callback stamps the receipt time and, unless it can decide a packet at
 once (nothing queued), enqueues it (a bounded, drop-oldest
-:class:`~lsn_ros.engine.DropOldestQueue`, cf. ros-perception's ``BufferQueue``), together
+:class:`~lsn_ros.plumbing.DropOldestQueue`, cf. ros-perception's ``BufferQueue``), together
 with the serialized messages already waiting in the subscription; one worker thread
 decodes, runs the engine and publishes, deciding a backlog in runs, so a burst far above
 capacity costs a counter, not memory, and the executor keeps serving parameters,
@@ -22,22 +22,29 @@ import time
 from typing import Any, Callable, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from msg_adapters.events import empty_events
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidHandle, ParameterException
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_policy_name_from_kind)
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray
 
-# lsn_ros.engine (torch) is imported where the model nodes use it, so that replay,
-# which shares this module, starts without torch.
+from lsn_ros.ingest import (Intake, RunBuilder, SequenceTracker, StampGuard,
+                            pointcloud2_reader, serialized_size)
+from lsn_ros.plumbing import DropOldestQueue, EngineError, LatencyStats
+
+# No torch here (test/test_plumbing.py): the model nodes import lsn_ros.engine
+# themselves, so that replay, which shares this module, starts without torch.
 
 # --------------------------------------------------------------------------- parameters
 
@@ -250,7 +257,6 @@ class EventNode(Node):
         self._param_specs = {p.name: p for p in (*COMMON_PARAMS, *params)}
         self.values = declare(self, tuple(self._param_specs.values()))
         self.invalid: Counter[str] = Counter()
-        from lsn_ros.engine import DropOldestQueue, LatencyStats
         self.latency = LatencyStats()
         self.compute = LatencyStats()   # dequeue -> publish: the engine's own share
         self._t_work = 0.0
@@ -345,7 +351,6 @@ class EventNode(Node):
     def prepare_input(self, layout: Any) -> None:
         """The input path's state for ``self.engine``: stamp guard, sequence trackers,
         intake, stage timers (no ROS entity)."""
-        from lsn_ros.ingest import Intake, SequenceTracker, StampGuard
         self.n_taxels = int(layout.n_locations)
         engine = getattr(self, 'engine', None)
         binner = getattr(engine, '_binner', None)
@@ -361,7 +366,6 @@ class EventNode(Node):
         self._intake = Intake(lambda m: self._decode(m), self._guard, self.invalid)
         self.quiet_s = 0.0           # time the worker was awake and saw no input
         self._t_decided = 0.0        # monotonic end of the last _process_packets
-        from lsn_ros.engine import LatencyStats
         self.stages = {name: LatencyStats() for name in self.STAGES}
         self.inline_packets = 0
         # A node driven by a control topic (classifier, grasp_mode:=topic) keeps packets
@@ -403,8 +407,6 @@ class EventNode(Node):
                                                self.get_logger())
             # serialized messages: the size check comes before any parsing, and a
             # PointCloud2 is read as a view of its CDR bytes (lsn_ros.ingest)
-            from rclpy.serialization import deserialize_message
-            from lsn_ros.ingest import pointcloud2_reader
             self._intake.parse = pointcloud2_reader(
                 lambda raw: deserialize_message(raw, PointCloud2))
             self._input_sub = self.create_subscription(
@@ -464,7 +466,6 @@ class EventNode(Node):
         a wait-set rebuild over all the node's entities per message it hands out; taken
         here, a message costs one ``take_message``, so a backlog leaves DDS's history
         before it overflows (counted as ``packets_lost_before_node``)."""
-        from rclpy.exceptions import InvalidHandle
         self._take_packet(msg, info)
         sub = self._input_sub
         try:
@@ -508,7 +509,6 @@ class EventNode(Node):
     def _oversized(self, msg: Any, seq: int | None) -> bool:
         """Refuse (count as received, processed and ``invalid.oversized``) a packet larger
         than ``max_packet_bytes``; True when refused."""
-        from lsn_ros.ingest import serialized_size
         if serialized_size(msg) <= self.values['max_packet_bytes']:
             return False
         del seq   # the worker sees it skipped: slack for the stamp check, no loss
@@ -531,7 +531,6 @@ class EventNode(Node):
         return behind
 
     def _on_incompatible_qos(self, info: Any) -> None:
-        from rclpy.qos import qos_policy_name_from_kind
         self.qos_incompatible += int(info.total_count_change)
         self.get_logger().warn(
             f'{info.total_count_change} endpoint(s) with incompatible QoS on an input or '
@@ -698,7 +697,6 @@ class EventNode(Node):
         them one by one; their latency is counted from a run's OLDEST packet's receipt.
         The first packet after more than ``quiet_reset_s`` of input silence starts a
         new stream (:meth:`restart_after_quiet`)."""
-        from lsn_ros.ingest import RunBuilder
         stages = self.stages
         if packets:
             limit = self.values.get('quiet_reset_s')
@@ -745,9 +743,6 @@ class EventNode(Node):
     def _decide_runs(self, runs: list) -> None:
         """Push each :class:`lsn_ros.ingest.Run` through :meth:`process` (then its
         trailing empty stamp), timing the engine and publish stages."""
-        from msg_adapters.events import empty_events
-
-        from lsn_ros.engine import EngineError
         for run in runs:
             self._t_work = t = time.perf_counter()
             self._engine_s = 0.0
