@@ -5,7 +5,10 @@
 #   bash scripts/run_objects_v0.sh [WORK_DIR]        (default /tmp/lsn_objects_v0)
 #
 # Epochs per model are set below (EPOCHS_*). Hybrid_LIF_GNN runs its default 50 epochs
-# (one lr step, at 40) in bf16 mixed precision; the SRM models run their full published 500
+# (one lr step, at 40) at the precision `--precision auto` picks (PRECISION_LIF): bf16 mixed
+# precision where the CPU computes bf16 natively, fp32 elsewhere (emulated bf16 is ~9x
+# slower; docs/precision.md). The records in docs/results.md ran bf16 on a CPU with native
+# bf16: PRECISION_LIF=bf16 reproduces them bitwise. The SRM models run their full published 500
 # epochs, TactileSGNet its 50 and CNN-3D its 200; the other comparison rows ran shortened
 # (see docs/results.md "Runs").
 # Long runs use `crossval --jobs 2`: two worker processes of one torch thread each (on a
@@ -18,6 +21,7 @@ mkdir -p "$W" "$ROOT/docs/results"
 EPOCHS_LIF=${EPOCHS_LIF:-50}   # = the default recipe
 EPOCHS_SRM=${EPOCHS_SRM:-500}
 EPOCHS_SHORT=${EPOCHS_SHORT:-15}  # TactileSGNet-MLP, temporal spiking GNN rows
+PRECISION_LIF=${PRECISION_LIF:-auto}  # auto | fp32 | bf16 (lsn-ros crossval --precision)
 if [ ! -d "$W/Ev-Objects" ]; then  # ../shared/data, $LSN_ROS_DATA or the fetch cache
   ZIP=$(lsn-ros data path ev-objects 2>/dev/null) || ZIP=$(lsn-ros data fetch ev-objects)
   unzip -q "$ZIP" -d "$W"
@@ -36,7 +40,7 @@ two() {  # model epochs name [extra args]: `crossval --jobs 2` (rounds {0,2} || 
   cv "$m" "$e" "$ROOT/docs/results/crossval_${n}.json" --jobs 2 --checkpoint "$W/${n}_r4.pt" \
     "$@" > "$W/cv_${n}.log" 2>&1
 }
-two hybrid_lif_gnn "$EPOCHS_LIF" hybrid_lif_gnn --precision bf16
+two hybrid_lif_gnn "$EPOCHS_LIF" hybrid_lif_gnn --precision "$PRECISION_LIF"
 two hybrid_srm_fc "$EPOCHS_SRM" hybrid_srm_fc
 two tactile_snn "$EPOCHS_SRM" tactile_snn
 two location_tactile_snn "$EPOCHS_SRM" location_tactile_snn
@@ -58,7 +62,7 @@ nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 --cach
   --json "$ROOT/docs/results/crossval_anchor_hard18.json" > "$W/cv_anchor_hard18.log" 2>&1
 # both hybrids with their defaults on the second dataset (`crossval --jobs 2`)
 for m in hybrid_lif_gnn hybrid_srm_fc; do
-  extra=(); [ "$m" = hybrid_lif_gnn ] && extra=(--precision bf16)
+  extra=(); [ "$m" = hybrid_lif_gnn ] && extra=(--precision "$PRECISION_LIF")
   nice -n 5 lsn-ros crossval --bags "${BAGS[@]}" --threshold 0 --n-bins 250 \
     --cache-dir "$W/cache" --name Objects-v0-hard18 --class-subset $HARD --model "$m" \
     --splits 5 --jobs 2 "${extra[@]}" --json "$ROOT/docs/results/crossval_${m}_hard18.json" \
