@@ -232,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     from lsn_ros import rosenv
     domain = rosenv.isolate_this_process()
     env = rosenv.loopback_env(domain)
-    from lsn_ros import engine
+    from lsn_ros import serving
     from lsn_ros.checkpoint import read_raw
     tmp = None
     if args.no_cache:
@@ -241,8 +241,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         folder = _cache_dir(args)
     try:
-        obj_ckpt = engine.resolve_checkpoint(args.objects_ckpt, 'objects')
-        slip_ckpt = engine.resolve_checkpoint(args.slip_ckpt, 'slip')
+        obj_ckpt = serving.resolve_checkpoint(args.objects_ckpt, 'objects')
+        slip_ckpt = serving.resolve_checkpoint(args.slip_ckpt, 'slip')
     except FileNotFoundError as exc:
         print(f'lsn-ros demo: {exc}')
         return 2

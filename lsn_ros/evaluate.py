@@ -337,6 +337,7 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
     (a :class:`~lsn_ros.engine.CusumPolicy`, say) replaces the debounce policy of
     ``on_threshold`` / ``off_threshold`` / ``debounce``."""
     from . import engine as eng
+    from . import serving
     from .data.bags import find_bags
     from .data.layout import with_global_frames
     paths = find_bags([str(b) for b in bag_paths])
@@ -345,7 +346,7 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
     e = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=stride,
                        policy=policy, slip_class=slip_class, decision=decision,
                        gap_reset_s=gap_reset_s,
-                       lag_ns=eng.default_lag_ns(ck.layout, lag_s, ck.binning))
+                       lag_ns=serving.default_lag_ns(ck.layout, lag_s, ck.binning))
     all_eps: list[Any] = []
     all_rises: list[int] = []
     all_ready: list[int] = []
@@ -370,7 +371,7 @@ def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
     res['engine'] = {'decision': decision, 'stride': stride, 'on_threshold': on_threshold,
                      'off_threshold': off_threshold, 'debounce': debounce,
                      'gap_reset_s': gap_reset_s,
-                     'lag_ns': eng.default_lag_ns(ck.layout, lag_s, ck.binning),
+                     'lag_ns': serving.default_lag_ns(ck.layout, lag_s, ck.binning),
                      'slip_class': e.classes[e.slip_index], 'policy': repr(policy)}
     return res
 

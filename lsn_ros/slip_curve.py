@@ -126,11 +126,12 @@ def decision_traces(ck: Any, bag: str | os.PathLike, *, decision: str = 'stream'
     gap longer than ``gap_reset_s``, is pushed on its own, so the engine sees the
     restarts and bin closings it would see packet by packet."""
     from . import engine as eng
+    from . import serving
     from .data import bags as bagmod
     e = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=1,
                        policy=_NeverAlarm(), slip_class=slip_class, decision=decision,
                        gap_reset_s=gap_reset_s,
-                       lag_ns=eng.default_lag_ns(ck.layout, lag_s, ck.binning))
+                       lag_ns=serving.default_lag_ns(ck.layout, lag_s, ck.binning))
     rows: list[tuple[int, int, float]] = []
 
     def push(events: np.ndarray, stamp_ns: int | None) -> None:
@@ -448,8 +449,9 @@ def served_engine(ck: Any, *, lag_s: float = -1.0, gap_reset_s: float = 0.2) -> 
     serves ``ck`` with: its recorded operating point (:func:`checkpoint_point`), else
     stream decisions at the parameters' defaults (stride 10, debounce policy)."""
     from . import engine as eng
+    from . import serving
     decision, point = checkpoint_point(ck.provenance) or ('stream', OperatingPoint())
     return eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=point.stride,
                           decision=decision, policy=point.make_policy(),
                           gap_reset_s=gap_reset_s,
-                          lag_ns=eng.default_lag_ns(ck.layout, lag_s, ck.binning))
+                          lag_ns=serving.default_lag_ns(ck.layout, lag_s, ck.binning))

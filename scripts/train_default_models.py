@@ -95,7 +95,7 @@ def _checkpoint_meta(task: str, ck, path: Path) -> dict:
 
 def _card(task: str, spec: dict, ck, acc: float, n_train: int, n_test: int,
           wall_s: float, path: Path) -> str:
-    from lsn_ros.engine import describe
+    from lsn_ros.serving import describe
     b = ck.binning
     meta = {
         **_checkpoint_meta(task, ck, path),
@@ -392,7 +392,7 @@ def _versus_anchor(pick: dict, anchor: dict) -> str:
 
 
 def _objects_card(info: dict, ck, path: Path) -> str:
-    from lsn_ros.engine import describe
+    from lsn_ros.serving import describe
     b, d, pick = ck.binning, info['data'], info['rows'][info['pick']]
     meta = {
         **_checkpoint_meta('objects', ck, path),
@@ -869,7 +869,7 @@ def _pct(v) -> str:
 
 
 def _slip_card(info: dict, ck, path: Path) -> str:
-    from lsn_ros.engine import describe
+    from lsn_ros.serving import describe
     pick = info['rows'][info['pick']]
     b = ck.binning
     d = info['data']
@@ -1058,7 +1058,7 @@ def _ms(v) -> str:
 def _slip_stream_card(info: dict, ck, path: Path) -> str:
     """``slip.md`` for a model picked by :func:`train_slip_stream`."""
     from lsn_ros.data import synth
-    from lsn_ros.engine import describe
+    from lsn_ros.serving import describe
     pick, pol, sp = info['pick'], info['policy'], info['spec']
     b, d, w = ck.binning, info['data'], sp['windows']
     other = [n for n in info['validation'] if n != pick]

@@ -24,7 +24,8 @@ def test_expected_slip_decisions_matches_the_engine():
     from msg_adapters.events import make_events
 
     from lsn_ros import engine as eng
-    ck = eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'))
+    from lsn_ros import serving
+    ck = serving.load_for_sensor(serving.resolve_checkpoint('', 'slip'))
     bin_ns = int(round(ck.binning.bin_duration_s * S))
     rng = np.random.default_rng(3)
     n_taxels = int(ck.model.config['kwargs']['n_locations'])

@@ -24,6 +24,7 @@ import torch
 
 from lsn_ros import checkpoint as ckpt_mod
 from lsn_ros import engine as eng
+from lsn_ros import serving
 from lsn_ros import resources, rosenv
 from lsn_ros.checkpoint import (CheckpointError, load_checkpoint, read_raw,
                                 save_checkpoint)
@@ -226,7 +227,7 @@ def test_non_finite_weights_are_refused(tmp_path, value):
     assert msg.startswith(f'{path}: weights hold NaN/Inf values (1 in ') and \
         'retrain or restore it' in msg and '\n' not in msg
     with pytest.raises(CheckpointError, match='NaN/Inf'):
-        eng.load_for_sensor(str(path), task='objects')
+        serving.load_for_sensor(str(path), task='objects')
 
 
 def _edit(field: str):
@@ -288,7 +289,7 @@ def test_edited_config_is_refused_at_load_and_node_start_up(edited_ckpts, case):
     from lsn_ros.nodes.common import one_line, STARTUP_ERRORS
     path = edited_ckpts[case]
     for load in (lambda: load_checkpoint(path),
-                 lambda: eng.load_for_sensor(str(path), fingers=2, task='objects')):
+                 lambda: serving.load_for_sensor(str(path), fingers=2, task='objects')):
         with pytest.raises(CheckpointError) as ei:
             load()
         msg = str(ei.value)

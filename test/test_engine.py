@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from lsn_ros import engine as eng
+from lsn_ros import serving
 from lsn_ros.data.binning import BinningConfig, bin_events
 from lsn_ros.snn import registry
 from msg_adapters.events import make_events
@@ -318,11 +319,11 @@ def test_automatic_lag_covers_a_finger_packet_of_one_bin():
     from lsn_ros.data.layout import neutouch
     two, one = neutouch(fingers=2), neutouch(fingers=1)
     objects, slip = BinningConfig(0.02, n_taxels=78), BinningConfig(0.001, n_taxels=78)
-    assert eng.default_lag_ns(two, -1.0, objects) == 20_000_000
-    assert eng.default_lag_ns(two, -1.0, slip) == 10_000_000
-    assert eng.default_lag_ns(two, -1.0) == 10_000_000
-    assert eng.default_lag_ns(one, -1.0, objects) == 0
-    assert eng.default_lag_ns(two, 0.004, objects) == 4_000_000
+    assert serving.default_lag_ns(two, -1.0, objects) == 20_000_000
+    assert serving.default_lag_ns(two, -1.0, slip) == 10_000_000
+    assert serving.default_lag_ns(two, -1.0) == 10_000_000
+    assert serving.default_lag_ns(one, -1.0, objects) == 0
+    assert serving.default_lag_ns(two, 0.004, objects) == 4_000_000
     from lsn_ros.data.binning import StreamBinner
     ev = make_events(T0 + np.arange(0, 20_000_000, 100_000), np.arange(200) % 78,
                      np.zeros(200, dtype=np.uint8))
@@ -331,7 +332,7 @@ def test_automatic_lag_covers_a_finger_packet_of_one_bin():
     # already emitted when finger 0's packet of the same span arrives
     early = int(((ev['t'] < T0 + 5_000_000) & (ev['taxel'] >= 39)).sum())
     assert early > 0
-    for lag, late in ((eng.default_lag_ns(two, -1.0, objects), 0), (10_000_000, early)):
+    for lag, late in ((serving.default_lag_ns(two, -1.0, objects), 0), (10_000_000, early)):
         b = StreamBinner(objects, lag_ns=lag)
         b.reset(T0 - 15_000_000)
         for k in range(3):  # per 20 ms span: finger 0's packet, then finger 1's

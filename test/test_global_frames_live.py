@@ -39,11 +39,12 @@ def _offline(node, msgs) -> list[float]:
     """The named node's decisions, computed offline: the bag reader's decoder with
     ``global_frames`` and the same engine."""
     from lsn_ros import engine as eng
+    from lsn_ros import serving
     from lsn_ros.data.bags import event_decoder
-    ck = eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'))
+    ck = serving.load_for_sensor(serving.resolve_checkpoint('', 'slip'))
     decode = event_decoder(ck.layout, global_frames=[DRIVER])
     engine = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=10,
-                            lag_ns=eng.default_lag_ns(ck.layout, -1.0))
+                            lag_ns=serving.default_lag_ns(ck.layout, -1.0))
     out = []
     for m in msgs:
         stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec

@@ -174,14 +174,15 @@ def test_a_publisher_restarting_opens_a_new_track_not_a_loss():
 # --------------------------------------------------------------------------- engine level
 @pytest.fixture(scope='module')
 def slip_ck():
-    from lsn_ros import engine as eng
-    return eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'))
+    from lsn_ros import serving
+    return serving.load_for_sensor(serving.resolve_checkpoint('', 'slip'))
 
 
 def _engine(ck):
     from lsn_ros import engine as eng
+    from lsn_ros import serving
     return eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=10,
-                          lag_ns=eng.default_lag_ns(ck.layout, -1.0))
+                          lag_ns=serving.default_lag_ns(ck.layout, -1.0))
 
 
 def _stream(n_packets: int, n_taxels: int, seed: int, t0: int = T0,
@@ -290,7 +291,8 @@ def test_classifier_window_goes_on_across_a_clock_jump():
     """A clock jump inside a grasp window: the window continues on the new clock and its
     decisions equal those of the same data without the jump."""
     from lsn_ros import engine as eng
-    ck = eng.load_for_sensor(eng.resolve_checkpoint('', 'objects'))
+    from lsn_ros import serving
+    ck = serving.load_for_sensor(serving.resolve_checkpoint('', 'objects'))
     n = int(ck.layout.n_locations)
     bin_ns = int(round(ck.binning.bin_duration_s * 1e9))
     rng = np.random.default_rng(7)

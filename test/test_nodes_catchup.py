@@ -26,12 +26,12 @@ MS = 1_000_000
 def slip_raw(tmp_path_factory):
     """4 s of the synthetic slip stream (empty packets in the slots between events) as
     CDR bytes, and the slip checkpoint."""
-    from lsn_ros import engine as eng
+    from lsn_ros import serving
     from lsn_ros.data import synth
     bag = synth.make('slip', tmp_path_factory.mktemp('catchup'), seed=2, per_class=1)
     feed = soak.SlipFeed(bag, sensor_s=4.0, slot_ns=2 * MS, tail_ns=13 * MS)
     raws = [soak._restamp(pk.raw, t) for t, _, pk in feed.items()]
-    return raws, eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'))
+    return raws, serving.load_for_sensor(serving.resolve_checkpoint('', 'slip'))
 
 
 def _reference(ck, raws) -> list[tuple[float, bool]]:

@@ -102,8 +102,8 @@ def graph(domain_id, tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def slip_ck():
-    from lsn_ros import engine as eng
-    return eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'))
+    from lsn_ros import serving
+    return serving.load_for_sensor(serving.resolve_checkpoint('', 'slip'))
 
 
 # --------------------------------------------------------------------------- helpers
@@ -129,9 +129,10 @@ def _stream(t0: int, n: int, n_taxels: int, seed: int, frame_id: str = 'tactile'
 def _reference(ck, msgs) -> list[float]:
     """Slip probabilities of a clean run: the same engine, in this process."""
     from lsn_ros import engine as eng
+    from lsn_ros import serving
     from msg_adapters.pointcloud import pointcloud2_to_events
     engine = eng.SlipEngine(ck.model, list(ck.classes), ck.binning, stride=10,
-                            lag_ns=eng.default_lag_ns(ck.layout, -1.0))
+                            lag_ns=serving.default_lag_ns(ck.layout, -1.0))
     out = []
     for m in msgs:
         ev = pointcloud2_to_events(m, n_taxels=int(ck.layout.n_locations))
@@ -446,10 +447,10 @@ def test_a_release_that_overtook_its_grasp_packets_waits_for_them(rclpy_context)
     ``grasp_sync_s:=0`` (act on receipt) the same order cuts the window short."""
     from rclpy.parameter import Parameter
 
-    from lsn_ros import engine as eng
+    from lsn_ros import serving
     from lsn_ros.nodes.classifier import ClassifierNode
     from lsn_ros.nodes.common import _PACKET
-    ck = eng.load_for_sensor(eng.resolve_checkpoint('', 'objects'))
+    ck = serving.load_for_sensor(serving.resolve_checkpoint('', 'objects'))
     n_loc = int(ck.layout.n_locations)
     msgs = _stream(1_950_000_000 * S, 200, n_loc, seed=13)  # 200 ms of 1 ms packets
     later = _stream(1_950_000_000 * S + 300 * MS, 1, n_loc, seed=14)[0]

@@ -138,10 +138,11 @@ def test_replayed_bag_is_classified_right(graph, synth_bags):
 def _offline_alarm_changes(bag) -> list[bool]:
     """The alarm changes the node's engine (default parameters) makes on the bag."""
     from lsn_ros import engine as eng
+    from lsn_ros import serving
     from lsn_ros.data.bags import iter_event_packets
-    ck = eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'), task='slip')
+    ck = serving.load_for_sensor(serving.resolve_checkpoint('', 'slip'), task='slip')
     e = eng.SlipEngine(ck.model, ck.classes, ck.binning, stride=10,
-                       lag_ns=eng.default_lag_ns(ck.layout, -1.0), gap_reset_s=0.2)
+                       lag_ns=serving.default_lag_ns(ck.layout, -1.0), gap_reset_s=0.2)
     return [d.alarm for p in iter_event_packets(bag, layout=ck.layout)
             for d in e.push(p.events, p.stamp_ns) if d.changed]
 

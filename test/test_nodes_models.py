@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from lsn_ros import engine as eng
+from lsn_ros import serving
 from lsn_ros import resources
 from lsn_ros.checkpoint import load_checkpoint
 
@@ -26,9 +27,9 @@ def _card_meta(path: Path) -> dict:
 @pytest.mark.parametrize('task', ['objects', 'slip'])
 def test_default_model_loads_and_runs_one_step(task, monkeypatch):
     monkeypatch.delenv('LSN_ROS_MODELS', raising=False)
-    path = eng.resolve_checkpoint('', task)
+    path = serving.resolve_checkpoint('', task)
     assert Path(path).parent == resources.models_dir()
-    ck = eng.load_for_sensor(path)
+    ck = serving.load_for_sensor(path)
     L = ck.layout.n_locations
     assert ck.model.n_locations == L == ck.binning.n_taxels
     rng = np.random.default_rng(0)

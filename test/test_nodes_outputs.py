@@ -34,9 +34,10 @@ CUT_AFTER_ONSET_NS = 15_000_000
 # --------------------------------------------------------------------------- offline
 def _slip_engine(policy: tuple[float, float, int]):
     from lsn_ros import engine as eng
-    ck = eng.load_for_sensor(eng.resolve_checkpoint('', 'slip'), task='slip')
+    from lsn_ros import serving
+    ck = serving.load_for_sensor(serving.resolve_checkpoint('', 'slip'), task='slip')
     e = eng.SlipEngine(ck.model, ck.classes, ck.binning, stride=10, decision='stream',
-                       lag_ns=eng.default_lag_ns(ck.layout, -1.0), gap_reset_s=0.2,
+                       lag_ns=serving.default_lag_ns(ck.layout, -1.0), gap_reset_s=0.2,
                        policy=eng.SlipPolicy(*policy))
     return e, ck.layout
 

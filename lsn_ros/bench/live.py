@@ -110,16 +110,16 @@ class _Stream:
 
 
 def _n_taxels(path: str, task: str) -> int:
-    from lsn_ros import engine
+    from lsn_ros import serving
     from lsn_ros.checkpoint import read_raw
-    raw = read_raw(engine.resolve_checkpoint(path, task))
+    raw = read_raw(serving.resolve_checkpoint(path, task))
     return int(raw['model']['kwargs']['n_locations'])
 
 
 def _window_s(path: str) -> float:
-    from lsn_ros import engine
+    from lsn_ros import serving
     from lsn_ros.checkpoint import read_raw
-    raw = read_raw(engine.resolve_checkpoint(path, 'objects'))
+    raw = read_raw(serving.resolve_checkpoint(path, 'objects'))
     kw, b = raw['model']['kwargs'], raw['binning']
     return kw['n_steps'] * b['bin_duration_s']
 

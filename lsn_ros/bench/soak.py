@@ -206,11 +206,12 @@ class ObjectsFeed:
         from msg_adapters.cdr import pointcloud2_from_cdr
 
         from lsn_ros import engine as eng
+        from lsn_ros import serving
         from lsn_ros.nodes.common import make_event_decoder
-        ck = eng.load_for_sensor(eng.resolve_checkpoint(ckpt, 'objects'))
+        ck = serving.load_for_sensor(serving.resolve_checkpoint(ckpt, 'objects'))
         engine = eng.ClassifierEngine(ck.model, list(ck.classes), ck.binning,
                                       publish_every=1,
-                                      lag_ns=eng.default_lag_ns(ck.layout, -1.0, ck.binning))
+                                      lag_ns=serving.default_lag_ns(ck.layout, -1.0, ck.binning))
         decode = make_event_decoder(ck.layout)
         per_window = []
         for _, _, _, pks in self.windows:
@@ -536,8 +537,7 @@ def _report_node(run: _NodeRun, d: dict[str, str], expected: dict[str, Any]
 def run(args: argparse.Namespace) -> int:
     from std_msgs.msg import Bool, Float32, String
 
-    from lsn_ros import engine as eng
-    from lsn_ros import rosenv
+    from lsn_ros import rosenv, serving
     from lsn_ros.data import synth
     from lsn_ros.nodes.probe import Probe, stop_node
 
@@ -583,9 +583,9 @@ def run(args: argparse.Namespace) -> int:
                                       'windows_fed': ex['windows']}
         if 'slip_detector' in args.nodes:
             bag = synth.make('slip', tmp.name, seed=args.seed, per_class=args.slip_episodes)
-            ck = eng.load_for_sensor(eng.resolve_checkpoint(args.slip_ckpt, 'slip'))
+            ck = serving.load_for_sensor(serving.resolve_checkpoint(args.slip_ckpt, 'slip'))
             bin_ns = int(round(ck.binning.bin_duration_s * S))
-            lag_ns = eng.default_lag_ns(ck.layout, -1.0, ck.binning)
+            lag_ns = serving.default_lag_ns(ck.layout, -1.0, ck.binning)
             pk = _read_packets(bag)
             slot = min((b.stamp_ns - a.stamp_ns for a, b in zip(pk, pk[1:])
                         if b.stamp_ns - a.stamp_ns >= bin_ns), default=2 * bin_ns)

@@ -33,6 +33,7 @@ from std_msgs.msg import Bool, Float32MultiArray, Header, MultiArrayDimension, S
 from std_srvs.srv import Trigger
 
 from lsn_ros import engine as eng
+from lsn_ros.serving import default_lag_ns, describe, load_for_sensor, resolve_checkpoint
 from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, main_for, \
     output_qos, sensor_params
 
@@ -90,11 +91,10 @@ class ClassifierNode(EventNode):
                 the configured sensor (one line).
         """
         self.config = config_from(ClassifierConfig, self.values)
-        path = eng.resolve_checkpoint(self.config.checkpoint, 'objects')
+        path = resolve_checkpoint(self.config.checkpoint, 'objects')
         try:
-            ck = eng.load_for_sensor(path, fingers=self.config.sensor_fingers,
-                                     bin_duration_s=self.config.bin_duration_s,
-                                     task='objects')
+            ck = load_for_sensor(path, fingers=self.config.sensor_fingers,
+                                 bin_duration_s=self.config.bin_duration_s, task='objects')
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         layout = self.sensor_layout(ck.layout, path)
@@ -104,11 +104,10 @@ class ClassifierNode(EventNode):
         self.binning = ck.binning
         self.engine = eng.ClassifierEngine(ck.model, self.classes, ck.binning,
                                            publish_every=self.config.publish_every,
-                                           lag_ns=eng.default_lag_ns(ck.layout,
-                                                                     self.config.lag_s,
-                                                                     ck.binning))
+                                           lag_ns=default_lag_ns(ck.layout, self.config.lag_s,
+                                                                 ck.binning))
         self.gate = eng.ActivityGate(self.config.auto_min_events, self.config.auto_idle_s)
-        self.model_name = eng.describe(ck.model)
+        self.model_name = describe(ck.model)
         self.checkpoint_path = path
         self.windows = 0
         self.finals_complete = 0

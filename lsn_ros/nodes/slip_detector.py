@@ -37,6 +37,7 @@ from std_msgs.msg import Bool, Float32, Header
 from std_srvs.srv import Trigger
 
 from lsn_ros import engine as eng
+from lsn_ros.serving import default_lag_ns, describe, load_for_sensor, resolve_checkpoint
 from lsn_ros.slip_curve import OperatingPoint, checkpoint_point
 from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, \
     latched_qos, main_for, output_qos, sensor_params
@@ -138,10 +139,10 @@ class SlipDetectorNode(EventNode):
         why = self.validate_update(self.values)
         if why:
             raise StartupError(why)
-        path = eng.resolve_checkpoint(self.config.checkpoint, 'slip')
+        path = resolve_checkpoint(self.config.checkpoint, 'slip')
         try:
-            ck = eng.load_for_sensor(path, fingers=self.config.sensor_fingers,
-                                     bin_duration_s=self.config.bin_duration_s, task='slip')
+            ck = load_for_sensor(path, fingers=self.config.sensor_fingers,
+                                 bin_duration_s=self.config.bin_duration_s, task='slip')
         except ValueError as exc:
             raise StartupError(str(exc)) from exc
         layout = self.sensor_layout(ck.layout, path)
@@ -157,12 +158,12 @@ class SlipDetectorNode(EventNode):
             self.engine = eng.SlipEngine(
                 ck.model, self.classes, ck.binning, stride=self.config.stride,
                 slip_class=self.config.slip_class, decision=self.config.decision,
-                lag_ns=eng.default_lag_ns(ck.layout, self.config.lag_s, ck.binning),
+                lag_ns=default_lag_ns(ck.layout, self.config.lag_s, ck.binning),
                 gap_reset_s=self.config.quiet_reset_s,
                 policy=operating_point(self.config).make_policy())
         except ValueError as exc:
             raise StartupError(f'checkpoint {path}: {exc}') from exc
-        self.model_name = eng.describe(ck.model)
+        self.model_name = describe(ck.model)
         self.checkpoint_path = path
         self.alarms = 0
         self.last_onset_ns: int | None = None
