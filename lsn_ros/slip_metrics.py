@@ -55,60 +55,69 @@ def slip_stream_metrics(episodes: Sequence[Any], rises_ns: Sequence[int], *,
     rises = rises[order]
     ready = None if ready is None else ready[order]
     owner = np.searchsorted(starts, rises, side='right') - 1
-    rows = []
-    for i, e in enumerate(eps):
-        mine = np.flatnonzero(owner == i)
-        r = rises[mine]
-        onset = e.onset_ns
-        stable_end = onset if onset is not None else e.end_ns
-        fa = r[r < stable_end] if onset is not None else r
-        row = {'slip': onset is not None, 'false_alarms': int(fa.size),
-               'stable_ns': int(stable_end - e.start_ns), 'latency_ns': None,
-               'ready_ns': None, 're_alarms': 0, 'info': dict(e.info)}
-        after = mine[r >= onset] if onset is not None else mine[:0]
-        if after.size:
-            row['latency_ns'] = int(rises[after[0]] - onset)
-            if ready is not None:
-                row['ready_ns'] = int(ready[after[0]] - onset)
-            row['re_alarms'] = int(after.size - 1)
-        wins = [w for w in e.windows if w.label == stable_label]
-        row['stable_windows'] = len(wins)
-        fa_w = 0
-        for k, w in enumerate(wins):   # the last window of an episode runs to the next
-            hi = w.end_ns if w.end_ns is not None and (w is not e.windows[-1]) else \
-                (starts[i + 1] if i + 1 < len(eps) else np.iinfo(np.int64).max)
-            fa_w += bool(((r >= w.start_ns) & (r < hi)).any())
-        row['false_alarm_windows'] = fa_w
-        rows.append(row)
-
-    def summarise(rs: list[dict[str, Any]]) -> dict[str, Any]:
-        slips = [x for x in rs if x['slip']]
-        lat = [x['latency_ns'] for x in slips if x['latency_ns'] is not None]
-        n_fa = sum(x['false_alarms'] for x in rs)
-        n_sw = sum(x['stable_windows'] for x in rs)
-        minutes = sum(x['stable_ns'] for x in rs) / 60e9
-        out = {'n_episodes': len(rs), 'n_slip': len(slips), 'detected': len(lat),
-               'recall': (len(lat) / len(slips)) if slips else None,
-               'latency_ms': _pcts_ms(lat), 'stable_windows': n_sw,
-               'false_alarms': n_fa,
-               'false_alarm_windows': sum(x['false_alarm_windows'] for x in rs),
-               'false_alarms_per_stable_window': (n_fa / n_sw) if n_sw else None,
-               'stable_minutes': minutes,
-               'false_alarms_per_minute': (n_fa / minutes) if minutes else None,
-               're_alarms': sum(x['re_alarms'] for x in rs)}
-        if ready is not None:
-            out['ready_latency_ms'] = _pcts_ms([x['ready_ns'] for x in slips
-                                                if x['ready_ns'] is not None])
-        return out
-
-    res = summarise(rows)
+    rows = [_episode_row(e, rises, ready, np.flatnonzero(owner == i),
+                         int(starts[i + 1]) if i + 1 < len(eps) else None, stable_label)
+            for i, e in enumerate(eps)]
+    res = _summarise(rows, with_ready=ready is not None)
     for key in ('kind', 'speed', 'grasp'):
         groups: dict[str, list[dict[str, Any]]] = {}
         for x in rows:
             groups.setdefault(str(x['info'].get(key, '')), []).append(x)
         if set(groups) != {''}:
-            res[f'per_{key}'] = {k: summarise(v) for k, v in sorted(groups.items())}
+            res[f'per_{key}'] = {k: _summarise(v, with_ready=ready is not None)
+                                 for k, v in sorted(groups.items())}
     return res
+
+
+def _episode_row(e: Any, rises: np.ndarray, ready: np.ndarray | None, mine: np.ndarray,
+                 next_start: int | None, stable_label: str) -> dict[str, Any]:
+    """One episode's tally (see :func:`slip_stream_metrics`): ``mine`` indexes the
+    time-sorted ``rises`` (and ``ready``) that belong to ``e``; ``next_start`` is the next
+    episode's start (None: ``e`` is the last), where its last stable window ends."""
+    r = rises[mine]
+    onset = e.onset_ns
+    stable_end = onset if onset is not None else e.end_ns
+    fa = r[r < stable_end] if onset is not None else r
+    row = {'slip': onset is not None, 'false_alarms': int(fa.size),
+           'stable_ns': int(stable_end - e.start_ns), 'latency_ns': None,
+           'ready_ns': None, 're_alarms': 0, 'info': dict(e.info)}
+    after = mine[r >= onset] if onset is not None else mine[:0]
+    if after.size:
+        row['latency_ns'] = int(rises[after[0]] - onset)
+        if ready is not None:
+            row['ready_ns'] = int(ready[after[0]] - onset)
+        row['re_alarms'] = int(after.size - 1)
+    wins = [w for w in e.windows if w.label == stable_label]
+    row['stable_windows'] = len(wins)
+    fa_w = 0
+    for w in wins:   # the last window of an episode runs to the next
+        hi = w.end_ns if w.end_ns is not None and (w is not e.windows[-1]) else \
+            (next_start if next_start is not None else np.iinfo(np.int64).max)
+        fa_w += bool(((r >= w.start_ns) & (r < hi)).any())
+    row['false_alarm_windows'] = fa_w
+    return row
+
+
+def _summarise(rs: list[dict[str, Any]], *, with_ready: bool) -> dict[str, Any]:
+    """The metrics of :func:`slip_stream_metrics` over episode rows ``rs``."""
+    slips = [x for x in rs if x['slip']]
+    lat = [x['latency_ns'] for x in slips if x['latency_ns'] is not None]
+    n_fa = sum(x['false_alarms'] for x in rs)
+    n_sw = sum(x['stable_windows'] for x in rs)
+    minutes = sum(x['stable_ns'] for x in rs) / 60e9
+    out = {'n_episodes': len(rs), 'n_slip': len(slips), 'detected': len(lat),
+           'recall': (len(lat) / len(slips)) if slips else None,
+           'latency_ms': _pcts_ms(lat), 'stable_windows': n_sw,
+           'false_alarms': n_fa,
+           'false_alarm_windows': sum(x['false_alarm_windows'] for x in rs),
+           'false_alarms_per_stable_window': (n_fa / n_sw) if n_sw else None,
+           'stable_minutes': minutes,
+           'false_alarms_per_minute': (n_fa / minutes) if minutes else None,
+           're_alarms': sum(x['re_alarms'] for x in rs)}
+    if with_ready:
+        out['ready_latency_ms'] = _pcts_ms([x['ready_ns'] for x in slips
+                                            if x['ready_ns'] is not None])
+    return out
 
 
 def _shifted_episode(e: Any, shift: int) -> Any:
