@@ -69,12 +69,13 @@ class Tapped:
 
     def feed(self, raws, sizes) -> None:
         """``raws`` in consecutive calls of the given sizes (cycled)."""
+        from lsn_ros.nodes.common import RawPacket
         i, k = 0, 0
         while i < len(raws):
             n = sizes[k % len(sizes)]
             t = time.perf_counter()
             with self.node._engine_lock:   # as the callback's inline path and the worker
-                self.node._process_packets([(t, r, None) for r in raws[i:i + n]])
+                self.node._process_packets([RawPacket(t, r, None) for r in raws[i:i + n]])
             i, k = i + n, k + 1
 
     def close(self) -> None:

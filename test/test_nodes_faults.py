@@ -412,6 +412,7 @@ def test_a_queued_batch_with_empty_packets_closes_the_same_bins(rclpy_context, s
     run: a batch that passed only its first packet's stamp closed fewer bins."""
     from rclpy.parameter import Parameter
 
+    from lsn_ros.nodes.common import RawPacket
     from lsn_ros.nodes.slip_detector import SlipDetectorNode
     from msg_adapters.pointcloud import events_to_pointcloud2
     from msg_adapters.types import rclpy_types
@@ -429,7 +430,7 @@ def test_a_queued_batch_with_empty_packets_closes_the_same_bins(rclpy_context, s
         try:
             t = time.perf_counter()
             for i in range(0, len(msgs), batch):
-                node._process_packets([(t, m, None) for m in msgs[i:i + batch]])
+                node._process_packets([RawPacket(t, m, None) for m in msgs[i:i + batch]])
             counts.append(node.decisions)
         finally:
             node.shutdown()
@@ -449,7 +450,7 @@ def test_a_release_that_overtook_its_grasp_packets_waits_for_them(rclpy_context)
 
     from lsn_ros import serving
     from lsn_ros.nodes.classifier import ClassifierNode
-    from lsn_ros.nodes.common import _PACKET
+    from lsn_ros.nodes.common import _PACKET, QueueItem
     ck = serving.load_for_sensor(serving.resolve_checkpoint('', 'objects'))
     n_loc = int(ck.layout.n_locations)
     msgs = _stream(1_950_000_000 * S, 200, n_loc, seed=13)  # 200 ms of 1 ms packets
@@ -469,12 +470,12 @@ def test_a_release_that_overtook_its_grasp_packets_waits_for_them(rclpy_context)
             node.enqueue_control(('grasp', True), src)
             t = time.perf_counter()
             for k, m in enumerate(msgs[:100]):
-                node._queue.put((_PACKET, t, m, src + 1 + k, None))
+                node._queue.put(QueueItem(_PACKET, t, m, src + 1 + k, None))
             node.enqueue_control(('grasp', False), src + 500)  # overtook 100 packets
             for k, m in enumerate(msgs[100:], start=100):
-                node._queue.put((_PACKET, t, m, src + 1 + k, None))
+                node._queue.put(QueueItem(_PACKET, t, m, src + 1 + k, None))
             # published after the release: it lets the release act, and is not in the window
-            node._queue.put((_PACKET, t, later, src + 600, None))
+            node._queue.put(QueueItem(_PACKET, t, later, src + 600, None))
             node._kick.set()
             deadline = time.monotonic() + 20
             while not got and time.monotonic() < deadline:

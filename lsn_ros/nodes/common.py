@@ -19,7 +19,7 @@ import os
 import sys
 import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, NamedTuple, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from msg_adapters.events import empty_events
@@ -236,9 +236,59 @@ def latched_qos(depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-# --------------------------------------------------------------------------- base node
+# --------------------------------------------------------------------------- queue records
 _CONTROL = 'control'
 _PACKET = 'packet'
+
+
+class QueueItem(NamedTuple):
+    """One item of a node's input queue (packets and controls in arrival order).
+
+    Attributes:
+        kind: ``_PACKET`` (an input message) or ``_CONTROL`` (:meth:`EventNode.enqueue_control`).
+        t_rx: receipt time (``time.perf_counter`` s).
+        payload: a packet's message (serialized bytes or a message; ``(message, receipt
+            ns)`` for dense frames) or the control item.
+        src_ns: the DDS source timestamp of its message in ns (0: none).
+        seq: an event packet's publication sequence number (None: none, or a control).
+    """
+
+    kind: str
+    t_rx: float
+    payload: Any
+    src_ns: int
+    seq: int | None
+
+
+class RawPacket(NamedTuple):
+    """One received, not yet decoded packet handed to :meth:`EventNode._process_packets`.
+
+    Attributes:
+        t_rx: receipt time (``time.perf_counter`` s).
+        msg: the message as :class:`QueueItem` ``payload`` carries it.
+        seq: its publication sequence number (None: none).
+    """
+
+    t_rx: float
+    msg: Any
+    seq: int | None
+
+
+class HeldControl(NamedTuple):
+    """A control waiting for the packets published before it (``control_sync_s``).
+
+    Attributes:
+        t_rx: receipt time (``time.perf_counter`` s).
+        what: the control item, passed to :meth:`EventNode.control`.
+        src_ns: the DDS source timestamp of its message in ns.
+    """
+
+    t_rx: float
+    what: Any
+    src_ns: int
+
+
+# --------------------------------------------------------------------------- base node
 
 
 class EventNode(Node):
@@ -267,11 +317,9 @@ class EventNode(Node):
         self._window_t = time.monotonic()
         self._rate = 0.0
         self._stop = threading.Event()
-        # (kind, receipt perf_counter, payload, DDS source timestamp ns or 0, publication
-        # sequence number of an event packet or None)
-        self._queue: DropOldestQueue[tuple[str, float, Any, int, int | None]] = DropOldestQueue(
-            self.values['max_queue_packets'], droppable=lambda item: item[0] == _PACKET)
-        self._held_controls: list[tuple[float, Any, int]] = []  # see enqueue_control
+        self._queue: DropOldestQueue[QueueItem] = DropOldestQueue(
+            self.values['max_queue_packets'], droppable=lambda item: item.kind == _PACKET)
+        self._held_controls: list[HeldControl] = []  # see enqueue_control
         self.model_name = '?'
         self.checkpoint_path = ''
         self._worker: threading.Thread | None = None
@@ -422,9 +470,9 @@ class EventNode(Node):
                 return enc.encode(frame, t_ns)
 
             def on_frame(msg: Float32MultiArray, info: dict) -> None:
-                self._queue.put((_PACKET, time.perf_counter(),
-                                 (msg, clock.now().nanoseconds),
-                                 int(info.get('source_timestamp') or 0), None))
+                self._queue.put(QueueItem(_PACKET, time.perf_counter(),
+                                          (msg, clock.now().nanoseconds),
+                                          int(info.get('source_timestamp') or 0), None))
                 self._kick.set()
                 self._seq.observe('frames', info.get('publication_sequence_number'))
                 self._note_dds(info, time.time_ns())
@@ -496,14 +544,15 @@ class EventNode(Node):
                 if not len(self._queue):  # nothing older waits: decide here, now
                     self.inline_packets += 1
                     try:
-                        self._process_packets([(t_rx, msg, seq)])
+                        self._process_packets([RawPacket(t_rx, msg, seq)])
                     except Exception as exc:  # noqa: BLE001 - log, count, keep serving
                         self.invalid['internal_error'] += 1
                         self.get_logger().error(f'engine error (skipped): {exc!r}')
                     return
             finally:
                 self._engine_lock.release()
-        self._queue.put((_PACKET, t_rx, msg, int(info.get('source_timestamp') or 0), seq))
+        self._queue.put(QueueItem(_PACKET, t_rx, msg, int(info.get('source_timestamp') or 0),
+                                  seq))
         self._kick.set()
 
     def _oversized(self, msg: Any, seq: int | None) -> bool:
@@ -604,24 +653,25 @@ class EventNode(Node):
                 ``grasp_active`` False that overtook the last packets of its grasp on
                 another topic no longer cuts the window short.
         """
-        self._queue.put((_CONTROL, time.perf_counter(), what, int(source_ns), None))
+        self._queue.put(QueueItem(_CONTROL, time.perf_counter(), what, int(source_ns), None))
         self._kick.set()
 
     #: how long (s) a control with a source timestamp waits for the packets published
     #: before it (0 = controls act when taken); subclasses set it from a parameter
     control_sync_s = 0.0
 
-    def _release_controls(self, pending: list, src_ns: int | None, now: float) -> list:
+    def _release_controls(self, pending: list[RawPacket], src_ns: int | None, now: float
+                          ) -> list[RawPacket]:
         """Apply the held controls that are due before a packet published at ``src_ns``
         (None: the hold timed out at ``now`` for those older than ``control_sync_s``);
         ``pending`` packets, all published before them, are decided first."""
         held = self._held_controls
-        while held and ((src_ns is not None and (src_ns <= 0 or src_ns >= held[0][2]))
-                        or (src_ns is None and now - held[0][0] >= self.control_sync_s)):
+        while held and ((src_ns is not None and (src_ns <= 0 or src_ns >= held[0].src_ns))
+                        or (src_ns is None and now - held[0].t_rx >= self.control_sync_s)):
             self._process_packets(pending)
             pending = []
-            t_rx, what, _ = held.pop(0)
-            self.control(what, t_rx)
+            ctl = held.pop(0)
+            self.control(ctl.what, ctl.t_rx)
         return pending
 
     # ---- worker
@@ -663,21 +713,22 @@ class EventNode(Node):
                         self._release_controls([], None, time.perf_counter())
                         self.idle()
                         continue
-                    pending: list[tuple[float, Any, int | None]] = []
-                    for kind, t_rx, payload, src_ns, seq in items:
-                        if kind == _CONTROL:
-                            if self.control_sync_s > 0 and (src_ns > 0 or
+                    pending: list[RawPacket] = []
+                    for it in items:
+                        if it.kind == _CONTROL:
+                            if self.control_sync_s > 0 and (it.src_ns > 0 or
                                                             self._held_controls):
                                 # acts in publish order (enqueue_control)
-                                self._held_controls.append((t_rx, payload, src_ns))
+                                self._held_controls.append(
+                                    HeldControl(it.t_rx, it.payload, it.src_ns))
                                 continue
                             self._process_packets(pending)
                             pending = []
-                            self.control(payload, t_rx)
+                            self.control(it.payload, it.t_rx)
                         else:
                             if self._held_controls:
-                                pending = self._release_controls(pending, src_ns, 0.0)
-                            pending.append((t_rx, payload, seq))
+                                pending = self._release_controls(pending, it.src_ns, 0.0)
+                            pending.append(RawPacket(it.t_rx, it.payload, it.seq))
                     self._process_packets(pending)
                     self._release_controls([], None, time.perf_counter())
                 except Exception as exc:  # noqa: BLE001 - log, count, keep serving
@@ -688,7 +739,7 @@ class EventNode(Node):
             if len(self._queue):
                 self._kick.set()
 
-    def _process_packets(self, packets: list[tuple[float, Any, int | None]]) -> None:
+    def _process_packets(self, packets: list[RawPacket]) -> None:
         """Decode and stamp-check packets (:class:`lsn_ros.ingest.Intake`: bad ones
         counted by reason, outliers held until the stream shows whether they are bad
         stamps or a clock jump) and hand runs of good ones to :meth:`process`. Packets
@@ -700,20 +751,20 @@ class EventNode(Node):
         stages = self.stages
         if packets:
             limit = self.values.get('quiet_reset_s')
-            last, self._last_taken_rx = getattr(self, '_last_taken_rx', None), packets[-1][0]
+            last, self._last_taken_rx = getattr(self, '_last_taken_rx', None), packets[-1].t_rx
             # silent both by receipt times and while the worker was awake: a stall of the
             # whole process (load) delays receipts but is no silence of the sensor
             if limit is not None and last is not None and self.quiet_s > float(limit) \
-                    and packets[0][0] - last > float(limit):
+                    and packets[0].t_rx - last > float(limit):
                 self.restart_after_quiet()
             self.quiet_s = 0.0
         runs = RunBuilder(self._batch_gap_ns(), self.MERGE_EMPTY_PACKETS)
         t_start = time.perf_counter()
-        for t_rx, msg, seq in packets:  # seq: publication sequence number (None: none)
+        for pk in packets:
             self.packets += 1
-            stages['queue'].add(max(t_start - t_rx, 0.0))
-            skipped = self._seq_taken.observe('events', seq)  # 0 without a number
-            ready, jumped = self._intake.take(msg, t_rx, skipped)  # decode + stamp check
+            stages['queue'].add(max(t_start - pk.t_rx, 0.0))
+            skipped = self._seq_taken.observe('events', pk.seq)  # 0 without a number
+            ready, jumped = self._intake.take(pk.msg, pk.t_rx, skipped)  # decode + stamp check
             stages['decode'].add(self._intake.decode_s)
             stages['guard'].add(self._intake.guard_s)
             if jumped:
