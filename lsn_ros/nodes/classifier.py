@@ -180,7 +180,7 @@ class ClassifierNode(EventNode):
         elif self._pending_start and len(events):
             self._open(events, stamp_ns)
         if self.engine.active:
-            self._publish(self.engine.push(events), t_rx)
+            self._publish(self.engine_push(events), t_rx)
 
     def _open(self, events: np.ndarray, stamp_ns: int | None) -> None:
         t0 = int(events['t'][0]) if stamp_ns is None else min(stamp_ns, int(events['t'][0]))

@@ -293,35 +293,65 @@ class HeldControl(NamedTuple):
 
 class EventNode(Node):
     """Base of the classifier and slip detector: parameters, input, queue, worker,
-    diagnostics. Subclasses implement :meth:`process` (and :meth:`control`, :meth:`idle`).
+    diagnostics. Subclasses implement :meth:`load_model` (setting ``engine``),
+    :meth:`process` (pushing through :meth:`engine_push`) and :meth:`control`,
+    :meth:`idle`.
 
     Args:
         name: node name.
         params: node-specific :class:`Param` s (declared after :data:`COMMON_PARAMS`).
-        n_taxels: taxels of the configured sensor (to validate packets).
-        task: a word for /diagnostics ('objects', 'slip').
+        kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
+
+    Every attribute exists once the constructor returns; :meth:`prepare_input` renews
+    the input path's parts that depend on the engine (see :meth:`_reset_input_path`).
+    ``task`` is a word for /diagnostics ('objects', 'slip'); ``n_taxels`` the configured
+    sensor's taxels (0 until :meth:`prepare_input`).
     """
 
     def __init__(self, name: str, params: Sequence[Param], **kwargs: Any):
         super().__init__(name, **kwargs)
         self._param_specs = {p.name: p for p in (*COMMON_PARAMS, *params)}
         self.values = declare(self, tuple(self._param_specs.values()))
+        # ---- what is served (load_model)
+        self.engine: Any = None
+        self.model_name = '?'
+        self.checkpoint_path = ''
+        self.n_taxels = 0
+        # ---- counters and latencies for /diagnostics
         self.invalid: Counter[str] = Counter()
         self.latency = LatencyStats()
         self.compute = LatencyStats()   # dequeue -> publish: the engine's own share
         self._t_work = 0.0
+        self._engine_s = 0.0            # engine_push time of the run being decided
         self.packets = 0
         self.events_total = 0
         self.decisions = 0
         self._events_window = 0
         self._window_t = time.monotonic()
         self._rate = 0.0
+        self._health_prev: dict[str, int] = {}   # counters at the diagnostics period start
+        # ---- input: subscription, decoder, timing (subscribe_input, note_input)
+        self._input_sub: Any = None
+        self._decode: Callable[[Any], np.ndarray] = _no_decoder
+        self._diag_pub: Any = None
+        self._last_input: float | None = None    # monotonic time of the last packet taken
+        self._last_taken_rx: float | None = None  # receipt time of the last packet decided
+        self.first_frame_id = ''
+        self._reset_input_path(behind_ns=0)
+        # A node driven by a control topic (classifier, grasp_mode:=topic) keeps packets
+        # and grasp_active in ONE queue: deciding inline slows the executor's intake, and
+        # a grasp_active False taken before the last packets of its grasp would cut the
+        # window short (measured: 152 instead of 164 decisions for 4 replayed grasps).
+        self._inline = bool(self.values['inline_decisions']) and \
+            self.values.get('grasp_mode') != 'topic'
+        self._inline_max_behind = float(self.values['inline_max_behind_s'])
+        # ---- queue and worker
+        self._engine_lock = threading.Lock()   # one decider at a time: callback or worker
+        self._kick = threading.Event()         # something was queued for the worker
         self._stop = threading.Event()
         self._queue: DropOldestQueue[QueueItem] = DropOldestQueue(
             self.values['max_queue_packets'], droppable=lambda item: item.kind == _PACKET)
         self._held_controls: list[HeldControl] = []  # see enqueue_control
-        self.model_name = '?'
-        self.checkpoint_path = ''
         self._worker: threading.Thread | None = None
         self.exit_code = 0
         self.done = Future()
@@ -397,12 +427,18 @@ class EventNode(Node):
         self.start_worker()
 
     def prepare_input(self, layout: Any) -> None:
-        """The input path's state for ``self.engine``: stamp guard, sequence trackers,
-        intake, stage timers (no ROS entity)."""
+        """The input path's state for ``self.engine`` and the sensor ``layout``: a fresh
+        :meth:`_reset_input_path` whose stamp check allows the engine's lag plus one bin
+        behind the stream (no ROS entity)."""
         self.n_taxels = int(layout.n_locations)
-        engine = getattr(self, 'engine', None)
-        binner = getattr(engine, '_binner', None)
-        behind_ns = int(getattr(binner, 'lag_ns', 0)) + int(getattr(engine, 'bin_ns', 0))
+        binner = getattr(self.engine, '_binner', None)
+        self._reset_input_path(int(getattr(binner, 'lag_ns', 0))
+                               + int(getattr(self.engine, 'bin_ns', 0)))
+
+    def _reset_input_path(self, behind_ns: int) -> None:
+        """A fresh stamp check (``behind_ns``: how far behind the stream a packet may lie,
+        :class:`~lsn_ros.ingest.StampGuard`), sequence trackers, intake, stage timers and
+        the input path's counters (``qos_incompatible``, ``inline_packets``, ``quiet_s``)."""
         self._guard = StampGuard(int(self.values['max_stamp_jump_s'] * 1e9), behind_ns,
                                  self.values['clock_jump_packets'])
         self._seq = SequenceTracker()
@@ -416,25 +452,15 @@ class EventNode(Node):
         self._t_decided = 0.0        # monotonic end of the last _process_packets
         self.stages = {name: LatencyStats() for name in self.STAGES}
         self.inline_packets = 0
-        # A node driven by a control topic (classifier, grasp_mode:=topic) keeps packets
-        # and grasp_active in ONE queue: deciding inline slows the executor's intake, and
-        # a grasp_active False taken before the last packets of its grasp would cut the
-        # window short (measured: 152 instead of 164 decisions for 4 replayed grasps).
-        self._inline = bool(self.values['inline_decisions']) and \
-            self.values.get('grasp_mode') != 'topic'
-        self._inline_max_behind = float(self.values['inline_max_behind_s'])
-        self._engine_lock = threading.Lock()   # one decider at a time: callback or worker
-        self._kick = threading.Event()         # something was queued for the worker
-        self._engine_s = 0.0
-        push = getattr(engine, 'push', None)
-        if push is not None:  # time the engine's share of each process() call
-            def timed_push(*args: Any, **kwargs: Any) -> Any:
-                t = time.perf_counter()
-                try:
-                    return push(*args, **kwargs)
-                finally:
-                    self._engine_s += time.perf_counter() - t
-            engine.push = timed_push
+
+    def engine_push(self, *args: Any, **kwargs: Any) -> Any:
+        """``self.engine.push(*args, **kwargs)``, its time counted in the ``engine`` stage
+        of the run being decided (:meth:`process` pushes through it)."""
+        t = time.perf_counter()
+        try:
+            return self.engine.push(*args, **kwargs)
+        finally:
+            self._engine_s += time.perf_counter() - t
 
     def subscribe_input(self, layout: Any) -> None:
         """Create the input subscription (``tactile/events`` or ``tactile/frames``, by
@@ -501,7 +527,7 @@ class EventNode(Node):
     #: stages of a packet's way, timed for /diagnostics (``stage.<name>_p50_ms`` ...):
     #: dds (publish -> DDS reception, source/received timestamps), executor (DDS
     #: reception -> callback), queue (callback -> processing starts; 0 inline), decode,
-    #: guard (stamp check), engine (engine.push), publish (the rest of process():
+    #: guard (stamp check), engine (engine_push), publish (the rest of process():
     #: output messages, publish, bookkeeping). Per packet up to guard, per decided run after.
     STAGES = ('dds', 'executor', 'queue', 'decode', 'guard', 'engine', 'publish')
     #: messages the input callback takes from its subscription itself, after the one
@@ -590,8 +616,6 @@ class EventNode(Node):
         """``create_publisher`` with ``qos_overrides.<topic>.publisher.*`` parameters
         (history, depth, reliability; ``QoSOverridingOptions``) and incompatible-QoS
         events counted as ``qos_incompatible``. For the nodes' outputs."""
-        if not hasattr(self, 'qos_incompatible'):
-            self.qos_incompatible = 0
         return self.create_publisher(
             msg_type, topic, qos,
             qos_overriding_options=QoSOverridingOptions.with_default_policies(),
@@ -602,19 +626,17 @@ class EventNode(Node):
     def packets_lost_before_node(self) -> int:
         """Samples the publishers sent that never reached the node's callback (DDS
         history overwritten, best-effort losses): gaps in publication sequence numbers."""
-        seq = getattr(self, '_seq', None)
-        return 0 if seq is None else int(seq.lost)
+        return int(self._seq.lost)
 
     @property
     def clock_jumps(self) -> int:
         """Confirmed sensor clock jumps (the stream re-anchored)."""
-        guard = getattr(self, '_guard', None)
-        return 0 if guard is None else int(guard.clock_jumps)
+        return int(self._guard.clock_jumps)
 
     def input_diagnostic_values(self) -> list[tuple[str, str]]:
         """The input path's state for /diagnostics (its fault counters come through
         :meth:`health_counters`)."""
-        sub = getattr(self, '_input_sub', None)
+        sub = self._input_sub
         if sub is None:
             return []
         q = sub.qos_profile
@@ -635,7 +657,7 @@ class EventNode(Node):
             f'sensor clock jumped {g.last_jump_ns / 1e9:+.6f} s (confirmed by '
             f'{g.confirm_packets} consistent packets): the stream goes on at the new time '
             f'({g.clock_jumps} clock jumps so far)')
-        for part in (getattr(self, 'engine', None), getattr(self, 'gate', None)):
+        for part in (self.engine, getattr(self, 'gate', None)):
             if hasattr(part, 're_anchor'):
                 part.re_anchor(first.t_first if first.stamp_ns is None
                                else min(first.stamp_ns, first.t_first))
@@ -713,24 +735,7 @@ class EventNode(Node):
                         self._release_controls([], None, time.perf_counter())
                         self.idle()
                         continue
-                    pending: list[RawPacket] = []
-                    for it in items:
-                        if it.kind == _CONTROL:
-                            if self.control_sync_s > 0 and (it.src_ns > 0 or
-                                                            self._held_controls):
-                                # acts in publish order (enqueue_control)
-                                self._held_controls.append(
-                                    HeldControl(it.t_rx, it.payload, it.src_ns))
-                                continue
-                            self._process_packets(pending)
-                            pending = []
-                            self.control(it.payload, it.t_rx)
-                        else:
-                            if self._held_controls:
-                                pending = self._release_controls(pending, it.src_ns, 0.0)
-                            pending.append(RawPacket(it.t_rx, it.payload, it.seq))
-                    self._process_packets(pending)
-                    self._release_controls([], None, time.perf_counter())
+                    self._decide_items(items)
                 except Exception as exc:  # noqa: BLE001 - log, count, keep serving
                     if self._stop.is_set():
                         break
@@ -738,6 +743,28 @@ class EventNode(Node):
                     self.get_logger().error(f'engine error (skipped): {exc!r}')
             if len(self._queue):
                 self._kick.set()
+
+    def _decide_items(self, items: list[QueueItem]) -> None:
+        """Decide a batch taken from the queue, in order: consecutive packets together
+        (:meth:`_process_packets`), each control between them (:meth:`control`; held
+        until the packets published before it are taken when it has a source timestamp
+        and :attr:`control_sync_s` > 0)."""
+        pending: list[RawPacket] = []
+        for it in items:
+            if it.kind == _CONTROL:
+                if self.control_sync_s > 0 and (it.src_ns > 0 or self._held_controls):
+                    # acts in publish order (enqueue_control)
+                    self._held_controls.append(HeldControl(it.t_rx, it.payload, it.src_ns))
+                    continue
+                self._process_packets(pending)
+                pending = []
+                self.control(it.payload, it.t_rx)
+            else:
+                if self._held_controls:
+                    pending = self._release_controls(pending, it.src_ns, 0.0)
+                pending.append(RawPacket(it.t_rx, it.payload, it.seq))
+        self._process_packets(pending)
+        self._release_controls([], None, time.perf_counter())
 
     def _process_packets(self, packets: list[RawPacket]) -> None:
         """Decode and stamp-check packets (:class:`lsn_ros.ingest.Intake`: bad ones
@@ -751,7 +778,7 @@ class EventNode(Node):
         stages = self.stages
         if packets:
             limit = self.values.get('quiet_reset_s')
-            last, self._last_taken_rx = getattr(self, '_last_taken_rx', None), packets[-1].t_rx
+            last, self._last_taken_rx = self._last_taken_rx, packets[-1].t_rx
             # silent both by receipt times and while the worker was awake: a stall of the
             # whole process (load) delays receipts but is no silence of the sensor
             if limit is not None and last is not None and self.quiet_s > float(limit) \
@@ -784,11 +811,10 @@ class EventNode(Node):
     def _batch_gap_ns(self) -> int:
         """The widest event gap a run may span: :attr:`BATCH_GAP_NS`, and below the
         engine's stream restart gap minus its lag (so every restart is seen)."""
-        engine = getattr(self, 'engine', None)
-        reset_ns = getattr(engine, 'gap_reset_ns', None)
+        reset_ns = getattr(self.engine, 'gap_reset_ns', None)
         if reset_ns is None:
             return self.BATCH_GAP_NS
-        lag_ns = int(getattr(getattr(engine, '_binner', None), 'lag_ns', 0))
+        lag_ns = int(getattr(getattr(self.engine, '_binner', None), 'lag_ns', 0))
         return max(0, min(self.BATCH_GAP_NS, int(reset_ns) - lag_ns))
 
     def _decide_runs(self, runs: list) -> None:
@@ -813,7 +839,7 @@ class EventNode(Node):
         stamp check forgets the old stream (held packets are rejected and counted) and an
         engine with ``new_stream`` starts afresh at the next packet."""
         self._intake.reset()
-        new_stream = getattr(getattr(self, 'engine', None), 'new_stream', None)
+        new_stream = getattr(self.engine, 'new_stream', None)
         if new_stream is not None:
             new_stream()
 
@@ -875,7 +901,7 @@ class EventNode(Node):
         """One input packet taken (worker side): its receipt time and frame id (the first
         frame id seen is the default ``hardware_id`` and ``output_frame_id``)."""
         self._last_input = time.monotonic()
-        if frame_id and not getattr(self, 'first_frame_id', ''):
+        if frame_id and not self.first_frame_id:
             self.first_frame_id = str(frame_id)
 
     def track_input(self) -> None:
@@ -891,7 +917,7 @@ class EventNode(Node):
 
     def input_age_s(self) -> float | None:
         """Seconds since the last input packet (None: none yet)."""
-        t = getattr(self, '_last_input', None)
+        t = self._last_input
         return None if t is None else time.monotonic() - t
 
     def input_stale(self) -> str:
@@ -904,10 +930,10 @@ class EventNode(Node):
 
     def output_frame_id(self) -> str:
         """``header.frame_id`` of the stamped outputs."""
-        return self.values['output_frame_id'] or getattr(self, 'first_frame_id', '')
+        return self.values['output_frame_id'] or self.first_frame_id
 
     def hardware_id(self) -> str:
-        return (self.values['hardware_id'] or getattr(self, 'first_frame_id', '')
+        return (self.values['hardware_id'] or self.first_frame_id
                 or self.get_fully_qualified_name())
 
     def health_counters(self) -> dict[str, int]:
@@ -922,7 +948,7 @@ class EventNode(Node):
             if isinstance(v, (int, np.integer)):
                 c[name] = int(v)
         # decisions the engine refused (NaN/Inf scores: no class, no alarm change)
-        for k, v in getattr(getattr(self, 'engine', None), 'invalid', {}).items():
+        for k, v in getattr(self.engine, 'invalid', {}).items():
             c[f'decisions_refused.{k}'] = int(v)
         extra = getattr(self, 'input_counters', None)
         if isinstance(extra, dict):
@@ -943,7 +969,7 @@ class EventNode(Node):
         diagnostics timer should call it (it ends the period). ``counters``: the
         :meth:`health_counters` snapshot the caller also publishes (default: taken now)."""
         counters = self.health_counters() if counters is None else counters
-        prev = getattr(self, '_health_prev', {})
+        prev = self._health_prev
         self._health_prev = counters
         faults = {k: v - prev.get(k, 0) for k, v in counters.items() if v > prev.get(k, 0)}
         problems = []
@@ -993,7 +1019,7 @@ class EventNode(Node):
         kv = [('model', self.model_name), ('checkpoint', self.checkpoint_path),
               ('input', self.input_state()),
               ('last_input_age_s', 'none' if age is None else f'{age:.3f}'),
-              ('frame_id', getattr(self, 'first_frame_id', '')),
+              ('frame_id', self.first_frame_id),
               ('event_rate_per_s', f'{self._rate:.1f}'),
               ('events_total', str(self.events_total)),
               ('packets_received', str(self.packets + len(self._queue) + self._queue.dropped)),
@@ -1027,6 +1053,12 @@ class EventNode(Node):
         self._queue.close()
         if self._worker is not None:
             self._worker.join(timeout=2.0)
+
+
+def _no_decoder(msg: Any) -> np.ndarray:
+    """The decoder until :meth:`EventNode.subscribe_input` sets one: refuses every
+    message (there is no input subscription to deliver one yet)."""
+    raise RuntimeError('no input subscription')
 
 
 def make_event_decoder(layout: Any, finger_frames: Sequence[str] | None = None,

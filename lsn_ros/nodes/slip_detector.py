@@ -247,7 +247,7 @@ class SlipDetectorNode(EventNode):
 
     def process(self, events: np.ndarray, stamp_ns: int | None, t_rx: float) -> None:
         self._last_rx = time.monotonic()
-        for dec in self.engine.push(events, stamp_ns):
+        for dec in self.engine_push(events, stamp_ns):
             if dec.changed:
                 if dec.alarm:
                     self._publish_onset(dec.t_ns)
