@@ -134,3 +134,36 @@ def test_a_fault_counted_while_diagnostics_publish_warns_in_the_row_showing_it(
     for i, (v, lv) in enumerate(zip(seen, levels)):
         if v > (seen[i - 1] if i else 0):
             assert lv == 1, (seen, levels)
+
+
+def test_an_event_node_sets_its_state_at_construction_and_times_the_engine_as_it_is(
+        rclpy_context):
+    """Construction sets every attribute of the node; bringing it up (input path,
+    subscription, diagnostics, worker) adds none. The engine is timed through
+    ``engine_push``, not by replacing its ``push``."""
+    from lsn_ros.data.layout import neutouch
+    from lsn_ros.nodes.common import EventNode
+
+    class Engine:
+        def push(self, events, stamp_ns=None):
+            time.sleep(0.002)
+            return []
+
+    class Bare(EventNode):
+        def load_model(self):
+            self.engine = Engine()
+            return neutouch(fingers=1)
+
+    node = Bare('bare_event_node', (), context=rclpy_context)
+    try:
+        before = set(vars(node))
+        node.bring_up()
+        assert set(vars(node)) - before == set()
+        assert node.n_taxels == 39
+        assert 'push' not in vars(node.engine), 'engine.push is the engine\'s own'
+        node._engine_s = 0.0
+        assert node.engine_push(np.zeros(0), None) == []
+        assert node._engine_s >= 0.002
+    finally:
+        node.shutdown()
+        node.destroy_node()
