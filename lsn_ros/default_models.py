@@ -150,18 +150,16 @@ def make_portable(path: Path, *, rename_sources: bool = True) -> None:
     """Rewrite a shipped checkpoint's provenance without this machine's temporary paths:
     the command's ``/tmp``, ``/root``, ``/home`` paths become ``<tmp>``, the host is
     dropped and, with ``rename_sources``, the training bags are named by what generated
-    them (``synthetic/<bag name>``; the sha256 stays). Weights, config and the rest
-    unchanged (re-saved through ``save_checkpoint``).
-
-    Raises:
-        KeyError: with ``rename_sources``, a source without a ``path``.
+    them (``synthetic/<bag name>``; the sha256 stays; a source without a ``path``, such as
+    a generated window set, stays as it is). Weights, config and the rest unchanged
+    (re-saved through ``save_checkpoint``).
     """
     from .checkpoint import load_checkpoint, save_checkpoint
     ck = load_checkpoint(path)
     prov = dict(ck.provenance)
     if rename_sources:
         prov['sources'] = [{**src, 'path': f"synthetic/{Path(src['path']).name}"}
-                           for src in prov.get('sources') or []]
+                           if 'path' in src else src for src in prov.get('sources') or []]
     prov['command'] = re.sub(r'(?:/tmp|/root|/home)/\S*', '<tmp>', prov.get('command', ''))
     prov.pop('host', None)
     save_checkpoint(path, model=ck.model, classes=ck.classes, binning=ck.binning,
