@@ -27,7 +27,7 @@ import torch
 
 from lsn_ros.data import synth
 from lsn_ros.datasets import as_tensor_set, build_for, carve_validation, open_bags
-from validate_recipe import fit_on_validation  # noqa: I100 - the script beside this one
+from lsn_ros.validation import fit_on_validation
 
 
 def main(argv: list[str] | None = None) -> int:
