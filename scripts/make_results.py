@@ -644,6 +644,8 @@ def timestep_plot(res: Path, out_dir: Path) -> list[str]:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     import numpy as np
+    sys.path.insert(0, str(ROOT))
+    from lsn_ros.runlog import save_figure
     lines = []
     for row, label, e in evals:
         fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
@@ -661,10 +663,7 @@ def timestep_plot(res: Path, out_dir: Path) -> list[str]:
         ax.grid(alpha=0.3)
         ax.legend(loc='lower right')
         ax.set_title(f'{label}: timestep-wise inference (Objects-v0)', fontsize=9)
-        fig.tight_layout()
-        png = out_dir / f'timesteps_{row}.png'
-        fig.savefig(png)
-        plt.close(fig)
+        png = save_figure(fig, out_dir / f'timesteps_{row}.png')
         lines.append(f'![timestep-wise accuracy, {label}]({png.relative_to(out_dir.parent)})')
         lines.append('')
         lines.append(f'{label}, checkpoint `{Path(str(e.get("checkpoint", "?"))).name}` on '
