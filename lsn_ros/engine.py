@@ -601,6 +601,13 @@ class SlipEngine:
             raise EngineError(getattr(exc, 'reason', 'bad_time'), str(exc)) from exc
         return out + self._feed(frames)
 
+    @property
+    def stream_start_ns(self) -> int:
+        """Sensor time (ns) of the current stream's first bin start (after a clock jump:
+        on the new clock, as if the stream had always run on it); a decision's bin count
+        in its stream is ``(t_ns - stream_start_ns) // bin_ns``."""
+        return int(getattr(self, '_t0', 0))
+
     def new_stream(self) -> None:
         """The input went silent (the node's ``quiet_reset_s``): the next :meth:`push`
         starts a new stream exactly as a fresh engine would (bin grid, windows, policy;

@@ -135,8 +135,9 @@ def decision_traces(ck: Any, bag: str | os.PathLike, *, decision: str = 'stream'
     rows: list[tuple[int, int, float]] = []
 
     def push(events: np.ndarray, stamp_ns: int | None) -> None:
-        for d in e.push(events, stamp_ns):   # one stream per push: its bins from _t0
-            rows.append(((int(d.t_ns) - e._t0) // e.bin_ns, int(d.t_ns), d.probability))
+        for d in e.push(events, stamp_ns):   # one stream per push
+            rows.append(((int(d.t_ns) - e.stream_start_ns) // e.bin_ns, int(d.t_ns),
+                         d.probability))
     gap_ns = int(gap_reset_s * 1e9)
     pending: list[Any] = []
 
