@@ -62,7 +62,7 @@ import torch.distributed as dist
 
 from .datasets import (TASK_DEFAULTS, TensorSet, as_tensor_set, binning_for, build_for,
                        bag_flags, carve_validation, dataset_meta, load_tactilesgnet,
-                       open_bags)
+                       open_bags, merge_time_bins, merged_binning)
 from .distributed import DistInfo, dist_info, init_distributed, resolve_device
 from .provenance import bag_hash, provenance
 from .runlog import plot_curves, write_metrics_csv
@@ -601,13 +601,9 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
     state_path = out.with_name(out.name + '.state')
     ds = dataset
     if ds is None:
-        # rank 0 bins (and fills the cache) first; the others then read the same tensors
-        if info.enabled and not info.main:
-            dist.barrier()
-        ds = open_bags(bags, task=task, binning=binning, topic=topic, cache_dir=cache_dir,
-                       layout=layout, **(bag_options or {}))
-        if info.enabled and info.main:
-            dist.barrier()
+        ds = _open_training_bags(bags, info, task=task, binning=binning, topic=topic,
+                                 cache_dir=cache_dir, layout=layout,
+                                 bag_options=bag_options)
     meta = dataset_meta(ds)
     full = as_tensor_set(ds)
     train_set, val_set = full, None
@@ -618,15 +614,7 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
     resume_raw = _read_resume(out, state_path) if resume else None
     resume_state = resume_raw['train_state'] if resume_raw is not None else None
 
-    sources = meta['sources'] if meta['sources'] is not None else [
-        {'path': str(b), 'sha256': bag_hash(b)} for b in bags]
-    if resume:  # the same bags as when the run started, unchanged
-        from .checkpoint import clean_stale_temps, verify_sources
-        verify_sources(resume_raw.get('provenance'), sources, state_path, same_set=True,
-                       advice='resume with the bags the run started on, or train again '
-                              'without --resume')
-        if info.main:
-            clean_stale_temps(state_path)
+    sources = _training_sources(meta, bags, resume_raw, state_path, main=info.main)
 
     def save(path: Path, hist: History, train_state: dict[str, Any] | None) -> None:
         if not info.main:
@@ -663,6 +651,43 @@ def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str |
     if info.enabled:
         dist.barrier()
     return out
+
+
+def _open_training_bags(bags: Sequence[str | os.PathLike], info: Any, *,
+                        bag_options: dict[str, Any] | None, **kw: Any) -> Any:
+    """``open_bags(bags, **kw, **bag_options)``; in a distributed run rank 0 opens (bins
+    and fills the cache) first and the other ranks then read the same tensors (one
+    barrier each side)."""
+    if info.enabled and not info.main:
+        dist.barrier()
+    ds = open_bags(bags, **kw, **(bag_options or {}))
+    if info.enabled and info.main:
+        dist.barrier()
+    return ds
+
+
+def _training_sources(meta: dict[str, Any], bags: Sequence[str | os.PathLike],
+                      resume_raw: dict[str, Any] | None, state_path: Path, *, main: bool
+                      ) -> list[dict[str, Any]]:
+    """The provenance sources of a training run: the dataset's own, else ``bags`` with
+    their hashes. Resuming (``resume_raw``: the raw ``<out>.state``), they must be the
+    same bags, unchanged, as when the run started; rank 0 (``main``) then removes
+    stale temporary files of ``state_path``.
+
+    Raises:
+        BagChanged: (:func:`~lsn_ros.checkpoint.verify_sources`) the bags differ from
+            the interrupted run's.
+    """
+    sources = meta['sources'] if meta['sources'] is not None else [
+        {'path': str(b), 'sha256': bag_hash(b)} for b in bags]
+    if resume_raw is not None:
+        from .checkpoint import clean_stale_temps, verify_sources
+        verify_sources(resume_raw.get('provenance'), sources, state_path, same_set=True,
+                       advice='resume with the bags the run started on, or train again '
+                              'without --resume')
+        if main:
+            clean_stale_temps(state_path)
+    return sources
 
 
 def _read_resume(out: Path, state_path: Path) -> dict[str, Any]:
@@ -729,6 +754,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         '(default: task default)')
     p.add_argument('--n-bins', type=int, default=None, metavar='T',
                    help='bins per window (default: task default)')
+    from .datasets import MERGE_BINS_HELP
+    p.add_argument('--merge-bins', type=int, default=1, metavar='K', help=MERGE_BINS_HELP)
     add_training_flags(p)
     p.add_argument('--val-frac', type=float, default=0.0,
                    help='hold out a stratified validation split and keep the best-val '
@@ -854,8 +881,12 @@ def run(args: argparse.Namespace) -> int:
         from .data.layout import resolve_layout
         layout = resolve_layout(args.layout)
         dataset = None
+        merge = getattr(args, 'merge_bins', 1)
         if args.tactilesgnet:
-            dataset = load_tactilesgnet(args.tactilesgnet, layout=layout)
+            dataset = merge_time_bins(load_tactilesgnet(args.tactilesgnet, layout=layout),
+                                      merge)
+        elif merge > 1:  # threshold 0: binning at k·Δ is the merge (datasets.merge_time_bins)
+            binning = merged_binning(binning or binning_for(args.task), merge)
         out = train_from_bags(
             args.bags or [], dataset=dataset, model=args.model, out=args.checkpoint,
             task=args.task, binning=binning,

@@ -39,72 +39,96 @@ SLIP_CONFIG = {'n_locations': 78, 'n_channels': 2, 'n_steps': 150, 'n_classes': 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--models', nargs='*', default=None,
-                        help='registry names (default: the LIF-GNN family and, when '
-                             'registered, the SRM and baseline models)')
-    parser.add_argument('--batch', type=int, default=8, help='training batch N')
-    parser.add_argument('--steps', type=int, default=250, help='time bins T')
-    parser.add_argument('--locations', type=int, default=39, choices=(39, 78),
-                        help='L (NeuTouch, 1 or 2 fingers)')
-    parser.add_argument('--classes', type=int, default=36, help='K')
-    parser.add_argument('--rate', type=float, default=0.05, help='input spike probability')
-    parser.add_argument('--reps', type=int, default=3, help='timed reps (fast models)')
-    parser.add_argument('--naive-reps', type=int, default=1, help='timed reps (naive)')
-    parser.add_argument('--no-naive', action='store_true', help='time the fast models only')
-    parser.add_argument('--no-check', action='store_true',
-                        help='skip the float64 naive == fast output check')
-    parser.add_argument('--threads', type=int, default=1,
-                        help='torch intra-op threads (default 1: on a shared 2-core machine '
-                             'two threads make every small per-step op wait for a '
-                             'descheduled worker, which slows the naive loops ~10x and '
-                             'the measurement becomes noise; 0 = torch default)')
-    parser.add_argument('--rebuild-graphs', action='store_true',
-                        help='naive LIF-GNN twins also rebuild the graph object from edge '
-                             'lists at every step, as the reference code does')
-    parser.add_argument('--clock', choices=('wall', 'cpu'), default='wall',
-                        help="'cpu': process CPU time (with --threads 1, robust to other "
-                             'jobs on a shared machine)')
-    parser.add_argument('--no-stream', action='store_true',
-                        help='skip the per-bin streamer timing')
-    parser.add_argument('--precision', choices=('fp32', 'bf16', 'auto'), default='auto',
-                        help="fast models' training step in fp32 or bf16 mixed precision "
-                             '(torch.autocast; the naive twin stays fp32); auto: bf16 where '
-                             'the CPU computes it natively, as training picks it')
-    parser.add_argument('--no-native', action='store_true',
-                        help='fast models use their Python neuron loops instead of the '
-                             'native C kernels (as LSN_ROS_NATIVE=0)')
-    parser.add_argument('--no-slip', action='store_true',
-                        help='skip the slip streaming table (78 taxels x 2 polarities, '
-                             'T = 150 bins of 1 ms, 2 classes)')
-    parser.add_argument('--slip-only', action='store_true',
-                        help='only the slip streaming table')
-    parser.add_argument('--slip-models', nargs='*', default=list(SLIP_MODELS),
-                        help='models of the slip streaming table')
-    parser.add_argument('--slip-windows', type=int, default=4,
-                        help='windows of T bins streamed per model (per-bin samples: '
-                             '2 x windows x T)')
-    parser.add_argument('--stride', type=int, default=10,
-                        help='slip decision every STRIDE bins (SlipEngine default 10)')
-    parser.add_argument('--no-pyg', action='store_true',
-                        help='skip the side-by-side training step against PyTorch Geometric')
-    parser.add_argument('--pyg-only', action='store_true',
-                        help='only the PyTorch Geometric side-by-side table')
-    parser.add_argument('--pyg-reps', type=int, default=20,
-                        help='timed training steps per variant of the PyG table (p50 / p99 '
-                             'over these; the literal per-step reference: --naive-reps)')
-    parser.add_argument('--short', action='store_true',
-                        help='quick mode (tests): only the PyG table, T=12, 3 reps, no '
-                             'literal per-step reference, no slip table')
-    parser.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
-                        help='hyper-parameter of the LIF-GNN models, as for lsn-ros train '
-                             '(e.g. finger_layout=stacked with --locations 78)')
-    parser.add_argument('--json', default=None, metavar='OUT',
-                        help='also write the PyG table (rows, settings, load average) here')
-    parser.add_argument('--breakdown', type=int, default=0, metavar='N',
-                        help='with the PyG table: where our training step goes, the N '
-                             'costliest torch ops (by input shapes) over --pyg-reps '
-                             'profiled steps (torch.profiler, self CPU time)')
-    parser.add_argument('--seed', type=int, default=0)
+    """The options of ``lsn-ros bench models``, in four groups (the order of the
+    options, and so of the parsed namespace, is the order they are added in)."""
+    _add_model_arguments(parser.add_argument_group('models and input'))
+    _add_timing_arguments(parser.add_argument_group('timing'))
+    _add_slip_arguments(parser.add_argument_group('slip streaming table'))
+    _add_pyg_arguments(parser.add_argument_group('PyTorch Geometric table and output'))
+
+
+def _add_model_arguments(g: Any) -> None:
+    """Which models, and the input they are timed on (N, T, L, K, spike rate)."""
+    g.add_argument('--models', nargs='*', default=None,
+                   help='registry names (default: the LIF-GNN family and, when '
+                        'registered, the SRM and baseline models)')
+    g.add_argument('--batch', type=int, default=8, help='training batch N')
+    g.add_argument('--steps', type=int, default=250, help='time bins T')
+    g.add_argument('--locations', type=int, default=39, choices=(39, 78),
+                   help='L (NeuTouch, 1 or 2 fingers)')
+    g.add_argument('--classes', type=int, default=36, help='K')
+    g.add_argument('--rate', type=float, default=0.05, help='input spike probability')
+
+
+def _add_timing_arguments(g: Any) -> None:
+    """Repetitions, the naive reference and its check, threads, clock, precision and
+    the neuron loops the fast models use."""
+    g.add_argument('--reps', type=int, default=3, help='timed reps (fast models)')
+    g.add_argument('--naive-reps', type=int, default=1, help='timed reps (naive)')
+    g.add_argument('--no-naive', action='store_true', help='time the fast models only')
+    g.add_argument('--no-check', action='store_true',
+                   help='skip the float64 naive == fast output check')
+    g.add_argument('--threads', type=int, default=1,
+                   help='torch intra-op threads (default 1: on a shared 2-core machine '
+                        'two threads make every small per-step op wait for a '
+                        'descheduled worker, which slows the naive loops ~10x and '
+                        'the measurement becomes noise; 0 = torch default)')
+    g.add_argument('--rebuild-graphs', action='store_true',
+                   help='naive LIF-GNN twins also rebuild the graph object from edge '
+                        'lists at every step, as the reference code does')
+    g.add_argument('--clock', choices=('wall', 'cpu'), default='wall',
+                   help="'cpu': process CPU time (with --threads 1, robust to other "
+                        'jobs on a shared machine)')
+    g.add_argument('--no-stream', action='store_true',
+                   help='skip the per-bin streamer timing')
+    g.add_argument('--precision', choices=('fp32', 'bf16', 'auto'), default='auto',
+                   help="fast models' training step in fp32 or bf16 mixed precision "
+                        '(torch.autocast; the naive twin stays fp32); auto: bf16 where '
+                        'the CPU computes it natively, as training picks it')
+    g.add_argument('--no-native', action='store_true',
+                   help='fast models use their Python neuron loops instead of the '
+                        'native C kernels (as LSN_ROS_NATIVE=0)')
+
+
+def _add_slip_arguments(g: Any) -> None:
+    """Whether and how the slip streaming table runs."""
+    g.add_argument('--no-slip', action='store_true',
+                   help='skip the slip streaming table (78 taxels x 2 polarities, '
+                        'T = 150 bins of 1 ms, 2 classes)')
+    g.add_argument('--slip-only', action='store_true',
+                   help='only the slip streaming table')
+    g.add_argument('--slip-models', nargs='*', default=list(SLIP_MODELS),
+                   help='models of the slip streaming table')
+    g.add_argument('--slip-windows', type=int, default=4,
+                   help='windows of T bins streamed per model (per-bin samples: '
+                        '2 x windows x T)')
+    g.add_argument('--stride', type=int, default=10,
+                   help='slip decision every STRIDE bins (SlipEngine default 10)')
+
+
+def _add_pyg_arguments(g: Any) -> None:
+    """The PyTorch Geometric side-by-side table, the quick mode, hyper-parameters, the
+    JSON output, the op breakdown and the seed."""
+    g.add_argument('--no-pyg', action='store_true',
+                   help='skip the side-by-side training step against PyTorch Geometric')
+    g.add_argument('--pyg-only', action='store_true',
+                   help='only the PyTorch Geometric side-by-side table')
+    g.add_argument('--pyg-reps', type=int, default=20,
+                   help='timed training steps per variant of the PyG table (p50 / p99 '
+                        'over these; the literal per-step reference: --naive-reps)')
+    g.add_argument('--short', action='store_true',
+                   help='quick mode (tests): only the PyG table, T=12, 3 reps, no '
+                        'literal per-step reference, no slip table')
+    g.add_argument('--model-arg', action='append', default=[], metavar='KEY=VALUE',
+                   help='hyper-parameter of the LIF-GNN models, as for lsn-ros train '
+                        '(e.g. finger_layout=stacked with --locations 78)')
+    g.add_argument('--json', default=None, metavar='OUT',
+                   help='also write the PyG table (rows, settings, load average) here')
+    g.add_argument('--breakdown', type=int, default=0, metavar='N',
+                   help='with the PyG table: where our training step goes, the N '
+                        'costliest torch ops (by input shapes) over --pyg-reps '
+                        'profiled steps (torch.profiler, self CPU time)')
+    g.add_argument('--seed', type=int, default=0)
 
 
 # --------------------------------------------------------------------------- naive LIF-GNN
@@ -583,7 +607,11 @@ def cpu_line(choice: Any) -> str:
             f' {feats}; precision {choice.precision} ({choice.reason})')
 
 
-def run(args: argparse.Namespace) -> int:
+def _setup(args: argparse.Namespace) -> None:
+    """Process-wide settings of a bench run: torch threads, the precision choice (into
+    ``args.precision`` / ``args.precision_choice``, the CPU line printed), the clock
+    (:data:`CLOCK`), the Python neuron loops with ``--no-native`` and ``--short``'s
+    reductions (T <= 12, 3 PyG reps, PyG table only)."""
     global CLOCK
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -592,16 +620,16 @@ def run(args: argparse.Namespace) -> int:
     args.precision, args.precision_choice = choice.precision, choice.to_dict()
     print(cpu_line(choice))
     CLOCK = time.process_time if args.clock == 'cpu' else time.perf_counter
-    names = args.models or _default_models()
     from lsn_ros.snn import native
     if args.no_native:
         native.usable = lambda *t: False  # this process only: every fast path's Python loop
     if args.short:
         args.steps, args.pyg_reps, args.pyg_only = min(args.steps, 12), 3, True
-    if args.slip_only:
-        return slip_table(args)
-    if args.pyg_only:
-        return pyg_table(args)
+
+
+def _print_header(args: argparse.Namespace) -> None:
+    """The main table's settings lines and column heads."""
+    from lsn_ros.snn import native
     print(f'lsn-ros bench models: batch {args.batch}, T={args.steps}, L={args.locations}, '
           f'K={args.classes}, input rate {args.rate}'
           + (f' [{", ".join(args.model_arg)}]' if args.model_arg else '') +
@@ -616,29 +644,44 @@ def run(args: argparse.Namespace) -> int:
             f'{"infer ms":>9} {"naive":>9} {"ratio":>7} {"bin ms first/last":>17}  check')
     print(head)
     print('-' * len(head))
+
+
+def _row_line(name: str, r: dict[str, Any], batch: int) -> str:
+    """One model's row of the main table from its :func:`bench_one` result (``-`` for
+    what was not measured)."""
+    sps = batch / r['train_s']
+    line = f'{name:<22} {sps:>11.2f} '
+    if 'naive_train_s' in r:
+        nsps = batch / r['naive_train_s']
+        line += f'{nsps:>9.3f} {sps / nsps:>6.1f}x '
+    else:
+        line += f'{"-":>9} {"-":>7} '
+    line += f'{r["infer_s"] * 1e3:>9.2f} '
+    if 'naive_infer_s' in r:
+        line += (f'{r["naive_infer_s"] * 1e3:>9.1f} '
+                 f'{r["naive_infer_s"] / r["infer_s"]:>6.1f}x')
+    else:
+        line += f'{"-":>9} {"-":>7}'
+    if 'bin_first_s' in r:
+        line += f' {r["bin_first_s"] * 1e3:>8.2f}/{r["bin_last_s"] * 1e3:<8.2f}'
+    else:
+        line += f' {"-":>17}'
+    return line + f'  {r["check"]}'
+
+
+def run(args: argparse.Namespace) -> int:
+    _setup(args)
+    names = args.models or _default_models()
+    if args.slip_only:
+        return slip_table(args)
+    if args.pyg_only:
+        return pyg_table(args)
+    _print_header(args)
     rows = []
     for name in names:
         r = bench_one(name, args)
         rows.append(r)
-        sps = args.batch / r['train_s']
-        line = f'{name:<22} {sps:>11.2f} '
-        if 'naive_train_s' in r:
-            nsps = args.batch / r['naive_train_s']
-            line += f'{nsps:>9.3f} {sps / nsps:>6.1f}x '
-        else:
-            line += f'{"-":>9} {"-":>7} '
-        line += f'{r["infer_s"] * 1e3:>9.2f} '
-        if 'naive_infer_s' in r:
-            line += (f'{r["naive_infer_s"] * 1e3:>9.1f} '
-                     f'{r["naive_infer_s"] / r["infer_s"]:>6.1f}x')
-        else:
-            line += f'{"-":>9} {"-":>7}'
-        if 'bin_first_s' in r:
-            line += f' {r["bin_first_s"] * 1e3:>8.2f}/{r["bin_last_s"] * 1e3:<8.2f}'
-        else:
-            line += f' {"-":>17}'
-        line += f'  {r["check"]}'
-        print(line, flush=True)
+        print(_row_line(name, r, args.batch), flush=True)
     notes = sorted({r['naive'] for r in rows if 'naive' in r})
     if notes:
         print('naive references: ' + '; '.join(notes))
