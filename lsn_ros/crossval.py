@@ -49,7 +49,8 @@ import torch
 
 from .datasets import (TensorSet, add_bag_flags, as_tensor_set, bag_flags, binning_for, build_for,
                        carve_validation, dataset_meta, load_tactilesgnet, open_bags,
-                       per_class_subset, restrict_classes, stratified_splits)
+                       per_class_subset, restrict_classes, stratified_splits,
+                       MERGE_BINS_HELP, merge_time_bins)
 from .distributed import resolve_device
 from .provenance import machine, provenance, versions
 from .cliconfig import add_config_flags
@@ -76,7 +77,8 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
              log: Any = None, rounds: Sequence[int] | None = None,
              train_per_class: int | None = None, anchor_val_frac: float = 0.2,
              anchor_grid: dict[str, Sequence[Any]] | None = None,
-             log_dir: str | os.PathLike | None = None) -> dict[str, Any]:
+             log_dir: str | os.PathLike | None = None,
+             merge_bins: int = 1) -> dict[str, Any]:
     """Run the protocol (module docstring) and return the report dict.
 
     Args:
@@ -100,12 +102,15 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
         log_dir: write ``metrics.csv`` (a row per round and epoch) after every epoch and
             ``curves.png`` after every round here (:mod:`lsn_ros.runlog`).
         log: a text stream for progress lines (the precision, each round and epoch).
+        merge_bins: every model (the anchor too) sees ``ds`` with this many consecutive
+            time bins merged into one (:func:`lsn_ros.datasets.merge_time_bins`; 1: as
+            is); the report records it (``merge_bins``, ``binning``) when above 1.
 
     Returns:
         The report (``REQUIRED_KEYS`` and more: per-split histories, best epochs, ...).
     """
     t_start = time.perf_counter()
-    full = as_tensor_set(ds)
+    full = merge_time_bins(as_tensor_set(ds), merge_bins)
     meta = dataset_meta(full if full.classes is not None else ds)
     split_list = stratified_splits(full.labels, n_splits=splits, test_frac=test_frac,
                                    seed=seed)
@@ -122,6 +127,8 @@ def crossval(ds: Any, model: str, *, splits: int = 5, test_frac: float = 0.2,
                          test_frac=test_frac, seed=seed, select=select, val_frac=val_frac,
                          model_kwargs=model_kwargs, device=device, dataset_name=dataset_name,
                          train_per_class=train_per_class, anchor_val_frac=anchor_val_frac)
+    if merge_bins > 1:
+        report.update(merge_bins=int(merge_bins), binning=_plain_binning(full.binning))
     # the hyper-parameters the rounds ran with, defaults resolved (what model_kwargs left
     # out can change with a release: the table must say what it measured)
     report['model_config'] = {k: v for k, v in probe.config['kwargs'].items()
@@ -196,6 +203,13 @@ def _new_report(model: str, full: TensorSet, meta: dict[str, Any], rec: dict[str
         report.update(select='val', val_frac=anchor_val_frac, fit='closed-form L-BFGS',
                       chosen_per_split=[], fit_time_s_per_split=[])
     return report
+
+
+def _plain_binning(binning: Any) -> Any:
+    """A binning as a JSON-ready dict (``None`` stays ``None``)."""
+    if binning is None or isinstance(binning, dict):
+        return binning
+    return binning.to_dict()
 
 
 def _emit(report: dict[str, Any], t_start: float,
@@ -522,6 +536,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='derived dataset: keep N samples per class of each training part')
     p.add_argument('--anchor-val-frac', type=float, default=0.2,
                    help='anchor model: validation fraction carved from each training part')
+    p.add_argument('--merge-bins', type=int, default=1, metavar='K', help=MERGE_BINS_HELP)
     add_run_flags(p, progress_default=False)
     p.add_argument('--jobs', type=int, default=1, metavar='J',
                    help='run the rounds in J processes (J streams of rounds on a core each, '
@@ -596,7 +611,8 @@ def run(args: argparse.Namespace) -> int:
                        dataset_name=args.name, save_ckpt=args.checkpoint, log=sys.stderr,
                        rounds=args.rounds, train_per_class=args.train_per_class,
                        anchor_val_frac=args.anchor_val_frac,
-                       log_dir=getattr(args, 'log_dir', None))
+                       log_dir=getattr(args, 'log_dir', None),
+                       merge_bins=getattr(args, 'merge_bins', 1))
     except (ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros crossval: error: {exc}', file=sys.stderr)
         return 2

@@ -4,6 +4,7 @@
   ``y (S,)`` with the metadata a checkpoint needs (``classes``, ``layout``, ``binning``,
   ``sources``).
 * :func:`binning_for` (the task defaults :data:`TASK_DEFAULTS`), :func:`open_bags`,
+  :func:`merge_time_bins` / :func:`merged_binning` (coarser time bins),
   :func:`dataset_meta`, :func:`layout_kwargs`, :func:`build_for` (a registry model sized
   for a dataset).
 * :func:`load_tactilesgnet`: a TactileSGNet release folder as one :class:`TensorSet`.
@@ -126,6 +127,96 @@ def binning_for(task: str, *, bin_duration_s: float | None = None,
     if n_taxels is not None:
         d['n_taxels'] = n_taxels
     return BinningConfig(**d)
+
+
+def merged_binning(binning: Any, k: int) -> Any:
+    """The binning of :func:`merge_time_bins`: ``k`` consecutive bins of ``binning`` as
+    one, i.e. bin duration ``k·Δ`` (computed in integer ns), ``T // k`` bins (``None``
+    stays ``None``), the same threshold, taxels and polarities.
+
+    Args:
+        binning: a ``BinningConfig``, its dict, or ``None`` (returned as is).
+        k: bins per merged bin, ``>= 1``; ``1`` returns ``binning`` itself.
+
+    Returns:
+        The same kind as ``binning`` (a ``BinningConfig`` or a dict).
+
+    Raises:
+        ValueError: ``k < 1``, or a threshold other than 0 (see :func:`merge_time_bins`).
+    """
+    k = _merge_factor(k)
+    if k == 1 or binning is None:
+        return binning
+    d = dict(binning) if isinstance(binning, dict) else binning.to_dict()
+    if int(d.get('threshold', 0)) != 0:
+        raise ValueError(f'merging {k} bins needs spikes binned with threshold 0 (a merged '
+                         'bin fires when any of its bins did); with threshold '
+                         f"{d['threshold']} bin the events at {k} x the bin duration "
+                         'instead (--bin-duration)')
+    bin_ns = int(round(float(d['bin_duration_s']) * 1e9))
+    d['bin_duration_s'] = k * bin_ns / 1e9
+    if d.get('n_bins') is not None:
+        d['n_bins'] = int(d['n_bins']) // k
+    if isinstance(binning, dict):
+        return d
+    return type(binning).from_dict(d)
+
+
+def merge_time_bins(ds: TensorSet, k: int) -> TensorSet:
+    r"""``ds`` with every ``k`` consecutive time bins merged into one (coarser time).
+
+    .. math::
+        x'_{l,c,j} = \max_{0 \le i < k} x_{l,c,jk+i}, \qquad j = 0 .. \lfloor T/k
+        \rfloor - 1
+
+    A merged bin fires when any of its ``k`` bins fired; the last ``T mod k`` bins are
+    dropped (as binning drops a window's partial last bin). On spikes binned with
+    threshold 0 this is exactly binning the same events with bin duration ``k·Δ`` and
+    threshold 0 (a channel has an event in the merged bin iff it has one in one of its
+    bins), which is the binning recorded (:func:`merged_binning`): a checkpoint trained
+    on the merged set is served by the live engine binning 100 ms bins for ``k = 5``
+    on 20 ms data.
+
+    Args:
+        ds: a 0/1 spike set ``x (S, L, C, T)`` binned with threshold 0 (e.g. the
+            TactileSGNet release, :func:`load_tactilesgnet`; bags with ``--threshold 0``).
+        k: bins per merged bin, ``1 <= k <= T``; ``1`` returns ``ds`` itself.
+
+    Returns:
+        A :class:`TensorSet` ``(S, L, C, T // k)`` of the same dtype, labels, classes,
+        layout and sources, with the merged binning.
+
+    Raises:
+        ValueError: ``k`` outside ``1..T``, ``x`` not 0/1, or the set's binning has a
+            threshold other than 0 (the OR of thresholded bins is no binning of the
+            events: bin them at ``k·Δ`` instead).
+    """
+    k = _merge_factor(k)
+    if k == 1:
+        return ds
+    T = int(ds.x.shape[-1])
+    if k > T:
+        raise ValueError(f'cannot merge {k} bins: the windows have only T = {T}')
+    binning = merged_binning(ds.binning, k)
+    x = ds.x[..., :T // k * k]
+    if not bool(((x == 0) | (x == 1)).all()):
+        raise ValueError('merging bins needs 0/1 spike tensors')
+    x = x.reshape(*x.shape[:-1], T // k, k).amax(-1)
+    return TensorSet(x.contiguous(), ds.y, classes=ds.classes, layout=ds.layout,
+                     binning=binning, sources=ds.sources)
+
+
+def _merge_factor(k: Any) -> int:
+    if isinstance(k, bool) or int(k) != k or int(k) < 1:
+        raise ValueError(f'bins to merge must be an integer >= 1, got {k!r}')
+    return int(k)
+
+
+#: ``--merge-bins`` help (train, crossval)
+MERGE_BINS_HELP = ('merge every K consecutive input bins into one (a merged bin fires when '
+                   'any of its bins did; needs threshold 0): 20 ms bins -> K x 20 ms, T -> '
+                   'T // K; the checkpoint records the merged binning, which the live '
+                   'engine serves (1: off)')
 
 
 def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
