@@ -39,7 +39,7 @@ setup(
         'msg_adapters',
     ],
     # the C source of the native neuron loops, compiled on first use (lsn_ros/snn/native.py)
-    package_data={'lsn_ros.snn': ['_kernels.c']},
+    package_data={'lsn_ros.snn': ['_kernels.c', '_kernels_body.h']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml', 'LICENSE']),

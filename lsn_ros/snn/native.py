@@ -4,11 +4,12 @@ The fused neuron paths (:class:`~lsn_ros.snn.neurons._LIFSeq`, the SRM spike loo
 :mod:`~lsn_ros.snn.srm`) already apply every linear map to all steps at once; what is
 left is an element-wise recurrence of 2-5 torch ops per step, where the per-op dispatch
 (~5-15 µs) dominates on small layers. ``_kernels.c`` runs each recurrence as one C loop
-over the whole sequence.
+over the whole sequence (the type-generic bodies are in ``_kernels_body.h``, which it
+includes once per type).
 
 It is compiled on first use with the system C compiler (``$CC`` or ``cc``; under a second,
 no torch headers; ``-march=native`` unless ``LSN_ROS_NATIVE_ARCH=0``) into a per-user cache
-keyed by the source, compiler and CPU
+keyed by the sources, compiler and CPU
 (``$LSN_ROS_CACHE/native`` or ``~/.cache/lsn_ros/native``; written atomically, so
 concurrent processes are safe) and loaded with ctypes, which releases the GIL during a call.
 When no compiler is there, or ``LSN_ROS_NATIVE=0``, every caller uses its Python loop
@@ -23,9 +24,10 @@ blindly:
   built into a fresh private temporary folder (removed once loaded) and :func:`status`
   names the reason;
 - next to each ``lsn_kernels_<key>.so`` a sidecar ``lsn_kernels_<key>.so.sha256`` (JSON,
-  written atomically) records the sha256 of the library as built and of the source it was
-  built from; the library is loaded only when both match (a tampered, truncated or stale
-  library is rebuilt, and :func:`status` says so).
+  written atomically) records the sha256 of the library as built and of the sources it
+  was built from (all of :data:`_SOURCES`, hashed together); the library is loaded only
+  when both match (a tampered, truncated or stale library is rebuilt, and :func:`status`
+  says so).
 """
 from __future__ import annotations
 
@@ -51,6 +53,10 @@ __all__ = ['lib', 'available', 'status', 'lifx_tag', 'lifx_forward', 'lifx_backw
            'srm_fire', 'srm_step', 'srm_fc_scan', 'srm_fc_window']
 
 _SRC = Path(__file__).with_name('_kernels.c')
+#: every file the build reads: the compiled source first, then each header it includes
+#: (found through ``-I`` this folder); all of them are hashed into the cache key and the
+#: sidecar's ``source_sha256``
+_SOURCES = (_SRC, _SRC.with_name('_kernels_body.h'))
 _FLAGS = ['-O3', '-ffp-contract=off', '-fno-fast-math', '-shared', '-fPIC']
 # tuned for this CPU's vector units (AVX2 / AVX-512 here: the bf16 LIF backward runs 2.5x
 # faster than with the baseline SSE2); still no contraction or reassociation, so results are
@@ -158,9 +164,20 @@ def _cpu_identity() -> str:
     return platform.processor() or platform.machine()
 
 
+def _source_bytes() -> bytes:
+    """Every file of :data:`_SOURCES` in order, each framed as ``name NUL length NUL
+    content`` (so no two different source sets give the same bytes)."""
+    out = []
+    for path in _SOURCES:
+        data = path.read_bytes()
+        out += [f'{path.name}\0{len(data)}\0'.encode(), data]
+    return b''.join(out)
+
+
 def _identity(cc: str) -> tuple[str, str, list[str]]:
-    """(cache key, sha256 of the source, compiler version line)."""
-    src = _SRC.read_bytes()
+    """(cache key, sha256 of the sources (:func:`_source_bytes`), compiler version
+    line)."""
+    src = _source_bytes()
     ver = subprocess.run([cc, '--version'], capture_output=True, text=True,
                          timeout=30).stdout.splitlines()[:1]
     arch = _arch_flags()
@@ -210,13 +227,15 @@ def _atomic_write(path: Path, data: bytes) -> None:
 
 
 def _compile(cc: str, so: Path, src_sha: str, ver: list[str]) -> None:
-    """Compile ``_kernels.c`` into ``so`` (atomically), its sidecar written first."""
+    """Compile ``_kernels.c`` (its headers from ``-I`` its folder) into ``so``
+    (atomically), its sidecar written first."""
     fd, tmp = tempfile.mkstemp(prefix='.build_', suffix='.so', dir=so.parent)
     os.close(fd)
     try:
         arch = _arch_flags()
         for flags in ([*_FLAGS, *arch], _FLAGS) if arch else (_FLAGS,):
-            r = subprocess.run([cc, *flags, '-o', tmp, str(_SRC), '-lm'],
+            r = subprocess.run([cc, *flags, '-I', str(_SRC.parent), '-o', tmp, str(_SRC),
+                                '-lm'],
                                capture_output=True, text=True, timeout=120)
             if r.returncode == 0:
                 break
