@@ -103,6 +103,16 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _sources_sha() -> str:
+    """sha256 of every kernel source, each framed as ``name NUL length NUL content``."""
+    h = hashlib.sha256()
+    for path in native._SOURCES:
+        data = path.read_bytes()
+        h.update(b'%s\0%d\0' % (path.name.encode(), len(data)))
+        h.update(data)
+    return h.hexdigest()
+
+
 def test_fresh_cache_builds_and_loads(tmp_path):
     out = _child({'LSN_ROS_CACHE': str(tmp_path)})
     assert out.startswith('True 6'), out
@@ -112,8 +122,57 @@ def test_fresh_cache_builds_and_loads(tmp_path):
     assert stat.S_IMODE(cache.stat().st_mode) == 0o700
     rec = json.loads((cache / (built[0].name + '.sha256')).read_text())
     assert rec['sha256'] == _sha(built[0])
-    assert rec['source_sha256'] == _sha(Path(native.__file__).with_name('_kernels.c'))
+    assert rec['source_sha256'] == _sources_sha()     # the .c and every header it includes
     assert not [f for f in cache.iterdir() if f.name.startswith('.')]   # no temp file left
+
+
+def test_kernel_sources_are_functions_not_macros():
+    """The kernels are C functions (their type-generic bodies in a header included once per
+    type), not multi-line macros: at most a tenth of the kernel source lines end in a
+    backslash (continue a macro)."""
+    lines = [ln for path in native._SOURCES for ln in path.read_text().splitlines()]
+    cont = sum(ln.rstrip().endswith('\\') for ln in lines)
+    assert cont * 10 <= len(lines), f'{cont} of {len(lines)} kernel source lines end in \\'
+
+
+def test_every_kernel_header_is_hashed_and_shipped():
+    """Each header the kernel sources include (``#include "..."``) is one of
+    native._SOURCES, so it is in the cache key and the sidecar's source_sha256, and
+    setup.py ships every one of them as package data (pip and colcon installs)."""
+    import ast
+    import re
+    assert native._SOURCES[0] == native._SRC
+    included = {name for path in native._SOURCES for name in re.findall(
+        r'^\s*#\s*include\s*"([^"]+)"', path.read_text(), re.M)}
+    assert included == {path.name for path in native._SOURCES[1:]}
+    tree = ast.parse((Path(__file__).resolve().parents[1] / 'setup.py').read_text())
+    (shipped,) = [ast.literal_eval(kw.value) for node in ast.walk(tree)
+                  if isinstance(node, ast.Call) for kw in node.keywords
+                  if kw.arg == 'package_data']
+    assert set(shipped['lsn_ros.snn']) == {path.name for path in native._SOURCES}
+
+
+def test_an_edited_header_changes_the_key_and_fails_the_record(tmp_path, monkeypatch):
+    """Editing only the included header gives another cache key and source sha256, so a
+    library recorded for the old header is not loaded ('records another source')."""
+    copies = []
+    for path in native._SOURCES:
+        copies.append(tmp_path / path.name)
+        shutil.copyfile(path, copies[-1])
+    monkeypatch.setattr(native, '_SOURCES', tuple(copies))
+    monkeypatch.setattr(native, '_SRC', copies[0])
+    cc = native._compiler()
+    key, src_sha, _ = native._identity(cc)
+    so = tmp_path / 'lsn_kernels_old.so'
+    so.write_bytes(b'\x7fELF built from the old header')
+    so.chmod(0o700)
+    (tmp_path / (so.name + '.sha256')).write_text(json.dumps(
+        {'sha256': _sha(so), 'source_sha256': src_sha}))
+    assert native._verify(so, src_sha) is None
+    copies[1].write_text(copies[1].read_text() + '/* edited */\n')
+    key2, src_sha2, _ = native._identity(cc)
+    assert key2 != key and src_sha2 != src_sha
+    assert 'records another source' in native._verify(so, src_sha2)
 
 
 def test_verified_library_is_reused_as_it_is(tmp_path, monkeypatch):
