@@ -1,6 +1,3 @@
-# LOST EDITS: the uncommitted changes to this file were wiped at 02:43 UTC by a script
-# error of the helper on engine/nodes (it truncated the file); this is HEAD again.
-# Redo your edits, then delete these three lines. See /tmp/team/NOTICE_lost_edits.md
 """``lsn-ros demo`` (README command 1): the live graph on synthetic bags.
 
 1. writes small synthetic bags (``lsn_ros.data.synth``: objects and slip, sample seed
@@ -230,6 +227,153 @@ def delivery_report(probe: Any, expected: dict[str, int], timeout: float = 5.0
     return lines, ok
 
 
+def _bag_folder(args: argparse.Namespace) -> tuple[Path, Any]:
+    """Where the bags go and the temporary folder to clean up afterwards: a new
+    temporary folder with ``--no-cache`` (returned twice: as a path and to clean up),
+    else the cache folder and None."""
+    if args.no_cache:
+        tmp = tempfile.TemporaryDirectory(prefix='lsn_ros_demo_')
+        return Path(tmp.name), tmp
+    return _cache_dir(args), None
+
+
+def _node_specs(args: argparse.Namespace, obj_ckpt: str, slip_ckpt: str,
+                objects_bag: Path, slip_bag: Path) -> dict[str, list[str]]:
+    """The ROS arguments of the demo's four processes by name (``classifier``,
+    ``slip_detector``, ``replay_objects``, ``replay_slip``): each replay publishes its
+    bag under ``demo/<objects|slip>/`` and its node listens there; the replays wait
+    for their subscribers (90 s at most) and start 1 s later."""
+    o, s = f'{NS}/objects', f'{NS}/slip'
+    return {
+        'classifier': ['-p', f'checkpoint:={obj_ckpt}', '-p', 'grasp_mode:=topic',
+                       '-r', f'tactile/events:={o}/tactile/events',
+                       '-r', f'grasp_active:={o}/grasp_active'],
+        'slip_detector': ['-p', f'checkpoint:={slip_ckpt}',
+                          '-r', f'tactile/events:={s}/tactile/events'],
+        'replay_objects': ['-r', '__node:=replay_objects', '-p', f'bag:={objects_bag}',
+                           '-p', f'rate:={args.rate}', '-p', 'wait_subscribers:=1',
+                           '-p', 'wait_label_subscribers:=1',
+                           '-p', 'wait_grasp_subscribers:=1',
+                           '-p', 'wait_timeout_s:=90.0', '-p', 'start_delay_s:=1.0',
+                           '-r', f'tactile/events:={o}/tactile/events',
+                           '-r', f'tactile/label:={o}/tactile/label',
+                           '-r', f'grasp_active:={o}/grasp_active'],
+        'replay_slip': ['-r', '__node:=replay_slip', '-p', f'bag:={slip_bag}',
+                        '-p', 'rate:=1.0', '-p', 'wait_subscribers:=1',
+                        '-p', 'wait_label_subscribers:=1',
+                        '-p', 'wait_timeout_s:=90.0', '-p', 'start_delay_s:=1.0',
+                        '-r', f'tactile/events:={s}/tactile/events',
+                        '-r', f'tactile/label:={s}/tactile/label',
+                        '-r', f'grasp_active:={s}/grasp_active'],
+    }
+
+
+def _monitor_probe(domain: int, mon: _Monitor) -> Any:
+    """A probe on ``domain`` feeding ``mon``: the replayed labels, the classifier's
+    running and final classes and the slip alarm (latched)."""
+    from std_msgs.msg import Bool, String
+
+    from lsn_ros.nodes.probe import Probe
+    o, s = f'{NS}/objects', f'{NS}/slip'
+    probe = Probe('lsn_demo', domain_id=domain)
+    probe.subscribe(f'/{o}/tactile/label', String, callback=mon.on_label)
+    probe.subscribe('/classifier/object_class', String, callback=mon.on_running, depth=1000)
+    probe.subscribe('/classifier/final_class', String, callback=mon.on_final)
+    probe.subscribe(f'/{s}/tactile/label', String, callback=mon.on_slip_label)
+    probe.subscribe('/slip_detector/slip_alarm', Bool, latched=True, callback=mon.on_alarm)
+    return probe
+
+
+def _wait_for_replays(procs: dict[str, Any], deadline: float) -> None:
+    """Return when both replays have exited, a model node has exited, or at
+    ``deadline`` (``time.monotonic``), whichever comes first."""
+    replays = [procs['replay_objects'], procs['replay_slip']]
+    while time.monotonic() < deadline:
+        if all(p.poll() is not None for p in replays):
+            break
+        dead = [n for n in ('classifier', 'slip_detector') if procs[n].poll() is not None]
+        if dead:
+            break
+        time.sleep(0.1)
+
+
+def _failed_exits(procs: dict[str, Any], log_dir: Path) -> int:
+    """1, after printing each one and its log, when a process has exited with a
+    non-zero code; else 0."""
+    rc = 0
+    for name, p in procs.items():
+        if p.poll() is not None and p.returncode != 0:
+            print(f'{name} exited with code {p.returncode}; log: {log_dir / name}.log')
+            rc = 1
+    return rc
+
+
+def _run_graph(specs: dict[str, list[str]], env: dict[str, str], domain: int,
+               mon: _Monitor, expected: dict[str, int], log_dir: Path, deadline: float,
+               timeout: float, tmp: Any) -> tuple[int, list[str], bool]:
+    """Start the processes of ``specs`` (logs in ``log_dir/<name>.log``) with ``mon``
+    watching, wait for the replays (:func:`_wait_for_replays`) and the last final
+    decision, and check delivery (:func:`delivery_report`). Stops every process and
+    cleans ``tmp`` up (when not None) whatever happens.
+
+    Returns:
+        ``(rc, delivery lines, every packet delivered)``; rc is 1 when a process
+        failed or ``deadline`` passed (``timeout`` s after the start), else 0.
+    """
+    from lsn_ros.nodes.probe import start_node, stop_node
+    probe = _monitor_probe(domain, mon)
+    procs: dict[str, Any] = {}
+    files = []
+    rc = 0
+    delivered: list[str] = []
+    all_delivered = False
+    try:
+        for name, ros_args in specs.items():
+            node = 'replay' if name.startswith('replay') else name
+            f = open(log_dir / f'{name}.log', 'w')
+            files.append(f)
+            procs[name] = start_node(node, *ros_args, env=env, log=f)
+        _wait_for_replays(procs, deadline)
+        # the last final decision arrives shortly after the last packet
+        probe.wait_for(lambda: len(mon.preds) >= len(mon.truth), timeout=5.0)
+        mon.finish()
+        delivered, all_delivered = delivery_report(probe, expected)
+        rc = _failed_exits(procs, log_dir)
+        if time.monotonic() >= deadline:
+            print(f'lsn-ros demo: timed out after {timeout:.0f} s')
+            rc = 1
+    finally:
+        probe.close()
+        for name, p in procs.items():
+            code = stop_node(p)
+            if code not in (0, None) and rc == 0:
+                print(f'{name} exited with code {code}; log: {log_dir / name}.log')
+                rc = 1
+        for f in files:
+            f.close()
+        if tmp is not None:
+            tmp.cleanup()
+    return rc, delivered, all_delivered
+
+
+def _conclude(mon: _Monitor, t_start: float, delivered: list[str], all_delivered: bool,
+              rc: int, log_dir: Path) -> int:
+    """Print the summary and delivery lines; the exit code: ``rc`` when not 0, else 1
+    (saying why) when a node missed packets or a grasp got no decision, else 0."""
+    text, complete = mon.summary()
+    print(text + f' ({time.monotonic() - t_start:.0f} s)', flush=True)
+    for line in delivered:
+        print(line, flush=True)
+    if not all_delivered and rc == 0:
+        print('lsn-ros demo: a node did not receive every packet of its bag; node logs in '
+              + str(log_dir))
+        rc = 1
+    if not complete and rc == 0:
+        print('lsn-ros demo: not every grasp got a decision; node logs in ' + str(log_dir))
+        rc = 1
+    return rc
+
+
 def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     from lsn_ros import rosenv
@@ -237,12 +381,7 @@ def run(args: argparse.Namespace) -> int:
     env = rosenv.loopback_env(domain)
     from lsn_ros import serving
     from lsn_ros.checkpoint import read_raw
-    tmp = None
-    if args.no_cache:
-        tmp = tempfile.TemporaryDirectory(prefix='lsn_ros_demo_')
-        folder = Path(tmp.name)
-    else:
-        folder = _cache_dir(args)
+    folder, tmp = _bag_folder(args)
     try:
         obj_ckpt = serving.resolve_checkpoint(args.objects_ckpt, 'objects')
         slip_ckpt = serving.resolve_checkpoint(args.slip_ckpt, 'slip')
@@ -265,94 +404,11 @@ def run(args: argparse.Namespace) -> int:
     print(f'  classifier: {Path(obj_ckpt).name}, slip_detector: {Path(slip_ckpt).name}; '
           'starting replay x2 + classifier + slip_detector as separate processes...',
           flush=True)
-
-    from std_msgs.msg import Bool, String
-
-    from lsn_ros.nodes.probe import Probe, start_node, stop_node
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(
         prefix='lsn_ros_demo_logs_'))
     log_dir.mkdir(parents=True, exist_ok=True)
-    o, s = f'{NS}/objects', f'{NS}/slip'
-    specs = {
-        'classifier': ['-p', f'checkpoint:={obj_ckpt}', '-p', 'grasp_mode:=topic',
-                       '-r', f'tactile/events:={o}/tactile/events',
-                       '-r', f'grasp_active:={o}/grasp_active'],
-        'slip_detector': ['-p', f'checkpoint:={slip_ckpt}',
-                          '-r', f'tactile/events:={s}/tactile/events'],
-        'replay_objects': ['-r', '__node:=replay_objects', '-p', f'bag:={objects_bag}',
-                           '-p', f'rate:={args.rate}', '-p', 'wait_subscribers:=1',
-                           '-p', 'wait_label_subscribers:=1',
-                           '-p', 'wait_grasp_subscribers:=1',
-                           '-p', 'wait_timeout_s:=90.0', '-p', 'start_delay_s:=1.0',
-                           '-r', f'tactile/events:={o}/tactile/events',
-                           '-r', f'tactile/label:={o}/tactile/label',
-                           '-r', f'grasp_active:={o}/grasp_active'],
-        'replay_slip': ['-r', '__node:=replay_slip', '-p', f'bag:={slip_bag}',
-                        '-p', 'rate:=1.0', '-p', 'wait_subscribers:=1',
-                        '-p', 'wait_label_subscribers:=1',
-                        '-p', 'wait_timeout_s:=90.0', '-p', 'start_delay_s:=1.0',
-                        '-r', f'tactile/events:={s}/tactile/events',
-                        '-r', f'tactile/label:={s}/tactile/label',
-                        '-r', f'grasp_active:={s}/grasp_active'],
-    }
+    specs = _node_specs(args, obj_ckpt, slip_ckpt, objects_bag, slip_bag)
     mon = _Monitor(args.rate, bin_s, 0.15, n_grasps)
-    probe = Probe('lsn_demo', domain_id=domain)
-    probe.subscribe(f'/{o}/tactile/label', String, callback=mon.on_label)
-    probe.subscribe('/classifier/object_class', String, callback=mon.on_running, depth=1000)
-    probe.subscribe('/classifier/final_class', String, callback=mon.on_final)
-    probe.subscribe(f'/{s}/tactile/label', String, callback=mon.on_slip_label)
-    probe.subscribe('/slip_detector/slip_alarm', Bool, latched=True, callback=mon.on_alarm)
-    procs: dict[str, Any] = {}
-    files = []
-    rc = 0
-    delivered: list[str] = []
-    all_delivered = False
-    try:
-        for name, ros_args in specs.items():
-            node = 'replay' if name.startswith('replay') else name
-            f = open(log_dir / f'{name}.log', 'w')
-            files.append(f)
-            procs[name] = start_node(node, *ros_args, env=env, log=f)
-        deadline = t_start + args.timeout
-        replays = [procs['replay_objects'], procs['replay_slip']]
-        while time.monotonic() < deadline:
-            if all(p.poll() is not None for p in replays):
-                break
-            dead = [n for n in ('classifier', 'slip_detector') if procs[n].poll() is not None]
-            if dead:
-                break
-            time.sleep(0.1)
-        # the last final decision arrives shortly after the last packet
-        probe.wait_for(lambda: len(mon.preds) >= len(mon.truth), timeout=5.0)
-        mon.finish()
-        delivered, all_delivered = delivery_report(probe, expected)
-        for name, p in procs.items():
-            if p.poll() is not None and p.returncode != 0:
-                print(f'{name} exited with code {p.returncode}; log: {log_dir / name}.log')
-                rc = 1
-        if time.monotonic() >= deadline:
-            print(f'lsn-ros demo: timed out after {args.timeout:.0f} s')
-            rc = 1
-    finally:
-        probe.close()
-        for name, p in procs.items():
-            code = stop_node(p)
-            if code not in (0, None) and rc == 0:
-                print(f'{name} exited with code {code}; log: {log_dir / name}.log')
-                rc = 1
-        for f in files:
-            f.close()
-        if tmp is not None:
-            tmp.cleanup()
-    text, complete = mon.summary()
-    print(text + f' ({time.monotonic() - t_start:.0f} s)', flush=True)
-    for line in delivered:
-        print(line, flush=True)
-    if not all_delivered and rc == 0:
-        print('lsn-ros demo: a node did not receive every packet of its bag; node logs in '
-              + str(log_dir))
-        rc = 1
-    if not complete and rc == 0:
-        print('lsn-ros demo: not every grasp got a decision; node logs in ' + str(log_dir))
-        rc = 1
-    return rc
+    rc, delivered, all_delivered = _run_graph(specs, env, domain, mon, expected, log_dir,
+                                              t_start + args.timeout, args.timeout, tmp)
+    return _conclude(mon, t_start, delivered, all_delivered, rc, log_dir)

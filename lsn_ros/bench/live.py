@@ -1,6 +1,3 @@
-# LOST EDITS: the uncommitted changes to this file were wiped at 02:43 UTC by a script
-# error of the helper on engine/nodes (it truncated the file); this is HEAD again.
-# Redo your edits, then delete these three lines. See /tmp/team/NOTICE_lost_edits.md
 """``lsn-ros bench live``: the live nodes through real Fast DDS on loopback.
 
 Starts ``classifier`` (auto grasp windows) and ``slip_detector`` as their own processes
@@ -181,14 +178,10 @@ def _lost(d: dict[str, str]) -> int:
     return int(_f(d, 'packets_lost_before_node') or 0)
 
 
-def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, str],
-                domain: int, n_taxels: int, grasp_s: float, run_i: int, ramp: bool
-                ) -> dict[str, Any]:
-    """Start one node, measure its latency (and, with ``ramp``, its sustained rate),
-    stop it."""
-    from sensor_msgs.msg import PointCloud2
-
-    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+def _node_args(node: str, ckpt: str, args: argparse.Namespace) -> list[str]:
+    """The ROS arguments of a latency / throughput run's node: 4 Hz diagnostics, input
+    and queue depth 5000, its checkpoint when given, ``input_reliable`` with
+    ``--reliable-input``, auto grasp windows (0.2 s idle) for the classifier."""
     extra = ['-p', 'diagnostics_period_s:=0.25', '-p', 'input_depth:=5000',
              '-p', 'max_queue_packets:=5000']
     if ckpt:
@@ -197,10 +190,152 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
         extra += ['-p', 'input_reliable:=true']
     if node == 'classifier':
         extra += ['-p', 'grasp_mode:=auto', '-p', 'auto_idle_s:=0.2']
-    log: Any = subprocess.DEVNULL
-    if args.log_dir:
-        os.makedirs(args.log_dir, exist_ok=True)
-        log = open(os.path.join(args.log_dir, f'{node}_run{run_i + 1}.log'), 'w')
+    return extra
+
+
+def _open_log(log_dir: str, name: str) -> Any:
+    """A new log file ``<log_dir>/<name>.log`` (the folder made if needed), or
+    ``subprocess.DEVNULL`` when ``log_dir`` is empty."""
+    if not log_dir:
+        return subprocess.DEVNULL
+    os.makedirs(log_dir, exist_ok=True)
+    return open(os.path.join(log_dir, f'{name}.log'), 'w')
+
+
+def _processed(probe: Any, node: str) -> int:
+    """``packets_processed`` of ``node``'s latest diagnostics (0 when absent)."""
+    return int(_f(probe.diagnostics[node], 'packets_processed') or 0)
+
+
+def _latency_phase(node: str, probe: Any, pub: Any, stream: _Stream,
+                   args: argparse.Namespace, grasp_s: float, tag: str
+                   ) -> tuple[dict[str, Any], int]:
+    """The latency phase on a node that is up: a 0.5 s warm-up, a ``reset`` of the
+    node's statistics, then grasp-like bursts (``grasp_s`` + 0.1 s, at most
+    ``--latency-s``, of 1 ms packets for the slip detector and 10 ms packets for the
+    classifier at ``--latency-rate`` events/s, 0.35 s apart) for ``--latency-s``.
+    Returns the node's latency figures (printed too) and the packets it was sent in all
+    (its ``packets_processed`` count to wait for)."""
+    from std_srvs.srv import Trigger
+    period_ms = 1.0 if node == 'slip_detector' else 10.0
+    per_packet = max(1, int(round(args.latency_rate * period_ms * 1e-3)))
+    burst = max(1, int(round(min(grasp_s + 0.1, args.latency_s) * 1e3 / period_ms)))
+    # warm-up burst (first calls, discovery, caches), then restart the node's stats
+    _send_paced(pub, lambda: stream.packet(per_packet, int(period_ms * 1e6)),
+                int(500 / period_ms), period_ms * 1e-3)
+    stream.gap(0.5)
+    time.sleep(0.5)
+    probe.call(Trigger, f'/{node}/reset', Trigger.Request())
+    time.sleep(1.0)  # > two diagnostics periods: the counters below are current
+    sent = _processed(probe, node)
+    t_end = time.monotonic() + args.latency_s
+    while time.monotonic() < t_end:
+        _send_paced(pub, lambda: stream.packet(per_packet, int(period_ms * 1e6)), burst,
+                    period_ms * 1e-3, prebuild=True)
+        sent += burst
+        stream.gap(0.35)
+        time.sleep(0.35)
+    if not probe.wait_for(lambda: _processed(probe, node) >= sent, timeout=60.0):
+        print(f'  {tag}: only {_processed(probe, node)} of {sent} packets processed after '
+              '60 s', flush=True)
+    time.sleep(0.6)
+    d = probe.diag(node)
+    lat = {'p50_ms': _f(d, 'decision_latency_p50_ms'),
+           'p99_ms': _f(d, 'decision_latency_p99_ms'),
+           'p999_ms': _f(d, 'decision_latency_p999_ms'),
+           'compute_p50_ms': _f(d, 'compute_latency_p50_ms'),
+           'compute_p99_ms': _f(d, 'compute_latency_p99_ms'),
+           'decisions': int(_f(d, 'decisions') or 0), 'model': d.get('model', '?'),
+           'stages': stages(d), 'events_per_s': args.latency_rate,
+           'packet_ms': period_ms}
+    _print_latency(tag, lat)
+    return lat, sent
+
+
+def _print_latency(tag: str, lat: dict[str, Any]) -> None:
+    """One run's latency line and its per-stage lines, in :data:`STAGE_ORDER`."""
+    print(f'  {tag}: decision latency p50 {_ms(lat["p50_ms"])}, p99 '
+          f'{_ms(lat["p99_ms"])}, p99.9 {_ms(lat["p999_ms"])} (engine share p50 '
+          f'{_ms(lat["compute_p50_ms"])} / p99 {_ms(lat["compute_p99_ms"])}) over '
+          f'{lat["decisions"]} decisions ({lat["model"]}; {lat["events_per_s"]:.3g} '
+          f'events/s in {lat["packet_ms"]:g} ms packets)', flush=True)
+    for name, q in sorted(lat['stages'].items(), key=lambda kv: _stage_key(kv[0])):
+        print(f'  {"":14s}   stage {name:18s} p50 {_ms(q.get("p50"))}  p99 '
+              f'{_ms(q.get("p99"))}  p99.9 {_ms(q.get("p999"))}', flush=True)
+
+
+def _throughput_level(node: str, probe: Any, pub: Any, stream: _Stream,
+                      args: argparse.Namespace, rate: float, sent: int, tag: str
+                      ) -> tuple[dict[str, Any], int]:
+    """One throughput level: ``--level-s`` of ``--packet-ms`` packets at ``rate``
+    events/s after a 0.5 s gap, ``sent`` packets having been sent before. Returns the
+    level's row (printed too; ``sustained``: every packet received, none dropped or
+    lost, caught up within ``--drain-s``) and the new total of packets sent."""
+    period_ns = int(args.packet_ms * 1e6)
+    n_pk = max(1, int(round(args.level_s * 1e3 / args.packet_ms)))
+    per = max(1, int(round(rate * args.packet_ms * 1e-3)))
+    stream.gap(0.5)
+    before = probe.diag(node)
+    wall = _send_paced(pub, lambda: stream.packet(per, period_ns), n_pk,
+                       args.packet_ms * 1e-3)
+    sent += n_pk
+    t_sent = time.perf_counter()
+    done = probe.wait_for(lambda: _processed(probe, node) >= sent, timeout=args.drain_s + 0.3)
+    catch_up = (time.perf_counter() - t_sent) if done else None
+    probe.wait_for(lambda: int(_f(probe.diagnostics[node], 'packets_received') or 0)
+                   >= sent, timeout=5.0)
+    time.sleep(0.3)
+    d = probe.diag(node)
+    dropped = int(_f(d, 'packets_dropped_queue_full') or 0) - \
+        int(_f(before, 'packets_dropped_queue_full') or 0)
+    recv = int(_f(d, 'packets_received') or 0) - int(_f(before, 'packets_received') or 0)
+    lost = _lost(d) - _lost(before)
+    ok = (dropped == 0 and lost <= 0 and recv == n_pk and catch_up is not None
+          and catch_up <= args.drain_s)
+    row = {'events_per_s': per * 1e3 / args.packet_ms, 'events_per_packet': per,
+           'sent': n_pk, 'received': recv, 'dropped': dropped,
+           'lost_before_node': lost, 'catch_up_s': catch_up, 'send_wall_s': wall,
+           'sustained': ok}
+    print(f'  {tag}: {row["events_per_s"]:10.3g} events/s: recv {recv}/{n_pk} '
+          f'dropped {dropped} lost before node {lost} caught up ' +
+          ('-' if catch_up is None else f'{catch_up:.2f} s') +
+          (' ok' if ok else ' NOT sustained'), flush=True)
+    return row, sent
+
+
+def _throughput_phase(node: str, probe: Any, pub: Any, stream: _Stream,
+                      args: argparse.Namespace, sent: int, tag: str
+                      ) -> tuple[list[dict[str, Any]], float]:
+    """The ``--levels`` in order (:func:`_throughput_level`) until one is not sustained
+    (then waiting up to 30 s for the node's queue to empty) or the publisher took over
+    1.5 x ``--level-s`` for one. Returns the levels' rows and the highest sustained rate
+    (events/s; 0.0 when none)."""
+    levels, best = [], 0.0
+    for rate in args.levels:
+        row, sent = _throughput_level(node, probe, pub, stream, args, rate, sent, tag)
+        levels.append(row)
+        if row['sustained']:
+            best = max(best, row['events_per_s'])
+        else:
+            probe.wait_for(lambda: int(_f(probe.diagnostics[node], 'queue_depth') or 0)
+                           == 0, timeout=30.0)
+            break
+        if row['send_wall_s'] > args.level_s * 1.5:
+            print('  (the publisher could not keep pace; stopping the ramp)')
+            break
+    return levels, best
+
+
+def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, str],
+                domain: int, n_taxels: int, grasp_s: float, run_i: int, ramp: bool
+                ) -> dict[str, Any]:
+    """Start one node, measure its latency (and, with ``ramp``, its sustained rate),
+    stop it."""
+    from sensor_msgs.msg import PointCloud2
+
+    from lsn_ros.nodes.probe import Probe, start_node, stop_node
+    extra = _node_args(node, ckpt, args)
+    log = _open_log(args.log_dir, f'{node}_run{run_i + 1}')
     proc = start_node(node, *extra, env=env, log=log)
     probe = Probe(f'bench_live_{node}', domain_id=domain)
     topic = 'tactile/events'
@@ -215,96 +350,10 @@ def _bench_node(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
             raise RuntimeError(f'{node} did not come up within {args.start_timeout_s:g} s '
                                f'(exit code {proc.poll()}; --log-dir keeps its log)')
         stream = _Stream(n_taxels, seed=run_i)
-
-        def processed() -> int:
-            return int(_f(probe.diagnostics[node], 'packets_processed') or 0)
-        # ---- latency: grasp-like bursts; slip: 1 ms packets, classifier: 10 ms packets
-        period_ms = 1.0 if node == 'slip_detector' else 10.0
-        per_packet = max(1, int(round(args.latency_rate * period_ms * 1e-3)))
-        burst = max(1, int(round(min(grasp_s + 0.1, args.latency_s) * 1e3 / period_ms)))
-        # warm-up burst (first calls, discovery, caches), then restart the node's stats
-        _send_paced(pub, lambda: stream.packet(per_packet, int(period_ms * 1e6)),
-                    int(500 / period_ms), period_ms * 1e-3)
-        stream.gap(0.5)
-        from std_srvs.srv import Trigger
-        time.sleep(0.5)
-        probe.call(Trigger, f'/{node}/reset', Trigger.Request())
-        time.sleep(1.0)  # > two diagnostics periods: the counters below are current
-        sent = processed()
-        t_end = time.monotonic() + args.latency_s
-        while time.monotonic() < t_end:
-            _send_paced(pub, lambda: stream.packet(per_packet, int(period_ms * 1e6)), burst,
-                        period_ms * 1e-3, prebuild=True)
-            sent += burst
-            stream.gap(0.35)
-            time.sleep(0.35)
-        if not probe.wait_for(lambda: processed() >= sent, timeout=60.0):
-            print(f'  {tag}: only {processed()} of {sent} packets processed after 60 s',
-                  flush=True)
-        time.sleep(0.6)
-        d = probe.diag(node)
-        lat = {'p50_ms': _f(d, 'decision_latency_p50_ms'),
-               'p99_ms': _f(d, 'decision_latency_p99_ms'),
-               'p999_ms': _f(d, 'decision_latency_p999_ms'),
-               'compute_p50_ms': _f(d, 'compute_latency_p50_ms'),
-               'compute_p99_ms': _f(d, 'compute_latency_p99_ms'),
-               'decisions': int(_f(d, 'decisions') or 0), 'model': d.get('model', '?'),
-               'stages': stages(d), 'events_per_s': args.latency_rate,
-               'packet_ms': period_ms}
-        out['latency'] = lat
-        print(f'  {tag}: decision latency p50 {_ms(lat["p50_ms"])}, p99 '
-              f'{_ms(lat["p99_ms"])}, p99.9 {_ms(lat["p999_ms"])} (engine share p50 '
-              f'{_ms(lat["compute_p50_ms"])} / p99 {_ms(lat["compute_p99_ms"])}) over '
-              f'{lat["decisions"]} decisions ({lat["model"]}; {args.latency_rate:.3g} '
-              f'events/s in {period_ms:g} ms packets)', flush=True)
-        for name, q in sorted(lat['stages'].items(), key=lambda kv: _stage_key(kv[0])):
-            print(f'  {"":14s}   stage {name:18s} p50 {_ms(q.get("p50"))}  p99 '
-                  f'{_ms(q.get("p99"))}  p99.9 {_ms(q.get("p999"))}', flush=True)
+        out['latency'], sent = _latency_phase(node, probe, pub, stream, args, grasp_s, tag)
         if not ramp:
             return out
-        # ---- throughput levels
-        period_ns = int(args.packet_ms * 1e6)
-        n_pk = max(1, int(round(args.level_s * 1e3 / args.packet_ms)))
-        levels, best = [], 0.0
-        for rate in args.levels:
-            per = max(1, int(round(rate * args.packet_ms * 1e-3)))
-            stream.gap(0.5)
-            before = probe.diag(node)
-            wall = _send_paced(pub, lambda: stream.packet(per, period_ns), n_pk,
-                               args.packet_ms * 1e-3)
-            sent += n_pk
-            t_sent = time.perf_counter()
-            done = probe.wait_for(lambda: processed() >= sent, timeout=args.drain_s + 0.3)
-            catch_up = (time.perf_counter() - t_sent) if done else None
-            probe.wait_for(lambda: int(_f(probe.diagnostics[node], 'packets_received') or 0)
-                           >= sent, timeout=5.0)
-            time.sleep(0.3)
-            d = probe.diag(node)
-            dropped = int(_f(d, 'packets_dropped_queue_full') or 0) - \
-                int(_f(before, 'packets_dropped_queue_full') or 0)
-            recv = int(_f(d, 'packets_received') or 0) - \
-                int(_f(before, 'packets_received') or 0)
-            lost = _lost(d) - _lost(before)
-            ok = (dropped == 0 and lost <= 0 and recv == n_pk and catch_up is not None
-                  and catch_up <= args.drain_s)
-            row = {'events_per_s': per * 1e3 / args.packet_ms, 'events_per_packet': per,
-                   'sent': n_pk, 'received': recv, 'dropped': dropped,
-                   'lost_before_node': lost, 'catch_up_s': catch_up, 'send_wall_s': wall,
-                   'sustained': ok}
-            levels.append(row)
-            if ok:
-                best = max(best, row['events_per_s'])
-            print(f'  {tag}: {row["events_per_s"]:10.3g} events/s: recv {recv}/{n_pk} '
-                  f'dropped {dropped} lost before node {lost} caught up ' +
-                  ('-' if catch_up is None else f'{catch_up:.2f} s') +
-                  (' ok' if ok else ' NOT sustained'), flush=True)
-            if not ok:
-                probe.wait_for(lambda: int(_f(probe.diagnostics[node], 'queue_depth') or 0)
-                               == 0, timeout=30.0)
-                break
-            if wall > args.level_s * 1.5:
-                print('  (the publisher could not keep pace; stopping the ramp)')
-                break
+        levels, best = _throughput_phase(node, probe, pub, stream, args, sent, tag)
         out['throughput'] = levels
         out['sustained_events_per_s'] = best
         return out
@@ -426,6 +475,80 @@ def overall(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _measure_nodes(args: argparse.Namespace, env: dict[str, str], domain: int,
+                   n_taxels: int, grasp_s: float, results: dict[str, Any]) -> None:
+    """Every node of ``--nodes`` in turn: ``--runs`` fresh runs (the throughput ramp in
+    the last), then the stall case (``--stall-s`` > 0), and with ``perception`` the
+    memory comparison; each node's results go in ``results[node]``.
+
+    Raises:
+        RuntimeError: a node did not come up or did not process its packets.
+    """
+    for node, ck in (('slip_detector', args.slip_ckpt), ('classifier', args.objects_ckpt)):
+        if node not in args.nodes:
+            continue
+        runs = [_bench_node(node, ck, args, env, domain, n_taxels, grasp_s, i,
+                            ramp=i == args.runs - 1) for i in range(args.runs)]
+        last = runs[-1]
+        results[node] = {'runs': runs, 'overall': overall(runs),
+                         'throughput': last.get('throughput', []),
+                         'sustained_events_per_s': last.get('sustained_events_per_s', 0.0),
+                         # kept for readers of the one-run JSON
+                         'latency': {**overall(runs), 'model': last['latency']['model']}}
+        if args.stall_s > 0:
+            results[node]['stall'] = _stall_case(node, ck, args, env, domain, n_taxels)
+    if 'perception' in args.nodes:
+        results['perception'] = _bench_rss(args, env, domain, n_taxels)
+
+
+def _print_summary(n_runs: int, measured: list[tuple[str, dict[str, Any]]]) -> None:
+    """The summary table over the runs: each measured node's overall percentiles,
+    sustained rate and per-stage percentiles (or why there are none)."""
+    print(f'summary over {n_runs} run(s) (p50: median of runs; p99, p99.9: worst run):')
+    for n, r in measured:
+        o = r['overall']
+        print(f'  {n:14s} p50 {_ms(o["p50_ms"])}  p99 {_ms(o["p99_ms"])}  p99.9 '
+              f'{_ms(o["p999_ms"])}  engine share p50 {_ms(o["compute_p50_ms"])} / p99 '
+              f'{_ms(o["compute_p99_ms"])}; sustained {r["sustained_events_per_s"]:.3g} '
+              'events/s')
+        for name, q in sorted(o['stages'].items(), key=lambda kv: _stage_key(kv[0])):
+            print(f'  {"":14s} stage {name:18s} p50 {_ms(q["p50"])}  p99 {_ms(q["p99"])}  '
+                  f'p99.9 {_ms(q["p999"])}')
+        if not o['stages']:
+            print(f'  {"":14s} (no stage.* keys in its /diagnostics: no stage breakdown)')
+
+
+def _verdict(v: float | None, goal: float) -> str:
+    """``'met'`` when ``v <= goal``, ``'MISSED'`` above it, ``'not measured'`` for None."""
+    return 'not measured' if v is None else ('met' if v <= goal else 'MISSED')
+
+
+def _node_goals(n: str, r: dict[str, Any]) -> list[str]:
+    """The goal verdicts of one measured node: its latency percentiles against
+    :data:`GOALS`, its sustained rate and, when run, its stall case."""
+    o = r['overall']
+    if n == 'slip_detector':
+        goals = [f'slip p99 <= {GOALS["slip_p99_ms"]} ms '
+                 f'({_verdict(o["p99_ms"], GOALS["slip_p99_ms"])})',
+                 f'slip p99.9 <= {GOALS["slip_p999_ms"]} ms '
+                 f'({_verdict(o["p999_ms"], GOALS["slip_p999_ms"])})']
+    else:
+        goals = [f'classifier p99 <= {GOALS["class_p99_ms"]} ms '
+                 f'({_verdict(o["p99_ms"], GOALS["class_p99_ms"])})']
+    ok = r['sustained_events_per_s'] >= GOALS['events_per_s']
+    goals.append(f'{n} >= {GOALS["events_per_s"]:.0e} events/s '
+                 f'({"met" if ok else "MISSED"})')
+    st = r.get('stall')
+    if st:
+        c = st['catch_up_s']
+        good = c is not None and c <= GOALS['stall_catch_up_s'] and \
+            st['lost_before_node'] <= 0 and st['dropped'] == 0
+        goals.append(f'{n} catches up a {st["stall_s"]:g} s stall within '
+                     f'{GOALS["stall_catch_up_s"]} s, nothing lost '
+                     f'({"met" if good else "MISSED"})')
+    return goals
+
+
 def run(args: argparse.Namespace) -> int:
     from lsn_ros import rosenv
 
@@ -448,66 +571,14 @@ def run(args: argparse.Namespace) -> int:
                                'cpu_count': os.cpu_count(), 'load_avg_start': load,
                                'runs': args.runs}
     try:
-        for node, ck in (('slip_detector', args.slip_ckpt),
-                         ('classifier', args.objects_ckpt)):
-            if node not in args.nodes:
-                continue
-            runs = [_bench_node(node, ck, args, env, domain, n_taxels, grasp_s, i,
-                                ramp=i == args.runs - 1) for i in range(args.runs)]
-            last = runs[-1]
-            results[node] = {'runs': runs, 'overall': overall(runs),
-                             'throughput': last.get('throughput', []),
-                             'sustained_events_per_s': last.get('sustained_events_per_s',
-                                                                0.0),
-                             # kept for readers of the one-run JSON
-                             'latency': {**overall(runs), 'model':
-                                         last['latency']['model']}}
-            if args.stall_s > 0:
-                results[node]['stall'] = _stall_case(node, ck, args, env, domain, n_taxels)
-        if 'perception' in args.nodes:
-            results['perception'] = _bench_rss(args, env, domain, n_taxels)
+        _measure_nodes(args, env, domain, n_taxels, grasp_s, results)
     except RuntimeError as exc:
         print(f'bench live: {exc}')
         return 1
     results['load_avg_end'] = os.getloadavg()
     measured = [(n, results[n]) for n in ('slip_detector', 'classifier') if n in results]
-    print(f'summary over {args.runs} run(s) (p50: median of runs; p99, p99.9: worst run):')
-    for n, r in measured:
-        o = r['overall']
-        print(f'  {n:14s} p50 {_ms(o["p50_ms"])}  p99 {_ms(o["p99_ms"])}  p99.9 '
-              f'{_ms(o["p999_ms"])}  engine share p50 {_ms(o["compute_p50_ms"])} / p99 '
-              f'{_ms(o["compute_p99_ms"])}; sustained {r["sustained_events_per_s"]:.3g} '
-              'events/s')
-        for name, q in sorted(o['stages'].items(), key=lambda kv: _stage_key(kv[0])):
-            print(f'  {"":14s} stage {name:18s} p50 {_ms(q["p50"])}  p99 {_ms(q["p99"])}  '
-                  f'p99.9 {_ms(q["p999"])}')
-        if not o['stages']:
-            print(f'  {"":14s} (no stage.* keys in its /diagnostics: no stage breakdown)')
-    goals = []
-
-    def verdict(v: float | None, goal: float) -> str:
-        return 'not measured' if v is None else ('met' if v <= goal else 'MISSED')
-    for n, r in measured:
-        o = r['overall']
-        if n == 'slip_detector':
-            goals.append(f'slip p99 <= {GOALS["slip_p99_ms"]} ms '
-                         f'({verdict(o["p99_ms"], GOALS["slip_p99_ms"])})')
-            goals.append(f'slip p99.9 <= {GOALS["slip_p999_ms"]} ms '
-                         f'({verdict(o["p999_ms"], GOALS["slip_p999_ms"])})')
-        else:
-            goals.append(f'classifier p99 <= {GOALS["class_p99_ms"]} ms '
-                         f'({verdict(o["p99_ms"], GOALS["class_p99_ms"])})')
-        ok = r['sustained_events_per_s'] >= GOALS['events_per_s']
-        goals.append(f'{n} >= {GOALS["events_per_s"]:.0e} events/s '
-                     f'({"met" if ok else "MISSED"})')
-        st = r.get('stall')
-        if st:
-            c = st['catch_up_s']
-            good = c is not None and c <= GOALS['stall_catch_up_s'] and \
-                st['lost_before_node'] <= 0 and st['dropped'] == 0
-            goals.append(f'{n} catches up a {st["stall_s"]:g} s stall within '
-                         f'{GOALS["stall_catch_up_s"]} s, nothing lost '
-                         f'({"met" if good else "MISSED"})')
+    _print_summary(args.runs, measured)
+    goals = [g for n, r in measured for g in _node_goals(n, r)]
     if 'perception' in results:
         peak = results['perception']['perception']['peak_mb']
         goals.append(f'perception (both nodes) peak RSS <= {GOALS["pair_rss_mb"]} MB '

@@ -534,165 +534,248 @@ def _report_node(run: _NodeRun, d: dict[str, str], expected: dict[str, Any]
     return res
 
 
-def run(args: argparse.Namespace) -> int:
-    from std_msgs.msg import Bool, Float32, String
-
-    from lsn_ros import rosenv, serving
-    from lsn_ros.data import synth
-    from lsn_ros.nodes.probe import Probe, stop_node
-
+def _rate_and_sensor_s(args: argparse.Namespace) -> tuple[float, float]:
+    """The playback speed (x real time) and sensor time per node (s) ``args`` ask for:
+    ``--short`` means 1x and :data:`SHORT_SENSOR_S` unless ``--rate`` / ``--sensor-s``
+    say otherwise."""
     rate = args.rate if args.rate is not None else (1.0 if args.short else DEFAULT_RATE)
     sensor_s = SHORT_SENSOR_S if args.short and args.sensor_s == GOALS['sensor_s'] \
         else args.sensor_s
-    if rate <= 0 or sensor_s <= 0:
-        print('bench soak: --rate and --sensor-s must be > 0')
-        return 2
-    domain = rosenv.isolate_this_process()
-    env = rosenv.loopback_env(domain)
-    for kv in args.node_env:
+    return rate, sensor_s
+
+
+def _node_env(base: dict[str, str], node_env: list[str]) -> dict[str, str] | None:
+    """``base`` with every ``KEY=VALUE`` of ``node_env`` added (in place); None, after
+    printing why, for an entry that is not ``KEY=VALUE`` or sets a ``ROS_*`` key (the
+    bench owns those: domain and discovery)."""
+    for kv in node_env:
         k, sep, v = kv.partition('=')
         if not sep or not k or k.startswith('ROS_'):
             print(f'bench soak: --node-env wants KEY=VALUE (not ROS_*), got {kv!r}')
-            return 2
-        env[k] = v
-    load = os.getloadavg()
-    print(f'bench soak: domain {domain}, loopback Fast DDS, {os.cpu_count()} CPUs, load '
-          f'average {load[0]:.2f}; {sensor_s:g} s of sensor time per node at {rate:g}x, '
-          f'nodes {", ".join(args.nodes)}', flush=True)
-    results: dict[str, Any] = {'domain_id': domain, 'goals': GOALS, 'rate': rate,
-                               'sensor_s': sensor_s, 'short': bool(args.short),
-                               'node_env': list(args.node_env),
-                               'cpu_count': os.cpu_count(), 'load_avg_start': load}
+            return None
+        base[k] = v
+    return base
+
+
+def _objects_feed(args: argparse.Namespace, sensor_s: float, tmp: str
+                  ) -> tuple[ObjectsFeed, dict[str, Any]]:
+    """The classifier's feed (a synthetic objects bag written under ``tmp``, whole grasp
+    windows covering ``sensor_s``: a few % short of it rather than one window over) and
+    its expected decisions (``expected``, ``finals_expected``, ``windows_fed``)."""
+    from lsn_ros.data import synth
+    bag = synth.make('objects', tmp, seed=args.seed, per_class=1)
+    f = ObjectsFeed(bag, 1)
+    per = f.period_ns / len(f.windows) / S
+    f.n_windows = max(1, math.ceil(sensor_s / per - 0.15))
+    ex = f.expected(args.objects_ckpt)
+    return f, {'expected': ex['decisions'], 'finals_expected': ex['finals'],
+               'windows_fed': ex['windows']}
+
+
+def _slip_feed(args: argparse.Namespace, sensor_s: float, tmp: str
+               ) -> tuple[SlipFeed, dict[str, Any]]:
+    """The slip detector's feed (a synthetic slip bag written under ``tmp`` as one
+    stream of ``sensor_s``; the packet slot is the bag's smallest packet spacing of at
+    least one bin, in whole bins; the empty tail is the model's lag plus three bins) and
+    what its expectation needs later (``bin_ns``, ``lag_ns``)."""
+    from lsn_ros import serving
+    from lsn_ros.data import synth
+    bag = synth.make('slip', tmp, seed=args.seed, per_class=args.slip_episodes)
+    ck = serving.load_for_sensor(serving.resolve_checkpoint(args.slip_ckpt, 'slip'))
+    bin_ns = int(round(ck.binning.bin_duration_s * S))
+    lag_ns = serving.default_lag_ns(ck.layout, -1.0, ck.binning)
+    pk = _read_packets(bag)
+    slot = min((b.stamp_ns - a.stamp_ns for a, b in zip(pk, pk[1:])
+                if b.stamp_ns - a.stamp_ns >= bin_ns), default=2 * bin_ns)
+    slot = max(bin_ns, slot // bin_ns * bin_ns)
+    return (SlipFeed(bag, sensor_s, slot, lag_ns + 3 * bin_ns),
+            {'bin_ns': bin_ns, 'lag_ns': lag_ns})
+
+
+def _node_args(args: argparse.Namespace, name: str) -> list[str]:
+    """The ROS arguments node ``name`` is started with beyond :func:`_start`'s own:
+    its checkpoint when given, ``grasp_mode:=topic`` on the soak's grasp topic
+    (classifier) or ``quiet_reset_s`` (slip detector), then every ``--node-param``."""
+    ckpt = args.objects_ckpt if name == 'classifier' else args.slip_ckpt
+    extra = ['-p', f'checkpoint:={ckpt}'] if ckpt else []
+    if name == 'classifier':
+        extra += ['-p', 'grasp_mode:=topic', '-r', 'grasp_active:=/soak/classifier/grasp']
+    else:
+        extra += ['-p', f'quiet_reset_s:={args.quiet_reset_s}']
+    for prm in args.node_param:
+        extra += ['-p', prm]
+    return extra
+
+
+@dataclass
+class _Wiring:
+    """The probe's publishers: one event publisher per node (``pubs``) and the
+    classifier's grasp publisher (None without a classifier)."""
+
+    pubs: dict[str, Any]
+    grasp: Any = None
+
+
+def _wire(probe: Any, runs: dict[str, _NodeRun]) -> _Wiring:
+    """Publishers for every node's input on ``probe`` and subscriptions to its outputs
+    (stored in ``run.outputs``: ``final_class`` and ``object_class`` for the classifier,
+    ``slip_probability`` for the slip detector)."""
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import Bool, Float32, String
+    wiring = _Wiring({})
+    for name, r in runs.items():
+        wiring.pubs[name] = probe.publisher(r.topic, PointCloud2, depth=5000)
+        if name == 'classifier':
+            wiring.grasp = probe.publisher('/soak/classifier/grasp', Bool, depth=100)
+            r.outputs['final_class'] = probe.subscribe('/classifier/final_class', String,
+                                                       depth=1000)
+            r.outputs['object_class'] = probe.subscribe('/classifier/object_class',
+                                                        String, depth=1000)
+        else:
+            r.outputs['slip_probability'] = probe.subscribe(
+                '/slip_detector/slip_probability', Float32, depth=1000)
+    return wiring
+
+
+def _wait_up(probe: Any, runs: dict[str, _NodeRun], wiring: _Wiring, timeout: float
+             ) -> None:
+    """Wait until every node publishes diagnostics and subscribes to its inputs, then
+    one more second for the output subscriptions to match.
+
+    Raises:
+        RuntimeError: a node exited or sent no diagnostics within ``timeout`` s.
+    """
+    def up() -> bool:
+        for name, r in runs.items():
+            if r.proc.poll() is not None:
+                return True
+            if name not in probe.diagnostics or \
+                    wiring.pubs[name].get_subscription_count() < 1:
+                return False
+            if name == 'classifier' and wiring.grasp.get_subscription_count() < 1:
+                return False
+        return True
+    t_start = time.perf_counter()
+    probe.wait_for(up, timeout=timeout)
+    for name, r in runs.items():
+        if r.proc.poll() is not None or name not in probe.diagnostics:
+            raise RuntimeError(f'{name} did not come up within {timeout:g} '
+                               f's (exit code {r.proc.poll()}; --log-dir keeps its log)')
+    print(f'  nodes up after {time.perf_counter() - t_start:.1f} s; feeding', flush=True)
+    time.sleep(1.0)  # let the outputs' subscriptions match too
+
+
+def _start_feeds(runs: dict[str, _NodeRun], wiring: _Wiring, rate: float) -> None:
+    """Take each node's first RSS sample (at wall and sensor time 0) and start its feed
+    thread (:func:`_play` at ``rate`` x real time)."""
+    from std_msgs.msg import Bool
+    for name, r in runs.items():
+        r.rss.append((0.0, 0.0, group_rss_mb(r.proc.pid)))
+        grasp = (lambda v: wiring.grasp.publish(Bool(data=v))) if name == 'classifier' \
+            else None
+        r.thread = threading.Thread(target=_play, name=f'soak_{name}', daemon=True,
+                                    args=(r.feed.items(), rate, r.stats,
+                                          wiring.pubs[name].publish, grasp))
+        r.thread.start()
+
+
+def _sample_until_fed(probe: Any, runs: dict[str, _NodeRun], t0: float, sample_s: float
+                      ) -> None:
+    """Sample every node's RSS each ``sample_s`` s (``(wall s since t0, sensor s fed,
+    MB)``) until every feed is done, printing progress every 30 s.
+
+    Raises:
+        RuntimeError: a node exited, or a feed thread failed.
+    """
+    next_print = t0 + 30.0
+    while any(not r.stats.done for r in runs.values()):
+        time.sleep(sample_s)
+        now = time.perf_counter()
+        for r in runs.values():
+            if r.proc.poll() is not None:
+                raise RuntimeError(f'{r.name} exited with code {r.proc.returncode} '
+                                   'during the soak')
+            r.rss.append((now - t0, r.stats.sensor_ns / S, group_rss_mb(r.proc.pid)))
+        if now >= next_print:
+            next_print = now + 30.0
+            print('  ' + '; '.join(
+                f'{r.name}: {r.stats.sensor_ns / S:.0f} s fed, RSS {r.rss[-1][2]:.0f} MB, '
+                f'queue {probe.diag(r.name).get("queue_depth", "?")}'
+                for r in runs.values()), flush=True)
+    for r in runs.values():
+        if r.stats.error:
+            raise RuntimeError(f'feeding {r.name} failed: {r.stats.error}')
+
+
+def _drain_all(probe: Any, runs: dict[str, _NodeRun], t0: float, timeout: float) -> None:
+    """Let every node catch up (:func:`_drain`, saying so when one does not within
+    ``timeout`` s), then take its last RSS sample and its end-of-run memory, and wait a
+    second for the last decisions' messages."""
+    for name, r in runs.items():
+        if not _drain(probe, r, timeout):
+            print(f'  {name}: did not catch up within {timeout:g} s', flush=True)
+        r.rss.append((time.perf_counter() - t0, r.stats.sensor_ns / S,
+                      group_rss_mb(r.proc.pid)))
+        r.memory = memory_mb(r.proc.pid)
+    time.sleep(1.0)  # the last decisions' messages
+
+
+def _expected_at_end(run: _NodeRun, d: dict[str, str], expected: dict[str, Any]
+                     ) -> dict[str, Any]:
+    """``expected`` completed with what the node's final diagnostics ``d`` and outputs
+    tell: the slip detector's closed bins and expected decisions (None for an unknown
+    decision mode or missing ``window_bins`` / ``stride``), the classifier's final
+    decisions received."""
+    ex = dict(expected)
+    if run.name == 'slip_detector':
+        st = run.stats
+        window, stride = _int(d, 'window_bins'), _int(d, 'stride')
+        n_bins = 0 if st.t0_ns is None or st.t_high_ns is None else max(
+            0, (st.t_high_ns - ex['lag_ns'] - st.t0_ns) // ex['bin_ns'])
+        ex['bins_closed'] = n_bins
+        ex['expected'] = None if window is None or stride is None else \
+            expected_slip_decisions(n_bins, window, stride, d.get('decision', ''))
+    else:
+        ex['finals_made'] = len(run.outputs['final_class'])
+    return ex
+
+
+def _soak(args: argparse.Namespace, rate: float, sensor_s: float, env: dict[str, str],
+          domain: int, results: dict[str, Any]) -> None:
+    """Build the feeds, start and wire the nodes, feed them, drain them and put each
+    node's :func:`_report_node` in ``results[name]``. Stops every node it started and
+    removes its temporary bags, whatever happens.
+
+    Raises:
+        RuntimeError: a node did not come up, exited, or its feed failed.
+    """
+    from lsn_ros.nodes.probe import Probe, stop_node
     tmp = tempfile.TemporaryDirectory(prefix='lsn_soak_')
     runs: dict[str, _NodeRun] = {}
     probe = None
     try:
-        # ---- data
         feeds: dict[str, Any] = {}
         expected: dict[str, dict[str, Any]] = {}
         if 'classifier' in args.nodes:
-            bag = synth.make('objects', tmp.name, seed=args.seed, per_class=1)
-            f = ObjectsFeed(bag, 1)
-            per = f.period_ns / len(f.windows) / S
-            # whole windows covering sensor_s (a few % short of it: one window less)
-            f.n_windows = max(1, math.ceil(sensor_s / per - 0.15))
-            feeds['classifier'] = f
-            ex = f.expected(args.objects_ckpt)
-            expected['classifier'] = {'expected': ex['decisions'],
-                                      'finals_expected': ex['finals'],
-                                      'windows_fed': ex['windows']}
+            feeds['classifier'], expected['classifier'] = _objects_feed(args, sensor_s,
+                                                                        tmp.name)
         if 'slip_detector' in args.nodes:
-            bag = synth.make('slip', tmp.name, seed=args.seed, per_class=args.slip_episodes)
-            ck = serving.load_for_sensor(serving.resolve_checkpoint(args.slip_ckpt, 'slip'))
-            bin_ns = int(round(ck.binning.bin_duration_s * S))
-            lag_ns = serving.default_lag_ns(ck.layout, -1.0, ck.binning)
-            pk = _read_packets(bag)
-            slot = min((b.stamp_ns - a.stamp_ns for a, b in zip(pk, pk[1:])
-                        if b.stamp_ns - a.stamp_ns >= bin_ns), default=2 * bin_ns)
-            slot = max(bin_ns, slot // bin_ns * bin_ns)
-            feeds['slip_detector'] = SlipFeed(bag, sensor_s, slot, lag_ns + 3 * bin_ns)
-            expected['slip_detector'] = {'bin_ns': bin_ns, 'lag_ns': lag_ns}
-        # ---- nodes
+            feeds['slip_detector'], expected['slip_detector'] = _slip_feed(args, sensor_s,
+                                                                           tmp.name)
         probe = Probe('bench_soak', domain_id=domain)
         for name in args.nodes:
             topic = f'/soak/{name}/events'
-            ckpt = args.objects_ckpt if name == 'classifier' else args.slip_ckpt
-            extra = ['-p', f'checkpoint:={ckpt}'] if ckpt else []
-            if name == 'classifier':
-                extra += ['-p', 'grasp_mode:=topic',
-                          '-r', 'grasp_active:=/soak/classifier/grasp']
-            else:
-                extra += ['-p', f'quiet_reset_s:={args.quiet_reset_s}']
-            for prm in args.node_param:
-                extra += ['-p', prm]
-            proc, log = _start(name, topic, extra, env, args.log_dir)
+            proc, log = _start(name, topic, _node_args(args, name), env, args.log_dir)
             runs[name] = _NodeRun(name, proc, log, topic, feeds[name])
-        pubs: dict[str, Any] = {}
-        grasp_pub = None
-        from sensor_msgs.msg import PointCloud2
-        for name, r in runs.items():
-            pubs[name] = probe.publisher(r.topic, PointCloud2, depth=5000)
-            if name == 'classifier':
-                grasp_pub = probe.publisher('/soak/classifier/grasp', Bool, depth=100)
-                r.outputs['final_class'] = probe.subscribe('/classifier/final_class', String,
-                                                           depth=1000)
-                r.outputs['object_class'] = probe.subscribe('/classifier/object_class',
-                                                            String, depth=1000)
-            else:
-                r.outputs['slip_probability'] = probe.subscribe(
-                    '/slip_detector/slip_probability', Float32, depth=1000)
-
-        def up() -> bool:
-            for name, r in runs.items():
-                if r.proc.poll() is not None:
-                    return True
-                if name not in probe.diagnostics or pubs[name].get_subscription_count() < 1:
-                    return False
-                if name == 'classifier' and grasp_pub.get_subscription_count() < 1:
-                    return False
-            return True
-        t_start = time.perf_counter()
-        probe.wait_for(up, timeout=args.start_timeout_s)
-        for name, r in runs.items():
-            if r.proc.poll() is not None or name not in probe.diagnostics:
-                raise RuntimeError(f'{name} did not come up within {args.start_timeout_s:g} '
-                                   f's (exit code {r.proc.poll()}; --log-dir keeps its log)')
-        print(f'  nodes up after {time.perf_counter() - t_start:.1f} s; feeding', flush=True)
-        time.sleep(1.0)  # let the outputs' subscriptions match too
-        # ---- feed, sampling RSS
+        wiring = _wire(probe, runs)
+        _wait_up(probe, runs, wiring, args.start_timeout_s)
         t0 = time.perf_counter()
-        for name, r in runs.items():
-            r.rss.append((0.0, 0.0, group_rss_mb(r.proc.pid)))
-            grasp = (lambda v: grasp_pub.publish(Bool(data=v))) if name == 'classifier' \
-                else None
-            r.thread = threading.Thread(target=_play, name=f'soak_{name}', daemon=True,
-                                        args=(r.feed.items(), rate, r.stats,
-                                              pubs[name].publish, grasp))
-            r.thread.start()
-        next_print = t0 + 30.0
-        while any(not r.stats.done for r in runs.values()):
-            time.sleep(args.sample_s)
-            now = time.perf_counter()
-            for r in runs.values():
-                if r.proc.poll() is not None:
-                    raise RuntimeError(f'{r.name} exited with code {r.proc.returncode} '
-                                       'during the soak')
-                r.rss.append((now - t0, r.stats.sensor_ns / S, group_rss_mb(r.proc.pid)))
-            if now >= next_print:
-                next_print = now + 30.0
-                print('  ' + '; '.join(
-                    f'{r.name}: {r.stats.sensor_ns / S:.0f} s fed, RSS {r.rss[-1][2]:.0f} MB, '
-                    f'queue {probe.diag(r.name).get("queue_depth", "?")}'
-                    for r in runs.values()), flush=True)
-        for r in runs.values():
-            if r.stats.error:
-                raise RuntimeError(f'feeding {r.name} failed: {r.stats.error}')
-        # ---- drain, final counters
-        for name, r in runs.items():
-            if not _drain(probe, r, args.drain_timeout_s):
-                print(f'  {name}: did not catch up within {args.drain_timeout_s:g} s',
-                      flush=True)
-            r.rss.append((time.perf_counter() - t0, r.stats.sensor_ns / S,
-                          group_rss_mb(r.proc.pid)))
-            r.memory = memory_mb(r.proc.pid)
-        time.sleep(1.0)  # the last decisions' messages
+        _start_feeds(runs, wiring, rate)
+        _sample_until_fed(probe, runs, t0, args.sample_s)
+        _drain_all(probe, runs, t0, args.drain_timeout_s)
         for name, r in runs.items():
             d = _diag_after(probe, name, time.perf_counter(), 5.0)
-            ex = dict(expected[name])
-            if name == 'slip_detector':
-                st = r.stats
-                window, stride = _int(d, 'window_bins'), _int(d, 'stride')
-                n_bins = 0 if st.t0_ns is None or st.t_high_ns is None else max(
-                    0, (st.t_high_ns - ex['lag_ns'] - st.t0_ns) // ex['bin_ns'])
-                ex['bins_closed'] = n_bins
-                ex['expected'] = None if window is None or stride is None else \
-                    expected_slip_decisions(n_bins, window, stride, d.get('decision', ''))
-            else:
-                ex['finals_made'] = len(r.outputs['final_class'])
-            results[name] = _report_node(r, d, ex)
-    except RuntimeError as exc:
-        print(f'bench soak: {exc}', flush=True)
-        return 1
+            results[name] = _report_node(r, d, _expected_at_end(r, d, expected[name]))
     finally:
         if probe is not None:
             probe.close()
@@ -701,6 +784,32 @@ def run(args: argparse.Namespace) -> int:
             if r.log is not subprocess.DEVNULL:
                 r.log.close()
         tmp.cleanup()
+
+
+def run(args: argparse.Namespace) -> int:
+    from lsn_ros import rosenv
+
+    rate, sensor_s = _rate_and_sensor_s(args)
+    if rate <= 0 or sensor_s <= 0:
+        print('bench soak: --rate and --sensor-s must be > 0')
+        return 2
+    domain = rosenv.isolate_this_process()
+    env = _node_env(rosenv.loopback_env(domain), args.node_env)
+    if env is None:
+        return 2
+    load = os.getloadavg()
+    print(f'bench soak: domain {domain}, loopback Fast DDS, {os.cpu_count()} CPUs, load '
+          f'average {load[0]:.2f}; {sensor_s:g} s of sensor time per node at {rate:g}x, '
+          f'nodes {", ".join(args.nodes)}', flush=True)
+    results: dict[str, Any] = {'domain_id': domain, 'goals': GOALS, 'rate': rate,
+                               'sensor_s': sensor_s, 'short': bool(args.short),
+                               'node_env': list(args.node_env),
+                               'cpu_count': os.cpu_count(), 'load_avg_start': load}
+    try:
+        _soak(args, rate, sensor_s, env, domain, results)
+    except RuntimeError as exc:
+        print(f'bench soak: {exc}', flush=True)
+        return 1
     results['load_avg_end'] = os.getloadavg()
     _print_table(results, args.nodes)
     if args.json:
