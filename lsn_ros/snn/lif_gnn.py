@@ -24,6 +24,14 @@ Fusion ``O' = mean(O1', O2')`` or element-wise ``max``; loss = MSE to the one-ho
 (eq. 19, mean-reduced as ``nn.MSELoss`` in the reference code); time-weighted output
 ``O'_tw(t) = O1'(t)(1 - t/(ζT)) + O2'(t) t/(ζT)`` (eq. 21, ζ = 2 by default).
 
+Count readout (``count_chunks = W > 0``; off by default): a linear readout of the input's
+spike counts per (taxel, channel) in W equal time chunks (the anchor's features,
+:func:`lsn_ros.snn.baselines.chunk_matrix`), ``O3 = A · log(1 + counts) + b``, is added to
+the fused output, ``O' = fuse(O1', O2') + O3`` (and to ``O'_tw(t)``, with the counts of
+the first t bins), trained jointly by the same loss. ``A`` and ``b`` start at zero, so
+training starts from the spiking model's output; the layers of the spiking branches are
+initialised as without the readout.
+
 Speed: every linear map (TAGConv, FC) is applied to all time steps (spatial branch) or
 all locations (temporal branch) at once; only the element-wise membrane recurrence runs
 sequentially, layer by layer (:func:`lsn_ros.snn.neurons.lif_seq`).
@@ -49,6 +57,7 @@ import torch.nn.functional as F
 
 from . import losses
 from .base import ModelOutput, Streamer, SynLayer, TactileModel
+from .baselines import chunk_matrix
 from .graphs import (FINGER_LAYOUTS, location_order, spatial_graph, stacked_pad_coords,
                      temporal_graph)
 from .neurons import (ACTIVATIONS, LIFParameters, RecurrentParameters, lif_seq, lif_step,
@@ -84,6 +93,7 @@ _DEFAULTS: dict[str, Any] = {
     'u_th': 0.5, 'decay': 0.2, 'surrogate_a': 0.5,  # LIF (STBP)
     'activation': 'spike',      # 'spike' | 'linear' | 'elu' | 'leaky_relu'
     'finger_layout': 'nodes',   # 'nodes' (F·P nodes x C) | 'stacked' (P nodes x F·C)
+    'count_chunks': 0,          # W > 0: add a linear readout of counts in W time chunks
 }
 
 
@@ -116,6 +126,8 @@ class LIFGNN(TactileModel):
         activation: ``'spike'`` or, for the recurrent GNN, an activation name.
         finger_layout: ``'nodes'`` (L nodes × C features) or ``'stacked'`` (P nodes ×
             F·C features, the reference code's two-finger layout; needs congruent pads).
+        count_chunks: W > 0 adds the count readout (module docstring) over W time
+            chunks (clamped to T); 0 (default): none.
     """
 
     BRANCHES: ClassVar[tuple[str, ...]] = ('spatial', 'temporal')
@@ -186,6 +198,15 @@ class LIFGNN(TactileModel):
             self.t_fc1 = nn.Linear(T * Fc, H1)
             self.t_fc2 = nn.Linear(H1, H2)
             self.t_fc3 = nn.Linear(H2, K)
+        if int(hp['count_chunks']) > 0:  # built last: the layers above draw the same init
+            self._init_counts(min(int(hp['count_chunks']), T))
+
+    def _init_counts(self, W: int) -> None:
+        """The count readout over ``W`` chunks: ``c_chunks (T, W)``, ``c_fc`` zero."""
+        self.register_buffer('c_chunks', chunk_matrix(self.n_steps, W), persistent=False)
+        self.c_fc = nn.Linear(self.n_locations * self.n_channels * W, self.n_classes)
+        nn.init.zeros_(self.c_fc.weight)
+        nn.init.zeros_(self.c_fc.bias)
 
     def _validate(self, hp: dict[str, Any]) -> None:
         L = self.n_locations
@@ -206,6 +227,8 @@ class LIFGNN(TactileModel):
             raise ValueError(f"zeta must be > 0, got {hp['zeta']}")
         if len(hp['hidden']) != 2:
             raise ValueError(f"hidden must be [FC1, FC2], got {hp['hidden']}")
+        if int(hp['count_chunks']) < 0 or int(hp['count_chunks']) != hp['count_chunks']:
+            raise ValueError(f"count_chunks must be an integer >= 0, got {hp['count_chunks']}")
         if hp['finger_layout'] not in FINGER_LAYOUTS:
             raise ValueError(f'finger_layout must be one of {list(FINGER_LAYOUTS)}, got '
                              f"{hp['finger_layout']!r}")
@@ -269,6 +292,20 @@ class LIFGNN(TactileModel):
         return z3, {'temporal.conv': z0, 'temporal.fc1': z1, 'temporal.fc2': z2,
                     'temporal.fc3': z3}
 
+    @property
+    def has_counts(self) -> bool:
+        """Whether the count readout is on (``count_chunks > 0``)."""
+        return hasattr(self, 'c_fc')
+
+    def count_readout(self, counts: Tensor) -> Tensor:
+        """``O3 = A · log(1 + counts) + b``: ``counts (N, L, C, W)`` spike counts per time
+        chunk (of the bins seen so far) -> ``(N, K)``."""
+        return self.c_fc(torch.log1p(counts.to(self.c_fc.weight.dtype)).flatten(1))
+
+    def chunk_counts(self, x: Tensor) -> Tensor:
+        """``x (N, L, C, T)`` -> ``(N, L, C, W)`` spike counts per time chunk."""
+        return x.to(self.c_chunks.dtype) @ self.c_chunks
+
     def _drop(self, z: Tensor) -> Tensor:
         """Dropout on hidden spikes (training only; ``hidden_dropout`` p, inverted
         scaling); the identity in eval mode and at p = 0."""
@@ -277,21 +314,25 @@ class LIFGNN(TactileModel):
         return z
 
     def fuse(self, branches: dict[str, Tensor]) -> Tensor:
-        """``O'`` = mean or element-wise max of the branch label vectors ``(N, K)``."""
+        """``O'`` = mean or element-wise max of the branch label vectors ``(N, K)``, plus
+        the count readout ``branches['counts']`` when the model has one."""
         vals = [branches[b] for b in self.BRANCHES]
         if len(vals) == 1:
-            return vals[0]
-        if self.hp['fusion'] == 'max':
-            return torch.maximum(vals[0], vals[1])
-        return (vals[0] + vals[1]) / 2
+            out = vals[0]
+        elif self.hp['fusion'] == 'max':
+            out = torch.maximum(vals[0], vals[1])
+        else:
+            out = (vals[0] + vals[1]) / 2
+        return out + branches['counts'] if 'counts' in branches else out
 
     def forward(self, x: Tensor) -> ModelOutput:
         """``x (N, L, C, T)`` -> :class:`ModelOutput` with ``scores (N, K)`` = O',
         ``branches`` O1' / O2' (eqs. 15, 16), ``extra['o1'] (T, N, K)`` /
         ``extra['o2'] (L_g, N, K)`` the output spike trains (``L_g`` = L, or P for the
-        stacked finger layout), ``spikes`` per layer."""
+        stacked finger layout), ``spikes`` per layer; with the count readout
+        ``branches['counts']`` is O3 and ``scores`` = O' + O3."""
         self.check_input(x)
-        x = self.graph_input(x)
+        x_in, x = x, self.graph_input(x)
         branches: dict[str, Tensor] = {}
         spikes: dict[str, Tensor] = {}
         extra: dict[str, Tensor] = {}
@@ -305,6 +346,8 @@ class LIFGNN(TactileModel):
             branches['temporal'] = o2.mean(0)  # eq. 16
             spikes.update(sp)
             extra['o2'] = o2
+        if self.has_counts:
+            branches['counts'] = self.count_readout(self.chunk_counts(x_in))
         return ModelOutput(self.fuse(branches), branches, spikes, extra)
 
     def loss(self, out: ModelOutput, y: Tensor) -> Tensor:
@@ -320,6 +363,8 @@ class LIFGNN(TactileModel):
         if len(self.BRANCHES) == 2:  # eq. 21
             w = t / (float(self.hp['zeta']) * self.n_steps)
             scores = branches['spatial'] * (1 - w) + branches['temporal'] * w
+            if 'counts' in branches:
+                scores = scores + branches['counts']
             named['time_weighted'] = scores
         return ModelOutput(scores, named)
 
@@ -334,6 +379,8 @@ class LIFGNN(TactileModel):
             br['spatial'] = out.extra['o1'][:t].mean(0)
         if 'temporal' in self.BRANCHES:
             br['temporal'] = out.branches['temporal']
+        if self.has_counts:
+            br['counts'] = out.branches['counts']
         return self._decision(br, t)
 
     @torch.no_grad()
@@ -361,7 +408,7 @@ class LIFGNN(TactileModel):
             return {k: torch.stack(v) for k, v in res_s.items()}
         if method != 'recompute':
             raise ValueError(f"method must be 'stream' or 'recompute', got {method!r}")
-        x = self.graph_input(x)
+        x_orig, x = x, self.graph_input(x)
         T, n = self.n_steps, x.shape[0]
         chunk = max(1, 16 // n)  # zero-padded windows batched together
         cols: dict[str, list[Tensor]] = {}
@@ -381,9 +428,15 @@ class LIFGNN(TactileModel):
                 o2, _ = self.temporal_branch(torch.cat(xs))
                 rows += list(o2.mean(0).split(n))
             cols['temporal'] = rows
+        names = list(self.BRANCHES)
+        if self.has_counts:  # the counts of the first t bins: a cumulative sum over time
+            per_bin = x_orig.to(self.c_chunks.dtype)[..., None] * self.c_chunks  # N,L,C,T,W
+            cum = per_bin.cumsum(3).permute(3, 0, 1, 2, 4)                      # T,N,L,C,W
+            cols['counts'] = [self.count_readout(c) for c in cum]
+            names.append('counts')
         res: dict[str, list[Tensor]] = {}
         for t in range(1, T + 1):
-            d = self._decision({b: cols[b][t - 1] for b in self.BRANCHES}, t)
+            d = self._decision({b: cols[b][t - 1] for b in names}, t)
             for k, v in d.branches.items():
                 res.setdefault(k, []).append(v)
         return {k: torch.stack(v) for k, v in res.items()}
@@ -421,6 +474,9 @@ class LIFGNN(TactileModel):
                     SynLayer('temporal.fc1', H1, T * Fc, 'temporal.conv', 'location', L, sp),
                     SynLayer('temporal.fc2', H2, H1, 'temporal.fc1', 'location', L, sp),
                     SynLayer('temporal.fc3', K, H2, 'temporal.fc2', 'location', L, sp)]
+        if self.has_counts:  # real-valued (log-count) inputs: MACs, once per window
+            out.append(SynLayer('counts.fc', K, self.c_fc.in_features, 'input', 'time', 1,
+                                spiking=False))
         return out
 
 
@@ -469,6 +525,10 @@ class LIFGNNStreamer(Streamer):
             # FC1 weight as (H1, T, F); pre-activation kept in float64 (exact updates)
             self._w1 = fc1.weight.view(fc1.out_features, T, -1)
             self._p1 = fc1(self._z0.flatten(2)).double()  # (L, N, H1)
+        if m.has_counts:
+            self._counts = torch.zeros(n, m.n_locations, m.n_channels, m.c_chunks.shape[1],
+                                       device=dev, dtype=dt)
+            self._chunk_of = m.c_chunks.argmax(1).tolist()  # bin t -> its chunk
         self._out: ModelOutput | None = None
 
     def _temporal_tail(self) -> Tensor:
@@ -495,6 +555,8 @@ class LIFGNNStreamer(Streamer):
         if self.t >= m.n_steps:
             raise ValueError(f'window full ({self.t} bins): call reset() for a new window')
         t = self.t
+        if m.has_counts:
+            self._counts[..., self._chunk_of[t]] += frame.to(self._counts.dtype)
         frame = m.graph_input(frame)  # (N, L_g, C_g)
         frame = frame.to(self._o1_sum.dtype if 'spatial' in m.BRANCHES else self._h.dtype)
         if 'spatial' in m.BRANCHES:
@@ -527,6 +589,8 @@ class LIFGNNStreamer(Streamer):
             br['spatial'] = self._o1_sum / self.t
         if 'temporal' in m.BRANCHES:
             br['temporal'] = self._temporal_tail()
+        if m.has_counts:
+            br['counts'] = m.count_readout(self._counts)
         return m._decision(br, self.t)
 
 
