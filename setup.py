@@ -35,8 +35,8 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=[
-        'lsn_ros', 'lsn_ros.snn', 'lsn_ros.data', 'lsn_ros.nodes', 'lsn_ros.bench',
-        'msg_adapters',
+        'lsn_ros', 'lsn_ros.checkpoint', 'lsn_ros.snn', 'lsn_ros.data', 'lsn_ros.nodes',
+        'lsn_ros.bench', 'msg_adapters',
     ],
     # the C source of the native neuron loops, compiled on first use (lsn_ros/snn/native.py)
     package_data={'lsn_ros.snn': ['_kernels.c', '_kernels_body.h']},
