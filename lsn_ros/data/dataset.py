@@ -50,6 +50,33 @@ def _s(t_ns: Any) -> str:
     return f'{int(t_ns) / 1e9:.3f}'
 
 
+def _bags_and_manifest(bags: Sequence[str | Path] | str | Path,
+                       manifest: str | Path | None) -> tuple[list[Path], list[Window]]:
+    """The bag directories and the manifest windows ``BagDataset`` reads: YAML files
+    among ``bags`` are manifests too; a bag a manifest names is added when not given.
+
+    Raises:
+        BagError: no bag found.
+    """
+    if isinstance(bags, (str, Path)):
+        bags = [bags]
+    bags = list(bags)
+    manifest_windows: list[Window] = []
+    if manifest is not None:
+        manifest_windows = read_manifest(manifest)
+    for b in list(bags):
+        if Path(b).is_file() and str(b).endswith(('.yaml', '.yml')):
+            bags.remove(b)
+            manifest_windows += read_manifest(b)
+    bag_paths = find_bags(bags) if bags else []
+    for w in manifest_windows:
+        if Path(w.bag) not in [p.resolve() for p in bag_paths]:
+            bag_paths.append(Path(w.bag))
+    if not bag_paths:
+        raise BagError(f'no bags found in {bags or manifest}')
+    return bag_paths, manifest_windows
+
+
 class BagDataset(torch.utils.data.Dataset):
     """Labelled grasp windows of a set of bags as spike tensors.
 
@@ -106,58 +133,17 @@ class BagDataset(torch.utils.data.Dataset):
         self.skip_out_of_range = bool(skip_out_of_range)
         self.location_map = None if location_map is None else np.asarray(location_map)
         self.topic, self.label_topic = topic, label_topic
-        if isinstance(bags, (str, Path)):
-            bags = [bags]
-        bags = list(bags)
-        manifest_windows: list[Window] = []
-        if manifest is not None:
-            manifest_windows = read_manifest(manifest)
-        for b in list(bags):
-            if Path(b).is_file() and str(b).endswith(('.yaml', '.yml')):
-                bags.remove(b)
-                manifest_windows += read_manifest(b)
-        bag_paths = find_bags(bags) if bags else []
-        for w in manifest_windows:
-            if Path(w.bag) not in [p.resolve() for p in bag_paths]:
-                bag_paths.append(Path(w.bag))
-        if not bag_paths:
-            raise BagError(f'no bags found in {bags or manifest}')
+        bag_paths, manifest_windows = _bags_and_manifest(bags, manifest)
         self.report: list[BagIssue] = []
         self.sources = [{'path': str(p), 'sha256': bag_hash(p)} for p in bag_paths]
         if layout is None and (bag_paths[0] / 'metadata.yaml').is_file():
-            try:
-                layout = read_layout(bag_paths[0])
-            except BagError:
-                if on_error == 'raise':
-                    raise
-                layout = None   # the bag itself is reported (and skipped) by _build
+            layout = self._stored_layout(bag_paths[0])
         self.global_frames = None if global_frames is None else list(global_frames)
         layout = self._layout_given = with_global_frames(layout, self.global_frames)
-        key_doc = {'version': CACHE_VERSION, 'bags': [s['sha256'] for s in self.sources],
-                   'binning': cfg.to_dict(), 'topic': topic, 'label_topic': label_topic,
-                   'manifest': [dataclasses.astuple(w)[1:] + (Path(w.bag).name,)
-                                for w in manifest_windows],
-                   'layout': None if layout is None else layout.to_dict(),
-                   'classes': None if classes is None else list(classes),
-                   'window_offset_s': window_offset_s, 'max_window_s': max_window_s,
-                   'skip_out_of_range': self.skip_out_of_range,
-                   'global_frames': self.global_frames,
-                   'location_map': None if location_map is None else hashlib.sha256(
-                       np.ascontiguousarray(location_map, np.int64).tobytes()).hexdigest()}
-        self.cache_key = hashlib.sha256(json.dumps(key_doc, sort_keys=True,
-                                                   default=str).encode()).hexdigest()
+        self.cache_key = self._cache_key(cfg, manifest_windows, layout, classes,
+                                         window_offset_s, location_map)
         self.cache_hit = False
-        cache_file = None
-        if cache_dir is not None:
-            cache_dir = Path(cache_dir)
-            cache_dir.mkdir(parents=True, exist_ok=True)
-            cache_file = cache_dir / f'bagdataset-{self.cache_key[:24]}.pt'
-            if cache_file.is_file():
-                try:
-                    self._load_cache(cache_file)
-                    self.cache_hit = True
-                except Exception as exc:  # a broken cache is rebuilt, and said so
-                    log.warning('cache %s unreadable (%s); rebuilding', cache_file, exc)
+        cache_file = self._try_cache(cache_dir)
         if not self.cache_hit:
             self._build(bag_paths, manifest_windows, cfg, layout, classes, window_offset_s)
             if cache_file is not None:
@@ -168,6 +154,51 @@ class BagDataset(torch.utils.data.Dataset):
                    ('' if len(self.report) <= 20 else f'\n  ... {len(self.report) - 20} more'))
             warnings.warn(msg, stacklevel=2)
 
+    def _stored_layout(self, bag: Path) -> SensorLayout | None:
+        """The layout ``bag`` stores (None: none, or unreadable when skipping: the bag
+        itself is then reported, and skipped, by :meth:`_build`)."""
+        try:
+            return read_layout(bag)
+        except BagError:
+            if self.on_error == 'raise':
+                raise
+            return None
+
+    def _cache_key(self, cfg: BinningConfig, manifest_windows: list[Window],
+                   layout: SensorLayout | None, classes: Sequence[str] | None,
+                   window_offset_s: float, location_map: np.ndarray | None) -> str:
+        """sha256 over everything the binned tensors depend on (module docstring)."""
+        key_doc = {'version': CACHE_VERSION, 'bags': [s['sha256'] for s in self.sources],
+                   'binning': cfg.to_dict(), 'topic': self.topic,
+                   'label_topic': self.label_topic,
+                   'manifest': [dataclasses.astuple(w)[1:] + (Path(w.bag).name,)
+                                for w in manifest_windows],
+                   'layout': None if layout is None else layout.to_dict(),
+                   'classes': None if classes is None else list(classes),
+                   'window_offset_s': window_offset_s, 'max_window_s': self.max_window_s,
+                   'skip_out_of_range': self.skip_out_of_range,
+                   'global_frames': self.global_frames,
+                   'location_map': None if location_map is None else hashlib.sha256(
+                       np.ascontiguousarray(location_map, np.int64).tobytes()).hexdigest()}
+        return hashlib.sha256(json.dumps(key_doc, sort_keys=True,
+                                         default=str).encode()).hexdigest()
+
+    def _try_cache(self, cache_dir: str | Path | None) -> Path | None:
+        """The cache file of this key (None: no cache); loaded, setting ``cache_hit``,
+        when it is there and readable (a broken cache is rebuilt, and said so)."""
+        if cache_dir is None:
+            return None
+        cache_dir = Path(cache_dir)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        cache_file = cache_dir / f'bagdataset-{self.cache_key[:24]}.pt'
+        if cache_file.is_file():
+            try:
+                self._load_cache(cache_file)
+                self.cache_hit = True
+            except Exception as exc:  # a broken cache is rebuilt, and said so
+                log.warning('cache %s unreadable (%s); rebuilding', cache_file, exc)
+        return cache_file
+
     # ----------------------------------------------------------------------------
     def _issue(self, bag: Any, what: str | BagIssue, t_ns: int | None = None) -> None:
         issue = what if isinstance(what, BagIssue) else BagIssue(str(bag), what, t_ns)
@@ -175,7 +206,8 @@ class BagDataset(torch.utils.data.Dataset):
             raise BagError(str(issue))
         self.report.append(issue)
 
-    def _check_out_of_range(self, bag: Path, issues: list[BagIssue], layout) -> None:
+    def _check_out_of_range(self, bag: Path, issues: list[BagIssue], layout: SensorLayout
+                            ) -> None:
         """Refuse a bag whose packets carry taxels beyond the layout (unless opted in)."""
         oor = [i for i in issues if i.reason == 'taxel_out_of_range']
         if not oor or self.skip_out_of_range:
@@ -188,44 +220,17 @@ class BagDataset(torch.utils.data.Dataset):
                        f'{top}): pass the sensor\'s layout (--layout NAME|FILE.yaml), or '
                        '--skip-out-of-range to use the rest knowingly')
 
-    def _build(self, bag_paths, manifest_windows, cfg, layout, classes, offset_s) -> None:
-        by_bag: dict[str, list[Window]] = {}
-        for w in manifest_windows:
-            by_bag.setdefault(str(Path(w.bag).resolve()), []).append(w)
-        events_of: dict[str, np.ndarray] = {}
-        windows: list[Window] = []
-        off_ns = int(round(offset_s * 1e9))
-        self._bag_end: dict[str, int | None] = {}
+    def _build(self, bag_paths: list[Path], manifest_windows: list[Window],
+               cfg: BinningConfig, layout: SensorLayout | None,
+               classes: Sequence[str] | None, offset_s: float) -> None:
+        """Read the bags, bin their windows and set ``x``, ``y``, ``windows``,
+        ``classes``, ``layout`` and ``binning``.
+
+        Raises:
+            BagError: no usable window (or, ``on_error='raise'``, the first issue).
+        """
         read_as = layout or with_global_frames(neutouch(2), self.global_frames)
-        for p in bag_paths:
-            key = str(Path(p).resolve())
-            try:
-                ws = by_bag.get(key)
-                read_layout(p)   # custom_data readable and (digest) unchanged
-                if not ws and not read_labels(p, label_topic=self.label_topic):
-                    self._issue(p, f'no labelled windows (no {self.label_topic} messages '
-                                'and no manifest entry); pass --label-topic if the bag was '
-                                'recorded under another name, see README "Bags"')
-                    continue
-                bag_report: list[BagIssue] = []
-                ev = read_events(p, topic=self.topic, layout=read_as,
-                                 on_error=self.on_error, report=bag_report,
-                                 location_map=self.location_map)
-                if not ws:   # windows end at most one past the last event/label read
-                    ws = read_windows(p, label_topic=self.label_topic, bag_end_ns=int(
-                        ev['t'][-1]) + 1 if ev.shape[0] else None)
-                for issue in bag_report:
-                    self._issue(issue.bag, issue)
-            except BagError as exc:
-                if self.on_error == 'raise':
-                    raise
-                self.report.append(BagIssue(str(p), str(exc)))
-                continue
-            # outside the skip above: a reduced set is refused unless opted in
-            self._check_out_of_range(Path(p), bag_report, read_as)
-            events_of[key] = ev
-            self._bag_end[key] = int(ev['t'][-1]) + 1 if ev.shape[0] else None
-            windows += [dataclasses.replace(w, start_ns=w.start_ns + off_ns) for w in ws]
+        events_of, windows = self._read_bags(bag_paths, manifest_windows, offset_s, read_as)
         windows = self._bounded(windows, cfg)
         windows = self._clock_check(windows, events_of)
         if not windows:
@@ -237,22 +242,97 @@ class BagDataset(torch.utils.data.Dataset):
             top = max((int(e['taxel'].max()) for e in events_of.values() if e.shape[0]),
                       default=0)
             layout = with_global_frames(neutouch(1 if top < 39 else 2), self.global_frames)
-        L = layout.n_locations
-        T = cfg.n_bins
-        bin_ns = cfg.bin_ns
-        if T is None:
-            durs = [w.end_ns - w.start_ns for w in windows if w.end_ns is not None]
-            if not durs:
-                raise BagError('binning n_bins is not set and the windows have no end; '
-                               'set n_bins (window length) or add end markers')
-            T = max(d // bin_ns for d in durs)
-            if min(durs) // bin_ns != T:
-                self.report.append(BagIssue('*', f'windows differ in length ({min(durs)} '
-                                            f'to {max(durs)} ns): shorter ones are padded '
-                                            f'with empty bins to T = {T}'))
-        eff = dataclasses.replace(cfg, n_bins=int(T), n_taxels=L)
+        eff = dataclasses.replace(cfg, n_bins=int(self._n_bins(windows, cfg)),
+                                  n_taxels=layout.n_locations)
         labels_seen = sorted({w.label for w in windows})
         self.classes = list(classes) if classes is not None else labels_seen
+        xs, ys, kept = self._bin_windows(windows, events_of, eff,
+                                         to_end=cfg.n_bins is None)
+        if not xs:
+            raise BagError('every window was skipped: ' + '; '.join(map(str, self.report[:5])))
+        self.x = torch.from_numpy(np.stack(xs))
+        self.y = torch.tensor(ys, dtype=torch.long)
+        self.windows = kept
+        self.layout = layout
+        self.binning = eff
+
+    def _read_bags(self, bag_paths: list[Path], manifest_windows: list[Window],
+                   offset_s: float, read_as: SensorLayout
+                   ) -> tuple[dict[str, np.ndarray], list[Window]]:
+        """The events of each usable bag (by resolved path) and all their windows
+        (a manifest's for the bags it names, else the label topic's), shifted by
+        ``offset_s``; sets ``_bag_end``."""
+        by_bag: dict[str, list[Window]] = {}
+        for w in manifest_windows:
+            by_bag.setdefault(str(Path(w.bag).resolve()), []).append(w)
+        events_of: dict[str, np.ndarray] = {}
+        windows: list[Window] = []
+        off_ns = int(round(offset_s * 1e9))
+        self._bag_end: dict[str, int | None] = {}
+        for p in bag_paths:
+            key = str(Path(p).resolve())
+            got = self._read_bag(p, by_bag.get(key), read_as)
+            if got is None:
+                continue
+            ev, ws = got
+            events_of[key] = ev
+            self._bag_end[key] = int(ev['t'][-1]) + 1 if ev.shape[0] else None
+            windows += [dataclasses.replace(w, start_ns=w.start_ns + off_ns) for w in ws]
+        return events_of, windows
+
+    def _read_bag(self, p: Path, ws: list[Window] | None, read_as: SensorLayout
+                  ) -> tuple[np.ndarray, list[Window]] | None:
+        """``(events, windows)`` of bag ``p`` (``ws``: its manifest windows, None: read
+        its label topic); None when the bag is skipped (reported)."""
+        try:
+            read_layout(p)   # custom_data readable and (digest) unchanged
+            if not ws and not read_labels(p, label_topic=self.label_topic):
+                self._issue(p, f'no labelled windows (no {self.label_topic} messages '
+                            'and no manifest entry); pass --label-topic if the bag was '
+                            'recorded under another name, see README "Bags"')
+                return None
+            bag_report: list[BagIssue] = []
+            ev = read_events(p, topic=self.topic, layout=read_as,
+                             on_error=self.on_error, report=bag_report,
+                             location_map=self.location_map)
+            if not ws:   # windows end at most one past the last event/label read
+                ws = read_windows(p, label_topic=self.label_topic, bag_end_ns=int(
+                    ev['t'][-1]) + 1 if ev.shape[0] else None)
+            for issue in bag_report:
+                self._issue(issue.bag, issue)
+        except BagError as exc:
+            if self.on_error == 'raise':
+                raise
+            self.report.append(BagIssue(str(p), str(exc)))
+            return None
+        # outside the skip above: a reduced set is refused unless opted in
+        self._check_out_of_range(Path(p), bag_report, read_as)
+        return ev, ws
+
+    def _n_bins(self, windows: list[Window], cfg: BinningConfig) -> int:
+        """T: ``cfg.n_bins``, else the longest window's ``floor(duration / bin)``
+        (shorter windows padded, reported)."""
+        if cfg.n_bins is not None:
+            return cfg.n_bins
+        bin_ns = cfg.bin_ns
+        durs = [w.end_ns - w.start_ns for w in windows if w.end_ns is not None]
+        if not durs:
+            raise BagError('binning n_bins is not set and the windows have no end; '
+                           'set n_bins (window length) or add end markers')
+        T = max(d // bin_ns for d in durs)
+        if min(durs) // bin_ns != T:
+            self.report.append(BagIssue('*', f'windows differ in length ({min(durs)} '
+                                        f'to {max(durs)} ns): shorter ones are padded '
+                                        f'with empty bins to T = {T}'))
+        return T
+
+    def _bin_windows(self, windows: list[Window], events_of: dict[str, np.ndarray],
+                     eff: BinningConfig, *, to_end: bool
+                     ) -> tuple[list[np.ndarray], list[int], list[Window]]:
+        """``(x (L, C, T) uint8, class index, window)`` lists of the windows binned by
+        ``eff`` (``to_end``: a window stops at its ``end_ns`` when that comes first);
+        windows without events or of an unknown class are issues."""
+        T, bin_ns = eff.n_bins, eff.bin_ns
         cls_index = {c: i for i, c in enumerate(self.classes)}
         xs, ys, kept = [], [], []
         for w in windows:
@@ -262,7 +342,7 @@ class BagDataset(torch.utils.data.Dataset):
                 self._issue(w.bag, f'label {w.label!r} is not one of the classes', w.start_ns)
                 continue
             stop = w.start_ns + T * bin_ns
-            if w.end_ns is not None and cfg.n_bins is None:
+            if w.end_ns is not None and to_end:
                 stop = min(stop, w.end_ns)
             lo, hi = np.searchsorted(ev['t'], [w.start_ns, stop], side='left')
             if hi <= lo:
@@ -279,13 +359,7 @@ class BagDataset(torch.utils.data.Dataset):
             xs.append(x.astype(np.uint8))
             ys.append(cls_index[w.label])
             kept.append(w)
-        if not xs:
-            raise BagError('every window was skipped: ' + '; '.join(map(str, self.report[:5])))
-        self.x = torch.from_numpy(np.stack(xs))
-        self.y = torch.tensor(ys, dtype=torch.long)
-        self.windows = kept
-        self.layout = layout
-        self.binning = eff
+        return xs, ys, kept
 
     def _bounded(self, windows: list[Window], cfg: BinningConfig) -> list[Window]:
         """Windows longer than ``max_window_s`` (only when their end sets T) are issues."""

@@ -225,6 +225,25 @@ def _fetch_locked(ds: Dataset, url: str, dest: Path, final: Path, part: Path,
     if offset > ds.size:
         part.unlink()
         offset = 0
+    chunks, offset, total, close = _open_checked(ds, url, dest, part, offset)
+    say(f'{url} -> {final}' + (f' (resuming at {offset} bytes)' if offset else ''))
+    n = _write_part(url, part, chunks, offset, ds.size, close)
+    _check_part(ds, url, part, n, total)
+    os.replace(part, final)
+    _fsync_dir(dest)
+    say(f'{final}: sha256 ok')
+    return final
+
+
+def _open_checked(ds: Dataset, url: str, dest: Path, part: Path, offset: int
+                  ) -> tuple[Iterator[bytes], int, int | None, Callable[[], None]]:
+    """:func:`_open` from ``offset``: ``(chunks, offset, total, close)``, ``offset`` 0 when
+    the source sends the whole file.
+
+    Raises:
+        FetchError: the source cannot be opened, or declares another size than the
+            release (the ``.part`` is removed).
+    """
     try:
         chunks, resumed, total, close = _open(url, offset)
     except FetchError:
@@ -241,7 +260,17 @@ def _fetch_locked(ds: Dataset, url: str, dest: Path, final: Path, part: Path,
             part.unlink()
         raise FetchError(f'{url}: serves {total} bytes, the {ds.name} release has {ds.size}: '
                          'refused (nothing kept); check the URL')
-    say(f'{url} -> {final}' + (f' (resuming at {offset} bytes)' if offset else ''))
+    return chunks, offset, total, close
+
+
+def _write_part(url: str, part: Path, chunks: Iterator[bytes], offset: int, size: int,
+                close: Callable[[], None]) -> int:
+    """Write ``chunks`` into ``part`` from ``offset``, stopping past ``size`` bytes; fsync;
+    ``close`` the source. Returns the bytes the source gave (``offset`` included).
+
+    Raises:
+        FetchError: the download broke off (the ``.part`` is kept to resume).
+    """
     n = offset
     try:
         with open(part, 'r+b' if offset else 'wb') as f:
@@ -249,7 +278,7 @@ def _fetch_locked(ds: Dataset, url: str, dest: Path, final: Path, part: Path,
             f.truncate()
             for chunk in chunks:
                 n += len(chunk)
-                if n > ds.size:
+                if n > size:
                     break
                 f.write(chunk)
             f.flush()
@@ -259,6 +288,12 @@ def _fetch_locked(ds: Dataset, url: str, dest: Path, final: Path, part: Path,
                          f'run the fetch again to resume ({part.name} kept)') from None
     finally:
         close()
+    return n
+
+
+def _check_part(ds: Dataset, url: str, part: Path, n: int, total: int | None) -> None:
+    """Raise :class:`FetchError` unless the ``n`` bytes of ``part`` are the release (its
+    size and sha256); a ``.part`` that cannot become it is removed."""
     if n > ds.size:
         part.unlink()
         raise FetchError(f'{url}: more than the recorded {ds.size} bytes: not the '
@@ -275,10 +310,6 @@ def _fetch_locked(ds: Dataset, url: str, dest: Path, final: Path, part: Path,
         part.unlink()
         raise FetchError(f'{url}: sha256 {got} is not the recorded {ds.sha256}: '
                          'refused (nothing kept); check the URL')
-    os.replace(part, final)
-    _fsync_dir(dest)
-    say(f'{final}: sha256 ok')
-    return final
 
 
 def _reason(e: BaseException) -> str:
