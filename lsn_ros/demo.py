@@ -380,15 +380,16 @@ def run(args: argparse.Namespace) -> int:
     domain = rosenv.isolate_this_process()
     env = rosenv.loopback_env(domain)
     from lsn_ros import serving
-    from lsn_ros.checkpoint import read_raw
-    folder, tmp = _bag_folder(args)
-    try:
+    from lsn_ros.checkpoint import CheckpointError, read_raw
+    try:   # both checked before anything starts: one line, exit 2, on a bad path or file
         obj_ckpt = serving.resolve_checkpoint(args.objects_ckpt, 'objects')
         slip_ckpt = serving.resolve_checkpoint(args.slip_ckpt, 'slip')
-    except FileNotFoundError as exc:
+        raw = read_raw(obj_ckpt)
+        read_raw(slip_ckpt)
+    except (FileNotFoundError, CheckpointError) as exc:
         print(f'lsn-ros demo: {exc}')
         return 2
-    raw = read_raw(obj_ckpt)
+    folder, tmp = _bag_folder(args)
     bin_s = float(raw['binning']['bin_duration_s'])
     objects_bag, slip_bag = make_bags(folder, seed=args.seed,
                                       grasps_per_class=args.grasps_per_class,

@@ -157,3 +157,15 @@ def test_demo_reports_alarm_latency_from_the_true_onset(capsys):
     text, _ = mon.summary()
     assert 'slip 1/1 detected, 1/2 false alarms' in text
     assert 'onset -> alarm latency p50 30 ms' in text
+
+
+def test_demo_refuses_a_missing_or_damaged_checkpoint_in_one_line(tmp_path, capsys):
+    """``lsn-ros demo --objects-ckpt`` / ``--slip-ckpt`` naming a missing or damaged file:
+    exit 2 with one line naming it, before any node or bag exists (no traceback)."""
+    from lsn_ros import cli
+    bad = tmp_path / 'damaged.pt'
+    bad.write_bytes(b'not a checkpoint')
+    for flag, path in (('--objects-ckpt', tmp_path / 'missing.pt'), ('--slip-ckpt', bad)):
+        assert cli.main(['demo', flag, str(path), '--no-cache']) == 2
+        out = capsys.readouterr().out.strip().splitlines()
+        assert len(out) == 1 and str(path) in out[0] and out[0].startswith('lsn-ros demo:')

@@ -89,8 +89,9 @@ def read_raw(path: str | os.PathLike) -> dict[str, Any]:
     try:
         obj = torch.load(path, map_location='cpu', weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many types for bad files
+        first = (str(exc).strip().splitlines() or [''])[0]   # torch's text runs on
         raise CheckpointError(f'checkpoint {path} is not a readable lsn_ros checkpoint '
-                              f'({type(exc).__name__}: {exc})') from exc
+                              f'({type(exc).__name__}: {first})') from exc
     if not isinstance(obj, dict) or 'format_version' not in obj:
         raise CheckpointError(f'{path} is not an lsn_ros checkpoint (no format_version)')
     ver = obj['format_version']
