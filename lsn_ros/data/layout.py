@@ -447,54 +447,8 @@ def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
     fingers = doc.get('fingers', 1)
     if not _is_int(fingers) or fingers < 1:
         raise bad(f'fingers must be a whole number >= 1, got {fingers!r}')
-    if 'coordinates' in doc and 'coords' in doc:
-        raise bad("give either 'coordinates' or 'coords', not both")
-    xy = doc.get('coordinates', doc.get('coords'))
-    for key in ('taxels', 'n_locations', 'taxels_per_finger'):
-        v = doc.get(key)
-        if v is not None and (not _is_int(v) or v < 1):
-            raise bad(f'{key} must be a whole number >= 1, got {v!r}')
-    total = doc.get('taxels', doc.get('n_locations'))
-    if doc.get('taxels') is not None and doc.get('n_locations') is not None \
-            and doc['taxels'] != doc['n_locations']:
-        raise bad(f"taxels ({doc['taxels']}) and n_locations ({doc['n_locations']}) differ")
-    per = doc.get('taxels_per_finger')
-    if per is not None:
-        if total is not None and per * fingers != total:
-            raise bad(f'taxels ({total}) is not fingers ({fingers}) x taxels_per_finger '
-                      f'({per})')
-        total = per * fingers
-    if xy is not None:
-        if not isinstance(xy, (list, tuple)) or not xy:
-            raise bad('coordinates must be a list of [x, y] pairs, one per taxel')
-        for i, row in enumerate(xy):
-            if not isinstance(row, (list, tuple)) or len(row) != 2 \
-                    or not all(_is_num(v) for v in row):
-                raise bad(f'coordinates[{i}] must be [x, y] (two numbers), got {row!r}')
-            if not all(np.isfinite(float(v)) for v in row):
-                raise bad(f'coordinates[{i}] is not finite: {row!r}')
-        if total is None:
-            total = len(xy)
-        elif len(xy) != total:
-            raise bad(f'coordinates has {len(xy)} rows; the layout has {total} taxels '
-                      f'({fingers} finger(s)): give one [x, y] per taxel, finger-major')
-    if total is None:
-        raise bad('taxels (the number of taxels, all fingers) is required')
-    if total % fingers:
-        raise bad(f'taxels ({total}) is not a multiple of fingers ({fingers})')
-    per = total // fingers
-    coords = None
-    if xy is not None:
-        coords = np.asarray(xy, dtype=np.float64)
-        for f in range(fingers):
-            pad = coords[f * per:(f + 1) * per]
-            _, first, counts = np.unique(pad, axis=0, return_index=True, return_counts=True)
-            if np.any(counts > 1):
-                j = int(first[np.argmax(counts > 1)])
-                k = int(np.flatnonzero(np.all(pad == pad[j], axis=1))[1])
-                raise bad(f'taxels {f * per + j} and {f * per + k} (finger {f}) share the '
-                          f'position {pad[j].tolist()}: every taxel of a pad needs its own')
     try:
+        per, coords = _yaml_geometry(doc, fingers)
         frames, glob = _yaml_frames(doc, int(fingers))
     except LayoutError as exc:
         raise bad(str(exc)) from None
@@ -505,6 +459,90 @@ def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
                         taxels_per_finger=int(per), units=doc.get('units', 'mm'),
                         source=doc.get('source', where), frame_ids=tuple(frames),
                         global_frames=glob)
+
+
+def _yaml_geometry(doc: dict, fingers: int) -> tuple[int, np.ndarray | None]:
+    """``(taxels_per_finger, coords (L, 2) or None)`` of a layout document.
+
+    Raises:
+        LayoutError: what is wrong with them (without the file; the caller adds it).
+    """
+    if 'coordinates' in doc and 'coords' in doc:
+        raise LayoutError("give either 'coordinates' or 'coords', not both")
+    xy = doc.get('coordinates', doc.get('coords'))
+    total = _yaml_total(doc, fingers)
+    if xy is not None:
+        total = _yaml_check_coords(xy, total, fingers)
+    if total is None:
+        raise LayoutError('taxels (the number of taxels, all fingers) is required')
+    if total % fingers:
+        raise LayoutError(f'taxels ({total}) is not a multiple of fingers ({fingers})')
+    per = total // fingers
+    coords = None
+    if xy is not None:
+        coords = np.asarray(xy, dtype=np.float64)
+        _check_pad_positions(coords, fingers, per)
+    return per, coords
+
+
+def _yaml_total(doc: dict, fingers: int) -> int | None:
+    """The taxel count ``taxels`` / ``n_locations`` / ``taxels_per_finger`` give (None:
+    none of them).
+
+    Raises:
+        LayoutError: a count that is no whole number >= 1, or counts that disagree.
+    """
+    for key in ('taxels', 'n_locations', 'taxels_per_finger'):
+        v = doc.get(key)
+        if v is not None and (not _is_int(v) or v < 1):
+            raise LayoutError(f'{key} must be a whole number >= 1, got {v!r}')
+    total = doc.get('taxels', doc.get('n_locations'))
+    if doc.get('taxels') is not None and doc.get('n_locations') is not None \
+            and doc['taxels'] != doc['n_locations']:
+        raise LayoutError(f"taxels ({doc['taxels']}) and n_locations ({doc['n_locations']}) "
+                          'differ')
+    per = doc.get('taxels_per_finger')
+    if per is not None:
+        if total is not None and per * fingers != total:
+            raise LayoutError(f'taxels ({total}) is not fingers ({fingers}) x '
+                              f'taxels_per_finger ({per})')
+        total = per * fingers
+    return total
+
+
+def _yaml_check_coords(xy: Any, total: int | None, fingers: int) -> int:
+    """The taxel count of coordinate rows ``xy`` (``total`` when given, checked).
+
+    Raises:
+        LayoutError: ``xy`` is not one finite ``[x, y]`` per taxel.
+    """
+    if not isinstance(xy, (list, tuple)) or not xy:
+        raise LayoutError('coordinates must be a list of [x, y] pairs, one per taxel')
+    for i, row in enumerate(xy):
+        if not isinstance(row, (list, tuple)) or len(row) != 2 \
+                or not all(_is_num(v) for v in row):
+            raise LayoutError(f'coordinates[{i}] must be [x, y] (two numbers), got {row!r}')
+        if not all(np.isfinite(float(v)) for v in row):
+            raise LayoutError(f'coordinates[{i}] is not finite: {row!r}')
+    if total is None:
+        return len(xy)
+    if len(xy) != total:
+        raise LayoutError(f'coordinates has {len(xy)} rows; the layout has {total} taxels '
+                          f'({fingers} finger(s)): give one [x, y] per taxel, finger-major')
+    return total
+
+
+def _check_pad_positions(coords: np.ndarray, fingers: int, per: int) -> None:
+    """Raise :class:`LayoutError` if two taxels of one pad share a position."""
+    for f in range(fingers):
+        pad = coords[f * per:(f + 1) * per]
+        _, first, counts = np.unique(pad, axis=0, return_index=True, return_counts=True)
+        if np.any(counts > 1):
+            j = int(first[np.argmax(counts > 1)])
+            k = int(np.flatnonzero(np.all(pad == pad[j], axis=1))[1])
+            raise LayoutError(f'taxels {f * per + j} and {f * per + k} (finger {f}) share '
+                              f'the position {pad[j].tolist()}: every taxel of a pad needs '
+                              'its own')
 
 
 def _yaml_frames(doc: dict, fingers: int) -> tuple[list[str], tuple[str, ...]]:
