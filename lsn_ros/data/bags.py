@@ -690,7 +690,7 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
         report = _WarnList()
     decode = event_decoder(layout)
     ts = _typestore()
-    bad: dict[str, list] = {}   # reason -> [count, first t, first message, max taxel]
+    bad: dict[str, _SkipTally] = {}   # reason -> its tally
     for _, _, t, raw in iter_raw_messages(path, [topic], start_ns, stop_ns, verify=verify):
         msg = None
         try:
@@ -707,17 +707,38 @@ def iter_event_packets(path: Path | str, *, topic: str = EVENT_TOPIC,
                         if reason == 'taxel_out_of_range' else '')
                 raise BagError(str(BagIssue(str(path), f'bad packet on {topic} ({reason}: '
                                             f'{exc}){hint}', t))) from exc
-            value = _wire_taxel_max(msg) if reason == 'taxel_out_of_range' else None
-            b = bad.setdefault(reason, [0, t, str(exc), value])
-            b[0] += 1
-            if value is not None and (b[3] is None or value > b[3]):
-                b[3] = value
+            tally = bad.get(reason)
+            if tally is None:
+                tally = bad[reason] = _SkipTally(t, str(exc))
+            tally.add(_wire_taxel_max(msg) if reason == 'taxel_out_of_range' else None)
             continue
         yield Packet(t, stamp, msg.header.frame_id, ev, topic)
-    for reason, (n, t0, first, value) in bad.items():
-        top = '' if value is None else f'; largest taxel {value}'
-        report.append(BagIssue(str(path), f'{n} packet(s) on {topic} skipped ({reason}{top}); '
-                               f'first: {first}', t0, reason=reason, count=n, value=value))
+    for reason, tally in bad.items():
+        report.append(tally.issue(str(path), topic, reason))
+
+
+@dataclass
+class _SkipTally:
+    """The skipped packets of one reason: how many, the first one's bag time and error
+    message, and (``taxel_out_of_range``) the largest taxel seen on the wire."""
+
+    first_t_ns: int
+    first: str
+    count: int = 0
+    max_taxel: int | None = None
+
+    def add(self, taxel: int | None) -> None:
+        """Count one packet (``taxel``: its largest taxel, None: not known)."""
+        self.count += 1
+        if taxel is not None and (self.max_taxel is None or taxel > self.max_taxel):
+            self.max_taxel = taxel
+
+    def issue(self, bag: str, topic: str, reason: str) -> BagIssue:
+        """The one report entry of this tally."""
+        top = '' if self.max_taxel is None else f'; largest taxel {self.max_taxel}'
+        return BagIssue(bag, f'{self.count} packet(s) on {topic} skipped ({reason}{top}); '
+                        f'first: {self.first}', self.first_t_ns, reason=reason,
+                        count=self.count, value=self.max_taxel)
 
 
 class _WarnList(list):
