@@ -237,6 +237,10 @@ class SensorLayout:
                      b'' if self.coords is None else self.coords.tobytes()))
 
 
+#: a layout or its dict (``SensorLayout.to_dict()``: a checkpoint's ``layout``)
+LayoutLike = SensorLayout | dict[str, Any]
+
+
 def neutouch(fingers: int = 1, finger_spacing: float = 20.0) -> SensorLayout:
     """The NeuTouch fingertip layout: 39 taxels per finger (TactileSGNet coordinates).
 
@@ -408,7 +412,7 @@ def _is_num(v: Any) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
 
 
-def layout_from_yaml_dict(doc: Any, where: str = 'layout') -> SensorLayout:
+def layout_from_yaml_dict(doc: object, where: str = 'layout') -> SensorLayout:
     """Validate a layout document (the parsed YAML) and build the layout.
 
     The document::
@@ -618,14 +622,15 @@ def layout_to_yaml(layout: SensorLayout) -> str:
 
 
 # --------------------------------------------------------------------------- comparing
-def as_layout(obj: Any) -> SensorLayout | None:
+def as_layout(obj: LayoutLike | None) -> SensorLayout | None:
     """A :class:`SensorLayout` from a layout or its dict (a checkpoint's ``layout``)."""
     if obj is None or isinstance(obj, SensorLayout):
         return obj
     return SensorLayout.from_dict(obj)
 
 
-def layout_mismatch(have: Any, want: Any, atol: float = 1e-6) -> str | None:
+def layout_mismatch(have: LayoutLike | None, want: LayoutLike | None, atol: float = 1e-6
+                    ) -> str | None:
     """How layout ``want`` differs from ``have`` in what a model depends on, or None.
 
     Compared: the taxel count, the fingers (pads) and, when both have them, the taxel
@@ -648,8 +653,8 @@ def layout_mismatch(have: Any, want: Any, atol: float = 1e-6) -> str | None:
     return None
 
 
-def check_same_layout(have: Any, want: Any, *, have_what: str, want_what: str,
-                      advice: str = '') -> None:
+def check_same_layout(have: LayoutLike | None, want: LayoutLike | None, *, have_what: str,
+                      want_what: str, advice: str = '') -> None:
     """Raise one-line :class:`LayoutMismatch` if ``want`` differs from ``have``.
 
     Args:
@@ -666,7 +671,8 @@ def check_same_layout(have: Any, want: Any, *, have_what: str, want_what: str,
                          f'{a.summary()}: {why}' + (f'; {advice}' if advice else ''))
 
 
-def served_layout(trained: Any, given: Any) -> SensorLayout | None:
+def served_layout(trained: LayoutLike | None, given: LayoutLike | None
+                  ) -> SensorLayout | None:
     """The layout a model is served with: the one it was trained with (its coordinates),
     named by ``given``'s frame ids when ``given`` has them (and its ``global_frames``
     when they are not the default). Check the two first
@@ -682,7 +688,8 @@ def served_layout(trained: Any, given: Any) -> SensorLayout | None:
     return replace(a, frame_ids=tuple(b.frame_ids))
 
 
-def check_bag_layout(bag: Any, stored: Any, layout: Any, *, layout_what: str,
+def check_bag_layout(bag: str | Path, stored: LayoutLike | None, layout: LayoutLike | None,
+                     *, layout_what: str,
                      advice: str = 'read the bag with the layout it was recorded with'
                      ) -> None:
     """Raise one-line :class:`LayoutMismatch` if a bag that stores its sensor layout is
@@ -707,7 +714,7 @@ def check_bag_layout(bag: Any, stored: Any, layout: Any, *, layout_what: str,
                              "a layout with the bag's frame_ids")
 
 
-def require_coords(layout: Any, model: str) -> None:
+def require_coords(layout: LayoutLike | None, model: str) -> None:
     """Raise one-line :class:`LayoutError` if a graph model meets a layout without
     coordinates (its spatial graph, the MST per pad, is built from them)."""
     lay = as_layout(layout)

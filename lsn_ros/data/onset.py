@@ -7,24 +7,28 @@ each window: ``stable`` before the event, the episode's own label after it.
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Sequence, TYPE_CHECKING
 
 import numpy as np
 
-from .binning import bin_events
+from .binning import bin_events, BinningConfig
 from .dataset import onset_windows
+
+if TYPE_CHECKING:
+    from .synth import SlipEpisode
 
 __all__ = ['episode_frames', 'onset_window_arrays']
 
 
-def episode_frames(ep: Any, binning: Any) -> np.ndarray:
+def episode_frames(ep: SlipEpisode, binning: BinningConfig) -> np.ndarray:
     """``(L, C, T_ep)`` uint8: episode ``ep`` (``events``, ``duration_ns``) binned from its
     start, ``T_ep = ceil(duration_ns / bin_ns)``."""
     n = int(np.ceil(ep.duration_ns / binning.bin_ns))
     return bin_events(ep.events, binning, 0, n_bins=n).astype(np.uint8)
 
 
-def onset_window_arrays(episodes: Sequence[Any], binning: Any, classes: Sequence[str], *,
+def onset_window_arrays(episodes: Sequence[SlipEpisode], binning: BinningConfig,
+                        classes: Sequence[str], *,
                         n_bins: int, seed: int, n_before: int, n_after: int, d_min: int,
                         d_early: int, min_age: int | None = None
                         ) -> tuple[np.ndarray, np.ndarray]:

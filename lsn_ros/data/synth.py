@@ -182,7 +182,7 @@ def _footprint(xy, centre, axes, angle, soft=0.8):
     return 1.0 / (1.0 + np.exp((r - 1.0) * np.mean(axes) / soft))
 
 
-def _sample_grid(spec: Any, layout: SensorLayout
+def _sample_grid(spec: ObjectsSpec | SlipSpec, layout: SensorLayout
                  ) -> tuple[int, int, np.ndarray, float, int, np.ndarray]:
     """What every generated sample starts from: L, taxels per finger, one pad's centred
     coordinates ``(tpf, 2)``, the window length (s), and the K simulation times ``(K,)``
@@ -558,7 +558,7 @@ def write_slip_bag(path: Path | str, episodes: Sequence[SlipEpisode], *,
 
 
 # -------------------------------------------------------------------- bags, CLI
-def binning_for(task: str, spec=None) -> BinningConfig:
+def binning_for(task: str, spec: ObjectsSpec | SlipSpec | None = None) -> BinningConfig:
     """The binning the synthetic bags are meant for (L = 78; as ``lsn-ros train``: objects
     θ = 1, the VT-SNN object rule; slip θ = 0, VT-SNN's slip preprocessing)."""
     spec = spec or (ObjectsSpec() if task == 'objects' else SlipSpec())
