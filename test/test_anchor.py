@@ -12,7 +12,7 @@ import torch
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from train_tiny_model import make_tensor_set  # noqa: E402
+from helpers.train_tiny_model import make_tensor_set  # noqa: E402
 
 from lsn_ros.anchor import fit_anchor  # noqa: E402
 from lsn_ros.crossval import REQUIRED_KEYS  # noqa: E402

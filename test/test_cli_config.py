@@ -2,7 +2,7 @@
 crossval / eval, one checkpoint option name (old names kept), ``--config`` /
 ``--print-config`` round trips, ``--log-dir`` metrics and plots, confusion counts.
 
-The training runs use the tiny registered model of ``test/train_tiny_model.py``.
+The training runs use the tiny registered model of ``test/helpers/train_tiny_model.py``.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import yaml
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from train_tiny_model import make_tensor_set  # noqa: E402
+from helpers.train_tiny_model import make_tensor_set  # noqa: E402
 
 from lsn_ros import cli  # noqa: E402
 from lsn_ros.checkpoint import read_raw  # noqa: E402
@@ -229,7 +229,7 @@ def test_log_dir_of_a_jobs_run_holds_every_round(tsg, tmp_path):
     """--jobs workers write no logs of their own; the merged report's histories are."""
     logs = tmp_path / 'cv'
     assert cli.main(['crossval', '--tactilesgnet', str(tsg), '--model', 'test_tiny',
-                     '--plugin', 'train_tiny_model', '--splits', '2', '--epochs', '1',
+                     '--plugin', 'helpers.train_tiny_model', '--splits', '2', '--epochs', '1',
                      '--json', str(tmp_path / 'cv.json'), '--jobs', '2',
                      '--log-dir', str(logs)]) == 0
     rows = read_metrics_csv(logs / 'metrics.csv')

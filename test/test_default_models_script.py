@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from _scripts import load_script
+from helpers.scripts import load_script
 
 FAST = 'hybrid_srm_fc, fast'
 FAST_DROP = 'hybrid_srm_fc, fast + dropout 0.2'

@@ -65,7 +65,7 @@ def test_the_linear_anchor_runs_live_and_decides_as_offline():
     served by the classifier engine like the SNNs (generic streamer: the model on the
     zero-padded window so far); its live decisions at every bin equal the offline
     timestep scores, and the final one classifies the grasp."""
-    from train_tiny_model import make_tensor_set
+    from helpers.train_tiny_model import make_tensor_set
     from lsn_ros.anchor import fit_anchor
     ds = make_tensor_set(n_per_class=10, n_classes=3, L=6, T=16)
     model, fit = fit_anchor(ds, grid={'n_chunks': (4,), 'C': (1.0,), 'log': (True,)})

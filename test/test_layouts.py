@@ -13,7 +13,7 @@ from lsn_ros.data.layout import (check_same_layout, layout_from_yaml_dict,
                                  layout_mismatch, layout_names, layout_to_yaml,
                                  LayoutError, load_layout_file, neutouch, require_coords,
                                  resolve_layout, SensorLayout)
-from nodegraph import spinning  # noqa: I100 - test helper beside this file
+from helpers.nodegraph import spinning  # noqa: I100 - test helper
 
 L108, F108 = 108, 2
 

@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-import nodegraph  # noqa: I100 - test helper beside this file
-from nodegraph import wait_until as _wait  # noqa: I100
+from helpers import nodegraph  # noqa: I100 - test helper
+from helpers.nodegraph import wait_until as _wait  # noqa: I100
 
 pytestmark = pytest.mark.ros
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-import train_tiny_model  # noqa: F401 - registers test_tiny
-from train_tiny_model import make_tensor_set
+import helpers.train_tiny_model  # noqa: F401 - registers test_tiny
+from helpers.train_tiny_model import make_tensor_set
 
 from lsn_ros import engine as eng
 from lsn_ros.data.binning import BinningConfig, bin_events
@@ -135,7 +135,7 @@ def test_train_cli_merges_a_release_folder(tmp_path):
         np.save(tmp_path / f'sample_{i}_label_{int(ts.y[i])}.npy', ts.x[i].numpy())
     ck = tmp_path / 'm5.pt'
     assert main(['train', '--tactilesgnet', str(tmp_path), '--model', 'test_tiny',
-                 '--plugin', 'train_tiny_model', '--merge-bins', '5', '--epochs', '1',
+                 '--plugin', 'helpers.train_tiny_model', '--merge-bins', '5', '--epochs', '1',
                  '--no-progress', '--threads', '1', '--out', str(ck)]) == 0
     raw = read_raw(ck)
     assert raw['binning']['bin_duration_s'] == 0.1 and raw['binning']['n_bins'] == 5

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from lsn_ros import rosenv
-from nodegraph import running_nodes, spinning, wait_until  # noqa: I100 - test helper
+from helpers.nodegraph import running_nodes, spinning, wait_until  # noqa: I100 - test helper
 
 pytestmark = pytest.mark.ros
 

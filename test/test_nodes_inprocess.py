@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from nodegraph import spinning, wait_until as _wait  # noqa: I100 - test helper
+from helpers.nodegraph import spinning, wait_until as _wait  # noqa: I100 - test helper
 
 pytestmark = pytest.mark.ros
 

@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 import pytest
 import yaml
 
-from _scripts import load_script
+from helpers.scripts import load_script
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / 'config'

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lsn_ros import rosenv
-from nodegraph import running_nodes  # noqa: I100 - test helper beside this file
+from helpers.nodegraph import running_nodes  # noqa: I100 - test helper
 
 pytestmark = pytest.mark.ros
 

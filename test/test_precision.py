@@ -15,7 +15,7 @@ import torch
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from train_tiny_model import make_tensor_set, TinyRate  # noqa: E402
+from helpers.train_tiny_model import make_tensor_set, TinyRate  # noqa: E402
 
 from lsn_ros.recipe import (choose_precision, cpu_info, native_bf16_features,  # noqa: E402
                             parse_cpuinfo, resolve_precision)

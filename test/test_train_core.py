@@ -1,6 +1,6 @@
 """Training loop, checkpoints, resume, crossval schema and 2-process DDP on a tiny model.
 
-The model is ``test/train_tiny_model.py`` (a real TactileModel, registered as
+The model is ``test/helpers/train_tiny_model.py`` (a real TactileModel, registered as
 ``test_tiny``); the data are small TactileSGNet-format folders or in-memory tensors.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ import torch
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from train_tiny_model import make_tensor_set, TinyRate  # noqa: E402
+from helpers.train_tiny_model import make_tensor_set, TinyRate  # noqa: E402
 
 from lsn_ros import checkpoint as ckpt_mod  # noqa: E402
 from lsn_ros.checkpoint import (CheckpointError, CheckpointMismatch,  # noqa: E402
@@ -229,8 +229,8 @@ def test_torchrun_two_cpu_processes_match_one(tmp_path):
         [str(HERE), str(HERE.parent), os.environ.get('PYTHONPATH', '')]),
         GLOO_SOCKET_IFNAME='lo', OMP_NUM_THREADS='1', MASTER_ADDR='127.0.0.1')
     args = ['-m', 'lsn_ros.train', '--tactilesgnet', str(folder), '--model', 'test_tiny',
-            '--plugin', 'train_tiny_model', '--no-progress', '--epochs', '4', '--seed', '1',
-            '--model-arg', 'dropout=0.0']
+            '--plugin', 'helpers.train_tiny_model', '--no-progress', '--epochs', '4',
+            '--seed', '1', '--model-arg', 'dropout=0.0']
     one, two = tmp_path / 'one.pt', tmp_path / 'two.pt'
     subprocess.run([sys.executable, *args, '--out', str(one)], env=env, check=True,
                    timeout=120)
@@ -583,7 +583,7 @@ def test_crossval_jobs_equals_the_serial_run(tmp_path, capsys):
     from lsn_ros.crossval import job_plan
     folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
     base = ['crossval', '--tactilesgnet', str(folder), '--model', 'test_tiny', '--plugin',
-            'train_tiny_model', '--splits', '3', '--epochs', '2']
+            'helpers.train_tiny_model', '--splits', '3', '--epochs', '2']
     one, two, ck = tmp_path / 'one.json', tmp_path / 'two.json', tmp_path / 'last.pt'
     assert main([*base, '--json', str(one)]) == 0
     assert main([*base, '--json', str(two), '--jobs', '2', '--save-ckpt', str(ck)]) == 0

@@ -7,9 +7,9 @@ import json
 import pytest
 import torch
 
-from _scripts import load_script
+from helpers.scripts import load_script
 from test_train_core import _write_tsg
-from train_tiny_model import make_tensor_set
+from helpers.train_tiny_model import make_tensor_set
 
 
 @pytest.fixture(scope='module')

@@ -8,7 +8,7 @@ import torch
 
 from lsn_ros.datasets import build_for, carve_validation
 from lsn_ros.validation import ensemble_on_validation, fit_on_validation
-from train_tiny_model import make_tensor_set
+from helpers.train_tiny_model import make_tensor_set
 
 RECIPE = {'epochs': 7, 'lr': 0.3}
 
