@@ -12,7 +12,7 @@
   <license>Apache-2.0</license>
 
   <!-- Every third-party import of lsn_ros/ and msg_adapters/ is a dependency here
-       (test/test_packaging.py checks it with an import scan). -->
+       (test/test_packaging_manifest.py checks it with an import scan). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

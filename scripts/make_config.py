@@ -10,7 +10,7 @@ ROS 2 params-file format, so a user copies the file and edits values::
         $(ros2 pkg prefix lsn_ros)/share/lsn_ros/config/classifier.yaml
 
 The node key is ``/**/<node>``: the file applies to the node under any namespace
-(``-r __ns:=/left_hand``). ``test/test_packaging.py`` checks the files are in sync with
+(``-r __ns:=/left_hand``). ``test/test_packaging_manifest.py`` checks the files are in sync with
 the code: after adding or changing a parameter, run ``python scripts/make_config.py``.
 ``--check`` exits 1 (and names the files) when a file is out of date.
 """

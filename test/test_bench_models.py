@@ -1,6 +1,6 @@
-"""`lsn-ros bench models`: the side-by-side training step against PyTorch Geometric (the
-PyG variant computes what ours does, forward and backward; the row exists and its ratio
-is finite), in quick mode."""
+"""``lsn_ros.bench.models``: ``lsn-ros bench models``: the side-by-side training step against
+PyTorch Geometric (the PyG variant computes what ours does, forward and backward; the row exists
+and its ratio is finite), in quick mode."""
 from __future__ import annotations
 
 import math

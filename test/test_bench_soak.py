@@ -1,5 +1,6 @@
-"""``lsn-ros bench soak``: its accounting pieces checked against the real engine, and its
-``--short`` mode run end to end on a real Fast DDS graph (both nodes as processes).
+"""``lsn_ros.bench.soak``: ``lsn-ros bench soak``: its accounting pieces checked against the
+real engine, and its ``--short`` mode run end to end on a real Fast DDS graph (both nodes as
+processes).
 
 The short run checks accounting, not timing: every packet sent is processed, nothing
 is lost without a counter, and the decisions the nodes report equal the decisions

@@ -1,4 +1,4 @@
-"""The paired comparison of crossval records against a baseline (lsn_ros.compare)."""
+"""``lsn_ros.compare``: the paired comparison of crossval records against a baseline."""
 from __future__ import annotations
 
 import itertools
@@ -110,7 +110,7 @@ def test_compare_cli_prints_the_table_writes_json_and_refuses_in_one_line(tmp_pa
 
 def test_crossval_compare_to_prints_the_paired_table_and_refuses_other_seeds(tmp_path,
                                                                              capsys):
-    from test_train_core import _write_tsg
+    from test_train import _write_tsg
     from helpers.train_tiny_model import make_tensor_set
     folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
     base = tmp_path / 'anchor.json'

@@ -1,5 +1,5 @@
-"""Binning: the VT-SNN rule worked by hand, batch == per-event reference, streaming ==
-batch on random streams split at random packet boundaries (hypothesis)."""
+"""``lsn_ros.data.binning``: the VT-SNN rule worked by hand, batch == per-event reference,
+streaming == batch on random streams split at random packet boundaries (hypothesis)."""
 from __future__ import annotations
 
 from hypothesis import given, settings, strategies as st

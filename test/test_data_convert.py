@@ -1,5 +1,5 @@
-"""Converters: the real Ev-Objects release round trip (convert → bag → bin == original
-arrays exactly), raw ACES text (checked against VT-SNN's binarize re-implemented
+"""``lsn_ros.data.convert``: converters: the real Ev-Objects release round trip (convert → bag →
+bin == original arrays exactly), raw ACES text (checked against VT-SNN's binarize re-implemented
 literally) and tact.pt + split files (small synthetic fixtures)."""
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
-"""``lsn-ros data fetch``: a dataset downloaded into the cache only with its recorded sha256
-(atomic rename, resumable, wrong bytes refused with one line and nothing kept), and
-``find`` / the test fixture locating it ($LSN_ROS_DATA, ../shared/data, the fetch cache;
-missing: skipped with the fetch command, failed under CI=true). No internet: file:// URLs
+"""``lsn_ros.data.fetch``: ``lsn-ros data fetch``: a dataset downloaded into the cache only with
+its recorded sha256 (atomic rename, resumable, wrong bytes refused with one line and nothing
+kept), and ``find`` / the test fixture locating it ($LSN_ROS_DATA, ../shared/data, the fetch
+cache; missing: skipped with the fetch command, failed under CI=true). No internet: file:// URLs
 and a loopback HTTP server stand in for GitHub."""
 from __future__ import annotations
 

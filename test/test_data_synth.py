@@ -1,5 +1,5 @@
-"""The synthetic sensor: deterministic by seed, stable class table, bags usable by
-BagDataset, and hard in the intended way (a count-based linear model fails on order
+"""``lsn_ros.data.synth``: the synthetic sensor: deterministic by seed, stable class table, bags
+usable by BagDataset, and hard in the intended way (a count-based linear model fails on order
 pairs and on slip where temporal features succeed)."""
 from __future__ import annotations
 

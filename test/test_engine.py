@@ -1,5 +1,5 @@
-"""The streaming engine (no ROS): live decisions equal offline ones, the alarm policy,
-activity windows."""
+"""``lsn_ros.engine``: the streaming engine (no ROS): live decisions equal offline ones, the
+alarm policy, activity windows."""
 from __future__ import annotations
 
 import numpy as np

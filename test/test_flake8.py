@@ -1,4 +1,4 @@
-"""flake8 (pycodestyle + pyflakes, configured in setup.cfg) is clean on the sources."""
+"""Lint: flake8 (pycodestyle + pyflakes, configured in setup.cfg) is clean on the sources."""
 from __future__ import annotations
 
 import pytest

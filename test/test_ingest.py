@@ -1,4 +1,4 @@
-"""lsn_ros.ingest: stamp checks and loss accounting between the adapters and the engines
+"""``lsn_ros.ingest``: stamp checks and loss accounting between the adapters and the engines
 (no ROS). The end-to-end cases feed the real default slip engine and compare decision
 sequences with a clean run."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""pydocstyle (pep257 convention, ignores and their reasons in setup.cfg) is clean on the
+"""Lint: pydocstyle (pep257 convention, ignores and their reasons in setup.cfg) is clean on the
 sources."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The live path's plumbing (lsn_ros.plumbing, no ROS): the bounded queue, the latency
+"""``lsn_ros.plumbing``: the live path's plumbing (no ROS): the bounded queue, the latency
 statistics, and that the modules a node imports at start-up load no torch."""
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
-"""lsn_ros.slip_curve and the CUSUM policy of lsn_ros.engine: evidence accumulation fed a
-known probability sequence, operating points simulated on recorded traces equal the live
-engine's alarms, the latency <-> false-alarm curve and its pick, the robustness table;
-the randomised synthetic sensor is seeded and reproducible."""
+"""``lsn_ros.slip_curve``, with the CUSUM policy of ``lsn_ros.engine``: evidence accumulation
+fed a known probability sequence, operating points simulated on recorded traces equal the live
+engine's alarms, the latency <-> false-alarm curve and its pick, the robustness table; the
+randomised synthetic sensor is seeded and reproducible."""
 from __future__ import annotations
 
 import math

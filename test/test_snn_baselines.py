@@ -1,4 +1,4 @@
-"""ANN comparison models (lsn_ros.snn.baselines): gru_mlp, cnn3d, logreg, anchor."""
+"""``lsn_ros.snn.baselines``: ANN comparison models: gru_mlp, cnn3d, logreg, anchor."""
 from __future__ import annotations
 
 import math

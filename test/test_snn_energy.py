@@ -1,4 +1,4 @@
-"""SynOps / energy table against hand counts on toy networks."""
+"""``lsn_ros.snn.energy``: SynOps / energy table against hand counts on toy networks."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,5 @@
-"""Spatial MST, temporal graphs, location orders, and DenseTAGConv == torch_geometric."""
+"""``lsn_ros.snn.graphs``: spatial MST, temporal graphs, location orders, and DenseTAGConv ==
+torch_geometric."""
 from __future__ import annotations
 
 import pytest

@@ -1,5 +1,5 @@
-"""The Hybrid_LIF_GNN family: training step, timestep-wise inference, incremental streamer,
-config round trip, and the branch structure."""
+"""``lsn_ros.snn.lif_gnn``: the Hybrid_LIF_GNN family: training step, timestep-wise inference,
+incremental streamer, config round trip, and the branch structure."""
 from __future__ import annotations
 
 import json

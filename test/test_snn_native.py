@@ -1,6 +1,6 @@
-"""The native (C) neuron loops: equal to the Python loops they replace (values, spikes,
-gradients, carried state), built into a fresh cache by a fresh process, and the Python
-fallback when disabled. The cache is not trusted blindly: a library whose sha256 is not
+"""``lsn_ros.snn.native``: the native (C) neuron loops: equal to the Python loops they replace
+(values, spikes, gradients, carried state), built into a fresh cache by a fresh process, and the
+Python fallback when disabled. The cache is not trusted blindly: a library whose sha256 is not
 the one recorded at build time, or a cache folder others can write to (or owned by someone
 else), is never loaded from."""
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""LIF neurons and the generic scan: hand-worked recurrence, surrogate gradient, fused ==
-reference, location neuron == time neuron on transposed / permuted input, streaming."""
+"""``lsn_ros.snn.neurons``: LIF neurons and the generic scan: hand-worked recurrence, surrogate
+gradient, fused == reference, location neuron == time neuron on transposed / permuted input,
+streaming."""
 from __future__ import annotations
 
 from typing import NamedTuple

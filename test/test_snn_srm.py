@@ -1,4 +1,4 @@
-"""TSRM / LSRM neuron (lsn_ros.snn.srm): kernels, recurrence, surrogate, any-axis scan."""
+"""``lsn_ros.snn.srm``: TSRM / LSRM neuron: kernels, recurrence, surrogate, any-axis scan."""
 from __future__ import annotations
 
 import math

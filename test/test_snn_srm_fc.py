@@ -1,4 +1,4 @@
-"""Hybrid_SRM_FC and its branches (lsn_ros.snn.srm_fc) on the shared model API."""
+"""``lsn_ros.snn.srm_fc``: Hybrid_SRM_FC and its branches on the shared model API."""
 from __future__ import annotations
 
 import pytest

@@ -1,5 +1,5 @@
-"""Sensor layouts beyond NeuTouch (issue 13 item 3): built-in names and YAML layout files,
-validated with one line naming the file; layouts without coordinates; the layout carried
+"""``lsn_ros.data.layout``: sensor layouts beyond NeuTouch: built-in names and YAML layout
+files, validated with one line naming the file; layouts without coordinates; the layout carried
 from the bags into the checkpoint and compared by ``--layout`` / the nodes' ``layout``."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``scripts/train_default_models.py --tasks objects``: candidate sets trained in parallel
+"""``scripts/train_default_models.py``: ``--tasks objects``: candidate sets trained in parallel
 runs and merged by a run that trains none give one table and ship the validation pick
 (its kept checkpoint), and summaries of other data are refused."""
 from __future__ import annotations

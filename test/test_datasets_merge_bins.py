@@ -1,5 +1,5 @@
-"""Merged time bins (``--merge-bins K``): K = 1 changes nothing, K = 5 is the hand
-computation, a merged set equals the events binned at K·Δ, and a checkpoint trained on
+"""``lsn_ros.datasets``: merged time bins (``--merge-bins K``): K = 1 changes nothing, K = 5 is
+the hand computation, a merged set equals the events binned at K·Δ, and a checkpoint trained on
 merged bins records that binning and is served the same input by the live engine."""
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""A classifier node inside the test process (its own rclpy context on this session's
-domain, real Fast DDS between two nodes): dense Float32MultiArray frames through
+"""Live graph: a classifier node inside the test process (its own rclpy context on this
+session's domain, real Fast DDS between two nodes): dense Float32MultiArray frames through
 send-on-delta, auto grasp windows and the ~/reset service."""
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def test_frames_become_events_windows_open_and_reset_closes_them(frames_classifi
     pub.publish(short)
     assert _wait(lambda: node.invalid['non_finite'] == 1 and
                  node.invalid['size_mismatch'] == 1, 20.0), dict(node.invalid)
-    # decisions the engine refuses (NaN/Inf scores, test_checkpoint_integrity.py drives
+    # decisions the engine refuses (NaN/Inf scores, test_checkpoint.py drives
     # the engines into it) are node faults: counted in /diagnostics, the period WARNs
     node.health()  # start a fresh diagnostics period
     with node._engine_lock:

@@ -1,4 +1,4 @@
-"""The README is a guide that cannot rot: its runnable blocks run, its flags exist.
+"""End to end: the README is a guide that cannot rot: its runnable blocks run, its flags exist.
 
 Markers in README.md (HTML comments, invisible on GitHub), each right before a fenced block:
 

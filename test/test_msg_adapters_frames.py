@@ -1,4 +1,5 @@
-"""Float32MultiArray frames (send-on-delta), output builders, dvs EventArray decoding."""
+"""``msg_adapters.frames``: Float32MultiArray frames (send-on-delta), output builders, dvs
+EventArray decoding."""
 from __future__ import annotations
 
 import numpy as np

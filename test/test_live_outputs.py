@@ -1,4 +1,4 @@
-"""The nodes' OUTPUT side on a real ROS graph (separate node processes, Fast DDS on
+"""Live graph: the nodes' OUTPUT side on a real ROS graph (separate node processes, Fast DDS on
 loopback, this session's domain): stamped decisions, the latched alarm, health in
 /diagnostics, and start-up refusals. No mocks.
 
@@ -110,7 +110,7 @@ def graph(domain_id, tmp_path_factory, slip_bag):
     on, off, debounce = slip_bag[1]
     # RELIABLE inputs: these tests compare live outputs with offline decisions on every
     # packet, so the (best-effort by default) input must not lose any under load; input
-    # QoS and loss counting are tested in test_nodes_faults.py
+    # QoS and loss counting are tested in test_live_faults.py
     common = ['-r', f'__ns:={NS}', '-p', 'diagnostics_period_s:=0.2',
               '-p', f'stale_after_s:={STALE_S}', '-p', 'input_reliable:=true']
     specs = {

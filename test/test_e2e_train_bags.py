@@ -1,5 +1,5 @@
-"""Product path on real rosbag2 bags (synthetic sensor): train -> checkpoint -> eval,
-energy, and refusal of a checkpoint on bags from another sensor (the real Objects-v0)."""
+"""End to end: product path on real rosbag2 bags (synthetic sensor): train -> checkpoint ->
+eval, energy, and refusal of a checkpoint on bags from another sensor (the real Objects-v0)."""
 from __future__ import annotations
 
 import json

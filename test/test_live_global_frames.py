@@ -1,4 +1,4 @@
-"""Packets in a driver's own TF frame on a real graph: two slip detectors in this
+"""Live graph: packets in a driver's own TF frame on a real graph: two slip detectors in this
 process (their own rclpy context on this session's domain, Fast DDS between them and a
 driver node) get the same stream of global-taxel packets in frame
 ``tactile_sensor_link``. The one started with ``global_frames:=[tactile_sensor_link]``

@@ -1,5 +1,6 @@
-"""Bags and BagDataset: label convention, manifest fallback, caching and invalidation,
-problems named by bag and time (corrupt, truncated, unknown type, empty window), splits."""
+"""``lsn_ros.data.dataset``: bags and BagDataset: label convention, manifest fallback, caching
+and invalidation, problems named by bag and time (corrupt, truncated, unknown type, empty
+window), splits."""
 from __future__ import annotations
 
 import shutil

@@ -1,5 +1,5 @@
-"""The live nodes on a real ROS graph: separate node processes, real Fast DDS on loopback,
-this test session's own domain id (test/conftest.py). No mocks.
+"""Live graph: the live nodes on a real ROS graph: separate node processes, real Fast DDS on
+loopback, this test session's own domain id (test/conftest.py). No mocks.
 
 One classifier (grasp windows from a ``grasp_active`` topic) and one slip detector (a small
 input queue) run for the whole module; replay processes feed them synthetic bags.

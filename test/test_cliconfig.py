@@ -1,5 +1,5 @@
-"""The training CLI explains itself: defaults and help for every option of train /
-crossval / eval, one checkpoint option name (old names kept), ``--config`` /
+"""``lsn_ros.cliconfig``: the training CLI explains itself: defaults and help for every option
+of train / crossval / eval, one checkpoint option name (old names kept), ``--config`` /
 ``--print-config`` round trips, ``--log-dir`` metrics and plots, confusion counts.
 
 The training runs use the tiny registered model of ``test/helpers/train_tiny_model.py``.

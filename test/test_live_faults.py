@@ -1,5 +1,5 @@
-"""The live input path under faults, on a real graph: node processes over Fast DDS on
-loopback (this session's own domain), fed by this test process.
+"""Live graph: the live input path under faults, on a real graph: node processes over Fast DDS
+on loopback (this session's own domain), fed by this test process.
 
 Three node processes run for the module:
 

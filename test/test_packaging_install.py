@@ -1,4 +1,4 @@
-"""The package installs and is laid out the way ROS 2 and pip users expect."""
+"""Packaging: the package installs and is laid out the way ROS 2 and pip users expect."""
 from __future__ import annotations
 
 import os

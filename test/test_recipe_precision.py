@@ -1,5 +1,5 @@
-"""The default training precision follows the hardware: bf16 only where the CPU computes
-it natively, fp32 elsewhere; ``--precision`` forces either; the choice is recorded.
+"""``lsn_ros.recipe``: the default training precision follows the hardware: bf16 only where the
+CPU computes it natively, fp32 elsewhere; ``--precision`` forces either; the choice is recorded.
 
 The detection is a pure function of the CPU's flags, so other CPUs are judged here from
 their ``/proc/cpuinfo`` text.

@@ -1,10 +1,11 @@
-"""The rooms of the code base (README "Layout"), checked on the source with ``ast``.
+"""Architecture: the rooms of the code base (README "Layout"), checked on the source with
+``ast``.
 
 Every ``import`` counts, also those inside functions or ``try`` blocks: a function-level
 import still ties two modules together, it only hides the circle until the call.
 
-* no import circle among the ``lsn_ros`` and ``msg_adapters`` modules (issue 13 item 5:
-  ``train``, ``crossval`` and ``evaluate`` import no module that imports them back);
+* no import circle among the ``lsn_ros`` and ``msg_adapters`` modules
+  (``train``, ``crossval`` and ``evaluate`` import no module that imports them back);
 * ``msg_adapters`` imports neither rclpy nor ``lsn_ros``;
 * ``lsn_ros.snn`` imports nothing of ``lsn_ros`` outside ``lsn_ros.snn`` (no data, nodes,
   training) and no rclpy;
@@ -182,7 +183,7 @@ def test_training_stages_import_nothing_that_imports_them_back(stage):
 def test_training_helpers_import_no_stage_and_no_node(helper):
     if helper not in GRAPH:
         pytest.fail(f'{helper} is missing: the dataset helpers, the recipe and the '
-                    'provenance each have one module (issue 13 item 5)')
+                    'provenance each have one module')
     bad = sorted(m for m in reaches(GRAPH, helper)
                  if m in STAGES or _in(m, 'lsn_ros.nodes'))
     assert not bad, f'{helper} imports {bad} (directly or through a chain)'

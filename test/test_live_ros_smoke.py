@@ -1,4 +1,4 @@
-"""A real rclpy graph over Fast DDS (loopback, this session's domain): a PointCloud2
+"""Live graph: a real rclpy graph over Fast DDS (loopback, this session's domain): a PointCloud2
 published by one node arrives at another, in this process, byte for byte."""
 from __future__ import annotations
 

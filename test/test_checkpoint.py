@@ -1,5 +1,5 @@
-"""Checkpoint integrity (issue 13): content hash of every tensor, NaN/Inf weights, damaged
-or hand-edited config blocks, bags changed since training, stale temp files of a killed
+"""``lsn_ros.checkpoint``: checkpoint integrity: content hash of every tensor, NaN/Inf weights,
+damaged or hand-edited config blocks, bags changed since training, stale temp files of a killed
 save, and an engine that names no class from non-finite scores.
 
 Every refusal is checked where a user meets it: ``lsn-ros eval`` and the node start-up run
@@ -264,7 +264,7 @@ CONFIG_CASES = {
 }
 
 
-#: the faults issue 13 lists, run through real processes
+#: the config and weight faults, run through real processes
 SUBPROCESS_CASES = ('unknown_kwarg', 'model_list', 'kwargs_null', 'classes_int',
                     'layout_string', 'binning_null', 'nan_weights')
 

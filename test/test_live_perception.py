@@ -1,7 +1,7 @@
-"""The one-process ``perception`` executable against the two separate node processes on
-ONE replay (real Fast DDS on loopback, this session's domain): both see the same event
-packets and must decide the same: every slip probability and alarm change, and the
-classifier's grasp windows (class, window stamps, bins) that end on sensor time."""
+"""Live graph: the one-process ``perception`` executable against the two separate node processes
+on ONE replay (real Fast DDS on loopback, this session's domain): both see the same event
+packets and must decide the same: every slip probability and alarm change, and the classifier's
+grasp windows (class, window stamps, bins) that end on sensor time."""
 from __future__ import annotations
 
 import time

@@ -1,5 +1,5 @@
-"""``scripts/validate_recipe.py --select val``: model selection on an inner validation carve
-of the fitting part, judged once on the outer validation part (which decides nothing)."""
+"""``scripts/validate_recipe.py``: ``--select val``: model selection on an inner validation
+carve of the fitting part, judged once on the outer validation part (which decides nothing)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from helpers.scripts import load_script
-from test_train_core import _write_tsg
+from test_train import _write_tsg
 from helpers.train_tiny_model import make_tensor_set
 
 

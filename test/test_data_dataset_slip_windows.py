@@ -1,6 +1,6 @@
-"""Onset-relative slip training windows (``dataset.onset_windows``) are what the streaming
-SlipEngine decides on: a streamer of age ``a`` == the model on the last ``a`` bins,
-zero-padded to the window length."""
+"""``lsn_ros.data.dataset``: onset-relative slip training windows (``dataset.onset_windows``)
+are what the streaming SlipEngine decides on: a streamer of age ``a`` == the model on the last
+``a`` bins, zero-padded to the window length."""
 import numpy as np
 import pytest
 import torch

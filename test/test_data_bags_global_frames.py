@@ -1,7 +1,7 @@
-"""Packets in a driver's own TF frame carrying global taxel indices (``global_frames``),
-offline: real rosbag2 bags (sqlite3 and mcap) whose packets are in frame
-``tactile_sensor_link``, the ``--global-frames`` option of the bag-reading commands,
-the layout YAML key, and the refusal that names the option."""
+"""``lsn_ros.data.bags``: packets in a driver's own TF frame carrying global taxel indices
+(``global_frames``), offline: real rosbag2 bags (sqlite3 and mcap) whose packets are in frame
+``tactile_sensor_link``, the ``--global-frames`` option of the bag-reading commands, the layout
+YAML key, and the refusal that names the option."""
 from __future__ import annotations
 
 import json

@@ -1,6 +1,6 @@
-"""Offline bag faults (issue 13): each fault is refused with one line naming the bag (and
-the time) and what to do, or skipped and listed in the report; the valid data beside it
-are kept. Real bags (rosbags, sqlite3 and mcap), no mocks."""
+"""``lsn_ros.data.bags``: offline bag faults: each fault is refused with one line naming the bag
+(and the time) and what to do, or skipped and listed in the report; the valid data beside it are
+kept. Real bags (rosbags, sqlite3 and mcap), no mocks."""
 from __future__ import annotations
 
 import shutil

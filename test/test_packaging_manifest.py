@@ -1,4 +1,4 @@
-"""lsn_ros ships like a released ROS package: LICENSE, a package.xml that names every
+"""Packaging: lsn_ros ships like a released ROS package: LICENSE, a package.xml that names every
 dependency, params files in sync with the declared parameters, a launch file that names
 only what exists, and node executables only where ``ros2 run`` looks (not on PATH).
 

@@ -1,5 +1,6 @@
-"""PointCloud2 event packets: round trips (both time encodings, rclpy and rosbags message
-classes, both bag storages) and every bad-input case raising its typed error."""
+"""``msg_adapters.pointcloud``: PointCloud2 event packets: round trips (both time encodings,
+rclpy and rosbags message classes, both bag storages) and every bad-input case raising its typed
+error."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,5 @@
-"""The shipped default models (``models/``): each loads, fits its task, runs one live step
-through the engine, has a model card, and all of them stay within 10 MB."""
+"""End to end: the shipped default models (``models/``): each loads, fits its task, runs one
+live step through the engine, has a model card, and all of them stay within 10 MB."""
 from __future__ import annotations
 
 import json

@@ -1,4 +1,4 @@
-"""The managed (lifecycle) nodes driven over the real ``lifecycle_msgs`` services
+"""Live graph: the managed (lifecycle) nodes driven over the real ``lifecycle_msgs`` services
 (``~/change_state``, ``~/get_state``) by a client node in the same rclpy graph (real
 Fast DDS, this session's domain): configure -> activate -> decisions flow -> deactivate
 -> no output -> cleanup, and a configure that fails on a bad checkpoint."""

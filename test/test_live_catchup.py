@@ -1,4 +1,4 @@
-"""A backlog decided in runs gives exactly the decisions of packet-by-packet
+"""Live graph: a backlog decided in runs gives exactly the decisions of packet-by-packet
 processing, and a stream after input silence starts as on a fresh node.
 
 A slip detector in this process (its own rclpy context) is fed serialized packets, as

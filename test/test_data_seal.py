@@ -1,6 +1,6 @@
-"""``lsn-ros bag verify|reseal`` on real bags edited with rosbags: a bag its owner
-trimmed or relabelled is refused (the refusal names ``lsn-ros bag reseal``), ``verify``
-lists the problems, ``reseal`` stores the new digest and says what changed, and the
+"""``lsn_ros.data.seal``: ``lsn-ros bag verify|reseal`` on real bags edited with rosbags: a bag
+its owner trimmed or relabelled is refused (the refusal names ``lsn-ros bag reseal``),
+``verify`` lists the problems, ``reseal`` stores the new digest and says what changed, and the
 bag then verifies and trains."""
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Training loop, checkpoints, resume, crossval schema and 2-process DDP on a tiny model.
+"""``lsn_ros.train``: training loop, checkpoints, resume, crossval schema and 2-process DDP on a
+tiny model.
 
 The model is ``test/helpers/train_tiny_model.py`` (a real TactileModel, registered as
 ``test_tiny``); the data are small TactileSGNet-format folders or in-memory tensors.
@@ -409,7 +410,7 @@ def test_strided_timesteps_equal_running_timesteps_for_real_models(name):
     assert any(v.abs().sum() > 0 for v in every.values())
 
 
-# --------------------------------------------------------------------------- issue 12 levers
+# --------------------------------------------------------------------------- recipe levers
 def _hybrid(name, seed=0):
     """A small real hybrid (LIF-GNN or SRM-FC) on the toy layout, one that learns."""
     from lsn_ros.snn.registry import build_model
