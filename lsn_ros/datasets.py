@@ -18,13 +18,18 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import re
-from typing import Any, Sequence
+from typing import Any, Sequence, TYPE_CHECKING
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from .snn.base import TactileModel
+
+if TYPE_CHECKING:
+    from .data.binning import BinningConfig
+    from .data.dataset import BagDataset
+    from .data.layout import LayoutLike, SensorLayout
 
 #: per-task binning defaults (NeuTouch preprocessing published with VT-SNN: the object
 #: windows bin with threshold 1; ``slip_detection/preprocess_slip_data.py`` uses 0, i.e. a
@@ -48,7 +53,8 @@ class TensorSet(torch.utils.data.Dataset):
     """
 
     def __init__(self, x: Tensor, y: Tensor, *, classes: Sequence[str] | None = None,
-                 layout: Any = None, binning: Any = None, sources: Any = None):
+                 layout: LayoutLike | None = None,
+                 binning: BinningConfig | dict[str, Any] | None = None, sources: Any = None):
         if x.dim() != 4 or y.dim() != 1 or len(x) != len(y):
             raise ValueError(f'TensorSet: expected x (S, L, C, T) and y (S,), got '
                              f'{tuple(x.shape)} and {tuple(y.shape)}')
@@ -112,7 +118,7 @@ def as_tensor_set(ds: torch.utils.data.Dataset) -> TensorSet:
 
 def binning_for(task: str, *, bin_duration_s: float | None = None,
                 threshold: int | None = None, n_bins: int | None = None,
-                n_taxels: int | None = None) -> Any:
+                n_taxels: int | None = None) -> BinningConfig:
     """A ``BinningConfig`` with the task's defaults (objects 20 ms, slip 1 ms)."""
     from .data.binning import BinningConfig
     if task not in TASK_DEFAULTS:
@@ -129,7 +135,8 @@ def binning_for(task: str, *, bin_duration_s: float | None = None,
     return BinningConfig(**d)
 
 
-def merged_binning(binning: Any, k: int) -> Any:
+def merged_binning(binning: BinningConfig | dict[str, Any] | None, k: int
+                   ) -> BinningConfig | dict[str, Any] | None:
     """The binning of :func:`merge_time_bins`: ``k`` consecutive bins of ``binning`` as
     one, i.e. bin duration ``k·Δ`` (computed in integer ns), ``T // k`` bins (``None``
     stays ``None``), the same threshold, taxels and polarities.
@@ -220,12 +227,13 @@ MERGE_BINS_HELP = ('merge every K consecutive input bins into one (a merged bin 
 
 
 def open_bags(bags: Sequence[str | os.PathLike], *, task: str = 'objects',
-              binning: Any = None, topic: str | None = None,
-              cache_dir: str | os.PathLike | None = None, layout: Any = None,
+              binning: BinningConfig | None = None, topic: str | None = None,
+              cache_dir: str | os.PathLike | None = None,
+              layout: SensorLayout | None = None,
               layout_what: str = '--layout', layout_advice: str | None = None,
               label_topic: str | None = None, max_window_s: float | None = None,
               skip_out_of_range: bool = False,
-              global_frames: Sequence[str] | None = None) -> Any:
+              global_frames: Sequence[str] | None = None) -> BagDataset:
     """``BagDataset`` over ``bags`` with the task's binning (or ``binning``).
 
     ``label_topic`` (default ``/tactile/label``), ``max_window_s`` (None: the dataset's
@@ -291,8 +299,8 @@ def bag_flags(args: Any) -> dict[str, Any]:
             'global_frames': getattr(args, 'global_frames', None)}
 
 
-def _check_bag_layouts(bags: Sequence[str | os.PathLike], layout: Any, what: str,
-                       advice: str | None = None) -> None:
+def _check_bag_layouts(bags: Sequence[str | os.PathLike], layout: LayoutLike | None,
+                       what: str, advice: str | None = None) -> None:
     """Every bag that stores its sensor layout stores ``layout``'s (frame ids included)."""
     from .data.bags import find_bags, read_layout
     from .data.layout import check_bag_layout
@@ -311,7 +319,7 @@ def dataset_meta(ds: Any) -> dict[str, Any]:
     return out
 
 
-def layout_kwargs(layout: Any) -> dict[str, Any]:
+def layout_kwargs(layout: LayoutLike | None) -> dict[str, Any]:
     """Model kwargs a sensor layout provides: ``coords`` (L, 2) and ``taxels_per_finger``
     (the spatial graph and the per-pad location order need them)."""
     if layout is None:
@@ -407,7 +415,8 @@ def carve_validation(labels: np.ndarray, frac: float, seed: int
 _TSG_NAME = re.compile(r'sample_(\d+)_label_(\d+)\.npy$')
 
 
-def load_tactilesgnet(folder: str | os.PathLike, layout: Any = None) -> TensorSet:
+def load_tactilesgnet(folder: str | os.PathLike, layout: SensorLayout | None = None
+                      ) -> TensorSet:
     """A TactileSGNet release folder (``sample_<i>_label_<k>.npy``, (L, C, T) 0/1 arrays,
     in ``folder`` and/or its ``train/``, ``test/``) as one pooled :class:`TensorSet`.
 
