@@ -100,8 +100,13 @@ def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
     for f in ('config/classifier.yaml', 'config/slip_detector.yaml',
               'launch/lsn_ros.launch.py', 'launch/two_grippers.launch.py'):
         assert (Path(share) / f).is_file(), f'share/lsn_ros/{f} not installed'
-    # the native neuron loops' C source is installed beside the module that compiles it
-    assert list(Path(pkg_prefix).glob('lib/python*/site-packages/lsn_ros/snn/_kernels.c'))
+    # the native neuron loops' C source and every header it includes are installed beside
+    # the module that compiles them
+    sources = sorted(f.name for f in (ROOT / 'lsn_ros' / 'snn').glob('*.[ch]'))
+    assert {'_kernels.c', '_kernels_body.h'} <= set(sources)
+    for name in sources:
+        assert list(Path(pkg_prefix).glob(f'lib/python*/site-packages/lsn_ros/snn/{name}')), \
+            f'lsn_ros/snn/{name} not installed (setup.py package_data)'
     for exe in NODE_EXES + ('lsn-ros',):
         path = Path(pkg_prefix) / 'lib' / 'lsn_ros' / exe
         assert path.is_file(), f'{path} missing: ros2 run lsn_ros {exe} would fail'

@@ -421,7 +421,7 @@ def test_the_package_names_no_issue_numbers():
     """Docstrings and comments state what the code promises; which issue asked for it
     belongs in commits and docs, not in the code a reader has without the tracker."""
     pat = re.compile(r'\bissues? [0-9]+\b', re.IGNORECASE)
-    hits = [f'{f.relative_to(ROOT)}:{i}' for d in ('lsn_ros', 'msg_adapters')
+    hits = [f'{f.relative_to(ROOT)}:{i}' for d in ('lsn_ros', 'msg_adapters', 'test')
             for f in sorted((ROOT / d).rglob('*.py'))
             for i, line in enumerate(f.read_text().splitlines(), 1) if pat.search(line)]
-    assert not hits, f'issue numbers in the package: {hits[:10]}'
+    assert not hits, f'issue numbers in the package or its tests: {hits[:10]}'
