@@ -1,6 +1,6 @@
-"""Slip quality judged from the true onset: the metric code against numbers worked out by
-hand, the decision policy fed a known probability sequence, and ``lsn-ros eval`` on a
-slip bag of episodes replayed through the streaming SlipEngine."""
+"""``lsn_ros.slip_metrics``: slip quality judged from the true onset: the metric code
+against numbers worked out by hand, the decision policy fed a known probability sequence,
+and ``lsn-ros eval`` on a slip bag of episodes replayed through the streaming SlipEngine."""
 from __future__ import annotations
 
 import json

@@ -1,6 +1,6 @@
-"""The count readout of the Hybrid_LIF_GNN family (``count_chunks = W``): off changes
-nothing, on it starts at the spiking model's output, trains jointly, and streams exactly
-as timestep-wise inference."""
+"""``lsn_ros.snn.lif_gnn``: the count readout of the Hybrid_LIF_GNN family
+(``count_chunks = W``): off changes nothing, on it starts at the spiking model's output,
+trains jointly, and streams exactly as timestep-wise inference."""
 from __future__ import annotations
 
 import pytest
