@@ -19,10 +19,13 @@ import json
 from pathlib import Path
 import shutil
 import time
-from typing import Any, Callable, Iterable, Sequence, TypeVar
+from typing import Any, Callable, Iterable, Sequence, TYPE_CHECKING, TypeVar
 
 import numpy as np
 import torch
+
+if TYPE_CHECKING:
+    from .data.binning import BinningConfig
 
 __all__ = ['CandidateError', 'ObjectsCandidate', 'SlipCandidate', 'pick_live',
            'load_kept_rows', 'predict', 'step_cost_ms', 'window_metrics', 'window_kinds',
@@ -294,7 +297,7 @@ def rounded_costs(cost: dict[str, Any]) -> dict[str, list[float]]:
 
 
 def _train(bag: Path, name: str, cfg: dict[str, Any], out: Path, *, task: str,
-           binning: Any, seed: int, epochs: int, val_frac: float, dataset: Any,
+           binning: BinningConfig, seed: int, epochs: int, val_frac: float, dataset: Any,
            progress: bool) -> float:
     """Train one candidate into ``out`` (CPU); its wall time (s)."""
     from . import train
@@ -307,8 +310,8 @@ def _train(bag: Path, name: str, cfg: dict[str, Any], out: Path, *, task: str,
 
 
 def train_objects_candidate(index: int, name: str, cfg: dict[str, Any], *, bag: Path,
-                            dataset: Any, binning: Any, parts: dict[str, Any], seed: int,
-                            val_frac: float, epochs: int | None, work: Path,
+                            dataset: Any, binning: BinningConfig, parts: dict[str, Any],
+                            seed: int, val_frac: float, epochs: int | None, work: Path,
                             keep_dir: Path | None, progress: bool) -> ObjectsCandidate:
     """Train objects candidate ``name`` (spec ``cfg``: ``model``, ``model_kwargs``,
     ``epochs``, ``recipe``) on ``dataset`` (read from ``bag``), the best validation
@@ -348,7 +351,7 @@ def train_objects_candidate(index: int, name: str, cfg: dict[str, Any], *, bag: 
 
 
 def train_slip_candidate(name: str, cfg: dict[str, Any], candidate: bool, *, bag: Path,
-                         dataset: Any, binning: Any, val: Any, test: Any,
+                         dataset: Any, binning: BinningConfig, val: Any, test: Any,
                          classes: Sequence[str], te_kinds: Sequence[str], rate: float,
                          stride: int, seed: int, val_frac: float, epochs: int | None,
                          work: Path, progress: bool) -> SlipCandidate:

@@ -42,7 +42,7 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Sequence, TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -58,6 +58,9 @@ from .recipe import resolve_precision, resolve_recipe
 from .runlog import plot_curves, write_metrics_csv
 from .train import (add_run_flags, add_training_flags, fit, import_plugins, parse_model_args,
                     predict_tensor_set, print_config, recipe_from_args, write_config)
+
+if TYPE_CHECKING:
+    from .data.binning import BinningConfig
 
 #: keys every crossval JSON has (the records' contract; make_results reads them)
 REQUIRED_KEYS = ('model', 'accuracy_mean', 'accuracy_std', 'accuracy_per_split',
@@ -205,7 +208,7 @@ def _new_report(model: str, full: TensorSet, meta: dict[str, Any], rec: dict[str
     return report
 
 
-def _plain_binning(binning: Any) -> Any:
+def _plain_binning(binning: BinningConfig | dict[str, Any] | None) -> dict[str, Any] | None:
     """A binning as a JSON-ready dict (``None`` stays ``None``)."""
     if binning is None or isinstance(binning, dict):
         return binning

@@ -27,7 +27,7 @@ from pathlib import Path
 import re
 import shutil
 import time
-from typing import Any, Sequence
+from typing import Any, Sequence, TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -38,6 +38,9 @@ from .candidates import (CandidateError, load_kept_rows, logreg_baseline, Object
                          SlipCandidate, step_cost_ms, stream_eval, train_objects_candidate,
                          train_slip_candidate, window_kinds, window_metrics)
 from .data.onset import onset_window_arrays
+
+if TYPE_CHECKING:
+    from .data.binning import BinningConfig
 
 #: Hybrid_SRM_FC's default recipe augments (spike drop, time shift): the shipped models'
 #: recipes say explicitly whether they augment, so they train as they were trained
@@ -212,7 +215,7 @@ def train_task(task: str, out_dir: Path, work: Path, *, epochs: int | None = Non
 class _ObjectsData:
     """The objects bags and splits every candidate of one run shares."""
 
-    binning: Any
+    binning: BinningConfig
     bag: Path
     dataset: Any
     full: Any
@@ -376,7 +379,7 @@ def train_objects_select(out_dir: Path, work: Path, *, goal_ref: str,
 class _SlipData:
     """The slip bags and window splits every candidate of one run shares."""
 
-    binning: Any
+    binning: BinningConfig
     bag: Path
     dataset: Any
     train: Any
@@ -512,7 +515,7 @@ def card_from_summary(out_dir: Path, summary: Path, *, goal_ref: str) -> None:
 
 
 # --------------------------------------------------------------------------- slip (stream)
-def onset_window_set(episodes: Sequence[Any], binning: Any, classes: list[str], *,
+def onset_window_set(episodes: Sequence[Any], binning: BinningConfig, classes: list[str], *,
                      n_bins: int, seed: int, n_before: int, n_after: int, d_min: int,
                      d_early: int, min_age: int | None = None) -> Any:
     """A ``TensorSet`` (``classes``, ``binning``) of
@@ -531,7 +534,7 @@ def onset_window_set(episodes: Sequence[Any], binning: Any, classes: list[str], 
 class _StreamData:
     """The episodes, bags and onset windows of one streaming run."""
 
-    binning: Any
+    binning: BinningConfig
     classes: list[str]
     n_train_eps: int
     n_val_eps: int

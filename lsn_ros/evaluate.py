@@ -24,7 +24,7 @@ import json
 import os
 from pathlib import Path
 import sys
-from typing import Any, Sequence
+from typing import Any, Sequence, TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -33,6 +33,10 @@ from .snn.base import TactileModel
 from .datasets import TensorSet, as_tensor_set, bag_flags
 from .runlog import save_figure
 from .slip_metrics import _shifted_episode, bag_episodes, slip_stream_metrics  # noqa: F401
+
+if TYPE_CHECKING:
+    from .checkpoint import Checkpoint
+    from .data.layout import SensorLayout
 
 
 def remap_labels(ds: TensorSet, ckpt_classes: Sequence[str], path: str = 'checkpoint'
@@ -229,8 +233,9 @@ def save_plots(res: dict[str, Any], folder: str | os.PathLike, *, prefix: str = 
 
 def load_for_bags(ckpt: str | os.PathLike, bags: Sequence[str], *, topic: str | None = None,
                   cache_dir: str | None = None, device: str = 'cpu',
-                  layout: Any = None, bag_options: dict[str, Any] | None = None
-                  ) -> tuple[Any, TensorSet]:
+                  layout: SensorLayout | None = None,
+                  bag_options: dict[str, Any] | None = None
+                  ) -> tuple[Checkpoint, TensorSet]:
     """Load ``ckpt`` and bin ``bags`` with its binning and layout; check layout and classes.
 
     Args:
@@ -293,7 +298,8 @@ def heldout_subset(data: TensorSet, prov: dict[str, Any], path: str = 'checkpoin
 
 # --------------------------------------------------------------------------- slip stream
 @torch.no_grad()
-def replay_slip_stream(engine: Any, bag: str | os.PathLike, *, layout: Any = None,
+def replay_slip_stream(engine: Any, bag: str | os.PathLike, *,
+                       layout: SensorLayout | None = None,
                        topic: str | None = None) -> tuple[list[int], list[int], int]:
     """Feed a bag's packets, in bag order, to a :class:`lsn_ros.engine.SlipEngine` (as
     the slip_detector node does: ``push(events, stamp)`` per packet).
@@ -320,7 +326,7 @@ def replay_slip_stream(engine: Any, bag: str | os.PathLike, *, layout: Any = Non
     return rises, ready, n
 
 
-def evaluate_slip_stream(ck: Any, bag_paths: Sequence[str | os.PathLike], *,
+def evaluate_slip_stream(ck: Checkpoint, bag_paths: Sequence[str | os.PathLike], *,
                          stride: int = 10, on_threshold: float = 0.6,
                          off_threshold: float = 0.4, debounce: int = 2,
                          decision: str = 'stream', lag_s: float = -1.0,
@@ -534,7 +540,7 @@ def _cli_point(args: argparse.Namespace) -> Any:
     return OperatingPoint.of(args)
 
 
-def _use_recorded_point(args: argparse.Namespace, ck: Any) -> None:
+def _use_recorded_point(args: argparse.Namespace, ck: Checkpoint) -> None:
     """``--operating-point checkpoint``: the checkpoint's recorded decision policy (if
     any) replaces the slip stream options, as in the slip_detector node."""
     from .slip_curve import checkpoint_point
@@ -547,7 +553,7 @@ def _use_recorded_point(args: argparse.Namespace, ck: Any) -> None:
           f'{pt.label()} (--operating-point parameters uses the options)')
 
 
-def _slip_reports(args: argparse.Namespace, ck: Any, res: dict[str, Any]) -> None:
+def _slip_reports(args: argparse.Namespace, ck: Checkpoint, res: dict[str, Any]) -> None:
     """``--curve`` and ``--robustness``: printed, and kept in ``res``."""
     from . import slip_curve as sc
     from .data.layout import with_global_frames

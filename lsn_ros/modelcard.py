@@ -20,10 +20,13 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Sequence, TYPE_CHECKING
 
 from .candidates import meets, ObjectsCandidate, policy_key, SlipCandidate
 from .serving import describe
+
+if TYPE_CHECKING:
+    from .checkpoint import Checkpoint
 
 __all__ = ['checkpoint_meta', 'task_card', 'versus_anchor', 'objects_card', 'slip_card',
            'stream_row', 'window_table', 'slip_stream_card', 'stream_title',
@@ -34,7 +37,7 @@ NOT_REAL = ('- **Not** a model of real NeuTouch data: train your own with '
             '`lsn-ros train --bags ...` on recorded bags (README).')
 
 
-def checkpoint_meta(task: str, ck: Any, path: Path) -> dict[str, Any]:
+def checkpoint_meta(task: str, ck: Checkpoint, path: Path) -> dict[str, Any]:
     """What every card's front matter states about the checkpoint itself: task, file,
     model and its scalar kwargs, parameters, classes, binning, sensor."""
     b = ck.binning
@@ -56,17 +59,17 @@ def _front(meta: dict[str, Any]) -> list[str]:
     return ['---', json.dumps(meta, indent=2), '---', '']
 
 
-def _model_lines(ck: Any) -> list[str]:
+def _model_lines(ck: Checkpoint) -> list[str]:
     """The ``Model`` and ``Classes`` bullets."""
     return [f'- **Model**: `{ck.model.config["name"]}` — {describe(ck.model)}.',
             f'- **Classes** ({len(ck.classes)}): {", ".join(ck.classes)}.']
 
 
-def _sensor(ck: Any) -> str:
+def _sensor(ck: Checkpoint) -> str:
     return f'({ck.layout.fingers} fingers, {ck.layout.n_locations} taxels, 2 polarities)'
 
 
-def _binning_line(ck: Any, window: bool) -> str:
+def _binning_line(ck: Checkpoint, window: bool) -> str:
     """The ``Binning`` bullet; with ``window`` the window length in seconds too."""
     b = ck.binning
     if not window:
@@ -86,7 +89,7 @@ def _ms(v: float | None) -> str:
 
 
 # --------------------------------------------------------------------------- objects
-def task_card(task: str, spec: dict[str, Any], ck: Any, acc: float, n_train: int,
+def task_card(task: str, spec: dict[str, Any], ck: Checkpoint, acc: float, n_train: int,
               n_test: int, wall_s: float, path: Path, threads: int) -> str:
     """The card of one model trained on ``task`` without selection.
 
@@ -132,7 +135,7 @@ def versus_anchor(pick: ObjectsCandidate, anchor: dict[str, Any], goal_ref: str)
             'anchor).')
 
 
-def _objects_meta(info: dict[str, Any], ck: Any, path: Path,
+def _objects_meta(info: dict[str, Any], ck: Checkpoint, path: Path,
                   pick: ObjectsCandidate) -> dict[str, Any]:
     d = info['data']
     return {
@@ -168,7 +171,7 @@ def _objects_table(rows: Sequence[ObjectsCandidate], pick: str,
     return out
 
 
-def objects_card(info: dict[str, Any], ck: Any, path: Path, *, goal_ref: str) -> str:
+def objects_card(info: dict[str, Any], ck: Checkpoint, path: Path, *, goal_ref: str) -> str:
     """The card of the objects model picked on validation.
 
     Args:
@@ -208,7 +211,7 @@ def objects_card(info: dict[str, Any], ck: Any, path: Path, *, goal_ref: str) ->
 
 
 # --------------------------------------------------------------------------- slip
-def _slip_meta(info: dict[str, Any], ck: Any, path: Path,
+def _slip_meta(info: dict[str, Any], ck: Checkpoint, path: Path,
                pick: SlipCandidate) -> dict[str, Any]:
     return {
         **checkpoint_meta('slip', ck, path), 'parameters': pick.parameters,
@@ -287,7 +290,7 @@ def _slip_cost_line(info: dict[str, Any], pick: SlipCandidate) -> str:
             f"{c['engine'][1]:.3f} ms (`lsn-ros bench models --slip-only`).")
 
 
-def slip_card(info: dict[str, Any], ck: Any, path: Path) -> str:
+def slip_card(info: dict[str, Any], ck: Checkpoint, path: Path) -> str:
     """The card of the slip model picked among window-level candidates.
 
     ``info``: the run's record (``slip_summary.json``): ``rows`` (name ->
@@ -406,7 +409,7 @@ def _names(info: dict[str, Any]) -> list[str]:
     return [info['pick'], *[n for n in info['validation'] if n != info['pick']]]
 
 
-def _stream_meta(info: dict[str, Any], ck: Any, path: Path) -> dict[str, Any]:
+def _stream_meta(info: dict[str, Any], ck: Checkpoint, path: Path) -> dict[str, Any]:
     from .data import synth
     pick, sp = info['pick'], info['spec']
     hw = info['windows'][pick]['heldout_episode_windows']
@@ -441,7 +444,7 @@ def _stream_verdict(info: dict[str, Any]) -> str:
         f"{g['p50']:g} ms, p99 ≤ {g['p99']:g} ms)")
 
 
-def _stream_trained_on(info: dict[str, Any], ck: Any) -> str:
+def _stream_trained_on(info: dict[str, Any], ck: Checkpoint) -> str:
     from .data import synth
     sp, d = info['spec'], info['data']
     w = sp['windows']
@@ -483,7 +486,7 @@ def _stream_cost_line(info: dict[str, Any]) -> str:
             'size as before: the cost per decision does not depend on the training.')
 
 
-def slip_stream_card(info: dict[str, Any], ck: Any, path: Path, *, goal_ref: str) -> str:
+def slip_stream_card(info: dict[str, Any], ck: Checkpoint, path: Path, *, goal_ref: str) -> str:
     """The card of the streaming-matched slip model, picked on the validation stream.
 
     Args:
@@ -596,7 +599,7 @@ def early_verdicts(info: dict[str, Any]) -> tuple[list[str], list[str]]:
              for a, b, c, ok in rows], bad)
 
 
-def _early_meta(info: dict[str, Any], ck: Any, path: Path,
+def _early_meta(info: dict[str, Any], ck: Checkpoint, path: Path,
                 win: dict[str, Any]) -> dict[str, Any]:
     r = info['recipe']
     return {'task': 'slip', 'file': path.name, 'model': ck.model.config['name'],
@@ -613,7 +616,7 @@ def _early_meta(info: dict[str, Any], ck: Any, path: Path,
             'size_bytes': path.stat().st_size}
 
 
-def _early_bullets(info: dict[str, Any], ck: Any, win: dict[str, Any]) -> list[str]:
+def _early_bullets(info: dict[str, Any], ck: Checkpoint, win: dict[str, Any]) -> list[str]:
     r, pick = info['recipe'], info['pick']
     return [
         f"- **Task**: is the grasped object slipping? A `{r['model']}` "
@@ -675,7 +678,7 @@ def _early_tables(info: dict[str, Any]) -> list[str]:
         'windows): ' + (', '.join(bad) if bad else 'none of these corners') + '.', '']
 
 
-def slip_early_card(info: dict[str, Any], ck: Any, path: Path, win: dict[str, Any]) -> str:
+def slip_early_card(info: dict[str, Any], ck: Checkpoint, path: Path, win: dict[str, Any]) -> str:
     """The card of the early slip detector: what the model is, its training ranges,
     operating point, validation front, held-out and robustness numbers, and where it
     stops working.

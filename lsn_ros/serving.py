@@ -11,9 +11,10 @@ import os
 from typing import Any
 
 from lsn_ros import checkpoint as ckpt_mod
+from lsn_ros.checkpoint import Checkpoint
 from lsn_ros import resources
 from lsn_ros.data.binning import BinningConfig
-from lsn_ros.data.layout import neutouch
+from lsn_ros.data.layout import neutouch, SensorLayout
 from lsn_ros.engine import SLIP_CLASS_NAMES
 
 __all__ = ['DEFAULT_CHECKPOINTS', 'checkpoint_task', 'default_lag_ns', 'describe',
@@ -31,7 +32,8 @@ def resolve_checkpoint(path: str, task: str) -> str:
     return str(resources.default_model(DEFAULT_CHECKPOINTS[task]))
 
 
-def default_lag_ns(layout: Any, lag_s: float, binning: BinningConfig | None = None) -> int:
+def default_lag_ns(layout: SensorLayout | None, lag_s: float,
+                   binning: BinningConfig | None = None) -> int:
     """``lag_s`` (s) in ns; a negative value means automatic: for a multi-finger layout,
     whose fingers publish separate packets of the same span, one packet of 10 ms or one
     bin, whichever is longer (a finger's packet of one 20 ms bin would otherwise find half
@@ -44,7 +46,7 @@ def default_lag_ns(layout: Any, lag_s: float, binning: BinningConfig | None = No
     return max(10_000_000, bin_ns)
 
 
-def checkpoint_task(ck: Any) -> str:
+def checkpoint_task(ck: Checkpoint) -> str:
     """The task a loaded checkpoint was trained for: ``'objects'`` or ``'slip'``.
 
     ``lsn-ros train`` records it in ``provenance['task']``; checkpoints without it (e.g.
@@ -58,7 +60,7 @@ def checkpoint_task(ck: Any) -> str:
 
 
 def load_for_sensor(path: str, *, fingers: int = 0, bin_duration_s: float = 0.0,
-                    task: str | None = None) -> Any:
+                    task: str | None = None) -> Checkpoint:
     """Load a checkpoint for the configured sensor.
 
     Args:

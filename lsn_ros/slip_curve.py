@@ -15,9 +15,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 import os
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Sequence, TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .checkpoint import Checkpoint
+    from .data.layout import SensorLayout
+    from .engine import SlipEngine
 
 #: the default false-alarm budget: false alarms per stable window
 FALSE_ALARM_BUDGET = 0.01
@@ -113,9 +118,9 @@ class _NeverAlarm:
         pass
 
 
-def decision_traces(ck: Any, bag: str | os.PathLike, *, decision: str = 'stream',
+def decision_traces(ck: Checkpoint, bag: str | os.PathLike, *, decision: str = 'stream',
                     lag_s: float = -1.0, gap_reset_s: float = 0.2, slip_class: str = '',
-                    topic: str | None = None, layout: Any = None,
+                    topic: str | None = None, layout: SensorLayout | None = None,
                     group: int = 64) -> list[Trace]:
     """Replay ``bag`` through a :class:`~lsn_ros.engine.SlipEngine` deciding at every bin
     and return one :class:`Trace` per continuous stream (a stream restarts after a gap
@@ -190,11 +195,11 @@ def simulate_rises(traces: Iterable[Trace], point: OperatingPoint, *, window: in
     return rises
 
 
-def operating_curve(ck: Any, bags: Sequence[str | os.PathLike],
+def operating_curve(ck: Checkpoint, bags: Sequence[str | os.PathLike],
                     points: Sequence[OperatingPoint] | None = None, *,
                     decision: str = 'stream', lag_s: float = -1.0, gap_reset_s: float = 0.2,
                     topic: str | None = None, label_topic: str | None = None,
-                    layout: Any = None) -> list[dict[str, Any]]:
+                    layout: SensorLayout | None = None) -> list[dict[str, Any]]:
     """Judge every operating point on ``bags`` (episode bags, README "Bags").
 
     Returns:
@@ -347,7 +352,8 @@ def robustness_corners(ranges: Any = None, beyond: float = 0.5) -> dict[str, Any
     return out
 
 
-def robustness_table(ck: Any, point: OperatingPoint, *, corners: dict[str, Any] | None = None,
+def robustness_table(ck: Checkpoint, point: OperatingPoint, *,
+                     corners: dict[str, Any] | None = None,
                      per_class: int = 20, seed: int = 2, decision: str = 'stream',
                      work: str | os.PathLike | None = None) -> list[dict[str, Any]]:
     """The model at ``point`` on synthetic held-out streams of each sensor of ``corners``
@@ -445,7 +451,8 @@ def record_point(path: str | os.PathLike, decision: str, point: OperatingPoint) 
                     layout=ck.layout, location_order=ck.location_order, provenance=prov)
 
 
-def served_engine(ck: Any, *, lag_s: float = -1.0, gap_reset_s: float = 0.2) -> Any:
+def served_engine(ck: Checkpoint, *, lag_s: float = -1.0, gap_reset_s: float = 0.2
+                  ) -> SlipEngine:
     """The :class:`~lsn_ros.engine.SlipEngine` a slip_detector with default parameters
     serves ``ck`` with: its recorded operating point (:func:`checkpoint_point`), else
     stream decisions at the parameters' defaults (stride 10, debounce policy)."""

@@ -20,7 +20,7 @@ from pathlib import Path
 import platform
 import shutil
 import time
-from typing import Any, Sequence
+from typing import Any, Sequence, TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -28,6 +28,10 @@ import torch
 from . import slip_curve as sc
 from .default_models import make_portable, onset_window_set
 from .modelcard import slip_early_card
+
+if TYPE_CHECKING:
+    from .checkpoint import Checkpoint
+    from .data.binning import BinningConfig
 
 #: the recipe of the shipped detector (the script's defaults)
 RECIPE = {
@@ -49,7 +53,7 @@ BRIEF_KEYS = ('label', 'point', 'recall', 'detected', 'n_slip', 'false_alarms',
               'stable_windows', 'false_alarms_per_stable_window', 'latency_ms')
 
 
-def window_set(episodes: Sequence[Any], binning: Any, *, window: int, min_age: int,
+def window_set(episodes: Sequence[Any], binning: BinningConfig, *, window: int, min_age: int,
                seed: int, n_before: int, n_after: int, d_min: int, d_early: int) -> Any:
     """Training windows of ``episodes`` (:func:`lsn_ros.data.dataset.onset_windows`),
     classes ``['slip', 'stable']``: ``slip`` after a slip onset (``d >= d_min``),
@@ -102,7 +106,7 @@ def brief(row: dict[str, Any]) -> dict[str, Any]:
     return {k: row[k] for k in BRIEF_KEYS if k in row}
 
 
-def heldout_windows(ck: Any, r: dict[str, Any]) -> dict[str, Any]:
+def heldout_windows(ck: Checkpoint, r: dict[str, Any]) -> dict[str, Any]:
     """Window accuracy of ``ck`` on training-style windows of the held-out nominal seed
     (the card's ``heldout_synthetic_accuracy``): ``accuracy``, ``n``, ``slip_recall``,
     ``stable_called_slip``."""
@@ -128,7 +132,7 @@ def write_card(out_dir: Path, info: dict[str, Any]) -> None:
                                                      heldout_windows(ck, info['recipe'])))
 
 
-def _train(r: dict[str, Any], tr: Any, binning: Any, ckpt: Path,
+def _train(r: dict[str, Any], tr: Any, binning: BinningConfig, ckpt: Path,
            trained: Path | None) -> float:
     """Train recipe ``r`` on ``tr`` into ``ckpt`` (or copy ``trained``, a checkpoint of
     the same recipe); the training wall time (s; ``trained``'s recorded one)."""
@@ -145,7 +149,7 @@ def _train(r: dict[str, Any], tr: Any, binning: Any, ckpt: Path,
     return time.time() - t1
 
 
-def _pick(ck: Any, val: list[Path], r: dict[str, Any]
+def _pick(ck: Checkpoint, val: list[Path], r: dict[str, Any]
           ) -> tuple[list[dict[str, Any]], dict[str, Any], Any]:
     """The operating curve on the validation bags and its pick within :data:`GOAL`
     (else the best recall at any false-alarm rate): ``(rows, pick, point)``."""
@@ -164,7 +168,7 @@ def _stream_line(v: dict[str, Any]) -> str:
             f"{v['latency_ms']['p50']}/{v['latency_ms']['p99']}")
 
 
-def _judge(ck: Any, point: Any, val: list[Path], test: Path, r: dict[str, Any],
+def _judge(ck: Checkpoint, point: Any, val: list[Path], test: Path, r: dict[str, Any],
            work: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The pick on each validation bag alone (logged), on the held-out nominal bag and
     at every robustness corner of the held-out seed: ``(held, robust)``."""

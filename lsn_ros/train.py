@@ -54,7 +54,7 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Sequence, TYPE_CHECKING
 
 import torch
 from torch import Tensor
@@ -70,6 +70,10 @@ from .recipe import (LoopOptions, Swapped, add_recipe_flags, apply_train_options
                      autocast, ema_update, loop_options, make_optimizer, make_scheduler,
                      recipe_flags, resolve_precision, resolve_recipe)
 from .snn.base import TactileModel
+
+if TYPE_CHECKING:
+    from .data.binning import BinningConfig
+    from .data.layout import SensorLayout
 
 
 # --------------------------------------------------------------------------- loop
@@ -547,14 +551,15 @@ def _finish(state: _FitState, loop: _Loop) -> None:
 
 
 def train_from_bags(bags: Sequence[str | os.PathLike], *, model: str, out: str | os.PathLike,
-                    task: str = 'objects', binning: Any = None, topic: str | None = None,
+                    task: str = 'objects', binning: BinningConfig | None = None,
+                    topic: str | None = None,
                     model_kwargs: dict[str, Any] | None = None, seed: int = 0,
                     epochs: int | None = None, batch_size: int | None = None,
                     lr: float | None = None, recipe: dict[str, Any] | None = None,
                     val_frac: float = 0.0, device: str | None = 'cpu',
                     progress: bool = False, resume: bool = False,
                     stop_after: int | None = None, cache_dir: str | None = None,
-                    dataset: Any = None, layout: Any = None,
+                    dataset: Any = None, layout: SensorLayout | None = None,
                     bag_options: dict[str, Any] | None = None,
                     log_dir: str | os.PathLike | None = None, log: Any = None) -> Path:
     """Train registry model ``model`` on ``bags`` and write checkpoint ``out``.

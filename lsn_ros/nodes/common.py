@@ -19,7 +19,7 @@ import os
 import sys
 import threading
 import time
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Any, Callable, NamedTuple, Sequence, TypeVar
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from msg_adapters.events import empty_events
@@ -212,7 +212,10 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
     return values
 
 
-def config_from(cls: type, values: dict[str, Any]) -> Any:
+_Config = TypeVar('_Config')
+
+
+def config_from(cls: type[_Config], values: dict[str, Any]) -> _Config:
     """Build the frozen config dataclass ``cls`` from parameter values (same names)."""
     return cls(**{f.name: values[f.name] for f in fields(cls) if f.name in values})
 
