@@ -65,8 +65,8 @@ def test_validation_picks_time_chunks_when_only_timing_separates_the_classes():
 def test_anchor_crossval_json_schema_and_checkpoint(tmp_path, capsys):
     from lsn_ros.checkpoint import load_checkpoint
     from lsn_ros.cli import main
-    from test_train import _write_tsg
-    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
+    from helpers.train_tiny_model import write_tsg
+    folder = write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
     out, ck = tmp_path / 'cv.json', tmp_path / 'a.pt'
     assert main(['crossval', '--tactilesgnet', str(folder), '--model', 'anchor',
                  '--splits', '3', '--json', str(out), '--save-ckpt', str(ck)]) == 0
@@ -116,8 +116,8 @@ def test_class_subset_and_train_per_class(tmp_path):
     assert np.bincount(ds.labels[idx]).tolist() == [2, 2, 2]
     assert np.array_equal(idx, per_class_subset(ds.labels, 2, seed=0))
     from lsn_ros.cli import main
-    from test_train import _write_tsg
-    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
+    from helpers.train_tiny_model import write_tsg
+    folder = write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
     out = tmp_path / 'cv.json'
     assert main(['crossval', '--tactilesgnet', str(folder), '--model', 'anchor',
                  '--class-subset', '0', '2', '--train-per-class', '5', '--splits', '2',
@@ -131,9 +131,9 @@ def test_class_subset_and_train_per_class(tmp_path):
 def test_train_cli_fits_the_anchor_without_epochs(tmp_path):
     from lsn_ros.checkpoint import load_checkpoint
     from lsn_ros.cli import main
-    from test_train import _write_tsg
+    from helpers.train_tiny_model import write_tsg
     ds = make_tensor_set(n_per_class=10)
-    folder = _write_tsg(tmp_path / 'tsg', ds)
+    folder = write_tsg(tmp_path / 'tsg', ds)
     out = tmp_path / 'a.pt'
     assert main(['train', '--tactilesgnet', str(folder), '--model', 'anchor', '--out',
                  str(out), '--no-progress']) == 0

@@ -110,9 +110,8 @@ def test_compare_cli_prints_the_table_writes_json_and_refuses_in_one_line(tmp_pa
 
 def test_crossval_compare_to_prints_the_paired_table_and_refuses_other_seeds(tmp_path,
                                                                              capsys):
-    from test_train import _write_tsg
-    from helpers.train_tiny_model import make_tensor_set
-    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
+    from helpers.train_tiny_model import make_tensor_set, write_tsg
+    folder = write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
     base = tmp_path / 'anchor.json'
     args = ['crossval', '--tactilesgnet', str(folder), '--model', 'anchor', '--splits', '2',
             '--model-arg', 'n_chunks=1', '--model-arg', 'log=false']  # a 4-point grid

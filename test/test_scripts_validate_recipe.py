@@ -8,8 +8,7 @@ import pytest
 import torch
 
 from helpers.scripts import load_script
-from test_train import _write_tsg
-from helpers.train_tiny_model import make_tensor_set
+from helpers.train_tiny_model import make_tensor_set, write_tsg
 
 
 @pytest.fixture(scope='module')
@@ -22,7 +21,7 @@ def test_select_val_keeps_the_inner_pick_and_scores_it_on_the_outer_part(script,
     g = torch.Generator().manual_seed(0)
     flip = torch.rand(len(ds), generator=g) < 0.35      # label noise: curves that move
     ds.y[flip] = torch.randint(0, 3, (int(flip.sum()),), generator=g)
-    folder = _write_tsg(tmp_path / 'tsg', ds)
+    folder = write_tsg(tmp_path / 'tsg', ds)
     out = tmp_path / 'rec.json'
     assert script.main(['--tactilesgnet', str(folder), '--dataset', 'tiny', '--model',
                         'test_tiny', '--tag', 'selectval', '--select', 'val', '--epochs', '12',
@@ -41,7 +40,7 @@ def test_select_val_keeps_the_inner_pick_and_scores_it_on_the_outer_part(script,
 
 
 def test_select_val_and_an_ensemble_are_refused_together(script, tmp_path):
-    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
+    folder = write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
     with pytest.raises(SystemExit) as e:
         script.main(['--tactilesgnet', str(folder), '--dataset', 'tiny', '--model',
                      'test_tiny', '--tag', 'x', '--select', 'val', '--ensemble-seeds', '0',

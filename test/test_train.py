@@ -20,7 +20,7 @@ import torch
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from helpers.train_tiny_model import make_tensor_set, TinyRate  # noqa: E402
+from helpers.train_tiny_model import make_tensor_set, TinyRate, write_tsg  # noqa: E402
 
 from lsn_ros import checkpoint as ckpt_mod  # noqa: E402
 from lsn_ros.checkpoint import (CheckpointError, CheckpointMismatch,  # noqa: E402
@@ -44,15 +44,6 @@ def _binning(t=T, n=L):
 def _model(seed=0):
     torch.manual_seed(seed)
     return TinyRate(n_locations=L, n_channels=C, n_steps=T, n_classes=K)
-
-
-def _write_tsg(folder: Path, ds) -> Path:
-    """Write a TensorSet as a TactileSGNet release folder (sample_<i>_label_<k>.npy)."""
-    folder.mkdir(parents=True)
-    for i in range(len(ds)):
-        np.save(folder / f'sample_{i}_label_{int(ds.y[i])}.npy',
-                ds.x[i].numpy().astype(np.float32))
-    return folder
 
 
 def test_checkpoint_round_trip_self_describing(tmp_path):
@@ -164,7 +155,7 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 def test_train_cli_resume_from_state_file(tmp_path):
     from lsn_ros.cli import main
-    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=6))
+    folder = write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=6))
     a, b = tmp_path / 'a.pt', tmp_path / 'b.pt'
     common = ['--tactilesgnet', str(folder), '--model', 'test_tiny', '--no-progress',
               '--epochs', '4', '--seed', '2']
@@ -185,7 +176,7 @@ def test_train_cli_resume_from_state_file(tmp_path):
 def test_crossval_json_schema(tmp_path, capsys):
     from lsn_ros.cli import main
     from lsn_ros.crossval import REQUIRED_KEYS
-    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
+    folder = write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
     out = tmp_path / 'cv.json'
     assert main(['crossval', '--tactilesgnet', str(folder), '--model', 'test_tiny',
                  '--splits', '3', '--epochs', '3', '--json', str(out)]) == 0
@@ -225,7 +216,7 @@ def _free_port() -> int:
 
 def test_torchrun_two_cpu_processes_match_one(tmp_path):
     """torchrun --nproc_per_node 2 (gloo, loopback) trains the same model as 1 process."""
-    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=8))
+    folder = write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=8))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(HERE), str(HERE.parent), os.environ.get('PYTHONPATH', '')]),
         GLOO_SOCKET_IFNAME='lo', OMP_NUM_THREADS='1', MASTER_ADDR='127.0.0.1')
@@ -288,7 +279,7 @@ def test_crossval_checkpoint_eval_heldout(tmp_path):
     it and reproduces the round's reported accuracy."""
     from lsn_ros.cli import main
     ds = make_tensor_set(n_per_class=10)
-    folder = _write_tsg(tmp_path / 'tsg', ds)
+    folder = write_tsg(tmp_path / 'tsg', ds)
     cv, ck, ev = tmp_path / 'cv.json', tmp_path / 'r.pt', tmp_path / 'ev.json'
     assert main(['crossval', '--tactilesgnet', str(folder), '--model', 'test_tiny',
                  '--splits', '2', '--epochs', '2', '--json', str(cv),
@@ -582,7 +573,7 @@ def test_crossval_jobs_equals_the_serial_run(tmp_path, capsys):
     from lsn_ros.cli import main
     from lsn_ros.checkpoint import read_raw
     from lsn_ros.crossval import job_plan
-    folder = _write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
+    folder = write_tsg(tmp_path / 'tsg', make_tensor_set(n_per_class=10))
     base = ['crossval', '--tactilesgnet', str(folder), '--model', 'test_tiny', '--plugin',
             'helpers.train_tiny_model', '--splits', '3', '--epochs', '2']
     one, two, ck = tmp_path / 'one.json', tmp_path / 'two.json', tmp_path / 'last.pt'

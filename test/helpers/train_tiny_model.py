@@ -6,6 +6,9 @@ time-weighted running output (eq. 21 style) so evaluation sees every decision ki
 """
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import torch
 from torch import nn
 
@@ -64,3 +67,12 @@ def make_tensor_set(n_per_class=12, n_classes=3, L=6, C=2, T=10, seed=0):
             ys.append(k)
     return TensorSet(torch.stack(xs), torch.tensor(ys),
                      classes=[f'obj{k}' for k in range(n_classes)])
+
+
+def write_tsg(folder: Path, ds) -> Path:
+    """Write a TensorSet as a TactileSGNet release folder (sample_<i>_label_<k>.npy)."""
+    folder.mkdir(parents=True)
+    for i in range(len(ds)):
+        np.save(folder / f'sample_{i}_label_{int(ds.y[i])}.npy',
+                ds.x[i].numpy().astype(np.float32))
+    return folder

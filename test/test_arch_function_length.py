@@ -1,5 +1,5 @@
-"""No function of the package sources (lsn_ros/, msg_adapters/) is longer than
-``MAX_LINES`` lines of body, so each reads as one named step."""
+"""Architecture: no function of the package sources (lsn_ros/, msg_adapters/) is longer
+than ``MAX_LINES`` lines of body, so each reads as one named step."""
 from __future__ import annotations
 
 import ast
