@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import pytest
 
-from _lint import ROOT
+from helpers.lint import ROOT
 
 pytestmark = pytest.mark.linter
 

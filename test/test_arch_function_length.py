@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import pytest
 
-from _lint import ROOT
+from helpers.lint import ROOT
 
 pytestmark = pytest.mark.linter
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from _lint import CONFIG, ROOT, TARGETS, report, run_linter
+from helpers.lint import CONFIG, ROOT, TARGETS, report, run_linter
 
 pytestmark = pytest.mark.linter
 

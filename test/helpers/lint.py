@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / 'setup.cfg'
 # Every Python source of the package, its tests, scripts and launch files.
 TARGETS = ('lsn_ros', 'msg_adapters', 'test', 'scripts', 'launch', 'setup.py')
