@@ -27,20 +27,8 @@ PACKAGES = ('lsn_ros', 'msg_adapters')
 #: ``binning``, ``merged_binning``, ``config``, ``cfg``, ``config_from``, ...
 TYPED_WORDS = frozenset({'layout', 'ck', 'ckpt', 'checkpoint', 'binning', 'config', 'cfg'})
 
-#: ``(file, kind, name)`` findings left ``Any`` on purpose. The node modules import at
-#: module level only the modules ``test_arch_imports.NODE_IMPORTS`` names, and that checker
-#: counts an ``if TYPE_CHECKING:`` import as one, so ``SensorLayout`` (``lsn_ros.data``:
-#: inside functions only) and ``Checkpoint`` (model code) cannot be named there yet.
-KNOWN_ANY = frozenset({
-    ('lsn_ros/nodes/common.py', 'parameter', 'sensor_layout(ck_layout)'),
-    ('lsn_ros/nodes/common.py', 'return', 'sensor_layout()'),
-    ('lsn_ros/nodes/common.py', 'parameter', 'start_io(layout)'),
-    ('lsn_ros/nodes/common.py', 'parameter', 'prepare_input(layout)'),
-    ('lsn_ros/nodes/common.py', 'parameter', 'subscribe_input(layout)'),
-    ('lsn_ros/nodes/common.py', 'parameter', 'make_event_decoder(layout)'),
-    ('lsn_ros/nodes/managed.py', 'attribute', '_layout'),
-    ('lsn_ros/nodes/slip_detector.py', 'parameter', '_use_recorded_point(ck)'),
-})
+#: ``(file, kind, name)`` findings left ``Any`` on purpose (none).
+KNOWN_ANY: frozenset[tuple[str, str, str]] = frozenset()
 
 
 class Finding(NamedTuple):

@@ -53,16 +53,22 @@ def module_files(root: Path, packages: tuple[str, ...] = PACKAGES) -> dict[str, 
 
 
 def import_statements(tree: ast.Module, module_level: bool = False) -> list[ast.stmt]:
-    """Every ``import`` / ``from ... import`` of ``tree``; with ``module_level`` only those
-    Python runs on import (not inside a ``def`` or ``lambda`` body)."""
-    if not module_level:
-        return [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
+    """Every ``import`` / ``from ... import`` of ``tree`` Python may run (not the body of an
+    ``if TYPE_CHECKING:``, which only type checkers read); with ``module_level`` only
+    those it runs on import (not inside a ``def`` or ``lambda`` body)."""
+    def typing_only(n: ast.AST) -> bool:
+        t = n.test if isinstance(n, ast.If) else None
+        return (isinstance(t, ast.Name) and t.id == 'TYPE_CHECKING') or (
+            isinstance(t, ast.Attribute) and t.attr == 'TYPE_CHECKING')
     out, todo = [], list(tree.body)
     while todo:
         node = todo.pop()
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             out.append(node)
-        elif not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+        elif typing_only(node):
+            todo.extend(node.orelse)
+        elif not (module_level and isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef,
+                                                     ast.Lambda))):
             todo.extend(ast.iter_child_nodes(node))
     return out
 

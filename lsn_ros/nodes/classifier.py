@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
@@ -36,6 +36,9 @@ from lsn_ros import engine as eng
 from lsn_ros.serving import default_lag_ns, describe, load_for_sensor, resolve_checkpoint
 from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, main_for, \
     output_qos, sensor_params
+
+if TYPE_CHECKING:
+    from lsn_ros.data.layout import SensorLayout
 
 PARAMS = (
     *sensor_params('objects.pt', 'object-classifier'),
@@ -83,7 +86,7 @@ class ClassifierNode(EventNode):
         super().__init__(self.NODE_NAME, self.PARAMS, **kwargs)
         self.bring_up()
 
-    def load_model(self) -> Any:
+    def load_model(self) -> SensorLayout | None:
         """Load and check the checkpoint and build the engine; return the sensor layout.
 
         Raises:

@@ -19,7 +19,7 @@ import os
 import sys
 import threading
 import time
-from typing import Any, Callable, NamedTuple, Sequence, TypeVar
+from typing import Any, Callable, NamedTuple, Sequence, TYPE_CHECKING, TypeVar
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from msg_adapters.events import empty_events
@@ -42,6 +42,9 @@ from std_msgs.msg import Float32MultiArray
 from lsn_ros.ingest import (Intake, RunBuilder, SequenceTracker, StampGuard,
                             pointcloud2_reader, serialized_size)
 from lsn_ros.plumbing import DropOldestQueue, EngineError, LatencyStats
+
+if TYPE_CHECKING:
+    from lsn_ros.data.layout import SensorLayout
 
 # No torch here (test/test_plumbing.py): the model nodes import lsn_ros.engine
 # themselves, so that replay, which shares this module, starts without torch.
@@ -363,7 +366,8 @@ class EventNode(Node):
                                                  lambda: self.done.set_result(True))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-    def sensor_layout(self, ck_layout: Any, path: str) -> Any:
+    def sensor_layout(self, ck_layout: SensorLayout | None, path: str
+                      ) -> SensorLayout | None:
         """The sensor layout to serve: the ``layout`` parameter's, or, when it is empty,
         the checkpoint's.
 
@@ -400,7 +404,7 @@ class EventNode(Node):
         self.track_input()
         self.announce()
 
-    def load_model(self) -> Any:
+    def load_model(self) -> SensorLayout | None:
         """Subclasses: load and check the checkpoint, build ``self.engine``; return the
         sensor layout. Raises :class:`StartupError` (one line) when it is refused."""
         raise NotImplementedError  # pragma: no cover
@@ -413,7 +417,7 @@ class EventNode(Node):
         """Subclasses: log what is served, publish an initial state."""
 
     # ---- to be called by subclasses once their engine exists
-    def start_io(self, layout: Any) -> None:
+    def start_io(self, layout: SensorLayout) -> None:
         """Create the input subscription, diagnostics and the worker thread
         (:meth:`prepare_input`, :meth:`subscribe_input`, :meth:`start_diagnostics`,
         :meth:`start_worker`).
@@ -429,7 +433,7 @@ class EventNode(Node):
         self.start_diagnostics()
         self.start_worker()
 
-    def prepare_input(self, layout: Any) -> None:
+    def prepare_input(self, layout: SensorLayout) -> None:
         """The input path's state for ``self.engine`` and the sensor ``layout``: a fresh
         :meth:`_reset_input_path` whose stamp check allows the engine's lag plus one bin
         behind the stream (no ROS entity)."""
@@ -465,7 +469,7 @@ class EventNode(Node):
         finally:
             self._engine_s += time.perf_counter() - t
 
-    def subscribe_input(self, layout: Any) -> None:
+    def subscribe_input(self, layout: SensorLayout) -> None:
         """Create the input subscription (``tactile/events`` or ``tactile/frames``, by
         ``input_type``) and its decoder; packets flow from here on."""
         qos = input_qos(self.values['input_reliable'], self.values['input_depth'])
@@ -1064,7 +1068,7 @@ def _no_decoder(msg: Any) -> np.ndarray:
     raise RuntimeError('no input subscription')
 
 
-def make_event_decoder(layout: Any, finger_frames: Sequence[str] | None = None,
+def make_event_decoder(layout: SensorLayout | None, finger_frames: Sequence[str] | None = None,
                        global_frames: Sequence[str] | None = None
                        ) -> Callable[[Any], np.ndarray]:
     """PointCloud2 -> events in the layout's global locations: the offline reader's rule

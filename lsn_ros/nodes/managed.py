@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import gc
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
@@ -39,6 +39,9 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from lsn_ros.nodes.classifier import ClassifierNode
 from lsn_ros.nodes.common import EventNode, STARTUP_ERRORS, main_for, one_line
 from lsn_ros.nodes.slip_detector import SlipDetectorNode
+
+if TYPE_CHECKING:
+    from lsn_ros.data.layout import SensorLayout
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -61,7 +64,7 @@ class ManagedMixin(LifecycleNodeMixin):
         LifecycleNodeMixin.__init__(self)
         self.engine: Any = None
         self.configure_error = ''
-        self._layout: Any = None
+        self._layout: SensorLayout | None = None
         self.start_diagnostics()
         self._baseline = self._entities()
 

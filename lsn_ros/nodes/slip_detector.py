@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 from std_msgs.msg import Bool, Float32, Header
@@ -41,6 +41,10 @@ from lsn_ros.serving import default_lag_ns, describe, load_for_sensor, resolve_c
 from lsn_ros.slip_curve import OperatingPoint, checkpoint_point
 from lsn_ros.nodes.common import EventNode, Param, StartupError, config_from, \
     latched_qos, main_for, output_qos, sensor_params
+
+if TYPE_CHECKING:
+    from lsn_ros.checkpoint import Checkpoint
+    from lsn_ros.data.layout import SensorLayout
 
 PARAMS = (
     *sensor_params('slip.pt', 'slip'),
@@ -127,7 +131,7 @@ class SlipDetectorNode(EventNode):
         super().__init__(self.NODE_NAME, self.PARAMS, **kwargs)
         self.bring_up()
 
-    def load_model(self) -> Any:
+    def load_model(self) -> SensorLayout | None:
         """Check the decision parameters, load and check the checkpoint and build the
         engine; return the sensor layout.
 
@@ -175,7 +179,7 @@ class SlipDetectorNode(EventNode):
     POINT_PARAMS = ('decision', 'stride', 'policy', 'on_threshold', 'off_threshold',
                     'debounce', 'cusum_drift', 'cusum_threshold')
 
-    def _use_recorded_point(self, ck: Any, path: str) -> None:
+    def _use_recorded_point(self, ck: Checkpoint, path: str) -> None:
         """With ``operating_point:=checkpoint``, take the checkpoint's recorded decision
         policy (if any) instead of the parameters of :data:`POINT_PARAMS`, unless one of
         those is set to other than its default (the user chose a policy)."""
