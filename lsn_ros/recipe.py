@@ -213,9 +213,8 @@ def resolve_precision(recipe: dict[str, Any], device: torch.device | str = 'cpu'
 def _fusable(params: list[torch.nn.Parameter]) -> bool:
     """True when torch's fused Adam kernel can update every parameter (floating point, on
     CPU or CUDA, all on one device). One kernel per step instead of ~10 ``foreach`` passes
-    over the weights: Adam's step is 3.6x cheaper on Hybrid_LIF_GNN (17 -> 4.7 ms of a
-    ~190 ms training step, one CPU thread); the update equals the ``foreach`` one to
-    rounding (~3e-8 after 20 steps)."""
+    over the weights; the update equals the ``foreach`` one to rounding (~3e-8 after 20
+    steps)."""
     devs = {p.device for p in params}
     return (len(devs) == 1 and next(iter(devs)).type in ('cpu', 'cuda')
             and all(p.dtype.is_floating_point for p in params))

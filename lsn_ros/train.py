@@ -198,9 +198,9 @@ def keep_freed_memory() -> bool:
     A CPU training step allocates and frees tensors of 10-30 MB (a layer's currents,
     potentials and spikes over all steps). glibc serves those with fresh ``mmap`` pages
     and trims them back, so every step pays ~15 k page faults; with the mmap threshold at
-    32 MB (glibc's ceiling) and no trimming, they are reused: Hybrid_LIF_GNN's bf16 step
-    measured 76-83 ms vs 92-97 ms (2-core CPU, batch 8, T = 250). The process keeps its
-    peak heap until it exits, which a training process reaches every step anyway.
+    32 MB (glibc's ceiling) and no trimming, they are reused, without the page faults.
+    The process keeps its peak heap until it exits, which a training process reaches
+    every step anyway.
 
     Returns:
         True when the settings were applied (now or earlier in this process).
@@ -302,9 +302,8 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
     bar = _progress_bar(state, loop, len(tr)) if progress and info.main else None
     # denormal floats (below 1.2e-38) flushed to zero while training on CPU: a trained SRM
     # model's refractory states decay through the denormal range after every spike, and
-    # each such operation costs ~100 cycles: its training step measured 2.3x slower
-    # (10.3 vs 4.4 ms, Hybrid_SRM_FC hidden 32, batch 8). Values that small change
-    # nothing a threshold or a gradient step can see.
+    # each such operation costs ~100 cycles, which dominates its training step. Values
+    # that small change nothing a threshold or a gradient step can see.
     flushed = loop.device.type == 'cpu' and torch.set_flush_denormal(True)
     try:
         for n_done, epoch in enumerate(range(state.start_epoch, loop.opts.epochs)):
@@ -531,9 +530,9 @@ def _validate(state: _FitState, loop: _Loop, epoch: int, row: dict[str, Any],
             weights = state.ema if state.ema is not None else state.model.state_dict()
             state.best_state = {k: v.detach().cpu().clone() for k, v in weights.items()}
     if te is not None:
-        # only logged, never a decision: at the training passes' precision (a bf16 pass
-        # of Hybrid_LIF_GNN runs 2.5x faster than fp32 on a CPU with bf16 matmul units);
-        # validation, which picks weights, and the final evaluation stay fp32
+        # only logged, never a decision: at the training passes' precision (bf16 is the
+        # faster pass for Hybrid_LIF_GNN on a CPU with bf16 matmul units); validation,
+        # which picks weights, and the final evaluation stay fp32
         row['test_acc'] = acc(te, loop.opts.precision)
 
 

@@ -347,7 +347,7 @@ class EventNode(Node):
         # A node driven by a control topic (classifier, grasp_mode:=topic) keeps packets
         # and grasp_active in ONE queue: deciding inline slows the executor's intake, and
         # a grasp_active False taken before the last packets of its grasp would cut the
-        # window short (measured: 152 instead of 164 decisions for 4 replayed grasps).
+        # window short (the grasp's last decisions would be lost).
         self._inline = bool(self.values['inline_decisions']) and \
             self.values.get('grasp_mode') != 'topic'
         self._inline_max_behind = float(self.values['inline_max_behind_s'])

@@ -135,8 +135,8 @@ class LIFGNN(TactileModel):
     SPIKING: ClassVar[bool] = True
     TRAIN_DEFAULTS = LIF_GNN_TRAIN_DEFAULTS
     #: one sample's layer tensors hold ~2.5 M values (T·L·64 per conv layer), so beyond 8
-    #: samples a forward pass streams through memory instead of cache: 144 Objects-v0
-    #: samples took 0.95 s at 8 per pass and 1.34 s at 64 (one thread; same results)
+    #: samples a forward pass streams through memory instead of cache (the results do
+    #: not depend on the batch size)
     EVAL_BATCH_SIZE = 8
     #: training-time options set by the recipe (lsn_ros.train.fit: ``dropout``,
     #: ``label_smoothing``); not part of the config: they do not change the eval model

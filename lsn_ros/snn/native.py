@@ -58,8 +58,8 @@ _SRC = Path(__file__).with_name('_kernels.c')
 #: sidecar's ``source_sha256``
 _SOURCES = (_SRC, _SRC.with_name('_kernels_body.h'))
 _FLAGS = ['-O3', '-ffp-contract=off', '-fno-fast-math', '-shared', '-fPIC']
-# tuned for this CPU's vector units (AVX2 / AVX-512 here: the bf16 LIF backward runs 2.5x
-# faster than with the baseline SSE2); still no contraction or reassociation, so results are
+# tuned for this CPU's vector units (AVX2 / AVX-512 where present, instead of the baseline
+# SSE2); still no contraction or reassociation, so results are
 # bitwise those of the portable build (tested). LSN_ROS_NATIVE_ARCH=0, or a compiler that
 # refuses the flag, gives the portable build. The cache key names the CPU.
 _ARCH_FLAGS = ['-march=native']

@@ -195,7 +195,7 @@ def lif_step(i: Tensor, state: LIFState | None, p: LIFParameters = LIFParameters
 class _serial:
     """Run the sequential membrane loops on one intra-op thread: they are many small
     element-wise kernels, where waking worker threads per kernel costs more than it
-    saves (10x slower on a loaded 2-core machine). Restores the thread count after."""
+    saves, most of all on a loaded machine. Restores the thread count after."""
 
     def __enter__(self) -> None:
         self.n = torch.get_num_threads()
@@ -301,11 +301,10 @@ class _LIFSeqX(torch.autograd.Function):
       (:func:`native.ckpt_interval`, 15 for long sequences) and saves its input currents;
       the backward recomputes each segment of ``m`` steps, a column block at a time, in
       an L2-sized scratch (bitwise the forward's potentials) before the segment's reverse
-      sweep. Under bf16 the forward moves 4 instead of 8 bytes per value (a conv layer's
-      LIF forward 4.1 -> 2.1 ms in a training step; the backward, which now recomputes,
-      takes as long as before), and the layer holds 16-bit currents instead of 32-bit
-      potentials until the backward. Without autograd no checkpoint is kept: one row of
-      potentials, the returned state.
+      sweep. Under bf16 the forward moves 4 instead of 8 bytes per value, and the layer
+      holds 16-bit currents instead of 32-bit potentials until the backward, which
+      recomputes the potentials from them. Without autograd no checkpoint is kept: one
+      row of potentials, the returned state.
 
     Returns ``(z_seq, v_last)``: the spikes and the last visited step's potential.
     """

@@ -281,8 +281,8 @@ class SRMFCBase(TactileModel):
         :func:`srm.srm_step` (the form the streamer runs) and each linear map over its
         nonzero inputs in ascending order, a sample at a time: a sample's scores do not
         depend on its batch. :meth:`forward` computes the PSP as a Toeplitz matmul
-        instead, so float rounding may differ at a threshold (measured on 2 560 random
-        windows of the shipped slip model: 2 scores differed by half a spike count).
+        instead, so float rounding may differ at a threshold: a potential within
+        rounding of it can fire in one and not the other.
         Otherwise: the base class's ``running_output(self(x), T)``.
         """
         torch_score = super().window_scorer()
@@ -514,10 +514,9 @@ class HybridSRMFC(SRMFCBase):
     Defaults chosen on validation splits of two datasets (docs/results.md
     "Validation evidence"): the reference's recipe (``SRM_TRAIN_DEFAULTS``) plus input
     augmentation, spike drop 0.1 and a time shift of up to ±5 bins; hidden layers of 128
-    instead of the reference's 32 (with the augmentation on: final validation accuracy +2
-    samples of 108 on Objects-v0 and +3 of 54 on its hard-18 half, last-5-epoch mean +3.2
-    and +3). The reference's model and recipe: ``--model-arg hidden=32 --spike-drop 0
-    --time-shift 0``.
+    instead of the reference's 32 (with the augmentation on, higher final and last-5-epoch
+    validation accuracy on both datasets). The reference's model and recipe:
+    ``--model-arg hidden=32 --spike-drop 0 --time-shift 0``.
     """
 
     TRAIN_DEFAULTS: ClassVar[dict[str, Any]] = {**SRM_TRAIN_DEFAULTS, 'spike_drop': 0.1,

@@ -95,7 +95,7 @@ class DenseTAGConv(nn.Module):
         (``[W | b] [h; 1]``): one matmul writes the output, with no broadcast pass of the
         bias before it, and the bias gradient comes out of the weight-gradient matmul, with
         no column-sum pass over the output gradient. These are two of the few passes over
-        a layer's ~5 M outputs (a Hybrid_LIF_GNN bf16 step 4 % faster); the sum is
+        a layer's ~5 M outputs that a training step makes; the sum is
         ``W h + b`` up to rounding (its gradients equal torch_geometric's to 1e-12
         in float64, tested)."""
         if x.shape[-2:] != (self.n_nodes, self.in_channels):
