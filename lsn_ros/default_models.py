@@ -113,7 +113,7 @@ OBJECTS_SELECT: dict = {
             'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'spike_drop': 0.1,
                        'time_shift': 5}},
         # Hybrid_LIF_GNN with its full default recipe (Adam amsgrad lr 1e-3, 50 epochs);
-        # its per-bin live step is 1.0-1.7 ms at p50 (quiet machine), under max_step_ms
+        # its per-bin live step stays under max_step_ms (models/objects.md lists it)
         'hybrid_lif_gnn, default recipe': {
             'model': 'hybrid_lif_gnn', 'model_kwargs': {}, 'epochs': 50, 'recipe': {}},
         'hybrid_lif_gnn, default recipe, stacked fingers': {

@@ -1,7 +1,8 @@
 """``lsn-ros bench <name>``: benchmarks that print speed ratios against naive references.
 
 Each benchmark is a module ``lsn_ros.bench.<name>`` with ``add_arguments`` and ``run``.
-Run them on a quiet machine: one concurrent job on 2 cores can slow a step 12x.
+Run them on a quiet machine: one concurrent job on 2 cores can slow a step many times
+over.
 """
 from __future__ import annotations
 
