@@ -1,0 +1,66 @@
+"""``scripts/paired_validation.py``: per-round validation accuracies of ``crossval --select
+val`` records paired with the baseline setting and the anchor on the same carve."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from helpers.scripts import load_script
+
+
+@pytest.fixture(scope='module')
+def script():
+    return load_script('paired_validation')
+
+
+SPLIT = {'dataset': 'tiny', 'n_samples': 90, 'n_classes': 3, 'class_subset': None,
+         'train_per_class': None, 'splits': 5, 'test_frac': 0.2, 'seed': 0}
+
+
+def _model(curves, **kw):
+    return {**SPLIT, 'model': 'm', 'select': 'val', 'val_frac': 0.2, 'epochs': len(curves[0]),
+            'recipe': {'precision': 'fp32'}, 'model_kwargs': {},
+            'rounds': [{'round': r, 'n_val': 10} for r in range(len(curves))],
+            'histories': [[{'val_acc': v, 'test_acc': 0.0} for v in c] for c in curves], **kw}
+
+
+def _anchor(vals):
+    return {**SPLIT, 'model': 'anchor', 'select': 'val', 'val_frac': 0.2,
+            'rounds': [{'round': r, 'anchor': {'n_val': 10, 'val_accuracy': v,
+                                               'chosen': {'n_chunks': 5}}}
+                       for r, v in enumerate(vals)]}
+
+
+def test_pairs_final_and_last5_with_the_baseline_and_the_anchor(script, tmp_path):
+    base = _model([[0.5] * 5 + [0.8], [0.6] * 6, [0.7] * 6])
+    lever = _model([[0.9] * 6, [0.6] * 6, [0.5] * 5 + [0.8]], merge_bins=5)
+    anchor = _anchor([0.8, 0.7, 0.6, 0.9])  # an extra anchor round is unused
+    s = script.summarise([('base', base), ('lever', lever)], [('anc', anchor)])
+    b, lv = s['settings']
+    assert lv['merge_bins'] == 5 and b['merge_bins'] == 1
+    assert lv['final_vs_baseline']['diffs'] == pytest.approx([10.0, 0.0, 10.0])
+    assert lv['final_vs_anchor']['diffs'] == pytest.approx([10.0, -10.0, 20.0])
+    assert b['last5_vs_anchor']['diffs'] == pytest.approx([-24.0, -10.0, 10.0])
+    assert lv['last5_vs_baseline']['diffs'] == pytest.approx([34.0, 0.0, -14.0])
+    p = lv['final_vs_baseline']
+    assert p['mean'] == pytest.approx(20 / 3) and p['t_low'] < p['mean'] < p['t_high']
+    assert (p['wins'], p['ties'], p['losses']) == (2, 1, 0)
+    out = tmp_path / 's.json'
+    files = []
+    for name, rec in (('b.json', base), ('l.json', lever), ('a.json', anchor)):
+        files.append(tmp_path / name)
+        files[-1].write_text(json.dumps(rec))
+    assert script.main([str(files[0]), str(files[1]), '--anchor', str(files[2]),
+                        '--json', str(out)]) == 0
+    assert json.loads(out.read_text())['settings'][1]['file'] == 'l.json'
+
+
+def test_refuses_rounds_that_do_not_pair(script):
+    base = _model([[0.5] * 6])
+    with pytest.raises(ValueError, match='same validation carve'):
+        script.summarise([('b', base)], [('a', {**_anchor([0.5]), 'seed': 1})])
+    with pytest.raises(ValueError, match='same validation carve'):
+        script.summarise([('b', base)], [('a', {**_anchor([0.5]), 'val_frac': 0.1})])
+    with pytest.raises(ValueError, match='not a crossval --select val'):
+        script.summarise([('b', {**base, 'select': 'final'})], [('a', _anchor([0.5]))])
