@@ -680,7 +680,7 @@ class EventNode(Node):
                 effect in PUBLISH order with the event packets: it waits (at most
                 ``control_sync_s``) until a packet published after it is taken, so a
                 ``grasp_active`` False that overtook the last packets of its grasp on
-                another topic no longer cuts the window short.
+                another topic does not cut the window short.
         """
         self._queue.put(QueueItem(_CONTROL, time.perf_counter(), what, int(source_ns), None))
         self._kick.set()
