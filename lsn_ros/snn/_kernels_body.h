@@ -115,72 +115,78 @@ void LSN_FN(lsn_srm_fc_scan)(const T *i1, const int64_t *order, const T *w2, T *
     }
 }
 
+/* dst (h values) = the sum, over m < n in ascending order, of x[m * stride] * w[m h ...]
+ * for the nonzero x[m * stride] only (a zero would add 0 * w = +-0: no change for finite
+ * w, which the caller checks): one linear map of a spike vector read with a stride. */
+static inline void LSN_FN(lsn_sparse_rows)(const T *x, int64_t stride, int64_t n,
+                                           const T *w, T *restrict dst, int64_t h) {
+    for (int64_t j = 0; j < h; ++j) dst[j] = (T)0;
+    for (int64_t m = 0; m < n; ++m) {
+        const T v = x[m * stride];
+        if (v == (T)0) continue;
+        const T *wr = w + m * h;
+        for (int64_t j = 0; j < h; ++j) dst[j] += v * wr[j];
+    }
+}
+
+/* Two SRM layers of one sample scanned over `steps` rows of first-layer current cur
+ * (h values a row), visited in `order` (NULL: 0, 1, ...); the second fed
+ * sum_j w2[k, j] z1[j] over the hidden neurons that fired, j ascending. cn (k values):
+ * set to the output spike counts. Scratch, zeroed here where it is state: st1 (4 h),
+ * z1 (h), st2 (4 k), cur2 (k), z2 (k); fired: h int64 values. */
+static inline void LSN_FN(lsn_srm_fc_sample_scan)(const T *cur, const int64_t *order,
+                                                  int64_t steps, const T *w2, T *st1,
+                                                  T *z1, T *st2, T *cur2, T *z2,
+                                                  int64_t *fired, T *cn, int64_t h,
+                                                  int64_t k, T a, T c, T ar, T cr,
+                                                  T theta) {
+    for (int64_t j = 0; j < 4 * h; ++j) st1[j] = (T)0;
+    for (int64_t j = 0; j < 4 * k; ++j) st2[j] = (T)0;
+    for (int64_t q = 0; q < k; ++q) cn[q] = (T)0;
+    for (int64_t l = 0; l < steps; ++l) {
+        const T *in1 = cur + (order ? order[l] : l) * h;
+        LSN_FN(lsn_srm_neurons)(in1, st1, st1 + h, st1 + 2 * h, st1 + 3 * h, z1, h, a, c,
+                                ar, cr, theta);
+        int64_t nf = 0; /* the hidden neurons that fired, ascending */
+        for (int64_t j = 0; j < h; ++j)
+            if (__builtin_expect(z1[j] != (T)0, 0)) fired[nf++] = j;
+        for (int64_t q = 0; q < k; ++q) {
+            const T *wr = w2 + q * h;
+            T acc = (T)0;
+            for (int64_t f = 0; f < nf; ++f) acc += z1[fired[f]] * wr[fired[f]];
+            cur2[q] = acc;
+        }
+        LSN_FN(lsn_srm_neurons)(cur2, st2, st2 + k, st2 + 2 * k, st2 + 3 * k, z2, k, a, c,
+                                ar, cr, theta);
+        for (int64_t q = 0; q < k; ++q) cn[q] += z2[q];
+    }
+}
+
 /* A whole-window decision of Hybrid_SRM_FC (both branches) for N samples, each on its
  * own (a sample's counts do not depend on the others). x: (N, S, T), the (taxel,
  * polarity) sites by T bins; tw1: TSRM fc1 weight transposed (S, H); tw2: (K, H);
  * lw1: LSRM fc1 weight transposed (T, H); lw2: (K, H); order: the S sites' visiting
  * order. c1, c2: (N, K), set to the TSRM output spike counts over the T steps and the
- * LSRM ones over the S locations. Every linear map adds only its nonzero inputs, in
- * ascending index order (x * w; a zero adds 0 * w = +-0, no change for finite w: the
- * caller checks the weights); every neuron is an lsn_srm_neurons step, the TSRM ones
- * along time, the LSRM ones along `order`. scratch: H (S + 10) + 8 K values; fired:
- * H int64 values. */
+ * LSRM ones over the S locations. Every linear map is an lsn_sparse_rows (the caller
+ * checks that the weights are finite); each branch is an lsn_srm_fc_sample_scan, the
+ * TSRM along time over the currents of its bins, the LSRM along `order` over those of
+ * its sites. scratch: H (S + T + 5) + 6 K values; fired: H int64 values. */
 void LSN_FN(lsn_srm_fc_window)(const T *x, const T *tw1, const T *tw2, const T *lw1,
                                const T *lw2, const int64_t *order, T *scratch, T *c1,
                                T *c2, int64_t *fired, int64_t N, int64_t S, int64_t Tn,
                                int64_t H, int64_t K, T a, T c, T ar, T cr, T theta) {
-    T *st1 = scratch, *z1 = st1 + 4 * H, *cur = z1 + H, *st2 = cur + H;
-    T *cur2 = st2 + 4 * K, *z2 = cur2 + K, *i1 = z2 + K;
+    T *st1 = scratch, *z1 = st1 + 4 * H, *st2 = z1 + H, *cur2 = st2 + 4 * K;
+    T *z2 = cur2 + K, *tcur = z2 + K, *lcur = tcur + Tn * H;
     for (int64_t n = 0; n < N; ++n) {
         const T *xn = x + n * S * Tn;
-        for (int br = 0; br < 2; ++br) {
-            const T *w2 = br ? lw2 : tw2;
-            T *cn = (br ? c2 : c1) + n * K;
-            const int64_t steps = br ? S : Tn;
-            for (int64_t j = 0; j < 4 * H; ++j) st1[j] = (T)0;
-            for (int64_t j = 0; j < 4 * K; ++j) st2[j] = (T)0;
-            for (int64_t k = 0; k < K; ++k) cn[k] = (T)0;
-            if (br) { /* LSRM: site s's current sums its fired bins' columns of W1 */
-                for (int64_t s = 0; s < S; ++s) {
-                    T *row = i1 + s * H;
-                    for (int64_t j = 0; j < H; ++j) row[j] = (T)0;
-                    for (int64_t t = 0; t < Tn; ++t) {
-                        const T v = xn[s * Tn + t];
-                        if (v == (T)0) continue;
-                        const T *wr = lw1 + t * H;
-                        for (int64_t j = 0; j < H; ++j) row[j] += v * wr[j];
-                    }
-                }
-            }
-            for (int64_t q = 0; q < steps; ++q) {
-                const T *in1 = cur;
-                if (br) {
-                    in1 = i1 + order[q] * H;
-                } else { /* TSRM: bin q's current sums its fired sites' rows of W1' */
-                    for (int64_t j = 0; j < H; ++j) cur[j] = (T)0;
-                    for (int64_t s = 0; s < S; ++s) {
-                        const T v = xn[s * Tn + q];
-                        if (v == (T)0) continue;
-                        const T *wr = tw1 + s * H;
-                        for (int64_t j = 0; j < H; ++j) cur[j] += v * wr[j];
-                    }
-                }
-                LSN_FN(lsn_srm_neurons)(in1, st1, st1 + H, st1 + 2 * H, st1 + 3 * H, z1, H,
-                                        a, c, ar, cr, theta);
-                int64_t nf = 0; /* the hidden neurons that fired, ascending */
-                for (int64_t j = 0; j < H; ++j)
-                    if (__builtin_expect(z1[j] != (T)0, 0)) fired[nf++] = j;
-                for (int64_t k = 0; k < K; ++k) {
-                    const T *wr = w2 + k * H;
-                    T acc = (T)0;
-                    for (int64_t f = 0; f < nf; ++f) acc += z1[fired[f]] * wr[fired[f]];
-                    cur2[k] = acc;
-                }
-                LSN_FN(lsn_srm_neurons)(cur2, st2, st2 + K, st2 + 2 * K, st2 + 3 * K, z2, K,
-                                        a, c, ar, cr, theta);
-                for (int64_t k = 0; k < K; ++k) cn[k] += z2[k];
-            }
-        }
+        for (int64_t t = 0; t < Tn; ++t)   /* TSRM: bin t's current, its sites' rows */
+            LSN_FN(lsn_sparse_rows)(xn + t, Tn, S, tw1, tcur + t * H, H);
+        LSN_FN(lsn_srm_fc_sample_scan)(tcur, NULL, Tn, tw2, st1, z1, st2, cur2, z2, fired,
+                                       c1 + n * K, H, K, a, c, ar, cr, theta);
+        for (int64_t s = 0; s < S; ++s)    /* LSRM: site s's current, its bins' rows */
+            LSN_FN(lsn_sparse_rows)(xn + s * Tn, 1, Tn, lw1, lcur + s * H, H);
+        LSN_FN(lsn_srm_fc_sample_scan)(lcur, order, S, lw2, st1, z1, st2, cur2, z2, fired,
+                                       c2 + n * K, H, K, a, c, ar, cr, theta);
     }
 }
 

@@ -611,7 +611,7 @@ def srm_fc_window(x: Tensor, tw1: Tensor, tw2: Tensor, lw1: Tensor, lw2: Tensor,
     output spike counts (fc1 weight transposed ``tw1 (S, H)``, fc2 ``tw2 (K, H)``, scanned
     over time) and ``c2 (N, K)`` with the LSRM ones (``lw1 (T, H)``, ``lw2 (K, H)``,
     scanned over the sites in ``order``, int64). All contiguous, one dtype; the weights
-    finite (zero inputs are skipped). ``scratch``: at least ``H (S + 10) + 8 K`` values.
+    finite (zero inputs are skipped). ``scratch``: at least ``H (S + T + 5) + 6 K`` values.
     Releases the GIL for more than 4 windows (below, a call of tens of microseconds
     keeps it, as the per-bin kernels do).
 
@@ -624,7 +624,7 @@ def srm_fc_window(x: Tensor, tw1: Tensor, tw2: Tensor, lw1: Tensor, lw2: Tensor,
     shapes = ((tw1, (s_, h)), (tw2, (k, h)), (lw1, (t_, h)), (lw2, (k, h)), (c1, (n, k)),
               (c2, (n, k)))
     if order.dtype != torch.int64 or order.numel() != s_ or \
-            scratch.numel() < h * (s_ + 10) + 8 * k or \
+            scratch.numel() < h * (s_ + t_ + 5) + 6 * k or \
             any(tuple(t.shape) != want or t.dtype != x.dtype for t, want in shapes) or \
             not all(t.is_contiguous() for t in (x, order, scratch) + tuple(t for t, _ in shapes)):
         raise ValueError('srm_fc_window: inconsistent shapes, dtypes or layout')

@@ -296,7 +296,7 @@ class SRMFCBase(TactileModel):
         order = self.site_order.contiguous()
         k = (*_consts(self.p), float(self.p.theta))
         h, dtype = tw1.shape[1], tw1.dtype
-        n_scratch = h * (self.n_sites + 10) + 8 * self.n_classes
+        n_scratch = h * (self.n_sites + self.n_steps + 5) + 6 * self.n_classes
 
         def score(x: Tensor) -> Tensor:
             self.check_input(x)
