@@ -84,6 +84,17 @@ def _pct(v: float | None) -> str:
     return '-' if v is None else f'{v * 100:.1f} %'
 
 
+def _window_cells(h: dict[str, Any]) -> str:
+    """``accuracy | slip recall | stable windows called slip`` of window metrics ``h``."""
+    return (f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
+            f"{_pct(h['stable_false_alarm_rate'])}")
+
+
+def _baseline_name(bl: dict[str, Any]) -> str:
+    """The chunked-count logistic baseline as a table names it."""
+    return f"logreg, chunked counts ({bl['chosen']['chunks']} chunks, C {bl['chosen']['C']:g})"
+
+
 def _ms(v: float | None) -> str:
     return '-' if v is None else f'{v:.0f} ms'
 
@@ -238,15 +249,11 @@ def _slip_table(rows: Sequence[SlipCandidate], pick: str, bl: dict[str, Any]) ->
                 'candidate' if r.candidate else 'reference')
         c = r.cost_ms
         table.append(f"| `{r.model}` | {role} | {_pct(r.val_accuracy)} | "
-                     f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
-                     f"{_pct(h['stable_false_alarm_rate'])} | {c['bin'][0]:.3f}/"
+                     f"{_window_cells(h)} | {c['bin'][0]:.3f}/"
                      f"{c['bin'][1]:.3f} | {c['decision'][0]:.3f}/{c['decision'][1]:.3f} | "
                      f"{r.epochs} ({r.best_val_epoch}) |")
-    h = bl['heldout']
-    table.append(f"| logreg, chunked counts ({bl['chosen']['chunks']} chunks, C "
-                 f"{bl['chosen']['C']:g}) | baseline | {_pct(bl['val_accuracy'])} | "
-                 f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
-                 f"{_pct(h['stable_false_alarm_rate'])} | - | - | - |")
+    table.append(f"| {_baseline_name(bl)} | baseline | {_pct(bl['val_accuracy'])} | "
+                 f"{_window_cells(bl['heldout'])} | - | - | - |")
     return table
 
 
@@ -360,16 +367,11 @@ def window_table(info: dict[str, Any], names: Sequence[str]) -> list[str]:
           'recall | held-out stable windows called slip |', '|---|---|---|---|---|']
     for n in names:
         v = info['windows'][n]
-        h = v['heldout_episode_windows']
         wt.append(f"| {n} | {_pct(v['val_onset_windows']['accuracy'])} | "
-                  f"{_pct(h['accuracy'])} | {_pct(h['slip_recall'])} | "
-                  f"{_pct(h['stable_false_alarm_rate'])} |")
+                  f"{_window_cells(v['heldout_episode_windows'])} |")
     bl = info['baseline']
-    h = bl['heldout']
-    wt.append(f"| logreg, chunked counts ({bl['chosen']['chunks']} chunks, C "
-              f"{bl['chosen']['C']:g}), trained on the onset windows | "
-              f"{_pct(bl['val_accuracy'])} | {_pct(h['accuracy'])} | {_pct(h['slip_recall'])} "
-              f"| {_pct(h['stable_false_alarm_rate'])} |")
+    wt.append(f"| {_baseline_name(bl)}, trained on the onset windows | "
+              f"{_pct(bl['val_accuracy'])} | {_window_cells(bl['heldout'])} |")
     return wt
 
 
