@@ -509,6 +509,7 @@ class SlipEngine:
         self._rebase_pending = False
         self._rebase_t: int | None = None
         self._new_stream = False
+        self._t0 = 0             # the current stream's first bin start (ns)
         self.reset()
         self.warmup()
 
@@ -606,7 +607,7 @@ class SlipEngine:
         """Sensor time (ns) of the current stream's first bin start (after a clock jump:
         on the new clock, as if the stream had always run on it); a decision's bin count
         in its stream is ``(t_ns - stream_start_ns) // bin_ns``."""
-        return int(getattr(self, '_t0', 0))
+        return self._t0
 
     def new_stream(self) -> None:
         """The input went silent (the node's ``quiet_reset_s``): the next :meth:`push`
