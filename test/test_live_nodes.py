@@ -204,10 +204,20 @@ def test_malformed_packets_are_counted_by_reason_and_node_keeps_serving(graph):
     raw['t'] = raw['t'][::-1].copy()                 # times going backwards
     m.data = raw.view(np.uint8).tobytes()
     bad.append(('non_monotonic', m))
-    for _, msg in bad:
-        pub.publish(msg)
-    d = graph.wait_diag('slip_detector', lambda d: all(
-        int(d.get(f'invalid.{r}', 0)) > int(before.get(f'invalid.{r}', 0)) for r, _ in bad))
+
+    def counted(d):
+        return all(int(d.get(f'invalid.{r}', 0)) > int(before.get(f'invalid.{r}', 0))
+                   for r, _ in bad)
+
+    # Best-effort input: a reader that has not matched this new writer yet drops its
+    # samples, so the batch is sent again until the node's counters show it.
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        for _, msg in bad:
+            pub.publish(msg)
+        if probe.wait_for(lambda: counted(probe.diagnostics.get('slip_detector', {})), 1.5):
+            break
+    d = graph.wait_diag('slip_detector', counted)
     assert d['_message'] != 'ok' and d['_level'] == '1', 'WARN once packets were invalid'
     # ... and it keeps serving: good packets after the bad ones produce decisions
     n0 = len(probs)
