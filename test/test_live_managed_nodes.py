@@ -4,6 +4,7 @@ Fast DDS, this session's domain): configure -> activate -> decisions flow -> dea
 -> no output -> cleanup, and a configure that fails on a bad checkpoint."""
 from __future__ import annotations
 
+import gc
 import time
 
 import numpy as np
@@ -95,6 +96,8 @@ def test_slip_detector_lifecycle_over_services(rclpy_context):
         assert pub.get_subscription_count() == 0, 'inactive: no input subscription'
 
         assert _change(client, 'slip_detector', Transition.TRANSITION_ACTIVATE)
+        # active: the heap of the loaded model is frozen out of the cyclic collector
+        assert gc.get_freeze_count() > 10_000
         assert _wait(lambda: pub.get_subscription_count() >= 1, 10)
         for msg in _packets(10**9, 400, seed=0):
             pub.publish(msg)
@@ -114,6 +117,7 @@ def test_slip_detector_lifecycle_over_services(rclpy_context):
         assert _change(client, 'slip_detector', Transition.TRANSITION_CLEANUP)
         assert _state(client, 'slip_detector') == 'unconfigured'
         assert node.engine is None, 'cleanup frees the model'
+        assert gc.get_freeze_count() == 0, 'cleanup gives the collector its heap back'
         assert not [t for t, _ in client.get_publisher_names_and_types_by_node(
             'slip_detector', '/') if t == '/slip_detector/slip_probability']
 

@@ -26,7 +26,6 @@ there.
 """
 from __future__ import annotations
 
-import gc
 import time
 from typing import Any, TYPE_CHECKING
 
@@ -37,7 +36,8 @@ from rclpy.qos import QoSProfile
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from lsn_ros.nodes.classifier import ClassifierNode
-from lsn_ros.nodes.common import EventNode, STARTUP_ERRORS, main_for, one_line
+from lsn_ros.nodes.common import (EventNode, STARTUP_ERRORS, main_for, freeze_startup_heap,
+                                  one_line, thaw_heap)
 from lsn_ros.nodes.slip_detector import SlipDetectorNode
 
 if TYPE_CHECKING:
@@ -90,6 +90,7 @@ class ManagedMixin(LifecycleNodeMixin):
         self._stop.clear()
         self.start_worker()
         self.announce()
+        freeze_startup_heap()
         return ret
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -143,7 +144,7 @@ class ManagedMixin(LifecycleNodeMixin):
         self.engine = None
         self._layout = None
         self.model_name, self.checkpoint_path = '?', ''
-        gc.collect()
+        thaw_heap()
 
     def make_publisher(self, msg_type: Any, topic: str, qos: QoSProfile) -> Any:
         """The outputs as lifecycle publishers (publish only while active)."""
