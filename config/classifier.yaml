@@ -21,6 +21,11 @@
     # qos_overrides.<topic>.subscription.* parameters override it (read-only: set at
     # start)
     input_reliable: false
+    # take input messages on a thread of their own, which waits on the input
+    # subscription alone (lsn_ros.nodes.pump); False: the executor takes them,
+    # rebuilding its wait set over all the node's entities for each (read-only: set
+    # at start)
+    input_thread: true
     # input subscription history depth (KEEP_LAST messages): 1000 absorbs a 1 s
     # stall at 1 kHz packets; samples DDS overwrites anyway are counted as
     # packets_lost_before_node (range [1, 100000]; read-only: set at start)

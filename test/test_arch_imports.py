@@ -202,7 +202,8 @@ STARTUP_NODES = ('lsn_ros.nodes', 'lsn_ros.nodes.common', 'lsn_ros.nodes.replay'
 #: ours only inside functions, and then only ``lsn_ros.data``).
 NODE_IMPORTS = {
     'lsn_ros.nodes': (),
-    'lsn_ros.nodes.common': ('lsn_ros.plumbing', 'lsn_ros.ingest'),
+    'lsn_ros.nodes.common': ('lsn_ros.plumbing', 'lsn_ros.ingest', 'lsn_ros.nodes.pump'),
+    'lsn_ros.nodes.pump': (),
     'lsn_ros.nodes.classifier': ('lsn_ros.engine', 'lsn_ros.serving', 'lsn_ros.nodes.common'),
     'lsn_ros.nodes.slip_detector': ('lsn_ros.engine', 'lsn_ros.serving', 'lsn_ros.slip_curve',
                                     'lsn_ros.nodes.common'),

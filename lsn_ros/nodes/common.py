@@ -42,6 +42,7 @@ from std_msgs.msg import Float32MultiArray
 
 from lsn_ros.ingest import (Intake, RunBuilder, SequenceTracker, StampGuard,
                             pointcloud2_reader, serialized_size)
+from lsn_ros.nodes.pump import OwnThreadGroup, SubscriptionPump
 from lsn_ros.plumbing import DropOldestQueue, EngineError, LatencyStats
 
 if TYPE_CHECKING:
@@ -114,6 +115,10 @@ COMMON_PARAMS: tuple[Param, ...] = (
           'BEST_EFFORT, which connects to BEST_EFFORT (REP 2003 sensor-data) and RELIABLE '
           'publishers alike; True: RELIABLE, which gets nothing from a BEST_EFFORT driver. '
           'qos_overrides.<topic>.subscription.* parameters override it', read_only=True),
+    Param('input_thread', True, 'take input messages on a thread of their own, which waits '
+          'on the input subscription alone (lsn_ros.nodes.pump); False: the executor takes '
+          'them, rebuilding its wait set over all the node\'s entities for each',
+          read_only=True),
     Param('input_depth', 1000, 'input subscription history depth (KEEP_LAST messages): '
           '1000 absorbs a 1 s stall at 1 kHz packets; samples DDS overwrites anyway are '
           'counted as packets_lost_before_node', read_only=True, lo=1, hi=100000),
@@ -339,6 +344,7 @@ class EventNode(Node):
         self._health_prev: dict[str, int] = {}   # counters at the diagnostics period start
         # ---- input: subscription, decoder, timing (subscribe_input, note_input)
         self._input_sub: Any = None
+        self._pump: SubscriptionPump | None = None
         self._decode: Callable[[Any], np.ndarray] = _no_decoder
         self._diag_pub: Any = None
         self._last_input: float | None = None    # monotonic time of the last packet taken
@@ -475,9 +481,11 @@ class EventNode(Node):
         """Create the input subscription (``tactile/events`` or ``tactile/frames``, by
         ``input_type``) and its decoder; packets flow from here on."""
         qos = input_qos(self.values['input_reliable'], self.values['input_depth'])
+        own = bool(self.values['input_thread'])
         sub_opts = {'qos_overriding_options': QoSOverridingOptions.with_default_policies(),
                     'event_callbacks': SubscriptionEventCallbacks(
-                        incompatible_qos=self._on_incompatible_qos)}
+                        incompatible_qos=self._on_incompatible_qos),
+                    'callback_group': OwnThreadGroup() if own else None}
         if self.values['input_type'] == 'events':
             frames = list(self.values['finger_frames'])
             if frames == list(self._param_specs['finger_frames'].default) and \
@@ -494,6 +502,7 @@ class EventNode(Node):
                 lambda raw: deserialize_message(raw, PointCloud2))
             self._input_sub = self.create_subscription(
                 PointCloud2, 'tactile/events', self._on_packet, qos, raw=True, **sub_opts)
+            take: Callable[[Any, dict], None] = self._take_packet
         else:
             from msg_adapters.frames import SendOnDeltaEncoder, multiarray_to_frame
             enc = SendOnDeltaEncoder(self.n_taxels, self.values['frame_delta'])
@@ -514,6 +523,10 @@ class EventNode(Node):
             self._decode = decode
             self._input_sub = self.create_subscription(
                 Float32MultiArray, 'tactile/frames', on_frame, qos, **sub_opts)
+            take = on_frame
+        if own:
+            self._pump = SubscriptionPump(self._input_sub, self.context, take,
+                                          self._on_input_error, f'{self.get_name()}_input')
 
     def start_diagnostics(self) -> None:
         """The ``/diagnostics`` publisher and its timer (``diagnostics_period_s``)."""
@@ -531,6 +544,20 @@ class EventNode(Node):
         self._worker = threading.Thread(target=self._work, name=f'{self.get_name()}_engine',
                                         daemon=True)
         self._worker.start()
+        if self._pump is not None:
+            self._pump.start()
+
+    def stop_input(self) -> None:
+        """Stop taking input: the pump thread (``input_thread``) ends; call before the
+        input subscription is destroyed."""
+        if self._pump is not None:
+            self._pump.stop()
+            self._pump = None
+
+    def _on_input_error(self, exc: BaseException) -> None:
+        """An input callback raised on the pump thread: counted, logged, input goes on."""
+        self.invalid['internal_error'] += 1
+        self.get_logger().error(f'input error (skipped): {exc!r}')
 
     # ---- executor-side callbacks (cheap)
     #: stages of a packet's way, timed for /diagnostics (``stage.<name>_p50_ms`` ...):
@@ -654,6 +681,7 @@ class EventNode(Node):
             for tag, v in zip(('p50', 'p99', 'p999'), st.percentiles_ms((50, 99, 99.9))):
                 kv.append((f'stage.{name}_{tag}_ms', f'{v:.3f}'))
         return kv + [('inline_packets', str(self.inline_packets)),
+                     ('input_thread', 'own' if self._pump is not None else 'executor'),
                      ('input_qos', f'{q.reliability.name} {q.history.name} {q.depth}'),
                      ('input_publishers_seen', str(self._seq.tracks_opened)),
                      ('packets_held_stamp_check', str(self._guard.held)),
@@ -1057,7 +1085,8 @@ class EventNode(Node):
     task = 'events'
 
     def shutdown(self) -> None:
-        """Stop the worker (called before destroy_node)."""
+        """Stop the input pump and the worker (called before destroy_node)."""
+        self.stop_input()
         self._stop.set()
         self._queue.close()
         if self._worker is not None:

@@ -115,6 +115,7 @@ class ManagedMixin(LifecycleNodeMixin):
 
     def _stop_input(self) -> None:
         """Unsubscribe the input, let the worker decide what is queued, stop it."""
+        self.stop_input()
         sub = getattr(self, '_input_sub', None)
         if sub is not None:
             self.destroy_subscription(sub)
