@@ -238,6 +238,7 @@ def run(out_dir: Path, work: Path, r: dict[str, Any], keep: Path | None,
         shutil.copyfile(ckpt, keep / 'slip.pt')
         (keep / 'curve.json').write_text(json.dumps(rows, default=str))
     held, robust = _judge(ck, point, val, test, r, work)
+    out_dir.mkdir(parents=True, exist_ok=True)
     dst = out_dir / 'slip.pt'
     shutil.copyfile(ckpt, dst)
     sc.record_point(dst, r['decision'], point)
