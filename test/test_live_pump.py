@@ -210,3 +210,25 @@ def test_slip_detector_decides_the_same_with_or_without_its_input_thread(rclpy_c
     assert dict(diag_thread)['input_thread'] == ('own' if own else 'executor')
     assert node.packets == 300 and node.invalid.total() == 0
     np.testing.assert_array_equal(np.float32(probs), np.float32(want))
+
+
+def test_a_process_that_exits_with_a_running_pump_exits_cleanly(domain_id, tmp_path):
+    """Python ends daemon threads at exit; one ended inside rcl's wait aborts the process
+    ("terminate called without an active exception"): the pumps are stopped first."""
+    import os
+    import subprocess
+    import sys
+    script = tmp_path / 'leave.py'
+    script.write_text(
+        'import rclpy\n'
+        'from rclpy.context import Context\n'
+        'from lsn_ros.nodes.slip_detector import SlipDetectorNode\n'
+        'ctx = Context()\n'
+        f'rclpy.init(context=ctx, domain_id={domain_id})\n'
+        'node = SlipDetectorNode(context=ctx)\n'
+        'print("leaving", node._pump is not None, flush=True)\n')
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, env=env)
+    assert proc.returncode == 0 and 'leaving True' in proc.stdout, proc.stderr[-2000:]
+    assert 'terminate called' not in proc.stderr, proc.stderr[-2000:]

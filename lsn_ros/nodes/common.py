@@ -1085,12 +1085,19 @@ class EventNode(Node):
     task = 'events'
 
     def shutdown(self) -> None:
-        """Stop the input pump and the worker (called before destroy_node)."""
+        """Stop the input pump and the worker (:meth:`destroy_node` calls it too)."""
         self.stop_input()
         self._stop.set()
         self._queue.close()
         if self._worker is not None:
             self._worker.join(timeout=2.0)
+
+    def destroy_node(self) -> None:
+        """Stop the input thread and the worker (:meth:`shutdown`), then destroy the
+        node: a pump thread left waiting on a destroyed subscription would abort the
+        process at exit."""
+        self.shutdown()
+        super().destroy_node()
 
 
 def freeze_startup_heap() -> None:

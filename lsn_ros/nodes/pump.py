@@ -14,8 +14,10 @@ QoS event handlers (incompatible QoS, incompatible type) run on the pump thread 
 """
 from __future__ import annotations
 
+import atexit
 from contextlib import ExitStack
 import threading
+import weakref
 from typing import Any, Callable, TYPE_CHECKING
 
 from rclpy.callback_groups import CallbackGroup
@@ -26,6 +28,16 @@ if TYPE_CHECKING:
     from rclpy.subscription import Subscription
 
 __all__ = ['OwnThreadGroup', 'SubscriptionPump']
+
+#: pumps whose thread may still run: stopped at interpreter exit, before Python ends its
+#: daemon threads (one ended inside rcl's wait aborts the process: "terminate called")
+_RUNNING: 'weakref.WeakSet[SubscriptionPump]' = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_all() -> None:
+    for pump in list(_RUNNING):
+        pump.stop(timeout_s=1.0)
 
 
 class OwnThreadGroup(CallbackGroup):
@@ -77,11 +89,13 @@ class SubscriptionPump:
 
     def start(self) -> None:
         """Start the pump thread."""
+        _RUNNING.add(self)
         self._thread.start()
 
     def stop(self, timeout_s: float = 2.0) -> None:
         """Stop the thread (it finishes the message it is in) and wait for it."""
         self._stop.set()
+        _RUNNING.discard(self)
         try:
             with self._wake:
                 self._wake.trigger_guard_condition()
