@@ -17,11 +17,11 @@ from __future__ import annotations
 import functools
 import struct
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ['CdrError', 'pointcloud2_from_cdr', 'pointcloud2_to_cdr']
+__all__ = ['CdrError', 'PointFieldRecord', 'pointcloud2_from_cdr', 'pointcloud2_to_cdr']
 
 _U32 = struct.Struct('<I')
 _I32U32 = struct.Struct('<iI')
@@ -30,6 +30,23 @@ _U32U32 = struct.Struct('<II')
 
 class CdrError(ValueError):
     """Bytes that are not a little-endian CDR PointCloud2 this parser understands."""
+
+
+class PointFieldRecord(NamedTuple):
+    """One ``sensor_msgs/PointField`` as parsed from CDR (immutable, hashable: a packet's
+    ``fields`` tuple is a cache key for its checked layout, ``msg_adapters.pointcloud``)."""
+
+    name: str
+    offset: int
+    datatype: int
+    count: int
+
+
+#: CDR bytes of a fields sequence (count, the PointFields, is_bigendian and its padding)
+#: -> (the parsed records, is_bigendian); a stream repeats one such block in every
+#: packet, so it is parsed once (bounded: a few layouts per process)
+_FIELD_BLOCKS: dict[bytes, tuple[tuple[PointFieldRecord, ...], bool]] = {}
+_MAX_FIELD_BLOCKS = 16
 
 
 def _string(buf: memoryview, pos: int) -> tuple[str, int]:
@@ -56,7 +73,8 @@ def pointcloud2_from_cdr(raw: Any) -> SimpleNamespace:
 
     Returns:
         An object with ``header.stamp.sec/nanosec``, ``header.frame_id``, ``height``,
-        ``width``, ``fields`` (``name``, ``offset``, ``datatype``, ``count``),
+        ``width``, ``fields`` (a tuple of :class:`PointFieldRecord`: ``name``, ``offset``,
+        ``datatype``, ``count``),
         ``is_bigendian``, ``point_step``, ``row_step``, ``data`` (uint8 numpy view) and
         ``is_dense``.
 
@@ -72,23 +90,7 @@ def pointcloud2_from_cdr(raw: Any) -> SimpleNamespace:
         pos = _align(pos, 4)
         height, width = _U32U32.unpack_from(buf, pos)
         pos += 8
-        (nf,) = _U32.unpack_from(buf, pos)
-        pos += 4
-        if nf > 64:
-            raise CdrError('implausible field count')
-        fields = []
-        for _ in range(nf):
-            name, pos = _string(buf, pos)
-            pos = _align(pos, 4)
-            (offset,) = _U32.unpack_from(buf, pos)
-            datatype = buf[pos + 4]
-            pos = _align(pos + 5, 4)
-            (count,) = _U32.unpack_from(buf, pos)
-            pos += 4
-            fields.append(SimpleNamespace(name=name, offset=offset, datatype=datatype,
-                                          count=count))
-        is_bigendian = bool(buf[pos])
-        pos = _align(pos + 1, 4)
+        fields, is_bigendian, pos = _field_block(buf, pos)
         point_step, row_step = _U32U32.unpack_from(buf, pos)
         pos += 8
         (nd,) = _U32.unpack_from(buf, pos)
@@ -106,6 +108,39 @@ def pointcloud2_from_cdr(raw: Any) -> SimpleNamespace:
     return SimpleNamespace(header=header, height=height, width=width, fields=fields,
                            is_bigendian=is_bigendian, point_step=point_step,
                            row_step=row_step, data=data, is_dense=is_dense)
+
+
+def _field_block(buf: memoryview, pos: int
+                 ) -> tuple[tuple[PointFieldRecord, ...], bool, int]:
+    """The fields sequence and ``is_bigendian`` at ``pos`` (4-aligned); the position of
+    ``point_step`` after them. A block seen before is compared, not parsed."""
+    for block, (fields, big) in _FIELD_BLOCKS.items():
+        end = pos + len(block)
+        if buf[pos:end] == block:
+            return fields, big, end
+    start = pos
+    (nf,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    if nf > 64:
+        raise CdrError('implausible field count')
+    parsed = []
+    for _ in range(nf):
+        name, pos = _string(buf, pos)
+        pos = _align(pos, 4)
+        (offset,) = _U32.unpack_from(buf, pos)
+        datatype = buf[pos + 4]
+        pos = _align(pos + 5, 4)
+        (count,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        parsed.append(PointFieldRecord(name, offset, datatype, count))
+    big = bool(buf[pos])
+    pos = _align(pos + 1, 4)
+    if pos > len(buf):
+        raise CdrError('truncated fields')
+    fields = tuple(parsed)
+    if len(_FIELD_BLOCKS) < _MAX_FIELD_BLOCKS:
+        _FIELD_BLOCKS[bytes(buf[start:pos])] = (fields, big)
+    return fields, big, pos
 
 
 def _cdr_string(s: str) -> bytes:

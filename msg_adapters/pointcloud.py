@@ -72,7 +72,39 @@ def pointcloud2_view(msg: Any) -> tuple[np.ndarray, str]:
         SizeError: ``point_step`` / ``row_step`` / ``data`` length disagree
             (``size_mismatch``).
     """
-    fields = {f.name: f for f in msg.fields}
+    point_step = int(msg.point_step)
+    fields, big = msg.fields, bool(msg.is_bigendian)
+    if isinstance(fields, tuple):   # records of msg_adapters.cdr: checked once per layout
+        try:
+            dtype, encoding = _checked_layout(fields, big, point_step)
+        except TypeError:   # unhashable fields (a tuple of rclpy PointFields)
+            dtype, encoding = _field_layout(fields, big, point_step)
+    else:
+        dtype, encoding = _field_layout(fields, big, point_step)
+    height, width = int(msg.height), int(msg.width)
+    row_step = int(msg.row_step)
+    n = height * width
+    buf = _as_buffer(msg.data)
+    if n == 0:
+        if buf.shape[0] != height * row_step:
+            raise SizeError(f'empty cloud (width {width}) but data has {buf.shape[0]} B',
+                            'size_mismatch')
+        return np.zeros(0, dtype=dtype), encoding
+    if row_step != width * point_step:
+        raise SizeError(f'row_step {row_step} != width {width} x point_step {point_step}',
+                        'size_mismatch')
+    if buf.shape[0] != height * row_step:
+        raise SizeError(f'data has {buf.shape[0]} B, expected height {height} x row_step '
+                        f'{row_step} = {height * row_step}', 'size_mismatch')
+    return np.frombuffer(buf, dtype=dtype, count=n), encoding
+
+
+def _field_layout(field_seq: Any, is_bigendian: bool, point_step: int
+                  ) -> tuple[np.dtype, str]:
+    """The structured view dtype (``t``, ``taxel``, ``polarity`` at their offsets,
+    itemsize ``point_step``) and time encoding of an event packet's fields; raises the
+    field errors of :func:`pointcloud2_view`."""
+    fields = {f.name: f for f in field_seq}
     for name in ('t', 'taxel', 'polarity'):
         if name not in fields:
             raise FieldError(f'PointCloud2 event packet lacks field {name!r} (has '
@@ -96,12 +128,8 @@ def pointcloud2_view(msg: Any) -> tuple[np.ndarray, str]:
         if int(f.count) != 1:
             raise FieldError(f'field {f.name!r} has count {f.count}; expected 1',
                              'bad_datatype')
-    if bool(msg.is_bigendian):
+    if is_bigendian:
         raise FieldError('big-endian PointCloud2 is not supported', 'bad_datatype')
-    height, width = int(msg.height), int(msg.width)
-    point_step, row_step = int(msg.point_step), int(msg.row_step)
-    n = height * width
-    buf = _as_buffer(msg.data)
     names = ('t', 'taxel', 'polarity')
     dts = [POINTFIELD_DTYPES[int(fields[k].datatype)] for k in names]
     offs = [int(fields[k].offset) for k in names]
@@ -109,20 +137,11 @@ def pointcloud2_view(msg: Any) -> tuple[np.ndarray, str]:
         if off < 0 or off + dt.itemsize > point_step:
             raise SizeError(f'field {k!r} at offset {off} ({dt.itemsize} B) does not fit '
                             f'point_step {point_step}', 'size_mismatch')
-    if n == 0:
-        if buf.shape[0] != height * row_step:
-            raise SizeError(f'empty cloud (width {width}) but data has {buf.shape[0]} B',
-                            'size_mismatch')
-        return np.zeros(0, dtype=np.dtype({'names': list(names), 'formats': dts,
-                                           'offsets': offs, 'itemsize': point_step})), encoding
-    if row_step != width * point_step:
-        raise SizeError(f'row_step {row_step} != width {width} x point_step {point_step}',
-                        'size_mismatch')
-    if buf.shape[0] != height * row_step:
-        raise SizeError(f'data has {buf.shape[0]} B, expected height {height} x row_step '
-                        f'{row_step} = {height * row_step}', 'size_mismatch')
-    return np.frombuffer(buf, dtype=_view_dtype(tuple(dts), tuple(offs), point_step),
-                         count=n), encoding
+    return _view_dtype(tuple(dts), tuple(offs), point_step), encoding
+
+
+#: :func:`_field_layout` of hashable fields (``msg_adapters.cdr`` records), once per layout
+_checked_layout = functools.lru_cache(maxsize=64)(_field_layout)
 
 
 @functools.lru_cache(maxsize=64)

@@ -275,6 +275,53 @@ def test_fast_cdr_path_equals_rosbags(enc):
         pointcloud2_from_cdr(b'\x00\x00\x00\x00' + bytes(40))
 
 
+def test_fast_cdr_parses_each_field_layout_once_and_each_packet_as_rosbags():
+    """The CDR parser keeps each fields block it has parsed and the view the checked layout
+    of each: packets of several layouts, interleaved and repeated (the second time from
+    those caches), give rosbags' fields and the same events or the same refusal."""
+    from msg_adapters.cdr import pointcloud2_from_cdr
+    from msg_adapters.pointcloud import pointcloud2_view
+    ts = RB.typestore
+    base = events_to_pointcloud2(_events(12, seed=5), RB, frame_id='finger1')
+    PF = RB.PointField
+    layouts = {
+        'wire': list(base.fields),
+        'reordered': [base.fields[2], base.fields[0], base.fields[1]],
+        'no polarity': [f for f in base.fields if f.name != 'polarity'],
+        'taxel float': [PF(name=f.name, offset=f.offset, datatype=7 if f.name == 'taxel'
+                           else f.datatype, count=f.count) for f in base.fields],
+        'count 2': [PF(name=f.name, offset=f.offset, datatype=f.datatype,
+                       count=2 if f.name == 't' else 1) for f in base.fields],
+        'extra field': [*base.fields, PF(name='pressure', offset=7, datatype=2, count=1)],
+    }
+    raws = {}
+    for name, fields in layouts.items():
+        base.fields = fields
+        raws[name] = ts.serialize_cdr(base, 'sensor_msgs/msg/PointCloud2')
+
+    def outcome(msg):
+        try:
+            return pointcloud2_to_events(msg)
+        except AdapterError as exc:
+            return exc.reason
+    for name in list(raws) * 2:
+        fast = pointcloud2_from_cdr(raws[name])
+        ref = ts.deserialize_cdr(raws[name], 'sensor_msgs/msg/PointCloud2')
+        assert [tuple(f) for f in fast.fields] == \
+            [(f.name, f.offset, f.datatype, f.count) for f in ref.fields], name
+        got, want = outcome(fast), outcome(ref)
+        if isinstance(want, str):
+            assert got == want, name
+        else:
+            np.testing.assert_array_equal(got, want)
+    assert isinstance(outcome(pointcloud2_from_cdr(raws['reordered'])), np.ndarray)
+    assert outcome(pointcloud2_from_cdr(raws['no polarity'])) == 'missing_field'
+    # a tuple of rclpy-like (unhashable) fields is checked without the cache
+    msg = _msg()
+    msg.fields = tuple(msg.fields)
+    assert pointcloud2_view(msg)[1] == 'uint32_ns'
+
+
 @pytest.mark.parametrize('enc', ['uint32_ns', 'float64_s'])
 def test_fast_cdr_writer_is_byte_identical_to_rosbags(enc):
     from msg_adapters.cdr import pointcloud2_to_cdr
