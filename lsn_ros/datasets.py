@@ -213,6 +213,35 @@ def merge_time_bins(ds: TensorSet, k: int) -> TensorSet:
                      binning=binning, sources=ds.sources)
 
 
+def merge_to_binning(ds: TensorSet, binning: BinningConfig | dict[str, Any] | None
+                     ) -> TensorSet:
+    """``ds`` merged (:func:`merge_time_bins`) to ``binning`` when that is its binning with
+    ``k >= 2`` bins in one (a checkpoint trained with ``--merge-bins k``, evaluated on the
+    release it was trained on); otherwise ``ds`` itself (a checkpoint's loader then
+    accepts or refuses the pair as before).
+
+    Args:
+        ds: a spike set with its binning (``ds.binning``).
+        binning: the wanted binning (a ``BinningConfig``, its dict, or ``None``).
+    """
+    if binning is None or ds.binning is None:
+        return ds
+    want = dict(binning) if isinstance(binning, dict) else binning.to_dict()
+    have = ds.binning.to_dict() if hasattr(ds.binning, 'to_dict') else dict(ds.binning)
+    have_ns = int(round(float(have['bin_duration_s']) * 1e9))
+    want_ns = int(round(float(want['bin_duration_s']) * 1e9))
+    if have_ns <= 0 or want_ns % have_ns or want_ns // have_ns < 2:
+        return ds
+    k = want_ns // have_ns
+    if int(have.get('threshold', 0)) != 0 or int(want.get('threshold', 0)) != 0 or \
+            int(ds.x.shape[-1]) < k:
+        return ds
+    merged = merge_time_bins(ds, k)
+    got = merged.binning.to_dict() if hasattr(merged.binning, 'to_dict') else \
+        dict(merged.binning)
+    return merged if got == want else ds
+
+
 def _merge_factor(k: Any) -> int:
     if isinstance(k, bool) or int(k) != k or int(k) < 1:
         raise ValueError(f'bins to merge must be an integer >= 1, got {k!r}')

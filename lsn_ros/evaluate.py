@@ -503,7 +503,7 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
     try:
         layout = resolve_layout(getattr(args, 'layout', None))
         if args.tactilesgnet:
-            from .datasets import load_tactilesgnet
+            from .datasets import load_tactilesgnet, merge_to_binning
             if layout is not None:
                 trained = read_raw(args.checkpoint)['layout']
                 check_same_layout(trained, layout,
@@ -511,6 +511,8 @@ def open_for_cli(args: argparse.Namespace, prog: str, *, device: str = 'cpu',
                                   want_what='--layout', advice="leave out --layout")
                 layout = served_layout(trained, layout)
             data = load_tactilesgnet(args.tactilesgnet, layout=layout)
+            # trained with --merge-bins K: the release's bins merged as in training
+            data = merge_to_binning(data, read_raw(args.checkpoint).get('binning'))
             ck = load_checkpoint(args.checkpoint, layout=data.layout, binning=data.binning,
                                  map_location=device)
             if remap:

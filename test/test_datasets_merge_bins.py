@@ -3,6 +3,7 @@ the hand computation, a merged set equals the events binned at K·Δ, and a chec
 merged bins records that binning and is served the same input by the live engine."""
 from __future__ import annotations
 
+import json
 import numpy as np
 import pytest
 import torch
@@ -140,3 +141,26 @@ def test_train_cli_merges_a_release_folder(tmp_path):
     raw = read_raw(ck)
     assert raw['binning']['bin_duration_s'] == 0.1 and raw['binning']['n_bins'] == 5
     assert raw['binning']['threshold'] == 0 and raw['model']['kwargs']['n_steps'] == 5
+    # eval on the release merges its bins as training did (it refused the 20 ms set)
+    out = tmp_path / 'eval.json'
+    assert main(['eval', '--checkpoint', str(ck), '--tactilesgnet', str(tmp_path),
+                 '--json', str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res['n_samples'] == len(ts) and res['bin_duration_s'] == 0.1
+    assert 0.0 <= res['accuracy'] <= 1.0
+
+
+def test_merge_to_binning_merges_only_to_a_whole_multiple_of_the_bins():
+    from lsn_ros.datasets import merge_time_bins, merge_to_binning
+    ts = make_tensor_set(n_per_class=2, L=39, T=25, seed=4)
+    ts = TensorSet(ts.x, ts.y, classes=ts.classes, layout=ts.layout,
+                   binning=BinningConfig(bin_duration_s=0.02, n_bins=25, threshold=0))
+    five = merge_time_bins(ts, 5)
+    got = merge_to_binning(ts, five.binning)
+    assert torch.equal(got.x, five.x) and got.binning == five.binning
+    assert merge_to_binning(ts, ts.binning) is ts                 # the same binning
+    assert merge_to_binning(ts, None) is ts
+    odd = dict(ts.binning.to_dict(), bin_duration_s=0.03)        # 1.5 bins: no merge
+    assert merge_to_binning(ts, odd) is ts
+    thr = dict(five.binning.to_dict(), threshold=1)              # thresholded: no merge
+    assert merge_to_binning(ts, thr) is ts
