@@ -33,7 +33,13 @@ class EngineError(ValueError):
 
 class LatencyStats:
     """Rolling latency percentiles (seconds in, milliseconds out) over the last
-    ``maxlen`` samples."""
+    ``maxlen`` samples.
+
+    :meth:`percentiles_ms` partitions one copy of the samples for all its percentiles
+    (numpy's ``'linear'`` method, ``np.percentile``'s default, equal to it within
+    rounding): it runs on the thread that publishes ``/diagnostics`` while the input
+    thread waits for the GIL, and ``np.percentile`` took 4-5 times as long.
+    """
 
     def __init__(self, maxlen: int = 4096):
         self._buf: deque[float] = deque(maxlen=maxlen)
@@ -47,12 +53,18 @@ class LatencyStats:
 
     def percentiles_ms(self, qs: Iterable[float] = (50, 99)) -> list[float]:
         """Percentiles in ms (NaN when empty)."""
+        qs = [float(q) for q in qs]
         with self._lock:
             data = np.fromiter(self._buf, dtype=np.float64)
-        qs = list(qs)
-        if data.size == 0:
+        n = data.shape[0]
+        if n == 0:
             return [float('nan')] * len(qs)
-        return [float(v) * 1e3 for v in np.percentile(data, qs)]
+        pos = [q / 100.0 * (n - 1) for q in qs]
+        lo = [int(p) for p in pos]
+        hi = [min(k + 1, n - 1) for k in lo]
+        data.partition(sorted(set(lo + hi)))
+        return [float(data[a] + (data[b] - data[a]) * (p - a)) * 1e3
+                for p, a, b in zip(pos, lo, hi)]
 
     def clear(self) -> None:
         with self._lock:

@@ -66,3 +66,18 @@ def test_latency_stats_percentiles():
         st.add(i * 1e-3)
     p50, p99 = st.percentiles_ms()
     assert p50 == pytest.approx(50.5) and p99 == pytest.approx(99.01)
+
+
+def test_latency_stats_equal_np_percentile_over_the_last_maxlen_samples():
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 7, 100, 4096, 10_000):
+        st = plumbing.LatencyStats()
+        v = rng.exponential(1e-3, n)
+        for x in v:
+            st.add(float(x))
+        qs = (0, 50, 99, 99.9, 100)
+        np.testing.assert_allclose(st.percentiles_ms(qs),
+                                   np.percentile(v[-4096:], qs) * 1e3, rtol=1e-12)
+        assert st.count == n
+    st.clear()
+    assert np.isnan(st.percentiles_ms((50,))[0])
