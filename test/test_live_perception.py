@@ -29,8 +29,10 @@ COMMON = ['-p', 'diagnostics_period_s:=0.2', '-p', 'auto_idle_s:=0.8',
 
 def _replay(bag, env, log) -> int:
     from lsn_ros.nodes.probe import start_node
+    # every input reader matched (perception's two, the separate pair's two): one that
+    # matches after the start misses the first packets, and the sets would differ
     p = start_node('replay', '-p', f'bag:={bag}', '-p', f'rate:={RATE}',
-                   '-p', 'wait_subscribers:=3', '-p', 'start_delay_s:=0.5',
+                   '-p', 'wait_subscribers:=4', '-p', 'start_delay_s:=0.5',
                    '-p', 'linger_s:=10.0', '-r', f'tactile/events:={EVENTS}', env=env,
                    log=log)
     return p.wait(timeout=120)
