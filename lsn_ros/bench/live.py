@@ -369,8 +369,9 @@ def _stall_case(node: str, ckpt: str, args: argparse.Namespace, env: dict[str, s
     """A fresh node fed 1 ms packets at ``--stall-rate``; its process is stopped for
     ``--stall-s`` (a busy robot computer: no thread of it runs) while the packets keep
     coming, then resumed with the feed going on. Returns the catch-up time (resume ->
-    every packet sent until the resume processed, seen in 20 Hz /diagnostics), and the
-    packets lost before the node or dropped by its queue."""
+    every packet sent until the resume processed or counted lost before the node, seen in
+    20 Hz /diagnostics: a lost packet is reported, not waited for) and the packets lost
+    before the node or dropped by its queue."""
     from sensor_msgs.msg import PointCloud2
 
     from lsn_ros.nodes.probe import Probe, start_node, stop_node
@@ -415,11 +416,14 @@ def _measure_stall(node: str, proc: subprocess.Popen, probe: Any, pub: Any,
         sent += send(args.stall_s)
     finally:
         proc.send_signal(signal.SIGCONT)
-    t_cont, due = time.perf_counter(), sent
+    t_cont, due, lost0 = time.perf_counter(), sent, _lost(before)
     caught: list[float] = []
 
+    def current() -> bool:   # every packet sent before the resume processed, or lost
+        return diag_int('packets_processed') + _lost(probe.diagnostics[node]) - lost0 >= due
+
     def watch() -> None:   # while the feed goes on
-        if probe.wait_for(lambda: diag_int('packets_processed') >= due, 10.0, 0.005):
+        if probe.wait_for(current, 10.0, 0.005):
             caught.append(time.perf_counter() - t_cont)
     watcher = threading.Thread(target=watch, daemon=True)
     watcher.start()
