@@ -120,11 +120,13 @@ def test_stop_ends_the_thread_and_a_destroyed_subscription_ends_it_too(rclpy_con
     pump.start()
     pump.stop(timeout_s=2.0)
     assert not pump._thread.is_alive(), 'stop() left the pump thread running'
+    assert pump.ended == '', 'a stopped pump did not end on its own'
     sub, pump, _ = _pumped(node, 'b', QoSProfile(depth=10), got)
     pump.start()
     node.destroy_subscription(sub)
     assert wait_until(lambda: not pump._thread.is_alive(), 5.0), \
         'the pump outlived its subscription'
+    assert 'destroyed' in pump.ended
     pump.stop()
     node.destroy_node()
 
@@ -232,3 +234,17 @@ def test_a_process_that_exits_with_a_running_pump_exits_cleanly(domain_id, tmp_p
                           timeout=120, env=env)
     assert proc.returncode == 0 and 'leaving True' in proc.stdout, proc.stderr[-2000:]
     assert 'terminate called' not in proc.stderr, proc.stderr[-2000:]
+
+
+def test_a_node_whose_input_thread_ended_says_so_in_its_health(rclpy_context):
+    from lsn_ros.nodes.slip_detector import SlipDetectorNode
+    node = SlipDetectorNode(context=rclpy_context)
+    try:
+        assert node.health()[0] == 0
+        node.destroy_subscription(node._input_sub)     # the pump's subscription goes away
+        assert wait_until(lambda: bool(node._pump.ended), 5.0)
+        level, message, _ = node.health()
+        assert level == 1 and 'input thread ended' in message, message
+        assert 'restart the node' in message
+    finally:
+        node.destroy_node()

@@ -1010,6 +1010,9 @@ class EventNode(Node):
         self._health_prev = counters
         faults = {k: v - prev.get(k, 0) for k, v in counters.items() if v > prev.get(k, 0)}
         problems = []
+        if self._pump is not None and self._pump.ended:
+            problems.append(f'input thread ended ({self._pump.ended}): no input is taken, '
+                            'restart the node')
         stale = self.input_stale()
         if stale:
             problems.append(stale)

@@ -68,7 +68,9 @@ class SubscriptionPump:
         poll_s: the longest wait before the pump checks whether it is stopped.
 
     The thread runs from :meth:`start` until :meth:`stop`, or until the subscription or the
-    context is destroyed (``InvalidHandle``) or shut down.
+    context is destroyed (``InvalidHandle``) or shut down, or waiting or taking fails
+    (reported to ``on_error``); :attr:`ended` then says why (empty while it runs or after
+    :meth:`stop`).
     """
 
     def __init__(self, sub: 'Subscription', context: Any,
@@ -81,6 +83,8 @@ class SubscriptionPump:
         self.on_error = on_error
         self.poll_ns = int(poll_s * 1e9)
         self.taken = 0
+        #: why the thread ended on its own ('' while running, or stopped by :meth:`stop`)
+        self.ended = ''
         self._stop = threading.Event()
         self._events = list(getattr(sub, 'event_handlers', ()) or ())
         with context.handle:
@@ -152,5 +156,11 @@ class SubscriptionPump:
                                           self.context.handle)
             while self._wait(wait_set):
                 self._drain()
+            if not self._stop.is_set():
+                self.ended = 'the context was shut down'
         except InvalidHandle:   # the subscription or the context is being destroyed
-            return
+            if not self._stop.is_set():
+                self.ended = 'the subscription or the context was destroyed'
+        except Exception as exc:  # noqa: BLE001 - rcl refused a wait or take: reported
+            self.ended = f'waiting or taking failed: {exc!r}'
+            self.on_error(exc)
