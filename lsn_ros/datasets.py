@@ -227,19 +227,16 @@ def merge_to_binning(ds: TensorSet, binning: BinningConfig | dict[str, Any] | No
     if binning is None or ds.binning is None:
         return ds
     want = dict(binning) if isinstance(binning, dict) else binning.to_dict()
-    have = ds.binning.to_dict() if hasattr(ds.binning, 'to_dict') else dict(ds.binning)
+    have = dict(ds.binning) if isinstance(ds.binning, dict) else ds.binning.to_dict()
     have_ns = int(round(float(have['bin_duration_s']) * 1e9))
     want_ns = int(round(float(want['bin_duration_s']) * 1e9))
-    if have_ns <= 0 or want_ns % have_ns or want_ns // have_ns < 2:
+    if have_ns <= 0 or want_ns % have_ns:
         return ds
     k = want_ns // have_ns
-    if int(have.get('threshold', 0)) != 0 or int(want.get('threshold', 0)) != 0 or \
-            int(ds.x.shape[-1]) < k:
+    if k < 2 or int(have.get('threshold', 0)) != 0 or int(ds.x.shape[-1]) < k or \
+            merged_binning(have, k) != want:
         return ds
-    merged = merge_time_bins(ds, k)
-    got = merged.binning.to_dict() if hasattr(merged.binning, 'to_dict') else \
-        dict(merged.binning)
-    return merged if got == want else ds
+    return merge_time_bins(ds, k)
 
 
 def _merge_factor(k: Any) -> int:
