@@ -44,8 +44,7 @@ def build_nodes(**kwargs: Any) -> list[Any]:
             nodes.append(cls(**kwargs))
         except STARTUP_ERRORS as exc:
             for node in nodes:
-                node.shutdown()
-                node.destroy_node()
+                node.destroy_node()   # stops its input thread and worker first
             raise StartupError(f'{cls.NODE_NAME}: {one_line(exc)}') from exc
     return nodes
 
