@@ -5,9 +5,9 @@ A recipe is the model's ``TRAIN_DEFAULTS`` with overrides (:func:`resolve_recipe
 (:func:`make_optimizer`), the learning-rate schedule (:func:`make_scheduler`), the
 training-time model options (:func:`apply_train_options`: dropout, label smoothing, loss
 scale), precision (:data:`PRECISIONS`), augmentation (:func:`augment`), the weight EMA
-(:func:`ema_update`, :class:`Swapped`), the loop's checked settings (:func:`loop_options`,
-:func:`autocast`) and the CLI flags shared by ``lsn-ros train`` and ``crossval``
-(:func:`add_recipe_flags`, :func:`recipe_flags`).
+(:func:`ema_update`, :class:`Swapped`), weight averaging (:func:`swa_update`), the loop's
+checked settings (:func:`loop_options`, :func:`autocast`) and the CLI flags shared by
+``lsn-ros train`` and ``crossval`` (:func:`add_recipe_flags`, :func:`recipe_flags`).
 
 Imports only torch and :mod:`lsn_ros.snn`.
 """
@@ -27,7 +27,7 @@ from .snn.base import TactileModel
 RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
                'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas',
                'precision', 'spike_drop', 'time_shift', 'dropout', 'label_smoothing',
-               'ema', 'loss_scale', 'patience')
+               'ema', 'loss_scale', 'patience', 'swa')
 
 #: recipe key -> (model attribute, default, allowed values or range) of the training-time
 #: model options :func:`apply_train_options` sets
@@ -267,6 +267,11 @@ class LoopOptions:
     time_shift: int
     ema: float
     patience: int
+    swa: int = 0
+
+    def in_swa(self, epoch: int) -> bool:
+        """Whether 0-based ``epoch`` is one of the last ``swa`` epochs (averaged)."""
+        return bool(self.swa) and epoch >= self.epochs - self.swa
 
     @property
     def augment(self) -> dict[str, Any]:
@@ -299,9 +304,13 @@ def loop_options(recipe: dict[str, Any], select: str = 'final') -> LoopOptions:
                          f'{patience}')
     if patience and select != 'val':
         raise ValueError("patience (early stopping) needs select='val' and a val_ds")
+    swa = int(recipe.get('swa') or 0)
+    if not 0 <= swa <= n_epochs or (swa and ema_decay):
+        raise ValueError(f'swa must be in [0, epochs={n_epochs}] and not combined with '
+                         f'ema, got swa={swa}, ema={ema_decay}')
     return LoopOptions(epochs=n_epochs, batch_size=bs, precision=precision,
                        spike_drop=aug['spike_drop'], time_shift=aug['time_shift'],
-                       ema=ema_decay, patience=patience)
+                       ema=ema_decay, patience=patience, swa=swa)
 
 
 def autocast(device: torch.device, precision: str) -> torch.autocast:
@@ -335,11 +344,32 @@ def apply_train_options(model: TactileModel, recipe: dict[str, Any]) -> None:
 
 @torch.no_grad()
 def ema_update(ema: dict[str, Tensor], model: torch.nn.Module, decay: float) -> None:
+    """``ema ← decay · ema + (1 − decay) · weights`` for every floating tensor of
+    ``model``'s state (the others copied)."""
     for k, v in model.state_dict().items():
         if v.dtype.is_floating_point:
             ema[k].mul_(decay).add_(v.detach(), alpha=1.0 - decay)
         else:
             ema[k].copy_(v)
+
+
+@torch.no_grad()
+def swa_update(avg: dict[str, Tensor] | None, model: torch.nn.Module,
+               n_averaged: int) -> dict[str, Tensor]:
+    """Stochastic weight averaging (Izmailov et al. 2018, "Averaging Weights Leads to
+    Wider Optima and Better Generalization", UAI): the uniform mean of ``n_averaged + 1``
+    weight sets, ``avg ← avg + (weights − avg) / (n_averaged + 1)`` for every floating
+    tensor of ``model``'s state (the others copied). ``avg`` None (or ``n_averaged`` 0)
+    starts the mean at the current weights. Returns the (updated) mean."""
+    sd = model.state_dict()
+    if avg is None or n_averaged == 0:
+        return {k: v.detach().clone() for k, v in sd.items()}
+    for k, v in sd.items():
+        if v.dtype.is_floating_point:
+            avg[k].add_(v.detach() - avg[k], alpha=1.0 / (n_averaged + 1))
+        else:
+            avg[k].copy_(v)
+    return avg
 
 
 class Swapped:
@@ -409,6 +439,11 @@ def add_recipe_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument('--loss-scale', default=None, choices=list(LOSS_SCALES),
                    help="SRM models: 'paper' (eq. 17/18, batch mean) or 'slayer' "
                         '(numSpikes: PSP-weighted, batch sum)')
+    p.add_argument('--swa', type=int, default=None, metavar='N',
+                   help='stochastic weight averaging: the final weights are the mean of '
+                        'the weights after each of the last N epochs (validation logs the '
+                        'mean during them, and the live weights and the snapshot ensemble '
+                        'of those epochs beside it)')
     p.add_argument('--patience', type=int, default=None, metavar='E',
                    help='with validation selection: stop after E epochs without a better '
                         'validation accuracy')
@@ -419,4 +454,4 @@ def recipe_flags(args: argparse.Namespace) -> dict[str, Any]:
     return {'precision': args.precision, 'spike_drop': args.spike_drop,
             'time_shift': args.time_shift, 'dropout': args.dropout,
             'label_smoothing': args.label_smoothing, 'ema': args.ema,
-            'loss_scale': args.loss_scale, 'patience': args.patience}
+            'loss_scale': args.loss_scale, 'patience': args.patience, 'swa': args.swa}

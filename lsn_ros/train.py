@@ -36,7 +36,11 @@ weights, updated after every step, is what validation / test logging and the fin
 use), ``loss_scale`` (SRM family: ``'paper'`` eq. 17/18 batch mean, ``'slayer'`` SLAYER's
 numSpikes, :func:`lsn_ros.snn.losses.slayer_spike_count_loss`), ``patience`` (with
 ``select='val'``: stop after this many epochs without a strictly better validation
-accuracy; the kept weights are still the best-val epoch's, latest among ties; 0 = off).
+accuracy; the kept weights are still the best-val epoch's, latest among ties; 0 = off),
+``swa`` N (stochastic weight averaging, :func:`lsn_ros.recipe.swa_update`: the final
+weights are the uniform mean of the weights after each of the last N epochs; validation
+logs that mean, and beside it the live weights and their snapshot ensemble; not with
+``ema``; 0 = off).
 They live in the recipe, so the checkpoint's provenance and resume state carry them.
 
 Distributed equivalence: the global batch is ``batch_size`` whatever the number of
@@ -68,7 +72,7 @@ from .provenance import bag_hash, provenance
 from .runlog import plot_curves, write_metrics_csv
 from .recipe import (LoopOptions, Swapped, add_recipe_flags, apply_train_options, augment,
                      autocast, ema_update, loop_options, make_optimizer, make_scheduler,
-                     recipe_flags, resolve_precision, resolve_recipe)
+                     recipe_flags, resolve_precision, resolve_recipe, swa_update)
 from .snn.base import TactileModel
 
 if TYPE_CHECKING:
@@ -347,6 +351,9 @@ class _FitState:
     hist: History
     net: torch.nn.Module | None = None  # the model, or its DDP wrapper
     ema: dict[str, Tensor] | None = None
+    swa: dict[str, Tensor] | None = None  # the weight mean of the averaged epochs so far
+    swa_n: int = 0
+    snap_scores: Tensor | None = None  # the sum of their validation scores (this shard)
     best_state: dict[str, Tensor] | None = None
     best_val: float = -1.0
     start_epoch: int = 0
@@ -388,6 +395,10 @@ def _restore(state: _FitState, resume: dict[str, Any], loop: _Loop) -> None:
     state.best_val = float(resume.get('best_val', -1.0))
     if state.ema is not None:
         state.ema = {k: v.to(loop.device) for k, v in resume['ema'].items()}
+    if resume.get('swa') is not None:
+        state.swa = {k: v.to(loop.device) for k, v in resume['swa'].items()}
+    state.swa_n = int(resume.get('swa_n', 0))
+    state.snap_scores = resume.get('snap_scores')
     state.improved = tuple(resume.get('improved', state.improved))
 
 
@@ -403,7 +414,8 @@ def _train_state(state: _FitState, loop: _Loop, epoch: int) -> dict[str, Any]:
         'best_val_epoch': state.hist.best_val_epoch, 'best_val': state.best_val,
         'best_state': state.best_state, 'wall_time_s': state.hist.wall_time_s,
         'select': loop.select, 'ema': cpu(state.ema) if state.ema is not None else None,
-        'improved': list(state.improved)}
+        'swa': cpu(state.swa) if state.swa is not None else None, 'swa_n': state.swa_n,
+        'snap_scores': state.snap_scores, 'improved': list(state.improved)}
 
 
 def _parallel(model: TactileModel, tr: TensorSet, loop: _Loop) -> torch.nn.Module:
@@ -434,6 +446,9 @@ def _one_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet, va: Ten
     t0 = time.perf_counter()
     row = _train_epoch(state, loop, epoch, tr, bar)
     state.sched.step()
+    if loop.opts.in_swa(epoch):
+        state.swa = swa_update(state.swa, state.model, state.swa_n)
+        state.swa_n += 1
     _validate(state, loop, epoch, row, va, te)
     row['time_s'] = time.perf_counter() - t0
     state.hist.wall_time_s += row['time_s']
@@ -513,21 +528,29 @@ def _train_step(state: _FitState, loop: _Loop, epoch: int, x: Tensor, y: Tensor,
 
 def _validate(state: _FitState, loop: _Loop, epoch: int, row: dict[str, Any],
               va: TensorSet | None, te: TensorSet | None) -> None:
-    """Validation / test accuracy of the (EMA) weights into ``row``; with ``select='val'``
-    keep the weights of the best validation epoch (latest among ties)."""
+    """Validation / test accuracy of the evaluated weights (the EMA, the SWA mean once it
+    has started, else the live weights) into ``row``; with ``select='val'`` keep the
+    weights of the best validation epoch (latest among ties). In the averaged epochs of
+    ``swa`` the row also logs ``val_acc_live`` (the live weights, what the run without
+    averaging would log) and ``val_acc_snapshots`` (the mean of the live weights' scores
+    over the averaged epochs so far: a snapshot ensemble along the same schedule)."""
+    evaluated = state.ema if state.ema is not None else state.swa
+
     def acc(ds: TensorSet, precision: str = 'fp32') -> float:
-        with Swapped(state.model, state.ema), autocast(loop.device, precision):
+        with Swapped(state.model, evaluated), autocast(loop.device, precision):
             c, n = predict_tensor_set(state.model, ds, batch_size=loop.eval_batch_size,
                                       device=loop.device, info=loop.info)
         return c / max(n, 1)
     if va is not None:
         row['val_acc'] = acc(va)
+        if loop.opts.in_swa(epoch):
+            row.update(_snapshot_accuracies(state, loop, va))
         if row['val_acc'] > state.improved[0]:
             state.improved = (row['val_acc'], epoch + 1)
         if loop.select == 'val' and row['val_acc'] >= state.best_val:
             state.best_val = row['val_acc']
             state.hist.best_val_epoch = epoch + 1
-            weights = state.ema if state.ema is not None else state.model.state_dict()
+            weights = evaluated if evaluated is not None else state.model.state_dict()
             state.best_state = {k: v.detach().cpu().clone() for k, v in weights.items()}
     if te is not None:
         # only logged, never a decision: at the training passes' precision (bf16 is the
@@ -536,9 +559,34 @@ def _validate(state: _FitState, loop: _Loop, epoch: int, row: dict[str, Any],
         row['test_acc'] = acc(te, loop.opts.precision)
 
 
+def _snapshot_accuracies(state: _FitState, loop: _Loop, va: TensorSet) -> dict[str, float]:
+    """``val_acc_live`` and ``val_acc_snapshots`` of an averaged epoch (fp32 passes; the
+    scores are summed over this rank's shard, the counts over all ranks)."""
+    core, info = _unwrap(state.model), loop.info
+    batch = loop.eval_batch_size or core.EVAL_BATCH_SIZE
+    idx = torch.arange(len(va))[info.rank::info.world]
+    was_training = core.training
+    core.eval()
+    with torch.no_grad():
+        scores = torch.cat([core(va.x[idx[s:s + batch]].to(
+            device=loop.device, dtype=torch.float32)).scores.float().cpu()
+            for s in range(0, len(idx), batch)]) if len(idx) else torch.zeros(0, 1)
+    core.train(was_training)
+    state.snap_scores = scores if state.snap_scores is None else state.snap_scores + scores
+    y = va.y[idx]
+    counts = torch.tensor([float((scores.argmax(-1) == y).sum()),
+                           float((state.snap_scores.argmax(-1) == y).sum()),
+                           float(len(idx))], dtype=torch.float64)
+    if info.enabled:
+        dist.all_reduce(counts)
+    n = max(float(counts[2]), 1.0)
+    return {'val_acc_live': float(counts[0]) / n, 'val_acc_snapshots': float(counts[1]) / n}
+
+
 def _finish(state: _FitState, loop: _Loop) -> None:
     """Mark the history complete (all epochs, or an early stop) and load the kept weights:
-    the best validation epoch's (``select='val'``), else the EMA, else the last."""
+    the best validation epoch's (``select='val'``), else the EMA or the SWA mean, else the
+    last."""
     hist, model = state.hist, state.model
     hist.completed = len(hist.epochs) >= loop.opts.epochs or bool(
         hist.epochs and hist.epochs[-1].get('early_stop'))
@@ -546,6 +594,8 @@ def _finish(state: _FitState, loop: _Loop) -> None:
         model.load_state_dict(state.best_state)
     elif hist.completed and state.ema is not None:
         model.load_state_dict(state.ema)
+    elif hist.completed and state.swa is not None:
+        model.load_state_dict(state.swa)
     model.eval()
 
 

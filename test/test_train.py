@@ -475,6 +475,49 @@ def test_ema_weights_are_the_final_and_evaluated_model():
                                                  b.state_dict().values()))
 
 
+def test_swa_is_the_mean_of_the_last_epochs_and_logs_live_and_snapshots():
+    from lsn_ros.train import predict_tensor_set
+    ds = make_tensor_set()
+    tr, va = ds.subset(range(0, 36, 2)), ds.subset(range(1, 36, 2))
+    rec = {'epochs': 6, 'lr_step': 0}
+    # plain runs of 4, 5 and 6 epochs: the weights after each of the last 3 epochs
+    plain = [_model(0) for _ in range(3)]
+    hists = [fit(m, tr, val_ds=va, seed=2, recipe={**rec, 'epochs': e})
+             for m, e in zip(plain, (4, 5, 6))]
+    m = _model(0)
+    h = fit(m, tr, val_ds=va, seed=2, recipe={**rec, 'swa': 3})
+    # averaging does not change training: the live weights are the plain run's
+    assert [e['loss'] for e in h.epochs] == [e['loss'] for e in hists[-1].epochs]
+    live = h.train_state()['model']
+    for k, v in plain[-1].state_dict().items():
+        assert torch.equal(live[k], v), k
+    # the final weights are the uniform mean of the three
+    for k, v in m.state_dict().items():
+        mean = torch.stack([p.state_dict()[k] for p in plain]).mean(0)
+        assert torch.allclose(v, mean, atol=1e-6), k
+    assert not all(torch.equal(v, live[k]) for k, v in m.state_dict().items())
+    last = h.epochs[-1]
+    c, n = predict_tensor_set(m, va)
+    assert last['val_acc'] == c / n                      # logged: the mean's accuracy
+    assert last['val_acc_live'] == hists[-1].epochs[-1]['val_acc']
+    with torch.no_grad():
+        scores = sum(p.eval()(va.x.float()).scores for p in plain)
+    assert last['val_acc_snapshots'] == float((scores.argmax(-1) == va.y).float().mean())
+    assert 'val_acc_live' not in h.epochs[2]             # before the averaged epochs
+    # a run interrupted inside the averaged epochs resumes to the same weights
+    part = _model(0)
+    h_part = fit(part, tr, val_ds=va, seed=2, recipe={**rec, 'swa': 3}, stop_after=4)
+    resumed = _model(0)
+    fit(resumed, tr, val_ds=va, seed=2, recipe={**rec, 'swa': 3},
+        resume=h_part.train_state())
+    for (k, a), b in zip(m.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), k
+    with pytest.raises(ValueError, match='swa'):
+        fit(_model(0), tr, recipe={**rec, 'swa': 7})
+    with pytest.raises(ValueError, match='swa'):
+        fit(_model(0), tr, recipe={**rec, 'swa': 2, 'ema': 0.9})
+
+
 def test_hidden_dropout_only_in_training_and_zeroes_spikes():
     for name in LEVERS:
         m = _hybrid(name)
