@@ -18,6 +18,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'data': ('lsn_ros.data.fetch', 'fetch public datasets (ev-objects) into the data cache, '
              'sha256 checked; say where they are'),
     'train': ('lsn_ros.train', 'train a model from bags into a self-describing checkpoint'),
+    'ensemble': ('lsn_ros.ensemble', 'combine trained checkpoints of one architecture into '
+                 'one seed-ensemble checkpoint (the mean of their scores)'),
     'crossval': ('lsn_ros.crossval', 'k-round stratified 80/20 cross-validation'),
     'compare': ('lsn_ros.compare', 'paired comparison of crossval records against a '
                 'baseline (the anchor) on the same rounds: differences, t and '

@@ -824,6 +824,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--log-dir', default=None, metavar='DIR',
                    help='write metrics.csv (a row per epoch), curves.png and config.yaml '
                         'here')
+    p.add_argument('--ensemble', type=int, default=1, metavar='K',
+                   help='train K members (seeds SEED .. SEED+K-1, files CHECKPOINT stem '
+                        '.member<i>) and write their seed ensemble (the mean of their '
+                        'scores, one model to serve) as the checkpoint')
     from .cliconfig import add_config_flags
     add_config_flags(p, 'training')
 
@@ -941,15 +945,18 @@ def run(args: argparse.Namespace) -> int:
                                       merge)
         elif merge > 1:  # threshold 0: binning at k·Δ is the merge (datasets.merge_time_bins)
             binning = merged_binning(binning or binning_for(args.task), merge)
-        out = train_from_bags(
-            args.bags or [], dataset=dataset, model=args.model, out=args.checkpoint,
-            task=args.task, binning=binning,
-            topic=args.topic, model_kwargs=parse_model_args(args.model_arg), seed=args.seed,
-            epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, recipe=recipe,
-            val_frac=args.val_frac, device=args.device,
-            progress=args.progress, resume=args.resume, stop_after=args.stop_after,
-            cache_dir=args.cache_dir, layout=layout, bag_options=bag_flags(args),
-            log_dir=args.log_dir, log=sys.stderr)
+        kw = dict(dataset=dataset, model=args.model, task=args.task, binning=binning,
+                  topic=args.topic, model_kwargs=parse_model_args(args.model_arg),
+                  epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                  recipe=recipe, val_frac=args.val_frac, device=args.device,
+                  progress=args.progress, resume=args.resume, stop_after=args.stop_after,
+                  cache_dir=args.cache_dir, layout=layout, bag_options=bag_flags(args),
+                  log_dir=args.log_dir, log=sys.stderr)
+        if args.ensemble > 1:
+            out = train_ensemble(args.bags or [], out=args.checkpoint, k=args.ensemble,
+                                 seed=args.seed, **kw)
+        else:
+            out = train_from_bags(args.bags or [], out=args.checkpoint, seed=args.seed, **kw)
     except (ValueError, FileNotFoundError) as exc:
         print(f'lsn-ros train: error: {exc}', file=sys.stderr)
         return 2
@@ -963,6 +970,45 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f'wrote {out}')
     return 0
+
+
+def member_paths(out: str | os.PathLike, k: int) -> list[Path]:
+    """The member checkpoints of ``train --ensemble k`` into ``out``:
+    ``<stem>.member<i><suffix>`` beside it."""
+    out = Path(out)
+    return [out.with_name(f'{out.stem}.member{i}{out.suffix}') for i in range(k)]
+
+
+def train_ensemble(bags: Sequence[str | os.PathLike], *, out: str | os.PathLike, k: int,
+                   seed: int = 0, resume: bool = False, stop_after: int | None = None,
+                   **kwargs: Any) -> Path:
+    """Train ``k`` members with :func:`train_from_bags` (seeds ``seed .. seed+k-1``, into
+    :func:`member_paths`) and write their ensemble to ``out``
+    (:func:`lsn_ros.ensemble.combine_checkpoints`). With ``resume`` a member whose
+    checkpoint is complete (no ``.state`` beside it) is kept, an interrupted one resumed.
+
+    Returns:
+        ``out``, or the first unfinished member's path when ``stop_after`` stopped it
+        (its ``.state`` says so; resume with ``resume=True``).
+
+    Raises:
+        ValueError: ``k`` < 2, or as :func:`train_from_bags`.
+    """
+    from .ensemble import combine_checkpoints
+    if k < 2:
+        raise ValueError(f'an ensemble needs k >= 2 members, got {k}')
+    paths = member_paths(out, k)
+    for i, path in enumerate(paths):
+        state = Path(str(path) + '.state')
+        if resume and path.is_file() and not state.exists():
+            continue                      # finished before the interruption
+        train_from_bags(bags, out=path, seed=seed + i, resume=resume and state.exists(),
+                        stop_after=stop_after, **kwargs)
+        if state.exists():
+            return path                   # stop_after: this member is not finished yet
+    if dist_info().main:
+        combine_checkpoints(paths, out)
+    return Path(out)
 
 
 def write_config(args: argparse.Namespace, parser: argparse.ArgumentParser,

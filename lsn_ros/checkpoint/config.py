@@ -41,31 +41,42 @@ def _bad(path: str | os.PathLike, field: str, problem: str) -> CheckpointError:
 
 def _check_model(raw: dict[str, Any], path: str | os.PathLike) -> None:
     """``model``: a mapping with a registered ``name`` and the constructor ``kwargs``."""
-    model = raw['model']
+    _check_model_config(raw['model'], path, 'model')
+
+
+def _check_model_config(model: Any, path: str | os.PathLike, field: str) -> None:
+    """One model config at ``field``; an ensemble's ``kwargs.members`` each one too."""
     if not isinstance(model, dict):
-        raise _bad(path, 'model', f'is {_kind(model)}, expected a mapping with name and '
-                                  'kwargs')
+        raise _bad(path, field, f'is {_kind(model)}, expected a mapping with name and '
+                                'kwargs')
     name, kw = model.get('name'), model.get('kwargs')
     if not isinstance(name, str):
-        raise _bad(path, 'model.name', f'is {_kind(name)}, expected a registry name')
+        raise _bad(path, f'{field}.name', f'is {_kind(name)}, expected a registry name')
     try:
         cls = model_class(name)
     except ValueError as exc:  # hand-edited, or a plugin model whose module is not imported
-        raise CheckpointError(f"{path}: checkpoint field 'model.name': {exc}: import the "
+        raise CheckpointError(f"{path}: checkpoint field '{field}.name': {exc}: import the "
                               'module that registers it, or restore the file') from None
     if not isinstance(kw, dict):
-        raise _bad(path, 'model.kwargs', f'is {_kind(kw)}, expected a mapping of '
-                                         'constructor arguments')
+        raise _bad(path, f'{field}.kwargs', f'is {_kind(kw)}, expected a mapping of '
+                                            'constructor arguments')
     for key in _CORE_KWARGS:
         if not _is_int(kw.get(key)) or kw[key] <= 0:
-            raise _bad(path, f'model.kwargs.{key}', f'is {_kind(kw.get(key))}, expected a '
-                                                    'positive integer')
+            raise _bad(path, f'{field}.kwargs.{key}', f'is {_kind(kw.get(key))}, expected '
+                                                      'a positive integer')
     params = inspect.signature(cls.__init__).parameters
     if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         unknown = sorted(set(kw) - set(params))
         if unknown:
-            raise _bad(path, f'model.kwargs.{unknown[0]}',
+            raise _bad(path, f'{field}.kwargs.{unknown[0]}',
                        f'is not a parameter of model {name!r}')
+    if 'members' in params:
+        members = kw.get('members')
+        if not isinstance(members, list) or not members:
+            raise _bad(path, f'{field}.kwargs.members', f'is {_kind(members)}, expected a '
+                                                        'non-empty list of model configs')
+        for i, member in enumerate(members):
+            _check_model_config(member, path, f'{field}.kwargs.members[{i}]')
 
 
 def _check_weights_and_classes(raw: dict[str, Any], path: str | os.PathLike) -> None:

@@ -11,7 +11,8 @@ from typing import Any, Callable, TypeVar
 from .base import TactileModel
 
 _REGISTRY: dict[str, type[TactileModel]] = {}
-_MODULES = ('lsn_ros.snn.lif_gnn', 'lsn_ros.snn.srm_fc', 'lsn_ros.snn.baselines')
+_MODULES = ('lsn_ros.snn.lif_gnn', 'lsn_ros.snn.srm_fc', 'lsn_ros.snn.baselines',
+            'lsn_ros.snn.ensemble')
 M = TypeVar('M', bound=type[TactileModel])
 
 
