@@ -19,6 +19,11 @@ interval and a 95 % paired bootstrap interval (:func:`lsn_ros.compare.t_interval
 
     python scripts/paired_validation.py BASE.json LEVER.json ... \
         --anchor docs/results/crossval_anchor.json [--json OUT] [--markdown]
+
+A record of a ``--swa N`` run holds three settings of one training trajectory:
+``FILE:val_acc_live`` (the live weights: what the run without averaging logs, a
+baseline), ``FILE`` (the weight average) and ``FILE:val_acc_snapshots`` (the snapshot
+ensemble of the averaged epochs).
 """
 from __future__ import annotations
 
@@ -36,18 +41,25 @@ sys.path.insert(0, str(ROOT))
 from lsn_ros.compare import bootstrap_interval, split_identity, t_interval  # noqa: E402
 
 
-def model_rounds(rec: dict[str, Any], name: str) -> dict[tuple[int, int], dict[str, Any]]:
+def model_rounds(rec: dict[str, Any], name: str, field: str = 'val_acc'
+                 ) -> dict[tuple[int, int], dict[str, Any]]:
     """``{(split seed, round): {'n_val', 'final', 'last5'}}`` of a ``--select val``
-    crossval record (accuracies in percent).
+    crossval record (accuracies in percent) from the epochs' ``field``: ``val_acc``, or
+    with ``--swa`` also ``val_acc_live`` (the run's live weights) or
+    ``val_acc_snapshots`` (the snapshot ensemble of the averaged epochs).
 
     Raises:
-        ValueError: the record has no validation split (not ``--select val``).
+        ValueError: the record has no validation split (not ``--select val``), or its
+            last 5 epochs lack ``field``.
     """
     if rec.get('select') != 'val' or not rec.get('val_frac'):
         raise ValueError(f'{name}: not a crossval --select val record')
     out = {}
     for rnd, hist in zip(rec['rounds'], rec['histories']):
-        val = [100.0 * e['val_acc'] for e in hist]
+        if any(field not in e for e in hist[-5:]):
+            raise ValueError(f'{name}: its last 5 epochs do not all log {field!r} '
+                             '(val_acc_live / val_acc_snapshots need --swa 5 or more)')
+        val = [100.0 * e.get(field, e['val_acc']) for e in hist]
         out[(int(rec['seed']), int(rnd['round']))] = {
             'n_val': int(rnd['n_val']), 'final': val[-1],
             'last5': float(np.mean(val[-5:]))}
@@ -69,6 +81,11 @@ def anchor_rounds(recs: Sequence[tuple[str, dict[str, Any]]]
     return out
 
 
+def _field(name: str) -> tuple[str, str]:
+    """``(name, field)`` of a record named ``FILE`` or ``FILE:FIELD``."""
+    return name, name.partition(':')[2] or 'val_acc'
+
+
 def paired(d: Sequence[float]) -> dict[str, Any]:
     """Mean, 95 % t and bootstrap intervals and wins / ties / losses of differences."""
     t = t_interval(d)
@@ -88,10 +105,10 @@ def summarise(models: Sequence[tuple[str, dict[str, Any]]],
         ValueError: a round without its anchor round, or one that does not pair.
     """
     anc = anchor_rounds(anchors)
-    base = model_rounds(models[0][1], models[0][0])
+    base = model_rounds(models[0][1], *_field(models[0][0]))
     settings = []
     for name, rec in models:
-        rows = model_rounds(rec, name)
+        rows = model_rounds(rec, *_field(name))
         keys = sorted(rows)
         for k in keys:
             a = anc.get(k)
@@ -101,7 +118,8 @@ def summarise(models: Sequence[tuple[str, dict[str, Any]]],
                                  'validation carve')
             if k not in base:
                 raise ValueError(f'{name}: round {k} is not in the baseline {models[0][0]}')
-        s = {'file': name, 'model': rec['model'], 'merge_bins': rec.get('merge_bins', 1),
+        s = {'file': name, 'field': _field(name)[1], 'model': rec['model'],
+             'merge_bins': rec.get('merge_bins', 1), 'swa': (rec.get('recipe') or {}).get('swa'),
              'model_kwargs': rec.get('model_kwargs') or {}, 'epochs': rec['epochs'],
              'precision': (rec.get('recipe') or {}).get('precision') or 'fp32',
              'rounds': [{'seed': k[0], 'round': k[1], **rows[k],
@@ -137,6 +155,8 @@ def markdown(summary: dict[str, Any]) -> list[str]:
     for s in summary['settings']:
         setting = f"merge_bins={s['merge_bins']}" + ''.join(
             f', {k}={v}' for k, v in s['model_kwargs'].items())
+        if s.get('swa'):
+            setting += f", swa={s['swa']} ({s['field']})"
         lines.append(f"| {s['model']} | {setting} | {len(s['rounds'])} | {s['epochs']} | "
                      f"{s['final_mean']:.2f} | {_iv(s['final_vs_anchor'])} | "
                      f"{_iv(s['final_vs_baseline'])} | {s['last5_mean']:.2f} | "
@@ -146,14 +166,20 @@ def markdown(summary: dict[str, Any]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('records', nargs='+', help='crossval --select val records; the first '
-                                               'is the baseline setting')
+    ap.add_argument('records', nargs='+',
+                    help='crossval --select val records, FILE or FILE:FIELD (FIELD: '
+                         'val_acc, the default, or with --swa val_acc_live / '
+                         'val_acc_snapshots); the first is the baseline setting')
     ap.add_argument('--anchor', nargs='+', required=True,
                     help="the anchor's crossval records of the same split seed(s)")
     ap.add_argument('--json', default=None, help='write the summary here')
     ap.add_argument('--markdown', action='store_true', help='print the markdown table')
     a = ap.parse_args(argv)
-    load = [(Path(p).name, json.loads(Path(p).read_text())) for p in a.records]
+    load = []
+    for spec in a.records:     # FILE or FILE:FIELD (the epochs' field to read)
+        path, _, field = spec.partition(':')
+        load.append((Path(path).name + (f':{field}' if field else ''),
+                     json.loads(Path(path).read_text())))
     anchors = [(Path(p).name, json.loads(Path(p).read_text())) for p in a.anchor]
     try:
         summary = summarise(load, anchors)

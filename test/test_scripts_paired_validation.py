@@ -64,3 +64,29 @@ def test_refuses_rounds_that_do_not_pair(script):
         script.summarise([('b', base)], [('a', {**_anchor([0.5]), 'val_frac': 0.1})])
     with pytest.raises(ValueError, match='not a crossval --select val'):
         script.summarise([('b', {**base, 'select': 'final'})], [('a', _anchor([0.5]))])
+
+
+def test_one_swa_record_gives_its_live_average_and_snapshot_settings(script, tmp_path):
+    def rows(live, avg, snap):
+        return [{'val_acc': a, 'val_acc_live': b, 'val_acc_snapshots': c, 'test_acc': 0.0}
+                for a, b, c in zip(avg, live, snap)]
+    rec = _model([[0.5] * 6] * 2, recipe={'precision': 'fp32', 'swa': 5})
+    rec['histories'] = [[{'val_acc': 0.5}] + rows([0.6] * 5, [0.7] * 5, [0.8] * 5),
+                        [{'val_acc': 0.5}] + rows([0.5] * 5, [0.6] * 4 + [0.9], [0.5] * 5)]
+    f = tmp_path / 'swa.json'
+    f.write_text(json.dumps(rec))
+    a = tmp_path / 'a.json'
+    a.write_text(json.dumps(_anchor([0.6, 0.6])))
+    out = tmp_path / 's.json'
+    assert script.main([f'{f}:val_acc_live', str(f), f'{f}:val_acc_snapshots',
+                        '--anchor', str(a), '--json', str(out)]) == 0
+    live, avg, snap = json.loads(out.read_text())['settings']
+    assert [s['field'] for s in (live, avg, snap)] == [
+        'val_acc_live', 'val_acc', 'val_acc_snapshots']
+    assert live['final_vs_anchor']['diffs'] == pytest.approx([0.0, -10.0])
+    assert avg['final_vs_baseline']['diffs'] == pytest.approx([10.0, 40.0])
+    assert snap['final_vs_baseline']['diffs'] == pytest.approx([20.0, 0.0])
+    assert avg['last5_vs_baseline']['diffs'] == pytest.approx([10.0, 16.0])
+    # a record without the field in its last 5 epochs is refused
+    with pytest.raises(ValueError, match='val_acc_live'):
+        script.summarise([('b:val_acc_live', _model([[0.5] * 6]))], [('a', _anchor([0.5]))])
