@@ -143,7 +143,7 @@ def _train(r: dict[str, Any], tr: Any, binning: BinningConfig, ckpt: Path,
         shutil.copyfile(trained, ckpt)
         return load_checkpoint(ckpt).provenance.get('wall_time_s', 0.0)
     train.train_from_bags([], model=r['model'], out=ckpt, task='slip', binning=binning,
-                          model_kwargs=r['model_kwargs'], seed=r['seed'],
+                          model_kwargs=r['model_kwargs'], seed=r.get('init_seed', r['seed']),
                           epochs=r['epochs'], recipe=r['recipe'], val_frac=0.0,
                           device='cpu', progress=False, dataset=tr)
     return time.time() - t1

@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
                    help='the sensor ranges of lsn_ros.data.synth to train on')
     p.add_argument('--hidden', type=int, default=RECIPE['model_kwargs']['hidden'],
                    help='hidden neurons of the Hybrid_SRM_FC')
+    p.add_argument('--init-seed', type=int, default=None,
+                   help='seed of the initialisation and shuffling only (default: the '
+                        "recipe's seed; the data and the validation carve keep theirs)")
     p.add_argument('--trained', default=None, metavar='CKPT',
                    help='skip training: judge and ship this checkpoint of the same recipe '
                         '(an earlier run\'s --keep DIR/slip.pt)')
@@ -61,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     r = {**RECIPE, 'per_class': args.per_class, 'epochs': args.epochs,
          'window': args.window, 'decision': args.decision, 'ranges': args.ranges,
          'model_kwargs': {**RECIPE['model_kwargs'], 'hidden': args.hidden}}
+    if args.init_seed is not None:
+        r['init_seed'] = args.init_seed
     with tempfile.TemporaryDirectory(prefix='lsn_slip_early_') as work:
         run(Path(args.out), Path(work), r, Path(args.keep) if args.keep else None,
             Path(args.trained) if args.trained else None, root=ROOT)
