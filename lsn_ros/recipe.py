@@ -27,7 +27,7 @@ from .snn.base import TactileModel
 RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
                'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas',
                'precision', 'spike_drop', 'time_shift', 'dropout', 'label_smoothing',
-               'ema', 'loss_scale', 'patience', 'swa')
+               'ema', 'loss_scale', 'patience', 'swa', 'step_loss')
 
 #: recipe key -> (model attribute, default, allowed values or range) of the training-time
 #: model options :func:`apply_train_options` sets
@@ -35,6 +35,7 @@ TRAIN_OPTIONS: dict[str, tuple[str, Any, Any]] = {
     'dropout': ('hidden_dropout', 0.0, (0.0, 1.0)),
     'label_smoothing': ('label_smoothing', 0.0, (0.0, 1.0)),
     'loss_scale': ('loss_scale', 'paper', ('paper', 'slayer')),
+    'step_loss': ('step_loss', 'window', ('window', 'steps')),
 }
 #: ``loss_scale`` values
 LOSS_SCALES = TRAIN_OPTIONS['loss_scale'][2]
@@ -444,6 +445,10 @@ def add_recipe_flags(p: argparse.ArgumentParser) -> None:
                         'the weights after each of the last N epochs (validation logs the '
                         'mean during them, and the live weights and the snapshot ensemble '
                         'of those epochs beside it)')
+    p.add_argument('--step-loss', default=None, choices=list(TRAIN_OPTIONS['step_loss'][2]),
+                   help="LIF-GNN models: 'window' (eq. 19 on O', the paper) or 'steps' "
+                        "(eq. 19 at every time step of the spatial branch, fused with O2', "
+                        'averaged over t: temporal efficient training, Deng et al. 2022)')
     p.add_argument('--patience', type=int, default=None, metavar='E',
                    help='with validation selection: stop after E epochs without a better '
                         'validation accuracy')
@@ -454,4 +459,5 @@ def recipe_flags(args: argparse.Namespace) -> dict[str, Any]:
     return {'precision': args.precision, 'spike_drop': args.spike_drop,
             'time_shift': args.time_shift, 'dropout': args.dropout,
             'label_smoothing': args.label_smoothing, 'ema': args.ema,
-            'loss_scale': args.loss_scale, 'patience': args.patience, 'swa': args.swa}
+            'loss_scale': args.loss_scale, 'patience': args.patience, 'swa': args.swa,
+            'step_loss': args.step_loss}

@@ -34,7 +34,9 @@ flag of the same name): ``dropout`` p on the hidden spikes (models with a
 MSE targets (LIF-GNN family), ``ema`` decay β (an exponential moving average of the
 weights, updated after every step, is what validation / test logging and the final model
 use), ``loss_scale`` (SRM family: ``'paper'`` eq. 17/18 batch mean, ``'slayer'`` SLAYER's
-numSpikes, :func:`lsn_ros.snn.losses.slayer_spike_count_loss`), ``patience`` (with
+numSpikes, :func:`lsn_ros.snn.losses.slayer_spike_count_loss`), ``step_loss`` (LIF-GNN
+family: ``'window'`` eq. 19, ``'steps'`` eq. 19 at every time step, averaged: temporal
+efficient training, :meth:`lsn_ros.snn.lif_gnn.LIFGNN.loss`), ``patience`` (with
 ``select='val'``: stop after this many epochs without a strictly better validation
 accuracy; the kept weights are still the best-val epoch's, latest among ties; 0 = off),
 ``swa`` N (stochastic weight averaging, :func:`lsn_ros.recipe.swa_update`: the final

@@ -586,6 +586,38 @@ def test_label_smoothing_targets_and_slayer_loss_scale():
     assert (ratio[:-1].diff(dim=0) <= 1e-6).all()        # non-increasing towards the end
 
 
+def test_step_loss_is_eq19_at_every_step_of_the_spatial_branch():
+    """``step_loss='steps'`` (temporal efficient training): eq. 19 on fuse(o1[t], O2')
+    averaged over t, i.e. eq. 19 on O' plus the spatial output's variation over time
+    (mean fusion); it changes what training learns; models without it refuse it."""
+    from lsn_ros.snn import losses
+    ds = make_tensor_set()
+    runs = {}
+    for mode in ('window', 'steps'):
+        net = _hybrid('hybrid_lif_gnn')
+        fit(net, ds, seed=1, recipe={'step_loss': mode, 'epochs': 3})
+        assert net.step_loss == mode
+        runs[mode] = torch.cat([p.detach().flatten() for p in net.parameters()])
+    assert not torch.equal(runs['window'], runs['steps'])
+    x, y = ds.x.float(), ds.y                 # the trained net spikes: o1 varies over t
+    with torch.no_grad():
+        out = net.eval()(x)
+        steps = net.loss(out, y)
+        net.step_loss = 'window'
+        window = net.loss(out, y)
+    o1, o2 = out.extra['o1'], out.branches['temporal']
+    explicit = torch.stack([losses.mse_one_hot_loss((o1[t] + o2) / 2, y)
+                            for t in range(o1.shape[0])]).mean()
+    variation = ((o1 - out.branches['spatial']) ** 2).mean() / 4
+    assert variation > 0
+    assert steps.item() == pytest.approx(explicit.item(), rel=1e-5)
+    assert steps.item() == pytest.approx((window + variation).item(), rel=1e-5)
+    with pytest.raises(ValueError, match='step_loss'):
+        fit(_hybrid('hybrid_srm_fc'), ds, recipe={'step_loss': 'steps', 'epochs': 1})
+    with pytest.raises(ValueError, match='step_loss'):
+        fit(_hybrid('hybrid_lif_gnn'), ds, recipe={'step_loss': 'prefix', 'epochs': 1})
+
+
 def test_accuracy_passes_use_the_models_eval_batch_size(monkeypatch):
     """Evaluation and the per-epoch logs run in passes of the model's EVAL_BATCH_SIZE
     (8 for the LIF GNNs, whose per-sample tensors fall out of cache beyond it) unless a

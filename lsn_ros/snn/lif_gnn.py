@@ -142,6 +142,8 @@ class LIFGNN(TactileModel):
     #: ``label_smoothing``); not part of the config: they do not change the eval model
     hidden_dropout: float = 0.0
     label_smoothing: float = 0.0
+    #: ``'window'`` (eq. 19 on O') or ``'steps'`` (eq. 19 at every time step, :meth:`loss`)
+    step_loss: str = 'window'
 
     def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
                  **hparams: Any):
@@ -352,8 +354,27 @@ class LIFGNN(TactileModel):
 
     def loss(self, out: ModelOutput, y: Tensor) -> Tensor:
         """Eq. 19: MSE between O' and the one-hot label (``nn.MSELoss``, mean); with
-        ``label_smoothing`` ε the targets are ``(1 - ε)·one_hot + ε/K``."""
-        return losses.mse_one_hot_loss(out.scores, y, smoothing=self.label_smoothing)
+        ``label_smoothing`` ε the targets are ``(1 - ε)·one_hot + ε/K``.
+
+        With ``step_loss = 'steps'`` (temporal efficient training, Deng et al., ICLR 2022:
+        the loss of every step's output, averaged, instead of the loss of the averaged
+        output) eq. 19 is taken at every time step t of the spatial branch,
+        ``fuse(o1[t], O2')`` (plus O3), and averaged over t: for mean fusion it equals
+        eq. 19 plus ``mean_t ||o1[t] - O1'||² / (4K)``, a penalty on the spatial output's
+        variation over time. The temporal branch runs over locations and keeps O2'.
+
+        Raises:
+            ValueError: ``'steps'`` on a model without a spatial branch.
+        """
+        if self.step_loss == 'window':
+            return losses.mse_one_hot_loss(out.scores, y, smoothing=self.label_smoothing)
+        if self.step_loss != 'steps' or 'o1' not in out.extra:
+            raise ValueError(f"{self.name}: step_loss must be 'window', or 'steps' on a "
+                             f'model with a spatial branch, got {self.step_loss!r}')
+        o1 = out.extra['o1']                                          # (T, N, K)
+        per_step = self.fuse({**out.branches, 'spatial': o1})         # (T, N, K)
+        return losses.mse_one_hot_loss(per_step.flatten(0, 1), y.repeat(o1.shape[0]),
+                                       smoothing=self.label_smoothing)
 
     # ------------------------------------------------------------------ timestep-wise
     def _decision(self, branches: dict[str, Tensor], t: int) -> ModelOutput:
