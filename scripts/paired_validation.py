@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from lsn_ros.compare import bootstrap_interval, split_identity, t_interval  # noqa: E402
+from lsn_ros.recipe import TRAIN_OPTIONS  # noqa: E402
 
 
 def model_rounds(rec: dict[str, Any], name: str, field: str = 'val_acc'
@@ -121,6 +122,7 @@ def summarise(models: Sequence[tuple[str, dict[str, Any]]],
         s = {'file': name, 'field': _field(name)[1], 'model': rec['model'],
              'merge_bins': rec.get('merge_bins', 1), 'swa': (rec.get('recipe') or {}).get('swa'),
              'model_kwargs': rec.get('model_kwargs') or {}, 'epochs': rec['epochs'],
+             'train_options': _train_options(rec.get('recipe') or {}),
              'precision': (rec.get('recipe') or {}).get('precision') or 'fp32',
              'rounds': [{'seed': k[0], 'round': k[1], **rows[k],
                          'anchor': anc[k]['val'], 'anchor_chosen': anc[k]['chosen']}
@@ -139,6 +141,13 @@ def summarise(models: Sequence[tuple[str, dict[str, Any]]],
             'settings': settings}
 
 
+def _train_options(recipe: dict[str, Any]) -> dict[str, Any]:
+    """The recipe's training-time model options (``lsn_ros.recipe.TRAIN_OPTIONS``:
+    dropout, label smoothing, loss scale, step loss) that differ from their defaults."""
+    return {k: recipe[k] for k, (_, default, _) in TRAIN_OPTIONS.items()
+            if recipe.get(k) not in (None, default)}
+
+
 def _iv(p: dict[str, Any]) -> str:
     if p['t_low'] is None:
         return f"{p['mean']:+.2f}"
@@ -154,7 +163,8 @@ def markdown(summary: dict[str, Any]) -> list[str]:
              '|---|---|---|---|---|---|---|---|---|---|']
     for s in summary['settings']:
         setting = f"merge_bins={s['merge_bins']}" + ''.join(
-            f', {k}={v}' for k, v in s['model_kwargs'].items())
+            f', {k}={v}' for k, v in {**s['model_kwargs'],
+                                      **s.get('train_options', {})}.items())
         if s.get('swa'):
             setting += f", swa={s['swa']} ({s['field']})"
         lines.append(f"| {s['model']} | {setting} | {len(s['rounds'])} | {s['epochs']} | "
