@@ -924,6 +924,10 @@ def main(argv: list[str] | None = None) -> int:
         *issue24_goals(res, found),
         '## Validation evidence for the recipes (issue 12)', '',
         *validation_section(res),
+        'Input, readout, loss and averaging levers judged paired on validation (merged '
+        'bins, count readout, SWA, snapshot ensembles, per-step loss), and the live cost of '
+        'seed ensembles: [levers.md](levers.md), written from '
+        '`results/validation/paired/` and `results/live_ensemble_cost.json`.', '',
         *finger_layout_section(),
         *pyg_section(res),
         '## Timestep-wise inference (Alg. 1/2, eqs. 20/21)', '',
