@@ -162,7 +162,8 @@
     # a packet whose events start this long (sensor time) after the stream's last
     # bin restarts the window and turns the alarm off: the sensor sensed nothing in
     # between. The first packet after input silence this long (wall clock, the node
-    # awake) starts a new stream as on a fresh node, whatever its stamps. Wall-clock
-    # silence alone never turns the alarm off (range [0.001, 3600]; read-only: set
-    # at start)
+    # awake) starts a new stream as on a fresh node unless its stamp continues the
+    # stream (not behind it, at most this long past it: a delayed packet). Wall-
+    # clock silence alone never turns the alarm off (range [0.001, 3600]; read-only:
+    # set at start)
     quiet_reset_s: 0.2

@@ -319,6 +319,23 @@ class Intake:
         self.guard_s = time.perf_counter() - t1
         return out
 
+    def continues(self, msg: Any, within_ns: int) -> bool:
+        """Whether ``msg``'s header stamp continues the guard's stream: not behind its
+        latest time by more than ``guard.behind_ns`` and at most ``within_ns`` past it
+        (a packet delayed on its way, not a new stream). False before any stream, for a
+        message without a stamp and for one that cannot be parsed (:meth:`take` then
+        counts it)."""
+        high = self.guard.high_ns
+        if high is None:
+            return False
+        try:
+            if self.parse is not None and isinstance(msg, (bytes, bytearray, memoryview)):
+                msg = self.parse(msg)
+            stamp = stamp_ns_of(msg)
+        except Exception:  # noqa: BLE001 - take() refuses and counts it
+            return False
+        return stamp is not None and high - self.guard.behind_ns <= stamp <= high + within_ns
+
     def expire(self, now_rx: float, hold_s: float) -> None:
         before = self.guard.rejected
         self.guard.expire(now_rx, hold_s)

@@ -140,6 +140,26 @@ def test_held_packets_expire_counted():
     assert g.expire(1.0, hold_s=0.5) == 1 and g.held == 0 and g.rejected == 1
 
 
+def test_continues_is_the_stream_time_from_just_behind_to_within_past_it():
+    """A packet continues the stream when its stamp lies no further behind the stream's
+    latest time than behind_ns and at most within_ns past it; nothing continues before a
+    stream, and a message that cannot be parsed does not."""
+    invalid: Counter[str] = Counter()
+    intake = Intake(lambda m: pointcloud2_to_events(m, n_taxels=39), _guard(), invalid)
+    (msg,) = _stream(1, 39, seed=1)
+    assert not intake.continues(msg, 200 * MS), 'no stream yet'
+    ready, _ = intake.take(msg, t_rx=0.0)
+    high = intake.guard.high_ns
+    assert ready and high is not None and T0 <= high < T0 + MS
+    for dt, want in ((-11 * MS, True), (-11 * MS - 1, False), (0, True),
+                     (200 * MS, True), (200 * MS + 1, False), (-50 * S, False)):
+        (m,) = _stream(1, 39, seed=2, t0=high + dt)
+        assert intake.continues(m, 200 * MS) is want, dt
+    intake.parse = lambda raw: (_ for _ in ()).throw(ValueError('damaged'))
+    assert not intake.continues(b'\x00\x01', 200 * MS), 'unparsable'
+    assert not invalid, 'continues() counts nothing: take() does'
+
+
 def test_sequence_gaps_count_losses_per_publisher():
     tr = SequenceTracker()
     for s in [1, 2, 3, 7, 8, 10]:

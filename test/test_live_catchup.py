@@ -142,6 +142,29 @@ def test_a_stream_after_silence_starts_as_on_a_fresh_node(rclpy_context, slip_ra
 
 
 @pytest.mark.ros
+def test_a_stream_delayed_past_quiet_reset_s_goes_on_where_it_was(rclpy_context, slip_raw):
+    """Input silence longer than quiet_reset_s whose next packet continues the stream's
+    sensor time (a transport stall: a RELIABLE repair, a starved publisher) is no new
+    stream: the decisions are those of the whole stream fed without a pause."""
+    from lsn_ros.nodes.common import EventNode
+    raws, ck = slip_raw
+    ref = _reference(ck, raws)
+    tap = Tapped(rclpy_context, 'delayed')
+    try:
+        tap.feed(raws[:900], [16])
+        deadline = time.monotonic() + 20.0
+        while tap.node.quiet_s <= 0.2 + EventNode.IDLE_TICK_S and time.monotonic() < deadline:
+            time.sleep(EventNode.IDLE_TICK_S)
+        assert tap.node.quiet_s > 0.2
+        tap.feed(raws[900:], [16])
+        assert tap.probs == [p for p, _ in ref]
+        assert tap.alarms == [a for _, a in ref if a is not None]
+        assert tap.node.clock_jumps == 0 and not tap.node.invalid, tap.node.invalid
+    finally:
+        tap.close()
+
+
+@pytest.mark.ros
 def test_without_silence_a_stream_behind_is_held_not_a_restart(rclpy_context, slip_raw):
     """The same stream behind the old one with no silence in between is no new stream:
     it is held by the stamp check (a clock jump back once confirmed), so the restart

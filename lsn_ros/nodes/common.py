@@ -811,15 +811,19 @@ class EventNode(Node):
         (:class:`lsn_ros.ingest.RunBuilder`): one push each, the decisions of pushing
         them one by one; their latency is counted from a run's OLDEST packet's receipt.
         The first packet after more than ``quiet_reset_s`` of input silence starts a
-        new stream (:meth:`restart_after_quiet`)."""
+        new stream (:meth:`restart_after_quiet`) unless its stamp continues the old one
+        (:meth:`lsn_ros.ingest.Intake.continues`)."""
         stages = self.stages
         if packets:
             limit = self.values.get('quiet_reset_s')
             last, self._last_taken_rx = self._last_taken_rx, packets[-1].t_rx
             # silent both by receipt times and while the worker was awake: a stall of the
-            # whole process (load) delays receipts but is no silence of the sensor
+            # whole process (load) delays receipts but is no silence of the sensor; nor
+            # is a packet that continues the stream's sensor time (a transport stall: a
+            # RELIABLE repair, a starved publisher)
             if limit is not None and last is not None and self.quiet_s > float(limit) \
-                    and packets[0].t_rx - last > float(limit):
+                    and packets[0].t_rx - last > float(limit) \
+                    and not self._intake.continues(packets[0].msg, int(float(limit) * 1e9)):
                 self.restart_after_quiet()
             self.quiet_s = 0.0
         runs = RunBuilder(self._batch_gap_ns(), self.MERGE_EMPTY_PACKETS)
@@ -872,7 +876,9 @@ class EventNode(Node):
 
     def restart_after_quiet(self) -> None:
         """Input was silent for longer than ``quiet_reset_s`` (wall clock, while the
-        worker was awake): the next packet starts a new stream, as on a fresh node. The
+        worker was awake) and the next packet does not continue the stream's sensor time
+        (behind it, or more than ``quiet_reset_s`` past it): that packet starts a new
+        stream, as on a fresh node. The
         stamp check forgets the old stream (held packets are rejected and counted) and an
         engine with ``new_stream`` starts afresh at the next packet."""
         self._intake.reset()

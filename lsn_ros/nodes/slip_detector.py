@@ -84,8 +84,9 @@ PARAMS = (
     Param('quiet_reset_s', 0.2, 'a packet whose events start this long (sensor time) '
           'after the stream\'s last bin restarts the window and turns the alarm off: the '
           'sensor sensed nothing in between. The first packet after input silence this '
-          'long (wall clock, the node awake) starts a new stream as on a fresh node, '
-          'whatever its stamps. Wall-clock silence alone never turns the alarm off',
+          'long (wall clock, the node awake) starts a new stream as on a fresh node '
+          'unless its stamp continues the stream (not behind it, at most this long past '
+          'it: a delayed packet). Wall-clock silence alone never turns the alarm off',
           read_only=True, lo=0.001, hi=3600.0),
 )
 
