@@ -643,10 +643,11 @@ def _early_bullets(info: dict[str, Any], ck: Checkpoint, win: dict[str, Any]) ->
         f"- **Windows of the held-out seed**: accuracy {_pct(win['accuracy'])} of {win['n']}, "
         f"slip recall {_pct(win['slip_recall'])}, stable windows called slip "
         f"{_pct(win['stable_called_slip'])} (the alarm is judged on streams below).",
-        f"- Made by `python scripts/train_slip_early.py --hidden "
+        f"- Made by `python scripts/train_slip_early.py --window {r['window']} --hidden "
         f"{r['model_kwargs']['hidden']} --epochs {r['epochs']} --ranges "
-        f"{info['training_ranges']['name']}` ({info['train_wall_s']:.0f} s of "
-        f"training, {info['machine']['threads']} torch thread).", '']
+        f"{info['training_ranges']['name']}` (the script's defaults; "
+        f"{info['train_wall_s']:.0f} s of training, {info['machine']['threads']} torch "
+        f"thread).", '']
 
 
 #: the head of the early detector's stream tables (after the first column's name)

@@ -1,7 +1,8 @@
 """The shipped early slip detector (``models/slip.pt``): training, operating point, card.
 
 A Hybrid_SRM_FC on short windows (``window`` bins of 1 ms) trained on the randomised
-synthetic sensor (``lsn_ros.data.synth.RANDOMISED``), as the streaming SlipEngine sees
+synthetic sensor (``lsn_ros.data.synth.MODERATE`` ranges; ``RANDOMISED`` is the wider
+set), as the streaming SlipEngine sees
 them (:func:`window_set`): windows ending before the event (stable), after a stable
 disturbance from its very start (hard negatives) and after a slip onset from ``d_min``
 bins on (slip). The alarm policy (stride, debounce or CUSUM, thresholds) is picked on
@@ -37,9 +38,9 @@ if TYPE_CHECKING:
 RECIPE = {
     'train_seed': 1, 'val_seed': 3, 'test_seed': 2, 'per_class': 400, 'val_frac': 0.1,
     'val_nominal_per_class': 30, 'test_per_class': 50, 'robust_per_class': 20, 'seed': 0,
-    'window': 40, 'decision': 'window', 'epochs': 20, 'ranges': 'RANDOMISED',
+    'window': 40, 'decision': 'window', 'epochs': 50, 'ranges': 'MODERATE',
     'model': 'hybrid_srm_fc',
-    'model_kwargs': {'hidden': 32, 'target_true': 80, 'target_false': 5, 'psi': 2.0},
+    'model_kwargs': {'hidden': 64, 'target_true': 80, 'target_false': 5, 'psi': 2.0},
     'recipe': {'lr': 1e-2, 'weight_decay': 0.0, 'spike_drop': 0.0, 'time_shift': 0},
     'windows': {'n_before': 3, 'n_after': 8, 'd_min': 3, 'd_early': 25},
     'strides': [1, 2, 5],

@@ -2,9 +2,10 @@
 """Train the shipped early slip detector (``models/slip.pt``) and write its card.
 
 A Hybrid_SRM_FC on short windows (``--window`` bins of 1 ms) trained on the randomised
-synthetic sensor (``lsn_ros.data.synth.RANDOMISED``), as the streaming SlipEngine sees
-them: windows ending before the event (stable), after a stable disturbance from its very
-start (hard negatives) and after a slip onset from ``--d-min`` bins on (slip). The alarm
+synthetic sensor (``--ranges``: ``lsn_ros.data.synth.MODERATE`` by default), as the
+streaming SlipEngine sees them: windows ending before the event (stable), after a stable
+disturbance from its very start (hard negatives) and after a slip onset from the recipe's
+``d_min`` bins on (slip). The defaults reproduce the shipped model. The alarm
 policy (stride, debounce or CUSUM, thresholds) is picked on validation streams carved from
 the training seed (nominal and randomised sensors, :mod:`lsn_ros.slip_curve`) at a budget
 of 1 false alarm per 100 stable windows; the held-out seed is judged once at the end, on
