@@ -107,6 +107,46 @@ def test_spin_until_done_keeps_no_callback_per_executed_callback(rclpy_context):
         node.destroy_node()
 
 
+def test_a_callback_failing_because_the_context_shut_down_ends_the_spin_cleanly(
+        domain_id):
+    """SIGINT shuts the context down while a timer callback runs; its publish then
+    raises (publisher's context is invalid). spin_until_done returns as on any
+    shutdown (the node exits 0, no traceback); the same error while the context is
+    valid propagates."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.task import Future
+    from std_msgs.msg import Bool
+
+    from lsn_ros.nodes.common import spin_until_done
+    for shut_first in (True, False):
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain_id)
+        node = rclpy.create_node('shutdown_probe', context=ctx)
+        pub = node.create_publisher(Bool, 'shutdown_probe/out', 1)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+
+        def tick(shut_first=shut_first, ctx=ctx, pub=pub):
+            if shut_first:
+                ctx.shutdown()          # what the SIGINT handler does
+                pub.publish(Bool())     # raises: the context is invalid
+            raise RuntimeError('a bug in a callback')
+        node.create_timer(0.01, tick)
+        try:
+            if shut_first:
+                spin_until_done(ex, Future())
+                assert not ctx.ok()
+            else:
+                with pytest.raises(RuntimeError, match='a bug'):
+                    spin_until_done(ex, Future())
+        finally:
+            ex.shutdown(timeout_sec=0.1)
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+
 def test_a_fault_counted_while_diagnostics_publish_warns_in_the_row_showing_it(
         frames_classifier, monkeypatch):
     """A QoS event or a drop can be counted by another callback while the diagnostics

@@ -1212,9 +1212,18 @@ def spin_until_done(executor: Any, future: Future, poll_s: float = 0.1) -> None:
     Not ``executor.spin_until_future_complete``: rclpy 7.1.6 adds a done callback to the
     future on every ``spin_once_until_future_complete``, i.e. one per executed callback,
     never removed - a node taking 1 kHz packets grew ~0.3 MB/s (``bench soak``).
+
+    A callback that fails because the context shut down under it (SIGINT while a timer
+    publishes: ``RCLError: publisher's context is invalid``) ends the spin like the
+    shutdown itself; an error raised while the context is still valid propagates.
     """
     while not future.done() and executor.context.ok():
-        executor.spin_once(timeout_sec=poll_s)
+        try:
+            executor.spin_once(timeout_sec=poll_s)
+        except Exception:  # noqa: BLE001 - re-raised unless the context is gone
+            if executor.context.ok():
+                raise
+            return
 
 
 def main_for(factory: Callable[[], Node | Sequence[Node]], args: list[str] | None = None,
@@ -1283,10 +1292,7 @@ def _run_node(factory: Callable[[], Node | Sequence[Node]], args: list[str] | No
             faulthandler.dump_traceback_later(exit_after + 30.0, exit=True)
         futures = [n.done for n in nodes if hasattr(n, 'done')]
         try:
-            if futures:
-                spin_until_done(executor, _any_done(futures))
-            else:
-                executor.spin()
+            spin_until_done(executor, _any_done(futures) if futures else Future())
         finally:
             executor.shutdown(timeout_sec=0.1)
         return max(int(getattr(n, 'exit_code', 0)) for n in nodes)
