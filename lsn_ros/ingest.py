@@ -290,6 +290,12 @@ class Intake:
         if self.guard.rejected != before:
             self.invalid['bad_stamp'] += self.guard.rejected - before
 
+    def _message(self, msg: Any) -> Any:
+        """``msg`` parsed by :attr:`parse` when it is serialized bytes, else as it is."""
+        if self.parse is not None and isinstance(msg, (bytes, bytearray, memoryview)):
+            return self.parse(msg)
+        return msg
+
     def take(self, msg: Any, t_rx: float, skipped: int = 0) -> tuple[list[Packet], bool]:
         """Decode and check one message; return ``(packets_to_process, re_anchored)``.
         ``skipped``: packets of its publisher lost right before it (see
@@ -297,8 +303,7 @@ class Intake:
         t0 = time.perf_counter()
         self.guard_s = 0.0
         try:
-            if self.parse is not None and isinstance(msg, (bytes, bytearray, memoryview)):
-                msg = self.parse(msg)
+            msg = self._message(msg)
             events = self.decode(msg)
         except Exception as exc:  # noqa: BLE001 - the node never dies from input
             self.invalid[getattr(exc, 'reason', type(exc).__name__)] += 1
@@ -329,9 +334,7 @@ class Intake:
         if high is None:
             return False
         try:
-            if self.parse is not None and isinstance(msg, (bytes, bytearray, memoryview)):
-                msg = self.parse(msg)
-            stamp = stamp_ns_of(msg)
+            stamp = stamp_ns_of(self._message(msg))
         except Exception:  # noqa: BLE001 - take() refuses and counts it
             return False
         return stamp is not None and high - self.guard.behind_ns <= stamp <= high + within_ns
