@@ -83,6 +83,16 @@ class Tapped:
         self.node.destroy_node()
 
 
+def _wait_quiet(tap: Tapped) -> None:
+    """Wait until the node's worker has seen input silence longer than quiet_reset_s
+    (0.2 s) while awake."""
+    from lsn_ros.nodes.common import EventNode
+    deadline = time.monotonic() + 20.0
+    while tap.node.quiet_s <= 0.2 + EventNode.IDLE_TICK_S and time.monotonic() < deadline:
+        time.sleep(EventNode.IDLE_TICK_S)
+    assert tap.node.quiet_s > 0.2
+
+
 @pytest.mark.ros
 def test_a_backlog_decided_in_runs_equals_packet_by_packet(rclpy_context, slip_raw):
     """Packet by packet, the worker's batches, random splits and the whole stream as one
@@ -118,7 +128,6 @@ def test_a_stream_after_silence_starts_as_on_a_fresh_node(rclpy_context, slip_ra
     """After a clock jump (the stream re-anchored far away) and input silence longer
     than quiet_reset_s, a stream whose stamps lie behind the old one decides exactly as
     on a fresh node: the stamp check and the engine start afresh."""
-    from lsn_ros.nodes.common import EventNode
     raws, ck = slip_raw
     tail = raws[-600:]
     ref = _reference(ck, tail)
@@ -128,11 +137,7 @@ def test_a_stream_after_silence_starts_as_on_a_fresh_node(rclpy_context, slip_ra
     try:
         tap.feed(raws[:900] + jumped, [16])       # a confirmed jump forward of years
         assert tap.node.clock_jumps == 1
-        # silence longer than quiet_reset_s (0.2 s) as the awake worker counts it
-        deadline = time.monotonic() + 20.0
-        while tap.node.quiet_s <= 0.2 + EventNode.IDLE_TICK_S and time.monotonic() < deadline:
-            time.sleep(EventNode.IDLE_TICK_S)
-        assert tap.node.quiet_s > 0.2
+        _wait_quiet(tap)
         n0 = len(tap.probs)
         tap.feed(tail, [16])
         assert tap.probs[n0:] == [p for p, _ in ref]
@@ -146,16 +151,12 @@ def test_a_stream_delayed_past_quiet_reset_s_goes_on_where_it_was(rclpy_context,
     """Input silence longer than quiet_reset_s whose next packet continues the stream's
     sensor time (a transport stall: a RELIABLE repair, a starved publisher) is no new
     stream: the decisions are those of the whole stream fed without a pause."""
-    from lsn_ros.nodes.common import EventNode
     raws, ck = slip_raw
     ref = _reference(ck, raws)
     tap = Tapped(rclpy_context, 'delayed')
     try:
         tap.feed(raws[:900], [16])
-        deadline = time.monotonic() + 20.0
-        while tap.node.quiet_s <= 0.2 + EventNode.IDLE_TICK_S and time.monotonic() < deadline:
-            time.sleep(EventNode.IDLE_TICK_S)
-        assert tap.node.quiet_s > 0.2
+        _wait_quiet(tap)
         tap.feed(raws[900:], [16])
         assert tap.probs == [p for p, _ in ref]
         assert tap.alarms == [a for _, a in ref if a is not None]
