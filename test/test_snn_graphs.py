@@ -7,7 +7,7 @@ import torch
 
 from lsn_ros.snn.graphs import (GraphError, PAPER_ORDERS_1BASED, centre_taxel, location_order,
                                 mst_edges, spatial_graph, temporal_graph)
-from lsn_ros.snn.tagconv import DenseTAGConv
+from lsn_ros.snn.tagconv import DenseTAGConv, tall_linear
 
 
 def _neutouch_coords(fingers=1):
@@ -157,3 +157,27 @@ def test_dense_tagconv_gradients_equal_torch_geometric(bias):
     torch.testing.assert_close(ours.lin.weight.grad, want, rtol=0, atol=1e-12)
     if bias:
         torch.testing.assert_close(ours.lin.bias.grad, ref.bias.grad, rtol=0, atol=1e-12)
+
+
+def test_tall_linear_is_f_linear_with_the_weight_gradient_transposed():
+    """Forward bitwise ``F.linear``, both gradients equal to its own (float64, 1e-12),
+    and under bf16 autocast exactly ``F.linear``'s product and gradients."""
+    F = torch.nn.functional
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(4, 50, 9, generator=g, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(6, 9, generator=g, dtype=torch.float64, requires_grad=True)
+    up = torch.randn(4, 50, 6, generator=g, dtype=torch.float64)
+    y = tall_linear(x, w)
+    assert torch.equal(y, F.linear(x, w))
+    gx, gw = torch.autograd.grad((y * up).sum(), (x, w))
+    rx, rw = torch.autograd.grad((F.linear(x, w) * up).sum(), (x, w))
+    torch.testing.assert_close(gx, rx, rtol=0, atol=1e-12)
+    torch.testing.assert_close(gw, rw, rtol=0, atol=1e-12)
+    xf, wf = x.detach().float().requires_grad_(), w.detach().float().requires_grad_()
+    outs = []
+    for fn in (tall_linear, F.linear):
+        with torch.autocast('cpu', dtype=torch.bfloat16):
+            yb = fn(xf, wf)
+        outs.append((yb, *torch.autograd.grad((yb.float() * up.float()).sum(), (xf, wf))))
+    assert outs[0][0].dtype == torch.bfloat16
+    assert all(torch.equal(a, b) for a, b in zip(*outs))

@@ -12,6 +12,11 @@ with no incoming edge is 0 (``gcn_norm(..., add_self_loops=False)``). The powers
 ``\hat A^0..\hat A^K`` are precomputed once (a buffer), so a layer applied to all time
 steps (or all locations) of a batch at once is one ``einsum`` and one ``Linear``. Tested
 equal to torch_geometric's TAGConv on random directed and undirected graphs.
+
+The ``Linear`` has few input features ((K+1)·C + 1 = 9 for two polarities and K = 3) and
+many rows (~78 000 per training batch), so its weight gradient is a product with a long
+inner dimension and a tiny result. :func:`tall_linear` computes it as ``(xᵀ g)ᵀ``, the
+orientation BLAS handles well for such shapes, instead of autograd's ``gᵀ x``.
 """
 from __future__ import annotations
 
@@ -30,6 +35,44 @@ def gcn_norm_dense(edge_index: Tensor, n_nodes: int) -> Tensor:
     dinv = deg.pow(-0.5)
     dinv[torch.isinf(dinv)] = 0.0
     return dinv[:, None] * a * dinv[None, :]
+
+
+class _TallLinear(torch.autograd.Function):
+    """``y = x wᵀ`` with the weight gradient computed as ``(xᵀ g)ᵀ``."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, w: Tensor) -> Tensor:  # noqa: D102
+        ctx.save_for_backward(x, w)
+        return x @ w.t()
+
+    @staticmethod
+    def backward(ctx, g: Tensor) -> tuple[Tensor | None, Tensor | None]:  # noqa: D102
+        x, w = ctx.saved_tensors
+        gx = g @ w if ctx.needs_input_grad[0] else None
+        gw = (x.t() @ g).t() if ctx.needs_input_grad[1] else None
+        return gx, gw
+
+
+def tall_linear(x: Tensor, w: Tensor) -> Tensor:
+    """``F.linear(x, w)`` (no bias) for ``x (..., F_in)`` with few features and many rows.
+
+    The forward is the same product as ``F.linear``; the weight gradient ``gᵀ x`` of shape
+    ``(F_out, F_in)`` is computed as ``(xᵀ g)ᵀ``. With MKL on a 2-core AMD EPYC (AVX2,
+    one thread) and ``x (78 000, 9)``, ``g (78 000, 64)``, autograd's ``gᵀ x`` takes
+    ~18 ms, ``(xᵀ g)ᵀ`` ~2.6 ms; the sums are the same up to float rounding (summation
+    order). Under autocast (bf16 training) it is ``F.linear``, unchanged.
+
+    Args:
+        x: ``(..., F_in)`` input.
+        w: ``(F_out, F_in)`` weight.
+
+    Returns:
+        ``(..., F_out)``.
+    """
+    if torch.is_autocast_enabled(x.device.type):
+        return F.linear(x, w)
+    lead = x.shape[:-1]
+    return _TallLinear.apply(x.reshape(-1, x.shape[-1]), w).reshape(*lead, w.shape[0])
 
 
 def hop_stack(a_norm: Tensor, k: int) -> Tensor:
@@ -97,14 +140,14 @@ class DenseTAGConv(nn.Module):
         no column-sum pass over the output gradient. These are two of the few passes over
         a layer's ~5 M outputs that a training step makes; the sum is
         ``W h + b`` up to rounding (its gradients equal torch_geometric's to 1e-12
-        in float64, tested)."""
+        in float64, tested). The product is :func:`tall_linear`."""
         if x.shape[-2:] != (self.n_nodes, self.in_channels):
             raise ValueError(f'DenseTAGConv: expected x of shape (..., V={self.n_nodes}, '
                              f'F={self.in_channels}), got {tuple(x.shape)}')
         if self.lin.bias is None:
-            return self.lin(self.propagate(x))
+            return tall_linear(self.propagate(x), self.lin.weight)
         w = torch.cat([self.lin.weight, self.lin.bias[:, None]], 1)
-        return F.linear(self.propagate(x, ones=True), w)
+        return tall_linear(self.propagate(x, ones=True), w)
 
     @torch.no_grad()
     def load_pyg(self, conv: nn.Module) -> 'DenseTAGConv':
