@@ -90,7 +90,7 @@ def make_data(r: dict[str, Any], work: Path) -> tuple[Any, Any, list[Path], Path
     tr = window_set([eps[i] for i in a], binning, window=r['window'], min_age=_min_age(r),
                     seed=r['seed'], **r['windows'])
     tr.layout = neutouch(2)
-    tr.sources = [{'generator': 'lsn_ros.data.synth.generate_slip (RANDOMISED)',
+    tr.sources = [{'generator': f"lsn_ros.data.synth.generate_slip ({r['ranges']})",
                    'seed': r['train_seed'], 'per_class': r['per_class'],
                    'episodes': [int(i) for i in a]}]
     nominal = synth.SlipSpec(per_class=r['val_nominal_per_class'])
