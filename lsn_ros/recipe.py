@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 import functools
+import math
 from typing import Any, Iterable
 
 import torch
@@ -27,7 +28,7 @@ from .snn.base import TactileModel
 RECIPE_KEYS = ('optimizer', 'lr', 'weight_decay', 'amsgrad', 'momentum', 'batch_size',
                'epochs', 'lr_step', 'lr_gamma', 'grad_clip', 'alpha', 'eps', 'betas',
                'precision', 'spike_drop', 'time_shift', 'dropout', 'label_smoothing',
-               'ema', 'loss_scale', 'patience', 'swa', 'step_loss')
+               'ema', 'loss_scale', 'patience', 'swa', 'step_loss', 'mixup')
 
 #: recipe key -> (model attribute, default, allowed values or range) of the training-time
 #: model options :func:`apply_train_options` sets
@@ -269,6 +270,7 @@ class LoopOptions:
     ema: float
     patience: int
     swa: int = 0
+    mixup: float = 0.0
 
     def in_swa(self, epoch: int) -> bool:
         """Whether 0-based ``epoch`` is one of the last ``swa`` epochs (averaged)."""
@@ -309,9 +311,13 @@ def loop_options(recipe: dict[str, Any], select: str = 'final') -> LoopOptions:
     if not 0 <= swa <= n_epochs or (swa and ema_decay):
         raise ValueError(f'swa must be in [0, epochs={n_epochs}] and not combined with '
                          f'ema, got swa={swa}, ema={ema_decay}')
+    mix = float(recipe.get('mixup') or 0.0)
+    if not (mix >= 0.0 and math.isfinite(mix)):
+        raise ValueError(f'mixup (the Beta(a, a) parameter) must be a finite a >= 0 '
+                         f'(0 = off), got {mix}')
     return LoopOptions(epochs=n_epochs, batch_size=bs, precision=precision,
                        spike_drop=aug['spike_drop'], time_shift=aug['time_shift'],
-                       ema=ema_decay, patience=patience, swa=swa)
+                       ema=ema_decay, patience=patience, swa=swa, mixup=mix)
 
 
 def autocast(device: torch.device, precision: str) -> torch.autocast:
@@ -420,6 +426,46 @@ def augment(x: Tensor, *, spike_drop: float = 0.0, time_shift: int = 0,
     return x
 
 
+def time_cutmix(x: Tensor, *, alpha: float, generator: torch.Generator | None = None
+                ) -> tuple[Tensor, Tensor, float]:
+    """Mix a batch of spike tensors ``x (N, L, C, T)`` by pasting time blocks between
+    samples (CutMix, Yun et al., ICCV 2019, along the time axis of event data as in
+    EventMix, Shen et al., Pattern Recognition 2023).
+
+    One ``λ ~ Beta(alpha, alpha)`` per batch: a block of ``round((1 - λ)·T)`` consecutive
+    bins, at a uniform start, is copied into every sample from its partner in a random
+    permutation of the batch; everything else stays. Spikes stay 0 / 1 (no blending), and
+    a mixed sample's evidence is its own outside the block and its partner's inside it.
+
+    Args:
+        x: the batch (after any other augmentation).
+        alpha: the Beta parameter (> 0; 1 = λ uniform).
+        generator: draws λ, the permutation and the start (CPU generator).
+
+    Returns:
+        ``(x_mixed, partner, lam)``: the mixed batch, ``partner (N,)`` the index of each
+        sample's partner in ``x``, and ``lam`` the share of bins each sample keeps (its
+        loss weight; the partner's label gets ``1 - lam``).
+    """
+    n, T = x.shape[0], x.shape[-1]
+    lam = _beta(alpha, generator)
+    width = int(round((1.0 - lam) * T))
+    partner = torch.randperm(n, generator=generator)
+    start = int(torch.randint(0, T - width + 1, (1,), generator=generator))
+    out = x.clone()
+    if width:
+        out[..., start:start + width] = x[partner.to(x.device)][..., start:start + width]
+    return out, partner, 1.0 - width / T
+
+
+def _beta(alpha: float, generator: torch.Generator | None) -> float:
+    """A ``Beta(alpha, alpha)`` draw seeded from ``generator`` (torch's distributions take
+    no generator: numpy's Beta, seeded by one draw of it)."""
+    import numpy as np
+    seed = int(torch.randint(0, 2 ** 62, (1,), generator=generator))
+    return float(np.random.default_rng(seed).beta(float(alpha), float(alpha)))
+
+
 def add_recipe_flags(p: argparse.ArgumentParser) -> None:
     """``--precision``, ``--spike-drop``, ``--time-shift`` (``lsn-ros train`` and
     ``crossval``); :func:`recipe_flags` reads them back as recipe overrides."""
@@ -449,6 +495,10 @@ def add_recipe_flags(p: argparse.ArgumentParser) -> None:
                    help="LIF-GNN models: 'window' (eq. 19 on O', the paper) or 'steps' "
                         "(eq. 19 at every time step of the spatial branch, fused with O2', "
                         'averaged over t: temporal efficient training, Deng et al. 2022)')
+    p.add_argument('--mixup', type=float, default=None, metavar='ALPHA',
+                   help='augmentation: time-block CutMix of spike trains, the kept share '
+                        'of bins ~ Beta(ALPHA, ALPHA) per batch, the loss mixed in the same '
+                        'shares (0 = off)')
     p.add_argument('--patience', type=int, default=None, metavar='E',
                    help='with validation selection: stop after E epochs without a better '
                         'validation accuracy')
@@ -460,4 +510,4 @@ def recipe_flags(args: argparse.Namespace) -> dict[str, Any]:
             'time_shift': args.time_shift, 'dropout': args.dropout,
             'label_smoothing': args.label_smoothing, 'ema': args.ema,
             'loss_scale': args.loss_scale, 'patience': args.patience, 'swa': args.swa,
-            'step_loss': args.step_loss}
+            'step_loss': args.step_loss, 'mixup': args.mixup}

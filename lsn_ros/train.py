@@ -42,7 +42,9 @@ accuracy; the kept weights are still the best-val epoch's, latest among ties; 0 
 ``swa`` N (stochastic weight averaging, :func:`lsn_ros.recipe.swa_update`: the final
 weights are the uniform mean of the weights after each of the last N epochs; validation
 logs that mean, and beside it the live weights and their snapshot ensemble; not with
-``ema``; 0 = off).
+``ema``; 0 = off), ``mixup`` α (time-block CutMix of the batch's spike trains,
+:func:`lsn_ros.recipe.time_cutmix`, the loss mixed in the kept shares; the logged
+train accuracy counts each sample's own label; 0 = off).
 They live in the recipe, so the checkpoint's provenance and resume state carry them.
 
 Distributed equivalence: the global batch is ``batch_size`` whatever the number of
@@ -74,7 +76,8 @@ from .provenance import bag_hash, provenance
 from .runlog import plot_curves, write_metrics_csv
 from .recipe import (LoopOptions, Swapped, add_recipe_flags, apply_train_options, augment,
                      autocast, ema_update, loop_options, make_optimizer, make_scheduler,
-                     recipe_flags, resolve_precision, resolve_recipe, swa_update)
+                     recipe_flags, resolve_precision, resolve_recipe, swa_update,
+                     time_cutmix)
 from .snn.base import TactileModel
 
 if TYPE_CHECKING:
@@ -486,13 +489,18 @@ def _train_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet,
         if len(mine) == 0:  # fewer samples than ranks in this batch: join with 0 weight
             mine, weight = gb[:1], 0.0
         x = tr.x[mine].to(device=dev, dtype=torch.float32)
-        if opts.spike_drop or opts.time_shift:
+        y = tr.y[mine].to(dev)
+        mix = None
+        if opts.spike_drop or opts.time_shift or opts.mixup:
             # a pure function of (seed, epoch, batch): resumed runs draw the same
             g = torch.Generator().manual_seed(
                 (int(loop.seed) * 1_000_003 + epoch * 10_007 + s + 7 * info.rank) % (2 ** 63))
-            x = augment(x, **opts.augment, generator=g)
-        y = tr.y[mine].to(dev)
-        out, loss = _train_step(state, loop, epoch, x, y, weight)
+            if opts.spike_drop or opts.time_shift:
+                x = augment(x, **opts.augment, generator=g)
+            if opts.mixup:
+                x, partner, lam = time_cutmix(x, alpha=opts.mixup, generator=g)
+                mix = (y[partner.to(dev)], lam)
+        out, loss = _train_step(state, loop, epoch, x, y, weight, mix)
         if weight > 0:
             loss_sum += loss.detach().double().cpu() * (1 if sum_loss else len(mine))
             correct += (out.scores.detach().argmax(-1) == y).sum().double().cpu()
@@ -510,11 +518,15 @@ def _train_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet,
 
 
 def _train_step(state: _FitState, loop: _Loop, epoch: int, x: Tensor, y: Tensor,
-                weight: float) -> tuple[Any, Tensor]:
-    """Forward, backward (loss × this rank's ``weight``), clip, optimiser step, EMA."""
+                weight: float, mix: tuple[Tensor, float] | None = None
+                ) -> tuple[Any, Tensor]:
+    """Forward, backward (loss × this rank's ``weight``), clip, optimiser step, EMA.
+    With ``mix = (y_partner, lam)`` (mixup) the loss is ``lam·L(y) + (1 - lam)·L(y_partner)``."""
     with autocast(loop.device, loop.opts.precision):
         out = state.net(x)
         loss = _unwrap(state.model).loss(out, y).float()
+        if mix is not None:
+            loss = mix[1] * loss + (1.0 - mix[1]) * _unwrap(state.model).loss(out, mix[0]).float()
     if not torch.isfinite(loss):
         raise FloatingPointError(f'epoch {epoch + 1}: loss became {loss.item()}; '
                                  'lower --lr or check the input binning')

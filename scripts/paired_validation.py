@@ -143,9 +143,12 @@ def summarise(models: Sequence[tuple[str, dict[str, Any]]],
 
 def _train_options(recipe: dict[str, Any]) -> dict[str, Any]:
     """The recipe's training-time model options (``lsn_ros.recipe.TRAIN_OPTIONS``:
-    dropout, label smoothing, loss scale, step loss) that differ from their defaults."""
-    return {k: recipe[k] for k, (_, default, _) in TRAIN_OPTIONS.items()
-            if recipe.get(k) not in (None, default)}
+    dropout, label smoothing, loss scale, step loss) that differ from their defaults, and
+    the augmentations that are on (spike drop, time shift, mixup)."""
+    out = {k: recipe[k] for k, (_, default, _) in TRAIN_OPTIONS.items()
+           if recipe.get(k) not in (None, default)}
+    out.update({k: recipe[k] for k in ('spike_drop', 'time_shift', 'mixup') if recipe.get(k)})
+    return out
 
 
 def _iv(p: dict[str, Any]) -> str:

@@ -35,14 +35,16 @@ def _anchor(vals):
 def test_pairs_final_and_last5_with_the_baseline_and_the_anchor(script, tmp_path):
     base = _model([[0.5] * 5 + [0.8], [0.6] * 6, [0.7] * 6])
     lever = _model([[0.9] * 6, [0.6] * 6, [0.5] * 5 + [0.8]], merge_bins=5,
-                   recipe={'precision': 'fp32', 'step_loss': 'steps', 'dropout': 0.0})
+                   recipe={'precision': 'fp32', 'step_loss': 'steps', 'dropout': 0.0,
+                           'mixup': 1.0, 'spike_drop': 0.0})
     anchor = _anchor([0.8, 0.7, 0.6, 0.9])  # an extra anchor round is unused
     s = script.summarise([('base', base), ('lever', lever)], [('anc', anchor)])
     b, lv = s['settings']
     assert lv['merge_bins'] == 5 and b['merge_bins'] == 1
     # training options at their defaults are not named; the others label the row
-    assert lv['train_options'] == {'step_loss': 'steps'} and b['train_options'] == {}
-    assert '| merge_bins=5, step_loss=steps |' in script.markdown(s)[3]
+    assert lv['train_options'] == {'step_loss': 'steps', 'mixup': 1.0}
+    assert b['train_options'] == {}
+    assert '| merge_bins=5, step_loss=steps, mixup=1.0 |' in script.markdown(s)[3]
     assert lv['final_vs_baseline']['diffs'] == pytest.approx([10.0, 0.0, 10.0])
     assert lv['final_vs_anchor']['diffs'] == pytest.approx([10.0, -10.0, 20.0])
     assert b['last5_vs_anchor']['diffs'] == pytest.approx([-24.0, -10.0, 10.0])

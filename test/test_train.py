@@ -349,6 +349,52 @@ def test_augment_drops_and_shifts_spikes():
     assert 0.78 < kept < 0.82
 
 
+def test_time_cutmix_pastes_one_time_block_from_a_partner():
+    """Each sample keeps its bins outside one block of round((1 - lam)·T) bins and takes
+    its partner's inside it; the same generator seed draws the same mix."""
+    from lsn_ros.recipe import time_cutmix
+    n, T = 6, 40
+    x = torch.arange(n, dtype=torch.float32)[:, None, None, None].expand(n, 3, 2, T) \
+        .contiguous() + 1.0     # sample k is all (k + 1): where each bin came from shows
+    for seed in range(20):
+        out, partner, lam = time_cutmix(x, alpha=1.0,
+                                        generator=torch.Generator().manual_seed(seed))
+        src = out[:, 0, 0, :] - 1.0                       # (n, T) source sample per bin
+        width = round((1 - lam) * T)
+        assert lam == 1 - width / T and sorted(partner.tolist()) == list(range(n))
+        for k in range(n):
+            own = src[k] == k
+            taken = (src[k] == partner[k]) & ~own
+            assert bool((own | (src[k] == partner[k])).all())
+            if partner[k] != k and width:
+                idx = taken.nonzero().flatten()
+                assert len(idx) == width and idx[-1] - idx[0] == width - 1  # one block
+        again = time_cutmix(x, alpha=1.0, generator=torch.Generator().manual_seed(seed))
+        assert torch.equal(again[0], out) and again[2] == lam
+    spikes = (torch.rand(8, 3, 2, T) < 0.3).float()
+    mixed, _, _ = time_cutmix(spikes, alpha=0.4, generator=torch.Generator().manual_seed(1))
+    assert set(mixed.unique().tolist()) <= {0.0, 1.0}
+
+
+def test_mixup_trains_on_the_mixed_loss_and_resumes_bitwise():
+    """``mixup`` changes the run (and is named in the recipe), a resumed run equals the
+    uninterrupted one, and a negative alpha is refused."""
+    ds = make_tensor_set()
+    rec = {'mixup': 1.0, 'spike_drop': 0.1}
+    full = fit(_model(0), ds, seed=3, recipe=rec)
+    assert full.recipe['mixup'] == 1.0
+    m_full, m_part, m_res = _model(0), _model(0), _model(0)
+    fit(m_full, ds, seed=3, recipe=rec)
+    h_part = fit(m_part, ds, seed=3, recipe=rec, stop_after=2)
+    fit(m_res, ds, seed=3, recipe=rec, resume=h_part.train_state())
+    for a, b in zip(m_full.state_dict().values(), m_res.state_dict().values()):
+        assert torch.equal(a, b)
+    drop_only = fit(_model(0), ds, seed=3, recipe={'spike_drop': 0.1})
+    assert [e['loss'] for e in drop_only.epochs] != [e['loss'] for e in full.epochs]
+    with pytest.raises(ValueError, match='mixup'):
+        fit(_model(0), ds, seed=3, recipe={'mixup': -1.0})
+
+
 def test_resume_equals_uninterrupted_with_augmentation():
     ds = make_tensor_set()
     rec = {'spike_drop': 0.1, 'time_shift': 2}
