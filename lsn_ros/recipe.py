@@ -454,7 +454,7 @@ def time_cutmix(x: Tensor, *, alpha: float, generator: torch.Generator | None = 
     start = int(torch.randint(0, T - width + 1, (1,), generator=generator))
     out = x.clone()
     if width:
-        out[..., start:start + width] = x[partner.to(x.device)][..., start:start + width]
+        out[..., start:start + width] = x[..., start:start + width][partner.to(x.device)]
     return out, partner, 1.0 - width / T
 
 
