@@ -620,6 +620,9 @@ def _early_meta(info: dict[str, Any], ck: Checkpoint, path: Path,
 
 def _early_bullets(info: dict[str, Any], ck: Checkpoint, win: dict[str, Any]) -> list[str]:
     r, pick = info['recipe'], info['pick']
+    train_ranges = info['training_ranges']['name']
+    val_ranges = r.get('val_ranges') or train_ranges
+    val_flag = f' --val-ranges {val_ranges}' if val_ranges != train_ranges else ''
     return [
         f"- **Task**: is the grasped object slipping? A `{r['model']}` "
         f"(hidden {r['model_kwargs']['hidden']}, {sum(p.numel() for p in ck.model.parameters())}"
@@ -635,8 +638,9 @@ def _early_bullets(info: dict[str, Any], ck: Checkpoint, win: dict[str, Any]) ->
         f"half of the post-event windows end within {r['windows']['d_early']} bins of it.",
         f"- **Operating point** (recorded in the checkpoint; the slip_detector serves it with "
         f"`operating_point:=checkpoint`, the default): {pick['label']}, picked on validation "
-        'streams (episodes carved from the training seed, randomised sensor, plus a nominal '
-        f"stream of seed {r['val_seed']}) as the lowest p99 latency with recall ≥ "
+        'streams (episodes carved from the training seed, the sensor randomised over the '
+        f"`{val_ranges}` ranges, plus a nominal stream of seed {r['val_seed']}) as the "
+        "lowest p99 latency with recall ≥ "
         f"{100 * info['goal']['recall']:g} % and "
         f"≤ {info['goal']['false_alarms_per_100_windows']:g} "
         'false alarm per 100 stable windows.',
@@ -645,7 +649,7 @@ def _early_bullets(info: dict[str, Any], ck: Checkpoint, win: dict[str, Any]) ->
         f"{_pct(win['stable_called_slip'])} (the alarm is judged on streams below).",
         f"- Made by `python scripts/train_slip_early.py --window {r['window']} --hidden "
         f"{r['model_kwargs']['hidden']} --epochs {r['epochs']} --ranges "
-        f"{info['training_ranges']['name']}` (the script's defaults; "
+        f"{train_ranges}{val_flag}` (the script's defaults; "
         f"{info['train_wall_s']:.0f} s of training, {info['machine']['threads']} torch "
         f"thread).", '']
 

@@ -77,7 +77,10 @@ def _bag(path: Path, episodes: Sequence[Any], spec: Any) -> Path:
 
 def make_data(r: dict[str, Any], work: Path) -> tuple[Any, Any, list[Path], Path]:
     """``(training windows, binning, validation bags [randomised, nominal], held-out
-    nominal bag)`` of recipe ``r``; bags written under ``work``."""
+    nominal bag)`` of recipe ``r``; bags written under ``work``. The randomised
+    validation episodes are the training seed's carved-out ones, drawn over
+    ``r['val_ranges']`` when it names other ranges than ``r['ranges']`` (training wider
+    than the sensors the operating point is picked for)."""
     from . import datasets
     from .data import synth
     from .data.layout import neutouch
@@ -87,6 +90,11 @@ def make_data(r: dict[str, Any], work: Path) -> tuple[Any, Any, list[Path], Path
     eps = synth.generate_slip(spec, r['train_seed'])
     labels = np.array([0 if e.label == 'slip' else 1 for e in eps])
     a, b = datasets.carve_validation(labels, r['val_frac'], r['seed'])
+    val_eps, val_spec = eps, spec
+    if r.get('val_ranges') not in (None, r['ranges']):
+        # the same seed and carve, the episodes drawn over the validation ranges instead
+        val_spec = dataclasses.replace(spec, sensor=getattr(synth, r['val_ranges']))
+        val_eps = synth.generate_slip(val_spec, r['train_seed'])
     tr = window_set([eps[i] for i in a], binning, window=r['window'], min_age=_min_age(r),
                     seed=r['seed'], **r['windows'])
     tr.layout = neutouch(2)
@@ -94,7 +102,7 @@ def make_data(r: dict[str, Any], work: Path) -> tuple[Any, Any, list[Path], Path
                    'seed': r['train_seed'], 'per_class': r['per_class'],
                    'episodes': [int(i) for i in a]}]
     nominal = synth.SlipSpec(per_class=r['val_nominal_per_class'])
-    val = [_bag(work / 'val_randomised', [eps[i] for i in b], spec),
+    val = [_bag(work / 'val_randomised', [val_eps[i] for i in b], val_spec),
            _bag(work / 'val_nominal', synth.generate_slip(nominal, r['val_seed']), nominal)]
     test_spec = synth.SlipSpec(per_class=r['test_per_class'])
     test = _bag(work / 'test_nominal', synth.generate_slip(test_spec, r['test_seed']),

@@ -30,6 +30,9 @@ if str(ROOT) not in sys.path:
 
 from lsn_ros.slip_early import RECIPE, run, write_card  # noqa: E402 - after the path
 
+#: the named range sets of lsn_ros.data.synth
+RANGES = ('MODERATE', 'MODERATE_WEAK', 'RANDOMISED')
+
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
@@ -42,8 +45,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--window', type=int, default=RECIPE['window'], help='window in bins')
     p.add_argument('--decision', default=RECIPE['decision'], choices=('stream', 'window'),
                    help='the SlipEngine decision the model is trained and judged for')
-    p.add_argument('--ranges', default=RECIPE['ranges'], choices=('RANDOMISED', 'MODERATE'),
+    p.add_argument('--ranges', default=RECIPE['ranges'], choices=RANGES,
                    help='the sensor ranges of lsn_ros.data.synth to train on')
+    p.add_argument('--val-ranges', default=RECIPE.get('val_ranges'), choices=RANGES,
+                   help='the ranges of the randomised validation stream (default: the '
+                        "recipe's; the training ranges when the recipe names none)")
     p.add_argument('--hidden', type=int, default=RECIPE['model_kwargs']['hidden'],
                    help='hidden neurons of the Hybrid_SRM_FC')
     p.add_argument('--init-seed', type=int, default=None,
@@ -64,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     r = {**RECIPE, 'per_class': args.per_class, 'epochs': args.epochs,
          'window': args.window, 'decision': args.decision, 'ranges': args.ranges,
+         'val_ranges': args.val_ranges,
          'model_kwargs': {**RECIPE['model_kwargs'], 'hidden': args.hidden}}
     if args.init_seed is not None:
         r['init_seed'] = args.init_seed

@@ -347,7 +347,11 @@ MODERATE = SensorRanges(rate_scale=(0.5, 1.6), freq_scale=(0.6, 1.4), noise_hz=(
                         sensitivity=(0.7, 1.4), dead_frac=(0.0, 0.1), hot_frac=(0.0, 0.03),
                         hot_hz=(50.0, 200.0), gain_sd=(0.0, 0.2), jitter_ms=(0.0, 0.5),
                         force_scale=(0.8, 1.2))
-#: the ranges the shipped slip model is trained on (docs/synthetic_sensor.md)
+#: MODERATE with its weak-signal ends widened: event rate down to 0.3, sensitivity down to
+#: 0.5, grasp force down to 0.6 (docs/synthetic_sensor.md)
+MODERATE_WEAK = replace(MODERATE, rate_scale=(0.3, 1.6), sensitivity=(0.5, 1.4),
+                        force_scale=(0.6, 1.2))
+#: wider ranges in every characteristic (docs/synthetic_sensor.md)
 RANDOMISED = SensorRanges(rate_scale=(0.35, 2.0), freq_scale=(0.4, 1.6),
                           noise_hz=(0.0, 40.0), sensitivity=(0.6, 1.6),
                           dead_frac=(0.0, 0.15), hot_frac=(0.0, 0.05),
