@@ -381,10 +381,9 @@ def test_mixup_trains_on_the_mixed_loss_and_resumes_bitwise():
     uninterrupted one, and a negative alpha is refused."""
     ds = make_tensor_set()
     rec = {'mixup': 1.0, 'spike_drop': 0.1}
-    full = fit(_model(0), ds, seed=3, recipe=rec)
-    assert full.recipe['mixup'] == 1.0
     m_full, m_part, m_res = _model(0), _model(0), _model(0)
-    fit(m_full, ds, seed=3, recipe=rec)
+    full = fit(m_full, ds, seed=3, recipe=rec)
+    assert full.recipe['mixup'] == 1.0
     h_part = fit(m_part, ds, seed=3, recipe=rec, stop_after=2)
     fit(m_res, ds, seed=3, recipe=rec, resume=h_part.train_state())
     for a, b in zip(m_full.state_dict().values(), m_res.state_dict().values()):
