@@ -36,7 +36,7 @@ TRAIN_OPTIONS: dict[str, tuple[str, Any, Any]] = {
     'dropout': ('hidden_dropout', 0.0, (0.0, 1.0)),
     'label_smoothing': ('label_smoothing', 0.0, (0.0, 1.0)),
     'loss_scale': ('loss_scale', 'paper', ('paper', 'slayer')),
-    'step_loss': ('step_loss', 'window', ('window', 'steps')),
+    'step_loss': ('step_loss', 'window', ('window', 'steps', 'prefix')),
 }
 #: ``loss_scale`` values
 LOSS_SCALES = TRAIN_OPTIONS['loss_scale'][2]
@@ -342,6 +342,9 @@ def apply_train_options(model: TactileModel, recipe: dict[str, Any]) -> None:
                 raise ValueError(f'{key} must be in [{lo}, {hi}), got {v}')
         elif v not in allowed:
             raise ValueError(f'{key} must be one of {allowed}, got {v!r}')
+        elif v not in getattr(model, 'TRAIN_OPTION_VALUES', {}).get(key, allowed):
+            raise ValueError(f'{model.name}: {key} {v!r} is not an option of this model; '
+                             f"it takes {model.TRAIN_OPTION_VALUES[key]}")
         if hasattr(model, attr):
             setattr(model, attr, v)
         elif v != default:
@@ -494,7 +497,10 @@ def add_recipe_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument('--step-loss', default=None, choices=list(TRAIN_OPTIONS['step_loss'][2]),
                    help="LIF-GNN models: 'window' (eq. 19 on O', the paper) or 'steps' "
                         "(eq. 19 at every time step of the spatial branch, fused with O2', "
-                        'averaged over t: temporal efficient training, Deng et al. 2022)')
+                        'averaged over t: temporal efficient training, Deng et al. 2022); '
+                        "hybrid_srm_fc: 'window' (eq. 18) or 'prefix' (eq. 18 after every "
+                        'labelled prefix; needs per-prefix labels, which slip onset windows '
+                        'have and bags do not)')
     p.add_argument('--mixup', type=float, default=None, metavar='ALPHA',
                    help='augmentation: time-block CutMix of spike trains, the kept share '
                         'of bins ~ Beta(ALPHA, ALPHA) per batch, the loss mixed in the same '

@@ -75,6 +75,67 @@ def test_hybrid_loss_is_eq18_with_lambda():
     assert _model('hybrid_srm_fc', T=325).target_true == round(150 * 403 / 481)
 
 
+def test_prefix_loss_is_eq18_on_each_zero_padded_prefix_with_its_gradient():
+    """The prefix loss equals eq. 18 computed by running the model on the window cut after
+    each labelled prefix (the rest zero), targets scaled by the outputs that prefix has,
+    averaged over the labelled (sample, prefix) pairs: value and weight gradients."""
+    x, _ = _batch(n=4, T=20, density=0.3, seed=5)
+    x = x.double()
+    y = torch.full((4, 20), -1, dtype=torch.long)
+    y[:, [9, 14, 19]] = torch.tensor([[0, 1, 2], [2, 2, 2], [1, 0, 1], [0, 0, 1]])
+    y[1, 14] = -1                                  # an unlabelled (ambiguous) prefix
+    m = _model('hybrid_srm_fc', lam=0.5, target_true=12, target_false=2, weight_scale=40.0)
+    m = m.double()
+    m.step_loss = 'prefix'
+    got = m.loss(m(x), y)
+    got.backward()
+    g_got = [p.grad.clone() for p in m.parameters()]
+    m.zero_grad()
+    terms = []
+    for n in range(4):
+        for t in range(1, 21):
+            if y[n, t - 1] < 0:
+                continue
+            xp = x[n:n + 1].clone()
+            xp[..., t:] = 0
+            o = m(xp)
+            c = o.extra['o1'][:t].sum(0) + 0.5 * o.extra['o2'].sum(0)
+            share = (t + L * C) / (20 + L * C)
+            terms.append(losses.spike_count_loss(c, y[n:n + 1, t - 1], 12 * share, 2 * share))
+    want = torch.stack(terms).mean()
+    want.backward()
+    assert len(terms) == 11 and float(want.detach()) > 0
+    assert float(got.detach()) == pytest.approx(float(want.detach()), rel=1e-12)
+    for a, b in zip(g_got, (p.grad for p in m.parameters())):
+        assert b.abs().sum() > 0
+        torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-9)
+
+
+def test_prefix_loss_refuses_what_it_cannot_use():
+    """Labels of another shape, a batch without a labelled prefix, SLAYER's scale, and the
+    option on a model that has it not (one branch; LIF-GNN takes 'steps' instead)."""
+    from lsn_ros.recipe import apply_train_options
+    x, y = _batch(n=3, T=20)
+    m = _model('hybrid_srm_fc')
+    apply_train_options(m, {'step_loss': 'prefix'})
+    assert m.step_loss == 'prefix'
+    out = m(x)
+    with pytest.raises(ValueError, match=r'labels \(N, T\) = \(3, 20\)'):
+        m.loss(out, y)
+    with pytest.raises(ValueError, match='no prefix of the batch is labelled'):
+        m.loss(out, torch.full((3, 20), -1))
+    m.loss_scale = 'slayer'
+    with pytest.raises(ValueError, match="loss_scale 'paper'"):
+        m.loss(out, torch.zeros(3, 20, dtype=torch.long))
+    for name, kw in (('tactile_snn', {}), ('location_tactile_snn', {})):
+        with pytest.raises(ValueError, match="step_loss 'prefix' is not an option"):
+            apply_train_options(_model(name, **kw), {'step_loss': 'prefix'})
+    from lsn_ros.snn.registry import model_class
+    lif = model_class('hybrid_lif_gnn')     # refused before anything is set on it
+    with pytest.raises(ValueError, match="it takes \\('window', 'steps'\\)"):
+        apply_train_options(lif, {'step_loss': 'prefix'})
+
+
 @pytest.mark.parametrize('name', NAMES)
 def test_timestep_scores_equal_literal_alg1_and_full_at_T(name):
     x, _ = _batch(n=3, T=20, density=0.4, seed=2)

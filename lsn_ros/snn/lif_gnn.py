@@ -144,6 +144,9 @@ class LIFGNN(TactileModel):
     label_smoothing: float = 0.0
     #: ``'window'`` (eq. 19 on O') or ``'steps'`` (eq. 19 at every time step, :meth:`loss`)
     step_loss: str = 'window'
+    #: the values of the recipe's training options this model takes (recipe.TRAIN_OPTIONS)
+    TRAIN_OPTION_VALUES: ClassVar[dict[str, tuple[str, ...]]] = {
+        'step_loss': ('window', 'steps')}
 
     def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
                  **hparams: Any):

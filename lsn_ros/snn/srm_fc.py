@@ -130,6 +130,12 @@ class SRMFCBase(TactileModel):
     #: ``loss_scale`` 'paper' = eq. 17/18 batch mean | 'slayer' = SLAYER numSpikes)
     hidden_dropout: float = 0.0
     loss_scale: str = 'paper'
+    #: ``'window'`` (eq. 17/18 on the whole window) or ``'prefix'`` (eq. 18 after every
+    #: labelled prefix, :meth:`loss`; labels ``(N, T)`` from the data)
+    step_loss: str = 'window'
+    #: the values of the recipe's training options this model takes (recipe.TRAIN_OPTIONS)
+    TRAIN_OPTION_VALUES: ClassVar[dict[str, tuple[str, ...]]] = {
+        'step_loss': ('window',)}
 
     def __init__(self, *, n_locations: int, n_channels: int, n_steps: int, n_classes: int,
                  hidden: int | None = None, lam: float = 1.0,
@@ -325,7 +331,25 @@ class SRMFCBase(TactileModel):
     def loss(self, out: ModelOutput, y: Tensor) -> Tensor:
         """Eq. 18 (hybrid: TSRM count + λ·LSRM count) or eq. 17 (one branch); with
         ``loss_scale='slayer'`` the same error as SLAYER's numSpikes over the
-        concatenated window (:func:`losses.slayer_spike_count_loss`, batch sum)."""
+        concatenated window (:func:`losses.slayer_spike_count_loss`, batch sum); with
+        ``step_loss='prefix'`` (or labels ``y (N, T)``) eq. 18 after every labelled
+        prefix (:meth:`prefix_loss`).
+
+        Raises:
+            ValueError: an unknown ``loss_scale`` / ``step_loss``, or the prefix loss with
+                SLAYER's scale.
+        """
+        if self.step_loss not in ('window', 'prefix'):
+            raise ValueError(f"{self.name}: step_loss must be 'window' or 'prefix', got "
+                             f'{self.step_loss!r}')
+        if self.loss_scale not in ('paper', 'slayer'):
+            raise ValueError(f"loss_scale must be 'paper' or 'slayer', got "
+                             f'{self.loss_scale!r}')
+        if self.step_loss == 'prefix' or y.dim() == 2:
+            if self.loss_scale != 'paper':
+                raise ValueError(f"{self.name}: the prefix loss is eq. 18; use "
+                                 f"loss_scale 'paper', not {self.loss_scale!r}")
+            return self.prefix_loss(out, y)
         if self.loss_scale == 'slayer':
             seq = [out.extra[k] * (self.lam if k == 'o2' and self.USE_TIME else 1.0)
                    for k in ('o1', 'o2') if k in out.extra]
@@ -333,14 +357,79 @@ class SRMFCBase(TactileModel):
             return losses.slayer_spike_count_loss(o_seq, y, self.target_true,
                                                   self.target_false,
                                                   psp_kernel(o_seq.shape[0], self.p))
-        if self.loss_scale != 'paper':
-            raise ValueError(f"loss_scale must be 'paper' or 'slayer', got "
-                             f'{self.loss_scale!r}')
         if self.USE_TIME and self.USE_LOCATION:
             return losses.weighted_spike_count_loss(
                 out.extra['o1'].sum(0), out.extra['o2'].sum(0), y, self.target_true,
                 self.target_false, self.lam)
         return losses.spike_count_loss(out.scores, y, self.target_true, self.target_false)
+
+    def prefix_counts(self, out: ModelOutput, ts: Tensor) -> tuple[Tensor, Tensor]:
+        """Branch counts after each prefix of ``ts``, with autograd: what the streamer's
+        running output (Alg. 1) counts after ``t`` bins.
+
+        TSRM is causal: its count after ``t`` bins is ``o1[:t].sum(0)`` of the whole-window
+        pass. LSRM runs once more per prefix on the zero-padded window ``x[..., :t]``
+        (its first layer's input is masked), one batch for all prefixes.
+
+        Args:
+            out: :meth:`forward`'s output (its ``spikes['input']`` and ``extra['o1']``).
+            ts: ``(P,)`` prefix lengths in ``1..T``.
+
+        Returns:
+            ``(c1, c2)``, each ``(P, N, K)``.
+        """
+        if not (self.USE_TIME and self.USE_LOCATION):
+            raise ValueError(f'{self.name}: prefix counts need both branches')
+        ts = ts.to(torch.long)
+        c1 = out.extra['o1'].cumsum(0)[ts - 1]                             # (P, N, K)
+        x = out.spikes['input']
+        xl = self._location_in(x)                                           # (S, N, T)
+        keep = (torch.arange(self.n_steps, device=xl.device) < ts[:, None]).to(xl.dtype)
+        xp = (xl.unsqueeze(1) * keep[None, :, None, :]).flatten(1, 2)       # (S, P·N, T)
+        _, o2 = self.lsrm(xp, self.site_order, dropout=self._p_drop())
+        c2 = o2.sum(0).reshape(len(ts), x.shape[0], -1)
+        return c1, c2
+
+    def prefix_loss(self, out: ModelOutput, y_steps: Tensor) -> Tensor:
+        r"""Eq. 18 after every labelled prefix of the window (the timestep-wise inference
+        of Alg. 1 trained, not only evaluated), the mean over labelled (sample, prefix)
+        pairs.
+
+        .. math::
+            \mathcal{L} = \operatorname{mean}_{(n, t):\, y_{n,t} \ge 0}\;
+                \tfrac{1}{2} \sum_k \Big(\sum_{\nu \le t} o_{1,k}(\nu)
+                + \lambda \sum_l o^{(t)}_{2,k}(l) - \tfrac{t + LC}{T + LC}\,
+                \hat{c}_{k}(y_{n,t})\Big)^2
+
+        where :math:`o^{(t)}_2` is LSRM's output on the window zero-padded after ``t``
+        bins (:meth:`prefix_counts`) and the desired counts shrink with the outputs a
+        prefix has (``t`` TSRM steps and the ``L·C`` LSRM locations of ``T + L·C``).
+
+        Args:
+            out: :meth:`forward`'s output.
+            y_steps: ``(N, T)`` class index after each prefix ``t = 1..T`` (column
+                ``t - 1``), ``-1`` where that prefix takes no loss.
+
+        Raises:
+            ValueError: ``y_steps`` not ``(N, T)``, or no prefix labelled.
+        """
+        n = out.extra['o1'].shape[1]
+        if y_steps.dim() != 2 or tuple(y_steps.shape) != (n, self.n_steps):
+            raise ValueError(f'{self.name}: the prefix loss needs labels (N, T) = '
+                             f'({n}, {self.n_steps}) per prefix, got {tuple(y_steps.shape)}')
+        cols = (y_steps >= 0).any(0).nonzero().flatten()
+        if not len(cols):
+            raise ValueError(f'{self.name}: no prefix of the batch is labelled')
+        ts = cols + 1
+        c1, c2 = self.prefix_counts(out, ts)
+        yy = y_steps[:, cols].t()                                           # (P, N)
+        mask = yy >= 0
+        scale = ((ts + self.n_sites).to(c1.dtype) / (self.n_steps + self.n_sites))[:, None]
+        d = losses.desired_counts(yy.clamp(min=0).flatten(), self.n_classes,
+                                  self.target_true, self.target_false, dtype=c1.dtype)
+        d = d.reshape(*yy.shape, -1) * scale[..., None]
+        err = 0.5 * (((c1 + self.lam * c2) - d) ** 2).sum(-1)              # (P, N)
+        return (err * mask).sum() / mask.sum()
 
     def synops_layers(self) -> list[SynLayer]:
         """FC layers: TSRM ones run T steps (rate F1), LSRM ones L·C locations (F2)."""
@@ -522,6 +611,8 @@ class HybridSRMFC(SRMFCBase):
     TRAIN_DEFAULTS: ClassVar[dict[str, Any]] = {**SRM_TRAIN_DEFAULTS, 'spike_drop': 0.1,
                                                 'time_shift': 5}
     DEFAULT_HIDDEN: ClassVar[int] = 128
+    TRAIN_OPTION_VALUES: ClassVar[dict[str, tuple[str, ...]]] = {
+        'step_loss': ('window', 'prefix')}
 
     USE_TIME = True
     USE_LOCATION = True
