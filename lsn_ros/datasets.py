@@ -45,7 +45,9 @@ MATERIALIZE_LIMIT_BYTES = 4 << 30
 
 
 class TensorSet(torch.utils.data.Dataset):
-    """A dataset held as tensors: ``x (S, L, C, T)`` (uint8 0/1 or float) and ``y (S,)``.
+    """A dataset held as tensors: ``x (S, L, C, T)`` (uint8 0/1 or float) and ``y (S,)``,
+    optionally ``y_steps (S, T)``: the class after each prefix of ``t = 1..T`` bins
+    (column ``t - 1``; ``-1`` = no loss there), the labels of ``step_loss='prefix'``.
 
     Carries the metadata of the dataset it came from (``classes``, ``layout``,
     ``binning``, ``sources``) so a :func:`lsn_ros.train.fit` / checkpoint can describe
@@ -54,11 +56,16 @@ class TensorSet(torch.utils.data.Dataset):
 
     def __init__(self, x: Tensor, y: Tensor, *, classes: Sequence[str] | None = None,
                  layout: LayoutLike | None = None,
-                 binning: BinningConfig | dict[str, Any] | None = None, sources: Any = None):
+                 binning: BinningConfig | dict[str, Any] | None = None, sources: Any = None,
+                 y_steps: Tensor | None = None):
         if x.dim() != 4 or y.dim() != 1 or len(x) != len(y):
             raise ValueError(f'TensorSet: expected x (S, L, C, T) and y (S,), got '
                              f'{tuple(x.shape)} and {tuple(y.shape)}')
+        if y_steps is not None and tuple(y_steps.shape) != (len(x), x.shape[-1]):
+            raise ValueError(f'TensorSet: expected y_steps (S, T) = {(len(x), x.shape[-1])}, '
+                             f'got {tuple(y_steps.shape)}')
         self.x, self.y = x, y.long()
+        self.y_steps = None if y_steps is None else y_steps.long()
         self.classes = list(classes) if classes is not None else None
         self.layout, self.binning, self.sources = layout, binning, sources
 
@@ -75,7 +82,8 @@ class TensorSet(torch.utils.data.Dataset):
     def subset(self, idx: Sequence[int] | np.ndarray | Tensor) -> 'TensorSet':
         idx = torch.as_tensor(np.asarray(idx), dtype=torch.long)
         return TensorSet(self.x[idx], self.y[idx], classes=self.classes, layout=self.layout,
-                         binning=self.binning, sources=self.sources)
+                         binning=self.binning, sources=self.sources,
+                         y_steps=None if self.y_steps is None else self.y_steps[idx])
 
 
 def as_tensor_set(ds: torch.utils.data.Dataset) -> TensorSet:

@@ -37,7 +37,7 @@ from .candidates import (CandidateError, load_kept_rows, logreg_baseline, Object
                          pick_live, policy_key, predict, rounded_costs, SLIP_GOAL,
                          SlipCandidate, step_cost_ms, stream_eval, train_objects_candidate,
                          train_slip_candidate, window_kinds, window_metrics)
-from .data.onset import onset_window_arrays
+from .data.onset import onset_prefix_window_arrays, onset_window_arrays
 
 if TYPE_CHECKING:
     from .data.binning import BinningConfig
@@ -517,12 +517,22 @@ def card_from_summary(out_dir: Path, summary: Path, *, goal_ref: str) -> None:
 # --------------------------------------------------------------------------- slip (stream)
 def onset_window_set(episodes: Sequence[Any], binning: BinningConfig, classes: list[str], *,
                      n_bins: int, seed: int, n_before: int, n_after: int, d_min: int,
-                     d_early: int, min_age: int | None = None) -> Any:
+                     d_early: int, min_age: int | None = None,
+                     prefixes: Sequence[int] | None = None) -> Any:
     """A ``TensorSet`` (``classes``, ``binning``) of
     :func:`lsn_ros.data.onset.onset_window_arrays` over ``episodes``: before the event
     ``stable``; after it the episode's label (slip: ``d >= d_min``); ``min_age`` as in
-    ``onset_windows`` (None: half a window)."""
+    ``onset_windows`` (None: half a window). With ``prefixes`` (prefix lengths, bins):
+    whole windows with the label after each of them as ``y_steps``
+    (:func:`lsn_ros.data.onset.onset_prefix_window_arrays`; ``min_age`` unused)."""
     from . import datasets
+    if prefixes is not None:
+        x, y, ys = onset_prefix_window_arrays(
+            episodes, binning, classes, n_bins=n_bins, seed=seed, n_before=n_before,
+            n_after=n_after, d_min=d_min, d_early=d_early, prefixes=prefixes)
+        return datasets.TensorSet(torch.from_numpy(x), torch.from_numpy(y),
+                                  classes=classes, binning=binning,
+                                  y_steps=torch.from_numpy(ys))
     x, y = onset_window_arrays(episodes, binning, classes, n_bins=n_bins, seed=seed,
                                n_before=n_before, n_after=n_after, d_min=d_min,
                                d_early=d_early, min_age=min_age)

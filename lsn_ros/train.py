@@ -303,6 +303,7 @@ def fit(model: TactileModel, train_ds: torch.utils.data.Dataset, *,
     va = as_tensor_set(val_ds) if val_ds is not None else None
     te = as_tensor_set(test_ds) if test_ds is not None else None
     model.check_input(tr.x[:1].float())
+    _check_prefix_labels(_unwrap(model), rec, tr)
 
     state = _new_state(model, loop)
     if resume is not None:
@@ -470,6 +471,27 @@ def _one_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet, va: Ten
     return stop
 
 
+def _check_prefix_labels(model: TactileModel, rec: dict[str, Any], tr: TensorSet) -> None:
+    """``step_loss='prefix'`` takes its labels from ``tr.y_steps``; augmentations that move
+    or mix bins would move them off their prefixes.
+
+    Raises:
+        ValueError: the prefix loss without per-prefix labels or with ``time_shift`` /
+            ``mixup``.
+    """
+    if getattr(model, 'step_loss', 'window') != 'prefix':
+        return
+    if getattr(tr, 'y_steps', None) is None:
+        raise ValueError("step_loss 'prefix' needs the class after each prefix (a "
+                         'TensorSet with y_steps, e.g. slip onset windows of '
+                         'lsn_ros.default_models.onset_window_set(prefixes=...)); bags '
+                         "have none: use step_loss 'window'")
+    moved = [k for k in ('time_shift', 'mixup') if rec.get(k)]
+    if moved:
+        raise ValueError(f"step_loss 'prefix' labels fixed prefixes: turn off {moved} "
+                         '(spike_drop is fine)')
+
+
 def _train_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet,
                  bar: Any) -> dict[str, Any]:
     """One pass over the shuffled training set; the row ``epoch, loss, train_acc, lr``."""
@@ -500,7 +522,9 @@ def _train_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet,
             if opts.mixup:
                 x, partner, lam = time_cutmix(x, alpha=opts.mixup, generator=g)
                 mix = (y[partner.to(dev)], lam)
-        out, loss = _train_step(state, loop, epoch, x, y, weight, mix)
+        target = y if tr.y_steps is None or getattr(_unwrap(state.model), 'step_loss', '') \
+            != 'prefix' else tr.y_steps[mine].to(dev)
+        out, loss = _train_step(state, loop, epoch, x, target, weight, mix)
         if weight > 0:
             loss_sum += loss.detach().double().cpu() * (1 if sum_loss else len(mine))
             correct += (out.scores.detach().argmax(-1) == y).sum().double().cpu()

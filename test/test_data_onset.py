@@ -83,3 +83,56 @@ def test_onset_window_set_is_a_tensor_set_of_the_arrays():
     assert ds.classes == ['slip', 'stable'] and ds.binning is CFG and len(ds) == 18
     np.testing.assert_array_equal(ds.x.numpy(), x)
     np.testing.assert_array_equal(ds.labels, y)
+
+
+def test_prefix_labels_follow_where_each_prefix_ends():
+    """Prefix t of a window ending d bins after its event ends d - W + t after it: slip
+    from d_min on (for a slip episode), no loss in the ambiguous first d_min bins,
+    stable before the event and all through a stable disturbance; other columns -1."""
+    from lsn_ros.data.onset import prefix_labels
+    d = np.array([0, 8, 30, 10])
+    slip = np.array([True, True, True, False])
+    ys = prefix_labels(d, slip, n_bins=20, prefixes=[10, 15, 20], d_min=5, slip_index=0,
+                       stable_index=1)
+    assert ys.shape == (4, 20) and ys.dtype == np.int64
+    assert (np.delete(ys, [9, 14, 19], axis=1) == -1).all()
+    # d_t for t = 10, 15, 20:  -10 -5 0 | -2 3 8 | 20 25 30 | (stable) -10 -5 0
+    assert ys[:, [9, 14, 19]].tolist() == [[1, 1, 1], [1, -1, 0], [0, 0, 0], [1, 1, 1]]
+    for bad in ([0, 20], [21]):
+        with pytest.raises(ValueError, match='prefixes must be in 1..20'):
+            prefix_labels(d, slip, n_bins=20, prefixes=bad, d_min=5, slip_index=0,
+                          stable_index=1)
+
+
+def test_prefix_windows_are_whole_onset_windows_labelled_after_each_prefix():
+    """The prefix set's windows are the whole-window (age W) draws of the same generator,
+    the window label is the label after the last prefix, and the onset_window_set keeps
+    the per-prefix labels through a subset."""
+    from lsn_ros.data.onset import onset_prefix_window_arrays, prefix_labels
+    from lsn_ros.default_models import onset_window_set
+    x, y, ys = onset_prefix_window_arrays(EPISODES, CFG, ['slip', 'stable'], n_bins=20,
+                                          seed=4, prefixes=[10, 15, 20], **WIN)
+    wx, wy = onset_window_arrays(EPISODES, CFG, ['slip', 'stable'], n_bins=20, seed=4,
+                                 min_age=20, **WIN)
+    np.testing.assert_array_equal(x, wx)
+    np.testing.assert_array_equal(y, wy)
+    np.testing.assert_array_equal(ys[:, 19], y)
+    rng = np.random.default_rng(4)
+    d, slip = [], []
+    for ep in EPISODES:
+        _, _, de = onset_windows(episode_frames(ep, CFG), ep.event_ns // BIN_NS, n_bins=20,
+                                 rng=rng, n_before=2, n_after=4,
+                                 d_min=5 if ep.label == 'slip' else 0, d_early=12,
+                                 min_age=20)
+        d.append(de)
+        slip.append(np.full(len(de), ep.label == 'slip'))
+    np.testing.assert_array_equal(ys, prefix_labels(
+        np.concatenate(d), np.concatenate(slip), n_bins=20, prefixes=[10, 15, 20], d_min=5,
+        slip_index=0, stable_index=1))
+    # windows whose slip onset lies inside them: stable (or unlabelled) early, slip late
+    assert [r for r in ys[:, [9, 14, 19]].tolist() if r[0] != r[2]] == \
+        [[-1, 0, 0], [-1, 0, 0], [1, -1, 0], [1, 0, 0]]
+    ds = onset_window_set(EPISODES, CFG, ['slip', 'stable'], n_bins=20, seed=4,
+                          prefixes=[10, 15, 20], **WIN)
+    np.testing.assert_array_equal(ds.y_steps.numpy(), ys)
+    np.testing.assert_array_equal(ds.subset([3, 1]).y_steps.numpy(), ys[[3, 1]])

@@ -457,6 +457,33 @@ def _hybrid(name, seed=0):
     return build_model(name, n_locations=L, n_channels=C, n_steps=T, n_classes=K, **kw)
 
 
+def test_prefix_loss_trains_on_the_labels_after_each_prefix_and_refuses_without_them():
+    """``step_loss='prefix'`` reads the TensorSet's ``y_steps``: a run on them differs from
+    the whole-window run on the same data; no per-prefix labels, or augmentations that
+    move bins off their prefixes, are refused before any epoch runs."""
+    from lsn_ros.datasets import TensorSet
+    ds = make_tensor_set()
+    ys = torch.full((len(ds), T), -1, dtype=torch.long)
+    ys[:, [4, 9]] = ds.y[:, None]
+    ys[::3, 4] = (ds.y[::3] + 1) % K      # an early prefix that says another class
+    with_steps = TensorSet(ds.x, ds.y, classes=ds.classes, y_steps=ys)
+    # hybrid_srm_fc's default time shift would move bins off their prefixes: off
+    rec = {'epochs': 2, 'lr': 0.01, 'weight_decay': 0.0, 'time_shift': 0}
+    prefix_model, window_model = _hybrid('hybrid_srm_fc'), _hybrid('hybrid_srm_fc')
+    fit(prefix_model, with_steps, recipe={**rec, 'step_loss': 'prefix'})
+    fit(window_model, with_steps, recipe=rec)
+    assert prefix_model.step_loss == 'prefix'
+    assert not torch.equal(prefix_model.tsrm.fc1.weight, window_model.tsrm.fc1.weight)
+    with pytest.raises(ValueError, match="needs the class after each prefix"):
+        fit(_hybrid('hybrid_srm_fc'), ds, recipe={**rec, 'step_loss': 'prefix'})
+    for extra in ({'time_shift': 2}, {'mixup': 1.0}):
+        with pytest.raises(ValueError, match='turn off'):
+            fit(_hybrid('hybrid_srm_fc'), with_steps,
+                recipe={**rec, 'step_loss': 'prefix', **extra})
+    with pytest.raises(ValueError, match=r'y_steps \(S, T\)'):
+        TensorSet(ds.x, ds.y, y_steps=ys[:, :5])
+
+
 LEVERS = {'hybrid_lif_gnn': {'dropout': 0.2, 'label_smoothing': 0.1, 'ema': 0.8,
                              'epochs': 3},
           'hybrid_srm_fc': {'dropout': 0.2, 'loss_scale': 'slayer', 'ema': 0.8, 'epochs': 3,
