@@ -55,18 +55,43 @@ BRIEF_KEYS = ('label', 'point', 'recall', 'detected', 'n_slip', 'false_alarms',
 
 
 def window_set(episodes: Sequence[Any], binning: BinningConfig, *, window: int, min_age: int,
-               seed: int, n_before: int, n_after: int, d_min: int, d_early: int) -> Any:
+               seed: int, n_before: int, n_after: int, d_min: int, d_early: int,
+               prefixes: Sequence[int] | None = None) -> Any:
     """Training windows of ``episodes`` (:func:`lsn_ros.data.dataset.onset_windows`),
     classes ``['slip', 'stable']``: ``slip`` after a slip onset (``d >= d_min``),
     ``stable`` before any event and after a stable disturbance (from ``d = 0``: its first
-    bins are the hard negatives)."""
+    bins are the hard negatives). With ``prefixes``: whole windows labelled after each
+    of those prefix lengths too (``y_steps``, for ``step_loss='prefix'``)."""
     return onset_window_set(episodes, binning, ['slip', 'stable'], n_bins=window, seed=seed,
                             n_before=n_before, n_after=n_after, d_min=d_min,
-                            d_early=d_early, min_age=min_age)
+                            d_early=d_early, min_age=min_age, prefixes=prefixes)
 
 
 def _min_age(r: dict[str, Any]) -> int:
     return r['window'] if r['decision'] == 'window' else r['window'] // 2
+
+
+def prefixes(r: dict[str, Any]) -> list[int] | None:
+    """The prefix lengths recipe ``r`` takes a loss after (``prefix_every``: every that
+    many bins of the ages a ``'stream'`` decision is made at, ``W/2 .. W``, ``W``
+    included), or None (the loss on whole windows).
+
+    Raises:
+        ValueError: ``prefix_every`` with ``decision='window'`` (which decides on whole
+            windows only), or below 1.
+    """
+    k = r.get('prefix_every')
+    if not k:
+        return None
+    if r['decision'] != 'stream' or int(k) < 1:
+        raise ValueError(f"prefix_every {k} needs decision 'stream' and a step >= 1 (got "
+                         f"decision {r['decision']!r})")
+    w = r['window']
+    return sorted(set(range(w, _min_age(r) - 1, -int(k))))
+
+
+def _train_recipe(r: dict[str, Any]) -> dict[str, Any]:
+    return {**r['recipe'], 'step_loss': 'prefix'} if prefixes(r) else dict(r['recipe'])
 
 
 def _bag(path: Path, episodes: Sequence[Any], spec: Any) -> Path:
@@ -96,7 +121,7 @@ def make_data(r: dict[str, Any], work: Path) -> tuple[Any, Any, list[Path], Path
         val_spec = dataclasses.replace(spec, sensor=getattr(synth, r['val_ranges']))
         val_eps = synth.generate_slip(val_spec, r['train_seed'])
     tr = window_set([eps[i] for i in a], binning, window=r['window'], min_age=_min_age(r),
-                    seed=r['seed'], **r['windows'])
+                    seed=r['seed'], prefixes=prefixes(r), **r['windows'])
     tr.layout = neutouch(2)
     tr.sources = [{'generator': f"lsn_ros.data.synth.generate_slip ({r['ranges']})",
                    'seed': r['train_seed'], 'per_class': r['per_class'],
@@ -153,7 +178,7 @@ def _train(r: dict[str, Any], tr: Any, binning: BinningConfig, ckpt: Path,
         return load_checkpoint(ckpt).provenance.get('wall_time_s', 0.0)
     train.train_from_bags([], model=r['model'], out=ckpt, task='slip', binning=binning,
                           model_kwargs=r['model_kwargs'], seed=r.get('init_seed', r['seed']),
-                          epochs=r['epochs'], recipe=r['recipe'], val_frac=0.0,
+                          epochs=r['epochs'], recipe=_train_recipe(r), val_frac=0.0,
                           device='cpu', progress=False, dataset=tr)
     return time.time() - t1
 

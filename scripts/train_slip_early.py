@@ -50,6 +50,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--val-ranges', default=RECIPE.get('val_ranges'), choices=RANGES,
                    help='the ranges of the randomised validation stream (default: the '
                         "recipe's; the training ranges when the recipe names none)")
+    p.add_argument('--prefix-every', type=int, default=RECIPE.get('prefix_every'),
+                   metavar='K',
+                   help="with --decision stream: the loss after every K-th prefix of a "
+                        'whole window from half a window on (step_loss prefix; default: '
+                        'the loss on the window as a streamer has seen it)')
     p.add_argument('--hidden', type=int, default=RECIPE['model_kwargs']['hidden'],
                    help='hidden neurons of the Hybrid_SRM_FC')
     p.add_argument('--init-seed', type=int, default=None,
@@ -70,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     r = {**RECIPE, 'per_class': args.per_class, 'epochs': args.epochs,
          'window': args.window, 'decision': args.decision, 'ranges': args.ranges,
-         'val_ranges': args.val_ranges,
+         'val_ranges': args.val_ranges, 'prefix_every': args.prefix_every,
          'model_kwargs': {**RECIPE['model_kwargs'], 'hidden': args.hidden}}
     if args.init_seed is not None:
         r['init_seed'] = args.init_seed
