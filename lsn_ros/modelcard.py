@@ -623,11 +623,18 @@ def _early_bullets(info: dict[str, Any], ck: Checkpoint, win: dict[str, Any]) ->
     train_ranges = info['training_ranges']['name']
     val_ranges = r.get('val_ranges') or train_ranges
     val_flag = f' --val-ranges {val_ranges}' if val_ranges != train_ranges else ''
+    decision = ('window decisions: the model runs on the last window at every decision'
+                if r['decision'] == 'window' else
+                'stream decisions: two streamers staggered by half a window, the older one '
+                'decides from its running output')
+    loss = (f"; trained with the loss after every {r['prefix_every']}th prefix from half a "
+            'window on' if r.get('prefix_every') else '')
+    defaults = "the script's defaults; " if info.get('script_defaults') else ''
     return [
         f"- **Task**: is the grasped object slipping? A `{r['model']}` "
         f"(hidden {r['model_kwargs']['hidden']}, {sum(p.numel() for p in ck.model.parameters())}"
-        f" parameters) on the last {r['window']} bins of 1 ms (window decisions: the model "
-        'runs on the last window at every decision), classes slip / stable.',
+        f" parameters) on the last {r['window']} bins of 1 ms ({decision}{loss}), classes "
+        'slip / stable.',
         '- **Trained on synthetic data only** (`lsn_ros.data.synth`, docs/synthetic_sensor.md):'
         f" {info['train_windows']} windows of {r['per_class']} slip and {r['per_class']} stable "
         f"episodes (seed {r['train_seed']}), the sensor randomised per episode over the "
@@ -647,11 +654,23 @@ def _early_bullets(info: dict[str, Any], ck: Checkpoint, win: dict[str, Any]) ->
         f"- **Windows of the held-out seed**: accuracy {_pct(win['accuracy'])} of {win['n']}, "
         f"slip recall {_pct(win['slip_recall'])}, stable windows called slip "
         f"{_pct(win['stable_called_slip'])} (the alarm is judged on streams below).",
-        f"- Made by `python scripts/train_slip_early.py --window {r['window']} --hidden "
-        f"{r['model_kwargs']['hidden']} --epochs {r['epochs']} --ranges "
-        f"{train_ranges}{val_flag}` (the script's defaults; "
+        f"- Made by `python scripts/train_slip_early.py {_early_flags(r, train_ranges)}"
+        f"{val_flag}` ({defaults}"
         f"{info['train_wall_s']:.0f} s of training, {info['machine']['threads']} torch "
         f"thread).", '']
+
+
+def _early_flags(r: dict[str, Any], train_ranges: str) -> str:
+    """The ``train_slip_early.py`` flags that make recipe ``r``."""
+    flags = [f"--window {r['window']}", f"--hidden {r['model_kwargs']['hidden']}",
+             f"--epochs {r['epochs']}", f'--ranges {train_ranges}']
+    if r['decision'] != 'window':
+        flags.append(f"--decision {r['decision']}")
+    if r.get('prefix_every'):
+        flags.append(f"--prefix-every {r['prefix_every']}")
+    if r.get('init_seed') is not None:
+        flags.append(f"--init-seed {r['init_seed']}")
+    return ' '.join(flags)
 
 
 #: the head of the early detector's stream tables (after the first column's name)

@@ -135,6 +135,13 @@ def make_data(r: dict[str, Any], work: Path) -> tuple[Any, Any, list[Path], Path
     return tr, binning, val, test
 
 
+def is_default(r: dict[str, Any]) -> bool:
+    """Whether recipe ``r`` is :data:`RECIPE` (options left unset count as their
+    defaults: no ``val_ranges``, ``prefix_every`` or ``init_seed``)."""
+    unset = {'val_ranges': None, 'prefix_every': None, 'init_seed': None}
+    return {**unset, **RECIPE} == {**unset, **r}
+
+
 def brief(row: dict[str, Any]) -> dict[str, Any]:
     """The :data:`BRIEF_KEYS` a curve row has."""
     return {k: row[k] for k in BRIEF_KEYS if k in row}
@@ -228,7 +235,7 @@ def _record(r: dict[str, Any], rows: list[dict[str, Any]], pick: dict[str, Any],
             wall: float, plot: str) -> dict[str, Any]:
     """The run's record (``docs/results/slip_early.json``)."""
     from .data import synth
-    return {'recipe': r, 'goal': GOAL, 'pick': brief(pick),
+    return {'recipe': r, 'script_defaults': is_default(r), 'goal': GOAL, 'pick': brief(pick),
             'validation_front': [brief(x) for x in sc.pareto_front(rows)],
             'n_points': len(rows),
             'heldout_nominal': {k: held[k] for k in (

@@ -133,6 +133,31 @@ def test_slip_early_card_judges_goals_and_corners(ck, tmp_path):
     assert 'windows): none of these corners.' in ok and '| 1 of 1 corners | all | met |' in ok
 
 
+def test_slip_early_card_names_the_decision_and_the_flags_that_made_it(ck, tmp_path):
+    """The card says how the model decides and how it was trained, and the command
+    holds every flag that differs from the script's defaults; only a default recipe is
+    called the defaults."""
+    path = tmp_path / 'slip.pt'
+    path.write_bytes(b'y' * 7)
+    win = {'accuracy': 0.9, 'n': 100, 'slip_recall': 0.9, 'stable_called_slip': 0.05}
+    info = _early_info(0.99)
+    card = modelcard.slip_early_card(info, ck, path, win)
+    assert '(window decisions: the model runs on the last window at every decision)' in card
+    assert '- Made by `python scripts/train_slip_early.py --window 40 --hidden 8 --epochs 2 ' \
+        '--ranges MODERATE` (10 s of training, 1 torch thread).' in card
+    info['recipe'] = {**info['recipe'], 'decision': 'stream', 'prefix_every': 5,
+                      'init_seed': 1, 'val_ranges': 'RANDOMISED'}
+    card = modelcard.slip_early_card(info, ck, path, win)
+    assert '(stream decisions: two streamers staggered by half a window, the older one ' \
+        'decides from its running output; trained with the loss after every 5th prefix ' \
+        'from half a window on)' in card
+    assert '--ranges MODERATE --decision stream --prefix-every 5 --init-seed 1 ' \
+        '--val-ranges RANDOMISED` (10 s' in card
+    card = modelcard.slip_early_card({**_early_info(0.99), 'script_defaults': True}, ck,
+                                     path, win)
+    assert "--ranges MODERATE` (the script's defaults; 10 s of training" in card
+
+
 def test_stream_row_formats_missing_latency_and_rates():
     r = {'latency_ms': {'p50': None, 'p99': None}, 'policy': {
         'stride': 10, 'on_threshold': 0.6, 'off_threshold': 0.4, 'debounce': 2},

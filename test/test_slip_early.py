@@ -98,3 +98,14 @@ def test_prefix_trained_model_streams_the_decisions_of_its_offline_prefix_scores
         probs.append(d.probability)
     assert len({round(p, 6) for p in probs}) > 3, 'decisions must differ'
     assert np.isfinite(probs).all()
+
+
+def test_only_the_shipped_recipe_counts_as_the_script_defaults():
+    """The card calls a run the script's defaults (``is_default``) only when its recipe is
+    RECIPE; options left unset are their defaults, any other value is not."""
+    from lsn_ros.slip_early import is_default
+    assert is_default(RECIPE) and is_default({**RECIPE, 'val_ranges': None,
+                                              'prefix_every': None})
+    for change in ({'prefix_every': 5}, {'init_seed': 0}, {'decision': 'stream'},
+                   {'model_kwargs': {**RECIPE['model_kwargs'], 'hidden': 128}}):
+        assert not is_default({**RECIPE, **change}), change
