@@ -256,7 +256,7 @@ def _anchor_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet, 
                              'n_val': af.n_val, 'selected_epoch': None,
                              'anchor': af.to_dict()})
     report['histories'].append([])
-    msg = (f'round {r + 1}/{report["splits"]}: test acc {acc:.4f} (chosen {af.chosen}, '
+    msg = (f'round {r} ({r + 1} of {report["splits"]}): test acc {acc:.4f} (chosen {af.chosen}, '
            f'val {af.val_accuracy:.4f}, fit {af.fit_time_s:.1f} s)')
     return net, None, {'anchor': af.to_dict()}, msg
 
@@ -281,7 +281,7 @@ def _epoch_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet,
             _write_log(report, h.epochs, r, log_dir)
         if log is not None:
             e = h.epochs[-1]
-            print(f'[crossval {model}] round {r + 1} epoch {e["epoch"]}: loss '
+            print(f'[crossval {model}] round {r} epoch {e["epoch"]}: loss '
                   f'{e["loss"]:.4f} train {e["train_acc"]:.3f}'
                   + (f' val {e["val_acc"]:.3f}' if 'val_acc' in e else '')
                   + f' (test logged {e["test_acc"]:.3f}) {e["time_s"]:.0f} s',
@@ -306,7 +306,8 @@ def _epoch_round(report: dict[str, Any], r: int, tr: TensorSet, te: TensorSet,
     report['histories'].append(hist.epochs)
     if log_dir is not None:
         _write_log(report, [], r, log_dir, plot=True)
-    msg = (f'round {r + 1}/{report["splits"]}: test acc {acc:.4f} (best epoch {best_i + 1}: '
+    msg = (f'round {r} ({r + 1} of {report["splits"]}): test acc {acc:.4f} (best epoch '
+           f'{best_i + 1}: '
            f'{report["best_epoch_accuracy_per_split"][-1]:.4f}) in '
            f'{report["split_wall_time_s"][-1]:.0f} s')
     return net, hist, {'n_samples': len(full)}, msg

@@ -81,7 +81,12 @@ def test_anchor_crossval_json_schema_and_checkpoint(tmp_path, capsys):
     r0 = rep['rounds'][0]
     assert len(r0['anchor']['grid']) == 4 * 4 * 2 and r0['n_val'] > 0
     assert r0['n_train'] == 24 and r0['n_test'] == 6   # validation carved from the 24
-    assert 'honest' in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert 'honest' in printed.out
+    # progress lines name a round as --rounds and the records do (from 0), then its place
+    text = printed.out + printed.err
+    assert '[crossval anchor] round 0 (1 of 3): test acc' in text and \
+        '[crossval anchor] round 2 (3 of 3): test acc' in text
     # the last round's model is a normal checkpoint: it reloads and scores its test split
     c = load_checkpoint(ck)
     assert c.model.config['name'] == 'anchor'
