@@ -332,7 +332,8 @@ def slip_card(info: dict[str, Any], ck: Checkpoint, path: Path) -> str:
             'Window-level numbers; onset → alarm latency and false alarms per stable '
             'window through the live node are `lsn-ros eval` / the demo\'s job.', '',
             NOT_REAL,
-            '- Made by: `python scripts/train_default_models.py --tasks slip --keep DIR` '
+            '- Made by: `python scripts/train_default_models.py --tasks slip '
+            '--slip-windows episode --keep DIR` '
             f"(CPU, {info['threads']} torch thread; the other rows' costs were measured "
             'during training), then `--card-from DIR/slip_summary.json` (the shipped '
             "model's cost, measured again).", '']
@@ -518,7 +519,8 @@ def slip_stream_card(info: dict[str, Any], ck: Checkpoint, path: Path, *, goal_r
             *ho, '', 'Per kind (shipped model, picked parameters):', '', *kinds, '',
             '## Window accuracy', '', *window_table(info, _names(info)), '',
             NOT_REAL,
-            '- Made by: `python scripts/train_default_models.py --tasks slip --keep DIR` '
+            '- Made by: `python scripts/train_default_models.py --tasks slip '
+            '--slip-windows stream --keep DIR` '
             f"(CPU, {info['threads']} torch thread, {info['train_wall_s']:.0f} s of "
             'training on the shared machine); the previous shipped model is compared on '
             'the same validation stream and kept if it is better.', '']
@@ -558,8 +560,8 @@ def stream_section(info: dict[str, Any], *, goal_ref: str) -> str:
         'Per kind (kept model, picked parameters):', '', *kinds, '',
         '### Window accuracy (beside a simple baseline)', '', *window_table(info, names),
         '',
-        'Made by `python scripts/train_default_models.py --tasks slip` (`--slip-windows '
-        'stream`, the default).', ''])
+        'Made by `python scripts/train_default_models.py --tasks slip --slip-windows '
+        'stream`.', ''])
 
 
 # --------------------------------------------------------------------------- slip (early)

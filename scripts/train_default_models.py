@@ -7,7 +7,7 @@ from another (the class definitions are shared through ``class_seed``), so anyon
 same files back (CPU, deterministic). Each model gets a model card ``models/<task>.md``.
 
     python scripts/train_default_models.py                  # both tasks
-    python scripts/train_default_models.py --tasks slip     # slip only (streaming-matched)
+    python scripts/train_default_models.py --tasks slip     # slip only (the early detector)
     python scripts/train_default_models.py --out /tmp/models --epochs-objects 2 \
         --epochs-slip 1 --slip-per-class 6                  # smoke
 
@@ -16,7 +16,11 @@ The stages live in the package (:mod:`lsn_ros.default_models`; candidates and th
 arguments and calls them.
 
 objects = ``hybrid_srm_fc`` (the paper's Hybrid_SRM_FC). slip (default,
-``--slip-windows stream``, ``train_slip_stream``): ``hybrid_srm_fc`` trained on
+``--slip-windows early``): the shipped early detector, exactly as
+``scripts/train_slip_early.py`` makes it (:func:`lsn_ros.slip_early.run` with its
+``RECIPE``; ``--epochs-slip`` / ``--slip-per-class`` override the recipe's). The two
+earlier slip pipelines stay as options. ``--slip-windows stream``
+(``train_slip_stream``): ``hybrid_srm_fc`` trained on
 windows as the streaming SlipEngine decides on them (``dataset.onset_windows``: the last
 a = W/2..W bins, zero-padded, ending before or d ms after the slip onset / the stable
 disturbance); the slip_detector parameters and the model (this one or the previously
@@ -63,6 +67,18 @@ def train_objects_select(out_dir: Path, work: Path, **kwargs) -> dict:
         raise SystemExit(str(exc)) from exc
 
 
+def train_slip_early(out_dir: Path, work: Path, *, epochs: int | None = None,
+                     per_class: int | None = None, keep: Path | None = None) -> dict:
+    """The shipped early slip detector (:func:`lsn_ros.slip_early.run`) with its
+    ``RECIPE``, ``epochs`` / ``per_class`` overriding the recipe's; its record and plot go
+    to this checkout's ``docs/`` as ``scripts/train_slip_early.py`` writes them."""
+    from lsn_ros import slip_early
+    r = dict(slip_early.RECIPE)
+    r.update({k: v for k, v in (('epochs', epochs), ('per_class', per_class))
+              if v is not None})
+    return slip_early.run(out_dir, work, r, keep, root=ROOT)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--out', default=str(ROOT / 'models'), help='output folder (models/)')
@@ -82,11 +98,13 @@ def main(argv: list[str] | None = None) -> int:
                    help='the previous objects path: one hybrid_srm_fc, final weights')
     p.add_argument('--slip-per-class', type=int, default=None,
                    help='slip episodes per class in the training and held-out bags')
-    p.add_argument('--slip-windows', default='stream', choices=('stream', 'episode'),
-                   help='stream: the shipped Hybrid_SRM_FC trained on onset-relative '
-                        'windows as the streaming SlipEngine sees them, parameters and '
-                        'model picked on the validation stream (train_slip_stream); '
-                        'episode: the candidates on hold / event windows (train_slip)')
+    p.add_argument('--slip-windows', default='early', choices=('early', 'stream', 'episode'),
+                   help='early: the shipped early detector, as scripts/train_slip_early.py '
+                        'makes it (lsn_ros.slip_early); stream: the earlier Hybrid_SRM_FC on '
+                        '150-bin onset-relative windows as the streaming SlipEngine sees '
+                        'them, parameters and model picked on the validation stream '
+                        '(train_slip_stream); episode: the candidates on hold / event '
+                        'windows (train_slip)')
     p.add_argument('--slip-models', nargs='*', default=None,
                    help='train only these slip candidates / references')
     p.add_argument('--max-decision-ms', type=float, default=1.0,
@@ -111,6 +129,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     with tempfile.TemporaryDirectory(prefix='lsn_default_models_') as work:
         for task in args.tasks:
+            if task == 'slip' and args.slip_windows == 'early':
+                train_slip_early(out_dir, Path(work), epochs=args.epochs_slip,
+                                 per_class=args.slip_per_class,
+                                 keep=Path(args.keep) if args.keep else None)
+                continue
             if task == 'slip' and args.slip_windows == 'stream':
                 dm.train_slip_stream(out_dir, Path(work), goal_ref=GOAL_REFS['slip'],
                                      epochs=args.epochs_slip, per_class=args.slip_per_class,

@@ -68,3 +68,22 @@ def test_merge_refuses_other_data_and_an_empty_pick(script, tmp_path):
         _run(script, tmp_path, 'y', [])
     info = json.loads(summary.read_text())
     assert Path(info['rows'][FAST]['path']).is_file()
+
+
+def test_the_slip_task_makes_the_shipped_early_detector(script, tmp_path, monkeypatch):
+    """``--tasks slip`` (and the default of both tasks) runs the shipped early detector's
+    pipeline with its recipe, the epochs and episodes flags overriding the recipe's, as
+    ``scripts/train_slip_early.py`` would (the run itself is that script's; here only
+    what is passed to it is recorded)."""
+    from lsn_ros import slip_early
+    calls = []
+    monkeypatch.setattr(slip_early, 'run',
+                        lambda out, work, r, keep, **kw: calls.append((out, r, keep, kw)))
+    assert script.main(['--tasks', 'slip', '--out', str(tmp_path / 'm'), '--epochs-slip', '3',
+                        '--slip-per-class', '7', '--keep', str(tmp_path / 'k')]) == 0
+    (out, r, keep, kw), = calls
+    assert out == tmp_path / 'm' and keep == tmp_path / 'k'
+    assert r == {**slip_early.RECIPE, 'epochs': 3, 'per_class': 7}
+    assert kw == {'root': script.ROOT}
+    assert script.main(['--tasks', 'slip', '--out', str(tmp_path / 'm2')]) == 0
+    assert calls[1][1] == slip_early.RECIPE and calls[1][2] is None
