@@ -481,7 +481,7 @@ def _check_prefix_labels(model: TactileModel, rec: dict[str, Any], tr: TensorSet
     """
     if getattr(model, 'step_loss', 'window') != 'prefix':
         return
-    if getattr(tr, 'y_steps', None) is None:
+    if tr.y_steps is None:
         raise ValueError("step_loss 'prefix' needs the class after each prefix (a "
                          'TensorSet with y_steps, e.g. slip onset windows of '
                          'lsn_ros.default_models.onset_window_set(prefixes=...)); bags '
@@ -497,6 +497,8 @@ def _train_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet,
     """One pass over the shuffled training set; the row ``epoch, loss, train_acc, lr``."""
     model, info, dev, opts = state.model, loop.info, loop.device, loop.opts
     sum_loss = getattr(_unwrap(model), 'loss_reduction', 'mean') == 'sum'
+    # the loss after each prefix takes tr.y_steps (fit checked they exist)
+    per_prefix = getattr(_unwrap(model), 'step_loss', 'window') == 'prefix'
     model.train()
     perm = _epoch_permutation(len(tr), loop.seed, epoch)
     loss_sum = torch.zeros((), dtype=torch.float64)
@@ -522,8 +524,7 @@ def _train_epoch(state: _FitState, loop: _Loop, epoch: int, tr: TensorSet,
             if opts.mixup:
                 x, partner, lam = time_cutmix(x, alpha=opts.mixup, generator=g)
                 mix = (y[partner.to(dev)], lam)
-        target = y if tr.y_steps is None or getattr(_unwrap(state.model), 'step_loss', '') \
-            != 'prefix' else tr.y_steps[mine].to(dev)
+        target = tr.y_steps[mine].to(dev) if per_prefix else y
         out, loss = _train_step(state, loop, epoch, x, target, weight, mix)
         if weight > 0:
             loss_sum += loss.detach().double().cpu() * (1 if sum_loss else len(mine))

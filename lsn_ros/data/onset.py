@@ -54,20 +54,20 @@ def onset_window_arrays(episodes: Sequence[SlipEpisode], binning: BinningConfig,
     Raises:
         ValueError: an episode too short for its windows (``onset_windows``).
     """
-    x, y, _ = _windows(episodes, binning, classes, n_bins=n_bins, seed=seed,
-                       n_before=n_before, n_after=n_after, d_min=d_min, d_early=d_early,
-                       min_age=min_age)
+    x, y, _, _ = _windows(episodes, binning, classes, n_bins=n_bins, seed=seed,
+                          n_before=n_before, n_after=n_after, d_min=d_min,
+                          d_early=d_early, min_age=min_age)
     return x, y
 
 
 def _windows(episodes: Sequence[SlipEpisode], binning: BinningConfig,
              classes: Sequence[str], *, n_bins: int, seed: int, n_before: int,
              n_after: int, d_min: int, d_early: int, min_age: int | None
-             ) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, bool]]]:
-    """:func:`onset_window_arrays` plus, per episode, ``(d (k,), slip)``: each window's
-    end relative to the event (bins) and whether the episode slips."""
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`onset_window_arrays` plus ``d (k,)``, each window's end relative to its
+    event (bins), and ``slip (k,)``, whether its episode slips."""
     rng = np.random.default_rng(seed)
-    xs, ys, ends = [], [], []
+    xs, ys, ends, slips = [], [], [], []
     si, st = classes.index('slip'), classes.index('stable')
     for ep in episodes:
         x = episode_frames(ep, binning)
@@ -78,8 +78,9 @@ def _windows(episodes: Sequence[SlipEpisode], binning: BinningConfig,
                                      min_age=min_age)
         xs.append(xw)
         ys.append(np.where(after & slip, si, st))
-        ends.append((d, slip))
-    return np.concatenate(xs), np.concatenate(ys), ends
+        ends.append(d)
+        slips.append(np.full(len(d), slip))
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ends), np.concatenate(slips)
 
 
 def prefix_labels(d: np.ndarray, slip: np.ndarray, *, n_bins: int, prefixes: Sequence[int],
@@ -130,11 +131,9 @@ def onset_prefix_window_arrays(episodes: Sequence[SlipEpisode], binning: Binning
         ``(x (k, L, C, W) uint8, y (k,) int64, y_steps (k, W) int64)``: ``y`` labels the
         whole window (``y_steps[:, W - 1]`` where ``W`` is labelled).
     """
-    x, y, ends = _windows(episodes, binning, classes, n_bins=n_bins, seed=seed,
-                          n_before=n_before, n_after=n_after, d_min=d_min,
-                          d_early=d_early, min_age=n_bins)
-    d = np.concatenate([e for e, _ in ends])
-    slip = np.concatenate([np.full(len(e), s) for e, s in ends])
+    x, y, d, slip = _windows(episodes, binning, classes, n_bins=n_bins, seed=seed,
+                             n_before=n_before, n_after=n_after, d_min=d_min,
+                             d_early=d_early, min_age=n_bins)
     ys = prefix_labels(d, slip, n_bins=n_bins, prefixes=prefixes, d_min=d_min,
                        slip_index=classes.index('slip'), stable_index=classes.index('stable'))
     return x, y, ys
